@@ -1,0 +1,150 @@
+"""Typed configuration. Every field is documented; the CLI is generated from these dataclasses."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Literal
+
+
+@dataclasses.dataclass
+class EnvConfig:
+  """Parallel MuJoCo-Warp worlds and the policy clock."""
+
+  nworld: int = 4096
+  """Number of parallel worlds (environments)."""
+  decimation: int = 4
+  """Physics steps per policy step: 4 x 0.005 s gives a 50 Hz policy."""
+  episode_length_s: float = 20.0
+  """Time-out of an episode, in seconds (time-outs are bootstrapped)."""
+  seed: int = 0
+  """Seed of the kernels' random numbers (resets, commands)."""
+  nconmax: int | None = None
+  """Contacts per world to allocate (pool of nconmax * nworld); None takes the task's default."""
+  njmax: int | None = None
+  """Constraint rows per world; None takes the task's default."""
+  stagger_episodes: bool = True
+  """Start the episode clocks at random times so that time-outs are spread out (off for evaluation)."""
+  graph: bool = True
+  """Capture the whole env step as one graph (CUDA graph on a GPU, Warp's CPU graph on the CPU)."""
+  device: str | None = None
+  """Warp/torch device, e.g. 'cuda:0' or 'cpu'; None picks CUDA when present."""
+
+  def validate(self) -> None:
+    if self.nworld < 1:
+      raise ValueError(f"env.nworld must be >= 1, got {self.nworld}")
+    if self.decimation < 1:
+      raise ValueError(f"env.decimation must be >= 1, got {self.decimation}")
+    if self.episode_length_s <= 0:
+      raise ValueError(f"env.episode_length_s must be > 0, got {self.episode_length_s}")
+    for name in ("nconmax", "njmax"):
+      v = getattr(self, name)
+      if v is not None and v < 1:
+        raise ValueError(f"env.{name} must be >= 1, got {v}")
+
+
+@dataclasses.dataclass
+class CaTConfig:
+  """Constraints as Terminations (Eq. 3) and its curricula."""
+
+  tau: float = 0.95
+  """Decay of the c_max moving average of the batch maximum violation."""
+  soft_p_max_start: float = 0.05
+  """p_max of soft constraints at the start of training."""
+  soft_p_max_end: float = 0.25
+  """p_max of soft constraints at the end of training (interpolated in 1/p, the expected time to termination)."""
+  late_start: float = 0.2
+  """Training progress at which the clearance and tilt constraints start to ramp in."""
+  late_end: float = 0.7
+  """Training progress at which they are fully enabled (and h_apex_min reaches its final value)."""
+
+  def validate(self) -> None:
+    if not 0.0 <= self.tau < 1.0:
+      raise ValueError(f"cat.tau must be in [0, 1), got {self.tau}")
+    for name in ("soft_p_max_start", "soft_p_max_end"):
+      v = getattr(self, name)
+      if not 0.0 < v <= 1.0:
+        raise ValueError(f"cat.{name} must be in (0, 1], got {v}")
+    if not 0.0 <= self.late_start < self.late_end <= 1.0:
+      raise ValueError(f"cat.late_start < cat.late_end must lie in [0, 1], got {self.late_start}, {self.late_end}")
+
+
+@dataclasses.dataclass
+class PPOConfig:
+  """CaT-PPO hyperparameters (defaults from the CaT code, DESIGN.md)."""
+
+  horizon: int = 24
+  """Policy steps per world per iteration."""
+  epochs: int = 5
+  """Passes over the rollout per iteration."""
+  minibatch_size: int = 16384
+  """Samples per gradient step."""
+  lr: float = 3e-4
+  """Adam learning rate (constant unless lr_schedule says otherwise)."""
+  lr_schedule: Literal["fixed", "adaptive", "linear"] = "fixed"
+  """'adaptive' follows the KL divergence (Eq. 7), 'linear' anneals to 0 over max_iterations."""
+  desired_kl: float = 0.01
+  """KL threshold of the adaptive schedule."""
+  gamma: float = 0.99
+  """Discount factor."""
+  lam: float = 0.95
+  """GAE lambda."""
+  clip: float = 0.2
+  """PPO ratio clip epsilon."""
+  value_clip: float | None = None
+  """Clip the value loss around the old values (Eq. 8-9) with this epsilon; None disables it."""
+  entropy_coef: float = 0.001
+  """Entropy bonus coefficient."""
+  value_coef: float = 2.0
+  """Critic loss coefficient."""
+  max_grad_norm: float | None = 1.0
+  """Clip the global gradient norm; None disables it."""
+  init_std: float = 1.0
+  """Initial action standard deviation (state independent, learned)."""
+  actor_hidden: tuple[int, ...] = (512, 256, 128)
+  """Actor MLP hidden sizes (ELU)."""
+  critic_hidden: tuple[int, ...] = (512, 256, 128)
+  """Critic MLP hidden sizes (ELU)."""
+  normalize_obs: bool = True
+  """Running mean/std normalisation of observations (actor and critic)."""
+  reward_clip_min: float | None = 0.0
+  """Clip rewards from below (the CaT code keeps r >= 0); None disables it."""
+
+  def validate(self) -> None:
+    if self.horizon < 1 or self.epochs < 1 or self.minibatch_size < 1:
+      raise ValueError("ppo.horizon, ppo.epochs and ppo.minibatch_size must be >= 1")
+    if not (0.0 < self.gamma <= 1.0 and 0.0 <= self.lam <= 1.0):
+      raise ValueError(f"ppo.gamma in (0, 1] and ppo.lam in [0, 1] required, got {self.gamma}, {self.lam}")
+    if self.lr <= 0:
+      raise ValueError(f"ppo.lr must be > 0, got {self.lr}")
+    if self.init_std <= 0:
+      raise ValueError(f"ppo.init_std must be > 0, got {self.init_std}")
+
+
+@dataclasses.dataclass
+class RunConfig:
+  """Training loop, logging and checkpoints."""
+
+  max_iterations: int = 1500
+  """PPO iterations; curricula progress with iteration / max_iterations."""
+  max_time_s: float | None = None
+  """Stop after this much training wall time; curricula then progress with the larger of both fractions."""
+  log_dir: str = "runs"
+  """Folder for TensorBoard logs, checkpoints and the run's config."""
+  run_name: str | None = None
+  """Sub-folder of log_dir; None makes one from the task and the time."""
+  save_interval: int = 100
+  """Iterations between checkpoints (the last iteration is always saved)."""
+  resume: str | None = None
+  """Checkpoint to continue from (a .pt file, or a run folder holding model.pt)."""
+  console: bool = True
+  """Print a live progress line."""
+  max_nan_fraction: float = 0.01
+  """Abort when more than this fraction of world-steps in an iteration had a non-finite state."""
+
+  def validate(self) -> None:
+    if self.max_iterations < 1:
+      raise ValueError(f"run.max_iterations must be >= 1, got {self.max_iterations}")
+    if self.max_time_s is not None and self.max_time_s <= 0:
+      raise ValueError(f"run.max_time_s must be > 0, got {self.max_time_s}")
+    if self.save_interval < 1:
+      raise ValueError(f"run.save_interval must be >= 1, got {self.save_interval}")

@@ -1,0 +1,223 @@
+"""Vectorised environment: nworld MuJoCo-Warp worlds of one task, stepped by one captured graph.
+
+Every buffer is a Warp array allocated once; `Env.view(name)` gives the zero-copy torch tensor.
+One `step()` is: actions -> PD targets, `decimation` physics steps, the task's kernels (rewards,
+constraints, terminations), CaT delta and c_max, episode bookkeeping, resets, observations.
+
+Buffers (N = nworld):
+  actions (N, na), last_actions (N, na), obs (N, nobs), critic_obs (N, ncobs), terminal_obs (N, ncobs)
+  reward (N,), delta (N,), c (N, ncstr), done / terminated / timeout (N,) int32
+  c_max / p_max (ncstr,), stats (Stat.SIZE,)
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Protocol
+
+import mujoco
+import mujoco_warp as mjw
+import numpy as np
+import torch
+import warp as wp
+
+from catwarp import cat as cat_host
+from catwarp.config import CaTConfig, EnvConfig
+from catwarp.kernels import cat as cat_k
+from catwarp.kernels import mdp
+from catwarp.kernels.constraints import Layout
+
+
+class Task(Protocol):
+  """What a task supplies to `Env`: data (sizes, layout, defaults) plus launches of its kernels."""
+
+  name: str
+  num_actions: int
+  num_obs: int
+  num_critic_obs: int
+  layout: Layout
+  action_scale: float
+  action_clip: float
+  nconmax: int
+  njmax: int
+
+  def build_model(self) -> mujoco.MjModel: ...
+  def actuator_ids(self, mjm: mujoco.MjModel) -> np.ndarray: ...
+  def setup(self, env: Env) -> None: ...
+  def evaluate(self, env: Env) -> None: ...
+  def observe(self, env: Env, only_reset: bool) -> None: ...
+  def reset(self, env: Env, mask: wp.array) -> None: ...
+  def set_progress(self, env: Env, progress: float) -> None: ...
+
+
+def resolve_device(device: str | None) -> str:
+  if device is None:
+    return "cuda:0" if wp.is_cuda_available() else "cpu"
+  if device.startswith("cuda") and not wp.is_cuda_available():
+    raise ValueError(f"device {device!r} asked for, but Warp finds no CUDA device")
+  return device
+
+
+class Env:
+  def __init__(self, task: Task, cfg: EnvConfig, cat: CaTConfig | None = None):
+    cfg.validate()
+    self.task, self.cfg, self.cat = task, cfg, cat or CaTConfig()
+    self.cat.validate()
+    self.device = resolve_device(cfg.device)
+    self.torch_device = torch.device(self.device)
+    self.nworld = cfg.nworld
+    self.mjm = task.build_model()
+    self.policy_dt = self.mjm.opt.timestep * cfg.decimation
+    self.max_episode_steps = max(1, int(round(cfg.episode_length_s / self.policy_dt)))
+    self.stream = None
+    if self.device.startswith("cuda"):
+      self.stream = wp.stream_from_torch(torch.cuda.current_stream(self.torch_device))
+    with wp.ScopedDevice(self.device), self._scoped_stream():
+      self.m = mjw.put_model(self.mjm)
+      # Overflows are counted by our kernels and raised by the runner; the solver's iteration limit is
+      # routine with few iterations, so mujoco_warp should not print for it.
+      self.m.opt.warn_overflow = int(mdp.OVERFLOW_MASK)
+      self.d = mjw.make_data(
+        self.mjm, nworld=cfg.nworld, nconmax=cfg.nconmax or task.nconmax, njmax=cfg.njmax or task.njmax
+      )
+      self._allocate()
+      task.setup(self)
+    self.set_progress(0.0)
+    self.reset()
+    self.graph = None
+    if cfg.graph:
+      self._capture()
+
+  # -- buffers -------------------------------------------------------------------------------------
+
+  def _allocate(self) -> None:
+    n, t = self.nworld, self.task
+    nc = t.layout.size
+    self.actuators = wp.array(t.actuator_ids(self.mjm).astype(np.int32), dtype=int)
+    self.default_ctrl = wp.array(self.mjm.key_ctrl[0].astype(np.float32), dtype=float)
+    self.actions = wp.zeros((n, t.num_actions), dtype=float)
+    self.last_actions = wp.zeros((n, t.num_actions), dtype=float)
+    self.obs = wp.zeros((n, t.num_obs), dtype=float)
+    self.critic_obs = self.obs if t.num_critic_obs == t.num_obs else wp.zeros((n, t.num_critic_obs), dtype=float)
+    self.terminal_obs = wp.zeros((n, t.num_critic_obs), dtype=float)
+    self.reward = wp.zeros(n, dtype=float)
+    self.delta = wp.zeros(n, dtype=float)
+    self.c = wp.zeros((n, nc), dtype=float)
+    self.c_max = wp.zeros(nc, dtype=float)
+    self.batch_max = wp.zeros(nc, dtype=float)
+    self.c_max_initialized = wp.zeros(nc, dtype=int)
+    self.violated = wp.zeros(nc, dtype=float)
+    self.p_max = wp.zeros(nc, dtype=float)
+    self.terminated = wp.zeros(n, dtype=int)
+    self.done = wp.zeros(n, dtype=int)
+    self.timeout = wp.zeros(n, dtype=int)
+    self.episode_step = wp.zeros(n, dtype=int)
+    self.episode_return = wp.zeros(n, dtype=float)
+    self.stats = wp.zeros(mdp.Stat.SIZE, dtype=float)
+    self.step_counter = wp.zeros(1, dtype=int)
+    self.all_worlds = wp.ones(n, dtype=int)
+
+  def view(self, name: str) -> torch.Tensor:
+    """Zero-copy torch tensor of the Warp buffer `name` (same memory; valid for the env's lifetime)."""
+    arr = getattr(self, name)
+    return wp.to_torch(arr, requires_grad=False)
+
+  def _scoped_stream(self):
+    return wp.ScopedStream(self.stream) if self.stream is not None else contextlib.nullcontext()
+
+  # -- stepping ------------------------------------------------------------------------------------
+
+  def _launch(self, kernel, dim, inputs):
+    wp.launch(kernel, dim=dim, inputs=inputs, device=self.device)
+
+  def _step_body(self) -> None:
+    n, t, d = self.nworld, self.task, self.d
+    self._launch(
+      mdp.actions_to_ctrl_kernel,
+      (n, t.num_actions),
+      [self.actuators, self.default_ctrl, t.action_scale, t.action_clip, self.actions, d.ctrl],
+    )
+    for _ in range(self.cfg.decimation):
+      mjw.step(self.m, d)
+    t.evaluate(self)  # reward, c, terminated from (s_{t+1}, a_t, a_{t-1})
+    nc = t.layout.size
+    self._launch(cat_k.batch_max_kernel, (n, nc), [self.c, self.batch_max, self.violated])
+    self._launch(
+      cat_k.cmax_update_kernel, nc, [self.cat.tau, self.batch_max, self.c_max_initialized, self.c_max]
+    )
+    self._launch(cat_k.delta_kernel, n, [nc, self.p_max, self.c_max, self.c, self.delta])
+    self._launch(
+      mdp.done_kernel,
+      n,
+      [
+        self.mjm.nq, self.mjm.nv, self.max_episode_steps, d.qpos, d.qvel, self.terminated, self.reward,
+        self.delta, d.overflow, self.episode_step, self.episode_return, self.done, self.timeout, self.stats,
+      ],
+    )  # fmt: skip
+    self._launch(
+      mdp.last_action_kernel, (n, t.num_actions), [self.done, self.actions, t.action_clip, self.last_actions]
+    )
+    t.observe(self, only_reset=False)
+    wp.copy(self.terminal_obs, self.critic_obs)  # s_{t+1} before reset, to bootstrap time-outs
+    self._reset_masked(self.done)
+    t.observe(self, only_reset=True)
+
+  def _reset_masked(self, mask: wp.array) -> None:
+    self._launch(
+      mdp.reset_physics_kernel, self.nworld, [self.mjm.nv, self.mjm.nbody, mask, self.d.qacc_warmstart, self.d.xfrc_applied]
+    )
+    self.task.reset(self, mask)
+    self._launch(mdp.tick_kernel, 1, [self.step_counter])
+
+  def _capture(self) -> None:
+    with wp.ScopedDevice(self.device), self._scoped_stream():
+      self._step_body()  # compile every module before capture
+      with wp.ScopedCapture(device=self.device, stream=self.stream) as capture:
+        self._step_body()
+      self.graph = capture.graph
+      for a in (self.c_max, self.c_max_initialized, self.batch_max, self.stats, self.violated):
+        a.zero_()
+    self.reset()
+
+  def step(self, actions: torch.Tensor | None = None) -> None:
+    """Advance every world by one policy step. `actions` (N, na) is copied into the actions buffer."""
+    if actions is not None:
+      self.view("actions").copy_(actions)
+    with wp.ScopedDevice(self.device), self._scoped_stream():
+      if self.graph is not None:
+        wp.capture_launch(self.graph)
+      else:
+        self._step_body()
+
+  def reset(self) -> None:
+    """Reset every world; episode clocks start staggered so time-outs do not come all at once."""
+    with wp.ScopedDevice(self.device), self._scoped_stream():
+      self._reset_masked(self.all_worlds)
+      if self.cfg.stagger_episodes:
+        rng = np.random.default_rng(self.cfg.seed)
+        self.episode_step.assign(rng.integers(0, self.max_episode_steps, self.nworld).astype(np.int32))
+      else:
+        self.episode_step.zero_()
+      self.last_actions.zero_()
+      self.done.assign(np.ones(self.nworld, np.int32))
+      self.task.observe(self, only_reset=False)
+      self.done.zero_()
+      self.episode_return.zero_()
+      mjw.forward(self.m, self.d)
+
+  def set_progress(self, progress: float) -> None:
+    """Training progress in [0, 1] drives p_max and the task's curricula (written in place)."""
+    self.progress = float(progress)
+    self.p_max.assign(cat_host.p_max_vector(self.task.layout, self.cat, progress))
+    self.task.set_progress(self, progress)
+
+  def pop_stats(self) -> tuple[np.ndarray, np.ndarray]:
+    """(stats (Stat.SIZE,), violated world-steps per constraint element (ncstr,)) since the last call."""
+    stats, violated = self.stats.numpy().copy(), self.violated.numpy().copy()
+    self.stats.zero_()
+    self.violated.zero_()
+    return stats, violated
+
+  def contact_usage(self) -> tuple[int, int]:
+    """(contacts in the pool after the last step, pool size)."""
+    return int(self.d.nacon.numpy()[0]), int(self.d.naconmax)

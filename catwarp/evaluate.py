@@ -1,0 +1,118 @@
+"""Evaluation protocol (paper Sec. V-A): fixed command, N trials of T seconds, deterministic policy.
+
+Each world is one trial from a fresh reset; it ends at its first fall or at the time-out. Reported:
+the mean linear-velocity tracking term of r_vel over alive steps, the fall rate, and per constraint the
+share of alive steps in which any of its elements was violated (hard and soft summaries too).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import torch
+import warp as wp
+
+from catwarp.config import CaTConfig, EnvConfig, PPOConfig
+from catwarp.env import Env
+from catwarp.runner import check_fits, load_checkpoint, make_policy
+
+
+@dataclasses.dataclass
+class EvalResult:
+  trials: int
+  duration_s: float
+  command: tuple[float, float, float]
+  track_lin: float
+  falls: float
+  hard_violation_rate: float
+  soft_violation_rate: float
+  violation_rate: dict[str, float]
+  mean_episode_s: float
+  wall_s: float
+
+
+@torch.no_grad()
+def evaluate_policy(env: Env, policy, steps: int) -> EvalResult:
+  """Runs `steps` policy steps of every world of a freshly reset env (no staggered clocks)."""
+  t0 = time.perf_counter()
+  dev = env.torch_device
+  layout = env.task.layout
+  env.set_progress(1.0)
+  env.reset()
+  obs, done, timeout = env.view("obs"), env.view("done"), env.view("timeout")
+  c = env.view("c")
+  track = wp.to_torch(env.task.track_lin) if hasattr(env.task, "track_lin") else None
+  alive = torch.ones(env.nworld, dtype=torch.bool, device=dev)
+  fell = torch.zeros(env.nworld, dtype=torch.bool, device=dev)
+  alive_steps = torch.zeros((), device=dev)
+  track_sum = torch.zeros((), device=dev)
+  slices = layout.slices()
+  hard = torch.tensor([t.hard for t in layout.terms for _ in range(t.size)], device=dev)
+  per_term = {k: torch.zeros((), device=dev) for k in slices}
+  hard_sum, soft_sum = torch.zeros((), device=dev), torch.zeros((), device=dev)
+  lengths = torch.zeros(env.nworld, device=dev)
+  for _ in range(steps):
+    env.step(policy.mu(obs))
+    a = alive.float()
+    alive_steps += a.sum()
+    lengths += a
+    if track is not None:
+      track_sum += (track * a).sum()
+    viol = c > 0
+    for k, sl in slices.items():
+      per_term[k] += (viol[:, sl].any(-1).float() * a).sum()
+    hard_sum += ((viol & hard).any(-1).float() * a).sum()
+    soft_sum += ((viol & ~hard).any(-1).float() * a).sum()
+    ended = done.bool() & alive
+    fell |= ended & ~timeout.bool()
+    alive &= ~done.bool()
+  n = max(float(alive_steps), 1.0)
+  cmd = tuple(float(x) for x in getattr(env.task.cfg, "command_lo", (0.0, 0.0, 0.0)))
+  return EvalResult(
+    trials=env.nworld,
+    duration_s=steps * env.policy_dt,
+    command=cmd,  # type: ignore[arg-type]
+    track_lin=float(track_sum) / n if track is not None else float("nan"),
+    falls=float(fell.float().mean()),
+    hard_violation_rate=float(hard_sum) / n,
+    soft_violation_rate=float(soft_sum) / n,
+    violation_rate={k: float(v) / n for k, v in per_term.items()},
+    mean_episode_s=float(lengths.mean()) * env.policy_dt,
+    wall_s=time.perf_counter() - t0,
+  )
+
+
+def evaluate_checkpoint(
+  checkpoint: str,
+  trials: int = 250,
+  duration_s: float = 20.0,
+  command: tuple[float, float, float] = (0.6, 0.0, 0.0),
+  device: str | None = None,
+  seed: int = 1,
+) -> EvalResult:
+  from catwarp.tasks import make_task
+  from catwarp.tasks.velocity import VelocityConfig
+
+  payload = load_checkpoint(checkpoint)
+  cfg = payload.get("config", {})
+  task_name = payload["task"]
+  velocity = None
+  if task_name.startswith("g1"):
+    vel = dict(cfg.get("velocity", {}))
+    vel.update(command_lo=tuple(command), command_hi=tuple(command), small_command=0.0)
+    for key in ("command_lo", "command_hi"):
+      vel[key] = tuple(vel[key])
+    velocity = VelocityConfig(**vel)
+  task = make_task(task_name, velocity=velocity)
+  env_cfg = EnvConfig(**{**cfg.get("env", {}), "nworld": trials, "device": device, "seed": seed})
+  env_cfg.episode_length_s = duration_s + 1.0  # the protocol's trials end at duration_s, not by time-out
+  env_cfg.stagger_episodes = False
+  env = Env(task, env_cfg, CaTConfig(**cfg.get("cat", {})))
+  check_fits(payload, env, checkpoint)
+  ppo_cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.get("ppo", {}).items()})
+  policy = make_policy(env, ppo_cfg)
+  policy.load_state_dict(payload["policy"])
+  policy.eval()
+  steps = int(round(duration_s / env.policy_dt))
+  return evaluate_policy(env, policy, steps)

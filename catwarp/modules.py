@@ -1,0 +1,81 @@
+"""Actor-critic networks and the running observation normaliser."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+def mlp(n_in: int, hidden: tuple[int, ...], n_out: int) -> nn.Sequential:
+  layers: list[nn.Module] = []
+  for h in hidden:
+    layers += [nn.Linear(n_in, h), nn.ELU()]
+    n_in = h
+  layers.append(nn.Linear(n_in, n_out))
+  return nn.Sequential(*layers)
+
+
+class RunningNorm(nn.Module):
+  """x -> (x - mean) / sqrt(var + eps), with mean/var over every batch seen (parallel Welford)."""
+
+  def __init__(self, size: int, eps: float = 1e-5, clip: float = 5.0):
+    super().__init__()
+    self.eps, self.clip = eps, clip
+    self.register_buffer("mean", torch.zeros(size))
+    self.register_buffer("var", torch.ones(size))
+    self.register_buffer("count", torch.tensor(0.0))
+
+  @torch.no_grad()
+  def update(self, x: torch.Tensor) -> None:
+    """x: (B, size)."""
+    b = x.shape[0]
+    mean, var = x.mean(0), x.var(0, unbiased=False)
+    total = self.count + b
+    d = mean - self.mean
+    self.mean += d * (b / total)
+    self.var.copy_((self.var * self.count + var * b + d * d * self.count * b / total) / total)
+    self.count.copy_(total)
+
+  def forward(self, x: torch.Tensor) -> torch.Tensor:
+    return ((x - self.mean) / torch.sqrt(self.var + self.eps)).clamp(-self.clip, self.clip)
+
+
+class ActorCritic(nn.Module):
+  """Gaussian policy mu_theta(s) with a state-independent std, and a value function V(s).
+
+  obs: (B, num_obs), critic_obs: (B, num_critic_obs), actions: (B, num_actions).
+  """
+
+  def __init__(
+    self,
+    num_obs: int,
+    num_critic_obs: int,
+    num_actions: int,
+    actor_hidden: tuple[int, ...] = (512, 256, 128),
+    critic_hidden: tuple[int, ...] = (512, 256, 128),
+    init_std: float = 1.0,
+    normalize_obs: bool = True,
+  ):
+    super().__init__()
+    self.num_obs, self.num_critic_obs, self.num_actions = num_obs, num_critic_obs, num_actions
+    self.actor = mlp(num_obs, tuple(actor_hidden), num_actions)
+    self.critic = mlp(num_critic_obs, tuple(critic_hidden), 1)
+    self.log_std = nn.Parameter(torch.full((num_actions,), float(torch.log(torch.tensor(init_std)))))
+    self.obs_norm = RunningNorm(num_obs) if normalize_obs else nn.Identity()
+    self.critic_obs_norm = RunningNorm(num_critic_obs) if normalize_obs else nn.Identity()
+
+  def update_normalizers(self, obs: torch.Tensor, critic_obs: torch.Tensor) -> None:
+    if isinstance(self.obs_norm, RunningNorm):
+      self.obs_norm.update(obs)
+      self.critic_obs_norm.update(critic_obs)
+
+  def mu(self, obs: torch.Tensor) -> torch.Tensor:
+    return self.actor(self.obs_norm(obs))
+
+  def value(self, critic_obs: torch.Tensor) -> torch.Tensor:
+    """(B,) values."""
+    return self.critic(self.critic_obs_norm(critic_obs)).squeeze(-1)
+
+  def distribution(self, obs: torch.Tensor) -> torch.distributions.Normal:
+    mu = self.mu(obs)
+    return torch.distributions.Normal(mu, self.log_std.exp().expand_as(mu))

@@ -1,0 +1,247 @@
+"""Training loop: rollouts from the env's zero-copy views, CaT-PPO updates, logs and checkpoints."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import pathlib
+import time
+
+import numpy as np
+import torch
+
+from catwarp.config import PPOConfig, RunConfig
+from catwarp.env import Env
+from catwarp.kernels.mdp import Stat
+from catwarp.modules import ActorCritic
+from catwarp.ppo import PPO, Rollout
+
+CHECKPOINT_VERSION = 1
+
+
+class CheckpointError(ValueError):
+  pass
+
+
+def make_policy(env: Env, cfg: PPOConfig) -> ActorCritic:
+  t = env.task
+  return ActorCritic(
+    t.num_obs, t.num_critic_obs, t.num_actions, cfg.actor_hidden, cfg.critic_hidden, cfg.init_std, cfg.normalize_obs
+  ).to(env.torch_device)
+
+
+def save_checkpoint(path: pathlib.Path, payload: dict) -> None:
+  """Write atomically: a temporary file in the same folder, then rename over the target."""
+  path.parent.mkdir(parents=True, exist_ok=True)
+  tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+  torch.save(payload, tmp)
+  os.replace(tmp, path)
+
+
+def load_checkpoint(path: str | os.PathLike, device="cpu") -> dict:
+  p = pathlib.Path(path)
+  if p.is_dir():
+    p = p / "model.pt"
+  if not p.is_file():
+    raise CheckpointError(f"checkpoint {p} does not exist")
+  try:
+    payload = torch.load(p, map_location=device, weights_only=False)
+  except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
+    raise CheckpointError(f"checkpoint {p} cannot be read: {e}") from e
+  if not isinstance(payload, dict) or payload.get("version") != CHECKPOINT_VERSION:
+    raise CheckpointError(f"{p} is not a catwarp checkpoint (version {CHECKPOINT_VERSION})")
+  return payload
+
+
+def check_fits(payload: dict, env: Env, source: str) -> None:
+  t = env.task
+  want = {"task": t.name, "num_obs": t.num_obs, "num_critic_obs": t.num_critic_obs, "num_actions": t.num_actions}
+  got = {k: payload.get(k) for k in want}
+  if got != want:
+    raise CheckpointError(f"checkpoint {source} does not fit task {t.name}: it has {got}, the task needs {want}")
+
+
+class Runner:
+  def __init__(self, env: Env, ppo_cfg: PPOConfig, run_cfg: RunConfig, config_dict: dict | None = None):
+    ppo_cfg.validate()
+    run_cfg.validate()
+    self.env, self.ppo_cfg, self.run_cfg = env, ppo_cfg, run_cfg
+    self.config_dict = config_dict or {}
+    self.policy = make_policy(env, ppo_cfg)
+    self.ppo = PPO(self.policy, ppo_cfg, env.torch_device)
+    self.iteration = 0
+    self.elapsed_s = 0.0
+    self.history: list[dict] = []
+    name = run_cfg.run_name or f"{env.task.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    self.dir = pathlib.Path(run_cfg.log_dir) / name
+    if run_cfg.resume:
+      self._resume(run_cfg.resume)
+    self.writer = None
+    t = env.task
+    self.rollout = Rollout.empty(
+      ppo_cfg.horizon, env.nworld, t.num_obs, t.num_critic_obs, t.num_actions, env.torch_device
+    )
+    self.views = {k: env.view(k) for k in ("obs", "critic_obs", "reward", "delta", "done", "timeout", "terminal_obs")}
+
+  # -- checkpoints ------------------------------------------------------------------------------------
+
+  def payload(self) -> dict:
+    t = self.env.task
+    return {
+      "version": CHECKPOINT_VERSION,
+      "task": t.name,
+      "num_obs": t.num_obs,
+      "num_critic_obs": t.num_critic_obs,
+      "num_actions": t.num_actions,
+      "iteration": self.iteration,
+      "elapsed_s": self.elapsed_s,
+      "policy": self.policy.state_dict(),
+      "optimizer": self.ppo.optimizer.state_dict(),
+      "lr": self.ppo.lr,
+      "c_max": self.env.c_max.numpy(),
+      "config": self.config_dict,
+      "history": self.history,
+    }
+
+  def save(self, name: str = "model.pt") -> pathlib.Path:
+    path = self.dir / name
+    save_checkpoint(path, self.payload())
+    return path
+
+  def _resume(self, source: str) -> None:
+    payload = load_checkpoint(source, self.env.torch_device)
+    check_fits(payload, self.env, source)
+    try:
+      self.policy.load_state_dict(payload["policy"])
+      self.ppo.optimizer.load_state_dict(payload["optimizer"])
+    except (RuntimeError, ValueError, KeyError) as e:
+      raise CheckpointError(f"checkpoint {source} does not fit the network: {str(e).splitlines()[0]}") from e
+    self.ppo.set_lr(payload["lr"])
+    self.iteration = int(payload["iteration"])
+    self.elapsed_s = float(payload.get("elapsed_s", 0.0))
+    self.history = list(payload.get("history", []))
+    self.env.c_max.assign(np.asarray(payload["c_max"], np.float32))
+    self.env.c_max_initialized.fill_(1)
+    if pathlib.Path(source).is_dir():
+      self.dir = pathlib.Path(source)
+    elif self.run_cfg.run_name is None:
+      self.dir = pathlib.Path(source).parent
+
+  # -- training -----------------------------------------------------------------------------------------
+
+  def progress(self) -> float:
+    p = self.iteration / self.run_cfg.max_iterations
+    if self.run_cfg.max_time_s is not None:
+      p = max(p, self.elapsed_s / self.run_cfg.max_time_s)
+    return min(1.0, p)
+
+  @torch.no_grad()
+  def collect(self) -> torch.Tensor:
+    """Fill the rollout storage; returns V(s_T) (N,). No host synchronisation inside."""
+    env, v, r, pol = self.env, self.views, self.rollout, self.policy
+    for t in range(self.ppo_cfg.horizon):
+      obs, cobs = v["obs"], v["critic_obs"]
+      pol.update_normalizers(obs, cobs) if self.ppo_cfg.normalize_obs else None
+      dist = pol.distribution(obs)
+      actions = dist.sample()
+      r.obs[t].copy_(obs)
+      r.critic_obs[t].copy_(cobs)
+      r.actions[t].copy_(actions)
+      r.log_probs[t].copy_(dist.log_prob(actions).sum(-1))
+      r.mu[t].copy_(dist.mean)
+      r.values[t].copy_(pol.value(cobs))
+      env.step(actions)
+      r.rewards[t].copy_(v["reward"])
+      r.delta[t].copy_(v["delta"])
+      r.dones[t].copy_(v["done"])
+      r.timeouts[t].copy_(v["timeout"])
+      r.terminal_values[t].copy_(pol.value(v["terminal_obs"]) * v["timeout"])
+    return pol.value(v["critic_obs"])
+
+  def learn(self) -> list[dict]:
+    from torch.utils.tensorboard import SummaryWriter
+
+    self.dir.mkdir(parents=True, exist_ok=True)
+    (self.dir / "config.json").write_text(json.dumps(self.config_dict, indent=2, default=str))
+    self.writer = SummaryWriter(str(self.dir))
+    self.env.pop_stats()
+    while self.iteration < self.run_cfg.max_iterations:
+      if self.run_cfg.max_time_s is not None and self.elapsed_s >= self.run_cfg.max_time_s:
+        break
+      t0 = time.perf_counter()
+      self.env.set_progress(self.progress())
+      last_values = self.collect()
+      if self.env.torch_device.type == "cuda":
+        torch.cuda.synchronize(self.env.torch_device)
+      t1 = time.perf_counter()
+      info = self.ppo.update(self.rollout, last_values, self.progress())
+      if self.env.torch_device.type == "cuda":
+        torch.cuda.synchronize(self.env.torch_device)
+      t2 = time.perf_counter()
+      self.iteration += 1
+      self.elapsed_s += t2 - t0
+      self._log(info, t1 - t0, t2 - t1)
+      if self.iteration % self.run_cfg.save_interval == 0:
+        self.save()
+    self.save()
+    self.writer.close()
+    return self.history
+
+  def _log(self, info: dict, t_collect: float, t_update: float) -> dict:
+    stats, violated = self.env.pop_stats()
+    steps = max(stats[Stat.STEPS], 1.0)
+    if stats[Stat.NAN_WORLDS] / steps > self.run_cfg.max_nan_fraction:
+      raise FloatingPointError(
+        f"{int(stats[Stat.NAN_WORLDS])} of {int(steps)} world-steps had a non-finite state in iteration "
+        f"{self.iteration}; stopping (last good checkpoint kept in {self.dir})"
+      )
+    if stats[Stat.OVERFLOW_WORLDS] > 0:
+      raise OverflowError(
+        f"contact/constraint buffers overflowed in {int(stats[Stat.OVERFLOW_WORLDS])} world-steps in iteration "
+        f"{self.iteration}; raise --env.nconmax / --env.njmax (last good checkpoint kept in {self.dir})"
+      )
+    env_steps = self.ppo_cfg.horizon * self.env.nworld
+    episodes = max(stats[Stat.EPISODES], 1.0)
+    row = {
+      "iteration": self.iteration,
+      "elapsed_s": self.elapsed_s,
+      "env_steps_per_s": env_steps / (t_collect + t_update),
+      "collect_s": t_collect,
+      "update_s": t_update,
+      "reward": stats[Stat.REWARD_SUM] / steps,
+      "track_lin": stats[Stat.TRACK_LIN] / steps,
+      "track_err": stats[Stat.TRACK_ERR] / steps,
+      "delta": stats[Stat.DELTA_SUM] / steps,
+      "episode_return": stats[Stat.RETURN_SUM] / episodes if stats[Stat.EPISODES] else float("nan"),
+      "episode_length_s": stats[Stat.LENGTH_SUM] / episodes * self.env.policy_dt if stats[Stat.EPISODES] else float("nan"),
+      "fall_rate": stats[Stat.FALLS] / steps,
+      "progress": self.progress(),
+      **info,
+    }
+    for term, sl in self.env.task.layout.slices().items():
+      # violated elements of the constraint per world-step (its violation rate for one-element terms)
+      row[f"violation/{term}"] = float(violated[sl].sum() / steps)
+    self.history.append(row)
+    for k, val in row.items():
+      if k != "iteration":
+        self.writer.add_scalar(k if "/" in k else f"train/{k}", val, self.iteration)
+    if self.run_cfg.console:
+      viol = " ".join(f"{_abbrev(k[10:])}={100 * v:.1f}" for k, v in row.items() if k.startswith("violation/"))
+      print(
+        f"it {self.iteration:5d} | {row['env_steps_per_s']:9.0f} steps/s | r {row['reward']:.3f} | "
+        f"track {row['track_lin']:.3f} err {row['track_err']:.3f} | delta {row['delta']:.3f} | "
+        f"ep {row['episode_length_s']:.1f}s | viol% {viol}",
+        flush=True,
+      )
+    return row
+
+
+def _abbrev(name: str) -> str:
+  """joint_upper -> ju, torque -> torq: short constraint names for the console line."""
+  words = name.split("_")
+  return "".join(w[0] for w in words) if len(words) > 1 else name[:4]
+
+
+def config_to_dict(**parts) -> dict:
+  return {k: dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v for k, v in parts.items()}

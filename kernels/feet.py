@@ -1,0 +1,76 @@
+"""Foot states for the gait, clearance and tilt constraints, read from MuJoCo-Warp data.
+
+Shapes: nfeet feet per world; every per-foot buffer is (nworld, nfeet).
+"""
+
+import warp as wp
+
+CONTACT_DIST = 0.002  # a foot geom closer than this (m) to another geom is in contact
+
+
+@wp.kernel
+def foot_contact_kernel(
+  # Model:
+  geom_foot: wp.array(dtype=int),
+  # Data in:
+  nacon_in: wp.array(dtype=int),
+  contact_geom_in: wp.array(dtype=wp.vec2i),
+  contact_dist_in: wp.array(dtype=float),
+  contact_worldid_in: wp.array(dtype=int),
+  # Out:
+  foot_contact_out: wp.array2d(dtype=int),
+):
+  """One thread per pool contact: mark the foot (geom_foot[g] >= 0) that touches something."""
+  cid = wp.tid()
+  if cid >= nacon_in[0]:
+    return
+  g = contact_geom_in[cid]
+  f = geom_foot[g[0]]
+  if f < 0:
+    f = geom_foot[g[1]]
+  if f < 0 or contact_dist_in[cid] > CONTACT_DIST:
+    return
+  foot_contact_out[contact_worldid_in[cid], f] = 1
+
+
+@wp.kernel
+def foot_state_kernel(
+  # Model:
+  foot_body: wp.array(dtype=int),
+  dt: float,
+  # Data in:
+  xpos_in: wp.array2d(dtype=wp.vec3),
+  xmat_in: wp.array2d(dtype=wp.mat33),
+  foot_contact_in: wp.array2d(dtype=int),
+  # In/out:
+  contact_prev_inout: wp.array2d(dtype=int),
+  apex_inout: wp.array2d(dtype=float),
+  swing_time_inout: wp.array2d(dtype=float),
+  # Out:
+  height_out: wp.array2d(dtype=float),
+  last_apex_out: wp.array2d(dtype=float),
+  touchdown_out: wp.array2d(dtype=int),
+  tilt_out: wp.array2d(dtype=float),
+):
+  """Height of the foot frame above flat ground, apex of the swing, touchdown events, ||^j g_xy|| of each foot."""
+  worldid, f = wp.tid()
+  body = foot_body[f]
+  h = xpos_in[worldid, body][2]  # flat ground at z = 0
+  rot = xmat_in[worldid, body]
+  # gravity (0, 0, -1) in the foot frame is -R^T e_z = -(R[2, 0], R[2, 1], R[2, 2]).
+  tilt = wp.sqrt(rot[2, 0] * rot[2, 0] + rot[2, 1] * rot[2, 1])
+  contact = foot_contact_in[worldid, f]
+  touchdown = int(0)
+  if contact != 0:
+    if contact_prev_inout[worldid, f] == 0:
+      touchdown = 1
+      last_apex_out[worldid, f] = apex_inout[worldid, f]
+    apex_inout[worldid, f] = h
+    swing_time_inout[worldid, f] = 0.0
+  else:
+    apex_inout[worldid, f] = wp.max(apex_inout[worldid, f], h)
+    swing_time_inout[worldid, f] = swing_time_inout[worldid, f] + dt
+  contact_prev_inout[worldid, f] = contact
+  height_out[worldid, f] = h
+  touchdown_out[worldid, f] = touchdown
+  tilt_out[worldid, f] = tilt

@@ -1,0 +1,217 @@
+"""Velocity-tracking kernels (paper Sec. IV-B, IV-C, Table I) on MuJoCo-Warp state.
+
+The base is a free joint: qpos[0:3] position, qpos[3:7] quaternion (w, x, y, z), qvel[0:3] world
+linear velocity, qvel[3:6] body-frame angular velocity. `qadr`/`dadr` (njoint,) address the
+policy's joints in qpos/qvel; `actid` (njoint,) their actuators.
+
+Observation layout (nobs = 3 * njoint + 13), see `obs_layout`:
+  [q - q_0 (njoint), qdot (njoint), a_{t-1} (njoint), w (3), ^w g (3),
+   cos phi_L, sin phi_L, cos phi_R, sin phi_R (4), v_x^des, v_y^des, w_z^des (3)]
+"""
+
+import warp as wp
+
+from catwarp.kernels.math import quat_rotate_inv
+from catwarp.kernels.mdp import Stat
+
+
+def obs_layout(njoint: int) -> dict[str, slice]:
+  n = njoint
+  names = [("q", n), ("qdot", n), ("last_action", n), ("ang_vel", 3), ("gravity", 3), ("phase", 4), ("command", 3)]
+  out, i = {}, 0
+  for name, size in names:
+    out[name] = slice(i, i + size)
+    i += size
+  return out
+
+
+@wp.func
+def base_frame(qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float), worldid: int):
+  """(projected gravity ^w g, body-frame linear velocity) of the free base."""
+  qw = qpos[worldid, 3]
+  qx = qpos[worldid, 4]
+  qy = qpos[worldid, 5]
+  qz = qpos[worldid, 6]
+  g = quat_rotate_inv(qw, qx, qy, qz, wp.vec3(0.0, 0.0, -1.0))
+  v = quat_rotate_inv(qw, qx, qy, qz, wp.vec3(qvel[worldid, 0], qvel[worldid, 1], qvel[worldid, 2]))
+  return g, v
+
+
+@wp.kernel
+def observation_kernel(
+  # Model:
+  njoint: int,
+  qadr: wp.array(dtype=int),
+  dadr: wp.array(dtype=int),
+  q0: wp.array(dtype=float),
+  only_reset: int,
+  # Data in:
+  qpos_in: wp.array2d(dtype=float),
+  qvel_in: wp.array2d(dtype=float),
+  last_actions_in: wp.array2d(dtype=float),
+  phase_in: wp.array(dtype=float),
+  command_in: wp.array2d(dtype=float),
+  done_in: wp.array(dtype=int),
+  # Out:
+  obs_out: wp.array2d(dtype=float),
+):
+  """Actor observation (layout in the module docstring); with only_reset, just reset worlds."""
+  worldid = wp.tid()
+  if only_reset != 0 and done_in[worldid] == 0:
+    return
+  for k in range(njoint):
+    obs_out[worldid, k] = qpos_in[worldid, qadr[k]] - q0[k]
+    obs_out[worldid, njoint + k] = qvel_in[worldid, dadr[k]]
+    obs_out[worldid, 2 * njoint + k] = last_actions_in[worldid, k]
+  i = 3 * njoint
+  g, v = base_frame(qpos_in, qvel_in, worldid)
+  for j in range(3):
+    obs_out[worldid, i + j] = qvel_in[worldid, 3 + j]
+    obs_out[worldid, i + 3 + j] = g[j]
+  phi = 2.0 * wp.pi * phase_in[worldid]
+  obs_out[worldid, i + 6] = wp.cos(phi)
+  obs_out[worldid, i + 7] = wp.sin(phi)
+  obs_out[worldid, i + 8] = wp.cos(phi + wp.pi)
+  obs_out[worldid, i + 9] = wp.sin(phi + wp.pi)
+  for j in range(3):
+    obs_out[worldid, i + 10 + j] = command_in[worldid, j]
+
+
+@wp.kernel
+def reward_kernel(
+  # Model:
+  njoint: int,
+  actid: wp.array(dtype=int),
+  w_vel: float,
+  w_tau: float,
+  # Data in:
+  qpos_in: wp.array2d(dtype=float),
+  qvel_in: wp.array2d(dtype=float),
+  actuator_force_in: wp.array2d(dtype=float),
+  command_in: wp.array2d(dtype=float),
+  # Out:
+  track_lin_out: wp.array(dtype=float),
+  r_vel_out: wp.array(dtype=float),
+  r_tau_out: wp.array(dtype=float),
+  reward_out: wp.array(dtype=float),
+  stats_out: wp.array(dtype=float),
+):
+  """Table I: r_vel = exp(-||v^des_xy - v_xy|| / 0.25) + 0.5 exp(-|w^des_z - w_z| / 0.25), r_tau = ||tau||."""
+  worldid = wp.tid()
+  g, v = base_frame(qpos_in, qvel_in, worldid)
+  ex = command_in[worldid, 0] - v[0]
+  ey = command_in[worldid, 1] - v[1]
+  err = wp.sqrt(ex * ex + ey * ey)
+  lin = wp.exp(-err / 0.25)
+  ang = 0.5 * wp.exp(-wp.abs(command_in[worldid, 2] - qvel_in[worldid, 5]) / 0.25)
+  tau2 = float(0.0)
+  for k in range(njoint):
+    t = actuator_force_in[worldid, actid[k]]
+    tau2 += t * t
+  r_tau = wp.sqrt(tau2)
+  track_lin_out[worldid] = lin
+  r_vel_out[worldid] = lin + ang
+  r_tau_out[worldid] = r_tau
+  reward_out[worldid] = w_vel * (lin + ang) + w_tau * r_tau
+  wp.atomic_add(stats_out, Stat.TRACK_LIN, lin)
+  wp.atomic_add(stats_out, Stat.TRACK_ERR, err)
+
+
+@wp.kernel
+def termination_kernel(
+  # Model:
+  fall_height: float,
+  fall_gravity_z: float,
+  # Data in:
+  qpos_in: wp.array2d(dtype=float),
+  qvel_in: wp.array2d(dtype=float),
+  # Out:
+  terminated_out: wp.array(dtype=int),
+):
+  """A fall: base below fall_height or tilted so that ^w g_z > fall_gravity_z."""
+  worldid = wp.tid()
+  g, v = base_frame(qpos_in, qvel_in, worldid)
+  terminated_out[worldid] = int(qpos_in[worldid, 2] < fall_height or g[2] > fall_gravity_z)
+
+
+@wp.kernel
+def command_kernel(
+  # Model:
+  seed: int,
+  resample_steps: int,
+  command_lo: wp.vec3,
+  command_hi: wp.vec3,
+  small_command: float,
+  # Data in:
+  step_counter: wp.array(dtype=int),
+  episode_step_in: wp.array(dtype=int),
+  mask_in: wp.array(dtype=int),
+  # Out:
+  command_out: wp.array2d(dtype=float),
+):
+  """Resample (v_x, v_y, w_z) in masked (reset) worlds and every resample_steps of an episode."""
+  worldid = wp.tid()
+  if mask_in[worldid] == 0 and episode_step_in[worldid] % resample_steps != 0:
+    return
+  rng = wp.rand_init(seed + 7919 * step_counter[0], 3 * worldid + 1)
+  c = wp.vec3()
+  for j in range(3):
+    c[j] = command_lo[j] + (command_hi[j] - command_lo[j]) * wp.randf(rng)
+  if wp.sqrt(c[0] * c[0] + c[1] * c[1]) < small_command and wp.abs(c[2]) < small_command:
+    c = wp.vec3()
+  for j in range(3):
+    command_out[worldid, j] = c[j]
+
+
+@wp.kernel
+def phase_kernel(phase_step: float, phase_inout: wp.array(dtype=float)):
+  """Gait clock phi / 2 pi in [0, 1): the left leg at phi, the right leg at phi + pi."""
+  worldid = wp.tid()
+  phase_inout[worldid] = wp.mod(phase_inout[worldid] + phase_step, 1.0)
+
+
+@wp.kernel
+def reset_kernel(
+  # Model:
+  seed: int,
+  nq: int,
+  nv: int,
+  njoint: int,
+  qadr: wp.array(dtype=int),
+  key_qpos: wp.array(dtype=float),
+  joint_noise: float,
+  yaw_range: float,
+  # In:
+  step_counter: wp.array(dtype=int),
+  mask_in: wp.array(dtype=int),
+  # Out:
+  qpos_out: wp.array2d(dtype=float),
+  qvel_out: wp.array2d(dtype=float),
+  phase_out: wp.array(dtype=float),
+  contact_prev_out: wp.array2d(dtype=int),
+  apex_out: wp.array2d(dtype=float),
+  last_apex_out: wp.array2d(dtype=float),
+  swing_time_out: wp.array2d(dtype=float),
+):
+  """Reset masked worlds to the standing keyframe with joint noise, a random heading and gait phase."""
+  worldid = wp.tid()
+  if mask_in[worldid] == 0:
+    return
+  rng = wp.rand_init(seed + 7919 * step_counter[0], 3 * worldid + 2)
+  for i in range(nq):
+    qpos_out[worldid, i] = key_qpos[i]
+  for i in range(nv):
+    qvel_out[worldid, i] = 0.0
+  for k in range(njoint):
+    qpos_out[worldid, qadr[k]] = key_qpos[qadr[k]] + joint_noise * (2.0 * wp.randf(rng) - 1.0)
+  half = 0.5 * yaw_range * (2.0 * wp.randf(rng) - 1.0)
+  qpos_out[worldid, 3] = wp.cos(half)
+  qpos_out[worldid, 4] = 0.0
+  qpos_out[worldid, 5] = 0.0
+  qpos_out[worldid, 6] = wp.sin(half)
+  phase_out[worldid] = wp.randf(rng)
+  for f in range(2):
+    contact_prev_out[worldid, f] = 1  # spawned standing: the first contact is no touchdown
+    apex_out[worldid, f] = 0.0
+    last_apex_out[worldid, f] = 0.0
+    swing_time_out[worldid, f] = 0.0

@@ -1,0 +1,152 @@
+"""Task-independent MDP kernels: actions to PD targets (Eq. 4), episode bookkeeping, statistics.
+
+Statistics accumulate on the device in a flat float buffer `stats` (see `Stat`); the host reads and
+zeroes it once per PPO iteration, so the rollout needs no host synchronisation.
+"""
+
+import warp as wp
+
+from catwarp.kernels.math import is_finite
+
+# mujoco_warp OverflowType bits that mean the physics ran on truncated buffers: NEFC, NJMAX_NNZ,
+# BROADPHASE, NARROWPHASE, CCD, HFIELD, CONTACT_MATCH, NVMAX, EPA_HORIZON, TACTILE. The solver's
+# iteration limits (ITERATIONS 512, LS_ITERATIONS 1024) are not overflows and are ignored.
+OVERFLOW_MASK = 1 | 2 | 4 | 8 | 16 | 32 | 64 | 128 | 256 | 2048
+
+
+class Stat:
+  """Indices into the `stats` buffer, shape (Stat.SIZE,)."""
+
+  EPISODES = 0  # finished episodes
+  RETURN_SUM = 1  # sum of undiscounted episode returns of finished episodes
+  LENGTH_SUM = 2  # sum of their lengths (policy steps)
+  FALLS = 3  # episodes ended by a real termination
+  TIMEOUTS = 4  # episodes ended by the time limit
+  NAN_WORLDS = 5  # world-steps whose state was not finite (reset immediately)
+  OVERFLOW_WORLDS = 6  # world-steps whose contact/constraint buffers overflowed
+  STEPS = 7  # world-steps taken
+  TRACK_LIN = 8  # sum of the linear velocity tracking term of r_vel
+  TRACK_ERR = 9  # sum of ||v_des - v||_2
+  DELTA_SUM = 10  # sum of CaT delta
+  REWARD_SUM = 11  # sum of rewards
+  SIZE = 16
+
+
+@wp.kernel
+def actions_to_ctrl_kernel(
+  # Model:
+  actuator_ids: wp.array(dtype=int),
+  default_ctrl: wp.array(dtype=float),
+  action_scale: float,
+  action_clip: float,
+  # In:
+  actions_in: wp.array2d(dtype=float),
+  # Out:
+  ctrl_out: wp.array2d(dtype=float),
+):
+  """PD position target q_0 + alpha * a (Eq. 4); actuators outside the policy keep their default."""
+  worldid, k = wp.tid()
+  a = wp.clamp(actions_in[worldid, k], -action_clip, action_clip)
+  actid = actuator_ids[k]
+  ctrl_out[worldid, actid] = default_ctrl[actid] + action_scale * a
+
+
+@wp.kernel
+def tick_kernel(step_counter_inout: wp.array(dtype=int)):
+  step_counter_inout[0] = step_counter_inout[0] + 1
+
+
+@wp.kernel
+def done_kernel(
+  # Model:
+  nq: int,
+  nv: int,
+  max_episode_steps: int,
+  # Data in:
+  qpos_in: wp.array2d(dtype=float),
+  qvel_in: wp.array2d(dtype=float),
+  terminated_in: wp.array(dtype=int),
+  reward_in: wp.array(dtype=float),
+  delta_in: wp.array(dtype=float),
+  # In/out:
+  overflow_inout: wp.array(dtype=int),
+  episode_step_inout: wp.array(dtype=int),
+  episode_return_inout: wp.array(dtype=float),
+  # Out:
+  done_out: wp.array(dtype=int),
+  timeout_out: wp.array(dtype=int),
+  stats_out: wp.array(dtype=float),
+):
+  """done = terminated or time-out or non-finite state; time-outs are bootstrapped by PPO."""
+  worldid = wp.tid()
+  finite = bool(True)
+  for i in range(nq):
+    finite = finite and is_finite(qpos_in[worldid, i])
+  for i in range(nv):
+    finite = finite and is_finite(qvel_in[worldid, i])
+  if (overflow_inout[worldid] & OVERFLOW_MASK) != 0:
+    wp.atomic_add(stats_out, Stat.OVERFLOW_WORLDS, 1.0)
+  overflow_inout[worldid] = 0
+
+  step = episode_step_inout[worldid] + 1
+  r = reward_in[worldid]
+  ret = episode_return_inout[worldid] + r
+  terminated = terminated_in[worldid] != 0 or not finite
+  timeout = (not terminated) and step >= max_episode_steps
+  wp.atomic_add(stats_out, Stat.STEPS, 1.0)
+  wp.atomic_add(stats_out, Stat.REWARD_SUM, r)
+  wp.atomic_add(stats_out, Stat.DELTA_SUM, delta_in[worldid])
+  if not finite:
+    wp.atomic_add(stats_out, Stat.NAN_WORLDS, 1.0)
+  if terminated or timeout:
+    wp.atomic_add(stats_out, Stat.EPISODES, 1.0)
+    wp.atomic_add(stats_out, Stat.RETURN_SUM, ret)
+    wp.atomic_add(stats_out, Stat.LENGTH_SUM, float(step))
+    if terminated:
+      wp.atomic_add(stats_out, Stat.FALLS, 1.0)
+    else:
+      wp.atomic_add(stats_out, Stat.TIMEOUTS, 1.0)
+    step = 0
+    ret = 0.0
+  episode_step_inout[worldid] = step
+  episode_return_inout[worldid] = ret
+  done_out[worldid] = int(terminated or timeout)
+  timeout_out[worldid] = int(timeout)
+
+
+@wp.kernel
+def last_action_kernel(
+  # In:
+  done_in: wp.array(dtype=int),
+  actions_in: wp.array2d(dtype=float),
+  action_clip: float,
+  # Out:
+  last_actions_out: wp.array2d(dtype=float),
+):
+  """a_{t-1} for the next observation; zero after a reset."""
+  worldid, k = wp.tid()
+  a = wp.clamp(actions_in[worldid, k], -action_clip, action_clip)
+  if done_in[worldid] != 0:
+    a = 0.0
+  last_actions_out[worldid, k] = a
+
+
+@wp.kernel
+def reset_physics_kernel(
+  # Model:
+  nv: int,
+  nbody: int,
+  # In:
+  mask_in: wp.array(dtype=int),
+  # Out:
+  qacc_warmstart_out: wp.array2d(dtype=float),
+  xfrc_applied_out: wp.array2d(dtype=wp.spatial_vector),
+):
+  """Clear solver warm start and applied forces of reset worlds (the task writes qpos/qvel)."""
+  worldid = wp.tid()
+  if mask_in[worldid] == 0:
+    return
+  for i in range(nv):
+    qacc_warmstart_out[worldid, i] = 0.0
+  for b in range(nbody):
+    xfrc_applied_out[worldid, b] = wp.spatial_vector()

@@ -1,0 +1,230 @@
+"""G1 velocity tracking with CaT (paper Sec. IV, Table I), on flat ground.
+
+Limits are the G1's: torque and joint velocity from its URDF (stated fractions), the geometric ones
+scaled from the H1's Table I by the ratio of standing pelvis heights, G1 0.78 m / H1 1.04 m = 0.75.
+`PAPER_H1_LIMITS` keeps the paper's values for reference and for an H1-sized robot.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import warp as wp
+
+from catwarp.cat import late_ramp
+from catwarp.kernels import constraints as cstr_k
+from catwarp.kernels import feet as feet_k
+from catwarp.kernels import locomotion as loco_k
+from catwarp.robots import g1
+from catwarp.robots import urdf as urdf_io
+
+# Table I for the H1 (leg / ankle / arm where three values are given).
+PAPER_H1_LIMITS = {
+  "torque_nm": (150.0, 40.0, 50.0),
+  "joint_velocity_rad_s": (16.0, 5.0, 5.0),
+  "action_rate_rad_s": 80.0,
+  "ori_lim": 0.07,
+  "h_min_m": 0.8,
+  "h_apex_min_m": (0.10, 0.25),
+  "tilt_lim": 0.07,
+}
+
+
+@dataclasses.dataclass
+class VelocityConfig:
+  """G1 velocity-tracking task (Table I) on flat ground."""
+
+  action_scale: float = 0.25
+  """alpha of Eq. 4: PD target q_0 + alpha * a (rad per unit action)."""
+  action_clip: float = 5.0
+  """Actions are clipped to [-action_clip, action_clip] before use."""
+  gait_period_s: float = 0.8
+  """Period of the central phase phi that drives c_gait (one stride)."""
+  command_lo: tuple[float, float, float] = (-0.5, -0.3, -0.5)
+  """Lower bounds of the (v_x, v_y, w_z) commands, m/s and rad/s in the base frame."""
+  command_hi: tuple[float, float, float] = (1.0, 0.3, 0.5)
+  """Upper bounds of the commands."""
+  small_command: float = 0.1
+  """Commands with |v_xy| and |w_z| below this are set to zero (standing)."""
+  resample_s: float = 10.0
+  """Seconds between command resamplings within an episode."""
+  w_vel: float = 1.0
+  """Weight of r_vel."""
+  w_tau: float = -0.0015
+  """Weight of r_tau = ||tau||_2 (about 0.1 at a stance torque of ~70 N m: an order below r_vel)."""
+  torque_fraction: float = 0.9
+  """tau^lim = this x the URDF effort limit (the actuators saturate at the full limit)."""
+  joint_velocity_fraction: float = 0.7
+  """qdot^lim = this x the URDF velocity limit (Table I's H1 values are ~0.55-0.7 of the H1's)."""
+  action_rate_lim: float = 80.0
+  """qdot^{des,lim}: limit on |a_t - a_{t-1}| / dt, rad/s (Table I)."""
+  ori_lim: float = 0.07
+  """ori^lim on ||^w g_xy|| (Table I)."""
+  h_min: float = 0.6
+  """Minimum pelvis height, m (Table I's 0.8 m x 0.75)."""
+  h_apex_min_start: float = 0.075
+  """Foot-frame swing apex minimum when the clearance ramp starts, m (Table I's 0.10 m x 0.75)."""
+  h_apex_min_end: float = 0.15
+  """Final apex minimum, m (Table I's 0.25 m x 0.75 = 0.19; 0.15 keeps the G1's swing natural at 0.6 m/s)."""
+  tilt_lim: float = 0.07
+  """tilt^lim on ||^j g_xy|| of a swinging foot (Table I)."""
+  fall_height: float = 0.35
+  """A pelvis below this height (m) ends the episode."""
+  fall_gravity_z: float = -0.5
+  """A base tilted so that ^w g_z > this (about 60 degrees) ends the episode."""
+  joint_noise: float = 0.1
+  """Uniform noise (rad) on the leg joints at reset."""
+  yaw_range: float = 2 * np.pi
+  """Range of the random heading at reset, rad."""
+
+  def validate(self) -> None:
+    lo, hi = np.asarray(self.command_lo), np.asarray(self.command_hi)
+    if lo.shape != (3,) or hi.shape != (3,) or np.any(lo > hi):
+      raise ValueError(f"task.command_lo must be <= task.command_hi elementwise, got {self.command_lo}, {self.command_hi}")
+    if self.action_scale <= 0 or self.action_clip <= 0 or self.gait_period_s <= 0 or self.resample_s <= 0:
+      raise ValueError("task.action_scale, action_clip, gait_period_s and resample_s must be > 0")
+    if not 0 < self.torque_fraction <= 1 or not 0 < self.joint_velocity_fraction <= 1:
+      raise ValueError("task.torque_fraction and task.joint_velocity_fraction must be in (0, 1]")
+
+
+class VelocityTask:
+  """Task protocol of catwarp.env for the G1: kernels of kernels/feet, locomotion, constraints."""
+
+  nconmax = 24
+  njmax = 96
+
+  def __init__(self, cfg: VelocityConfig | None = None, robot: g1.G1Options | None = None, name: str = "g1-flat"):
+    self.cfg = cfg or VelocityConfig()
+    self.cfg.validate()
+    self.robot = robot or g1.G1Options()
+    self.name = name
+    self.joints = g1.LEG_JOINTS
+    self.num_actions = len(self.joints)
+    self.num_obs = 3 * self.num_actions + 13
+    self.num_critic_obs = self.num_obs
+    self.layout = cstr_k.locomotion_layout(self.num_actions)
+    self.obs_layout = loco_k.obs_layout(self.num_actions)
+    self.action_scale = self.cfg.action_scale
+    self.action_clip = self.cfg.action_clip
+
+  def build_model(self) -> mujoco.MjModel:
+    return g1.build_model(self.robot)
+
+  def actuator_ids(self, mjm: mujoco.MjModel) -> np.ndarray:
+    by_joint = {mjm.joint(int(mjm.actuator_trnid[a, 0])).name: a for a in range(mjm.nu)}
+    return np.array([by_joint[j] for j in self.joints])
+
+  # -- Task protocol --------------------------------------------------------------------------------
+
+  def setup(self, env) -> None:
+    mjm, n, c = env.mjm, env.nworld, self.cfg
+    jids = [mjm.joint(j).id for j in self.joints]
+    limits = urdf_io.read_joint_limits(g1.urdf_path())
+    key = mjm.key_qpos[0]
+    f32 = lambda x: wp.array(np.asarray(x, np.float32), dtype=float)  # noqa: E731
+    i32 = lambda x: wp.array(np.asarray(x, np.int32), dtype=int)  # noqa: E731
+    self.qadr = i32([mjm.jnt_qposadr[j] for j in jids])
+    self.dadr = i32([mjm.jnt_dofadr[j] for j in jids])
+    self.actid = i32(self.actuator_ids(mjm))
+    self.q0 = f32([key[mjm.jnt_qposadr[j]] for j in jids])
+    self.q_lower = f32([mjm.jnt_range[j, 0] for j in jids])
+    self.q_upper = f32([mjm.jnt_range[j, 1] for j in jids])
+    self.tau_lim = f32([c.torque_fraction * limits[j].effort for j in self.joints])
+    self.qdot_lim = f32([c.joint_velocity_fraction * limits[j].velocity for j in self.joints])
+    self.key_qpos = f32(key)
+    geom_foot = np.full(mjm.ngeom, -1, np.int32)
+    for g in range(mjm.ngeom):
+      name = mjm.geom(g).name
+      if "_foot_" in name:
+        geom_foot[g] = 0 if name.startswith("left") else 1
+    self.geom_foot = i32(geom_foot)
+    self.foot_body = i32([mjm.body(b).id for b in g1.FEET])
+    self.foot_contact = wp.zeros((n, 2), dtype=int)
+    self.contact_prev = wp.zeros((n, 2), dtype=int)
+    self.touchdown = wp.zeros((n, 2), dtype=int)
+    self.apex = wp.zeros((n, 2), dtype=float)
+    self.last_apex = wp.zeros((n, 2), dtype=float)
+    self.swing_time = wp.zeros((n, 2), dtype=float)
+    self.foot_height = wp.zeros((n, 2), dtype=float)
+    self.foot_tilt = wp.zeros((n, 2), dtype=float)
+    self.phase = wp.zeros(n, dtype=float)
+    self.command = wp.zeros((n, 3), dtype=float)
+    self.track_lin = wp.zeros(n, dtype=float)
+    self.r_vel = wp.zeros(n, dtype=float)
+    self.r_tau = wp.zeros(n, dtype=float)
+    self.h_apex_min = wp.zeros(1, dtype=float)
+    self.resample_steps = max(1, int(round(c.resample_s / env.policy_dt)))
+
+  def evaluate(self, env) -> None:
+    n, c, d = env.nworld, self.cfg, env.d
+    self.foot_contact.zero_()
+    wp.launch(
+      feet_k.foot_contact_kernel,
+      d.naconmax,
+      inputs=[self.geom_foot, d.nacon, d.contact.geom, d.contact.dist, d.contact.worldid, self.foot_contact],
+    )
+    wp.launch(
+      feet_k.foot_state_kernel,
+      (n, 2),
+      inputs=[
+        self.foot_body, env.policy_dt, d.xpos, d.xmat, self.foot_contact, self.contact_prev, self.apex,
+        self.swing_time, self.foot_height, self.last_apex, self.touchdown, self.foot_tilt,
+      ],
+    )  # fmt: skip
+    wp.launch(
+      loco_k.reward_kernel,
+      n,
+      inputs=[
+        self.num_actions, self.actid, c.w_vel, c.w_tau, d.qpos, d.qvel, d.actuator_force, self.command,
+        self.track_lin, self.r_vel, self.r_tau, env.reward, env.stats,
+      ],
+    )  # fmt: skip
+    wp.launch(
+      cstr_k.locomotion_constraint_kernel,
+      n,
+      inputs=[
+        self.num_actions, self.qadr, self.dadr, self.actid, self.q_lower, self.q_upper, self.tau_lim,
+        self.qdot_lim, c.action_rate_lim, c.action_clip, env.policy_dt, c.ori_lim, c.h_min, c.tilt_lim,
+        self.h_apex_min, d.qpos, d.qvel, d.actuator_force, env.actions, env.last_actions, self.phase,
+        self.foot_contact, self.touchdown, self.last_apex, self.foot_tilt, env.c,
+      ],
+    )  # fmt: skip
+    wp.launch(loco_k.termination_kernel, n, inputs=[c.fall_height, c.fall_gravity_z, d.qpos, d.qvel, env.terminated])
+    wp.launch(loco_k.phase_kernel, n, inputs=[env.policy_dt / c.gait_period_s, self.phase])
+
+  def observe(self, env, only_reset: bool) -> None:
+    wp.launch(
+      loco_k.observation_kernel,
+      env.nworld,
+      inputs=[
+        self.num_actions, self.qadr, self.dadr, self.q0, int(only_reset), env.d.qpos, env.d.qvel,
+        env.last_actions, self.phase, self.command, env.done, env.obs,
+      ],
+    )  # fmt: skip
+
+  def reset(self, env, mask: wp.array) -> None:
+    c, d = self.cfg, env.d
+    wp.launch(
+      loco_k.reset_kernel,
+      env.nworld,
+      inputs=[
+        env.cfg.seed, env.mjm.nq, env.mjm.nv, self.num_actions, self.qadr, self.key_qpos, c.joint_noise,
+        c.yaw_range, env.step_counter, mask, d.qpos, d.qvel, self.phase, self.contact_prev, self.apex,
+        self.last_apex, self.swing_time,
+      ],
+    )  # fmt: skip
+    wp.launch(
+      loco_k.command_kernel,
+      env.nworld,
+      inputs=[
+        env.cfg.seed, self.resample_steps, wp.vec3(*c.command_lo), wp.vec3(*c.command_hi), c.small_command,
+        env.step_counter, env.episode_step, mask, self.command,
+      ],
+    )  # fmt: skip
+
+  def set_progress(self, env, progress: float) -> None:
+    c = self.cfg
+    h = c.h_apex_min_start + late_ramp(env.cat, progress) * (c.h_apex_min_end - c.h_apex_min_start)
+    self.h_apex_min.assign(np.array([h], np.float32))
