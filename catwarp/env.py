@@ -70,6 +70,7 @@ class Env:
     self.policy_dt = self.mjm.opt.timestep * cfg.decimation
     self.max_episode_steps = max(1, int(round(cfg.episode_length_s / self.policy_dt)))
     self.stream = None
+    self._views: dict[str, torch.Tensor] = {}
     if self.device.startswith("cuda"):
       self.stream = wp.stream_from_torch(torch.cuda.current_stream(self.torch_device))
     with wp.ScopedDevice(self.device), self._scoped_stream():
@@ -119,8 +120,9 @@ class Env:
 
   def view(self, name: str) -> torch.Tensor:
     """Zero-copy torch tensor of the Warp buffer `name` (same memory; valid for the env's lifetime)."""
-    arr = getattr(self, name)
-    return wp.to_torch(arr, requires_grad=False)
+    if name not in self._views:
+      self._views[name] = wp.to_torch(getattr(self, name), requires_grad=False)
+    return self._views[name]
 
   def _scoped_stream(self):
     return wp.ScopedStream(self.stream) if self.stream is not None else contextlib.nullcontext()

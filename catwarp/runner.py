@@ -142,7 +142,7 @@ class Runner:
     env, v, r, pol = self.env, self.views, self.rollout, self.policy
     for t in range(self.ppo_cfg.horizon):
       obs, cobs = v["obs"], v["critic_obs"]
-      pol.update_normalizers(obs, cobs) if self.ppo_cfg.normalize_obs else None
+      pol.update_normalizers(obs, cobs)
       dist = pol.distribution(obs)
       actions = dist.sample()
       r.obs[t].copy_(obs)
