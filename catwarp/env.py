@@ -177,7 +177,7 @@ class Env:
       with wp.ScopedCapture(device=self.device, stream=self.stream) as capture:
         self._step_body()
       self.graph = capture.graph
-      for a in (self.c_max, self.c_max_initialized, self.batch_max, self.stats, self.violated):
+      for a in (self.c_max, self.c_max_initialized, self.batch_max, self.stats, self.violated, self.step_counter):
         a.zero_()
     self.reset()
 

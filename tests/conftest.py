@@ -1,0 +1,39 @@
+"""Tests run on Warp's CPU device with tiny worlds."""
+
+import os
+
+os.environ.setdefault("CUDA_VISIBLE_DEVICES", "")
+
+import pytest  # noqa: E402
+import torch  # noqa: E402
+import warp as wp  # noqa: E402
+
+import catwarp  # noqa: E402, F401  (quiets Warp's module-load log)
+
+wp.init()
+torch.set_num_threads(2)
+
+CPU = "cpu"
+
+
+@pytest.fixture(scope="session")
+def g1_model():
+  from catwarp.robots import g1
+
+  return g1.build_model()
+
+
+def launch(kernel, dim, inputs):
+  wp.launch(kernel, dim=dim, inputs=inputs, device=CPU)
+
+
+def f32(x, dtype=float):
+  import numpy as np
+
+  return wp.array(np.asarray(x, np.float32), dtype=dtype, device=CPU)
+
+
+def i32(x, dtype=int):
+  import numpy as np
+
+  return wp.array(np.asarray(x, np.int32), dtype=dtype, device=CPU)

@@ -1,0 +1,76 @@
+"""The G1 env on Warp's CPU device: graph replay, observation layout, resets, contact usage."""
+
+import numpy as np
+import pytest
+import torch
+
+from catwarp.config import EnvConfig
+from catwarp.env import Env
+from catwarp.kernels.mdp import Stat
+from catwarp.tasks.velocity import VelocityTask
+
+
+def make_env(graph: bool, nworld: int = 4) -> Env:
+  return Env(VelocityTask(), EnvConfig(nworld=nworld, device="cpu", graph=graph, seed=3))
+
+
+def actions_at(t: int, n: int) -> torch.Tensor:
+  g = torch.Generator().manual_seed(t)
+  return 0.5 * torch.randn(n, 12, generator=g)
+
+
+def test_graph_replay_equals_eager_stepping():
+  eager, graph = make_env(False), make_env(True)
+  assert graph.graph is not None and eager.graph is None
+  for t in range(30):
+    a = actions_at(t, 4)
+    eager.step(a)
+    graph.step(a)
+  for name in ("obs", "reward", "delta", "c", "done", "c_max"):
+    torch.testing.assert_close(graph.view(name), eager.view(name), rtol=0, atol=0, msg=name)
+  np.testing.assert_array_equal(graph.d.qpos.numpy(), eager.d.qpos.numpy())
+
+
+def test_observations_have_the_documented_layout_and_are_finite():
+  env = make_env(True)
+  task = env.task
+  lay = task.obs_layout
+  obs = env.view("obs")
+  assert obs.shape == (4, task.num_obs) == (4, 49)
+  # freshly reset: standing pose, zero previous action, upright base
+  q0 = torch.tensor(env.mjm.key_qpos[0][7:19])
+  assert torch.all((obs[:, lay["q"]]).abs() <= task.cfg.joint_noise + 1e-6)
+  assert torch.all(obs[:, lay["last_action"]] == 0)
+  torch.testing.assert_close(obs[:, lay["gravity"]], torch.tensor([[0.0, 0.0, -1.0]] * 4), atol=1e-5, rtol=0)
+  phase = obs[:, lay["phase"]]
+  torch.testing.assert_close(phase[:, 0] ** 2 + phase[:, 1] ** 2, torch.ones(4))
+  torch.testing.assert_close(phase[:, :2], -phase[:, 2:])  # legs half a period apart
+  lo, hi = torch.tensor(task.cfg.command_lo), torch.tensor(task.cfg.command_hi)
+  assert torch.all(obs[:, lay["command"]] >= lo - 1e-6) and torch.all(obs[:, lay["command"]] <= hi + 1e-6)
+  for t in range(60):
+    env.step(actions_at(t, 4))
+    assert torch.isfinite(obs).all()
+    assert torch.all(obs[:, lay["last_action"]][env.view("done") == 0] == actions_at(t, 4)[env.view("done") == 0])
+  assert q0.shape == (12,)
+
+
+def test_falls_reset_worlds_and_stats_count_them():
+  env = make_env(True)
+  stats_before = env.pop_stats()[0]
+  assert stats_before[Stat.STEPS] == 0
+  for _ in range(150):  # unactuated-ish G1 falls within 3 s
+    env.step(torch.full((4, 12), 2.0))
+  stats, violated = env.pop_stats()
+  assert stats[Stat.STEPS] == 600
+  assert stats[Stat.FALLS] >= 1
+  assert stats[Stat.OVERFLOW_WORLDS] == 0 and stats[Stat.NAN_WORLDS] == 0
+  assert violated.shape == (env.task.layout.size,)
+  # after a reset the base is back at the keyframe height
+  assert np.all(env.d.qpos.numpy()[:, 2] > 0.3)
+  used, size = env.contact_usage()
+  assert 0 <= used <= size
+
+
+def test_bad_env_config_is_rejected():
+  with pytest.raises(ValueError, match="env.nworld"):
+    EnvConfig(nworld=0).validate()

@@ -1,0 +1,178 @@
+"""Observation, reward, constraint and foot kernels against numpy on hand-made states.
+
+Worlds have a free base and two hinge joints: nq = 9, nv = 8, actuators 0 and 1 drive the hinges.
+"""
+
+import numpy as np
+import pytest
+import warp as wp
+from conftest import f32, i32, launch
+
+from catwarp.kernels import constraints as cstr_k
+from catwarp.kernels import feet as feet_k
+from catwarp.kernels import locomotion as loco_k
+from catwarp.kernels.mdp import Stat
+
+N, J = 3, 2
+
+
+def quat_to_mat(q):
+  w, x, y, z = q
+  return np.array([
+    [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+    [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+    [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+  ])  # fmt: skip
+
+
+@pytest.fixture
+def state():
+  rng = np.random.default_rng(1)
+  qpos = np.zeros((N, 9), np.float32)
+  qvel = rng.normal(size=(N, 8)).astype(np.float32)
+  for w in range(N):
+    q = rng.normal(size=4)
+    qpos[w, 3:7] = q / np.linalg.norm(q)
+  qpos[:, 2] = [0.75, 0.5, 0.3]
+  qpos[:, 7:] = rng.uniform(-1, 1, size=(N, 2))
+  return qpos, qvel
+
+
+def np_base(qpos, qvel):
+  out = []
+  for w in range(N):
+    r = quat_to_mat(qpos[w, 3:7])
+    out.append((r.T @ [0, 0, -1], r.T @ qvel[w, :3]))
+  return out
+
+
+def test_observation_layout(state):
+  qpos, qvel = state
+  q0 = np.array([0.1, -0.2], np.float32)
+  last = np.array([[0.5, -0.5]] * N, np.float32)
+  phase = np.array([0.0, 0.25, 0.6], np.float32)
+  cmd = np.arange(N * 3, dtype=np.float32).reshape(N, 3)
+  obs = wp.zeros((N, 3 * J + 13), dtype=float, device="cpu")
+  launch(
+    loco_k.observation_kernel,
+    N,
+    [J, i32([7, 8]), i32([6, 7]), f32(q0), 0, f32(qpos), f32(qvel), f32(last), f32(phase), f32(cmd), i32([0] * N), obs],
+  )
+  o = obs.numpy()
+  lay = loco_k.obs_layout(J)
+  for w, (g, _) in enumerate(np_base(qpos, qvel)):
+    np.testing.assert_allclose(o[w, lay["q"]], qpos[w, 7:] - q0, atol=1e-6)
+    np.testing.assert_allclose(o[w, lay["qdot"]], qvel[w, 6:], atol=1e-6)
+    np.testing.assert_allclose(o[w, lay["last_action"]], last[w])
+    np.testing.assert_allclose(o[w, lay["ang_vel"]], qvel[w, 3:6], atol=1e-6)
+    np.testing.assert_allclose(o[w, lay["gravity"]], g, atol=1e-5)
+    phi = 2 * np.pi * phase[w]
+    np.testing.assert_allclose(o[w, lay["phase"]], [np.cos(phi), np.sin(phi), np.cos(phi + np.pi), np.sin(phi + np.pi)], atol=1e-5)
+    np.testing.assert_allclose(o[w, lay["command"]], cmd[w])
+  assert lay["command"].stop == 3 * J + 13
+  # only_reset leaves worlds that were not reset untouched
+  obs2 = wp.zeros((N, 3 * J + 13), dtype=float, device="cpu")
+  launch(
+    loco_k.observation_kernel,
+    N,
+    [J, i32([7, 8]), i32([6, 7]), f32(q0), 1, f32(qpos), f32(qvel), f32(last), f32(phase), f32(cmd), i32([0, 1, 0]), obs2],
+  )
+  assert np.all(obs2.numpy()[[0, 2]] == 0) and np.allclose(obs2.numpy()[1], o[1])
+
+
+def test_rewards_table1(state):
+  qpos, qvel = state
+  tau = np.array([[10.0, -20.0, 99.0], [0.0, 0.0, 1.0], [3.0, 4.0, 0.0]], np.float32)  # actuator 2 not a policy joint
+  cmd = np.array([[0.6, 0.0, 0.0], [0.0, 0.3, -0.5], [1.0, 1.0, 1.0]], np.float32)
+  outs = [wp.zeros(N, dtype=float, device="cpu") for _ in range(4)]
+  stats = wp.zeros(Stat.SIZE, dtype=float, device="cpu")
+  w_tau = -0.01
+  launch(loco_k.reward_kernel, N, [J, i32([0, 1]), 1.0, w_tau, f32(qpos), f32(qvel), f32(tau), f32(cmd), *outs, stats])
+  track, r_vel, r_tau, reward = (o.numpy() for o in outs)
+  lin_sum, err_sum = 0.0, 0.0
+  for w, (_, v) in enumerate(np_base(qpos, qvel)):
+    err = np.linalg.norm(cmd[w, :2] - v[:2])
+    lin = np.exp(-err / 0.25)
+    ang = 0.5 * np.exp(-abs(cmd[w, 2] - qvel[w, 5]) / 0.25)
+    assert track[w] == pytest.approx(lin, rel=1e-4, abs=1e-7)
+    assert r_vel[w] == pytest.approx(lin + ang, rel=1e-4)
+    assert r_tau[w] == pytest.approx(np.linalg.norm(tau[w, :2]), rel=1e-5)
+    assert reward[w] == pytest.approx(lin + ang + w_tau * np.linalg.norm(tau[w, :2]), rel=1e-4)
+    lin_sum, err_sum = lin_sum + lin, err_sum + err
+  assert stats.numpy()[Stat.TRACK_LIN] == pytest.approx(lin_sum, rel=1e-4)
+  assert stats.numpy()[Stat.TRACK_ERR] == pytest.approx(err_sum, rel=1e-4)
+
+
+def test_constraints_table1(state):
+  qpos, qvel = state
+  tau = np.array([[50.0, -10.0], [0.0, 0.0], [-80.0, 5.0]], np.float32)
+  act = np.array([[1.0, -1.0], [0.0, 0.0], [9.0, 0.2]], np.float32)  # 9 is clipped to 5
+  last = np.array([[0.0, 0.0], [0.0, 0.5], [0.0, 0.0]], np.float32)
+  phase = np.array([0.25, 0.75, 0.0], np.float32)  # sin(phi_L) = 1, -1, 0
+  contact = np.array([[1, 0], [1, 1], [0, 0]], np.int32)
+  touchdown = np.array([[1, 0], [0, 1], [0, 0]], np.int32)
+  last_apex = np.array([[0.05, 0.3], [0.1, 0.2], [0.0, 0.0]], np.float32)
+  foot_tilt = np.array([[0.5, 0.01], [0.2, 0.2], [0.1, 0.0]], np.float32)
+  lo, hi, tau_lim, qd_lim = [-0.5, -0.5], [0.5, 0.5], [40.0, 40.0], [1.0, 2.0]
+  ar_lim, clip, dt, ori_lim, h_min, tilt_lim, h_apex = 80.0, 5.0, 0.02, 0.07, 0.6, 0.07, 0.15
+  layout = cstr_k.locomotion_layout(J)
+  c = wp.zeros((N, layout.size), dtype=float, device="cpu")
+  launch(
+    cstr_k.locomotion_constraint_kernel,
+    N,
+    [
+      J, i32([7, 8]), i32([6, 7]), i32([0, 1]), f32(lo), f32(hi), f32(tau_lim), f32(qd_lim), ar_lim, clip, dt,
+      ori_lim, h_min, tilt_lim, f32([h_apex]), f32(qpos), f32(qvel), f32(tau), f32(act), f32(last), f32(phase),
+      i32(contact), i32(touchdown), f32(last_apex), f32(foot_tilt), c,
+    ],
+  )  # fmt: skip
+  c = c.numpy()
+  s = layout.slices()
+  for w, (g, _) in enumerate(np_base(qpos, qvel)):
+    q, qd = qpos[w, 7:], qvel[w, 6:]
+    np.testing.assert_allclose(c[w, s["joint_upper"]], q - hi, atol=1e-6)
+    np.testing.assert_allclose(c[w, s["joint_lower"]], np.array(lo) - q, atol=1e-6)
+    np.testing.assert_allclose(c[w, s["torque"]], np.abs(tau[w]) - tau_lim, atol=1e-5)
+    np.testing.assert_allclose(c[w, s["joint_velocity"]], np.abs(qd) - qd_lim, atol=1e-5)
+    np.testing.assert_allclose(c[w, s["action_rate"]], np.abs((np.clip(act[w], -clip, clip) - last[w]) / dt) - ar_lim, rtol=1e-5)
+    assert c[w, s["ori"]][0] == pytest.approx(np.linalg.norm(g[:2]) - ori_lim, abs=1e-5)
+    assert c[w, s["height"]][0] == pytest.approx(h_min - qpos[w, 2], abs=1e-6)
+    sins = np.sin(2 * np.pi * phase[w] + np.array([0, np.pi]))
+    gait = (contact[w] & (sins > 0.1)) | ((1 - contact[w]) & (sins < -0.1))
+    np.testing.assert_array_equal(c[w, s["gait"]], gait.astype(np.float32))
+    np.testing.assert_allclose(c[w, s["clearance"]], np.where(touchdown[w], h_apex - last_apex[w], 0), atol=1e-6)
+    np.testing.assert_allclose(c[w, s["tilt"]], np.where(contact[w] == 0, foot_tilt[w] - tilt_lim, 0), atol=1e-6)
+  # hand check of world 0: left foot in contact during its swing phase violates c_gait
+  assert c[0, s["gait"]][0] == 1.0 and c[0, s["clearance"]][0] == pytest.approx(0.1)
+
+
+def test_foot_contact_and_swing_apex():
+  # contacts: world 0 foot 0 touches (dist -0.001), world 1 foot 1 is 1 cm away (not a contact),
+  # a non-foot pair in world 2, and a pool entry past nacon that must be ignored.
+  geom_foot = i32([-1, 0, 1, -1])
+  contact_geom = wp.array(np.array([[0, 1], [2, 0], [3, 0], [0, 2]], np.int32), dtype=wp.vec2i, device="cpu")
+  dist = f32([-0.001, 0.01, -0.01, -0.01])
+  worldid = i32([0, 1, 2, 0])
+  foot_contact = wp.zeros((3, 2), dtype=int, device="cpu")
+  launch(feet_k.foot_contact_kernel, 4, [geom_foot, i32([3]), contact_geom, dist, worldid, foot_contact])
+  np.testing.assert_array_equal(foot_contact.numpy(), [[1, 0], [0, 0], [0, 0]])
+
+  # one world, one foot (body 1) over three steps: swing up to 0.2 m, down to 0.1 m, then touchdown.
+  foot_body = i32([1])
+  prev, apex, swing = wp.ones((1, 1), dtype=int, device="cpu"), wp.zeros((1, 1), dtype=float, device="cpu"), wp.zeros((1, 1), dtype=float, device="cpu")
+  height, last_apex, td, tilt = (wp.zeros((1, 1), dtype=t, device="cpu") for t in (float, float, int, float))
+  rot = np.eye(3, dtype=np.float32)
+  rot[1:, 1:] = [[np.cos(0.3), -np.sin(0.3)], [np.sin(0.3), np.cos(0.3)]]  # foot rolled by 0.3 rad
+  xmat = wp.array(np.stack([np.eye(3), rot])[None].astype(np.float32), dtype=wp.mat33, device="cpu")
+  for z, contact, want_td in [(0.2, 0, 0), (0.1, 0, 0), (0.04, 1, 1), (0.04, 1, 0)]:
+    xpos = wp.array(np.array([[[0, 0, 0], [0, 0, z]]], np.float32), dtype=wp.vec3, device="cpu")
+    launch(
+      feet_k.foot_state_kernel,
+      (1, 1),
+      [foot_body, 0.02, xpos, xmat, i32([[contact]]), prev, apex, swing, height, last_apex, td, tilt],
+    )
+    assert td.numpy()[0, 0] == want_td
+    assert height.numpy()[0, 0] == pytest.approx(z)
+  assert last_apex.numpy()[0, 0] == pytest.approx(0.2)  # apex of the completed swing
+  assert swing.numpy()[0, 0] == 0.0
+  assert tilt.numpy()[0, 0] == pytest.approx(np.sin(0.3), rel=1e-5)

@@ -1,0 +1,60 @@
+"""The G1 built with MjSpec against its URDF."""
+
+import mujoco
+import numpy as np
+
+from catwarp.robots import g1
+from catwarp.robots import urdf as urdf_io
+
+
+def test_joints_limits_and_mass_match_urdf(g1_model):
+  m = g1_model
+  limits = urdf_io.read_joint_limits(g1.urdf_path())
+  assert m.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE
+  hinges = [m.joint(j).name for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
+  assert hinges == list(limits)  # same names, same order as the URDF
+  assert len(hinges) == 29
+  for name, lim in limits.items():
+    j = m.joint(name).id
+    np.testing.assert_allclose(m.jnt_range[j], [lim.lower, lim.upper], atol=1e-6)
+    a = m.actuator(name.removesuffix("_joint")).id
+    np.testing.assert_allclose(m.actuator_forcerange[a], [-lim.effort, lim.effort])
+    assert m.actuator_trnid[a, 0] == j
+  np.testing.assert_allclose(m.body_mass.sum(), urdf_io.read_total_mass(g1.urdf_path()), rtol=1e-6)
+
+
+def test_pd_actuators_implement_eq4(g1_model):
+  m = g1_model
+  for name in g1.LEG_JOINTS:
+    a = m.actuator(name.removesuffix("_joint")).id
+    gains = g1.pd_gains(name)
+    # position actuator: force = kp * ctrl - kp * q - kd * qdot
+    assert m.actuator_gainprm[a, 0] == gains.kp
+    np.testing.assert_allclose(m.actuator_biasprm[a, :3], [0.0, -gains.kp, -gains.kd])
+
+
+def test_primitive_colliders_imu_and_standing_keyframe(g1_model):
+  m = g1_model
+  assert m.nmesh == 0
+  types = set(m.geom_type.tolist())
+  assert mujoco.mjtGeom.mjGEOM_MESH not in types
+  feet = [g for g in range(m.ngeom) if "_foot_" in m.geom(g).name]
+  assert len(feet) == 8 and all(m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE for g in feet)
+  for sensor in ("imu_gyro", "imu_linvel", "imu_quat", "imu_acc"):
+    assert m.sensor(sensor).id >= 0
+  d = mujoco.MjData(m)
+  mujoco.mj_resetDataKeyframe(m, d, m.key("stand").id)
+  mujoco.mj_forward(m, d)
+  soles = [d.geom_xpos[g][2] - m.geom_size[g][0] for g in feet]
+  assert 0.0 < min(soles) < 0.005  # lowest sole just above the floor
+  assert 0.7 < d.qpos[2] < 0.85
+  assert d.ncon == 0  # nothing but the feet near the ground, not yet touching
+  for name, q in g1.DEFAULT_POSE.items():
+    assert d.qpos[m.jnt_qposadr[m.joint(name).id]] == q
+
+
+def test_missing_robot_file_is_a_clear_error():
+  import pytest
+
+  with pytest.raises(urdf_io.RobotPackageError, match="no file"):
+    urdf_io.robot_file("no_such_robot/robot.urdf")
