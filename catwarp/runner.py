@@ -222,6 +222,7 @@ class Runner:
     for term, sl in self.env.task.layout.slices().items():
       # violated elements of the constraint per world-step (its violation rate for one-element terms)
       row[f"violation/{term}"] = float(violated[sl].sum() / steps)
+    row = {k: float(v) for k, v in row.items()}
     self.history.append(row)
     for k, val in row.items():
       if k != "iteration":

@@ -1,0 +1,77 @@
+"""`catwarp train`, `--resume` and `catwarp eval` on the CPU, and their errors for bad input."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from catwarp.cli import main
+
+TINY = ["--env.nworld", "4", "--env.device", "cpu", "--ppo.horizon", "4", "--ppo.minibatch-size", "8",
+        "--ppo.epochs", "1", "--ppo.actor-hidden", "16", "--ppo.critic-hidden", "16", "--run.no-console"]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+  out = tmp_path_factory.mktemp("runs")
+  code = main(["train", "--task", "g1-flat", *TINY, "--run.max-iterations", "2", "--run.log-dir", str(out), "--run.run-name", "a"])
+  assert code == 0
+  return out / "a"
+
+
+def test_train_writes_checkpoint_logs_and_config(trained):
+  ckpt = torch.load(trained / "model.pt", weights_only=False)
+  assert ckpt["iteration"] == 2 and ckpt["task"] == "g1-flat" and len(ckpt["history"]) == 2
+  assert ckpt["num_obs"] == 49 and ckpt["num_actions"] == 12
+  assert json.loads((trained / "config.json").read_text())["env"]["nworld"] == 4
+  assert any(p.name.startswith("events.out.tfevents") for p in trained.iterdir())
+  assert not any(p.name.startswith(".model.pt.tmp") for p in trained.iterdir())  # atomic write leaves no temp file
+  row = ckpt["history"][-1]
+  for key in ("env_steps_per_s", "reward", "track_err", "delta", "violation/gait", "approx_kl"):
+    assert key in row
+
+
+def test_resume_continues_the_run(trained):
+  before = torch.load(trained / "model.pt", weights_only=False)
+  code = main(["train", "--task", "g1-flat", *TINY, "--run.max-iterations", "3", "--run.resume", str(trained)])
+  assert code == 0
+  after = torch.load(trained / "model.pt", weights_only=False)
+  assert after["iteration"] == 3 and len(after["history"]) == 3
+  assert [(h["iteration"], h["reward"]) for h in after["history"][:2]] == [(h["iteration"], h["reward"]) for h in before["history"]]
+  assert not torch.equal(after["policy"]["actor.0.weight"], before["policy"]["actor.0.weight"])
+
+
+def test_eval_accepts_the_checkpoint(trained, tmp_path):
+  out = tmp_path / "eval.json"
+  code = main(["eval", "--checkpoint", str(trained / "model.pt"), "--trials", "3", "--duration-s", "0.5", "--device", "cpu", "--output", str(out)])
+  assert code == 0
+  result = json.loads(out.read_text())
+  assert result["trials"] == 3 and result["duration_s"] == pytest.approx(0.5)
+  assert 0.0 <= result["track_lin"] <= 1.0 and 0.0 <= result["falls"] <= 1.0
+  assert set(result["violation_rate"]) >= {"joint_upper", "gait", "clearance", "tilt"}
+
+
+def test_checkpoint_of_another_task_is_refused(trained, capsys):
+  code = main(["train", "--task", "cartpole", *TINY, "--run.max-iterations", "1", "--run.resume", str(trained)])
+  assert code == 2
+  err = capsys.readouterr().err.strip().splitlines()
+  assert len(err) == 1 and "does not fit task cartpole" in err[0]
+
+
+def test_missing_checkpoint_and_invalid_options_give_one_line_errors(tmp_path, capsys):
+  assert main(["eval", "--checkpoint", str(tmp_path / "nope.pt")]) == 2
+  assert "does not exist" in capsys.readouterr().err
+  assert main(["train", *TINY, "--env.nworld", "0"]) == 2
+  assert capsys.readouterr().err.strip() == "catwarp: error: env.nworld must be >= 1, got 0"
+  bad = tmp_path / "bad.pt"
+  bad.write_text("not a checkpoint")
+  assert main(["eval", "--checkpoint", str(bad)]) == 2
+  assert "cannot be read" in capsys.readouterr().err
+
+
+def test_unknown_option_exits_non_zero():
+  proc = subprocess.run([sys.executable, "-m", "catwarp.cli", "train", "--no-such-option", "1"], capture_output=True, text=True)
+  assert proc.returncode != 0
+  assert "no-such-option" in proc.stderr + proc.stdout
