@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import json
 import pathlib
+import re
 import sys
 from typing import Literal
 
@@ -80,11 +83,31 @@ def run_eval(args: Eval) -> None:
   print(text)
 
 
+def _parse(argv: list[str] | None):
+  """tyro parse; a parse error becomes one line `catwarp: error: ...` and exit code 2 (help is untouched)."""
+  buf = io.StringIO()
+  try:
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
+      return tyro.extras.subcommand_cli_from_dict({"train": Train, "eval": Eval}, args=argv, prog="catwarp")
+  except SystemExit as e:
+    text = buf.getvalue()
+    if not e.code:
+      sys.stdout.write(text)
+      raise
+    lines = [re.sub(r"[\u2500-\u257f]", "", ln).strip() for ln in text.splitlines()]
+    lines = [ln for ln in lines if ln.strip("-") and not ln.startswith("For full helptext")]
+    if "Argument helptext:" in lines:
+      lines = lines[: lines.index("Argument helptext:")]
+    detail = lines[1:] if len(lines) > 1 else lines  # the first line is the box title
+    print("catwarp: error: " + "; ".join(detail), file=sys.stderr)
+    raise SystemExit(2) from None
+
+
 def main(argv: list[str] | None = None) -> int:
   from catwarp.robots.urdf import RobotPackageError
   from catwarp.runner import CheckpointError
 
-  cmd = tyro.extras.subcommand_cli_from_dict({"train": Train, "eval": Eval}, args=argv, prog="catwarp")
+  cmd = _parse(argv)
   try:
     if isinstance(cmd, Train):
       run_train(cmd)

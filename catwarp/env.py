@@ -210,14 +210,16 @@ class Env:
   def set_progress(self, progress: float) -> None:
     """Training progress in [0, 1] drives p_max and the task's curricula (written in place)."""
     self.progress = float(progress)
-    self.p_max.assign(cat_host.p_max_vector(self.task.layout, self.cat, progress))
-    self.task.set_progress(self, progress)
+    with wp.ScopedDevice(self.device), self._scoped_stream():
+      self.p_max.assign(cat_host.p_max_vector(self.task.layout, self.cat, progress))
+      self.task.set_progress(self, progress)
 
   def pop_stats(self) -> tuple[np.ndarray, np.ndarray]:
     """(stats (Stat.SIZE,), violated world-steps per constraint element (ncstr,)) since the last call."""
-    stats, violated = self.stats.numpy().copy(), self.violated.numpy().copy()
-    self.stats.zero_()
-    self.violated.zero_()
+    with wp.ScopedDevice(self.device), self._scoped_stream():
+      stats, violated = self.stats.numpy().copy(), self.violated.numpy().copy()
+      self.stats.zero_()
+      self.violated.zero_()
     return stats, violated
 
   def contact_usage(self) -> tuple[int, int]:

@@ -73,5 +73,21 @@ def test_missing_checkpoint_and_invalid_options_give_one_line_errors(tmp_path, c
 
 def test_unknown_option_exits_non_zero():
   proc = subprocess.run([sys.executable, "-m", "catwarp.cli", "train", "--no-such-option", "1"], capture_output=True, text=True)
-  assert proc.returncode != 0
-  assert "no-such-option" in proc.stderr + proc.stdout
+  assert proc.returncode == 2
+  assert proc.stderr.strip() == "catwarp: error: Unrecognized options: --no-such-option, 1"
+
+
+def test_missing_robot_package_is_a_one_line_error(monkeypatch, capsys, tmp_path):
+  from catwarp.robots import g1
+  from catwarp.robots import urdf as urdf_io
+
+  def missing():
+    raise urdf_io.RobotPackageError("example-robot-data is not installed")
+
+  monkeypatch.setattr(urdf_io, "robots_root", missing)
+  g1.build_model.cache_clear()
+  try:
+    assert main(["train", *TINY, "--run.log-dir", str(tmp_path)]) == 2
+  finally:
+    g1.build_model.cache_clear()
+  assert capsys.readouterr().err.strip() == "catwarp: error: example-robot-data is not installed"
