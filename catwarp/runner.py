@@ -67,6 +67,9 @@ class Runner:
     ppo_cfg.validate()
     run_cfg.validate()
     self.env, self.ppo_cfg, self.run_cfg = env, ppo_cfg, run_cfg
+    if env.torch_device.type == "cuda":
+      torch.backends.cuda.matmul.allow_tf32 = True  # MLPs of <= 512 units: TF32 is ample
+      torch.backends.cudnn.allow_tf32 = True
     self.config_dict = config_dict or {}
     self.policy = make_policy(env, ppo_cfg)
     self.ppo = PPO(self.policy, ppo_cfg, env.torch_device)
