@@ -140,6 +140,9 @@ class RunConfig:
   """Print a live progress line."""
   max_nan_fraction: float = 0.01
   """Abort when more than this fraction of world-steps in an iteration had a non-finite state."""
+  max_overflow_fraction: float = 0.001
+  """Abort when more than this fraction of world-steps in an iteration overflowed the contact or
+  constraint buffers (those worlds are reset; a larger share means the buffers are too small)."""
 
   def validate(self) -> None:
     if self.max_iterations < 1:

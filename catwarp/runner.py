@@ -199,9 +199,9 @@ class Runner:
         f"{int(stats[Stat.NAN_WORLDS])} of {int(steps)} world-steps had a non-finite state in iteration "
         f"{self.iteration}; stopping (last good checkpoint kept in {self.dir})"
       )
-    if stats[Stat.OVERFLOW_WORLDS] > 0:
+    if stats[Stat.OVERFLOW_WORLDS] / steps > self.run_cfg.max_overflow_fraction:
       raise OverflowError(
-        f"contact/constraint buffers overflowed in {int(stats[Stat.OVERFLOW_WORLDS])} world-steps in iteration "
+        f"contact/constraint buffers overflowed in {int(stats[Stat.OVERFLOW_WORLDS])} of {int(steps)} world-steps in iteration "
         f"{self.iteration}; raise --env.nconmax / --env.njmax (last good checkpoint kept in {self.dir})"
       )
     env_steps = self.ppo_cfg.horizon * self.env.nworld
@@ -219,6 +219,7 @@ class Runner:
       "episode_return": stats[Stat.RETURN_SUM] / episodes if stats[Stat.EPISODES] else float("nan"),
       "episode_length_s": stats[Stat.LENGTH_SUM] / episodes * self.env.policy_dt if stats[Stat.EPISODES] else float("nan"),
       "fall_rate": stats[Stat.FALLS] / steps,
+      "overflow_rate": stats[Stat.OVERFLOW_WORLDS] / steps,
       "progress": self.progress(),
       **info,
     }

@@ -77,21 +77,24 @@ def done_kernel(
   timeout_out: wp.array(dtype=int),
   stats_out: wp.array(dtype=float),
 ):
-  """done = terminated or time-out or non-finite state; time-outs are bootstrapped by PPO."""
+  """done = terminated, time-out, non-finite state or buffer overflow; only time-outs are bootstrapped."""
   worldid = wp.tid()
   finite = bool(True)
   for i in range(nq):
     finite = finite and is_finite(qpos_in[worldid, i])
   for i in range(nv):
     finite = finite and is_finite(qvel_in[worldid, i])
-  if (overflow_inout[worldid] & OVERFLOW_MASK) != 0:
+  # A world whose buffers overflowed stepped on truncated contacts/constraints: end its episode like a
+  # fall (no bootstrap from a state we cannot trust) and count it; the runner aborts if it is not rare.
+  overflowed = (overflow_inout[worldid] & OVERFLOW_MASK) != 0
+  if overflowed:
     wp.atomic_add(stats_out, Stat.OVERFLOW_WORLDS, 1.0)
   overflow_inout[worldid] = 0
 
   step = episode_step_inout[worldid] + 1
   r = reward_in[worldid]
   ret = episode_return_inout[worldid] + r
-  terminated = terminated_in[worldid] != 0 or not finite
+  terminated = terminated_in[worldid] != 0 or not finite or overflowed
   timeout = (not terminated) and step >= max_episode_steps
   wp.atomic_add(stats_out, Stat.STEPS, 1.0)
   wp.atomic_add(stats_out, Stat.REWARD_SUM, r)

@@ -92,8 +92,8 @@ class VelocityConfig:
 class VelocityTask:
   """Task protocol of catwarp.env for the G1: kernels of kernels/feet, locomotion, constraints."""
 
-  nconmax = 24
-  njmax = 96
+  nconmax = 32  # 8 foot spheres, plus capsules of a falling robot
+  njmax = 128  # 4 pyramidal rows per contact, plus joint limits
 
   def __init__(self, cfg: VelocityConfig | None = None, robot: g1.G1Options | None = None, name: str = "g1-flat"):
     self.cfg = cfg or VelocityConfig()

@@ -91,3 +91,11 @@ def test_missing_robot_package_is_a_one_line_error(monkeypatch, capsys, tmp_path
   finally:
     g1.build_model.cache_clear()
   assert capsys.readouterr().err.strip() == "catwarp: error: example-robot-data is not installed"
+
+
+def test_buffer_overflow_stops_training_with_a_clear_error(tmp_path, capsys):
+  # one constraint row per world cannot hold the feet's contacts: every step overflows
+  code = main(["train", *TINY, "--env.njmax", "1", "--run.max-iterations", "2", "--run.log-dir", str(tmp_path)])
+  assert code == 2
+  err = capsys.readouterr().err.strip()
+  assert err.startswith("catwarp: error: contact/constraint buffers overflowed") and "--env.njmax" in err

@@ -74,3 +74,16 @@ def test_falls_reset_worlds_and_stats_count_them():
 def test_bad_env_config_is_rejected():
   with pytest.raises(ValueError, match="env.nworld"):
     EnvConfig(nworld=0).validate()
+
+
+def test_non_finite_state_is_detected_and_reset():
+  env = make_env(True)
+  env.pop_stats()
+  qpos = env.d.qpos.numpy()
+  qpos[2, 7] = np.nan
+  env.d.qpos.assign(qpos)
+  env.step(torch.zeros(4, 12))
+  stats, _ = env.pop_stats()
+  assert stats[Stat.NAN_WORLDS] >= 1
+  assert env.view("done")[2] == 1 and env.view("timeout")[2] == 0
+  assert np.all(np.isfinite(env.d.qpos.numpy())) and torch.isfinite(env.view("obs")).all()
