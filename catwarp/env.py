@@ -72,7 +72,10 @@ class Env:
     self.stream = None
     self._views: dict[str, torch.Tensor] = {}
     if self.device.startswith("cuda"):
-      self.stream = wp.stream_from_torch(torch.cuda.current_stream(self.torch_device))
+      # One non-default stream for Warp and torch alike: graphs cannot be captured on the legacy
+      # default stream, and sharing the stream orders our kernels and the PPO's without syncs.
+      self.stream = wp.get_stream(self.device)
+      torch.cuda.set_stream(wp.stream_to_torch(self.stream))
     with wp.ScopedDevice(self.device), self._scoped_stream():
       self.m = mjw.put_model(self.mjm)
       # Overflows are counted by our kernels and raised by the runner; the solver's iteration limit is
