@@ -83,14 +83,18 @@ def evaluate_policy(env: Env, policy, steps: int) -> EvalResult:
   )
 
 
-def evaluate_checkpoint(
+def env_and_policy_from_checkpoint(
   checkpoint: str,
-  trials: int = 250,
-  duration_s: float = 20.0,
-  command: tuple[float, float, float] = (0.6, 0.0, 0.0),
+  nworld: int,
   device: str | None = None,
   seed: int = 1,
-) -> EvalResult:
+  command: tuple[float, float, float] | None = None,
+  episode_length_s: float | None = None,
+):
+  """Rebuild the checkpoint's task and env (nworld worlds, unstaggered clocks) and load its policy.
+
+  With `command`, the g1 tasks track that fixed (v_x, v_y, w_z) instead of sampling commands.
+  """
   from catwarp.tasks import make_task
   from catwarp.tasks.velocity import VelocityConfig
 
@@ -99,20 +103,33 @@ def evaluate_checkpoint(
   task_name = payload["task"]
   velocity = None
   if task_name.startswith("g1"):
-    vel = dict(cfg.get("velocity", {}))
-    vel.update(command_lo=tuple(command), command_hi=tuple(command), small_command=0.0)
-    for key in ("command_lo", "command_hi"):
-      vel[key] = tuple(vel[key])
+    vel = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg.get("velocity", {}).items()}
+    if command is not None:
+      vel.update(command_lo=tuple(command), command_hi=tuple(command), small_command=0.0)
     velocity = VelocityConfig(**vel)
   task = make_task(task_name, velocity=velocity)
-  env_cfg = EnvConfig(**{**cfg.get("env", {}), "nworld": trials, "device": device, "seed": seed})
-  env_cfg.episode_length_s = duration_s + 1.0  # the protocol's trials end at duration_s, not by time-out
+  env_cfg = EnvConfig(**{**cfg.get("env", {}), "nworld": nworld, "device": device, "seed": seed})
   env_cfg.stagger_episodes = False
+  if episode_length_s is not None:
+    env_cfg.episode_length_s = episode_length_s
   env = Env(task, env_cfg, CaTConfig(**cfg.get("cat", {})))
   check_fits(payload, env, checkpoint)
   ppo_cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.get("ppo", {}).items()})
   policy = make_policy(env, ppo_cfg)
   policy.load_state_dict(payload["policy"])
   policy.eval()
+  return env, policy
+
+
+def evaluate_checkpoint(
+  checkpoint: str,
+  trials: int = 250,
+  duration_s: float = 20.0,
+  command: tuple[float, float, float] = (0.6, 0.0, 0.0),
+  device: str | None = None,
+  seed: int = 1,
+) -> EvalResult:
+  # the protocol's trials end at duration_s, not by a time-out
+  env, policy = env_and_policy_from_checkpoint(checkpoint, trials, device, seed, command, duration_s + 1.0)
   steps = int(round(duration_s / env.policy_dt))
   return evaluate_policy(env, policy, steps)

@@ -99,3 +99,37 @@ def test_buffer_overflow_stops_training_with_a_clear_error(tmp_path, capsys):
   assert code == 2
   err = capsys.readouterr().err.strip()
   assert err.startswith("catwarp: error: contact/constraint buffers overflowed") and "--env.njmax" in err
+
+
+def test_viewer_follows_the_rollout(trained):
+  import socket
+
+  import numpy as np
+
+  from catwarp.evaluate import env_and_policy_from_checkpoint
+  from catwarp.viewer import RolloutViewer, mats_to_wxyz
+
+  with socket.socket() as s:
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+  env, policy = env_and_policy_from_checkpoint(str(trained), nworld=2, device="cpu", command=(0.6, 0.0, 0.0))
+  viewer = RolloutViewer(env, nshow=2, host="127.0.0.1", port=port)
+  try:
+    assert len(viewer.handles) == 2 and len(viewer.handles[0]) == len(viewer.geoms) > 20
+    viewer.run(policy, seconds=0.1, realtime=False)
+    xpos, xmat = env.d.geom_xpos.numpy(), env.d.geom_xmat.numpy()
+    g = viewer.geoms[0]
+    np.testing.assert_allclose(viewer.handles[1][0].position, xpos[1, g] + [0, viewer.spacing, 0], atol=1e-5)
+    np.testing.assert_allclose(viewer.handles[1][0].wxyz, mats_to_wxyz(xmat[1, [g]])[0], atol=1e-5)
+  finally:
+    viewer.close()
+
+
+def test_mats_to_wxyz_matches_a_known_rotation():
+  import numpy as np
+
+  from catwarp.viewer import mats_to_wxyz
+
+  c, s = np.cos(0.5), np.sin(0.5)
+  rz = np.array([[[c, -s, 0], [s, c, 0], [0, 0, 1]]])  # 0.5 rad about z
+  np.testing.assert_allclose(mats_to_wxyz(rz)[0], [np.cos(0.25), 0, 0, np.sin(0.25)], atol=1e-12)
