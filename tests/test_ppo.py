@@ -1,0 +1,78 @@
+"""CaT-PPO update pieces: the running normaliser against numpy, lr schedules, value clipping."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from catwarp.config import PPOConfig
+from catwarp.modules import ActorCritic, RunningNorm
+from catwarp.ppo import PPO, Rollout
+
+
+def test_running_norm_matches_numpy_over_batches():
+  rng = np.random.default_rng(0)
+  batches = [rng.normal(loc=3.0, scale=2.0, size=(n, 4)) for n in (5, 17, 64)]
+  norm = RunningNorm(4)
+  for b in batches:
+    norm.update(torch.tensor(b, dtype=torch.float32))
+  allx = np.concatenate(batches)
+  np.testing.assert_allclose(norm.mean.numpy(), allx.mean(0), rtol=1e-5)
+  np.testing.assert_allclose(norm.var.numpy(), allx.var(0), rtol=1e-4)
+  x = torch.tensor(allx[:3], dtype=torch.float32)
+  np.testing.assert_allclose(norm(x).numpy(), (allx[:3] - allx.mean(0)) / np.sqrt(allx.var(0) + 1e-5), rtol=1e-4)
+
+
+def rollout(T=4, N=8, obs=3, act=2, seed=0):
+  g = torch.Generator().manual_seed(seed)
+  r = Rollout.empty(T, N, obs, obs, act, "cpu")
+  r.obs.copy_(torch.randn(T, N, obs, generator=g))
+  r.critic_obs.copy_(r.obs)
+  r.actions.copy_(torch.randn(T, N, act, generator=g))
+  r.rewards.copy_(torch.rand(T, N, generator=g))
+  r.delta.copy_(0.1 * torch.rand(T, N, generator=g))
+  return r
+
+
+def make(cfg):
+  torch.manual_seed(0)
+  pol = ActorCritic(3, 3, 2, (8,), (8,), 1.0)
+  return pol, PPO(pol, cfg, torch.device("cpu"))
+
+
+def fill_old(pol, r):
+  with torch.no_grad():
+    d = pol.distribution(r.obs)
+    r.log_probs.copy_(d.log_prob(r.actions).sum(-1))
+    r.mu.copy_(d.mean)
+    r.values.copy_(pol.value(r.critic_obs))
+
+
+@pytest.mark.parametrize("schedule", ["fixed", "linear", "adaptive"])
+def test_update_improves_the_surrogate_and_follows_the_lr_schedule(schedule):
+  cfg = PPOConfig(horizon=4, epochs=4, minibatch_size=8, lr=1e-3, lr_schedule=schedule, desired_kl=1e-9)
+  pol, ppo = make(cfg)
+  r = rollout()
+  fill_old(pol, r)
+  info = ppo.update(r, torch.zeros(8), progress=0.25)
+  assert info["surrogate"] < 0.0  # the update moved the policy towards positive advantages
+  assert np.isfinite(info["loss"]) and info["approx_kl"] >= 0.0 and 0.0 <= info["clipfrac"] <= 1.0
+  if schedule == "fixed":
+    assert info["lr"] == pytest.approx(1e-3)
+  elif schedule == "linear":
+    assert info["lr"] == pytest.approx(1e-3 * 0.75)
+  else:  # KL far above 2 x desired: every minibatch divides lr by 1.5 (Eq. 7), down to the floor
+    assert info["lr"] == pytest.approx(max(1e-5, 1e-3 / 1.5**16))
+
+
+def test_value_clipping_bounds_the_value_step():
+  base = PPOConfig(horizon=4, epochs=1, minibatch_size=32, lr=1e-2, entropy_coef=0.0)
+  losses = {}
+  for clip in (None, 1e-6):
+    pol, ppo = make(dataclasses.replace(base, value_clip=clip))
+    r = rollout()
+    fill_old(pol, r)
+    r.values.add_(5.0)  # old values far from the returns: the clipped loss keeps the larger error
+    losses[clip] = ppo.update(r, torch.zeros(8), progress=0.0)["value_loss"]
+  assert losses[1e-6] > losses[None]
