@@ -1,0 +1,149 @@
+"""Episode, action, command, reset and cart-pole kernels against numpy on hand-made inputs."""
+
+import numpy as np
+import pytest
+import warp as wp
+from conftest import f32, i32, launch
+
+from catwarp.kernels import cartpole as cp_k
+from catwarp.kernels import locomotion as loco_k
+from catwarp.kernels import mdp
+from catwarp.kernels.mdp import Stat
+
+
+def test_actions_to_ctrl_is_eq4_with_clipping():
+  actuator_ids = i32([2, 0])
+  default = f32([0.1, 0.2, 0.3])
+  actions = f32([[1.0, -2.0], [9.0, 0.0]])
+  ctrl = f32([[7.0, 7.0, 7.0], [7.0, 7.0, 7.0]])
+  launch(mdp.actions_to_ctrl_kernel, (2, 2), [actuator_ids, default, 0.25, 5.0, actions, ctrl])
+  # ctrl[a_k] = q0[a_k] + 0.25 * clip(a, -5, 5); actuator 1 is not driven by the policy
+  np.testing.assert_allclose(ctrl.numpy(), [[0.1 - 0.5, 7.0, 0.3 + 0.25], [0.1, 7.0, 0.3 + 1.25]], rtol=1e-6)
+
+
+def test_done_kernel_bookkeeping():
+  n = 4
+  qpos = np.zeros((n, 2), np.float32)
+  qpos[3, 1] = np.inf  # non-finite state
+  terminated = i32([0, 1, 0, 0])
+  reward = f32([1.0, 2.0, 3.0, 4.0])
+  delta = f32([0.0, 0.5, 0.25, 0.0])
+  overflow = i32([0, 0, 512, 0])  # ITERATIONS only: not an overflow
+  episode_step = i32([5, 7, 9, 0])  # world 2 reaches max_episode_steps = 10
+  episode_return = f32([10.0, 20.0, 30.0, 0.0])
+  done, timeout = wp.zeros(n, dtype=int, device="cpu"), wp.zeros(n, dtype=int, device="cpu")
+  stats = wp.zeros(Stat.SIZE, dtype=float, device="cpu")
+  launch(
+    mdp.done_kernel,
+    n,
+    [2, 2, 10, f32(qpos), f32(np.zeros((n, 2))), terminated, reward, delta, overflow, episode_step,
+     episode_return, done, timeout, stats],
+  )  # fmt: skip
+  np.testing.assert_array_equal(done.numpy(), [0, 1, 1, 1])
+  np.testing.assert_array_equal(timeout.numpy(), [0, 0, 1, 0])
+  np.testing.assert_array_equal(episode_step.numpy(), [6, 0, 0, 0])
+  np.testing.assert_allclose(episode_return.numpy(), [11.0, 0.0, 0.0, 0.0])
+  np.testing.assert_array_equal(overflow.numpy(), [0, 0, 0, 0])
+  s = stats.numpy()
+  assert s[Stat.EPISODES] == 3 and s[Stat.FALLS] == 2 and s[Stat.TIMEOUTS] == 1 and s[Stat.NAN_WORLDS] == 1
+  assert s[Stat.RETURN_SUM] == pytest.approx(22.0 + 33.0 + 4.0)
+  assert s[Stat.LENGTH_SUM] == 8 + 10 + 1
+  assert s[Stat.STEPS] == 4 and s[Stat.REWARD_SUM] == 10.0 and s[Stat.DELTA_SUM] == 0.75
+  assert s[Stat.OVERFLOW_WORLDS] == 0
+  # a real buffer overflow (NEFC) ends the episode like a fall and is counted
+  launch(
+    mdp.done_kernel,
+    1,
+    [2, 2, 10, f32(np.zeros((1, 2))), f32(np.zeros((1, 2))), i32([0]), f32([0.0]), f32([0.0]), i32([1]),
+     i32([0]), f32([0.0]), done, timeout, stats],
+  )  # fmt: skip
+  assert done.numpy()[0] == 1 and timeout.numpy()[0] == 0 and stats.numpy()[Stat.OVERFLOW_WORLDS] == 1
+
+
+def test_last_action_is_clipped_and_zeroed_after_reset():
+  out = wp.zeros((2, 2), dtype=float, device="cpu")
+  launch(mdp.last_action_kernel, (2, 2), [i32([0, 1]), f32([[7.0, -1.0], [1.0, 1.0]]), 5.0, out])
+  np.testing.assert_array_equal(out.numpy(), [[5.0, -1.0], [0.0, 0.0]])
+
+
+def test_reset_physics_clears_masked_worlds_only():
+  warm = f32(np.ones((2, 3)))
+  xfrc = wp.array(np.ones((2, 2, 6), np.float32), dtype=wp.spatial_vector, device="cpu")
+  launch(mdp.reset_physics_kernel, 2, [3, 2, i32([1, 0]), warm, xfrc])
+  np.testing.assert_array_equal(warm.numpy(), [[0, 0, 0], [1, 1, 1]])
+  assert np.all(xfrc.numpy()[0] == 0) and np.all(xfrc.numpy()[1] == 1)
+
+
+def test_termination_on_height_and_tilt():
+  qpos = np.zeros((3, 7), np.float32)
+  qpos[:, 3] = 1.0
+  qpos[:, 2] = [0.7, 0.2, 0.7]
+  a = 1.2  # world 2 pitched by 1.2 rad: g_z = -cos(1.2) = -0.36 > -0.5
+  qpos[2, 3:7] = [np.cos(a / 2), 0.0, np.sin(a / 2), 0.0]
+  out = wp.zeros(3, dtype=int, device="cpu")
+  launch(loco_k.termination_kernel, 3, [0.35, -0.5, f32(qpos), f32(np.zeros((3, 6))), out])
+  np.testing.assert_array_equal(out.numpy(), [0, 1, 1])
+
+
+def test_commands_resample_in_range_on_schedule_and_zero_small_ones():
+  n = 2000
+  lo, hi = wp.vec3(-0.5, -0.3, -0.5), wp.vec3(1.0, 0.3, 0.5)
+  cmd = f32(np.full((n, 3), 9.0))
+  steps = np.zeros(n, np.int32)
+  steps[n // 2 :] = 7  # not on the 10-step schedule and not reset: keep their command
+  launch(loco_k.command_kernel, n, [0, 10, lo, hi, 0.1, i32([3]), i32(steps), i32(np.zeros(n)), cmd])
+  c = cmd.numpy()
+  assert np.all(c[n // 2 :] == 9.0)
+  fresh = c[: n // 2]
+  assert np.all(fresh >= np.array([-0.5, -0.3, -0.5]) - 1e-6) and np.all(fresh <= np.array([1.0, 0.3, 0.5]) + 1e-6)
+  small = (np.linalg.norm(fresh[:, :2], axis=1) < 0.1) & (np.abs(fresh[:, 2]) < 0.1)
+  assert not np.any(small & np.any(fresh != 0, axis=1))  # small commands are exactly zero
+  assert fresh[:, 0].std() > 0.3  # spread over the range (uniform on [-0.5, 1]: std 0.43)
+  launch(loco_k.command_kernel, n, [0, 10, lo, hi, 0.1, i32([3]), i32(steps), i32(np.ones(n)), cmd])
+  assert not np.any(cmd.numpy()[n // 2 :] == 9.0)  # reset worlds resample whatever their clock
+
+
+def test_phase_wraps():
+  phase = f32([0.1, 0.95])
+  launch(loco_k.phase_kernel, 2, [0.1, phase])
+  np.testing.assert_allclose(phase.numpy(), [0.2, 0.05], atol=1e-6)
+
+
+def test_reset_kernel_keyframe_noise_heading_and_feet():
+  n, nq, nv = 64, 9, 8
+  key = np.array([0, 0, 0.78, 1, 0, 0, 0, 0.3, -0.2], np.float32)
+  qpos, qvel = f32(np.full((n, nq), 5.0)), f32(np.full((n, nv), 5.0))
+  phase = wp.zeros(n, dtype=float, device="cpu")
+  prev = wp.zeros((n, 2), dtype=int, device="cpu")
+  apex, last_apex, swing = (f32(np.full((n, 2), 3.0)) for _ in range(3))
+  mask = np.ones(n, np.int32)
+  mask[0] = 0
+  launch(
+    loco_k.reset_kernel,
+    n,
+    [0, nq, nv, 2, i32([7, 8]), f32(key), 0.1, 2 * np.pi, i32([0]), i32(mask), qpos, qvel, phase, prev, apex, last_apex, swing],
+  )  # fmt: skip
+  q, v = qpos.numpy(), qvel.numpy()
+  assert np.all(q[0] == 5.0) and np.all(v[0] == 5.0)  # unmasked world untouched
+  q, v = q[1:], v[1:]
+  assert np.all(v == 0) and np.all(q[:, :3] == key[:3])
+  assert np.all(np.abs(q[:, 7:] - key[7:]) <= 0.1 + 1e-6) and q[:, 7:].std() > 0.02
+  np.testing.assert_allclose(np.linalg.norm(q[:, 3:7], axis=1), 1.0, rtol=1e-6)
+  assert np.all(q[:, 4:6] == 0)  # heading only: rotation about z
+  assert np.all(prev.numpy()[1:] == 1) and np.all(apex.numpy()[1:] == 0) and np.all(swing.numpy()[1:] == 0)
+  assert np.all((phase.numpy()[1:] >= 0) & (phase.numpy()[1:] < 1))
+
+
+def test_cartpole_kernels():
+  qpos = f32([[0.2, 0.1], [-0.7, 0.0], [0.0, 0.9]])
+  qvel = f32([[1.0, 0.0], [0.5, 0.0], [0.0, 0.0]])
+  reward, terminated = wp.zeros(3, dtype=float, device="cpu"), wp.zeros(3, dtype=int, device="cpu")
+  c = wp.zeros((3, 1), dtype=float, device="cpu")
+  launch(cp_k.cartpole_evaluate_kernel, 3, [0.5, 1.0, 0.6, qpos, qvel, reward, c, terminated])
+  q, v = qpos.numpy(), qvel.numpy()
+  np.testing.assert_allclose(reward.numpy(), np.cos(q[:, 1]) + np.exp(-np.abs(v[:, 0] - 1.0) / 0.25), rtol=1e-6)
+  np.testing.assert_allclose(c.numpy()[:, 0], np.abs(q[:, 0]) - 0.5, rtol=1e-6)
+  np.testing.assert_array_equal(terminated.numpy(), [0, 0, 1])
+  obs = wp.zeros((3, 5), dtype=float, device="cpu")
+  launch(cp_k.cartpole_observe_kernel, 3, [0, qpos, qvel, i32([0, 0, 0]), obs])
+  np.testing.assert_allclose(obs.numpy(), np.stack([q[:, 0], np.sin(q[:, 1]), np.cos(q[:, 1]), v[:, 0], v[:, 1]], 1), rtol=1e-6)
