@@ -14,6 +14,7 @@ from typing import Literal
 import tyro
 
 from catwarp.config import CaTConfig, EnvConfig, PPOConfig, RunConfig
+from catwarp.robots.g1 import G1Options
 from catwarp.tasks.cartpole import CartPoleConfig
 from catwarp.tasks.velocity import VelocityConfig
 
@@ -32,6 +33,8 @@ class Train:
   """Task config of the g1-* tasks."""
   cartpole: CartPoleConfig = dataclasses.field(default_factory=CartPoleConfig)
   """Task config of the cartpole task."""
+  robot: G1Options = dataclasses.field(default_factory=G1Options)
+  """Simulation options of the G1 model (physics timestep, solver iterations, ...)."""
 
 
 @dataclasses.dataclass
@@ -75,12 +78,13 @@ def run_train(args: Train) -> None:
   from catwarp.runner import Runner, config_to_dict
   from catwarp.tasks import make_task
 
-  for part in (args.env, args.cat, args.ppo, args.run, args.velocity):
+  for part in (args.env, args.cat, args.ppo, args.run, args.velocity, args.robot):
     part.validate()
-  task = make_task(args.task, velocity=args.velocity, cartpole=args.cartpole)
+  task = make_task(args.task, velocity=args.velocity, cartpole=args.cartpole, robot=args.robot)
   env = Env(task, args.env, args.cat)
   config = config_to_dict(
-    task=args.task, env=args.env, cat=args.cat, ppo=args.ppo, run=args.run, velocity=args.velocity, cartpole=args.cartpole
+    task=args.task, env=args.env, cat=args.cat, ppo=args.ppo, run=args.run, velocity=args.velocity,
+    cartpole=args.cartpole, robot=args.robot,
   )
   runner = Runner(env, args.ppo, args.run, config)
   runner.learn()

@@ -107,7 +107,10 @@ def env_and_policy_from_checkpoint(
     if command is not None:
       vel.update(command_lo=tuple(command), command_hi=tuple(command), small_command=0.0)
     velocity = VelocityConfig(**vel)
-  task = make_task(task_name, velocity=velocity)
+  from catwarp.robots.g1 import G1Options
+
+  robot = G1Options(**cfg["robot"]) if "robot" in cfg else None
+  task = make_task(task_name, velocity=velocity, robot=robot)
   env_cfg = EnvConfig(**{**cfg.get("env", {}), "nworld": nworld, "device": device, "seed": seed})
   env_cfg.stagger_episodes = False
   if episode_length_s is not None:

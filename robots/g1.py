@@ -80,6 +80,10 @@ class G1Options:
   imu_accelerometer: bool = True
   """Add an accelerometer to the pelvis IMU (costs one post-constraint RNE pass per step)."""
 
+  def validate(self) -> None:
+    if self.timestep <= 0 or self.iterations < 1 or self.ls_iterations < 1:
+      raise ValueError("robot.timestep must be > 0 and robot.iterations, robot.ls_iterations >= 1")
+
 
 def urdf_path() -> pathlib.Path:
   return urdf_io.robot_file(URDF)

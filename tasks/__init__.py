@@ -5,12 +5,12 @@ from __future__ import annotations
 TASKS = ("g1-flat", "cartpole")
 
 
-def make_task(name: str, velocity=None, cartpole=None):
-  """Task object by name; `velocity`/`cartpole` are the task configs (None: defaults)."""
+def make_task(name: str, velocity=None, cartpole=None, robot=None):
+  """Task object by name; `velocity`/`cartpole` are the task configs, `robot` the G1Options (None: defaults)."""
   if name == "g1-flat":
     from catwarp.tasks.velocity import VelocityTask
 
-    return VelocityTask(velocity, name=name)
+    return VelocityTask(velocity, robot=robot, name=name)
   if name == "cartpole":
     from catwarp.tasks.cartpole import CartPoleTask
 

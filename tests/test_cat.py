@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import warp as wp
-from conftest import f32, i32, launch
+from conftest import f32, launch
 
 from catwarp.cat import late_ramp, p_max_vector, soft_p_max
 from catwarp.config import CaTConfig
