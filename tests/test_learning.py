@@ -36,3 +36,19 @@ def torch_seed(s: int) -> None:
   import torch
 
   torch.manual_seed(s)
+
+
+def test_committed_g1_policy_walks_on_the_cpu():
+  """The policy trained on the H100 (bench/results/g1_flat_h100) tracks 0.6 m/s on Warp's CPU device.
+
+  Guards the observation layout, kernels and checkpoint format against silent changes.
+  """
+  import pathlib
+
+  from catwarp.evaluate import evaluate_checkpoint
+
+  ckpt = pathlib.Path(__file__).parents[1] / "bench/results/g1_flat_h100/model.pt"
+  result = evaluate_checkpoint(str(ckpt), trials=4, duration_s=3.0, device="cpu")
+  assert result.falls == 0.0
+  assert result.track_lin > 0.6  # a standing or falling robot scores < 0.25 at 0.6 m/s
+  assert result.hard_violation_rate < 0.01
