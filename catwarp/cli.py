@@ -73,6 +73,14 @@ class View:
   """Device; None picks CUDA when present."""
 
 
+@dataclasses.dataclass
+class Bench:
+  """Benchmarks: `catwarp bench throughput --help`."""
+
+  name: Literal["throughput"] = "throughput"
+  """Benchmark to run (see `catwarp bench throughput --help`)."""
+
+
 def run_train(args: Train) -> None:
   from catwarp.env import Env
   from catwarp.runner import Runner, config_to_dict
@@ -122,12 +130,13 @@ def run_view(args: View) -> None:
     viewer.close()
 
 
-def _parse(argv: list[str] | None):
+def _parse(argv: list[str] | None, commands: dict | None = None, prog: str = "catwarp"):
   """tyro parse; a parse error becomes one line `catwarp: error: ...` and exit code 2 (help is untouched)."""
   buf = io.StringIO()
   try:
     with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
-      return tyro.extras.subcommand_cli_from_dict({"train": Train, "eval": Eval, "view": View}, args=argv, prog="catwarp")
+      commands = commands or {"train": Train, "eval": Eval, "view": View, "bench": Bench}
+      return tyro.extras.subcommand_cli_from_dict(commands, args=argv, prog=prog)
   except SystemExit as e:
     text = buf.getvalue()
     if not e.code:
@@ -142,12 +151,30 @@ def _parse(argv: list[str] | None):
     raise SystemExit(2) from None
 
 
+def _bench(argv: list[str]) -> int:
+  """`catwarp bench <name>`: benchmarks, one subcommand each."""
+  from catwarp.benchmark import Throughput, run_throughput
+
+  cmd = _parse(argv, {"throughput": Throughput}, prog="catwarp bench")
+  try:
+    run_throughput(cmd)
+  except ValueError as e:
+    print(f"catwarp: error: {e}", file=sys.stderr)
+    return 2
+  return 0
+
+
 def main(argv: list[str] | None = None) -> int:
   from catwarp.robots.urdf import RobotPackageError
   from catwarp.runner import CheckpointError
 
+  argv = list(sys.argv[1:] if argv is None else argv)
+  if argv[:1] == ["bench"] and argv[1:2] not in (["-h"], ["--help"]):
+    return _bench(argv[1:])
   cmd = _parse(argv)
   try:
+    if isinstance(cmd, Bench):
+      return _bench([cmd.name])
     {Train: run_train, Eval: run_eval, View: run_view}[type(cmd)](cmd)
   except (ValueError, CheckpointError, RobotPackageError, FileNotFoundError, OverflowError, FloatingPointError) as e:
     print(f"catwarp: error: {e}", file=sys.stderr)

@@ -1,0 +1,245 @@
+"""`catwarp bench throughput`: where the time goes, stage by stage, against the physics limit.
+
+For each nworld, in one process on one device:
+  physics   decimation x mujoco_warp.step alone, graph-captured        -> env-steps/s
+  env       our whole captured env step (physics + every kernel)      -> env-steps/s
+  rollout   env step + policy inference + storage (Runner.collect)    -> env-steps/s
+  training  one PPO iteration (rollout + update)                      -> env-steps/s, update share
+plus compile/first-step time, peak device memory per stage and contact-buffer use.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+import json
+import pathlib
+import time
+
+import mujoco_warp as mjw
+import torch
+import warp as wp
+
+from catwarp.config import CaTConfig, EnvConfig, PPOConfig, RunConfig
+from catwarp.env import Env
+
+STAGES = ("physics", "env", "rollout", "training")
+
+
+@dataclasses.dataclass
+class Throughput:
+  """Measure env-steps/s of each stage for a list of world counts and write JSON and a PNG."""
+
+  task: str = "g1-flat"
+  """Task to measure."""
+  nworld: tuple[int, ...] = (1024, 4096, 8192, 16384)
+  """World counts to measure."""
+  steps: int = 200
+  """Policy steps timed for the physics and env stages."""
+  iterations: int = 5
+  """PPO iterations timed for the rollout and training stages (after one warm-up)."""
+  device: str | None = None
+  """Device; None picks CUDA when present."""
+  out: str | None = None
+  """JSON path; None writes bench/results/throughput_<device>.json. A PNG is written beside it."""
+  ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
+  """PPO settings of the rollout and training stages."""
+
+  def validate(self) -> None:
+    if not self.nworld or min(self.nworld) < 1:
+      raise ValueError(f"bench: --nworld needs values >= 1, got {self.nworld}")
+    if self.steps < 1 or self.iterations < 1:
+      raise ValueError("bench: --steps and --iterations must be >= 1")
+
+
+class _Memory:
+  """Peak device memory of a stage: Warp's pool high-water mark and torch's allocator peak."""
+
+  def __init__(self, device: str):
+    self.cuda = device.startswith("cuda")
+    self.device = device
+
+  def reset(self) -> None:
+    if self.cuda:
+      torch.cuda.reset_peak_memory_stats()
+
+  def peak_bytes(self) -> int | None:
+    if not self.cuda:
+      return None
+    warp_high = wp.get_mempool_used_mem_high(self.device) if wp.is_mempool_enabled(self.device) else 0
+    return int(warp_high + torch.cuda.max_memory_allocated())
+
+
+def _sync(device: str) -> None:
+  wp.synchronize_device(device)
+  if device.startswith("cuda"):
+    torch.cuda.synchronize()
+
+
+def _physics_graph(env: Env):
+  """decimation x mjw.step on the env's Model/Data, captured once (the env's own kernels left out)."""
+  with wp.ScopedDevice(env.device), env._scoped_stream():
+    with wp.ScopedCapture(device=env.device, stream=env.stream) as capture:
+      for _ in range(env.cfg.decimation):
+        mjw.step(env.m, env.d)
+  return capture.graph
+
+
+def _time_steps(env: Env, launch, steps: int, chunk: int = 50) -> float:
+  """Seconds for `steps` policy steps of `launch`, from fresh resets every `chunk` steps (untimed)."""
+  total, done = 0.0, 0
+  while done < steps:
+    n = min(chunk, steps - done)
+    env.reset()
+    _sync(env.device)
+    t0 = time.perf_counter()
+    for _ in range(n):
+      launch()
+    _sync(env.device)
+    total += time.perf_counter() - t0
+    done += n
+  return total
+
+
+def measure(cfg: Throughput, nworld: int) -> dict:
+  """One row of the table: every stage at `nworld` worlds."""
+  from catwarp.runner import Runner
+  from catwarp.tasks import make_task
+
+  mem = _Memory(cfg.device or ("cuda:0" if wp.is_cuda_available() else "cpu"))
+  t0 = time.perf_counter()
+  env = Env(make_task(cfg.task), EnvConfig(nworld=nworld, device=cfg.device), CaTConfig())
+  compile_s = time.perf_counter() - t0
+  zeros = torch.zeros((nworld, env.task.num_actions), device=env.torch_device)
+  t0 = time.perf_counter()
+  env.step(zeros)
+  _sync(env.device)
+  first_step_s = time.perf_counter() - t0
+  row: dict = {"nworld": nworld, "compile_s": compile_s, "first_step_s": first_step_s, "memory_bytes": {}}
+
+  graph = _physics_graph(env)
+  env.view("actions").zero_()
+  mem.reset()
+
+  def physics():
+    with wp.ScopedDevice(env.device), env._scoped_stream():
+      wp.capture_launch(graph)
+
+  secs = _time_steps(env, physics, cfg.steps)
+  row["physics"] = cfg.steps * nworld / secs
+  row["memory_bytes"]["physics"] = mem.peak_bytes()
+
+  mem.reset()
+  secs = _time_steps(env, lambda: env.step(zeros), cfg.steps)
+  row["env"] = cfg.steps * nworld / secs
+  row["memory_bytes"]["env"] = mem.peak_bytes()
+  used, size = env.contact_usage()
+  row["contacts"] = {"used": used, "pool": size, "share": used / max(size, 1)}
+
+  ppo = dataclasses.replace(cfg.ppo, minibatch_size=min(cfg.ppo.minibatch_size, cfg.ppo.horizon * nworld))
+  runner = Runner(env, ppo, RunConfig(console=False, log_dir="/tmp/catwarp-bench"))
+  env.reset()
+  runner.collect()
+  mem.reset()
+  _sync(env.device)
+  t0 = time.perf_counter()
+  for _ in range(cfg.iterations):
+    runner.collect()
+  _sync(env.device)
+  row["rollout"] = cfg.iterations * ppo.horizon * nworld / (time.perf_counter() - t0)
+  row["memory_bytes"]["rollout"] = mem.peak_bytes()
+
+  last = runner.collect()
+  runner.ppo.update(runner.rollout, last, 0.0)  # warm-up of the update
+  mem.reset()
+  t_collect = t_update = 0.0
+  for _ in range(cfg.iterations):
+    _sync(env.device)
+    t0 = time.perf_counter()
+    last = runner.collect()
+    _sync(env.device)
+    t1 = time.perf_counter()
+    runner.ppo.update(runner.rollout, last, 0.0)
+    _sync(env.device)
+    t_collect += t1 - t0
+    t_update += time.perf_counter() - t1
+  row["training"] = cfg.iterations * ppo.horizon * nworld / (t_collect + t_update)
+  row["update_share"] = t_update / (t_collect + t_update)
+  row["memory_bytes"]["training"] = mem.peak_bytes()
+  for stage in STAGES[1:]:
+    row[f"{stage}_vs_physics"] = row[stage] / row["physics"]
+  del runner, env, graph
+  gc.collect()
+  return row
+
+
+def plot(rows: list[dict], path: pathlib.Path, title: str) -> None:
+  import matplotlib
+
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+
+  fig, ax = plt.subplots(figsize=(6, 4))
+  n = [r["nworld"] for r in rows]
+  for stage in STAGES:
+    ax.plot(n, [r[stage] for r in rows], marker="o", label=stage)
+  ax.set_xscale("log", base=2)
+  ax.set_yscale("log")
+  ax.set_xlabel("nworld")
+  ax.set_ylabel("env-steps/s")
+  ax.set_title(title, fontsize=9)
+  ax.grid(alpha=0.3, which="both")
+  ax.legend()
+  fig.tight_layout()
+  fig.savefig(path, dpi=110)
+
+
+def table(rows: list[dict]) -> str:
+  head = f"{'nworld':>7} {'physics':>11} {'env':>11} {'rollout':>11} {'training':>11} {'env/phys':>8} {'train/phys':>10} {'update':>7} {'contacts':>9}"
+  lines = [head]
+  for r in rows:
+    lines.append(
+      f"{r['nworld']:>7} {r['physics']:>11.0f} {r['env']:>11.0f} {r['rollout']:>11.0f} {r['training']:>11.0f} "
+      f"{r['env_vs_physics']:>8.2f} {r['training_vs_physics']:>10.2f} {r['update_share']:>7.2f} {r['contacts']['share']:>9.3f}"
+    )
+  return "\n".join(lines)
+
+
+def run_throughput(cfg: Throughput) -> dict:
+  cfg.validate()
+  cfg.ppo.validate()
+  facts = environment_facts()
+  rows = [measure(cfg, n) for n in cfg.nworld]
+  device_tag = facts["device"].replace(" ", "_").lower()
+  out = pathlib.Path(cfg.out) if cfg.out else pathlib.Path("bench/results") / f"throughput_{device_tag}.json"
+  out.parent.mkdir(parents=True, exist_ok=True)
+  payload = {
+    **facts,
+    "task": cfg.task,
+    "decimation": EnvConfig().decimation,
+    "steps": cfg.steps,
+    "iterations": cfg.iterations,
+    "ppo": dataclasses.asdict(cfg.ppo),
+    "units": "env-steps/s (one env-step = one policy step of one world)",
+    "results": rows,
+  }
+  out.write_text(json.dumps(payload, indent=2))
+  plot(rows, out.with_suffix(".png"), f"{cfg.task} on {facts['device']}")
+  print(table(rows))
+  print(f"wrote {out} and {out.with_suffix('.png')}")
+  return payload
+
+
+def environment_facts() -> dict:
+  """Device name, date and versions: the header of every JSON a benchmark writes."""
+  import platform
+
+  import mujoco
+
+  dev = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu"
+  return {
+    "device": dev,
+    "date": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    "python": platform.python_version(),
+    "versions": {"warp": wp.__version__, "mujoco": mujoco.__version__, "mujoco_warp": mjw.__version__, "torch": torch.__version__},
+  }

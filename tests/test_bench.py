@@ -1,0 +1,35 @@
+"""`catwarp bench throughput` end to end on the CPU with tiny worlds: valid JSON and a PNG (no timing checks)."""
+
+import json
+import pathlib
+import subprocess
+import sys
+
+from catwarp.cli import main
+
+
+def test_throughput_bench_writes_json_and_png(tmp_path):
+  out = tmp_path / "tp.json"
+  args = ["--nworld", "2", "3", "--steps", "3", "--iterations", "1", "--device", "cpu",
+          "--ppo.horizon", "4", "--ppo.minibatch-size", "8", "--out", str(out)]  # fmt: skip
+  assert main(["bench", "throughput", *args]) == 0
+  payload = json.loads(out.read_text())
+  assert payload["device"] == "cpu" and payload["task"] == "g1-flat"
+  assert set(payload["versions"]) == {"warp", "mujoco", "mujoco_warp", "torch"}
+  assert [r["nworld"] for r in payload["results"]] == [2, 3]
+  for row in payload["results"]:
+    for stage in ("physics", "env", "rollout", "training"):
+      assert row[stage] > 0
+    assert 0 < row["update_share"] < 1
+    assert row["env_vs_physics"] == row["env"] / row["physics"]
+    assert 0 <= row["contacts"]["used"] <= row["contacts"]["pool"]
+    assert row["compile_s"] > 0 and row["first_step_s"] > 0
+  assert out.with_suffix(".png").stat().st_size > 1000
+
+
+def test_bench_script_and_bad_options(tmp_path):
+  proc = subprocess.run(
+    [sys.executable, str(pathlib.Path(__file__).parents[1] / "bench/throughput.py"), "--nworld", "0", "--device", "cpu"], capture_output=True, text=True
+  )
+  assert proc.returncode == 2
+  assert proc.stderr.strip().endswith("bench: --nworld needs values >= 1, got (0,)")
