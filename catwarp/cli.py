@@ -75,10 +75,7 @@ class View:
 
 @dataclasses.dataclass
 class Bench:
-  """Benchmarks: `catwarp bench throughput --help`."""
-
-  name: Literal["throughput"] = "throughput"
-  """Benchmark to run (see `catwarp bench throughput --help`)."""
+  """Benchmarks: `catwarp bench throughput --help` (listed here for the help; main dispatches them)."""
 
 
 def run_train(args: Train) -> None:
@@ -151,31 +148,24 @@ def _parse(argv: list[str] | None, commands: dict | None = None, prog: str = "ca
     raise SystemExit(2) from None
 
 
-def _bench(argv: list[str]) -> int:
-  """`catwarp bench <name>`: benchmarks, one subcommand each."""
-  from catwarp.benchmark import Throughput, run_throughput
-
-  cmd = _parse(argv, {"throughput": Throughput}, prog="catwarp bench")
-  try:
-    run_throughput(cmd)
-  except ValueError as e:
-    print(f"catwarp: error: {e}", file=sys.stderr)
-    return 2
-  return 0
-
-
 def main(argv: list[str] | None = None) -> int:
+  """Entry point of `catwarp`; returns the exit code (2 with a one-line error for bad input)."""
+  from catwarp.benchmark import Throughput, run_throughput
   from catwarp.robots.urdf import RobotPackageError
   from catwarp.runner import CheckpointError
 
   argv = list(sys.argv[1:] if argv is None else argv)
-  if argv[:1] == ["bench"] and argv[1:2] not in (["-h"], ["--help"]):
-    return _bench(argv[1:])
-  cmd = _parse(argv)
   try:
-    if isinstance(cmd, Bench):
-      return _bench([cmd.name])
-    {Train: run_train, Eval: run_eval, View: run_view}[type(cmd)](cmd)
+    if argv[:1] == ["bench"] and argv[1:2] not in (["-h"], ["--help"]):
+      # `catwarp bench <name> ...`: one subcommand per benchmark
+      cmd = _parse(argv[1:], {"throughput": Throughput}, prog="catwarp bench")
+    else:
+      cmd = _parse(argv)
+  except SystemExit as e:
+    return int(e.code or 0)
+  handlers = {Train: run_train, Eval: run_eval, View: run_view, Throughput: run_throughput}
+  try:
+    handlers[type(cmd)](cmd)
   except (ValueError, CheckpointError, RobotPackageError, FileNotFoundError, OverflowError, FloatingPointError) as e:
     print(f"catwarp: error: {e}", file=sys.stderr)
     return 2
