@@ -168,8 +168,6 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   row["memory_bytes"]["training"] = mem.peak_bytes()
   for stage in STAGES[1:]:
     row[f"{stage}_vs_physics"] = row[stage] / row["physics"]
-  del runner, env, graph
-  gc.collect()
   return row
 
 
@@ -209,7 +207,10 @@ def run_throughput(cfg: Throughput) -> dict:
   cfg.validate()
   cfg.ppo.validate()
   facts = environment_facts()
-  rows = [measure(cfg, n) for n in cfg.nworld]
+  rows = []
+  for n in cfg.nworld:
+    rows.append(measure(cfg, n))
+    gc.collect()  # free the last env's device buffers before the next, larger one
   device_tag = facts["device"].replace(" ", "_").lower()
   out = pathlib.Path(cfg.out) if cfg.out else pathlib.Path("bench/results") / f"throughput_{device_tag}.json"
   out.parent.mkdir(parents=True, exist_ok=True)
