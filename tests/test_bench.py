@@ -33,3 +33,15 @@ def test_bench_script_and_bad_options(tmp_path):
   )
   assert proc.returncode == 2
   assert proc.stderr.strip().endswith("bench: --nworld needs values >= 1, got (0,)")
+
+
+def test_train_eval_script_writes_summary_and_curve(tmp_path):
+  script = pathlib.Path(__file__).parents[1] / "bench/train_eval.py"
+  args = ["--nworld", "4", "--max-time-s", "3", "--trials", "2", "--device", "cpu", "--out", str(tmp_path),
+          "--ppo.horizon", "4", "--ppo.minibatch-size", "8", "--ppo.epochs", "1", "--run.no-console"]  # fmt: skip
+  proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
+  assert proc.returncode == 0, proc.stderr[-2000:]
+  summary = json.loads((tmp_path / "summary.json").read_text())
+  assert summary["device"] == "cpu" and summary["nworld"] == 4 and summary["iterations"] >= 1
+  assert summary["eval"]["trials"] == 2 and set(summary["passed"]) >= {"track_lin", "falls", "train_time"}
+  assert (tmp_path / "curve.png").stat().st_size > 1000 and (tmp_path / "model.pt").is_file()
