@@ -53,7 +53,9 @@ class Throughput:
 
 
 class _Memory:
-  """Peak device memory of a stage: Warp's pool high-water mark and torch's allocator peak."""
+  """Device memory of a stage: Warp's pool in use after it (the env's resident buffers; the captured
+  step allocates nothing) and torch's allocator peak during it. Warp's own high-water mark is
+  process-wide and cannot be reset, so it would not separate stages or world counts."""
 
   def __init__(self, device: str):
     self.cuda = device.startswith("cuda")
@@ -63,11 +65,11 @@ class _Memory:
     if self.cuda:
       torch.cuda.reset_peak_memory_stats()
 
-  def peak_bytes(self) -> int | None:
+  def read(self) -> dict | None:
     if not self.cuda:
       return None
-    warp_high = wp.get_mempool_used_mem_high(self.device) if wp.is_mempool_enabled(self.device) else 0
-    return int(warp_high + torch.cuda.max_memory_allocated())
+    warp_now = wp.get_mempool_used_mem_current(self.device) if wp.is_mempool_enabled(self.device) else 0
+    return {"warp_pool_bytes": int(warp_now), "torch_peak_bytes": int(torch.cuda.max_memory_allocated())}
 
 
 def _sync(device: str) -> None:
@@ -127,12 +129,12 @@ def measure(cfg: Throughput, nworld: int) -> dict:
 
   secs = _time_steps(env, physics, cfg.steps)
   row["physics"] = cfg.steps * nworld / secs
-  row["memory_bytes"]["physics"] = mem.peak_bytes()
+  row["memory_bytes"]["physics"] = mem.read()
 
   mem.reset()
   secs = _time_steps(env, lambda: env.step(zeros), cfg.steps)
   row["env"] = cfg.steps * nworld / secs
-  row["memory_bytes"]["env"] = mem.peak_bytes()
+  row["memory_bytes"]["env"] = mem.read()
   used, size = env.contact_usage()
   row["contacts"] = {"used": used, "pool": size, "share": used / max(size, 1)}
 
@@ -147,7 +149,7 @@ def measure(cfg: Throughput, nworld: int) -> dict:
     runner.collect()
   _sync(env.device)
   row["rollout"] = cfg.iterations * ppo.horizon * nworld / (time.perf_counter() - t0)
-  row["memory_bytes"]["rollout"] = mem.peak_bytes()
+  row["memory_bytes"]["rollout"] = mem.read()
 
   last = runner.collect()
   runner.ppo.update(runner.rollout, last, 0.0)  # warm-up of the update
@@ -165,7 +167,7 @@ def measure(cfg: Throughput, nworld: int) -> dict:
     t_update += time.perf_counter() - t1
   row["training"] = cfg.iterations * ppo.horizon * nworld / (t_collect + t_update)
   row["update_share"] = t_update / (t_collect + t_update)
-  row["memory_bytes"]["training"] = mem.peak_bytes()
+  row["memory_bytes"]["training"] = mem.read()
   for stage in STAGES[1:]:
     row[f"{stage}_vs_physics"] = row[stage] / row["physics"]
   return row
