@@ -22,6 +22,7 @@ import warp as wp
 
 from catwarp.config import CaTConfig, EnvConfig, PPOConfig, RunConfig
 from catwarp.env import Env
+from catwarp.robots.g1 import G1Options
 
 STAGES = ("physics", "env", "rollout", "training")
 
@@ -44,6 +45,10 @@ class Throughput:
   """JSON path; None writes bench/results/throughput_<device>.json. A PNG is written beside it."""
   ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
   """PPO settings of the rollout and training stages."""
+  robot: G1Options = dataclasses.field(default_factory=G1Options)
+  """Simulation options of the G1 model (solver iterations, ...)."""
+  baseline: bool = True
+  """Also time rollout and training without CUDA graphs (the eager baseline, same env, same run)."""
 
   def validate(self) -> None:
     if not self.nworld or min(self.nworld) < 1:
@@ -103,14 +108,51 @@ def _time_steps(env: Env, launch, steps: int, chunk: int = 50) -> float:
   return total
 
 
+def _time_ppo(env: Env, ppo: PPOConfig, iterations: int, mem: _Memory, memory: dict) -> dict:
+  """Rollout and training stages with a fresh runner: env-steps/s and the update's share."""
+  from catwarp.runner import Runner
+
+  runner = Runner(env, ppo, RunConfig(console=False, log_dir="/tmp/catwarp-bench"))
+  steps = iterations * ppo.horizon * env.nworld
+  env.reset()
+  for _ in range(2):  # warm-up: the first collect and update run eagerly, the second capture graphs
+    runner.ppo.update(runner.rollout, runner.collect(), 0.0)
+  mem.reset()
+  _sync(env.device)
+  t0 = time.perf_counter()
+  for _ in range(iterations):
+    runner.collect()
+  _sync(env.device)
+  out = {"rollout": steps / (time.perf_counter() - t0)}
+  memory["rollout"] = mem.read()
+  mem.reset()
+  t_collect = t_update = 0.0
+  for _ in range(iterations):
+    _sync(env.device)
+    t0 = time.perf_counter()
+    last = runner.collect()
+    _sync(env.device)
+    t1 = time.perf_counter()
+    runner.ppo.update(runner.rollout, last, 0.0)
+    _sync(env.device)
+    t_collect += t1 - t0
+    t_update += time.perf_counter() - t1
+  out["training"] = steps / (t_collect + t_update)
+  out["update_share"] = t_update / (t_collect + t_update)
+  out["update_s"] = t_update / iterations
+  memory["training"] = mem.read()
+  del runner
+  gc.collect()
+  return out
+
+
 def measure(cfg: Throughput, nworld: int) -> dict:
   """One row of the table: every stage at `nworld` worlds."""
-  from catwarp.runner import Runner
   from catwarp.tasks import make_task
 
   mem = _Memory(cfg.device or ("cuda:0" if wp.is_cuda_available() else "cpu"))
   t0 = time.perf_counter()
-  env = Env(make_task(cfg.task), EnvConfig(nworld=nworld, device=cfg.device), CaTConfig())
+  env = Env(make_task(cfg.task, robot=cfg.robot), EnvConfig(nworld=nworld, device=cfg.device), CaTConfig())
   compile_s = time.perf_counter() - t0
   zeros = torch.zeros((nworld, env.task.num_actions), device=env.torch_device)
   t0 = time.perf_counter()
@@ -139,35 +181,10 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   row["contacts"] = {"used": used, "pool": size, "share": used / max(size, 1)}
 
   ppo = dataclasses.replace(cfg.ppo, minibatch_size=min(cfg.ppo.minibatch_size, cfg.ppo.horizon * nworld))
-  runner = Runner(env, ppo, RunConfig(console=False, log_dir="/tmp/catwarp-bench"))
-  env.reset()
-  runner.collect()
-  mem.reset()
-  _sync(env.device)
-  t0 = time.perf_counter()
-  for _ in range(cfg.iterations):
-    runner.collect()
-  _sync(env.device)
-  row["rollout"] = cfg.iterations * ppo.horizon * nworld / (time.perf_counter() - t0)
-  row["memory_bytes"]["rollout"] = mem.read()
-
-  last = runner.collect()
-  runner.ppo.update(runner.rollout, last, 0.0)  # warm-up of the update
-  mem.reset()
-  t_collect = t_update = 0.0
-  for _ in range(cfg.iterations):
-    _sync(env.device)
-    t0 = time.perf_counter()
-    last = runner.collect()
-    _sync(env.device)
-    t1 = time.perf_counter()
-    runner.ppo.update(runner.rollout, last, 0.0)
-    _sync(env.device)
-    t_collect += t1 - t0
-    t_update += time.perf_counter() - t1
-  row["training"] = cfg.iterations * ppo.horizon * nworld / (t_collect + t_update)
-  row["update_share"] = t_update / (t_collect + t_update)
-  row["memory_bytes"]["training"] = mem.read()
+  row.update(_time_ppo(env, ppo, cfg.iterations, mem, row["memory_bytes"]))
+  if cfg.baseline and ppo.cuda_graphs:
+    # the same stages without CUDA graphs for the policy and the update, measured on the same env
+    row["baseline_no_cuda_graphs"] = _time_ppo(env, dataclasses.replace(ppo, cuda_graphs=False), cfg.iterations, mem, {})
   for stage in STAGES[1:]:
     row[f"{stage}_vs_physics"] = row[stage] / row["physics"]
   return row
@@ -183,6 +200,9 @@ def plot(rows: list[dict], path: pathlib.Path, title: str) -> None:
   n = [r["nworld"] for r in rows]
   for stage in STAGES:
     ax.plot(n, [r[stage] for r in rows], marker="o", label=stage)
+  base = [r.get("baseline_no_cuda_graphs") for r in rows]
+  if all(base):
+    ax.plot(n, [b["training"] for b in base], marker="x", ls="--", color="grey", label="training, no CUDA graphs")
   ax.set_xscale("log", base=2)
   ax.set_yscale("log")
   ax.set_xlabel("nworld")
@@ -195,13 +215,17 @@ def plot(rows: list[dict], path: pathlib.Path, title: str) -> None:
 
 
 def table(rows: list[dict]) -> str:
-  head = f"{'nworld':>7} {'physics':>11} {'env':>11} {'rollout':>11} {'training':>11} {'env/phys':>8} {'train/phys':>10} {'update':>7} {'contacts':>9}"
-  lines = [head]
+  cols = ("nworld", "physics", "env", "rollout", "training", "env/phys", "train/phys", "update", "no-graph train", "contacts")
+  widths = (7, 11, 11, 11, 11, 8, 10, 7, 14, 9)
+  lines = [" ".join(f"{c:>{w}}" for c, w in zip(cols, widths))]
   for r in rows:
-    lines.append(
-      f"{r['nworld']:>7} {r['physics']:>11.0f} {r['env']:>11.0f} {r['rollout']:>11.0f} {r['training']:>11.0f} "
-      f"{r['env_vs_physics']:>8.2f} {r['training_vs_physics']:>10.2f} {r['update_share']:>7.2f} {r['contacts']['share']:>9.3f}"
-    )
+    base = r.get("baseline_no_cuda_graphs")
+    cells = (
+      r["nworld"], f"{r['physics']:.0f}", f"{r['env']:.0f}", f"{r['rollout']:.0f}", f"{r['training']:.0f}",
+      f"{r['env_vs_physics']:.2f}", f"{r['training_vs_physics']:.2f}", f"{r['update_share']:.2f}",
+      f"{base['training']:.0f}" if base else "-", f"{r['contacts']['share']:.3f}",
+    )  # fmt: skip
+    lines.append(" ".join(f"{c:>{w}}" for c, w in zip(cells, widths)))
   return "\n".join(lines)
 
 
@@ -223,6 +247,7 @@ def run_throughput(cfg: Throughput) -> dict:
     "steps": cfg.steps,
     "iterations": cfg.iterations,
     "ppo": dataclasses.asdict(cfg.ppo),
+    "robot": dataclasses.asdict(cfg.robot),
     "units": "env-steps/s (one env-step = one policy step of one world)",
     "results": rows,
   }

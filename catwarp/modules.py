@@ -2,8 +2,26 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
+
+LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+def gaussian_log_prob(x: torch.Tensor, mu: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+  """log N(x; mu, exp(log_std)^2) summed over the last axis: x, mu (B, na), log_std (na,) -> (B,).
+
+  Written out rather than through torch.distributions, whose argument checks read the device
+  (a host synchronisation, which CUDA-graph capture forbids)."""
+  z = (x - mu) * torch.exp(-log_std)
+  return (-0.5 * z * z - log_std - LOG_SQRT_2PI).sum(-1)
+
+
+def gaussian_entropy(log_std: torch.Tensor) -> torch.Tensor:
+  """Entropy of a diagonal Gaussian with state-independent log_std (na,): a scalar."""
+  return (0.5 + LOG_SQRT_2PI + log_std).sum()
 
 
 def mlp(n_in: int, hidden: tuple[int, ...], n_out: int) -> nn.Sequential:
@@ -76,6 +94,13 @@ class ActorCritic(nn.Module):
     """(B,) values."""
     return self.critic(self.critic_obs_norm(critic_obs)).squeeze(-1)
 
-  def distribution(self, obs: torch.Tensor) -> torch.distributions.Normal:
+  def act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Sample a ~ N(mu(obs), std^2): (actions (B, na), log_prob (B,), mu (B, na))."""
     mu = self.mu(obs)
-    return torch.distributions.Normal(mu, self.log_std.exp().expand_as(mu))
+    actions = mu + self.log_std.exp() * torch.randn_like(mu)
+    return actions, gaussian_log_prob(actions, mu, self.log_std), mu
+
+  def log_prob(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(log pi(actions | obs) (B,), mu (B, na))."""
+    mu = self.mu(obs)
+    return gaussian_log_prob(actions, mu, self.log_std), mu

@@ -8,7 +8,7 @@ import torch
 
 from catwarp.config import PPOConfig
 from catwarp.gae import cat_gae
-from catwarp.modules import ActorCritic
+from catwarp.modules import ActorCritic, gaussian_entropy
 
 
 class NonFiniteLossError(RuntimeError):
@@ -40,22 +40,100 @@ class Rollout:
 
 
 class PPO:
+  """The CaT-PPO update. Every step of it runs on the device with no host synchronisation:
+  CaT-GAE, advantage normalisation, `epochs` x minibatches of clipped-surrogate steps with gradient
+  clipping, Adam and the Eq. 7 adaptive learning rate (a device tensor, so Adam is `capturable`).
+
+  On CUDA with `cfg.cuda_graphs`, the whole update is captured once as one CUDA graph and replayed
+  every iteration (the first update runs eagerly: it creates Adam's state and the gradients, which
+  the graph then updates in place). Eager and graph run the same code (`_body`).
+  """
+
   def __init__(self, policy: ActorCritic, cfg: PPOConfig, device: torch.device):
-    self.policy, self.cfg, self.device = policy, cfg, device
-    self.optimizer = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
-    self.lr = cfg.lr
+    self.policy, self.cfg, self.device = policy, cfg, torch.device(device)
+    self.cuda = self.device.type == "cuda"
+    self.use_graph = cfg.cuda_graphs and self.cuda
+    lr = torch.tensor(float(cfg.lr), device=self.device)
+    self.optimizer = torch.optim.Adam(policy.parameters(), lr=lr, capturable=self.cuda, foreach=self.cuda)
+    self._lr: torch.Tensor = self.optimizer.param_groups[0]["lr"]
+    self._graph: torch.cuda.CUDAGraph | None = None
+    self._graph_key: tuple | None = None
+    self._static: dict[str, torch.Tensor] = {}
+    self.updates = 0
+
+  # -- learning rate and state -------------------------------------------------------------------------
+
+  @property
+  def lr(self) -> float:
+    """Current learning rate (reads the device)."""
+    return float(self._lr)
 
   def set_lr(self, lr: float) -> None:
-    self.lr = lr
+    self._lr.fill_(float(lr))  # in place: a captured graph reads this tensor
+
+  def load_optimizer_state(self, state: dict) -> None:
+    """Adam's state from a checkpoint, with the lr as this device's tensor and our capture settings."""
+    self.optimizer.load_state_dict(state)
     for g in self.optimizer.param_groups:
-      g["lr"] = lr
+      g["lr"] = torch.tensor(float(g["lr"]), device=self.device)
+      g["capturable"], g["foreach"] = self.cuda, self.cuda
+    self._lr = self.optimizer.param_groups[0]["lr"]
+    self._graph, self._graph_key = None, None
+
+  # -- the update ------------------------------------------------------------------------------------
+
+  def _buffers(self, rollout: Rollout) -> tuple[int, int, int]:
+    """Static buffers for this rollout size: (samples, minibatch size, minibatches per epoch)."""
+    c = self.cfg
+    total = rollout.rewards.numel()
+    mb = min(c.minibatch_size, total)
+    n_mb = max(1, total // mb)
+    if self._static.get("perms") is None or self._static["perms"].shape != (c.epochs, total):
+      n = rollout.rewards.shape[1]
+      self._static = {
+        "perms": torch.zeros((c.epochs, total), dtype=torch.long, device=self.device),
+        "last_values": torch.zeros(n, device=self.device),
+        "sums": torch.zeros(6, device=self.device),
+        "explained": torch.zeros((), device=self.device),
+      }
+    return total, mb, n_mb
 
   def update(self, rollout: Rollout, last_values: torch.Tensor, progress: float) -> dict[str, float]:
-    """CaT-GAE then `epochs` passes of minibatch updates. Returns diagnostics (host floats)."""
+    """CaT-GAE then `epochs` passes of minibatch updates. Returns diagnostics (host floats: one sync)."""
     c = self.cfg
+    total, mb, n_mb = self._buffers(rollout)
+    st = self._static
+    st["last_values"].copy_(last_values)
+    st["perms"].copy_(torch.argsort(torch.rand((c.epochs, total), device=self.device), dim=1))
+    key = (rollout.obs.data_ptr(), tuple(rollout.obs.shape), mb)
+    if self.use_graph and self.updates > 0 and self._graph_key != key:
+      self._capture(rollout, mb, n_mb, key)
+    if self.use_graph and self._graph_key == key:
+      self._graph.replay()
+    else:
+      self._body(rollout, mb, n_mb)
+    self.updates += 1
+    if c.lr_schedule == "linear":
+      self.set_lr(c.lr * max(0.0, 1.0 - progress))
+    host = torch.cat([st["sums"] / (c.epochs * n_mb), st["explained"].view(1), self._lr.view(1)]).tolist()
+    means, explained, lr = host[:6], host[6], host[7]
+    if not all(map(lambda x: x == x and abs(x) != float("inf"), means)):
+      raise NonFiniteLossError(f"non-finite PPO loss {means}; aborting so no checkpoint is written from it")
+    keys = ("loss", "surrogate", "value_loss", "entropy", "approx_kl", "clipfrac")
+    return {**dict(zip(keys, means)), "explained_variance": explained, "lr": lr}
+
+  def _capture(self, rollout: Rollout, mb: int, n_mb: int, key: tuple) -> None:
+    graph = torch.cuda.CUDAGraph()
+    with torch.cuda.graph(graph):
+      self._body(rollout, mb, n_mb)
+    self._graph, self._graph_key = graph, key
+
+  def _body(self, rollout: Rollout, mb: int, n_mb: int) -> None:
+    """The whole update on the device; results in self._static["sums"/"explained"] and the policy."""
+    c, st, pol = self.cfg, self._static, self.policy
     rewards = rollout.rewards if c.reward_clip_min is None else rollout.rewards.clamp_min(c.reward_clip_min)
     adv, returns = cat_gae(
-      rewards, rollout.values, last_values, rollout.terminal_values, rollout.delta, rollout.dones,
+      rewards, rollout.values, st["last_values"], rollout.terminal_values, rollout.delta, rollout.dones,
       rollout.timeouts, c.gamma, c.lam,
     )  # fmt: skip
     flat = lambda x: x.reshape(-1, *x.shape[2:])  # noqa: E731
@@ -63,56 +141,48 @@ class PPO:
     old_logp, old_v, old_mu = flat(rollout.log_probs), flat(rollout.values), flat(rollout.mu)
     adv, returns = flat(adv), flat(returns)
     adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-    old_std = self.policy.log_std.detach().exp()
-    total = obs.shape[0]
-    mb = min(c.minibatch_size, total)
-    n_mb = max(1, total // mb)
-    sums = torch.zeros(6, device=self.device)
-    steps = 0
-    for _ in range(c.epochs):
-      perm = torch.randperm(total, device=self.device)
+    with torch.no_grad():
+      var_r = returns.var()
+      st["explained"].copy_(torch.where(var_r > 0, 1 - (returns - old_v).var() / var_r, torch.zeros_like(var_r)))
+      old_log_std = pol.log_std.detach().clone()
+      old_var = torch.exp(2 * old_log_std)
+    st["sums"].zero_()
+    params = list(pol.parameters())
+    for e in range(c.epochs):
       for i in range(n_mb):
-        idx = perm[i * mb : (i + 1) * mb]
-        dist = self.policy.distribution(obs[idx])
-        logp = dist.log_prob(act[idx]).sum(-1)
+        idx = st["perms"][e, i * mb : (i + 1) * mb]
+        logp, mu = pol.log_prob(obs[idx], act[idx])
         ratio = torch.exp(logp - old_logp[idx])
         a = adv[idx]
         surrogate = -torch.min(ratio * a, torch.clamp(ratio, 1 - c.clip, 1 + c.clip) * a).mean()
-        v = self.policy.value(cobs[idx])
+        v = pol.value(cobs[idx])
         v_loss = (v - returns[idx]).pow(2)
         if c.value_clip is not None:  # Eq. 8-9
           v_clipped = old_v[idx] + (v - old_v[idx]).clamp(-c.value_clip, c.value_clip)
           v_loss = torch.max(v_loss, (v_clipped - returns[idx]).pow(2))
         v_loss = v_loss.mean()
-        entropy = dist.entropy().sum(-1).mean()
+        entropy = gaussian_entropy(pol.log_std)
         loss = surrogate + 0.5 * c.value_coef * v_loss - c.entropy_coef * entropy
-        self.optimizer.zero_grad(set_to_none=True)
+        # In place, never set to None: a captured graph keeps accumulating into the same gradient buffers.
+        self.optimizer.zero_grad(set_to_none=False)
         loss.backward()
         if c.max_grad_norm is not None:
-          torch.nn.utils.clip_grad_norm_(self.policy.parameters(), c.max_grad_norm)
+          torch.nn.utils.clip_grad_norm_(params, c.max_grad_norm, foreach=self.cuda)
+        log_std = pol.log_std.detach().clone()  # the std that went with mu, before the step
         self.optimizer.step()
         with torch.no_grad():
-          std = dist.stddev
           # KL(old || new) of diagonal Gaussians, per sample summed over actions.
           kl = (
-            torch.log(std / old_std) + (old_std.pow(2) + (old_mu[idx] - dist.mean).pow(2)) / (2 * std.pow(2)) - 0.5
+            (log_std - old_log_std) + (old_var + (old_mu[idx] - mu).pow(2)) / (2 * torch.exp(2 * log_std)) - 0.5
           ).sum(-1).mean()
           clipfrac = ((ratio - 1).abs() > c.clip).float().mean()
-          sums += torch.stack([loss.detach(), surrogate.detach(), v_loss.detach(), entropy.detach(), kl, clipfrac])
-        steps += 1
-        if c.lr_schedule == "adaptive":  # Eq. 7 (reads kl on the host once per minibatch)
-          k = float(kl)
-          if k > 2 * c.desired_kl:
-            self.set_lr(max(1e-5, self.lr / 1.5))
-          elif k < 0.5 * c.desired_kl:
-            self.set_lr(min(1e-2, self.lr * 1.5))
-    if c.lr_schedule == "linear":
-      self.set_lr(c.lr * max(0.0, 1.0 - progress))
-    means = (sums / steps).tolist()
-    if not all(map(lambda x: x == x and abs(x) != float("inf"), means)):
-      raise NonFiniteLossError(f"non-finite PPO loss {means}; aborting so no checkpoint is written from it")
-    with torch.no_grad():
-      var_r = returns.var()
-      explained = float(1 - (returns - old_v).var() / var_r) if float(var_r) > 0 else 0.0
-    keys = ("loss", "surrogate", "value_loss", "entropy", "approx_kl", "clipfrac")
-    return {**dict(zip(keys, means)), "explained_variance": explained, "lr": self.lr}
+          st["sums"].add_(torch.stack([loss.detach(), surrogate.detach(), v_loss.detach(), entropy.detach(), kl, clipfrac]))
+          if c.lr_schedule == "adaptive":  # Eq. 7, on the device
+            lr = self._lr
+            lr.copy_(
+              torch.where(
+                kl > 2 * c.desired_kl,
+                (lr / 1.5).clamp_min(1e-5),
+                torch.where(kl < 0.5 * c.desired_kl, (lr * 1.5).clamp_max(1e-2), lr),
+              )
+            )

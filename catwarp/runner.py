@@ -85,7 +85,12 @@ class Runner:
     self.rollout = Rollout.empty(
       ppo_cfg.horizon, env.nworld, t.num_obs, t.num_critic_obs, t.num_actions, env.torch_device
     )
-    self.views = {k: env.view(k) for k in ("obs", "critic_obs", "reward", "delta", "done", "timeout", "terminal_obs")}
+    names = ("obs", "critic_obs", "actions", "reward", "delta", "done", "timeout", "terminal_obs")
+    self.views = {k: env.view(k) for k in names}
+    self.last_values = torch.zeros(env.nworld, device=env.torch_device)
+    self.use_graphs = ppo_cfg.cuda_graphs and env.torch_device.type == "cuda"
+    self.rollout_graphs = None
+    self.collects = 0
 
   # -- checkpoints ------------------------------------------------------------------------------------
 
@@ -117,7 +122,7 @@ class Runner:
     check_fits(payload, self.env, source)
     try:
       self.policy.load_state_dict(payload["policy"])
-      self.ppo.optimizer.load_state_dict(payload["optimizer"])
+      self.ppo.load_optimizer_state(payload["optimizer"])
     except (RuntimeError, ValueError, KeyError) as e:
       raise CheckpointError(f"checkpoint {source} does not fit the network: {str(e).splitlines()[0]}") from e
     self.ppo.set_lr(payload["lr"])
@@ -139,28 +144,70 @@ class Runner:
       p = max(p, self.elapsed_s / self.run_cfg.max_time_s)
     return min(1.0, p)
 
+  def _act(self, t: int) -> None:
+    """Policy half of step t: normalise, sample, store s_t, a_t, log pi, mu, V(s_t); set the env's actions."""
+    v, r, pol = self.views, self.rollout, self.policy
+    obs, cobs = v["obs"], v["critic_obs"]
+    pol.update_normalizers(obs, cobs)
+    actions, log_prob, mu = pol.act(obs)
+    r.obs[t].copy_(obs)
+    r.critic_obs[t].copy_(cobs)
+    r.actions[t].copy_(actions)
+    r.log_probs[t].copy_(log_prob)
+    r.mu[t].copy_(mu)
+    r.values[t].copy_(pol.value(cobs))
+    v["actions"].copy_(actions)
+
+  def _record(self, t: int) -> None:
+    """Env half of step t: store r_t, delta_t, done, time-out and V(s_terminal) of timed-out worlds."""
+    v, r = self.views, self.rollout
+    r.rewards[t].copy_(v["reward"])
+    r.delta[t].copy_(v["delta"])
+    r.dones[t].copy_(v["done"])
+    r.timeouts[t].copy_(v["timeout"])
+    r.terminal_values[t].copy_(self.policy.value(v["terminal_obs"]) * v["timeout"])
+
+  def _bootstrap(self) -> None:
+    self.last_values.copy_(self.policy.value(self.views["critic_obs"]))
+
+  def _capture_rollout(self) -> None:
+    """One CUDA graph per half-step (2 x horizon + 1, one memory pool, replayed in capture order)."""
+    pool = torch.cuda.graph_pool_handle()
+    acts, records = [], []
+    for t in range(self.ppo_cfg.horizon):
+      for fn, graphs in ((self._act, acts), (self._record, records)):
+        g = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(g, pool=pool):
+          fn(t)
+        graphs.append(g)
+    last = torch.cuda.CUDAGraph()
+    with torch.cuda.graph(last, pool=pool):
+      self._bootstrap()
+    self.rollout_graphs = (acts, records, last)
+
   @torch.no_grad()
   def collect(self) -> torch.Tensor:
-    """Fill the rollout storage; returns V(s_T) (N,). No host synchronisation inside."""
-    env, v, r, pol = self.env, self.views, self.rollout, self.policy
-    for t in range(self.ppo_cfg.horizon):
-      obs, cobs = v["obs"], v["critic_obs"]
-      pol.update_normalizers(obs, cobs)
-      dist = pol.distribution(obs)
-      actions = dist.sample()
-      r.obs[t].copy_(obs)
-      r.critic_obs[t].copy_(cobs)
-      r.actions[t].copy_(actions)
-      r.log_probs[t].copy_(dist.log_prob(actions).sum(-1))
-      r.mu[t].copy_(dist.mean)
-      r.values[t].copy_(pol.value(cobs))
-      env.step(actions)
-      r.rewards[t].copy_(v["reward"])
-      r.delta[t].copy_(v["delta"])
-      r.dones[t].copy_(v["done"])
-      r.timeouts[t].copy_(v["timeout"])
-      r.terminal_values[t].copy_(pol.value(v["terminal_obs"]) * v["timeout"])
-    return pol.value(v["critic_obs"])
+    """Fill the rollout storage; returns V(s_T) (N,). No host synchronisation inside.
+
+    With CUDA graphs, the first collect runs eagerly (it warms up every kernel) and the next one
+    captures the policy's half-steps; a step is then three graph launches: policy, env, storage."""
+    if self.use_graphs and self.rollout_graphs is None and self.collects > 0:
+      self._capture_rollout()
+    if self.rollout_graphs is not None:
+      acts, records, last = self.rollout_graphs
+      for t in range(self.ppo_cfg.horizon):
+        acts[t].replay()
+        self.env.step()
+        records[t].replay()
+      last.replay()
+    else:
+      for t in range(self.ppo_cfg.horizon):
+        self._act(t)
+        self.env.step()
+        self._record(t)
+      self._bootstrap()
+    self.collects += 1
+    return self.last_values
 
   def learn(self) -> list[dict]:
     from torch.utils.tensorboard import SummaryWriter

@@ -21,6 +21,8 @@ def test_throughput_bench_writes_json_and_png(tmp_path):
     for stage in ("physics", "env", "rollout", "training"):
       assert row[stage] > 0
     assert 0 < row["update_share"] < 1
+    base = row["baseline_no_cuda_graphs"]  # the eager baseline is timed in the same run
+    assert base["training"] > 0 and base["rollout"] > 0 and 0 < base["update_share"] < 1
     assert row["env_vs_physics"] == row["env"] / row["physics"]
     assert 0 <= row["contacts"]["used"] <= row["contacts"]["pool"]
     assert row["compile_s"] > 0 and row["first_step_s"] > 0
@@ -45,3 +47,32 @@ def test_train_eval_script_writes_summary_and_curve(tmp_path):
   assert summary["device"] == "cpu" and summary["nworld"] == 4 and summary["iterations"] >= 1
   assert summary["eval"]["trials"] == 2 and set(summary["passed"]) >= {"track_lin", "falls", "train_time"}
   assert (tmp_path / "curve.png").stat().st_size > 1000 and (tmp_path / "model.pt").is_file()
+
+
+STAND_IN_MJLAB = '''
+import json, pathlib, sys
+a = sys.argv[1:]
+n = [int(x) for x in a[a.index("--nworld") + 1 : a.index("--iterations")]]
+pathlib.Path(a[a.index("--out") + 1]).write_text(json.dumps({"peer": "mjlab", "device": "cpu", "date": "d", "results": [
+  {"nworld": k, "training": 50.0, "update_share": 0.3, "sim": {"iterations": 7, "ls_iterations": 9}} for k in n]}))
+'''
+
+
+def test_peer_compare_runs_both_sides_and_writes_ratios(tmp_path):
+  """The side-by-side driver with a stand-in for mjlab's script (mjlab itself is never installed here)."""
+  fake = tmp_path / "fake_mjlab.py"
+  fake.write_text(STAND_IN_MJLAB)
+  out = tmp_path / "peer.json"
+  script = pathlib.Path(__file__).parents[1] / "bench/peers/compare.py"
+  args = ["--nworld", "2", "--device", "cpu", "--mjlab-script", str(fake), "--iterations", "1", "--out", str(out),
+          "--catwarp-args=--steps 2 --ppo.horizon 4 --ppo.minibatch-size 8"]  # fmt: skip
+  proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
+  assert proc.returncode == 0, proc.stderr[-2000:]
+  payload = json.loads(out.read_text())
+  (row,) = payload["rows"]
+  assert row["nworld"] == 2 and row["mjlab_training"] == 50.0
+  assert row["ratio"] == row["catwarp_training"] / 50.0 > 0
+  assert row["ratio_matched_solver"] == row["catwarp_matched_solver_training"] / 50.0 > 0
+  assert payload["catwarp_matched_solver"]["robot"]["iterations"] == 7  # mjlab's solver settings were used
+  assert payload["catwarp_matched_solver"]["robot"]["ls_iterations"] == 9
+  assert out.with_suffix(".png").stat().st_size > 1000

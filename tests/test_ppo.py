@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from catwarp.config import PPOConfig
-from catwarp.modules import ActorCritic, RunningNorm
+from catwarp.modules import ActorCritic, RunningNorm, gaussian_entropy, gaussian_log_prob
 from catwarp.ppo import PPO, Rollout
 
 
@@ -43,10 +43,26 @@ def make(cfg):
 
 def fill_old(pol, r):
   with torch.no_grad():
-    d = pol.distribution(r.obs)
-    r.log_probs.copy_(d.log_prob(r.actions).sum(-1))
-    r.mu.copy_(d.mean)
+    logp, mu = pol.log_prob(r.obs, r.actions)
+    r.log_probs.copy_(logp)
+    r.mu.copy_(mu)
     r.values.copy_(pol.value(r.critic_obs))
+
+
+def test_gaussian_log_prob_entropy_and_sampling_match_torch_distributions():
+  torch.manual_seed(1)
+  mu, log_std = torch.randn(5, 3), torch.randn(3)
+  x = torch.randn(5, 3)
+  ref = torch.distributions.Normal(mu, log_std.exp())
+  torch.testing.assert_close(gaussian_log_prob(x, mu, log_std), ref.log_prob(x).sum(-1))
+  torch.testing.assert_close(gaussian_entropy(log_std), ref.entropy().sum(-1)[0])
+  pol = ActorCritic(4, 4, 3, (8,), (8,), init_std=0.5)
+  obs = torch.randn(20000, 4)
+  actions, logp, mu = pol.act(obs)
+  with torch.no_grad():
+    z = (actions - mu) / 0.5
+    assert abs(float(z.mean())) < 0.02 and abs(float(z.std()) - 1.0) < 0.02  # a ~ N(mu, 0.5^2)
+    torch.testing.assert_close(logp, pol.log_prob(obs, actions)[0])
 
 
 @pytest.mark.parametrize("schedule", ["fixed", "linear", "adaptive"])
