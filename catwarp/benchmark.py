@@ -49,10 +49,17 @@ class Throughput:
   """Simulation options of the G1 model (solver iterations, ...)."""
   baseline: bool = True
   """Also time rollout and training without CUDA graphs (the eager baseline, same env, same run)."""
+  gpus: tuple[int, ...] = ()
+  """Also time data-parallel training on each of these GPU counts (one process per GPU, 1 is always
+  added as the reference); scaling efficiency = rate(G) / (G x rate(1))."""
+  scaling_nworld: int = 4096
+  """Worlds per GPU in the scaling runs."""
 
   def validate(self) -> None:
     if not self.nworld or min(self.nworld) < 1:
       raise ValueError(f"bench: --nworld needs values >= 1, got {self.nworld}")
+    if (self.gpus and min(self.gpus) < 1) or self.scaling_nworld < 1:
+      raise ValueError(f"bench: --gpus and --scaling-nworld need values >= 1, got {self.gpus}, {self.scaling_nworld}")
     if self.steps < 1 or self.iterations < 1:
       raise ValueError("bench: --steps and --iterations must be >= 1")
 
@@ -190,6 +197,47 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   return row
 
 
+def _scaling_rank(dist, cfg: Throughput, out: str) -> None:
+  """One rank of a data-parallel training measurement; rank 0 writes the global rate to `out`."""
+  from catwarp.distributed import device_for
+  from catwarp.runner import Runner
+  from catwarp.tasks import make_task
+
+  device = device_for(dist, cfg.device)
+  env = Env(make_task(cfg.task, robot=cfg.robot), EnvConfig(nworld=cfg.scaling_nworld, device=device, seed=dist.rank))
+  ppo = dataclasses.replace(cfg.ppo, minibatch_size=min(cfg.ppo.minibatch_size, cfg.ppo.horizon * cfg.scaling_nworld))
+  runner = Runner(env, ppo, RunConfig(console=False, log_dir="/tmp/catwarp-bench"), dist=dist)
+  for _ in range(2):
+    runner.ppo.update(runner.rollout, runner.collect(), 0.0)
+  _sync(env.device)
+  dist.barrier()
+  t0 = time.perf_counter()
+  for _ in range(cfg.iterations):
+    runner.ppo.update(runner.rollout, runner.collect(), 0.0)
+  _sync(env.device)
+  dist.barrier()
+  secs = time.perf_counter() - t0
+  if dist.is_main:
+    rate = cfg.iterations * runner.global_batch / secs
+    pathlib.Path(out).write_text(json.dumps({"gpus": dist.world_size, "training": rate, "seconds": secs}))
+
+
+def measure_scaling(cfg: Throughput) -> list[dict]:
+  """Data-parallel training env-steps/s (all ranks together) per GPU count, and scaling efficiency."""
+  import tempfile
+
+  from catwarp import distributed
+
+  rows = []
+  for g in sorted({1, *cfg.gpus}):
+    out = pathlib.Path(tempfile.mkdtemp(prefix="catwarp-scaling-")) / "rate.json"
+    distributed.spawn(_scaling_rank, g, cfg.device, cfg, str(out))
+    rows.append({**json.loads(out.read_text()), "nworld_per_gpu": cfg.scaling_nworld})
+  for r in rows:
+    r["efficiency"] = r["training"] / (r["gpus"] * rows[0]["training"])
+  return rows
+
+
 def plot(rows: list[dict], path: pathlib.Path, title: str) -> None:
   import matplotlib
 
@@ -237,6 +285,7 @@ def run_throughput(cfg: Throughput) -> dict:
   for n in cfg.nworld:
     rows.append(measure(cfg, n))
     gc.collect()  # free the last env's device buffers before the next, larger one
+  scaling = measure_scaling(cfg) if cfg.gpus else None
   device_tag = facts["device"].replace(" ", "_").lower()
   out = pathlib.Path(cfg.out) if cfg.out else pathlib.Path("bench/results") / f"throughput_{device_tag}.json"
   out.parent.mkdir(parents=True, exist_ok=True)
@@ -250,10 +299,13 @@ def run_throughput(cfg: Throughput) -> dict:
     "robot": dataclasses.asdict(cfg.robot),
     "units": "env-steps/s (one env-step = one policy step of one world)",
     "results": rows,
+    "scaling": scaling,
   }
   out.write_text(json.dumps(payload, indent=2))
   plot(rows, out.with_suffix(".png"), f"{cfg.task} on {facts['device']}")
   print(table(rows))
+  for r in scaling or []:
+    print(f"{r['gpus']} GPU(s) x {r['nworld_per_gpu']} worlds: {r['training']:.0f} training env-steps/s, efficiency {r['efficiency']:.2f}")
   print(f"wrote {out} and {out.with_suffix('.png')}")
   return payload
 

@@ -9,6 +9,7 @@ import json
 import pathlib
 import re
 import sys
+import time
 from typing import Literal
 
 import tyro
@@ -35,6 +36,9 @@ class Train:
   """Task config of the cartpole task."""
   robot: G1Options = dataclasses.field(default_factory=G1Options)
   """Simulation options of the G1 model (physics timestep, solver iterations, ...)."""
+  gpus: int = 1
+  """Data-parallel processes, one per GPU (gloo processes on the CPU), each with --env.nworld worlds.
+  Under torchrun this is taken from the launcher."""
 
 
 @dataclasses.dataclass
@@ -79,21 +83,39 @@ class Bench:
 
 
 def run_train(args: Train) -> None:
+  from catwarp import distributed
+
+  for part in (args.env, args.cat, args.ppo, args.run, args.velocity, args.robot):
+    part.validate()
+  if args.gpus < 1:
+    raise ValueError(f"--gpus must be >= 1, got {args.gpus}")
+  dist = distributed.from_env(args.env.device)  # launched by torchrun
+  if dist is None and args.gpus > 1:
+    if args.run.run_name is None:  # every rank must agree on the run folder
+      args = dataclasses.replace(args, run=dataclasses.replace(args.run, run_name=f"{args.task}-{time.strftime('%Y%m%d-%H%M%S')}"))
+    distributed.spawn(train_rank, args.gpus, args.env.device, args)
+    return
+  train_rank(dist or distributed.SINGLE, args)
+
+
+def train_rank(dist, args: Train) -> None:
+  """One rank of `catwarp train` (the only one without data parallelism)."""
+  from catwarp.distributed import device_for
   from catwarp.env import Env
   from catwarp.runner import Runner, config_to_dict
   from catwarp.tasks import make_task
 
-  for part in (args.env, args.cat, args.ppo, args.run, args.velocity, args.robot):
-    part.validate()
   task = make_task(args.task, velocity=args.velocity, cartpole=args.cartpole, robot=args.robot)
-  env = Env(task, args.env, args.cat)
+  env_cfg = dataclasses.replace(args.env, seed=args.env.seed + dist.rank, device=device_for(dist, args.env.device))
+  env = Env(task, env_cfg, args.cat)
   config = config_to_dict(
     task=args.task, env=args.env, cat=args.cat, ppo=args.ppo, run=args.run, velocity=args.velocity,
-    cartpole=args.cartpole, robot=args.robot,
+    cartpole=args.cartpole, robot=args.robot, gpus=dist.world_size,
   )
-  runner = Runner(env, args.ppo, args.run, config)
+  runner = Runner(env, args.ppo, args.run, config, dist=dist)
   runner.learn()
-  print(f"saved {runner.dir / 'model.pt'}")
+  if dist.is_main:
+    print(f"saved {runner.dir / 'model.pt'}")
 
 
 def run_eval(args: Eval) -> None:
@@ -150,6 +172,8 @@ def _parse(argv: list[str] | None, commands: dict | None = None, prog: str = "ca
 
 def main(argv: list[str] | None = None) -> int:
   """Entry point of `catwarp`; returns the exit code (2 with a one-line error for bad input)."""
+  from torch.multiprocessing import ProcessRaisedException
+
   from catwarp.benchmark import Throughput, run_throughput
   from catwarp.robots.urdf import RobotPackageError
   from catwarp.runner import CheckpointError
@@ -168,6 +192,10 @@ def main(argv: list[str] | None = None) -> int:
     handlers[type(cmd)](cmd)
   except (ValueError, CheckpointError, RobotPackageError, FileNotFoundError, OverflowError, FloatingPointError) as e:
     print(f"catwarp: error: {e}", file=sys.stderr)
+    return 2
+  except ProcessRaisedException as e:  # a rank of `train --gpus N` failed; its traceback is above
+    last = [ln for ln in str(e).strip().splitlines() if ln.strip()][-1]
+    print(f"catwarp: error: a training rank failed: {last}", file=sys.stderr)
     return 2
   return 0
 

@@ -7,6 +7,8 @@ import math
 import torch
 from torch import nn
 
+from catwarp.distributed import SINGLE, Dist
+
 LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
@@ -44,10 +46,15 @@ class RunningNorm(nn.Module):
     self.register_buffer("count", torch.tensor(0.0))
 
   @torch.no_grad()
-  def update(self, x: torch.Tensor) -> None:
-    """x: (B, size)."""
-    b = x.shape[0]
-    mean, var = x.mean(0), x.var(0, unbiased=False)
+  def update(self, x: torch.Tensor, dist: Dist = SINGLE) -> None:
+    """x: (B, size), this rank's batch; with several ranks the merged batch is every rank's."""
+    if dist.enabled:  # global moments in two reductions (sum, then squared deviations)
+      s = dist.all_reduce_(torch.cat([x.sum(0), x.new_tensor([x.shape[0]])]))
+      b, mean = s[-1], s[:-1] / s[-1]
+      var = dist.all_reduce_((x - mean).pow(2).sum(0)) / b
+    else:
+      b = x.shape[0]
+      mean, var = x.mean(0), x.var(0, unbiased=False)
     total = self.count + b
     d = mean - self.mean
     self.mean += d * (b / total)
@@ -82,10 +89,10 @@ class ActorCritic(nn.Module):
     self.obs_norm = RunningNorm(num_obs) if normalize_obs else nn.Identity()
     self.critic_obs_norm = RunningNorm(num_critic_obs) if normalize_obs else nn.Identity()
 
-  def update_normalizers(self, obs: torch.Tensor, critic_obs: torch.Tensor) -> None:
+  def update_normalizers(self, obs: torch.Tensor, critic_obs: torch.Tensor, dist: Dist = SINGLE) -> None:
     if isinstance(self.obs_norm, RunningNorm):
-      self.obs_norm.update(obs)
-      self.critic_obs_norm.update(critic_obs)
+      self.obs_norm.update(obs, dist)
+      self.critic_obs_norm.update(critic_obs, dist)
 
   def mu(self, obs: torch.Tensor) -> torch.Tensor:
     return self.actor(self.obs_norm(obs))

@@ -7,6 +7,7 @@ import dataclasses
 import torch
 
 from catwarp.config import PPOConfig
+from catwarp.distributed import SINGLE, Dist
 from catwarp.gae import cat_gae
 from catwarp.modules import ActorCritic, gaussian_entropy
 
@@ -47,12 +48,16 @@ class PPO:
   On CUDA with `cfg.cuda_graphs`, the whole update is captured once as one CUDA graph and replayed
   every iteration (the first update runs eagerly: it creates Adam's state and the gradients, which
   the graph then updates in place). Eager and graph run the same code (`_body`).
+
+  With several ranks (catwarp.distributed), gradients are averaged every step, advantages are
+  normalised with global moments and the adaptive lr follows the mean KL, so every rank applies the
+  same step to the same parameters: the update of the global batch.
   """
 
-  def __init__(self, policy: ActorCritic, cfg: PPOConfig, device: torch.device):
-    self.policy, self.cfg, self.device = policy, cfg, torch.device(device)
+  def __init__(self, policy: ActorCritic, cfg: PPOConfig, device: torch.device, dist: Dist = SINGLE):
+    self.policy, self.cfg, self.device, self.dist = policy, cfg, torch.device(device), dist
     self.cuda = self.device.type == "cuda"
-    self.use_graph = cfg.cuda_graphs and self.cuda
+    self.use_graph = cfg.cuda_graphs and self.cuda and not dist.enabled  # collectives stay out of graphs
     lr = torch.tensor(float(cfg.lr), device=self.device)
     self.optimizer = torch.optim.Adam(policy.parameters(), lr=lr, capturable=self.cuda, foreach=self.cuda)
     self._lr: torch.Tensor = self.optimizer.param_groups[0]["lr"]
@@ -112,6 +117,7 @@ class PPO:
       self._graph.replay()
     else:
       self._body(rollout, mb, n_mb)
+    self.dist.all_reduce_(st["sums"], "mean")  # every rank sees the same losses (and the same NaN)
     self.updates += 1
     if c.lr_schedule == "linear":
       self.set_lr(c.lr * max(0.0, 1.0 - progress))
@@ -140,7 +146,13 @@ class PPO:
     obs, cobs, act = flat(rollout.obs), flat(rollout.critic_obs), flat(rollout.actions)
     old_logp, old_v, old_mu = flat(rollout.log_probs), flat(rollout.values), flat(rollout.mu)
     adv, returns = flat(adv), flat(returns)
-    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    if self.dist.enabled:  # global moments of the advantages
+      s = self.dist.all_reduce_(torch.stack([adv.sum(), adv.new_tensor(adv.numel())]))
+      mean = s[0] / s[1]
+      var = self.dist.all_reduce_((adv - mean).pow(2).sum()) / (s[1] - 1)
+      adv = (adv - mean) / (var.sqrt() + 1e-8)
+    else:
+      adv = (adv - adv.mean()) / (adv.std() + 1e-8)
     with torch.no_grad():
       var_r = returns.var()
       st["explained"].copy_(torch.where(var_r > 0, 1 - (returns - old_v).var() / var_r, torch.zeros_like(var_r)))
@@ -166,6 +178,7 @@ class PPO:
         # In place, never set to None: a captured graph keeps accumulating into the same gradient buffers.
         self.optimizer.zero_grad(set_to_none=False)
         loss.backward()
+        self.dist.all_reduce_grads_(params)
         if c.max_grad_norm is not None:
           torch.nn.utils.clip_grad_norm_(params, c.max_grad_norm, foreach=self.cuda)
         log_std = pol.log_std.detach().clone()  # the std that went with mu, before the step
@@ -178,6 +191,7 @@ class PPO:
           clipfrac = ((ratio - 1).abs() > c.clip).float().mean()
           st["sums"].add_(torch.stack([loss.detach(), surrogate.detach(), v_loss.detach(), entropy.detach(), kl, clipfrac]))
           if c.lr_schedule == "adaptive":  # Eq. 7, on the device
+            kl = self.dist.all_reduce_(kl.clone(), "mean")
             lr = self._lr
             lr.copy_(
               torch.where(

@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from catwarp.config import PPOConfig, RunConfig
+from catwarp.distributed import SINGLE, Dist
 from catwarp.env import Env
 from catwarp.kernels.mdp import Stat
 from catwarp.modules import ActorCritic
@@ -63,16 +64,21 @@ def check_fits(payload: dict, env: Env, source: str) -> None:
 
 
 class Runner:
-  def __init__(self, env: Env, ppo_cfg: PPOConfig, run_cfg: RunConfig, config_dict: dict | None = None):
+  def __init__(
+    self, env: Env, ppo_cfg: PPOConfig, run_cfg: RunConfig, config_dict: dict | None = None, dist: Dist = SINGLE
+  ):
     ppo_cfg.validate()
     run_cfg.validate()
-    self.env, self.ppo_cfg, self.run_cfg = env, ppo_cfg, run_cfg
+    self.env, self.ppo_cfg, self.run_cfg, self.dist = env, ppo_cfg, run_cfg, dist
     if env.torch_device.type == "cuda":
       torch.backends.cuda.matmul.allow_tf32 = True  # MLPs of <= 512 units: TF32 is ample
       torch.backends.cudnn.allow_tf32 = True
     self.config_dict = config_dict or {}
+    torch.manual_seed(env.cfg.seed)  # the env's seed is offset by rank: sampling differs per rank,
     self.policy = make_policy(env, ppo_cfg)
-    self.ppo = PPO(self.policy, ppo_cfg, env.torch_device)
+    dist.broadcast_module_(self.policy)  # the initial parameters do not
+    self.ppo = PPO(self.policy, ppo_cfg, env.torch_device, dist)
+    self.global_batch = ppo_cfg.horizon * env.nworld * dist.world_size
     self.iteration = 0
     self.elapsed_s = 0.0
     self.history: list[dict] = []
@@ -89,6 +95,7 @@ class Runner:
     self.views = {k: env.view(k) for k in names}
     self.last_values = torch.zeros(env.nworld, device=env.torch_device)
     self.use_graphs = ppo_cfg.cuda_graphs and env.torch_device.type == "cuda"
+    self.c_max_view = env.view("c_max")
     self.rollout_graphs = None
     self.collects = 0
 
@@ -114,7 +121,8 @@ class Runner:
 
   def save(self, name: str = "model.pt") -> pathlib.Path:
     path = self.dir / name
-    save_checkpoint(path, self.payload())
+    if self.dist.is_main:
+      save_checkpoint(path, self.payload())
     return path
 
   def _resume(self, source: str) -> None:
@@ -148,7 +156,8 @@ class Runner:
     """Policy half of step t: normalise, sample, store s_t, a_t, log pi, mu, V(s_t); set the env's actions."""
     v, r, pol = self.views, self.rollout, self.policy
     obs, cobs = v["obs"], v["critic_obs"]
-    pol.update_normalizers(obs, cobs)
+    if not self.dist.enabled:  # with several ranks it reduces over them, outside any graph (collect)
+      pol.update_normalizers(obs, cobs)
     actions, log_prob, mu = pol.act(obs)
     r.obs[t].copy_(obs)
     r.critic_obs[t].copy_(cobs)
@@ -193,18 +202,23 @@ class Runner:
     captures the policy's half-steps; a step is then three graph launches: policy, env, storage."""
     if self.use_graphs and self.rollout_graphs is None and self.collects > 0:
       self._capture_rollout()
-    if self.rollout_graphs is not None:
-      acts, records, last = self.rollout_graphs
-      for t in range(self.ppo_cfg.horizon):
-        acts[t].replay()
-        self.env.step()
-        records[t].replay()
-      last.replay()
-    else:
-      for t in range(self.ppo_cfg.horizon):
+    graphs = self.rollout_graphs
+    for t in range(self.ppo_cfg.horizon):
+      if self.dist.enabled:
+        self.policy.update_normalizers(self.views["obs"], self.views["critic_obs"], self.dist)
+      if graphs:
+        graphs[0][t].replay()
+      else:
         self._act(t)
-        self.env.step()
+      self.env.step()
+      self.dist.all_reduce_(self.c_max_view, "max")  # c_max: moving average of the global batch max
+      if graphs:
+        graphs[1][t].replay()
+      else:
         self._record(t)
+    if graphs:
+      graphs[2].replay()
+    else:
       self._bootstrap()
     self.collects += 1
     return self.last_values
@@ -212,9 +226,10 @@ class Runner:
   def learn(self) -> list[dict]:
     from torch.utils.tensorboard import SummaryWriter
 
-    self.dir.mkdir(parents=True, exist_ok=True)
-    (self.dir / "config.json").write_text(json.dumps(self.config_dict, indent=2, default=str))
-    self.writer = SummaryWriter(str(self.dir))
+    if self.dist.is_main:
+      self.dir.mkdir(parents=True, exist_ok=True)
+      (self.dir / "config.json").write_text(json.dumps(self.config_dict, indent=2, default=str))
+      self.writer = SummaryWriter(str(self.dir))
     self.env.pop_stats()
     while self.iteration < self.run_cfg.max_iterations:
       if self.run_cfg.max_time_s is not None and self.elapsed_s >= self.run_cfg.max_time_s:
@@ -230,16 +245,27 @@ class Runner:
         torch.cuda.synchronize(self.env.torch_device)
       t2 = time.perf_counter()
       self.iteration += 1
-      self.elapsed_s += t2 - t0
+      self.elapsed_s = self._rank0_clock(self.elapsed_s + t2 - t0)
       self._log(info, t1 - t0, t2 - t1)
       if self.iteration % self.run_cfg.save_interval == 0:
         self.save()
     self.save()
-    self.writer.close()
+    if self.writer is not None:
+      self.writer.close()
     return self.history
+
+  def _rank0_clock(self, elapsed: float) -> float:
+    """Rank 0's training time everywhere: the same progress, curricula and stopping iteration."""
+    if not self.dist.enabled:
+      return elapsed
+    return float(self.dist.broadcast_(torch.tensor([elapsed], dtype=torch.float64, device=self.env.torch_device))[0])
 
   def _log(self, info: dict, t_collect: float, t_update: float) -> dict:
     stats, violated = self.env.pop_stats()
+    if self.dist.enabled:  # global counts: every rank takes the same NaN/overflow decision
+      both = torch.tensor(np.concatenate([stats, violated]), dtype=torch.float64, device=self.env.torch_device)
+      both = self.dist.all_reduce_(both).cpu().numpy()
+      stats, violated = both[: len(stats)], both[len(stats) :]
     steps = max(stats[Stat.STEPS], 1.0)
     if stats[Stat.NAN_WORLDS] / steps > self.run_cfg.max_nan_fraction:
       raise FloatingPointError(
@@ -251,7 +277,7 @@ class Runner:
         f"contact/constraint buffers overflowed in {int(stats[Stat.OVERFLOW_WORLDS])} of {int(steps)} world-steps in iteration "
         f"{self.iteration}; raise --env.nconmax / --env.njmax (last good checkpoint kept in {self.dir})"
       )
-    env_steps = self.ppo_cfg.horizon * self.env.nworld
+    env_steps = self.global_batch
     episodes = max(stats[Stat.EPISODES], 1.0)
     row = {
       "iteration": self.iteration,
@@ -275,10 +301,11 @@ class Runner:
       row[f"violation/{term}"] = float(violated[sl].sum() / steps)
     row = {k: float(v) for k, v in row.items()}
     self.history.append(row)
-    for k, val in row.items():
-      if k != "iteration":
-        self.writer.add_scalar(k if "/" in k else f"train/{k}", val, self.iteration)
-    if self.run_cfg.console:
+    if self.writer is not None:
+      for k, val in row.items():
+        if k != "iteration":
+          self.writer.add_scalar(k if "/" in k else f"train/{k}", val, self.iteration)
+    if self.run_cfg.console and self.dist.is_main:
       viol = " ".join(f"{_abbrev(k[10:])}={100 * v:.1f}" for k, v in row.items() if k.startswith("violation/"))
       print(
         f"it {self.iteration:5d} | {row['env_steps_per_s']:9.0f} steps/s | r {row['reward']:.3f} | "

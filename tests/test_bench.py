@@ -76,3 +76,14 @@ def test_peer_compare_runs_both_sides_and_writes_ratios(tmp_path):
   assert payload["catwarp_matched_solver"]["robot"]["iterations"] == 7  # mjlab's solver settings were used
   assert payload["catwarp_matched_solver"]["robot"]["ls_iterations"] == 9
   assert out.with_suffix(".png").stat().st_size > 1000
+
+
+def test_throughput_bench_measures_data_parallel_scaling(tmp_path):
+  out = tmp_path / "tp.json"
+  args = ["--nworld", "2", "--steps", "2", "--iterations", "1", "--device", "cpu", "--no-baseline", "--gpus", "2",
+          "--scaling-nworld", "3", "--ppo.horizon", "4", "--ppo.minibatch-size", "8", "--out", str(out)]  # fmt: skip
+  assert main(["bench", "throughput", *args]) == 0
+  scaling = json.loads(out.read_text())["scaling"]
+  assert [r["gpus"] for r in scaling] == [1, 2] and all(r["nworld_per_gpu"] == 3 for r in scaling)
+  assert scaling[0]["efficiency"] == 1.0
+  assert scaling[1]["efficiency"] == scaling[1]["training"] / (2 * scaling[0]["training"]) > 0
