@@ -147,6 +147,7 @@ def _time_ppo(env: Env, ppo: PPOConfig, iterations: int, mem: _Memory, memory: d
   out["training"] = steps / (t_collect + t_update)
   out["update_share"] = t_update / (t_collect + t_update)
   out["update_s"] = t_update / iterations
+  out["cuda_graphs"] = {"update": runner.ppo._graph is not None, "rollout": runner.rollout_graphs is not None}
   memory["training"] = mem.read()
   del runner
   gc.collect()

@@ -130,8 +130,11 @@ class PPO:
 
   def _capture(self, rollout: Rollout, mb: int, n_mb: int, key: tuple) -> None:
     graph = torch.cuda.CUDAGraph()
-    with torch.cuda.graph(graph):
-      self._body(rollout, mb, n_mb)
+    try:
+      with torch.cuda.graph(graph):
+        self._body(rollout, mb, n_mb)
+    except RuntimeError as e:
+      raise RuntimeError(f"CUDA-graph capture of the PPO update failed ({e}); --ppo.no-cuda-graphs runs it eagerly") from e
     self._graph, self._graph_key = graph, key
 
   def _body(self, rollout: Rollout, mb: int, n_mb: int) -> None:
