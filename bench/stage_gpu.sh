@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Pack what the GPU machine lacks, installed for its Python 3.12 and xz-compressed, into chunks of
-# <= 56 MiB under .whl/g1, g2, ... (git-ignored; a call carries at most 64 MiB with the work tree):
+# <= 57 MiB under .whl/g1, g2, ... (git-ignored; a call carries at most 64 MiB with the work tree;
+# STAGE_PREFIX=c names them c1, c2, ...):
 #   site/    warp-lang, mujoco(-core), mujoco-warp, tyro and its two needs, pytest (for the CUDA-only
 #            tests) and the G1 files of example-robot-data as the package lays them out (the whole
 #            wheel is 131 MB)
@@ -12,8 +13,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 erd=$(python3 -c "from catwarp.robots.urdf import robots_root; print(robots_root())")
+prefix=${STAGE_PREFIX:-g}
 tree=.whl/tree
-rm -rf "$tree" .whl/g[0-9]* && mkdir -p "$tree/wheels" "$tree/out/site/cmeel.prefix/share/example-robot-data/robots"
+rm -rf "$tree" .whl/"$prefix"[0-9]* && mkdir -p "$tree/wheels" "$tree/out/site/cmeel.prefix/share/example-robot-data/robots"
 cat .whl/[0-9]/part-* | tar -x -C "$tree/wheels"
 rm -f "$tree/wheels"/mujoco_studio-*.whl  # only MuJoCo's own viewer needs it
 plat=(--python-version 3.12 --only-binary=:all: --platform manylinux_2_28_x86_64 --platform any)
@@ -21,11 +23,12 @@ python3 -m pip download -q --no-deps "${plat[@]}" -d "$tree/wheels" \
   tyro==1.0.17 docstring-parser==0.18.0 typeguard==4.7.0 pytest==9.0.3 pluggy==1.7.0 iniconfig==2.3.1
 python3 -m pip install -q --no-index --no-deps --no-compile "${plat[@]}" --target "$tree/out/site" "$tree/wheels"/*.whl
 cp -r "$erd/g1_description" "$tree/out/site/cmeel.prefix/share/example-robot-data/robots/"
+rm -rf "$tree/out/site/warp/tests" "$tree/out/site/warp/examples"  # Warp's own tests and examples: unused
 if [ "${1:-}" = "--with-mjlab" ]; then
   bash bench/peers/stage_mjlab.sh "$tree/out"
 fi
-tar -C "$tree/out" -cf - . | xz -T2 -6 | split -b 56M -d -a 2 - .whl/part-
+tar -C "$tree/out" -cf - . | xz -T2 -6 | split -b 57M -d -a 2 - .whl/part-
 i=0
-for f in .whl/part-*; do i=$((i+1)); mkdir -p ".whl/g$i"; mv "$f" ".whl/g$i/"; done
+for f in .whl/part-*; do i=$((i+1)); mkdir -p ".whl/$prefix$i"; mv "$f" ".whl/$prefix$i/"; done
 rm -rf "$tree"
-du -sh .whl/g*
+du -sh .whl/"$prefix"*
