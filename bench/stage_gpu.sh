@@ -5,7 +5,8 @@
 #   site/    warp-lang, mujoco(-core), mujoco-warp, tyro and its two needs, pytest (for the CUDA-only
 #            tests) and the G1 files of example-robot-data as the package lays them out (the whole
 #            wheel is 131 MB)
-#   mjsite/, mjback/   with --with-mjlab: the mjlab peer (bench/peers/stage_mjlab.sh)
+#   mjsite/, mjback/   with --with-mjlab: the mjlab peer (bench/peers/stage_mjlab.sh); --mjlab-only
+#            packs just these (STAGE_PREFIX=m, say, beside a catwarp-only STAGE_PREFIX=c)
 # Run ../shared/device/stage-wheels first (it fills .whl/1..3 with the big wheels).
 # On the GPU machine, after copying every chunk to /tmp/stage:
 #   cat /tmp/stage/part-* | xz -d | tar -x -C /tmp      # -> /tmp/site (and /tmp/mjsite, /tmp/mjback)
@@ -15,16 +16,20 @@ cd "$(dirname "$0")/.."
 erd=$(python3 -c "from catwarp.robots.urdf import robots_root; print(robots_root())")
 prefix=${STAGE_PREFIX:-g}
 tree=.whl/tree
-rm -rf "$tree" .whl/"$prefix"[0-9]* && mkdir -p "$tree/wheels" "$tree/out/site/cmeel.prefix/share/example-robot-data/robots"
-cat .whl/[0-9]/part-* | tar -x -C "$tree/wheels"
-rm -f "$tree/wheels"/mujoco_studio-*.whl  # only MuJoCo's own viewer needs it
-plat=(--python-version 3.12 --only-binary=:all: --platform manylinux_2_28_x86_64 --platform any)
-python3 -m pip download -q --no-deps "${plat[@]}" -d "$tree/wheels" \
-  tyro==1.0.17 docstring-parser==0.18.0 typeguard==4.7.0 pytest==9.0.3 pluggy==1.7.0 iniconfig==2.3.1
-python3 -m pip install -q --no-index --no-deps --no-compile "${plat[@]}" --target "$tree/out/site" "$tree/wheels"/*.whl
-cp -r "$erd/g1_description" "$tree/out/site/cmeel.prefix/share/example-robot-data/robots/"
-rm -rf "$tree/out/site/warp/tests" "$tree/out/site/warp/examples"  # Warp's own tests and examples: unused
-if [ "${1:-}" = "--with-mjlab" ]; then
+mode=${1:-}
+rm -rf "$tree" .whl/"$prefix"[0-9]* && mkdir -p "$tree/wheels" "$tree/out"
+if [ "$mode" != "--mjlab-only" ]; then
+  mkdir -p "$tree/out/site/cmeel.prefix/share/example-robot-data/robots"
+  cat .whl/[0-9]/part-* | tar -x -C "$tree/wheels"
+  rm -f "$tree/wheels"/mujoco_studio-*.whl  # only MuJoCo's own viewer needs it
+  plat=(--python-version 3.12 --only-binary=:all: --platform manylinux_2_28_x86_64 --platform any)
+  python3 -m pip download -q --no-deps "${plat[@]}" -d "$tree/wheels" \
+    tyro==1.0.17 docstring-parser==0.18.0 typeguard==4.7.0 pytest==9.0.3 pluggy==1.7.0 iniconfig==2.3.1
+  python3 -m pip install -q --no-index --no-deps --no-compile "${plat[@]}" --target "$tree/out/site" "$tree/wheels"/*.whl
+  cp -r "$erd/g1_description" "$tree/out/site/cmeel.prefix/share/example-robot-data/robots/"
+  rm -rf "$tree/out/site/warp/tests" "$tree/out/site/warp/examples"  # Warp's own tests and examples: unused
+fi
+if [ "$mode" = "--with-mjlab" ] || [ "$mode" = "--mjlab-only" ]; then
   bash bench/peers/stage_mjlab.sh "$tree/out"
 fi
 tar -C "$tree/out" -cf - . | xz -T2 -6 | split -b 57M -d -a 2 - .whl/part-
