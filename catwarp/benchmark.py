@@ -43,8 +43,8 @@ class Throughput:
   """Device; None picks CUDA when present."""
   out: str | None = None
   """JSON path; None writes bench/results/throughput_<device>.json. A PNG is written beside it."""
-  ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
-  """PPO settings of the rollout and training stages."""
+  ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(cuda_graphs=True))
+  """PPO settings of the rollout and training stages (CUDA graphs on; the baseline turns them off)."""
   robot: G1Options = dataclasses.field(default_factory=G1Options)
   """Simulation options of the G1 model (solver iterations, ...)."""
   baseline: bool = True

@@ -108,8 +108,10 @@ class PPOConfig:
   """Running mean/std normalisation of observations (actor and critic)."""
   reward_clip_min: float | None = 0.0
   """Clip rewards from below (the CaT code keeps r >= 0); None disables it."""
-  cuda_graphs: bool = True
-  """On CUDA, capture the PPO update and the rollout's policy steps as CUDA graphs (same maths)."""
+  cuda_graphs: bool = False
+  """On CUDA, capture the PPO update and the rollout's policy steps as CUDA graphs (same maths).
+  Off by default until tests/test_cuda_graphs.py has passed on a GPU; `catwarp bench throughput`
+  measures both."""
 
   def validate(self) -> None:
     if self.horizon < 1 or self.epochs < 1 or self.minibatch_size < 1:
