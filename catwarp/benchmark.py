@@ -115,6 +115,11 @@ def _time_steps(env: Env, launch, steps: int, chunk: int = 50) -> float:
   return total
 
 
+def _fit_minibatch(ppo: PPOConfig, nworld: int) -> PPOConfig:
+  """Minibatches no larger than one rollout of `nworld` worlds."""
+  return dataclasses.replace(ppo, minibatch_size=min(ppo.minibatch_size, ppo.horizon * nworld))
+
+
 def _time_ppo(env: Env, ppo: PPOConfig, iterations: int, mem: _Memory, memory: dict) -> dict:
   """Rollout and training stages with a fresh runner: env-steps/s and the update's share."""
   from catwarp.runner import Runner
@@ -188,7 +193,7 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   used, size = env.contact_usage()
   row["contacts"] = {"used": used, "pool": size, "share": used / max(size, 1)}
 
-  ppo = dataclasses.replace(cfg.ppo, minibatch_size=min(cfg.ppo.minibatch_size, cfg.ppo.horizon * nworld))
+  ppo = _fit_minibatch(cfg.ppo, nworld)
   row.update(_time_ppo(env, ppo, cfg.iterations, mem, row["memory_bytes"]))
   if cfg.baseline and ppo.cuda_graphs:
     # the same stages without CUDA graphs for the policy and the update, measured on the same env
@@ -206,7 +211,7 @@ def _scaling_rank(dist, cfg: Throughput, out: str) -> None:
 
   device = device_for(dist, cfg.device)
   env = Env(make_task(cfg.task, robot=cfg.robot), EnvConfig(nworld=cfg.scaling_nworld, device=device, seed=dist.rank))
-  ppo = dataclasses.replace(cfg.ppo, minibatch_size=min(cfg.ppo.minibatch_size, cfg.ppo.horizon * cfg.scaling_nworld))
+  ppo = _fit_minibatch(cfg.ppo, cfg.scaling_nworld)
   runner = Runner(env, ppo, RunConfig(console=False, log_dir="/tmp/catwarp-bench"), dist=dist)
   for _ in range(2):
     runner.ppo.update(runner.rollout, runner.collect(), 0.0)

@@ -47,14 +47,11 @@ class RunningNorm(nn.Module):
 
   @torch.no_grad()
   def update(self, x: torch.Tensor, dist: Dist = SINGLE) -> None:
-    """x: (B, size), this rank's batch; with several ranks the merged batch is every rank's."""
-    if dist.enabled:  # global moments in two reductions (sum, then squared deviations)
-      s = dist.all_reduce_(torch.cat([x.sum(0), x.new_tensor([x.shape[0]])]))
-      b, mean = s[-1], s[:-1] / s[-1]
-      var = dist.all_reduce_((x - mean).pow(2).sum(0)) / b
-    else:
-      b = x.shape[0]
-      mean, var = x.mean(0), x.var(0, unbiased=False)
+    """x: (B, size), this rank's batch. With several ranks (each with the same B) the merged batch is
+    every rank's: its moments take two reductions, which are no-ops in a single process."""
+    b = x.shape[0] * dist.world_size
+    mean = dist.all_reduce_(x.sum(0)) / b
+    var = dist.all_reduce_((x - mean).pow(2).sum(0)) / b
     total = self.count + b
     d = mean - self.mean
     self.mean += d * (b / total)

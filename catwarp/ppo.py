@@ -149,13 +149,10 @@ class PPO:
     obs, cobs, act = flat(rollout.obs), flat(rollout.critic_obs), flat(rollout.actions)
     old_logp, old_v, old_mu = flat(rollout.log_probs), flat(rollout.values), flat(rollout.mu)
     adv, returns = flat(adv), flat(returns)
-    if self.dist.enabled:  # global moments of the advantages
-      s = self.dist.all_reduce_(torch.stack([adv.sum(), adv.new_tensor(adv.numel())]))
-      mean = s[0] / s[1]
-      var = self.dist.all_reduce_((adv - mean).pow(2).sum()) / (s[1] - 1)
-      adv = (adv - mean) / (var.sqrt() + 1e-8)
-    else:
-      adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    n = adv.numel() * self.dist.world_size  # moments over every rank's samples (equal counts)
+    mean = self.dist.all_reduce_(adv.sum()) / n
+    std = (self.dist.all_reduce_((adv - mean).pow(2).sum()) / (n - 1)).sqrt()
+    adv = (adv - mean) / (std + 1e-8)
     with torch.no_grad():
       var_r = returns.var()
       st["explained"].copy_(torch.where(var_r > 0, 1 - (returns - old_v).var() / var_r, torch.zeros_like(var_r)))
