@@ -284,14 +284,11 @@ def table(rows: list[dict]) -> str:
 
 
 def run_throughput(cfg: Throughput) -> dict:
+  """Measure every nworld in turn; the JSON and PNG are rewritten after each row, so that a run cut
+  short (a lost GPU lease, a crash at a larger nworld) keeps what it measured ("complete": false)."""
   cfg.validate()
   cfg.ppo.validate()
   facts = environment_facts()
-  rows = []
-  for n in cfg.nworld:
-    rows.append(measure(cfg, n))
-    gc.collect()  # free the last env's device buffers before the next, larger one
-  scaling = measure_scaling(cfg) if cfg.gpus else None
   device_tag = facts["device"].replace(" ", "_").lower()
   out = pathlib.Path(cfg.out) if cfg.out else pathlib.Path("bench/results") / f"throughput_{device_tag}.json"
   out.parent.mkdir(parents=True, exist_ok=True)
@@ -304,16 +301,32 @@ def run_throughput(cfg: Throughput) -> dict:
     "ppo": dataclasses.asdict(cfg.ppo),
     "robot": dataclasses.asdict(cfg.robot),
     "units": "env-steps/s (one env-step = one policy step of one world)",
-    "results": rows,
-    "scaling": scaling,
+    "results": [],
+    "scaling": None,
+    "complete": False,
   }
-  out.write_text(json.dumps(payload, indent=2))
-  plot(rows, out.with_suffix(".png"), f"{cfg.task} on {facts['device']}")
+  rows = payload["results"]
+  for n in cfg.nworld:
+    rows.append(measure(cfg, n))
+    gc.collect()  # free the last env's device buffers before the next, larger one
+    print(table(rows[-1:]), flush=True)
+    _write(payload, out, f"{cfg.task} on {facts['device']}")
+  payload["scaling"] = measure_scaling(cfg) if cfg.gpus else None
+  payload["complete"] = True
+  _write(payload, out, f"{cfg.task} on {facts['device']}")
   print(table(rows))
-  for r in scaling or []:
+  for r in payload["scaling"] or []:
     print(f"{r['gpus']} GPU(s) x {r['nworld_per_gpu']} worlds: {r['training']:.0f} training env-steps/s, efficiency {r['efficiency']:.2f}")
   print(f"wrote {out} and {out.with_suffix('.png')}")
   return payload
+
+
+def _write(payload: dict, out: pathlib.Path, title: str) -> None:
+  """JSON (atomically: a reader never sees half a file) and the PNG of the rows so far."""
+  tmp = out.with_suffix(".json.tmp")
+  tmp.write_text(json.dumps(payload, indent=2))
+  tmp.replace(out)
+  plot(payload["results"], out.with_suffix(".png"), title)
 
 
 def environment_facts() -> dict:
