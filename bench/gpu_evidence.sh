@@ -3,6 +3,8 @@
 # PYTHONPATH, mjlab's in $MJSITE and $MJBACK). Writes everything under OUT; runs the phases named
 # (default: all, in this order), so that a phase can start while the next one's files still travel.
 #   bench/gpu_evidence.sh OUT [tests] [throughput] [peer] [train]
+# NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
+# STEPS, TRAIN_S, MJSITE, MJBACK override the defaults.
 set -uo pipefail
 out=${1:?output folder}
 shift
@@ -17,7 +19,7 @@ for phase in $phases; do
       CUDA_VISIBLE_DEVICES=0 python3 -m pytest -q -p no:cacheprovider tests/test_cuda_graphs.py > "$out/gpu_tests.txt" 2>&1
       echo "rc=$?" >> "$out/gpu_tests.txt" ;;
     throughput)
-      python3 -m catwarp.cli bench throughput --nworld 1024 4096 8192 16384 --steps "$STEPS" \
+      python3 -m catwarp.cli bench throughput --nworld ${NWORLD:-4096 8192 1024 16384} --steps "$STEPS" \
         --out "$out/throughput.json" > "$out/throughput.txt" 2>&1 ;;
     peer)
       python3 bench/peers/compare.py --nworld 4096 8192 --mjlab-path "$MJSITE" --mjlab-fallback "$MJBACK" \

@@ -250,6 +250,7 @@ def plot(rows: list[dict], path: pathlib.Path, title: str) -> None:
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
 
+  rows = sorted(rows, key=lambda r: r["nworld"])  # measured in the order asked, drawn left to right
   fig, ax = plt.subplots(figsize=(6, 4))
   n = [r["nworld"] for r in rows]
   for stage in STAGES:
