@@ -8,9 +8,8 @@
 #   mjsite/, mjback/   with --with-mjlab: the mjlab peer (bench/peers/stage_mjlab.sh); --mjlab-only
 #            packs just these (STAGE_PREFIX=m, say, beside a catwarp-only STAGE_PREFIX=c)
 # Run ../shared/device/stage-wheels first (it fills .whl/1..3 with the big wheels).
-# On the GPU machine, after copying every chunk to /tmp/stage:
-#   cat /tmp/stage/part-* | xz -d | tar -x -C /tmp      # -> /tmp/site (and /tmp/mjsite, /tmp/mjback)
-#   python3 -m pip install -q --no-build-isolation --no-deps --no-index --target /tmp/site .
+# On the GPU machine, after copying every chunk of a set to /tmp/stage: bash bench/gpu_unpack.sh
+# (-> /tmp/site with catwarp in it, /tmp/repo; or /tmp/mjsite and /tmp/mjback).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 erd=$(python3 -c "from catwarp.robots.urdf import robots_root; print(robots_root())")
