@@ -22,8 +22,10 @@ for phase in $phases; do
       python3 -m catwarp.cli bench throughput --nworld ${NWORLD:-4096 8192 1024 16384} --steps "$STEPS" \
         --out "$out/throughput.json" > "$out/throughput.txt" 2>&1 ;;
     peer)
+      reuse=()  # catwarp's default run: the throughput phase's JSON if it ran in this call, else measured here
+      [ -f "$out/throughput.json" ] && reuse=(--catwarp-json "$out/throughput.json")
       python3 bench/peers/compare.py --nworld 4096 8192 --mjlab-path "$MJSITE" --mjlab-fallback "$MJBACK" \
-        --catwarp-json "$out/throughput.json" --iterations 5 --out "$out/peer_mjlab.json" > "$out/peer.txt" 2>&1 ;;
+        "${reuse[@]}" --iterations 5 --out "$out/peer_mjlab.json" > "$out/peer.txt" 2>&1 ;;
     train)
       python3 bench/train_eval.py --nworld 4096 --max-time-s "$TRAIN_S" --out "$out/train" > "$out/train.txt" 2>&1 ;;
     *) echo "unknown phase $phase" >&2; exit 2 ;;

@@ -13,4 +13,4 @@ if [ -d /tmp/site/warp ] && [ ! -d /tmp/site/catwarp ]; then
   for d in kernels robots tasks; do cp -r "$d" "/tmp/site/catwarp/$d"; done
   mkdir -p /tmp/repo && cp -r bench tests pyproject.toml /tmp/repo/
 fi
-PYTHONPATH=/tmp/site python3 -c "import catwarp.kernels, warp, mujoco_warp; print('catwarp on warp', warp.__version__, 'mujoco_warp', mujoco_warp.__version__)"
+(cd /tmp && PYTHONPATH=/tmp/site python3 -c "import catwarp.kernels, warp, mujoco_warp; print('catwarp on warp', warp.__version__, 'mujoco_warp', mujoco_warp.__version__)")

@@ -4,7 +4,9 @@ These need a CUDA device, so CI on the CPU skips them; they are run on the GPU m
 benchmarks (bench/README.md). The eager code they compare against is what the CPU tests cover.
 """
 
+import copy
 import dataclasses
+import functools
 
 import pytest
 import torch
@@ -36,8 +38,9 @@ def random_rollout(seed, T=6, N=64, obs=5, act=3, dev="cuda"):
   r.log_probs.mul_(0.1).sub_(3.0)
   r.rewards.copy_(torch.rand(T, N, generator=g))
   r.delta.copy_(0.2 * torch.rand(T, N, generator=g))
-  r.dones.copy_((torch.rand(T, N, generator=g) < 0.1).float())
-  r.timeouts.copy_(r.dones * (torch.rand(T, N, generator=g) < 0.5).float())
+  dones = (torch.rand(T, N, generator=g) < 0.1).float()  # drawn on the CPU generator, then copied over
+  r.dones.copy_(dones)
+  r.timeouts.copy_(dones * (torch.rand(T, N, generator=g) < 0.5).float())
   return r
 
 
@@ -68,24 +71,39 @@ def test_graph_update_matches_eager(schedule):
       assert a[k] == pytest.approx(b[k], rel=1e-3, abs=1e-5), k
 
 
-def test_graph_rollout_matches_eager():
+def test_graph_rollout_stores_what_the_policy_computes():
+  """The replayed half-step graphs read the live env buffers, update the normalisers and store what
+  the eager policy computes at each step. (GPU physics is not bitwise repeatable, since contacts are
+  ordered by atomics, so two separate envs drift apart: each step is checked against a shadow policy
+  fed the stored observations instead.)"""
   from catwarp.env import Env
   from catwarp.runner import Runner
   from catwarp.tasks import make_task
 
-  rollouts = {}
-  for graphs in (False, True):
-    env = Env(make_task("g1-flat"), EnvConfig(nworld=32, device="cuda:0", seed=3), CaTConfig())
-    torch.manual_seed(0)
-    ppo = PPOConfig(horizon=8, cuda_graphs=graphs, init_std=1e-6)  # near-deterministic actions
-    runner = Runner(env, ppo, RunConfig(console=False, log_dir="/tmp/catwarp-test"))
-    out = []
-    for _ in range(3):  # eager, capture + replay, replay
-      last = runner.collect().clone()
-      out.append({k: v.clone() for k, v in dataclasses.asdict(runner.rollout).items()} | {"last": last})
-    rollouts[graphs] = out
-    assert (runner.rollout_graphs is not None) == graphs
-    del runner, env
-  for e, g in zip(rollouts[False], rollouts[True]):
-    for k in e:
-      torch.testing.assert_close(e[k], g[k], rtol=1e-3, atol=1e-3, msg=k)
+  env = Env(make_task("g1-flat"), EnvConfig(nworld=32, device="cuda:0", seed=3), CaTConfig())
+  torch.manual_seed(0)
+  runner = Runner(env, PPOConfig(horizon=8, cuda_graphs=True), RunConfig(console=False, log_dir="/tmp/catwarp-test"))
+  shadow = copy.deepcopy(runner.policy)  # same weights (no update runs here), fresh normalisers
+  views, close = runner.views, functools.partial(torch.testing.assert_close, rtol=1e-4, atol=1e-4)
+  previous = None
+  for k in range(3):  # eager, capture + replay, replay
+    last = runner.collect().clone()
+    assert (runner.rollout_graphs is not None) == (k > 0)
+    r = runner.rollout
+    for t in range(r.obs.shape[0]):
+      shadow.update_normalizers(r.obs[t], r.critic_obs[t])
+      log_prob, mu = shadow.log_prob(r.obs[t], r.actions[t])
+      close(r.mu[t], mu, msg=f"mu, collect {k}, step {t}")
+      close(r.log_probs[t], log_prob, atol=1e-3, rtol=1e-4, msg=f"log_prob, collect {k}, step {t}")
+      close(r.values[t], shadow.value(r.critic_obs[t]), msg=f"value, collect {k}, step {t}")
+      if t:
+        assert not torch.equal(r.obs[t], r.obs[t - 1]), "the graph read a stale observation"
+    close(last, shadow.value(views["critic_obs"]), msg="bootstrap value")
+    close(r.actions[-1], views["actions"])
+    close(r.rewards[-1], views["reward"])
+    close(r.dones[-1], views["done"].float())
+    if previous is not None:
+      assert not torch.equal(r.obs, previous), "a replayed rollout stored the last one again"
+    previous = r.obs.clone()
+  close(runner.policy.obs_norm.mean, shadow.obs_norm.mean)
+  assert float(runner.policy.obs_norm.count) == 3 * r.obs.shape[0] * 32
