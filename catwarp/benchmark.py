@@ -43,7 +43,7 @@ class Throughput:
   """Device; None picks CUDA when present."""
   out: str | None = None
   """JSON path; None writes bench/results/throughput_<device>.json. A PNG is written beside it."""
-  ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(cuda_graphs=True))
+  ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(cuda_graph_update=True, cuda_graph_rollout=True))
   """PPO settings of the rollout and training stages (CUDA graphs on; the baseline turns them off)."""
   robot: G1Options = dataclasses.field(default_factory=G1Options)
   """Simulation options of the G1 model (solver iterations, ...)."""
@@ -197,7 +197,7 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   row.update(_time_ppo(env, ppo, cfg.iterations, mem, row["memory_bytes"]))
   if cfg.baseline and ppo.cuda_graphs:
     # the same stages without CUDA graphs for the policy and the update, measured on the same env
-    row["baseline_no_cuda_graphs"] = _time_ppo(env, dataclasses.replace(ppo, cuda_graphs=False), cfg.iterations, mem, {})
+    row["baseline_no_cuda_graphs"] = _time_ppo(env, dataclasses.replace(ppo, cuda_graph_update=False, cuda_graph_rollout=False), cfg.iterations, mem, {})
   for stage in STAGES[1:]:
     row[f"{stage}_vs_physics"] = row[stage] / row["physics"]
   return row

@@ -108,10 +108,19 @@ class PPOConfig:
   """Running mean/std normalisation of observations (actor and critic)."""
   reward_clip_min: float | None = 0.0
   """Clip rewards from below (the CaT code keeps r >= 0); None disables it."""
-  cuda_graphs: bool = False
-  """On CUDA, capture the PPO update and the rollout's policy steps as CUDA graphs (same maths).
-  Off by default until tests/test_cuda_graphs.py has passed on a GPU; `catwarp bench throughput`
-  measures both."""
+  cuda_graph_update: bool = True
+  """On CUDA, capture the whole PPO update as one CUDA graph and replay it every iteration (the same
+  maths; tests/test_cuda_graphs.py checks it against the eager update on the GPU). On an H100 it
+  cuts the update at 4096 worlds from 200 to 39 ms (bench/results)."""
+  cuda_graph_rollout: bool = False
+  """On CUDA, capture the rollout's policy half-steps as CUDA graphs too. Off by default: it gained
+  1 % on an H100 (603k against 595k rollout env-steps/s at 4096 worlds) and its GPU test has not
+  yet passed; `catwarp bench throughput` measures it."""
+
+  @property
+  def cuda_graphs(self) -> bool:
+    """Whether any CUDA graph is asked for."""
+    return self.cuda_graph_update or self.cuda_graph_rollout
 
   def validate(self) -> None:
     if self.horizon < 1 or self.epochs < 1 or self.minibatch_size < 1:

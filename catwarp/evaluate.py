@@ -117,7 +117,12 @@ def env_and_policy_from_checkpoint(
     env_cfg.episode_length_s = episode_length_s
   env = Env(task, env_cfg, CaTConfig(**cfg.get("cat", {})))
   check_fits(payload, env, checkpoint)
-  ppo_cfg = PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.get("ppo", {}).items()})
+  ppo = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg.get("ppo", {}).items()}
+  if "cuda_graphs" in ppo:  # runs from before the flag was split into update and rollout
+    legacy = ppo.pop("cuda_graphs")
+    ppo.setdefault("cuda_graph_update", legacy)
+    ppo.setdefault("cuda_graph_rollout", legacy)
+  ppo_cfg = PPOConfig(**ppo)
   policy = make_policy(env, ppo_cfg)
   policy.load_state_dict(payload["policy"])
   policy.eval()

@@ -45,7 +45,7 @@ class PPO:
   CaT-GAE, advantage normalisation, `epochs` x minibatches of clipped-surrogate steps with gradient
   clipping, Adam and the Eq. 7 adaptive learning rate (a device tensor, so Adam is `capturable`).
 
-  On CUDA with `cfg.cuda_graphs`, the whole update is captured once as one CUDA graph and replayed
+  On CUDA with `cfg.cuda_graph_update`, the whole update is captured once as one CUDA graph and replayed
   every iteration (the first update runs eagerly: it creates Adam's state and the gradients, which
   the graph then updates in place). Eager and graph run the same code (`_body`).
 
@@ -57,7 +57,7 @@ class PPO:
   def __init__(self, policy: ActorCritic, cfg: PPOConfig, device: torch.device, dist: Dist = SINGLE):
     self.policy, self.cfg, self.device, self.dist = policy, cfg, torch.device(device), dist
     self.cuda = self.device.type == "cuda"
-    self.use_graph = cfg.cuda_graphs and self.cuda and not dist.enabled  # collectives stay out of graphs
+    self.use_graph = cfg.cuda_graph_update and self.cuda and not dist.enabled  # collectives stay out of graphs
     lr = torch.tensor(float(cfg.lr), device=self.device)
     self.optimizer = torch.optim.Adam(policy.parameters(), lr=lr, capturable=self.cuda, foreach=self.cuda)
     self._lr: torch.Tensor = self.optimizer.param_groups[0]["lr"]
@@ -134,7 +134,7 @@ class PPO:
       with torch.cuda.graph(graph):
         self._body(rollout, mb, n_mb)
     except RuntimeError as e:
-      raise RuntimeError(f"CUDA-graph capture of the PPO update failed ({e}); --ppo.no-cuda-graphs runs it eagerly") from e
+      raise RuntimeError(f"CUDA-graph capture of the PPO update failed ({e}); --ppo.no-cuda-graph-update runs it eagerly") from e
     self._graph, self._graph_key = graph, key
 
   def _body(self, rollout: Rollout, mb: int, n_mb: int) -> None:

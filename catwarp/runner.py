@@ -94,7 +94,7 @@ class Runner:
     names = ("obs", "critic_obs", "actions", "reward", "delta", "done", "timeout", "terminal_obs")
     self.views = {k: env.view(k) for k in names}
     self.last_values = torch.zeros(env.nworld, device=env.torch_device)
-    self.use_graphs = ppo_cfg.cuda_graphs and env.torch_device.type == "cuda"
+    self.use_graphs = ppo_cfg.cuda_graph_rollout and env.torch_device.type == "cuda"
     self.c_max_view = env.view("c_max")
     self.rollout_graphs = None
     self.collects = 0

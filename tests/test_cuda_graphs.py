@@ -51,7 +51,7 @@ def test_graph_update_matches_eager(schedule):
   for graphs in (False, True):
     torch.manual_seed(0)
     pol = ActorCritic(5, 5, 3, (32, 16), (32, 16)).cuda()
-    ppo = PPO(pol, dataclasses.replace(cfg, cuda_graphs=graphs), torch.device("cuda"))
+    ppo = PPO(pol, dataclasses.replace(cfg, cuda_graph_update=graphs), torch.device("cuda"))
     r = random_rollout(0)
     infos = []
     for it in range(3):  # eager warm-up, capture + replay, replay on new data in the same buffers
@@ -82,7 +82,7 @@ def test_graph_rollout_stores_what_the_policy_computes():
 
   env = Env(make_task("g1-flat"), EnvConfig(nworld=32, device="cuda:0", seed=3), CaTConfig())
   torch.manual_seed(0)
-  runner = Runner(env, PPOConfig(horizon=8, cuda_graphs=True), RunConfig(console=False, log_dir="/tmp/catwarp-test"))
+  runner = Runner(env, PPOConfig(horizon=8, cuda_graph_rollout=True), RunConfig(console=False, log_dir="/tmp/catwarp-test"))
   shadow = copy.deepcopy(runner.policy)  # same weights (no update runs here), fresh normalisers
   views, close = runner.views, functools.partial(torch.testing.assert_close, rtol=1e-4, atol=1e-4)
   previous = None
