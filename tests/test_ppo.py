@@ -92,3 +92,57 @@ def test_value_clipping_bounds_the_value_step():
     r.values.add_(5.0)  # old values far from the returns: the clipped loss keeps the larger error
     losses[clip] = ppo.update(r, torch.zeros(8), progress=0.0)["value_loss"]
   assert losses[1e-6] > losses[None]
+
+
+def reference_update(pol, cfg, r, last_values, perms):
+  """The CaT-PPO update written plainly (torch.distributions, one sample tensor per quantity, stock
+  Adam), to pin the fast one down: same GAE, advantage normalisation, clipped losses and steps."""
+  from catwarp.gae import cat_gae
+
+  rewards = r.rewards.clamp_min(cfg.reward_clip_min)
+  adv, ret = cat_gae(rewards, r.values, last_values, r.terminal_values, r.delta, r.dones, r.timeouts, cfg.gamma, cfg.lam)
+  obs, cobs, act = r.obs.flatten(0, 1), r.critic_obs.flatten(0, 1), r.actions.flatten(0, 1)
+  old_logp, old_v, adv, ret = r.log_probs.flatten(), r.values.flatten(), adv.flatten(), ret.flatten()
+  adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+  opt = torch.optim.Adam(pol.parameters(), lr=cfg.lr)
+  mb = cfg.minibatch_size
+  for e in range(cfg.epochs):
+    for i in range(obs.shape[0] // mb):
+      idx = perms[e, i * mb : (i + 1) * mb]
+      dist = torch.distributions.Normal(pol.mu(obs[idx]), pol.log_std.exp())
+      ratio = torch.exp(dist.log_prob(act[idx]).sum(-1) - old_logp[idx])
+      surrogate = -torch.min(ratio * adv[idx], ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * adv[idx]).mean()
+      v = pol.value(cobs[idx])
+      v_loss = (v - ret[idx]).pow(2)
+      v_clipped = old_v[idx] + (v - old_v[idx]).clamp(-cfg.value_clip, cfg.value_clip)
+      v_loss = torch.max(v_loss, (v_clipped - ret[idx]).pow(2)).mean()
+      loss = surrogate + 0.5 * cfg.value_coef * v_loss - cfg.entropy_coef * dist.entropy().sum(-1).mean()
+      opt.zero_grad()
+      loss.backward()
+      torch.nn.utils.clip_grad_norm_(pol.parameters(), cfg.max_grad_norm)
+      opt.step()
+
+
+def test_update_matches_a_plain_reference():
+  cfg = PPOConfig(horizon=4, epochs=3, minibatch_size=8, lr=1e-2, value_clip=0.2)
+  r = rollout(seed=3)
+  g = torch.Generator().manual_seed(4)
+  r.dones.copy_((torch.rand(4, 8, generator=g) < 0.2).float())
+  r.timeouts.copy_(r.dones * (torch.rand(4, 8, generator=g) < 0.5).float())
+  r.terminal_values.copy_(torch.randn(4, 8, generator=g))
+  last_values = torch.randn(8, generator=g)
+  pol, ppo = make(cfg)
+  for norm in (pol.obs_norm, pol.critic_obs_norm):  # normalisers that are not the identity
+    norm.update(r.obs.flatten(0, 1) * 2.0 + 1.0)
+  fill_old(pol, r)
+  r.values.add_(0.3 * torch.randn(4, 8, generator=g))  # old values off the current critic: clipping bites
+  ref = ActorCritic(3, 3, 2, (8,), (8,), 1.0)
+  ref.load_state_dict(pol.state_dict())
+  torch.manual_seed(7)
+  ppo.update(r, last_values, progress=0.0)
+  torch.manual_seed(7)
+  perms = torch.argsort(torch.rand((cfg.epochs, 32)), dim=1)  # what update() drew
+  reference_update(ref, cfg, r, last_values, perms)
+  for (name, a), b in zip(pol.state_dict().items(), ref.state_dict().values()):
+    torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6, msg=name)
+  assert not torch.equal(pol.state_dict()["actor.0.weight"], make(cfg)[0].state_dict()["actor.0.weight"])
