@@ -15,8 +15,8 @@ step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
 for phase in $phases; do
   step "$phase"
   case $phase in
-    tests)  # the captured update and rollout against the eager ones (skipped on the CPU)
-      CUDA_VISIBLE_DEVICES=0 python3 -m pytest -q -p no:cacheprovider tests/test_cuda_graphs.py > "$out/gpu_tests.txt" 2>&1
+    tests)  # the captured update and rollout against the eager ones, fused Adam against stock Adam (CUDA-only tests)
+      CUDA_VISIBLE_DEVICES=0 python3 -m pytest -q -p no:cacheprovider tests/test_cuda_graphs.py tests/test_ppo.py > "$out/gpu_tests.txt" 2>&1
       echo "rc=$?" >> "$out/gpu_tests.txt" ;;
     throughput)
       python3 -m catwarp.cli bench throughput --nworld ${NWORLD:-4096 8192 1024 16384} --steps "$STEPS" \

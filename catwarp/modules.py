@@ -91,6 +91,17 @@ class ActorCritic(nn.Module):
       self.obs_norm.update(obs, dist)
       self.critic_obs_norm.update(critic_obs, dist)
 
+  def normalize(self, obs: torch.Tensor, critic_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(obs, critic_obs) through the running normalisers, which this leaves as they are."""
+    return self.obs_norm(obs), self.critic_obs_norm(critic_obs)
+
+  def evaluate_normalized(
+    self, obs_n: torch.Tensor, critic_obs_n: torch.Tensor, actions: torch.Tensor
+  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """On normalised inputs (B, num_obs), (B, num_critic_obs): (log pi(actions) (B,), mu (B, na), V (B,))."""
+    mu = self.actor(obs_n)
+    return gaussian_log_prob(actions, mu, self.log_std), mu, self.critic(critic_obs_n).squeeze(-1)
+
   def mu(self, obs: torch.Tensor) -> torch.Tensor:
     return self.actor(self.obs_norm(obs))
 

@@ -59,7 +59,8 @@ class PPO:
     self.cuda = self.device.type == "cuda"
     self.use_graph = cfg.cuda_graph_update and self.cuda and not dist.enabled  # collectives stay out of graphs
     lr = torch.tensor(float(cfg.lr), device=self.device)
-    self.optimizer = torch.optim.Adam(policy.parameters(), lr=lr, capturable=self.cuda, foreach=self.cuda)
+    # On CUDA: one fused kernel for every parameter, its step count and lr on the device (capturable).
+    self.optimizer = torch.optim.Adam(policy.parameters(), lr=lr, capturable=self.cuda, **self._adam_impl())
     self._lr: torch.Tensor = self.optimizer.param_groups[0]["lr"]
     self._graph: torch.cuda.CUDAGraph | None = None
     self._graph_key: tuple | None = None
@@ -81,9 +82,13 @@ class PPO:
     self.optimizer.load_state_dict(state)
     for g in self.optimizer.param_groups:
       g["lr"] = torch.tensor(float(g["lr"]), device=self.device)
-      g["capturable"], g["foreach"] = self.cuda, self.cuda
+      g["capturable"] = self.cuda
+      g.update(self._adam_impl())
     self._lr = self.optimizer.param_groups[0]["lr"]
     self._graph, self._graph_key = None, None
+
+  def _adam_impl(self) -> dict:
+    return {"fused": True, "foreach": None} if self.cuda else {"fused": None, "foreach": False}
 
   # -- the update ------------------------------------------------------------------------------------
 
@@ -146,8 +151,7 @@ class PPO:
       rollout.timeouts, c.gamma, c.lam,
     )  # fmt: skip
     flat = lambda x: x.reshape(-1, *x.shape[2:])  # noqa: E731
-    obs, cobs, act = flat(rollout.obs), flat(rollout.critic_obs), flat(rollout.actions)
-    old_logp, old_v, old_mu = flat(rollout.log_probs), flat(rollout.values), flat(rollout.mu)
+    act, old_logp, old_v, old_mu = flat(rollout.actions), flat(rollout.log_probs), flat(rollout.values), flat(rollout.mu)
     adv, returns = flat(adv), flat(returns)
     n = adv.numel() * self.dist.world_size  # moments over every rank's samples (equal counts)
     mean = self.dist.all_reduce_(adv.sum()) / n
@@ -158,20 +162,24 @@ class PPO:
       st["explained"].copy_(torch.where(var_r > 0, 1 - (returns - old_v).var() / var_r, torch.zeros_like(var_r)))
       old_log_std = pol.log_std.detach().clone()
       old_var = torch.exp(2 * old_log_std)
+      # Every per-sample quantity in one (samples, D) table, the observations normalised once (the
+      # normalisers stay fixed during the update): a minibatch is then one gather, not eight.
+      obs_n, cobs_n = pol.normalize(flat(rollout.obs), flat(rollout.critic_obs))
+      table = torch.cat([obs_n, cobs_n, act, old_mu, torch.stack([old_logp, old_v, adv, returns], 1)], 1)
+    widths = (obs_n.shape[1], cobs_n.shape[1], act.shape[1], act.shape[1], 4)
     st["sums"].zero_()
     params = list(pol.parameters())
     for e in range(c.epochs):
       for i in range(n_mb):
-        idx = st["perms"][e, i * mb : (i + 1) * mb]
-        logp, mu = pol.log_prob(obs[idx], act[idx])
-        ratio = torch.exp(logp - old_logp[idx])
-        a = adv[idx]
-        surrogate = -torch.min(ratio * a, torch.clamp(ratio, 1 - c.clip, 1 + c.clip) * a).mean()
-        v = pol.value(cobs[idx])
-        v_loss = (v - returns[idx]).pow(2)
+        obs_mb, cobs_mb, act_mb, mu_old, rest = table[st["perms"][e, i * mb : (i + 1) * mb]].split(widths, dim=1)
+        logp_old, v_old, adv_mb, ret = rest.unbind(1)
+        logp, mu, v = pol.evaluate_normalized(obs_mb, cobs_mb, act_mb)
+        ratio = torch.exp(logp - logp_old)
+        surrogate = -torch.min(ratio * adv_mb, torch.clamp(ratio, 1 - c.clip, 1 + c.clip) * adv_mb).mean()
+        v_loss = (v - ret).pow(2)
         if c.value_clip is not None:  # Eq. 8-9
-          v_clipped = old_v[idx] + (v - old_v[idx]).clamp(-c.value_clip, c.value_clip)
-          v_loss = torch.max(v_loss, (v_clipped - returns[idx]).pow(2))
+          v_clipped = v_old + (v - v_old).clamp(-c.value_clip, c.value_clip)
+          v_loss = torch.max(v_loss, (v_clipped - ret).pow(2))
         v_loss = v_loss.mean()
         entropy = gaussian_entropy(pol.log_std)
         loss = surrogate + 0.5 * c.value_coef * v_loss - c.entropy_coef * entropy
@@ -186,7 +194,7 @@ class PPO:
         with torch.no_grad():
           # KL(old || new) of diagonal Gaussians, per sample summed over actions.
           kl = (
-            (log_std - old_log_std) + (old_var + (old_mu[idx] - mu).pow(2)) / (2 * torch.exp(2 * log_std)) - 0.5
+            (log_std - old_log_std) + (old_var + (mu_old - mu).pow(2)) / (2 * torch.exp(2 * log_std)) - 0.5
           ).sum(-1).mean()
           clipfrac = ((ratio - 1).abs() > c.clip).float().mean()
           st["sums"].add_(torch.stack([loss.detach(), surrogate.detach(), v_loss.detach(), entropy.detach(), kl, clipfrac]))

@@ -123,7 +123,12 @@ def reference_update(pol, cfg, r, last_values, perms):
       opt.step()
 
 
-def test_update_matches_a_plain_reference():
+@pytest.mark.parametrize(
+  "device",
+  ["cpu", pytest.param("cuda", marks=pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device"))],
+)
+def test_update_matches_a_plain_reference(device):
+  """On CUDA this also pins the fused, capturable Adam and the device-tensor lr to stock Adam."""
   cfg = PPOConfig(horizon=4, epochs=3, minibatch_size=8, lr=1e-2, value_clip=0.2)
   r = rollout(seed=3)
   g = torch.Generator().manual_seed(4)
@@ -131,18 +136,22 @@ def test_update_matches_a_plain_reference():
   r.timeouts.copy_(r.dones * (torch.rand(4, 8, generator=g) < 0.5).float())
   r.terminal_values.copy_(torch.randn(4, 8, generator=g))
   last_values = torch.randn(8, generator=g)
-  pol, ppo = make(cfg)
+  pol, _ = make(cfg)
   for norm in (pol.obs_norm, pol.critic_obs_norm):  # normalisers that are not the identity
     norm.update(r.obs.flatten(0, 1) * 2.0 + 1.0)
   fill_old(pol, r)
   r.values.add_(0.3 * torch.randn(4, 8, generator=g))  # old values off the current critic: clipping bites
   ref = ActorCritic(3, 3, 2, (8,), (8,), 1.0)
   ref.load_state_dict(pol.state_dict())
+  start = {k: v.clone() for k, v in pol.state_dict().items()}
+  pol.to(device)
+  ppo = PPO(pol, cfg, torch.device(device))
+  r_dev = Rollout(**{k: v.to(device) for k, v in dataclasses.asdict(r).items()})
   torch.manual_seed(7)
-  ppo.update(r, last_values, progress=0.0)
+  ppo.update(r_dev, last_values.to(device), progress=0.0)
   torch.manual_seed(7)
-  perms = torch.argsort(torch.rand((cfg.epochs, 32)), dim=1)  # what update() drew
+  perms = torch.argsort(torch.rand((cfg.epochs, 32), device=device), dim=1).cpu()  # what update() drew
   reference_update(ref, cfg, r, last_values, perms)
   for (name, a), b in zip(pol.state_dict().items(), ref.state_dict().values()):
-    torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6, msg=name)
-  assert not torch.equal(pol.state_dict()["actor.0.weight"], make(cfg)[0].state_dict()["actor.0.weight"])
+    torch.testing.assert_close(a.cpu(), b, rtol=1e-5, atol=1e-6, msg=name)
+  assert not torch.equal(ref.state_dict()["actor.0.weight"], start["actor.0.weight"])
