@@ -193,6 +193,15 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   used, size = env.contact_usage()
   row["contacts"] = {"used": used, "pool": size, "share": used / max(size, 1)}
 
+  # The env step again under N(0, 1) actions, as an untrained policy sends: robots that flail and
+  # fall make more contacts and resets than standing ones. Set beside `rollout`, it tells the
+  # policy's own cost from that of the physics it causes.
+  actions = env.view("actions")
+  secs = _time_steps(env, lambda: (actions.normal_(), env.step()), cfg.steps)
+  row["env_random_actions"] = cfg.steps * nworld / secs
+  used, _ = env.contact_usage()
+  row["contacts"]["used_random_actions"] = used
+
   ppo = _fit_minibatch(cfg.ppo, nworld)
   row.update(_time_ppo(env, ppo, cfg.iterations, mem, row["memory_bytes"]))
   if cfg.baseline and ppo.cuda_graphs:
@@ -270,13 +279,13 @@ def plot(rows: list[dict], path: pathlib.Path, title: str) -> None:
 
 
 def table(rows: list[dict]) -> str:
-  cols = ("nworld", "physics", "env", "rollout", "training", "env/phys", "train/phys", "update", "no-graph train", "contacts")
-  widths = (7, 11, 11, 11, 11, 8, 10, 7, 14, 9)
+  cols = ("nworld", "physics", "env", "env rand", "rollout", "training", "env/phys", "train/phys", "update", "no-graph train", "contacts")
+  widths = (7, 11, 11, 11, 11, 11, 8, 10, 7, 14, 9)
   lines = [" ".join(f"{c:>{w}}" for c, w in zip(cols, widths))]
   for r in rows:
     base = r.get("baseline_no_cuda_graphs")
     cells = (
-      r["nworld"], f"{r['physics']:.0f}", f"{r['env']:.0f}", f"{r['rollout']:.0f}", f"{r['training']:.0f}",
+      r["nworld"], f"{r['physics']:.0f}", f"{r['env']:.0f}", f"{r['env_random_actions']:.0f}", f"{r['rollout']:.0f}", f"{r['training']:.0f}",
       f"{r['env_vs_physics']:.2f}", f"{r['training_vs_physics']:.2f}", f"{r['update_share']:.2f}",
       f"{base['training']:.0f}" if base else "-", f"{r['contacts']['share']:.3f}",
     )  # fmt: skip

@@ -19,13 +19,14 @@ def test_throughput_bench_writes_json_and_png(tmp_path):
   assert [r["nworld"] for r in payload["results"]] == [2, 3]
   assert payload["complete"] and not out.with_suffix(".json.tmp").exists()
   for row in payload["results"]:
-    for stage in ("physics", "env", "rollout", "training"):
+    for stage in ("physics", "env", "env_random_actions", "rollout", "training"):
       assert row[stage] > 0
     assert 0 < row["update_share"] < 1
     base = row["baseline_no_cuda_graphs"]  # the eager baseline is timed in the same run
     assert base["training"] > 0 and base["rollout"] > 0 and 0 < base["update_share"] < 1
     assert row["env_vs_physics"] == row["env"] / row["physics"]
     assert 0 <= row["contacts"]["used"] <= row["contacts"]["pool"]
+    assert 0 <= row["contacts"]["used_random_actions"] <= row["contacts"]["pool"]
     assert row["compile_s"] > 0 and row["first_step_s"] > 0
   assert out.with_suffix(".png").stat().st_size > 1000
 
