@@ -111,7 +111,10 @@ class PPOConfig:
   cuda_graph_update: bool = True
   """On CUDA, capture the whole PPO update as one CUDA graph and replay it every iteration (the same
   maths; tests/test_cuda_graphs.py checks it against the eager update on the GPU). On an H100 it
-  cuts the update at 4096 worlds from 200 to 39 ms (bench/results)."""
+  cut the update at 4096 worlds from 200 to 39 ms (bench/results)."""
+  fused_adam: bool = False
+  """On CUDA, Adam as torch's fused kernel (one launch for every parameter) instead of its foreach
+  kernels. Off until tests/test_ppo.py's CUDA case has passed on a GPU."""
   cuda_graph_rollout: bool = False
   """On CUDA, capture the rollout's policy half-steps as CUDA graphs too. Off by default: it gained
   1 % on an H100 (603k against 595k rollout env-steps/s at 4096 worlds) and its GPU test has not

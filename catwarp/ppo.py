@@ -59,7 +59,7 @@ class PPO:
     self.cuda = self.device.type == "cuda"
     self.use_graph = cfg.cuda_graph_update and self.cuda and not dist.enabled  # collectives stay out of graphs
     lr = torch.tensor(float(cfg.lr), device=self.device)
-    # On CUDA: one fused kernel for every parameter, its step count and lr on the device (capturable).
+    # On CUDA the step count and lr live on the device (capturable); fused_adam makes it one kernel.
     self.optimizer = torch.optim.Adam(policy.parameters(), lr=lr, capturable=self.cuda, **self._adam_impl())
     self._lr: torch.Tensor = self.optimizer.param_groups[0]["lr"]
     self._graph: torch.cuda.CUDAGraph | None = None
@@ -88,7 +88,9 @@ class PPO:
     self._graph, self._graph_key = None, None
 
   def _adam_impl(self) -> dict:
-    return {"fused": True, "foreach": None} if self.cuda else {"fused": None, "foreach": False}
+    if not self.cuda:
+      return {"fused": None, "foreach": False}
+    return {"fused": True, "foreach": None} if self.cfg.fused_adam else {"fused": None, "foreach": True}
 
   # -- the update ------------------------------------------------------------------------------------
 

@@ -44,9 +44,9 @@ def random_rollout(seed, T=6, N=64, obs=5, act=3, dev="cuda"):
   return r
 
 
-@pytest.mark.parametrize("schedule", ["fixed", "adaptive"])
-def test_graph_update_matches_eager(schedule):
-  cfg = PPOConfig(epochs=3, minibatch_size=96, lr=1e-3, lr_schedule=schedule, value_clip=0.2)
+@pytest.mark.parametrize("schedule, fused", [("fixed", False), ("adaptive", False), ("adaptive", True)])
+def test_graph_update_matches_eager(schedule, fused):
+  cfg = PPOConfig(epochs=3, minibatch_size=96, lr=1e-3, lr_schedule=schedule, value_clip=0.2, fused_adam=fused)
   runs = {}
   for graphs in (False, True):
     torch.manual_seed(0)

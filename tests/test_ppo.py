@@ -123,13 +123,16 @@ def reference_update(pol, cfg, r, last_values, perms):
       opt.step()
 
 
+CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+
+
 @pytest.mark.parametrize(
-  "device",
-  ["cpu", pytest.param("cuda", marks=pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device"))],
+  "device, fused",
+  [("cpu", False), pytest.param("cuda", False, marks=CUDA), pytest.param("cuda", True, marks=CUDA)],
 )
-def test_update_matches_a_plain_reference(device):
-  """On CUDA this also pins the fused, capturable Adam and the device-tensor lr to stock Adam."""
-  cfg = PPOConfig(horizon=4, epochs=3, minibatch_size=8, lr=1e-2, value_clip=0.2)
+def test_update_matches_a_plain_reference(device, fused):
+  """On CUDA this also pins the capturable Adam (foreach or fused) with its device-tensor lr to stock Adam."""
+  cfg = PPOConfig(horizon=4, epochs=3, minibatch_size=8, lr=1e-2, value_clip=0.2, fused_adam=fused)
   r = rollout(seed=3)
   g = torch.Generator().manual_seed(4)
   r.dones.copy_((torch.rand(4, 8, generator=g) < 0.2).float())
