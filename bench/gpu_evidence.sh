@@ -2,13 +2,13 @@
 # Issue 3's GPU evidence on a machine staged as bench/README.md says (catwarp's site folder on
 # PYTHONPATH, mjlab's in $MJSITE and $MJBACK). Writes everything under OUT; runs the phases named
 # (default: all, in this order), so that a phase can start while the next one's files still travel.
-#   bench/gpu_evidence.sh OUT [tests] [throughput] [fused] [peer] [train]
+#   bench/gpu_evidence.sh OUT [tests] [throughput] [fused] [compile] [peer] [train]
 # NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
 # STEPS, TRAIN_S, MJSITE, MJBACK override the defaults.
 set -uo pipefail
 out=${1:?output folder}
 shift
-phases=${*:-tests throughput fused peer train}
+phases=${*:-tests throughput fused compile peer train}
 mkdir -p "$out"
 : "${MJSITE:=/tmp/mjsite}" "${MJBACK:=/tmp/mjback}" "${TRAIN_S:=240}" "${STEPS:=100}"
 step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
@@ -24,6 +24,9 @@ for phase in $phases; do
     fused)  # the update with fused Adam, beside the throughput phase's foreach Adam
       python3 -m catwarp.cli bench throughput --nworld 4096 8192 --steps "$STEPS" --no-baseline --ppo.fused-adam \
         --out "$out/throughput_fused_adam.json" > "$out/throughput_fused_adam.txt" 2>&1 ;;
+    compile)  # the update with torch.compile's fused minibatch loss and fused Adam
+      python3 -m catwarp.cli bench throughput --nworld 4096 8192 --steps "$STEPS" --no-baseline --ppo.fused-adam \
+        --ppo.compile --out "$out/throughput_compile.json" > "$out/throughput_compile.txt" 2>&1 ;;
     peer)
       reuse=()  # catwarp's default run: the throughput phase's JSON if it ran in this call, else measured here
       [ -f "$out/throughput.json" ] && reuse=(--catwarp-json "$out/throughput.json")

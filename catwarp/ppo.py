@@ -65,6 +65,9 @@ class PPO:
     self._graph: torch.cuda.CUDAGraph | None = None
     self._graph_key: tuple | None = None
     self._static: dict[str, torch.Tensor] = {}
+    self._loss = self._minibatch_loss
+    if cfg.compile:
+      self._loss = torch.compile(self._minibatch_loss, fullgraph=True, dynamic=False)
     self.updates = 0
 
   # -- learning rate and state -------------------------------------------------------------------------
@@ -144,6 +147,34 @@ class PPO:
       raise RuntimeError(f"CUDA-graph capture of the PPO update failed ({e}); --ppo.no-cuda-graph-update runs it eagerly") from e
     self._graph, self._graph_key = graph, key
 
+  def _minibatch_loss(
+    self, rows: torch.Tensor, widths: tuple[int, ...], old_log_std: torch.Tensor
+  ) -> tuple[torch.Tensor, torch.Tensor]:
+    """One minibatch from its rows (B, D) of the update's table: the loss to differentiate and its
+    diagnostics [loss, surrogate, value loss, entropy, KL(old || new), clip fraction] (6,), detached.
+    With `cfg.compile` this is what torch.compile fuses (forward and, through autograd, backward)."""
+    c, pol = self.cfg, self.policy
+    obs_mb, cobs_mb, act_mb, mu_old, rest = rows.split(widths, dim=1)
+    logp_old, v_old, adv_mb, ret = rest.unbind(1)
+    logp, mu, v = pol.evaluate_normalized(obs_mb, cobs_mb, act_mb)
+    ratio = torch.exp(logp - logp_old)
+    surrogate = -torch.min(ratio * adv_mb, torch.clamp(ratio, 1 - c.clip, 1 + c.clip) * adv_mb).mean()
+    v_loss = (v - ret).pow(2)
+    if c.value_clip is not None:  # Eq. 8-9
+      v_clipped = v_old + (v - v_old).clamp(-c.value_clip, c.value_clip)
+      v_loss = torch.max(v_loss, (v_clipped - ret).pow(2))
+    v_loss = v_loss.mean()
+    entropy = gaussian_entropy(pol.log_std)
+    loss = surrogate + 0.5 * c.value_coef * v_loss - c.entropy_coef * entropy
+    # KL(old || new) of diagonal Gaussians per sample, summed over actions; "new" is the policy of
+    # this forward pass, before the optimiser steps.
+    log_std, mu = pol.log_std.detach(), mu.detach()
+    kl = (
+      (log_std - old_log_std) + (torch.exp(2 * old_log_std) + (mu_old - mu).pow(2)) / (2 * torch.exp(2 * log_std)) - 0.5
+    ).sum(-1).mean()
+    clipfrac = ((ratio.detach() - 1).abs() > c.clip).float().mean()
+    return loss, torch.stack([loss.detach(), surrogate.detach(), v_loss.detach(), entropy.detach(), kl, clipfrac])
+
   def _body(self, rollout: Rollout, mb: int, n_mb: int) -> None:
     """The whole update on the device; results in self._static["sums"/"explained"] and the policy."""
     c, st, pol = self.cfg, self._static, self.policy
@@ -163,7 +194,6 @@ class PPO:
       var_r = returns.var()
       st["explained"].copy_(torch.where(var_r > 0, 1 - (returns - old_v).var() / var_r, torch.zeros_like(var_r)))
       old_log_std = pol.log_std.detach().clone()
-      old_var = torch.exp(2 * old_log_std)
       # Every per-sample quantity in one (samples, D) table, the observations normalised once (the
       # normalisers stay fixed during the update): a minibatch is then one gather, not eight.
       obs_n, cobs_n = pol.normalize(flat(rollout.obs), flat(rollout.critic_obs))
@@ -173,35 +203,18 @@ class PPO:
     params = list(pol.parameters())
     for e in range(c.epochs):
       for i in range(n_mb):
-        obs_mb, cobs_mb, act_mb, mu_old, rest = table[st["perms"][e, i * mb : (i + 1) * mb]].split(widths, dim=1)
-        logp_old, v_old, adv_mb, ret = rest.unbind(1)
-        logp, mu, v = pol.evaluate_normalized(obs_mb, cobs_mb, act_mb)
-        ratio = torch.exp(logp - logp_old)
-        surrogate = -torch.min(ratio * adv_mb, torch.clamp(ratio, 1 - c.clip, 1 + c.clip) * adv_mb).mean()
-        v_loss = (v - ret).pow(2)
-        if c.value_clip is not None:  # Eq. 8-9
-          v_clipped = v_old + (v - v_old).clamp(-c.value_clip, c.value_clip)
-          v_loss = torch.max(v_loss, (v_clipped - ret).pow(2))
-        v_loss = v_loss.mean()
-        entropy = gaussian_entropy(pol.log_std)
-        loss = surrogate + 0.5 * c.value_coef * v_loss - c.entropy_coef * entropy
+        loss, stats = self._loss(table[st["perms"][e, i * mb : (i + 1) * mb]], widths, old_log_std)
         # In place, never set to None: a captured graph keeps accumulating into the same gradient buffers.
         self.optimizer.zero_grad(set_to_none=False)
         loss.backward()
         self.dist.all_reduce_grads_(params)
         if c.max_grad_norm is not None:
           torch.nn.utils.clip_grad_norm_(params, c.max_grad_norm, foreach=self.cuda)
-        log_std = pol.log_std.detach().clone()  # the std that went with mu, before the step
         self.optimizer.step()
         with torch.no_grad():
-          # KL(old || new) of diagonal Gaussians, per sample summed over actions.
-          kl = (
-            (log_std - old_log_std) + (old_var + (mu_old - mu).pow(2)) / (2 * torch.exp(2 * log_std)) - 0.5
-          ).sum(-1).mean()
-          clipfrac = ((ratio - 1).abs() > c.clip).float().mean()
-          st["sums"].add_(torch.stack([loss.detach(), surrogate.detach(), v_loss.detach(), entropy.detach(), kl, clipfrac]))
+          st["sums"].add_(stats)
           if c.lr_schedule == "adaptive":  # Eq. 7, on the device
-            kl = self.dist.all_reduce_(kl.clone(), "mean")
+            kl = self.dist.all_reduce_(stats[4].clone(), "mean")
             lr = self._lr
             lr.copy_(
               torch.where(

@@ -44,9 +44,12 @@ def random_rollout(seed, T=6, N=64, obs=5, act=3, dev="cuda"):
   return r
 
 
-@pytest.mark.parametrize("schedule, fused", [("fixed", False), ("adaptive", False), ("adaptive", True)])
-def test_graph_update_matches_eager(schedule, fused):
-  cfg = PPOConfig(epochs=3, minibatch_size=96, lr=1e-3, lr_schedule=schedule, value_clip=0.2, fused_adam=fused)
+@pytest.mark.parametrize(
+  "schedule, fused, compiled",
+  [("fixed", False, False), ("adaptive", False, False), ("adaptive", True, False), ("adaptive", True, True)],
+)
+def test_graph_update_matches_eager(schedule, fused, compiled):
+  cfg = PPOConfig(epochs=3, minibatch_size=96, lr=1e-3, lr_schedule=schedule, value_clip=0.2, fused_adam=fused, compile=compiled)
   runs = {}
   for graphs in (False, True):
     torch.manual_seed(0)

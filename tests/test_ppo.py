@@ -158,3 +158,24 @@ def test_update_matches_a_plain_reference(device, fused):
   for (name, a), b in zip(pol.state_dict().items(), ref.state_dict().values()):
     torch.testing.assert_close(a.cpu(), b, rtol=1e-5, atol=1e-6, msg=name)
   assert not torch.equal(ref.state_dict()["actor.0.weight"], start["actor.0.weight"])
+
+
+def test_compiled_update_matches_the_eager_one():
+  """--ppo.compile: the same two updates (parameters, diagnostics, adaptive lr) as without it."""
+  base = PPOConfig(horizon=4, epochs=2, minibatch_size=8, lr=1e-2, value_clip=0.2, lr_schedule="adaptive")
+  runs = {}
+  for compiled in (False, True):
+    pol, ppo = make(dataclasses.replace(base, compile=compiled))
+    infos = []
+    for it in range(2):
+      r = rollout(seed=10 + it)
+      fill_old(pol, r)
+      torch.manual_seed(it)
+      infos.append(ppo.update(r, torch.zeros(8), progress=0.0))
+    runs[compiled] = (pol.state_dict(), infos)
+  (eager, ie), (comp, ic) = runs[False], runs[True]
+  for name in eager:
+    torch.testing.assert_close(comp[name], eager[name], rtol=1e-5, atol=1e-6, msg=name)
+  for a, b in zip(ie, ic):
+    for k in a:
+      assert b[k] == pytest.approx(a[k], rel=1e-4, abs=1e-6), k
