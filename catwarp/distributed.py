@@ -132,6 +132,7 @@ def _entry(rank: int, world_size: int, port: int, device: str | None, fn: Callab
   d = init(rank, world_size, rank, device)
   try:
     fn(d, *args)
+    d.barrier()  # no rank tears its process group down while another still talks to it
   finally:
     if tdist.is_initialized():
       tdist.destroy_process_group()
