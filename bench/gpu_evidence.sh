@@ -27,7 +27,9 @@ for phase in $phases; do
     compile)  # the update with torch.compile's fused minibatch loss and fused Adam
       python3 -m catwarp.cli bench throughput --nworld 4096 8192 --steps "$STEPS" --no-baseline --ppo.fused-adam \
         --ppo.compile --out "$out/throughput_compile.json" > "$out/throughput_compile.txt" 2>&1 ;;
-    peer)
+    peer)  # mjlab's files may still be on their way: wait for gpu_unpack.sh to finish them
+      for _ in $(seq 600); do [ -f "$MJSITE/.complete" ] && break; sleep 1; done
+      [ -f "$MJSITE/.complete" ] || { echo "no mjlab in $MJSITE after 10 min" >> "$out/steps.txt"; continue; }
       reuse=()  # catwarp's default run: the throughput phase's JSON if it ran in this call, else measured here
       [ -f "$out/throughput.json" ] && reuse=(--catwarp-json "$out/throughput.json")
       python3 bench/peers/compare.py --nworld 4096 8192 --mjlab-path "$MJSITE" --mjlab-fallback "$MJBACK" \

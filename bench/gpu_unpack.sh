@@ -8,6 +8,7 @@
 set -euo pipefail
 dir=${1:-/tmp/stage}
 cat "$dir"/part-* | xz -d | tar -x -C /tmp
+[ -d /tmp/mjsite ] && touch /tmp/mjsite/.complete  # gpu_evidence.sh's peer phase waits for it
 if [ -d /tmp/site/warp ] && [ ! -d /tmp/site/catwarp ]; then
   cp -r catwarp /tmp/site/catwarp
   for d in kernels robots tasks; do cp -r "$d" "/tmp/site/catwarp/$d"; done
