@@ -331,11 +331,20 @@ def run_throughput(cfg: Throughput) -> dict:
   return payload
 
 
+def write_json(path: str | pathlib.Path, payload: dict) -> pathlib.Path:
+  """Every benchmark's JSON, written atomically (a temporary file, then a rename): a reader, or a
+  run cut short, never leaves half a file."""
+  path = pathlib.Path(path)
+  path.parent.mkdir(parents=True, exist_ok=True)
+  tmp = path.with_name(f".{path.name}.tmp")
+  tmp.write_text(json.dumps(payload, indent=2, default=float))
+  tmp.replace(path)
+  return path
+
+
 def _write(payload: dict, out: pathlib.Path, title: str) -> None:
-  """JSON (atomically: a reader never sees half a file) and the PNG of the rows so far."""
-  tmp = out.with_suffix(".json.tmp")
-  tmp.write_text(json.dumps(payload, indent=2))
-  tmp.replace(out)
+  """The JSON and the PNG of the rows so far."""
+  write_json(out, payload)
   plot(payload["results"], out.with_suffix(".png"), title)
 
 

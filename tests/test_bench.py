@@ -17,7 +17,7 @@ def test_throughput_bench_writes_json_and_png(tmp_path):
   assert payload["device"] == "cpu" and payload["task"] == "g1-flat"
   assert set(payload["versions"]) == {"warp", "mujoco", "mujoco_warp", "torch"}
   assert [r["nworld"] for r in payload["results"]] == [2, 3]
-  assert payload["complete"] and not out.with_suffix(".json.tmp").exists()
+  assert payload["complete"] and not (tmp_path / ".tp.json.tmp").exists()
   for row in payload["results"]:
     for stage in ("physics", "env", "env_random_actions", "rollout", "training"):
       assert row[stage] > 0

@@ -86,6 +86,8 @@ def _by_n(payload: dict) -> dict[int, dict]:
 
 
 def compare(cfg: Compare) -> dict:
+  from catwarp.benchmark import write_json
+
   if not cfg.nworld or min(cfg.nworld) < 1:
     raise SystemExit(f"compare: --nworld needs values >= 1, got {cfg.nworld}")
   tmp = pathlib.Path(tempfile.mkdtemp(prefix="catwarp-peer-"))
@@ -131,8 +133,7 @@ def compare(cfg: Compare) -> dict:
   }
   tag = ours["device"].replace(" ", "_").lower()
   out = pathlib.Path(cfg.out) if cfg.out else pathlib.Path("bench/results") / f"peer_mjlab_{tag}.json"
-  out.parent.mkdir(parents=True, exist_ok=True)
-  out.write_text(json.dumps(payload, indent=2))
+  write_json(out, payload)
   plot(rows, out.with_suffix(".png"), ours["device"])
   print(table(rows))
   print(f"wrote {out} and {out.with_suffix('.png')}")

@@ -149,7 +149,6 @@ def measure(cfg: Peer, nworld: int) -> dict:
 def main(cfg: Peer) -> dict:
   sys.meta_path.append(_Placeholder())
   import mujoco
-  import mujoco_warp
   import torch
   import warp
 
