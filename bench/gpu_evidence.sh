@@ -12,12 +12,13 @@ phases=${*:-tests throughput fused compile peer train}
 mkdir -p "$out"
 : "${MJSITE:=/tmp/mjsite}" "${MJBACK:=/tmp/mjback}" "${TRAIN_S:=240}" "${STEPS:=100}"
 step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
-for phase in $phases; do
-  step "$phase"
-  case $phase in
-    tests)  # the captured update and rollout against the eager ones, fused Adam against stock Adam (CUDA-only tests)
-      CUDA_VISIBLE_DEVICES=0 python3 -m pytest -q -p no:cacheprovider tests/test_cuda_graphs.py tests/test_ppo.py > "$out/gpu_tests.txt" 2>&1
-      echo "rc=$?" >> "$out/gpu_tests.txt" ;;
+for phase in $phases; do  # every name checked before anything runs
+  case $phase in tests|throughput|fused|compile|peer|train) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
+done
+run_phase() {
+  case $1 in
+    tests)  # the captured update and rollout against the eager ones, capturable Adam against stock Adam (CUDA-only tests)
+      CUDA_VISIBLE_DEVICES=0 python3 -m pytest -q -p no:cacheprovider tests/test_cuda_graphs.py tests/test_ppo.py > "$out/gpu_tests.txt" 2>&1 ;;
     throughput)
       python3 -m catwarp.cli bench throughput --nworld ${NWORLD:-4096 8192 1024 16384} --steps "$STEPS" \
         --out "$out/throughput.json" > "$out/throughput.txt" 2>&1 ;;
@@ -29,14 +30,22 @@ for phase in $phases; do
         --ppo.compile --out "$out/throughput_compile.json" > "$out/throughput_compile.txt" 2>&1 ;;
     peer)  # mjlab's files may still be on their way: wait for gpu_unpack.sh to finish them
       for _ in $(seq 600); do [ -f "$MJSITE/.complete" ] && break; sleep 1; done
-      [ -f "$MJSITE/.complete" ] || { echo "no mjlab in $MJSITE after 10 min" >> "$out/steps.txt"; continue; }
-      reuse=()  # catwarp's default run: the throughput phase's JSON if it ran in this call, else measured here
+      [ -f "$MJSITE/.complete" ] || { echo "gpu_evidence: no mjlab in $MJSITE after 10 min" | tee -a "$out/steps.txt" >&2; return 1; }
+      local reuse=()  # catwarp's default run: the throughput phase's JSON if it ran in this call, else measured here
       [ -f "$out/throughput.json" ] && reuse=(--catwarp-json "$out/throughput.json")
       python3 bench/peers/compare.py --nworld 4096 8192 --mjlab-path "$MJSITE" --mjlab-fallback "$MJBACK" \
         "${reuse[@]}" --iterations 5 --out "$out/peer_mjlab.json" > "$out/peer.txt" 2>&1 ;;
     train)
       python3 bench/train_eval.py --nworld 4096 --max-time-s "$TRAIN_S" --out "$out/train" > "$out/train.txt" 2>&1 ;;
-    *) echo "unknown phase $phase" >&2; exit 2 ;;
   esac
+}
+failed=()
+for phase in $phases; do
+  step "$phase"
+  run_phase "$phase"
+  rc=$?
+  step "$phase rc=$rc"
+  [ "$rc" -eq 0 ] || failed+=("$phase")
 done
-step "done: $phases"
+step "done: $phases; failed: ${failed[*]:-none}"
+[ ${#failed[@]} -eq 0 ]
