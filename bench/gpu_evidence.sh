@@ -2,18 +2,18 @@
 # Issue 3's GPU evidence on a machine staged as bench/README.md says (catwarp's site folder on
 # PYTHONPATH, mjlab's in $MJSITE and $MJBACK). Writes everything under OUT; runs the phases named
 # (default: all, in this order), so that a phase can start while the next one's files still travel.
-#   bench/gpu_evidence.sh OUT [tests] [throughput] [fused] [compile] [peer] [train]
+#   bench/gpu_evidence.sh OUT [tests] [throughput] [fused] [compile] [bf16] [peer] [train]
 # NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
 # STEPS, TRAIN_S, MJSITE, MJBACK override the defaults.
 set -uo pipefail
 out=${1:?output folder}
 shift
-phases=${*:-tests throughput fused compile peer train}
+phases=${*:-tests throughput fused compile bf16 peer train}
 mkdir -p "$out"
 : "${MJSITE:=/tmp/mjsite}" "${MJBACK:=/tmp/mjback}" "${TRAIN_S:=240}" "${STEPS:=100}"
 step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
 for phase in $phases; do  # every name checked before anything runs
-  case $phase in tests|throughput|fused|compile|peer|train) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
+  case $phase in tests|throughput|fused|compile|bf16|peer|train) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
 done
 run_phase() {
   case $1 in
@@ -28,6 +28,9 @@ run_phase() {
     compile)  # the update with torch.compile's fused minibatch loss and fused Adam
       python3 -m catwarp.cli bench throughput --nworld 4096 8192 --steps "$STEPS" --no-baseline --ppo.fused-adam \
         --ppo.compile --out "$out/throughput_compile.json" > "$out/throughput_compile.txt" 2>&1 ;;
+    bf16)  # and the network passes of the update under bfloat16 autocast
+      python3 -m catwarp.cli bench throughput --nworld 4096 8192 --steps "$STEPS" --no-baseline --ppo.fused-adam \
+        --ppo.compile --ppo.bf16 --out "$out/throughput_bf16.json" > "$out/throughput_bf16.txt" 2>&1 ;;
     peer)  # mjlab's files may still be on their way: wait for gpu_unpack.sh to finish them
       for _ in $(seq 600); do [ -f "$MJSITE/.complete" ] && break; sleep 1; done
       [ -f "$MJSITE/.complete" ] || { echo "gpu_evidence: no mjlab in $MJSITE after 10 min" | tee -a "$out/steps.txt" >&2; return 1; }

@@ -120,6 +120,30 @@ def _fit_minibatch(ppo: PPOConfig, nworld: int) -> PPOConfig:
   return dataclasses.replace(ppo, minibatch_size=min(ppo.minibatch_size, ppo.horizon * nworld))
 
 
+@torch.no_grad()
+def _time_rollout_parts(runner, iterations: int) -> dict:
+  """Seconds per rollout spent in the policy's half-steps (normalise, sample, store) and in the
+  storage half-steps plus the final critic pass, each replayed alone, as the runner runs them (graphs
+  or eager). The rest of a rollout is the env stepping under the policy's actions."""
+  graphs, horizon = runner.rollout_graphs, runner.ppo_cfg.horizon
+  act = (lambda t: graphs[0][t].replay()) if graphs else runner._act
+  record = (lambda t: graphs[1][t].replay()) if graphs else runner._record
+  final = graphs[2].replay if graphs else runner._bootstrap
+  device = runner.env.device
+  out = {}
+  for name, half, last in (("policy", act, None), ("storage", record, final)):
+    _sync(device)
+    t0 = time.perf_counter()
+    for _ in range(iterations):
+      for t in range(horizon):
+        half(t)
+      if last is not None:
+        last()
+    _sync(device)
+    out[name] = (time.perf_counter() - t0) / iterations
+  return out
+
+
 def _time_ppo(env: Env, ppo: PPOConfig, iterations: int, mem: _Memory, memory: dict) -> dict:
   """Rollout and training stages with a fresh runner: env-steps/s and the update's share."""
   from catwarp.runner import Runner
@@ -135,8 +159,11 @@ def _time_ppo(env: Env, ppo: PPOConfig, iterations: int, mem: _Memory, memory: d
   for _ in range(iterations):
     runner.collect()
   _sync(env.device)
-  out = {"rollout": steps / (time.perf_counter() - t0)}
+  rollout_s = (time.perf_counter() - t0) / iterations
+  out = {"rollout": steps / (rollout_s * iterations)}
   memory["rollout"] = mem.read()
+  parts = _time_rollout_parts(runner, iterations)
+  out["rollout_split_s"] = {**parts, "env": rollout_s - parts["policy"] - parts["storage"]}
   mem.reset()
   t_collect = t_update = 0.0
   for _ in range(iterations):
@@ -279,14 +306,15 @@ def plot(rows: list[dict], path: pathlib.Path, title: str) -> None:
 
 
 def table(rows: list[dict]) -> str:
-  cols = ("nworld", "physics", "env", "env rand", "rollout", "training", "env/phys", "train/phys", "update", "no-graph train", "contacts")
-  widths = (7, 11, 11, 11, 11, 11, 8, 10, 7, 14, 9)
+  cols = ("nworld", "physics", "env", "env rand", "rollout", "training", "env/phys", "train/phys", "update", "pol/sto/upd ms", "no-graph train", "contacts")
+  widths = (7, 11, 11, 11, 11, 11, 8, 10, 7, 16, 14, 9)
   lines = [" ".join(f"{c:>{w}}" for c, w in zip(cols, widths))]
   for r in rows:
     base = r.get("baseline_no_cuda_graphs")
     cells = (
       r["nworld"], f"{r['physics']:.0f}", f"{r['env']:.0f}", f"{r['env_random_actions']:.0f}", f"{r['rollout']:.0f}", f"{r['training']:.0f}",
       f"{r['env_vs_physics']:.2f}", f"{r['training_vs_physics']:.2f}", f"{r['update_share']:.2f}",
+      "/".join(f"{1e3 * x:.1f}" for x in (r["rollout_split_s"]["policy"], r["rollout_split_s"]["storage"], r["update_s"])),
       f"{base['training']:.0f}" if base else "-", f"{r['contacts']['share']:.3f}",
     )  # fmt: skip
     lines.append(" ".join(f"{c:>{w}}" for c, w in zip(cells, widths)))

@@ -119,6 +119,10 @@ class PPOConfig:
   fused_adam: bool = False
   """On CUDA, Adam as torch's fused kernel (one launch for every parameter) instead of its foreach
   kernels. Off until tests/test_ppo.py's CUDA case has passed on a GPU."""
+  bf16: bool = False
+  """Run the update's network passes (forward and backward matrix products) under bfloat16 autocast;
+  parameters, Adam, log-probabilities and losses stay float32. Off by default: it trades precision of
+  the probability ratio for speed; `catwarp bench throughput --ppo.bf16` measures what it gains."""
   cuda_graph_rollout: bool = False
   """On CUDA, capture the rollout's policy half-steps as CUDA graphs too. Off by default: it gained
   1 % on an H100 (603k against 595k rollout env-steps/s at 4096 worlds) and its GPU test has not

@@ -50,8 +50,11 @@ class RunningNorm(nn.Module):
     """x: (B, size), this rank's batch. With several ranks (each with the same B) the merged batch is
     every rank's: its moments take two reductions, which are no-ops in a single process."""
     b = x.shape[0] * dist.world_size
-    mean = dist.all_reduce_(x.sum(0)) / b
-    var = dist.all_reduce_((x - mean).pow(2).sum(0)) / b
+    if dist.enabled:
+      mean = dist.all_reduce_(x.sum(0)) / b
+      var = dist.all_reduce_((x - mean).pow(2).sum(0)) / b
+    else:  # the same moments in one kernel (this runs twice in every policy step)
+      var, mean = torch.var_mean(x, dim=0, correction=0)
     total = self.count + b
     d = mean - self.mean
     self.mean += d * (b / total)
@@ -95,15 +98,12 @@ class ActorCritic(nn.Module):
     """(obs, critic_obs) through the running normalisers, which this leaves as they are."""
     return self.obs_norm(obs), self.critic_obs_norm(critic_obs)
 
-  def evaluate_normalized(
-    self, obs_n: torch.Tensor, critic_obs_n: torch.Tensor, actions: torch.Tensor
-  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """On normalised inputs (B, num_obs), (B, num_critic_obs): (log pi(actions) (B,), mu (B, na), V (B,))."""
-    mu = self.actor(obs_n)
-    return gaussian_log_prob(actions, mu, self.log_std), mu, self.critic(critic_obs_n).squeeze(-1)
-
   def mu(self, obs: torch.Tensor) -> torch.Tensor:
     return self.actor(self.obs_norm(obs))
+
+  def value_normalized(self, critic_obs_n: torch.Tensor) -> torch.Tensor:
+    """V of normalised critic inputs (..., num_critic_obs) -> (...)."""
+    return self.critic(critic_obs_n).squeeze(-1)
 
   def value(self, critic_obs: torch.Tensor) -> torch.Tensor:
     """(B,) values."""

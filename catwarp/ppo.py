@@ -9,7 +9,7 @@ import torch
 from catwarp.config import PPOConfig
 from catwarp.distributed import SINGLE, Dist
 from catwarp.gae import cat_gae
-from catwarp.modules import ActorCritic, gaussian_entropy
+from catwarp.modules import ActorCritic, gaussian_entropy, gaussian_log_prob
 
 
 class NonFiniteLossError(RuntimeError):
@@ -65,9 +65,10 @@ class PPO:
     self._graph: torch.cuda.CUDAGraph | None = None
     self._graph_key: tuple | None = None
     self._static: dict[str, torch.Tensor] = {}
-    self._loss = self._minibatch_loss
-    if cfg.compile:
+    self._loss, self._gae = self._minibatch_loss, cat_gae
+    if cfg.compile:  # the loss (forward and backward) and the horizon-long GAE loop, each a few fused kernels
       self._loss = torch.compile(self._minibatch_loss, fullgraph=True, dynamic=False)
+      self._gae = torch.compile(cat_gae, fullgraph=True, dynamic=False)
     self.updates = 0
 
   # -- learning rate and state -------------------------------------------------------------------------
@@ -156,7 +157,11 @@ class PPO:
     c, pol = self.cfg, self.policy
     obs_mb, cobs_mb, act_mb, mu_old, rest = rows.split(widths, dim=1)
     logp_old, v_old, adv_mb, ret = rest.unbind(1)
-    logp, mu, v = pol.evaluate_normalized(obs_mb, cobs_mb, act_mb)
+    # no weight cache: casts are recorded into a captured graph, and the weights change between steps
+    with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=c.bf16, cache_enabled=False):
+      mu, v = pol.actor(obs_mb), pol.value_normalized(cobs_mb)
+    mu, v = mu.float(), v.float()  # no-ops in float32
+    logp = gaussian_log_prob(act_mb, mu, pol.log_std)
     ratio = torch.exp(logp - logp_old)
     surrogate = -torch.min(ratio * adv_mb, torch.clamp(ratio, 1 - c.clip, 1 + c.clip) * adv_mb).mean()
     v_loss = (v - ret).pow(2)
@@ -179,7 +184,7 @@ class PPO:
     """The whole update on the device; results in self._static["sums"/"explained"] and the policy."""
     c, st, pol = self.cfg, self._static, self.policy
     rewards = rollout.rewards if c.reward_clip_min is None else rollout.rewards.clamp_min(c.reward_clip_min)
-    adv, returns = cat_gae(
+    adv, returns = self._gae(
       rewards, rollout.values, st["last_values"], rollout.terminal_values, rollout.delta, rollout.dones,
       rollout.timeouts, c.gamma, c.lam,
     )  # fmt: skip

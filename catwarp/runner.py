@@ -94,6 +94,11 @@ class Runner:
     names = ("obs", "critic_obs", "actions", "reward", "delta", "done", "timeout", "terminal_obs")
     self.views = {k: env.view(k) for k in names}
     self.last_values = torch.zeros(env.nworld, device=env.torch_device)
+    # The critic's normalised inputs of one rollout, (2 x horizon + 1, N, num_critic_obs): s_t for
+    # t < T, then s_terminal of each step, then s_T. The critic runs once over all of them after the
+    # last step (one large batch instead of 2 x horizon + 1 small ones); its weights do not change
+    # within a rollout and each row was normalised with the statistics of its own step.
+    self.critic_in = torch.zeros((2 * ppo_cfg.horizon + 1, env.nworld, t.num_critic_obs), device=env.torch_device)
     self.use_graphs = ppo_cfg.cuda_graph_rollout and env.torch_device.type == "cuda"
     self.c_max_view = env.view("c_max")
     self.rollout_graphs = None
@@ -153,7 +158,7 @@ class Runner:
     return min(1.0, p)
 
   def _act(self, t: int) -> None:
-    """Policy half of step t: normalise, sample, store s_t, a_t, log pi, mu, V(s_t); set the env's actions."""
+    """Policy half of step t: normalise, sample, store s_t, a_t, log pi, mu and the critic's input; set the env's actions."""
     v, r, pol = self.views, self.rollout, self.policy
     obs, cobs = v["obs"], v["critic_obs"]
     if not self.dist.enabled:  # with several ranks it reduces over them, outside any graph (collect)
@@ -164,20 +169,26 @@ class Runner:
     r.actions[t].copy_(actions)
     r.log_probs[t].copy_(log_prob)
     r.mu[t].copy_(mu)
-    r.values[t].copy_(pol.value(cobs))
+    self.critic_in[t].copy_(pol.critic_obs_norm(cobs))
     v["actions"].copy_(actions)
 
   def _record(self, t: int) -> None:
-    """Env half of step t: store r_t, delta_t, done, time-out and V(s_terminal) of timed-out worlds."""
+    """Env half of step t: store r_t, delta_t, done, time-out and the critic's input s_terminal."""
     v, r = self.views, self.rollout
     r.rewards[t].copy_(v["reward"])
     r.delta[t].copy_(v["delta"])
     r.dones[t].copy_(v["done"])
     r.timeouts[t].copy_(v["timeout"])
-    r.terminal_values[t].copy_(self.policy.value(v["terminal_obs"]) * v["timeout"])
+    self.critic_in[self.ppo_cfg.horizon + t].copy_(self.policy.critic_obs_norm(v["terminal_obs"]))
 
   def _bootstrap(self) -> None:
-    self.last_values.copy_(self.policy.value(self.views["critic_obs"]))
+    """After the last step: V(s_t), V(s_terminal) of timed-out worlds and V(s_T), in one critic pass."""
+    T, r = self.ppo_cfg.horizon, self.rollout
+    self.critic_in[2 * T].copy_(self.policy.critic_obs_norm(self.views["critic_obs"]))
+    values = self.policy.value_normalized(self.critic_in)  # (2T + 1, N)
+    r.values.copy_(values[:T])
+    r.terminal_values.copy_(values[T : 2 * T] * r.timeouts)
+    self.last_values.copy_(values[2 * T])
 
   def _capture_rollout(self) -> None:
     """One CUDA graph per half-step (2 x horizon + 1, one memory pool, replayed in capture order)."""

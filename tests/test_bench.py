@@ -5,6 +5,8 @@ import pathlib
 import subprocess
 import sys
 
+import pytest
+
 from catwarp.cli import main
 
 
@@ -22,6 +24,9 @@ def test_throughput_bench_writes_json_and_png(tmp_path):
     for stage in ("physics", "env", "env_random_actions", "rollout", "training"):
       assert row[stage] > 0
     assert 0 < row["update_share"] < 1
+    split = row["rollout_split_s"]  # policy and storage half-steps timed alone; the env is the rest
+    assert split["policy"] > 0 and split["storage"] > 0
+    assert split["policy"] + split["storage"] + split["env"] == pytest.approx(4 * row["nworld"] / row["rollout"])  # horizon 4
     base = row["baseline_no_cuda_graphs"]  # the eager baseline is timed in the same run
     assert base["training"] > 0 and base["rollout"] > 0 and 0 < base["update_share"] < 1
     assert row["env_vs_physics"] == row["env"] / row["physics"]

@@ -45,11 +45,19 @@ def random_rollout(seed, T=6, N=64, obs=5, act=3, dev="cuda"):
 
 
 @pytest.mark.parametrize(
-  "schedule, fused, compiled",
-  [("fixed", False, False), ("adaptive", False, False), ("adaptive", True, False), ("adaptive", True, True)],
+  "schedule, fused, compiled, bf16",
+  [
+    ("fixed", False, False, False),
+    ("adaptive", False, False, False),
+    ("adaptive", True, False, False),
+    ("adaptive", True, True, False),
+    ("adaptive", True, True, True),
+  ],
 )
-def test_graph_update_matches_eager(schedule, fused, compiled):
-  cfg = PPOConfig(epochs=3, minibatch_size=96, lr=1e-3, lr_schedule=schedule, value_clip=0.2, fused_adam=fused, compile=compiled)
+def test_graph_update_matches_eager(schedule, fused, compiled, bf16):
+  cfg = PPOConfig(
+    epochs=3, minibatch_size=96, lr=1e-3, lr_schedule=schedule, value_clip=0.2, fused_adam=fused, compile=compiled, bf16=bf16
+  )
   runs = {}
   for graphs in (False, True):
     torch.manual_seed(0)

@@ -179,3 +179,32 @@ def test_compiled_update_matches_the_eager_one():
   for a, b in zip(ie, ic):
     for k in a:
       assert b[k] == pytest.approx(a[k], rel=1e-4, abs=1e-6), k
+
+
+@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda", marks=CUDA)])
+def test_bf16_minibatch_loss_and_gradient_are_close_to_float32(device):
+  """--ppo.bf16 autocasts the network passes only: one minibatch's loss, diagnostics and gradient
+  match float32's to bfloat16's precision, and are not float32 in disguise."""
+  base = PPOConfig(value_clip=0.2)
+  pol, _ = make(base)
+  pol.to(device)
+  ppo32 = PPO(pol, base, torch.device(device))
+  ppo16 = PPO(pol, dataclasses.replace(base, bf16=True), torch.device(device))
+  g = torch.Generator().manual_seed(8)
+  b = 256
+  obs, act = torch.randn(b, 3, generator=g), torch.randn(b, 2, generator=g)
+  with torch.no_grad():
+    logp, mu = (x.cpu() for x in pol.log_prob(obs.to(device), act.to(device)))
+    v = pol.value(obs.to(device)).cpu()
+  logp_old, v_old = logp + 0.1 * torch.randn(b, generator=g), v + 0.2 * torch.randn(b, generator=g)
+  rest = torch.stack([logp_old, v_old, torch.randn(b, generator=g), v + torch.randn(b, generator=g)], 1)
+  rows = torch.cat([obs, obs, act, mu + 0.05 * torch.randn(b, 2, generator=g), rest], 1).to(device)
+  out = {}
+  for name, ppo in (("f32", ppo32), ("bf16", ppo16)):
+    loss, stats = ppo._minibatch_loss(rows, (3, 3, 2, 2, 4), pol.log_std.detach().clone())
+    grad = torch.cat([x.flatten() for x in torch.autograd.grad(loss, list(pol.parameters()))])
+    out[name] = (stats, grad)
+  (s32, g32), (s16, g16) = out["f32"], out["bf16"]
+  assert not torch.equal(g32, g16), "bf16 changed nothing"
+  assert torch.nn.functional.cosine_similarity(g32, g16, dim=0) > 0.999
+  torch.testing.assert_close(s16[:4], s32[:4], rtol=2e-2, atol=2e-3)  # loss, surrogate, value loss, entropy
