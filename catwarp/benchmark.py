@@ -128,7 +128,7 @@ def _time_rollout_parts(runner, iterations: int) -> dict:
   graphs, horizon = runner.rollout_graphs, runner.ppo_cfg.horizon
   act = (lambda t: graphs[0][t].replay()) if graphs else runner._act
   record = (lambda t: graphs[1][t].replay()) if graphs else runner._record
-  final = graphs[2].replay if graphs else runner._bootstrap
+  final = graphs[2].replay if graphs else runner._critic_pass
   device = runner.env.device
   out = {}
   for name, half, last in (("policy", act, None), ("storage", record, final)):

@@ -48,7 +48,7 @@ class RunningNorm(nn.Module):
   @torch.no_grad()
   def update(self, x: torch.Tensor, dist: Dist = SINGLE) -> None:
     """x: (B, size), this rank's batch. With several ranks (each with the same B) the merged batch is
-    every rank's: its moments take two reductions, which are no-ops in a single process."""
+    every rank's: its moments take two all-reduces; a single process takes them in one var_mean."""
     b = x.shape[0] * dist.world_size
     if dist.enabled:
       mean = dist.all_reduce_(x.sum(0)) / b

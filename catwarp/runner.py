@@ -181,7 +181,7 @@ class Runner:
     r.timeouts[t].copy_(v["timeout"])
     self.critic_in[self.ppo_cfg.horizon + t].copy_(self.policy.critic_obs_norm(v["terminal_obs"]))
 
-  def _bootstrap(self) -> None:
+  def _critic_pass(self) -> None:
     """After the last step: V(s_t), V(s_terminal) of timed-out worlds and V(s_T), in one critic pass."""
     T, r = self.ppo_cfg.horizon, self.rollout
     self.critic_in[2 * T].copy_(self.policy.critic_obs_norm(self.views["critic_obs"]))
@@ -202,7 +202,7 @@ class Runner:
         graphs.append(g)
     last = torch.cuda.CUDAGraph()
     with torch.cuda.graph(last, pool=pool):
-      self._bootstrap()
+      self._critic_pass()
     self.rollout_graphs = (acts, records, last)
 
   @torch.no_grad()
@@ -230,7 +230,7 @@ class Runner:
     if graphs:
       graphs[2].replay()
     else:
-      self._bootstrap()
+      self._critic_pass()
     self.collects += 1
     return self.last_values
 
