@@ -159,8 +159,8 @@ def _time_ppo(env: Env, ppo: PPOConfig, iterations: int, mem: _Memory, memory: d
   for _ in range(iterations):
     runner.collect()
   _sync(env.device)
-  rollout_s = (time.perf_counter() - t0) / iterations
-  out = {"rollout": steps / (rollout_s * iterations)}
+  rollout_s = (time.perf_counter() - t0) / iterations  # one rollout
+  out = {"rollout": steps / iterations / rollout_s}
   memory["rollout"] = mem.read()
   parts = _time_rollout_parts(runner, iterations)
   out["rollout_split_s"] = {**parts, "env": rollout_s - parts["policy"] - parts["storage"]}
