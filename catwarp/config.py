@@ -113,9 +113,9 @@ class PPOConfig:
   maths; tests/test_cuda_graphs.py checks it against the eager update on the GPU). On an H100 it
   cut the update at 4096 worlds from 200 to 39 ms (bench/results)."""
   compile: bool = False
-  """torch.compile the minibatch loss: Inductor fuses its forward and backward into far fewer
-  kernels (the update is bound by kernel latency). Compiles at the first update; off until timed
-  and checked on a GPU."""
+  """torch.compile the minibatch loss, the CaT-GAE loop and the rollout's policy half-step: Inductor
+  fuses each into far fewer kernels (both are bound by kernel latency, not arithmetic). Compiles at
+  the first collect and update; off until timed and checked on a GPU."""
   fused_adam: bool = False
   """On CUDA, Adam as torch's fused kernel (one launch for every parameter) instead of its foreach
   kernels. Off until tests/test_ppo.py's CUDA case has passed on a GPU."""

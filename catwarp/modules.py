@@ -109,10 +109,11 @@ class ActorCritic(nn.Module):
     """(B,) values."""
     return self.critic(self.critic_obs_norm(critic_obs)).squeeze(-1)
 
-  def act(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Sample a ~ N(mu(obs), std^2): (actions (B, na), log_prob (B,), mu (B, na))."""
+  def act(self, obs: torch.Tensor, noise: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Sample a = mu(obs) + std * noise, noise ~ N(0, 1) (B, na) drawn here unless given:
+    (actions (B, na), log_prob (B,), mu (B, na))."""
     mu = self.mu(obs)
-    actions = mu + self.log_std.exp() * torch.randn_like(mu)
+    actions = mu + self.log_std.exp() * (torch.randn_like(mu) if noise is None else noise)
     return actions, gaussian_log_prob(actions, mu, self.log_std), mu
 
   def log_prob(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

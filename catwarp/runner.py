@@ -100,6 +100,12 @@ class Runner:
     # within a rollout and each row was normalised with the statistics of its own step.
     self.critic_in = torch.zeros((2 * ppo_cfg.horizon + 1, env.nworld, t.num_critic_obs), device=env.torch_device)
     self.use_graphs = ppo_cfg.cuda_graph_rollout and env.torch_device.type == "cuda"
+    # The policy half-step's maths and the s_terminal normalisation; with --ppo.compile Inductor fuses
+    # each into a few kernels (the rollout's policy cost is kernel latency, not arithmetic).
+    self._policy_step, self._norm_critic = self._policy_maths, self.policy.critic_obs_norm
+    if ppo_cfg.compile:
+      self._policy_step = torch.compile(self._policy_maths, fullgraph=True, dynamic=False)
+      self._norm_critic = torch.compile(self.policy.critic_obs_norm, fullgraph=True, dynamic=False)
     self.c_max_view = env.view("c_max")
     self.rollout_graphs = None
     self.collects = 0
@@ -157,19 +163,30 @@ class Runner:
       p = max(p, self.elapsed_s / self.run_cfg.max_time_s)
     return min(1.0, p)
 
+  def _policy_maths(
+    self, obs: torch.Tensor, cobs: torch.Tensor, noise: torch.Tensor, update: bool
+  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """obs (N, no), critic obs (N, nc), noise (N, na) -> actions, log pi (N,), mu, normalised critic obs.
+    With `update`, the normalisers take this batch first."""
+    pol = self.policy
+    if update:
+      pol.update_normalizers(obs, cobs)
+    actions, log_prob, mu = pol.act(obs, noise)
+    return actions, log_prob, mu, pol.critic_obs_norm(cobs)
+
   def _act(self, t: int) -> None:
     """Policy half of step t: normalise, sample, store s_t, a_t, log pi, mu and the critic's input; set the env's actions."""
-    v, r, pol = self.views, self.rollout, self.policy
+    v, r = self.views, self.rollout
     obs, cobs = v["obs"], v["critic_obs"]
-    if not self.dist.enabled:  # with several ranks it reduces over them, outside any graph (collect)
-      pol.update_normalizers(obs, cobs)
-    actions, log_prob, mu = pol.act(obs)
+    noise = torch.randn_like(r.mu[t])  # drawn outside the compiled maths: the same draws either way
+    # with several ranks the normalisers reduce over them, outside any graph (collect)
+    actions, log_prob, mu, cobs_n = self._policy_step(obs, cobs, noise, not self.dist.enabled)
     r.obs[t].copy_(obs)
     r.critic_obs[t].copy_(cobs)
     r.actions[t].copy_(actions)
     r.log_probs[t].copy_(log_prob)
     r.mu[t].copy_(mu)
-    self.critic_in[t].copy_(pol.critic_obs_norm(cobs))
+    self.critic_in[t].copy_(cobs_n)
     v["actions"].copy_(actions)
 
   def _record(self, t: int) -> None:
@@ -179,7 +196,7 @@ class Runner:
     r.delta[t].copy_(v["delta"])
     r.dones[t].copy_(v["done"])
     r.timeouts[t].copy_(v["timeout"])
-    self.critic_in[self.ppo_cfg.horizon + t].copy_(self.policy.critic_obs_norm(v["terminal_obs"]))
+    self.critic_in[self.ppo_cfg.horizon + t].copy_(self._norm_critic(v["terminal_obs"]))
 
   def _critic_pass(self) -> None:
     """After the last step: V(s_t), V(s_terminal) of timed-out worlds and V(s_T), in one critic pass."""

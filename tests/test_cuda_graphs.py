@@ -82,7 +82,8 @@ def test_graph_update_matches_eager(schedule, fused, compiled, bf16):
       assert a[k] == pytest.approx(b[k], rel=1e-3, abs=1e-5), k
 
 
-def test_graph_rollout_stores_what_the_policy_computes():
+@pytest.mark.parametrize("compiled", [False, True])
+def test_graph_rollout_stores_what_the_policy_computes(compiled):
   """The replayed half-step graphs read the live env buffers, update the normalisers and store what
   the eager policy computes at each step. (GPU physics is not bitwise repeatable, since contacts are
   ordered by atomics, so two separate envs drift apart: each step is checked against a shadow policy
@@ -93,7 +94,7 @@ def test_graph_rollout_stores_what_the_policy_computes():
 
   env = Env(make_task("g1-flat"), EnvConfig(nworld=32, device="cuda:0", seed=3), CaTConfig())
   torch.manual_seed(0)
-  runner = Runner(env, PPOConfig(horizon=8, cuda_graph_rollout=True), RunConfig(console=False, log_dir="/tmp/catwarp-test"))
+  runner = Runner(env, PPOConfig(horizon=8, cuda_graph_rollout=True, compile=compiled), RunConfig(console=False, log_dir="/tmp/catwarp-test"))
   shadow = copy.deepcopy(runner.policy)  # same weights (no update runs here), fresh normalisers
   views, close = runner.views, functools.partial(torch.testing.assert_close, rtol=1e-4, atol=1e-4)
   previous = None

@@ -43,3 +43,27 @@ def test_collect_stores_the_values_of_each_step_and_bootstraps_time_outs(tmp_pat
   # checks above tell per-step normalisation from a single one at the end.
   assert not torch.allclose(runner.policy.value(r.critic_obs[0]), r.values[0], atol=1e-3)
   torch.testing.assert_close(runner.policy.critic_obs_norm.mean, shadow.critic_obs_norm.mean)
+
+
+def test_compiled_policy_step_collects_what_the_eager_one_does(tmp_path):
+  """--ppo.compile also compiles the policy half-step (normaliser update, actor, sampling, log pi,
+  critic-input normalisation): two collects from the same seeds must store the same rollout."""
+  runs = []
+  for compiled in (False, True):
+    env = Env(make_task("cartpole"), EnvConfig(nworld=8, decimation=2, episode_length_s=0.1, device="cpu", seed=2), CaTConfig())
+    torch.manual_seed(0)
+    runner = Runner(env, PPOConfig(horizon=6, compile=compiled), RunConfig(console=False, log_dir=str(tmp_path)))
+    for _ in range(2):
+      last = runner.collect()
+    runs.append((runner, last.clone()))
+  (eager, last_e), (comp, last_c) = runs
+  assert comp._policy_step is not comp._policy_maths and eager._policy_step == eager._policy_maths
+  close = torch.testing.assert_close
+  for name in ("obs", "actions", "mu", "log_probs", "values", "terminal_values", "rewards"):
+    close(getattr(comp.rollout, name), getattr(eager.rollout, name), rtol=1e-4, atol=1e-5, msg=name)
+  close(last_c, last_e, rtol=1e-4, atol=1e-5)
+  for norm in ("obs_norm", "critic_obs_norm"):
+    a, b = getattr(comp.policy, norm), getattr(eager.policy, norm)
+    assert float(a.count) == float(b.count) == 2 * 6 * 8
+    close(a.mean, b.mean)
+    close(a.var, b.var)
