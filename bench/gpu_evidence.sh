@@ -4,7 +4,8 @@
 # (default: all, in this order), so that a phase can start while the next one's files still travel.
 #   bench/gpu_evidence.sh OUT [tests] [throughput] [fused] [compile] [bf16] [peer] [train]
 # NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
-# STEPS, TRAIN_S, MJSITE, MJBACK override the defaults.
+# VARIANT_NWORLD (the fused/compile/bf16 phases' sizes, default "4096 8192"), STEPS, TRAIN_S, MJSITE,
+# MJBACK override the defaults.
 set -uo pipefail
 out=${1:?output folder}
 shift
@@ -23,13 +24,13 @@ run_phase() {
       python3 -m catwarp.cli bench throughput --nworld ${NWORLD:-4096 8192 1024 16384} --steps "$STEPS" \
         --out "$out/throughput.json" > "$out/throughput.txt" 2>&1 ;;
     fused)  # the update with fused Adam, beside the throughput phase's foreach Adam
-      python3 -m catwarp.cli bench throughput --nworld 4096 8192 --steps "$STEPS" --no-baseline --ppo.fused-adam \
+      python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --ppo.fused-adam \
         --out "$out/throughput_fused_adam.json" > "$out/throughput_fused_adam.txt" 2>&1 ;;
     compile)  # the update with torch.compile's fused minibatch loss and fused Adam
-      python3 -m catwarp.cli bench throughput --nworld 4096 8192 --steps "$STEPS" --no-baseline --ppo.fused-adam \
+      python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --ppo.fused-adam \
         --ppo.compile --out "$out/throughput_compile.json" > "$out/throughput_compile.txt" 2>&1 ;;
     bf16)  # and the network passes of the update under bfloat16 autocast
-      python3 -m catwarp.cli bench throughput --nworld 4096 8192 --steps "$STEPS" --no-baseline --ppo.fused-adam \
+      python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --ppo.fused-adam \
         --ppo.compile --ppo.bf16 --out "$out/throughput_bf16.json" > "$out/throughput_bf16.txt" 2>&1 ;;
     peer)  # mjlab's files may still be on their way: wait for gpu_unpack.sh to finish them
       for _ in $(seq 600); do [ -f "$MJSITE/.complete" ] && break; sleep 1; done
