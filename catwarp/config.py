@@ -114,7 +114,7 @@ class PPOConfig:
   cut the update at 4096 worlds from 200 to 39 ms (bench/results)."""
   compile: bool = False
   """torch.compile the minibatch loss, the CaT-GAE loop and the rollout's policy half-step: Inductor
-  fuses each into far fewer kernels (both are bound by kernel latency, not arithmetic). Compiles at
+  fuses each into far fewer kernels (each is bound by kernel latency, not arithmetic). Compiles at
   the first collect and update; off until timed and checked on a GPU."""
   fused_adam: bool = False
   """On CUDA, Adam as torch's fused kernel (one launch for every parameter) instead of its foreach

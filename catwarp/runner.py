@@ -99,6 +99,7 @@ class Runner:
     # last step (one large batch instead of 2 x horizon + 1 small ones); its weights do not change
     # within a rollout and each row was normalised with the statistics of its own step.
     self.critic_in = torch.zeros((2 * ppo_cfg.horizon + 1, env.nworld, t.num_critic_obs), device=env.torch_device)
+    self.noise = torch.zeros((env.nworld, t.num_actions), device=env.torch_device)  # N(0, 1) of each policy step
     self.use_graphs = ppo_cfg.cuda_graph_rollout and env.torch_device.type == "cuda"
     # The policy half-step's maths and the s_terminal normalisation; with --ppo.compile Inductor fuses
     # each into a few kernels (the rollout's policy cost is kernel latency, not arithmetic).
@@ -178,9 +179,9 @@ class Runner:
     """Policy half of step t: normalise, sample, store s_t, a_t, log pi, mu and the critic's input; set the env's actions."""
     v, r = self.views, self.rollout
     obs, cobs = v["obs"], v["critic_obs"]
-    noise = torch.randn_like(r.mu[t])  # drawn outside the compiled maths: the same draws either way
+    self.noise.normal_()  # drawn in place, outside the compiled maths: the same draws either way
     # with several ranks the normalisers reduce over them, outside any graph (collect)
-    actions, log_prob, mu, cobs_n = self._policy_step(obs, cobs, noise, not self.dist.enabled)
+    actions, log_prob, mu, cobs_n = self._policy_step(obs, cobs, self.noise, not self.dist.enabled)
     r.obs[t].copy_(obs)
     r.critic_obs[t].copy_(cobs)
     r.actions[t].copy_(actions)
@@ -201,7 +202,7 @@ class Runner:
   def _critic_pass(self) -> None:
     """After the last step: V(s_t), V(s_terminal) of timed-out worlds and V(s_T), in one critic pass."""
     T, r = self.ppo_cfg.horizon, self.rollout
-    self.critic_in[2 * T].copy_(self.policy.critic_obs_norm(self.views["critic_obs"]))
+    self.critic_in[2 * T].copy_(self._norm_critic(self.views["critic_obs"]))
     values = self.policy.value_normalized(self.critic_in)  # (2T + 1, N)
     r.values.copy_(values[:T])
     r.terminal_values.copy_(values[T : 2 * T] * r.timeouts)
