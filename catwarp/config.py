@@ -123,6 +123,10 @@ class PPOConfig:
   """Run the update's network passes (forward and backward matrix products) under bfloat16 autocast;
   parameters, Adam, log-probabilities and losses stay float32. Off by default: it trades precision of
   the probability ratio for speed; `catwarp bench throughput --ppo.bf16` measures what it gains."""
+  tf32: bool = True
+  """On CUDA, let float32 matrix products use TF32 tensor cores (about 1e-3 relative error; MLPs of
+  <= 512 units need no more). Off gives full float32, as the GPU tests that compare batched against
+  per-step passes need."""
   cuda_graph_rollout: bool = False
   """On CUDA, capture the rollout's policy half-steps as CUDA graphs too. Off by default: it gained
   1 % on an H100 (603k against 595k rollout env-steps/s at 4096 worlds) and its GPU test has not

@@ -70,9 +70,9 @@ class Runner:
     ppo_cfg.validate()
     run_cfg.validate()
     self.env, self.ppo_cfg, self.run_cfg, self.dist = env, ppo_cfg, run_cfg, dist
-    if env.torch_device.type == "cuda":
-      torch.backends.cuda.matmul.allow_tf32 = True  # MLPs of <= 512 units: TF32 is ample
-      torch.backends.cudnn.allow_tf32 = True
+    if env.torch_device.type == "cuda":  # process-wide switches: the last runner built sets them
+      torch.backends.cuda.matmul.allow_tf32 = ppo_cfg.tf32
+      torch.backends.cudnn.allow_tf32 = ppo_cfg.tf32
     self.config_dict = config_dict or {}
     torch.manual_seed(env.cfg.seed)  # the env's seed is offset by rank: sampling differs per rank,
     self.policy = make_policy(env, ppo_cfg)

@@ -94,7 +94,7 @@ def test_graph_rollout_stores_what_the_policy_computes(compiled):
 
   env = Env(make_task("g1-flat"), EnvConfig(nworld=32, device="cuda:0", seed=3), CaTConfig())
   torch.manual_seed(0)
-  runner = Runner(env, PPOConfig(horizon=8, cuda_graph_rollout=True, compile=compiled), RunConfig(console=False, log_dir="/tmp/catwarp-test"))
+  runner = Runner(env, PPOConfig(horizon=8, cuda_graph_rollout=True, compile=compiled, tf32=False), RunConfig(console=False, log_dir="/tmp/catwarp-test"))
   shadow = copy.deepcopy(runner.policy)  # same weights (no update runs here), fresh normalisers
   views, close = runner.views, functools.partial(torch.testing.assert_close, rtol=1e-4, atol=1e-4)
   previous = None
