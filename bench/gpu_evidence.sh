@@ -19,7 +19,7 @@ done
 run_phase() {
   case $1 in
     tests)  # the captured update and rollout against the eager ones, capturable Adam against stock Adam (CUDA-only tests)
-      CUDA_VISIBLE_DEVICES=0 python3 -m pytest -q -p no:cacheprovider tests/test_cuda_graphs.py tests/test_ppo.py > "$out/gpu_tests.txt" 2>&1 ;;
+      CATWARP_REQUIRE_CUDA=1 CUDA_VISIBLE_DEVICES=0 python3 -m pytest -q -rfs -p no:cacheprovider tests/test_cuda_graphs.py tests/test_ppo.py > "$out/gpu_tests.txt" 2>&1 ;;
     throughput)
       python3 -m catwarp.cli bench throughput --nworld ${NWORLD:-4096 8192 1024 16384} --steps "$STEPS" \
         --out "$out/throughput.json" > "$out/throughput.txt" 2>&1 ;;

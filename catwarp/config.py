@@ -115,22 +115,26 @@ class PPOConfig:
   compile: bool = False
   """torch.compile the minibatch loss, the CaT-GAE loop and the rollout's policy half-step: Inductor
   fuses each into far fewer kernels (each is bound by kernel latency, not arithmetic). Compiles at
-  the first collect and update; off until timed and checked on a GPU."""
+  the first collect and update. Checked on an H100 (captured against eager, update and rollout);
+  with --ppo.fused-adam and --ppo.bf16 the update at 4096 worlds took 18.9 ms instead of 37.7 ms.
+  Off by default until timed without bf16."""
   fused_adam: bool = False
   """On CUDA, Adam as torch's fused kernel (one launch for every parameter) instead of its foreach
-  kernels. Off until tests/test_ppo.py's CUDA case has passed on a GPU."""
+  kernels. Matches stock Adam on an H100 (tests/test_ppo.py); off by default until timed alone."""
   bf16: bool = False
   """Run the update's network passes (forward and backward matrix products) under bfloat16 autocast;
   parameters, Adam, log-probabilities and losses stay float32. Off by default: it trades precision of
-  the probability ratio for speed; `catwarp bench throughput --ppo.bf16` measures what it gains."""
+  the probability ratio for speed, and no policy has been trained with it yet;
+  `catwarp bench throughput --ppo.bf16` measures what it gains."""
   tf32: bool = True
   """On CUDA, let float32 matrix products use TF32 tensor cores (about 1e-3 relative error; MLPs of
   <= 512 units need no more). Off gives full float32, as the GPU tests that compare batched against
   per-step passes need."""
-  cuda_graph_rollout: bool = False
-  """On CUDA, capture the rollout's policy half-steps as CUDA graphs too. Off by default: it gained
-  1 % on an H100 (603k against 595k rollout env-steps/s at 4096 worlds) and its GPU test has not
-  yet passed; `catwarp bench throughput` measures it."""
+  cuda_graph_rollout: bool = True
+  """On CUDA, capture the rollout's policy half-steps as CUDA graphs too (2 x horizon + 1 graphs in
+  one pool; with several ranks the normaliser reductions stay outside them). On an H100 it cut the
+  policy half-steps of a 4096-world rollout from 21 to 4 ms, about 1 % of the rollout, since eager
+  launches mostly hide behind the physics; tests/test_cuda_graphs.py checks it there."""
 
   @property
   def cuda_graphs(self) -> bool:

@@ -16,6 +16,16 @@ torch.set_num_threads(2)
 CPU = "cpu"
 
 
+def pytest_collection_modifyitems(config, items):
+  """CATWARP_REQUIRE_CUDA=1 (bench/gpu_evidence.sh's tests phase) turns the CUDA-only tests' skip
+  into an error when no CUDA device is visible: on the GPU machine they must run, not pass silently."""
+  if os.environ.get("CATWARP_REQUIRE_CUDA") == "1" and not (torch.cuda.is_available() and wp.is_cuda_available()):
+    raise pytest.UsageError(
+      "CATWARP_REQUIRE_CUDA=1 but no CUDA device is visible: this conftest hides the GPU unless "
+      "CUDA_VISIBLE_DEVICES is set (e.g. CUDA_VISIBLE_DEVICES=0)"
+    )
+
+
 @pytest.fixture(scope="session")
 def g1_model():
   from catwarp.robots import g1

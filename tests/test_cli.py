@@ -58,7 +58,7 @@ def test_checkpoint_from_before_the_graph_flags_split_still_loads(trained, tmp_p
 
   ckpt = torch.load(trained / "model.pt", weights_only=False)
   ppo = ckpt["config"]["ppo"]
-  assert ppo.pop("cuda_graph_update") is True and ppo.pop("cuda_graph_rollout") is False
+  assert ppo.pop("cuda_graph_update") is True and ppo.pop("cuda_graph_rollout") is True
   ppo["cuda_graphs"] = False  # how runs of before the split recorded it
   torch.save(ckpt, tmp_path / "model.pt")
   _, policy = env_and_policy_from_checkpoint(str(tmp_path / "model.pt"), nworld=1, device="cpu")
