@@ -5,7 +5,8 @@ For each nworld, in one process on one device:
   env       our whole captured env step (physics + every kernel)      -> env-steps/s
   rollout   env step + policy inference + storage (Runner.collect)    -> env-steps/s
   training  one PPO iteration (rollout + update)                      -> env-steps/s, update share
-plus compile/first-step time, peak device memory per stage and contact-buffer use.
+plus compile/first-step time, peak device memory per stage and contact-buffer use, and (on CUDA) the
+GPU time of every kernel of one env step, ours against MuJoCo-Warp's.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ import dataclasses
 import gc
 import json
 import pathlib
+import re
+import sys
 import time
 
 import mujoco_warp as mjw
@@ -54,6 +57,9 @@ class Throughput:
   added as the reference); scaling efficiency = rate(G) / (G x rate(1))."""
   scaling_nworld: int = 4096
   """Worlds per GPU in the scaling runs."""
+  kernel_steps: int = 20
+  """Env steps run eagerly under Warp's CUDA activity timing for the per-kernel profile (0 skips it;
+  CUDA only)."""
 
   def validate(self) -> None:
     if not self.nworld or min(self.nworld) < 1:
@@ -62,6 +68,8 @@ class Throughput:
       raise ValueError(f"bench: --gpus and --scaling-nworld need values >= 1, got {self.gpus}, {self.scaling_nworld}")
     if self.steps < 1 or self.iterations < 1:
       raise ValueError("bench: --steps and --iterations must be >= 1")
+    if self.kernel_steps < 0:
+      raise ValueError(f"bench: --kernel-steps must be >= 0, got {self.kernel_steps}")
 
 
 class _Memory:
@@ -113,6 +121,58 @@ def _time_steps(env: Env, launch, steps: int, chunk: int = 50) -> float:
     total += time.perf_counter() - t0
     done += n
   return total
+
+
+_HASH = re.compile(r"_[0-9a-f]{8}$")  # Kernel.get_mangled_name: key + "_" + 8 hex digits
+
+
+def _catwarp_kernel_names() -> set[str]:
+  """Names of every Warp kernel defined in catwarp.kernels.* (the env step's own kernels)."""
+  prefix = "catwarp.kernels."
+  return {
+    obj.key
+    for name, mod in list(sys.modules.items())
+    if name.startswith(prefix)
+    for obj in vars(mod).values()
+    if isinstance(obj, wp.Kernel)
+  }
+
+
+def split_kernel_times(results, ours: set[str], steps: int) -> dict:
+  """Warp timing results (objects with `name`, `filter`, `elapsed` in ms) of `steps` env steps ->
+  GPU ms per env step by group (catwarp's kernels, MuJoCo-Warp's, copies and fills) and per kernel
+  (launches per step and ms per step), the costliest first."""
+  per: dict[str, list] = {}
+  groups = {"catwarp": 0.0, "mujoco_warp": 0.0, "copies": 0.0}
+  for r in results:
+    if r.filter in (wp.TIMING_MEMCPY, wp.TIMING_MEMSET):
+      name, group = ("memcpy" if r.filter == wp.TIMING_MEMCPY else "memset"), "copies"
+    else:
+      name = _HASH.sub("", r.name.removeprefix("forward kernel ").removeprefix("builtin kernel "))
+      group = "catwarp" if name in ours else "mujoco_warp"
+    entry = per.setdefault(name, [group, 0, 0.0])
+    entry[1] += 1
+    entry[2] += r.elapsed
+    groups[group] += r.elapsed / steps
+  kernels = [
+    {"name": k, "group": g, "launches_per_step": n / steps, "ms_per_step": ms / steps}
+    for k, (g, n, ms) in sorted(per.items(), key=lambda kv: -kv[1][2])
+  ]
+  return {"steps": steps, "ms_per_step": groups, "kernels": kernels}
+
+
+def _kernel_profile(env: Env, steps: int) -> dict | None:
+  """GPU time of each kernel of `steps` env steps, launched eagerly (the captured step runs the same
+  kernels; inside a graph they are not timed one by one). None on the CPU or with steps = 0."""
+  if steps == 0 or not env.device.startswith("cuda"):
+    return None
+  env.reset()
+  with wp.ScopedDevice(env.device), env._scoped_stream():
+    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL | wp.TIMING_KERNEL_BUILTIN | wp.TIMING_MEMCPY | wp.TIMING_MEMSET)
+    for _ in range(steps):
+      env._step_body()
+    results = wp.timing_end()
+  return split_kernel_times(results, _catwarp_kernel_names(), steps)
 
 
 def _fit_minibatch(ppo: PPOConfig, nworld: int) -> PPOConfig:
@@ -228,6 +288,8 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   row["env_random_actions"] = cfg.steps * nworld / secs
   used, _ = env.contact_usage()
   row["contacts"]["used_random_actions"] = used
+  env.view("actions").zero_()  # the profile steps standing robots, as the env stage does
+  row["kernel_profile"] = _kernel_profile(env, cfg.kernel_steps)
 
   ppo = _fit_minibatch(cfg.ppo, nworld)
   row.update(_time_ppo(env, ppo, cfg.iterations, mem, row["memory_bytes"]))
@@ -321,6 +383,17 @@ def table(rows: list[dict]) -> str:
   return "\n".join(lines)
 
 
+def kernel_summary(profile: dict, top: int = 8) -> str:
+  """Two lines: GPU ms per env step by group, then the costliest catwarp kernels."""
+  g = profile["ms_per_step"]
+  ours = [k for k in profile["kernels"] if k["group"] == "catwarp"][:top]
+  return (
+    f"  GPU ms per env step ({profile['steps']} eager steps): catwarp {g['catwarp']:.3f}, "
+    f"mujoco_warp {g['mujoco_warp']:.3f}, copies {g['copies']:.3f}\n  catwarp's costliest: "
+    + ", ".join(f"{k['name']} {k['ms_per_step']:.3f}" for k in ours)
+  )
+
+
 def run_throughput(cfg: Throughput) -> dict:
   """Measure every nworld in turn; the JSON and PNG are rewritten after each row, so that a run cut
   short (a lost GPU lease, a crash at a larger nworld) keeps what it measured ("complete": false)."""
@@ -348,6 +421,8 @@ def run_throughput(cfg: Throughput) -> dict:
     rows.append(measure(cfg, n))
     gc.collect()  # free the last env's device buffers before the next, larger one
     print(table(rows[-1:]), flush=True)
+    if rows[-1]["kernel_profile"]:
+      print(kernel_summary(rows[-1]["kernel_profile"]), flush=True)
     _write(payload, out, f"{cfg.task} on {facts['device']}")
   payload["scaling"] = measure_scaling(cfg) if cfg.gpus else None
   payload["complete"] = True

@@ -33,7 +33,39 @@ def test_throughput_bench_writes_json_and_png(tmp_path):
     assert 0 <= row["contacts"]["used"] <= row["contacts"]["pool"]
     assert 0 <= row["contacts"]["used_random_actions"] <= row["contacts"]["pool"]
     assert row["compile_s"] > 0 and row["first_step_s"] > 0
+    assert row["kernel_profile"] is None  # Warp's activity timing is CUDA-only
   assert out.with_suffix(".png").stat().st_size > 1000
+
+
+def test_kernel_times_are_split_into_ours_and_mujoco_warps():
+  """The per-kernel profile's bookkeeping, on hand-made timing results (ms) of two env steps."""
+  import warp as wp
+
+  import catwarp.kernels.cat  # noqa: F401  (its kernels are among catwarp's)
+  from catwarp.benchmark import _catwarp_kernel_names, split_kernel_times
+
+  ours = _catwarp_kernel_names()
+  assert {"batch_max_kernel", "delta_kernel"} <= ours and "solve_kernel" not in ours
+  R = type("R", (), {})
+
+  def res(name, filt, ms):
+    r = R()
+    r.name, r.filter, r.elapsed = name, filt, ms
+    return r
+
+  K = wp.TIMING_KERNEL
+  results = [
+    res("forward kernel delta_kernel_3f2a9c10", K, 0.010), res("forward kernel delta_kernel_3f2a9c10", K, 0.014),
+    res("forward kernel solve_kernel_0a1b2c3d", K, 0.300), res("forward kernel solve_kernel_0a1b2c3d", K, 0.340),
+    res("forward kernel batch_max_kernel_77aa0012", K, 0.002), res("memset", wp.TIMING_MEMSET, 0.004),
+  ]  # fmt: skip
+  out = split_kernel_times(results, ours, steps=2)
+  assert out["steps"] == 2
+  assert out["ms_per_step"] == pytest.approx({"catwarp": 0.013, "mujoco_warp": 0.32, "copies": 0.002})
+  by = {k["name"]: k for k in out["kernels"]}
+  assert [k["name"] for k in out["kernels"]] == ["solve_kernel", "delta_kernel", "memset", "batch_max_kernel"]
+  assert by["delta_kernel"] == {"name": "delta_kernel", "group": "catwarp", "launches_per_step": 1.0, "ms_per_step": pytest.approx(0.012)}
+  assert by["solve_kernel"]["group"] == "mujoco_warp" and by["memset"]["group"] == "copies"
 
 
 def test_bench_script_and_bad_options(tmp_path):
