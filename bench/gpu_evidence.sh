@@ -5,7 +5,7 @@
 #   bench/gpu_evidence.sh OUT [tests] [throughput] [fused] [compile] [bf16] [peer] [train]
 # NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
 # VARIANT_NWORLD (the fused/compile/bf16 phases' sizes, default "4096 8192"), STEPS, TRAIN_S, MJSITE,
-# MJBACK override the defaults.
+# MJBACK override the defaults; TRAIN_ARGS adds options to the train phase (e.g. "--ppo.bf16").
 set -uo pipefail
 out=${1:?output folder}
 shift
@@ -40,7 +40,7 @@ run_phase() {
       python3 bench/peers/compare.py --nworld 4096 8192 --mjlab-path "$MJSITE" --mjlab-fallback "$MJBACK" \
         "${reuse[@]}" --iterations 5 --out "$out/peer_mjlab.json" > "$out/peer.txt" 2>&1 ;;
     train)
-      python3 bench/train_eval.py --nworld 4096 --max-time-s "$TRAIN_S" --out "$out/train" > "$out/train.txt" 2>&1 ;;
+      python3 bench/train_eval.py --nworld 4096 --max-time-s "$TRAIN_S" ${TRAIN_ARGS:-} --out "$out/train" > "$out/train.txt" 2>&1 ;;
   esac
 }
 failed=()
