@@ -140,15 +140,17 @@ def _catwarp_kernel_names() -> set[str]:
 
 def split_kernel_times(results, ours: set[str], steps: int) -> dict:
   """Warp timing results (objects with `name`, `filter`, `elapsed` in ms) of `steps` env steps ->
-  GPU ms per env step by group (catwarp's kernels, MuJoCo-Warp's, copies and fills) and per kernel
-  (launches per step and ms per step), the costliest first."""
+  GPU ms per env step by group (catwarp's kernels, MuJoCo-Warp's, and copies and fills, Warp's
+  builtin kernels among them) and per kernel (launches and ms per step), the costliest first."""
   per: dict[str, list] = {}
   groups = {"catwarp": 0.0, "mujoco_warp": 0.0, "copies": 0.0}
   for r in results:
     if r.filter in (wp.TIMING_MEMCPY, wp.TIMING_MEMSET):
       name, group = ("memcpy" if r.filter == wp.TIMING_MEMCPY else "memset"), "copies"
+    elif r.filter == wp.TIMING_KERNEL_BUILTIN:  # Warp's own fill/copy kernels, whoever asked for them
+      name, group = r.name, "copies"
     else:
-      name = _HASH.sub("", r.name.removeprefix("forward kernel ").removeprefix("builtin kernel "))
+      name = _HASH.sub("", r.name.removeprefix("forward kernel "))
       group = "catwarp" if name in ours else "mujoco_warp"
     entry = per.setdefault(name, [group, 0, 0.0])
     entry[1] += 1

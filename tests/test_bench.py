@@ -66,6 +66,9 @@ def test_kernel_times_are_split_into_ours_and_mujoco_warps():
   assert [k["name"] for k in out["kernels"]] == ["solve_kernel", "delta_kernel", "memset", "batch_max_kernel"]
   assert by["delta_kernel"] == {"name": "delta_kernel", "group": "catwarp", "launches_per_step": 1.0, "ms_per_step": pytest.approx(0.012)}
   assert by["solve_kernel"]["group"] == "mujoco_warp" and by["memset"]["group"] == "copies"
+  fill = split_kernel_times([res("builtin kernel wp::fill", wp.TIMING_KERNEL_BUILTIN, 0.006)], ours, steps=3)
+  assert fill["ms_per_step"] == pytest.approx({"catwarp": 0.0, "mujoco_warp": 0.0, "copies": 0.002})
+  assert fill["kernels"][0]["name"] == "builtin kernel wp::fill"
 
 
 def test_bench_script_and_bad_options(tmp_path):
