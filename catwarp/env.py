@@ -7,7 +7,7 @@ constraints, terminations), CaT delta and c_max, episode bookkeeping, resets, ob
 Buffers (N = nworld):
   actions (N, na), last_actions (N, na), obs (N, nobs), critic_obs (N, ncobs), terminal_obs (N, ncobs)
   reward (N,), delta (N,), c (N, ncstr), done / terminated / timeout (N,) int32
-  c_max / p_max (ncstr,), stats (Stat.SIZE,)
+  c_max / p_max (ncstr,); per-world sums since the last pop_stats: stats (N, Stat.SIZE), violated (N, ncstr)
 """
 
 from __future__ import annotations
@@ -110,14 +110,14 @@ class Env:
     self.c_max = wp.zeros(nc, dtype=float)
     self.batch_max = wp.zeros(nc, dtype=float)
     self.c_max_initialized = wp.zeros(nc, dtype=int)
-    self.violated = wp.zeros(nc, dtype=float)
+    self.violated = wp.zeros((n, nc), dtype=float)
     self.p_max = wp.zeros(nc, dtype=float)
     self.terminated = wp.zeros(n, dtype=int)
     self.done = wp.zeros(n, dtype=int)
     self.timeout = wp.zeros(n, dtype=int)
     self.episode_step = wp.zeros(n, dtype=int)
     self.episode_return = wp.zeros(n, dtype=float)
-    self.stats = wp.zeros(mdp.Stat.SIZE, dtype=float)
+    self.stats = wp.zeros((n, mdp.Stat.SIZE), dtype=float)
     self.step_counter = wp.zeros(1, dtype=int)
     self.all_worlds = wp.ones(n, dtype=int)
 
@@ -218,12 +218,14 @@ class Env:
       self.task.set_progress(self, progress)
 
   def pop_stats(self) -> tuple[np.ndarray, np.ndarray]:
-    """(stats (Stat.SIZE,), violated world-steps per constraint element (ncstr,)) since the last call."""
+    """(stats (Stat.SIZE,), violated world-steps per constraint element (ncstr,)) since the last call:
+    the per-world rows summed over worlds (in float64, one device-to-host copy), then zeroed."""
     with wp.ScopedDevice(self.device), self._scoped_stream():
-      stats, violated = self.stats.numpy().copy(), self.violated.numpy().copy()
+      sums = torch.cat([self.view("stats").sum(0, dtype=torch.float64), self.view("violated").sum(0, dtype=torch.float64)])
+      host = sums.cpu().numpy()
       self.stats.zero_()
       self.violated.zero_()
-    return stats, violated
+    return host[: mdp.Stat.SIZE], host[mdp.Stat.SIZE :]
 
   def contact_usage(self) -> tuple[int, int]:
     """(contacts in the pool after the last step, pool size)."""

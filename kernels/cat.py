@@ -16,14 +16,16 @@ def batch_max_kernel(
   c_in: wp.array2d(dtype=float),
   # Out:
   batch_max_out: wp.array(dtype=float),
-  violated_count_out: wp.array(dtype=float),
+  # In/out:
+  violated_inout: wp.array2d(dtype=float),
 ):
-  """Per element: max over worlds of c^+ (atomic), and the number of worlds with c > 0."""
+  """Per element: max over worlds of c^+ (atomic, only where c > 0), and each world's count of steps
+  with c > 0 in its own row of `violated` (nworld, ncstr), so the count needs no atomic."""
   worldid, i = wp.tid()
   c = c_in[worldid, i]
   if c > 0.0:
     wp.atomic_max(batch_max_out, i, c)
-    wp.atomic_add(violated_count_out, i, 1.0)
+    violated_inout[worldid, i] = violated_inout[worldid, i] + 1.0
 
 
 @wp.kernel

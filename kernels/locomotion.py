@@ -94,7 +94,8 @@ def reward_kernel(
   r_vel_out: wp.array(dtype=float),
   r_tau_out: wp.array(dtype=float),
   reward_out: wp.array(dtype=float),
-  stats_out: wp.array(dtype=float),
+  # In/out:
+  stats_inout: wp.array2d(dtype=float),
 ):
   """Table I: r_vel = exp(-||v^des_xy - v_xy|| / 0.25) + 0.5 exp(-|w^des_z - w_z| / 0.25), r_tau = ||tau||."""
   worldid = wp.tid()
@@ -113,8 +114,9 @@ def reward_kernel(
   r_vel_out[worldid] = lin + ang
   r_tau_out[worldid] = r_tau
   reward_out[worldid] = w_vel * (lin + ang) + w_tau * r_tau
-  wp.atomic_add(stats_out, Stat.TRACK_LIN, lin)
-  wp.atomic_add(stats_out, Stat.TRACK_ERR, err)
+  # this world's own row of stats (nworld, Stat.SIZE): no contention, no atomics
+  stats_inout[worldid, Stat.TRACK_LIN] = stats_inout[worldid, Stat.TRACK_LIN] + lin
+  stats_inout[worldid, Stat.TRACK_ERR] = stats_inout[worldid, Stat.TRACK_ERR] + err
 
 
 @wp.kernel

@@ -1,7 +1,8 @@
 """Task-independent MDP kernels: actions to PD targets (Eq. 4), episode bookkeeping, statistics.
 
-Statistics accumulate on the device in a flat float buffer `stats` (see `Stat`); the host reads and
-zeroes it once per PPO iteration, so the rollout needs no host synchronisation.
+Statistics accumulate on the device in a float buffer `stats` of one row per world, (nworld, Stat.SIZE):
+each world adds to its own row without atomics, so no two threads contend for an address. The host
+sums the rows and zeroes them once per PPO iteration, so the rollout needs no host synchronisation.
 """
 
 import warp as wp
@@ -15,7 +16,7 @@ OVERFLOW_MASK = 1 | 2 | 4 | 8 | 16 | 32 | 64 | 128 | 256 | 2048
 
 
 class Stat:
-  """Indices into the `stats` buffer, shape (Stat.SIZE,)."""
+  """Column indices into the `stats` buffer, shape (nworld, Stat.SIZE)."""
 
   EPISODES = 0  # finished episodes
   RETURN_SUM = 1  # sum of undiscounted episode returns of finished episodes
@@ -56,6 +57,12 @@ def tick_kernel(step_counter_inout: wp.array(dtype=int)):
   step_counter_inout[0] = step_counter_inout[0] + 1
 
 
+@wp.func
+def _add(stats: wp.array2d(dtype=float), worldid: int, column: int, value: float):
+  """One world's own row of `stats`: no other thread writes it, so no atomic is needed."""
+  stats[worldid, column] = stats[worldid, column] + value
+
+
 @wp.kernel
 def done_kernel(
   # Model:
@@ -75,7 +82,8 @@ def done_kernel(
   # Out:
   done_out: wp.array(dtype=int),
   timeout_out: wp.array(dtype=int),
-  stats_out: wp.array(dtype=float),
+  # In/out (this world's row):
+  stats_inout: wp.array2d(dtype=float),
 ):
   """done = terminated, time-out, non-finite state or buffer overflow; only time-outs are bootstrapped."""
   worldid = wp.tid()
@@ -88,7 +96,7 @@ def done_kernel(
   # fall (no bootstrap from a state we cannot trust) and count it; the runner aborts if it is not rare.
   overflowed = (overflow_inout[worldid] & OVERFLOW_MASK) != 0
   if overflowed:
-    wp.atomic_add(stats_out, Stat.OVERFLOW_WORLDS, 1.0)
+    _add(stats_inout, worldid, Stat.OVERFLOW_WORLDS, 1.0)
   overflow_inout[worldid] = 0
 
   step = episode_step_inout[worldid] + 1
@@ -96,19 +104,19 @@ def done_kernel(
   ret = episode_return_inout[worldid] + r
   terminated = terminated_in[worldid] != 0 or not finite or overflowed
   timeout = (not terminated) and step >= max_episode_steps
-  wp.atomic_add(stats_out, Stat.STEPS, 1.0)
-  wp.atomic_add(stats_out, Stat.REWARD_SUM, r)
-  wp.atomic_add(stats_out, Stat.DELTA_SUM, delta_in[worldid])
+  _add(stats_inout, worldid, Stat.STEPS, 1.0)
+  _add(stats_inout, worldid, Stat.REWARD_SUM, r)
+  _add(stats_inout, worldid, Stat.DELTA_SUM, delta_in[worldid])
   if not finite:
-    wp.atomic_add(stats_out, Stat.NAN_WORLDS, 1.0)
+    _add(stats_inout, worldid, Stat.NAN_WORLDS, 1.0)
   if terminated or timeout:
-    wp.atomic_add(stats_out, Stat.EPISODES, 1.0)
-    wp.atomic_add(stats_out, Stat.RETURN_SUM, ret)
-    wp.atomic_add(stats_out, Stat.LENGTH_SUM, float(step))
+    _add(stats_inout, worldid, Stat.EPISODES, 1.0)
+    _add(stats_inout, worldid, Stat.RETURN_SUM, ret)
+    _add(stats_inout, worldid, Stat.LENGTH_SUM, float(step))
     if terminated:
-      wp.atomic_add(stats_out, Stat.FALLS, 1.0)
+      _add(stats_inout, worldid, Stat.FALLS, 1.0)
     else:
-      wp.atomic_add(stats_out, Stat.TIMEOUTS, 1.0)
+      _add(stats_inout, worldid, Stat.TIMEOUTS, 1.0)
     step = 0
     ret = 0.0
   episode_step_inout[worldid] = step

@@ -27,10 +27,10 @@ def test_cmax_ema_and_delta_match_numpy():
   c_np[0][:, 2] = -1.0  # element never violated: c_max stays at the floor
   p_max = np.array([1.0, 0.25, 0.05, 0.1], np.float32)
   c_max, init = wp.zeros(4, dtype=float, device="cpu"), wp.zeros(4, dtype=int, device="cpu")
-  batch, count = wp.zeros(4, dtype=float, device="cpu"), wp.zeros(4, dtype=float, device="cpu")
+  batch, count = wp.zeros(4, dtype=float, device="cpu"), wp.zeros((5, 4), dtype=float, device="cpu")
   delta = wp.zeros(5, dtype=float, device="cpu")
   ref_cmax, ref_init = np.zeros(4), np.zeros(4, bool)
-  ref_count = np.zeros(4)
+  ref_count = np.zeros((5, 4))  # violated steps of each (world, element)
   for c_step in c_np:
     c = f32(c_step)
     launch(cat_k.batch_max_kernel, (5, 4), [c, batch, count])
@@ -38,7 +38,7 @@ def test_cmax_ema_and_delta_match_numpy():
     launch(cat_k.delta_kernel, 5, [4, f32(p_max), c_max, c, delta])
     ref_cmax = np_cmax(ref_cmax, ref_init, c_step, tau)
     ref_init[:] = True
-    ref_count += (c_step > 0).sum(0)
+    ref_count += c_step > 0
     np.testing.assert_allclose(c_max.numpy(), ref_cmax, rtol=1e-5)
     np.testing.assert_allclose(delta.numpy(), np_delta(c_step, ref_cmax, p_max), rtol=1e-5, atol=1e-7)
     assert np.all(batch.numpy() == 0)  # reset for the next step

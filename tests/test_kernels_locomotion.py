@@ -85,11 +85,10 @@ def test_rewards_table1(state):
   tau = np.array([[10.0, -20.0, 99.0], [0.0, 0.0, 1.0], [3.0, 4.0, 0.0]], np.float32)  # actuator 2 not a policy joint
   cmd = np.array([[0.6, 0.0, 0.0], [0.0, 0.3, -0.5], [1.0, 1.0, 1.0]], np.float32)
   outs = [wp.zeros(N, dtype=float, device="cpu") for _ in range(4)]
-  stats = wp.zeros(Stat.SIZE, dtype=float, device="cpu")
+  stats = wp.zeros((N, Stat.SIZE), dtype=float, device="cpu")  # one row per world
   w_tau = -0.01
   launch(loco_k.reward_kernel, N, [J, i32([0, 1]), 1.0, w_tau, f32(qpos), f32(qvel), f32(tau), f32(cmd), *outs, stats])
   track, r_vel, r_tau, reward = (o.numpy() for o in outs)
-  lin_sum, err_sum = 0.0, 0.0
   for w, (_, v) in enumerate(np_base(qpos, qvel)):
     err = np.linalg.norm(cmd[w, :2] - v[:2])
     lin = np.exp(-err / 0.25)
@@ -98,9 +97,8 @@ def test_rewards_table1(state):
     assert r_vel[w] == pytest.approx(lin + ang, rel=1e-4)
     assert r_tau[w] == pytest.approx(np.linalg.norm(tau[w, :2]), rel=1e-5)
     assert reward[w] == pytest.approx(lin + ang + w_tau * np.linalg.norm(tau[w, :2]), rel=1e-4)
-    lin_sum, err_sum = lin_sum + lin, err_sum + err
-  assert stats.numpy()[Stat.TRACK_LIN] == pytest.approx(lin_sum, rel=1e-4)
-  assert stats.numpy()[Stat.TRACK_ERR] == pytest.approx(err_sum, rel=1e-4)
+    assert stats.numpy()[w, Stat.TRACK_LIN] == pytest.approx(lin, rel=1e-4, abs=1e-7)
+    assert stats.numpy()[w, Stat.TRACK_ERR] == pytest.approx(err, rel=1e-4)
 
 
 def test_constraints_table1(state):

@@ -32,7 +32,8 @@ def test_done_kernel_bookkeeping():
   episode_step = i32([5, 7, 9, 0])  # world 2 reaches max_episode_steps = 10
   episode_return = f32([10.0, 20.0, 30.0, 0.0])
   done, timeout = wp.zeros(n, dtype=int, device="cpu"), wp.zeros(n, dtype=int, device="cpu")
-  stats = wp.zeros(Stat.SIZE, dtype=float, device="cpu")
+  stats = wp.zeros((n, Stat.SIZE), dtype=float, device="cpu")
+  stats.fill_(1.0)  # rows accumulate: every figure below is one more than this step's
   launch(
     mdp.done_kernel,
     n,
@@ -44,12 +45,17 @@ def test_done_kernel_bookkeeping():
   np.testing.assert_array_equal(episode_step.numpy(), [6, 0, 0, 0])
   np.testing.assert_allclose(episode_return.numpy(), [11.0, 0.0, 0.0, 0.0])
   np.testing.assert_array_equal(overflow.numpy(), [0, 0, 0, 0])
-  s = stats.numpy()
-  assert s[Stat.EPISODES] == 3 and s[Stat.FALLS] == 2 and s[Stat.TIMEOUTS] == 1 and s[Stat.NAN_WORLDS] == 1
-  assert s[Stat.RETURN_SUM] == pytest.approx(22.0 + 33.0 + 4.0)
-  assert s[Stat.LENGTH_SUM] == 8 + 10 + 1
-  assert s[Stat.STEPS] == 4 and s[Stat.REWARD_SUM] == 10.0 and s[Stat.DELTA_SUM] == 0.75
-  assert s[Stat.OVERFLOW_WORLDS] == 0
+  rows = stats.numpy() - 1.0  # each world's own row: (n, Stat.SIZE)
+  np.testing.assert_array_equal(rows[:, Stat.EPISODES], [0, 1, 1, 1])
+  np.testing.assert_array_equal(rows[:, Stat.FALLS], [0, 1, 0, 1])
+  np.testing.assert_array_equal(rows[:, Stat.TIMEOUTS], [0, 0, 1, 0])
+  np.testing.assert_array_equal(rows[:, Stat.NAN_WORLDS], [0, 0, 0, 1])
+  np.testing.assert_allclose(rows[:, Stat.RETURN_SUM], [0.0, 22.0, 33.0, 4.0])
+  np.testing.assert_array_equal(rows[:, Stat.LENGTH_SUM], [0, 8, 10, 1])
+  np.testing.assert_array_equal(rows[:, Stat.STEPS], [1, 1, 1, 1])
+  np.testing.assert_allclose(rows[:, Stat.REWARD_SUM], reward.numpy())
+  np.testing.assert_allclose(rows[:, Stat.DELTA_SUM], delta.numpy())
+  np.testing.assert_array_equal(rows[:, Stat.OVERFLOW_WORLDS], 0)
   # a real buffer overflow (NEFC) ends the episode like a fall and is counted
   launch(
     mdp.done_kernel,
@@ -57,7 +63,8 @@ def test_done_kernel_bookkeeping():
     [2, 2, 10, f32(np.zeros((1, 2))), f32(np.zeros((1, 2))), i32([0]), f32([0.0]), f32([0.0]), i32([1]),
      i32([0]), f32([0.0]), done, timeout, stats],
   )  # fmt: skip
-  assert done.numpy()[0] == 1 and timeout.numpy()[0] == 0 and stats.numpy()[Stat.OVERFLOW_WORLDS] == 1
+  assert done.numpy()[0] == 1 and timeout.numpy()[0] == 0
+  np.testing.assert_array_equal(stats.numpy()[:, Stat.OVERFLOW_WORLDS] - 1.0, [1, 0, 0, 0])
 
 
 def test_last_action_is_clipped_and_zeroed_after_reset():
