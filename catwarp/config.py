@@ -112,15 +112,16 @@ class PPOConfig:
   """On CUDA, capture the whole PPO update as one CUDA graph and replay it every iteration (the same
   maths; tests/test_cuda_graphs.py checks it against the eager update on the GPU). On an H100 it
   cut the update at 4096 worlds from 200 to 39 ms (bench/results)."""
-  compile: bool = False
-  """torch.compile the minibatch loss, the CaT-GAE loop and the rollout's policy half-step: Inductor
-  fuses each into far fewer kernels (each is bound by kernel latency, not arithmetic). Compiles at
-  the first collect and update. Checked on an H100 (captured against eager, update and rollout);
-  with --ppo.fused-adam and --ppo.bf16 the update at 4096 worlds took 18.9 ms instead of 37.7 ms.
-  Off by default until timed without bf16."""
-  fused_adam: bool = False
+  compile: Literal["auto", "on", "off"] = "auto"
+  """torch.compile the minibatch loss, the CaT-GAE loop, Adam's step (CUDA only) and the rollout's
+  policy half-step: Inductor fuses each into far fewer kernels (each is bound by kernel latency, not
+  arithmetic). 'auto' compiles on CUDA only. Compiles at the first collect and update (about 20 s).
+  Checked against eager on CPU (tests/test_ppo.py) and on an H100 (captured against eager, update
+  and rollout); there it cut the update at 4096 worlds from 31.8 to 23.8 ms in float32
+  (bench/update_profile.py)."""
+  fused_adam: bool = True
   """On CUDA, Adam as torch's fused kernel (one launch for every parameter) instead of its foreach
-  kernels. Matches stock Adam on an H100 (tests/test_ppo.py); off by default until timed alone."""
+  kernels, where Adam's step is not compiled. Matches stock Adam on an H100 (tests/test_ppo.py)."""
   bf16: bool = False
   """Run the update's network passes (forward and backward matrix products) under bfloat16 autocast;
   parameters, Adam, log-probabilities and losses stay float32. Off by default: it trades precision of
@@ -136,6 +137,10 @@ class PPOConfig:
   policy half-steps of a 4096-world rollout from 21 to 4 ms, about 1 % of the rollout, since eager
   launches mostly hide behind the physics; tests/test_cuda_graphs.py checks it there."""
 
+  def compiles(self, device) -> bool:
+    """Whether torch.compile is used on `device` (a torch.device or its name)."""
+    return self.compile == "on" or (self.compile == "auto" and str(device).startswith("cuda"))
+
   @property
   def cuda_graphs(self) -> bool:
     """Whether any CUDA graph is asked for."""
@@ -148,6 +153,8 @@ class PPOConfig:
       raise ValueError(f"ppo.gamma in (0, 1] and ppo.lam in [0, 1] required, got {self.gamma}, {self.lam}")
     if self.lr <= 0:
       raise ValueError(f"ppo.lr must be > 0, got {self.lr}")
+    if self.compile not in ("auto", "on", "off"):
+      raise ValueError(f"ppo.compile must be 'auto', 'on' or 'off', got {self.compile!r}")
     if self.init_std <= 0:
       raise ValueError(f"ppo.init_std must be > 0, got {self.init_std}")
 

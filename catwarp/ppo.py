@@ -57,16 +57,21 @@ class PPO:
   def __init__(self, policy: ActorCritic, cfg: PPOConfig, device: torch.device, dist: Dist = SINGLE):
     self.policy, self.cfg, self.device, self.dist = policy, cfg, torch.device(device), dist
     self.cuda = self.device.type == "cuda"
+    self.compiled = cfg.compiles(self.device)
     self.use_graph = cfg.cuda_graph_update and self.cuda and not dist.enabled  # collectives stay out of graphs
     lr = torch.tensor(float(cfg.lr), device=self.device)
-    # On CUDA the step count and lr live on the device (capturable); fused_adam makes it one kernel.
+    # On CUDA the step count and lr live on the device (capturable); fused_adam makes it one kernel,
+    # and compiling its foreach form fuses it further (Inductor's kernels spread over the whole GPU).
     self.optimizer = torch.optim.Adam(policy.parameters(), lr=lr, capturable=self.cuda, **self._adam_impl())
     self._lr: torch.Tensor = self.optimizer.param_groups[0]["lr"]
+    self._adam_step = self.optimizer.step
+    if self.compiled and self.cuda:
+      self._adam_step = torch.compile(self.optimizer.step)
     self._graph: torch.cuda.CUDAGraph | None = None
     self._graph_key: tuple | None = None
     self._static: dict[str, torch.Tensor] = {}
     self._loss, self._gae = self._minibatch_loss, cat_gae
-    if cfg.compile:  # the loss (forward and backward) and the horizon-long GAE loop, each a few fused kernels
+    if self.compiled:  # the loss (forward and backward) and the horizon-long GAE loop, each a few fused kernels
       self._loss = torch.compile(self._minibatch_loss, fullgraph=True, dynamic=False)
       self._gae = torch.compile(cat_gae, fullgraph=True, dynamic=False)
     self.updates = 0
@@ -94,7 +99,9 @@ class PPO:
   def _adam_impl(self) -> dict:
     if not self.cuda:
       return {"fused": None, "foreach": False}
-    return {"fused": True, "foreach": None} if self.cfg.fused_adam else {"fused": None, "foreach": True}
+    if self.cfg.fused_adam and not self.compiled:
+      return {"fused": True, "foreach": None}
+    return {"fused": None, "foreach": True}
 
   # -- the update ------------------------------------------------------------------------------------
 
@@ -209,13 +216,14 @@ class PPO:
     for e in range(c.epochs):
       for i in range(n_mb):
         loss, stats = self._loss(table[st["perms"][e, i * mb : (i + 1) * mb]], widths, old_log_std)
-        # In place, never set to None: a captured graph keeps accumulating into the same gradient buffers.
-        self.optimizer.zero_grad(set_to_none=False)
-        loss.backward()
+        # The gradients as new tensors, handed to Adam as .grad: no zeroing and accumulating kernels.
+        # Inside a captured graph they live in its memory pool, rewritten at every replay.
+        for p, g in zip(params, torch.autograd.grad(loss, params)):
+          p.grad = g
         self.dist.all_reduce_grads_(params)
         if c.max_grad_norm is not None:
           torch.nn.utils.clip_grad_norm_(params, c.max_grad_norm, foreach=self.cuda)
-        self.optimizer.step()
+        self._adam_step()
         with torch.no_grad():
           st["sums"].add_(stats)
           if c.lr_schedule == "adaptive":  # Eq. 7, on the device

@@ -1,5 +1,6 @@
 """`catwarp bench throughput` end to end on the CPU with tiny worlds: valid JSON and a PNG (no timing checks)."""
 
+import importlib.util
 import json
 import pathlib
 import subprocess
@@ -129,3 +130,22 @@ def test_throughput_bench_measures_data_parallel_scaling(tmp_path):
   assert [r["gpus"] for r in scaling] == [1, 2] and all(r["nworld_per_gpu"] == 3 for r in scaling)
   assert scaling[0]["efficiency"] == 1.0
   assert scaling[1]["efficiency"] == scaling[1]["training"] / (2 * scaling[0]["training"]) > 0
+
+
+def test_update_profile_times_each_variant_on_the_cpu(tmp_path):
+  """bench/update_profile.py end to end on synthetic rollouts of 4 worlds (no timing checks)."""
+  spec = importlib.util.spec_from_file_location("update_profile", pathlib.Path(__file__).parents[1] / "bench" / "update_profile.py")
+  mod = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(mod)
+  out = tmp_path / "up.json"
+  assert mod.main(["--nworld", "4", "--updates", "1", "--variants", "defaults", "no-compile", "--device", "cpu", "--out", str(out)]) == 0
+  payload = json.loads(out.read_text())
+  assert payload["device"] == "cpu" and payload["dims"] == [49, 49, 12]
+  (row,) = payload["results"]
+  assert row["nworld"] == 4 and row["kernels"] is None  # the kernel table is CUDA's
+  for v in row["variants"].values():
+    # 24 x 4 samples in one minibatch (16384 > 96), 5 epochs: 5 steps; no graph on the CPU
+    assert v["update_ms"] > 0 and v["minibatch_steps"] == 5 and not v["graph"]
+  with pytest.raises(SystemExit):  # bad input is refused before anything runs
+    mod.main(["--nworld", "0", "--device", "cpu", "--out", str(tmp_path / "bad.json")])
+  assert not (tmp_path / "bad.json").exists()

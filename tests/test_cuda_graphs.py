@@ -56,7 +56,7 @@ def random_rollout(seed, T=6, N=64, obs=5, act=3, dev="cuda"):
 )
 def test_graph_update_matches_eager(schedule, fused, compiled, bf16):
   cfg = PPOConfig(
-    epochs=3, minibatch_size=96, lr=1e-3, lr_schedule=schedule, value_clip=0.2, fused_adam=fused, compile=compiled, bf16=bf16
+    epochs=3, minibatch_size=96, lr=1e-3, lr_schedule=schedule, value_clip=0.2, fused_adam=fused, compile="on" if compiled else "off", bf16=bf16
   )
   runs = {}
   for graphs in (False, True):
@@ -94,7 +94,7 @@ def test_graph_rollout_stores_what_the_policy_computes(compiled):
 
   env = Env(make_task("g1-flat"), EnvConfig(nworld=32, device="cuda:0", seed=3), CaTConfig())
   torch.manual_seed(0)
-  runner = Runner(env, PPOConfig(horizon=8, cuda_graph_rollout=True, compile=compiled, tf32=False), RunConfig(console=False, log_dir="/tmp/catwarp-test"))
+  runner = Runner(env, PPOConfig(horizon=8, cuda_graph_rollout=True, compile="on" if compiled else "off", tf32=False), RunConfig(console=False, log_dir="/tmp/catwarp-test"))
   shadow = copy.deepcopy(runner.policy)  # same weights (no update runs here), fresh normalisers
   views, close = runner.views, functools.partial(torch.testing.assert_close, rtol=1e-4, atol=1e-4)
   previous = None

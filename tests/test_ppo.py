@@ -127,12 +127,18 @@ CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA de
 
 
 @pytest.mark.parametrize(
-  "device, fused",
-  [("cpu", False), pytest.param("cuda", False, marks=CUDA), pytest.param("cuda", True, marks=CUDA)],
+  "device, fused, compile",
+  [
+    ("cpu", False, "off"),
+    pytest.param("cuda", False, "off", marks=CUDA),
+    pytest.param("cuda", True, "off", marks=CUDA),
+    pytest.param("cuda", True, "on", marks=CUDA),  # compiled loss and compiled (foreach) Adam step
+  ],
 )
-def test_update_matches_a_plain_reference(device, fused):
-  """On CUDA this also pins the capturable Adam (foreach or fused) with its device-tensor lr to stock Adam."""
-  cfg = PPOConfig(horizon=4, epochs=3, minibatch_size=8, lr=1e-2, value_clip=0.2, fused_adam=fused)
+def test_update_matches_a_plain_reference(device, fused, compile):
+  """On CUDA this also pins the capturable Adam (foreach, fused or compiled) with its device-tensor lr
+  to stock Adam."""
+  cfg = PPOConfig(horizon=4, epochs=3, minibatch_size=8, lr=1e-2, value_clip=0.2, fused_adam=fused, compile=compile)
   r = rollout(seed=3)
   g = torch.Generator().manual_seed(4)
   r.dones.copy_((torch.rand(4, 8, generator=g) < 0.2).float())
@@ -161,11 +167,11 @@ def test_update_matches_a_plain_reference(device, fused):
 
 
 def test_compiled_update_matches_the_eager_one():
-  """--ppo.compile: the same two updates (parameters, diagnostics, adaptive lr) as without it."""
+  """--ppo.compile on: the same two updates (parameters, diagnostics, adaptive lr) as without it."""
   base = PPOConfig(horizon=4, epochs=2, minibatch_size=8, lr=1e-2, value_clip=0.2, lr_schedule="adaptive")
   runs = {}
   for compiled in (False, True):
-    pol, ppo = make(dataclasses.replace(base, compile=compiled))
+    pol, ppo = make(dataclasses.replace(base, compile="on" if compiled else "off"))
     infos = []
     for it in range(2):
       r = rollout(seed=10 + it)

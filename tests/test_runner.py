@@ -46,13 +46,13 @@ def test_collect_stores_the_values_of_each_step_and_bootstraps_time_outs(tmp_pat
 
 
 def test_compiled_policy_step_collects_what_the_eager_one_does(tmp_path):
-  """--ppo.compile also compiles the policy half-step (normaliser update, actor, sampling, log pi,
+  """--ppo.compile on also compiles the policy half-step (normaliser update, actor, sampling, log pi,
   critic-input normalisation): two collects from the same seeds must store the same rollout."""
   runs = []
   for compiled in (False, True):
     env = Env(make_task("cartpole"), EnvConfig(nworld=8, decimation=2, episode_length_s=0.1, device="cpu", seed=2), CaTConfig())
     torch.manual_seed(0)
-    runner = Runner(env, PPOConfig(horizon=6, compile=compiled), RunConfig(console=False, log_dir=str(tmp_path)))
+    runner = Runner(env, PPOConfig(horizon=6, compile="on" if compiled else "off"), RunConfig(console=False, log_dir=str(tmp_path)))
     for _ in range(2):
       last = runner.collect()
     runs.append((runner, last.clone()))
