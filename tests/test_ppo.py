@@ -1,5 +1,6 @@
 """CaT-PPO update pieces: the running normaliser against numpy, lr schedules, value clipping."""
 
+import copy
 import dataclasses
 
 import numpy as np
@@ -214,3 +215,42 @@ def test_bf16_minibatch_loss_and_gradient_are_close_to_float32(device):
   assert not torch.equal(g32, g16), "bf16 changed nothing"
   assert torch.nn.functional.cosine_similarity(g32, g16, dim=0) > 0.999
   torch.testing.assert_close(s16[:4], s32[:4], rtol=2e-2, atol=2e-3)  # loss, surrogate, value loss, entropy
+
+
+@pytest.mark.parametrize(
+  "device, compile",
+  [("cpu", "off"), pytest.param("cuda", "off", marks=CUDA), pytest.param("cuda", "on", marks=CUDA)],
+)
+def test_resumed_update_matches_the_continued_one(device, compile):
+  """Adam's state through load_optimizer_state (as --run.resume does) gives the update that the
+  optimiser would have made had it gone on: on CUDA also with the captured graph and the compiled step."""
+  cfg = PPOConfig(horizon=4, epochs=2, minibatch_size=8, lr=1e-2, lr_schedule="adaptive", compile=compile)
+  dev = torch.device(device)
+  to = lambda r: Rollout(**{k: v.to(dev) for k, v in dataclasses.asdict(r).items()})  # noqa: E731
+  pol, _ = make(cfg)
+  pol.to(dev)
+  ppo = PPO(pol, cfg, dev)
+  r1, r2 = to(rollout(seed=20)), to(rollout(seed=21))
+  fill_old(pol, r1)
+  torch.manual_seed(1)
+  ppo.update(r1, torch.zeros(8, device=dev), progress=0.0)
+  saved_pol = {k: v.clone() for k, v in pol.state_dict().items()}
+  saved_opt = copy.deepcopy(ppo.optimizer.state_dict())
+  fill_old(pol, r2)
+  runs = []
+  for resumed in (False, True):
+    if resumed:
+      pol = ActorCritic(3, 3, 2, (8,), (8,), 1.0).to(dev)
+      pol.load_state_dict(saved_pol)
+      ppo = PPO(pol, cfg, dev)
+      ppo.load_optimizer_state(copy.deepcopy(saved_opt))
+    else:
+      pol.load_state_dict(saved_pol)
+    torch.manual_seed(2)
+    info = ppo.update(r2, torch.zeros(8, device=dev), progress=0.0)
+    runs.append(({k: v.detach().cpu().clone() for k, v in pol.state_dict().items()}, info))
+  (a, ia), (b, ib) = runs
+  for name in a:
+    torch.testing.assert_close(b[name], a[name], rtol=1e-5, atol=1e-6, msg=name)
+  assert ib["lr"] == pytest.approx(ia["lr"]) and ib["loss"] == pytest.approx(ia["loss"], rel=1e-5)
+  assert not torch.equal(a["actor.0.weight"], saved_pol["actor.0.weight"].cpu())
