@@ -26,11 +26,11 @@ from catwarp.config import PPOConfig  # noqa: E402
 from catwarp.modules import ActorCritic  # noqa: E402
 from catwarp.ppo import PPO, Rollout  # noqa: E402
 
-VARIANTS = {  # PPOConfig fields over the defaults (compile "auto": on, since this runs on CUDA)
+VARIANTS = {  # PPOConfig fields over the defaults (fused Adam, no torch.compile, float32 with TF32)
   "defaults": {},
-  "bf16": dict(bf16=True),
-  "no-compile": dict(compile="off"),
-  "no-compile-foreach-adam": dict(compile="off", fused_adam=False),
+  "compile": dict(compile="on"),
+  "compile+bf16": dict(compile="on", bf16=True),
+  "foreach-adam": dict(fused_adam=False),
 }
 
 

@@ -122,7 +122,10 @@ def env_and_policy_from_checkpoint(
     legacy = ppo.pop("cuda_graphs")
     ppo.setdefault("cuda_graph_update", legacy)
     ppo.setdefault("cuda_graph_rollout", legacy)
+  if isinstance(ppo.get("compile"), bool):  # runs from before compile became auto / on / off
+    ppo["compile"] = "on" if ppo["compile"] else "off"
   ppo_cfg = PPOConfig(**ppo)
+  ppo_cfg.validate()
   policy = make_policy(env, ppo_cfg)
   policy.load_state_dict(payload["policy"])
   policy.eval()

@@ -101,8 +101,8 @@ class Runner:
     self.critic_in = torch.zeros((2 * ppo_cfg.horizon + 1, env.nworld, t.num_critic_obs), device=env.torch_device)
     self.noise = torch.zeros((env.nworld, t.num_actions), device=env.torch_device)  # N(0, 1) of each policy step
     self.use_graphs = ppo_cfg.cuda_graph_rollout and env.torch_device.type == "cuda"
-    # The policy half-step's maths and the s_terminal normalisation; with compiling on (CUDA by default) Inductor fuses
-    # each into a few kernels (the rollout's policy cost is kernel latency, not arithmetic).
+    # The policy half-step's maths and the s_terminal normalisation; with --ppo.compile (on, or auto on
+    # CUDA) Inductor fuses each into a few kernels (the rollout's policy cost is kernel latency, not arithmetic).
     self._policy_step, self._norm_critic = self._policy_maths, self.policy.critic_obs_norm
     if ppo_cfg.compiles(env.torch_device):
       self._policy_step = torch.compile(self._policy_maths, fullgraph=True, dynamic=False)

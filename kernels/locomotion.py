@@ -12,7 +12,7 @@ Observation layout (nobs = 3 * njoint + 13), see `obs_layout`:
 import warp as wp
 
 from catwarp.kernels.math import quat_rotate_inv
-from catwarp.kernels.mdp import Stat
+from catwarp.kernels.mdp import Stat, add_to_row
 
 
 def obs_layout(njoint: int) -> dict[str, slice]:
@@ -114,9 +114,8 @@ def reward_kernel(
   r_vel_out[worldid] = lin + ang
   r_tau_out[worldid] = r_tau
   reward_out[worldid] = w_vel * (lin + ang) + w_tau * r_tau
-  # this world's own row of stats (nworld, Stat.SIZE): no contention, no atomics
-  stats_inout[worldid, Stat.TRACK_LIN] = stats_inout[worldid, Stat.TRACK_LIN] + lin
-  stats_inout[worldid, Stat.TRACK_ERR] = stats_inout[worldid, Stat.TRACK_ERR] + err
+  add_to_row(stats_inout, worldid, Stat.TRACK_LIN, lin)  # this world's own row: no atomics
+  add_to_row(stats_inout, worldid, Stat.TRACK_ERR, err)
 
 
 @wp.kernel

@@ -58,7 +58,7 @@ def tick_kernel(step_counter_inout: wp.array(dtype=int)):
 
 
 @wp.func
-def _add(stats: wp.array2d(dtype=float), worldid: int, column: int, value: float):
+def add_to_row(stats: wp.array2d(dtype=float), worldid: int, column: int, value: float):
   """One world's own row of `stats`: no other thread writes it, so no atomic is needed."""
   stats[worldid, column] = stats[worldid, column] + value
 
@@ -96,7 +96,7 @@ def done_kernel(
   # fall (no bootstrap from a state we cannot trust) and count it; the runner aborts if it is not rare.
   overflowed = (overflow_inout[worldid] & OVERFLOW_MASK) != 0
   if overflowed:
-    _add(stats_inout, worldid, Stat.OVERFLOW_WORLDS, 1.0)
+    add_to_row(stats_inout, worldid, Stat.OVERFLOW_WORLDS, 1.0)
   overflow_inout[worldid] = 0
 
   step = episode_step_inout[worldid] + 1
@@ -104,19 +104,19 @@ def done_kernel(
   ret = episode_return_inout[worldid] + r
   terminated = terminated_in[worldid] != 0 or not finite or overflowed
   timeout = (not terminated) and step >= max_episode_steps
-  _add(stats_inout, worldid, Stat.STEPS, 1.0)
-  _add(stats_inout, worldid, Stat.REWARD_SUM, r)
-  _add(stats_inout, worldid, Stat.DELTA_SUM, delta_in[worldid])
+  add_to_row(stats_inout, worldid, Stat.STEPS, 1.0)
+  add_to_row(stats_inout, worldid, Stat.REWARD_SUM, r)
+  add_to_row(stats_inout, worldid, Stat.DELTA_SUM, delta_in[worldid])
   if not finite:
-    _add(stats_inout, worldid, Stat.NAN_WORLDS, 1.0)
+    add_to_row(stats_inout, worldid, Stat.NAN_WORLDS, 1.0)
   if terminated or timeout:
-    _add(stats_inout, worldid, Stat.EPISODES, 1.0)
-    _add(stats_inout, worldid, Stat.RETURN_SUM, ret)
-    _add(stats_inout, worldid, Stat.LENGTH_SUM, float(step))
+    add_to_row(stats_inout, worldid, Stat.EPISODES, 1.0)
+    add_to_row(stats_inout, worldid, Stat.RETURN_SUM, ret)
+    add_to_row(stats_inout, worldid, Stat.LENGTH_SUM, float(step))
     if terminated:
-      _add(stats_inout, worldid, Stat.FALLS, 1.0)
+      add_to_row(stats_inout, worldid, Stat.FALLS, 1.0)
     else:
-      _add(stats_inout, worldid, Stat.TIMEOUTS, 1.0)
+      add_to_row(stats_inout, worldid, Stat.TIMEOUTS, 1.0)
     step = 0
     ret = 0.0
   episode_step_inout[worldid] = step

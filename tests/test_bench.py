@@ -138,7 +138,7 @@ def test_update_profile_times_each_variant_on_the_cpu(tmp_path):
   mod = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(mod)
   out = tmp_path / "up.json"
-  assert mod.main(["--nworld", "4", "--updates", "1", "--variants", "defaults", "no-compile", "--device", "cpu", "--out", str(out)]) == 0
+  assert mod.main(["--nworld", "4", "--updates", "1", "--variants", "defaults", "foreach-adam", "--device", "cpu", "--out", str(out)]) == 0
   payload = json.loads(out.read_text())
   assert payload["device"] == "cpu" and payload["dims"] == [49, 49, 12]
   (row,) = payload["results"]

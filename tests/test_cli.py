@@ -53,13 +53,15 @@ def test_eval_accepts_the_checkpoint(trained, tmp_path):
   assert set(result["violation_rate"]) >= {"joint_upper", "gait", "clearance", "tilt"}
 
 
-def test_checkpoint_from_before_the_graph_flags_split_still_loads(trained, tmp_path):
+def test_checkpoint_from_before_the_graph_and_compile_flags_changed_still_loads(trained, tmp_path):
   from catwarp.evaluate import env_and_policy_from_checkpoint
 
   ckpt = torch.load(trained / "model.pt", weights_only=False)
   ppo = ckpt["config"]["ppo"]
   assert ppo.pop("cuda_graph_update") is True and ppo.pop("cuda_graph_rollout") is True
   ppo["cuda_graphs"] = False  # how runs of before the split recorded it
+  assert ppo["compile"] == "off"
+  ppo["compile"] = True  # and compile, before it became auto / on / off
   torch.save(ckpt, tmp_path / "model.pt")
   _, policy = env_and_policy_from_checkpoint(str(tmp_path / "model.pt"), nworld=1, device="cpu")
   torch.testing.assert_close(policy.state_dict()["actor.0.weight"], ckpt["policy"]["actor.0.weight"])
