@@ -53,16 +53,22 @@ def _sync(device: torch.device) -> None:
     torch.cuda.synchronize(device)
 
 
-def time_variant(cfg: PPOConfig, rollout: Rollout, dims: tuple[int, int, int], updates: int, device) -> dict:
+def _warm_ppo(cfg: PPOConfig, rollout: Rollout, dims: tuple[int, int, int], device) -> tuple[PPO, torch.Tensor, float]:
+  """A fresh policy and PPO after two updates (eager, which creates Adam's state and compiles; then,
+  with the graph on, its capture): (ppo, V(s_T) zeros (N,), seconds the two took)."""
   torch.manual_seed(0)
   policy = ActorCritic(*dims, cfg.actor_hidden, cfg.critic_hidden, cfg.init_std).to(device)
   ppo = PPO(policy, cfg, device)
   last = torch.zeros(rollout.rewards.shape[1], device=device)
   t0 = time.perf_counter()
-  for _ in range(2):  # eager (creates Adam's state), then capture
+  for _ in range(2):
     ppo.update(rollout, last, 0.0)
   _sync(device)
-  warm_s = time.perf_counter() - t0
+  return ppo, last, time.perf_counter() - t0
+
+
+def time_variant(cfg: PPOConfig, rollout: Rollout, dims: tuple[int, int, int], updates: int, device) -> dict:
+  ppo, last, warm_s = _warm_ppo(cfg, rollout, dims, device)
   times = []
   for _ in range(updates):
     _sync(device)
@@ -81,14 +87,7 @@ def kernel_table(cfg: PPOConfig, rollout: Rollout, dims: tuple[int, int, int], d
   """One eager update (no graph) under torch.profiler: kernels by total GPU time."""
   from torch.profiler import ProfilerActivity, profile
 
-  cfg = dataclasses.replace(cfg, cuda_graph_update=False)
-  torch.manual_seed(0)
-  policy = ActorCritic(*dims, cfg.actor_hidden, cfg.critic_hidden, cfg.init_std).to(device)
-  ppo = PPO(policy, cfg, device)
-  last = torch.zeros(rollout.rewards.shape[1], device=device)
-  for _ in range(2):
-    ppo.update(rollout, last, 0.0)
-  _sync(device)
+  ppo, last, _ = _warm_ppo(dataclasses.replace(cfg, cuda_graph_update=False), rollout, dims, device)
   with profile(activities=[ProfilerActivity.CUDA]) as prof:
     ppo.update(rollout, last, 0.0)
     _sync(device)
