@@ -34,7 +34,8 @@ run_phase() {
       python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --ppo.compile on \
         --ppo.bf16 --out "$out/throughput_bf16.json" > "$out/throughput_bf16.txt" 2>&1 ;;
     update)  # the update alone on synthetic rollouts: each variant's ms, and its kernels by GPU time
-      python3 bench/update_profile.py --nworld ${VARIANT_NWORLD:-4096 8192} --out "$out/update_profile.json" > "$out/update_profile.txt" 2>&1 ;;
+      python3 bench/update_profile.py --nworld ${VARIANT_NWORLD:-4096 8192} --variants compile compile-unaligned defaults unaligned compile+bf16 \
+        --out "$out/update_profile.json" > "$out/update_profile.txt" 2>&1 ;;
     peer)  # mjlab's files may still be on their way: wait for gpu_unpack.sh to finish them
       for _ in $(seq 600); do [ -f "$MJSITE/.complete" ] && break; sleep 1; done
       [ -f "$MJSITE/.complete" ] || { echo "gpu_evidence: no mjlab in $MJSITE after 10 min" | tee -a "$out/steps.txt" >&2; return 1; }

@@ -26,10 +26,12 @@ from catwarp.config import PPOConfig  # noqa: E402
 from catwarp.modules import ActorCritic  # noqa: E402
 from catwarp.ppo import PPO, Rollout  # noqa: E402
 
-VARIANTS = {  # PPOConfig fields over the defaults (fused Adam, no torch.compile, float32 with TF32)
+VARIANTS = {  # PPOConfig fields over the defaults (fused Adam, float32 with TF32, aligned inputs)
   "defaults": {},
   "compile": dict(compile="on"),
   "compile+bf16": dict(compile="on", bf16=True),
+  "compile-unaligned": dict(compile="on", align_inputs=False),
+  "unaligned": dict(align_inputs=False),
   "foreach-adam": dict(fused_adam=False),
 }
 

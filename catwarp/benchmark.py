@@ -2,6 +2,7 @@
 
 For each nworld, in one process on one device:
   physics   decimation x mujoco_warp.step alone, graph-captured        -> env-steps/s
+            (on standing robots, and replayed on the states N(0, 1) actions lead to)
   env       our whole captured env step (physics + every kernel)      -> env-steps/s
   rollout   env step + policy inference + storage (Runner.collect)    -> env-steps/s
   training  one PPO iteration (rollout + update)                      -> env-steps/s, update share
@@ -119,6 +120,71 @@ def _time_steps(env: Env, launch, steps: int, chunk: int = 50) -> float:
       launch()
     _sync(env.device)
     total += time.perf_counter() - t0
+    done += n
+  return total
+
+
+# Data fields that carry one physics step's state into the next (what the replay restores).
+_STATE_FIELDS = ("qpos", "qvel", "act", "ctrl", "qacc_warmstart")
+
+
+def _state_views(env: Env) -> dict[str, torch.Tensor]:
+  """Zero-copy (nworld, ...) views of the Data fields in _STATE_FIELDS (empty ones left out)."""
+  return {f: wp.to_torch(getattr(env.d, f)) for f in _STATE_FIELDS if getattr(env.d, f).size}
+
+
+def record_random_action_states(env: Env, steps: int) -> list[dict[str, torch.Tensor]]:
+  """From fresh resets, `steps` env steps under N(0, 1) actions; for each, the state that enters its
+  physics (qpos, qvel, act, qacc_warmstart as the last step's resets left them, and the ctrl this
+  step's actions give) and `done` (nworld,) after it (1 where the world was reset)."""
+  views = _state_views(env)
+  actions = env.view("actions")
+  env.reset()
+  states = []
+  for _ in range(steps):
+    state = {f: v.clone() for f, v in views.items() if f != "ctrl"}
+    actions.normal_()
+    env.step()
+    state["ctrl"] = views["ctrl"].clone()  # what actions_to_ctrl wrote before the substeps
+    state["done"] = env.view("done").clone()
+    states.append(state)
+  return states
+
+
+def time_replay(env: Env, graph, states: list[dict[str, torch.Tensor]]) -> float:
+  """Seconds of the physics graph alone, launched once on each recorded state: the state is written
+  back into Data untimed, and only the graph is timed (CUDA events on the env's stream; a host clock
+  on the CPU device, whose launches run synchronously)."""
+  views = _state_views(env)
+  stream = wp.stream_to_torch(env.stream) if env.stream is not None else None
+  total, events = 0.0, []
+  with wp.ScopedDevice(env.device), env._scoped_stream():
+    for state in states:
+      for f, v in views.items():
+        v.copy_(state[f])
+      if stream is not None:
+        start, end = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
+        start.record(stream)
+        wp.capture_launch(graph)
+        end.record(stream)
+        events.append((start, end))
+      else:
+        t0 = time.perf_counter()
+        wp.capture_launch(graph)
+        total += time.perf_counter() - t0
+  _sync(env.device)
+  return total + sum(s.elapsed_time(e) for s, e in events) / 1e3
+
+
+def _replay_physics(env: Env, graph, steps: int, chunk: int = 50) -> float:
+  """Seconds of the physics graph alone on the states the env visits under N(0, 1) actions, recorded
+  and replayed `chunk` steps at a time. Standing robots, which the `physics` stage steps, load the
+  solver differently from the flailing and falling ones an untrained policy drives, which the
+  rollout and training stages step: this is the limit those stages are held to."""
+  total, done = 0.0, 0
+  while done < steps:
+    n = min(chunk, steps - done)
+    total += time_replay(env, graph, record_random_action_states(env, n))
     done += n
   return total
 
@@ -290,6 +356,7 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   row["env_random_actions"] = cfg.steps * nworld / secs
   used, _ = env.contact_usage()
   row["contacts"]["used_random_actions"] = used
+  row["physics_random_actions"] = cfg.steps * nworld / _replay_physics(env, graph, cfg.steps)
   env.view("actions").zero_()  # the profile steps standing robots, as the env stage does
   row["kernel_profile"] = _kernel_profile(env, cfg.kernel_steps)
 
@@ -300,6 +367,9 @@ def measure(cfg: Throughput, nworld: int) -> dict:
     row["baseline_no_cuda_graphs"] = _time_ppo(env, dataclasses.replace(ppo, cuda_graph_update=False, cuda_graph_rollout=False), cfg.iterations, mem, {})
   for stage in STAGES[1:]:
     row[f"{stage}_vs_physics"] = row[stage] / row["physics"]
+  # the stages that step flailing robots, over the physics limit on the states they visit
+  for stage in ("env_random_actions", "rollout", "training"):
+    row[f"{stage}_vs_physics_random"] = row[stage] / row["physics_random_actions"]
   return row
 
 
@@ -355,6 +425,7 @@ def plot(rows: list[dict], path: pathlib.Path, title: str) -> None:
   n = [r["nworld"] for r in rows]
   for stage in STAGES:
     ax.plot(n, [r[stage] for r in rows], marker="o", label=stage)
+  ax.plot(n, [r["physics_random_actions"] for r in rows], marker=".", ls=":", color="C0", label="physics, N(0, 1) actions")
   base = [r.get("baseline_no_cuda_graphs") for r in rows]
   if all(base):
     ax.plot(n, [b["training"] for b in base], marker="x", ls="--", color="grey", label="training, no CUDA graphs")
@@ -370,14 +441,18 @@ def plot(rows: list[dict], path: pathlib.Path, title: str) -> None:
 
 
 def table(rows: list[dict]) -> str:
-  cols = ("nworld", "physics", "env", "env rand", "rollout", "training", "env/phys", "train/phys", "update", "pol/sto/upd ms", "no-graph train", "contacts")
-  widths = (7, 11, 11, 11, 11, 11, 8, 10, 7, 16, 14, 9)
+  cols = (
+    "nworld", "physics", "env", "phys rand", "env rand", "rollout", "training", "env/phys", "train/phys",
+    "train/phys rand", "update", "pol/sto/upd ms", "no-graph train", "contacts",
+  )  # fmt: skip
+  widths = (7, 11, 11, 11, 11, 11, 11, 8, 10, 15, 7, 16, 14, 9)
   lines = [" ".join(f"{c:>{w}}" for c, w in zip(cols, widths))]
   for r in rows:
     base = r.get("baseline_no_cuda_graphs")
     cells = (
-      r["nworld"], f"{r['physics']:.0f}", f"{r['env']:.0f}", f"{r['env_random_actions']:.0f}", f"{r['rollout']:.0f}", f"{r['training']:.0f}",
-      f"{r['env_vs_physics']:.2f}", f"{r['training_vs_physics']:.2f}", f"{r['update_share']:.2f}",
+      r["nworld"], f"{r['physics']:.0f}", f"{r['env']:.0f}", f"{r['physics_random_actions']:.0f}", f"{r['env_random_actions']:.0f}",
+      f"{r['rollout']:.0f}", f"{r['training']:.0f}", f"{r['env_vs_physics']:.2f}", f"{r['training_vs_physics']:.2f}",
+      f"{r['training_vs_physics_random']:.2f}", f"{r['update_share']:.2f}",
       "/".join(f"{1e3 * x:.1f}" for x in (r["rollout_split_s"]["policy"], r["rollout_split_s"]["storage"], r["update_s"])),
       f"{base['training']:.0f}" if base else "-", f"{r['contacts']['share']:.3f}",
     )  # fmt: skip

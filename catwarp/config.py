@@ -132,6 +132,11 @@ class PPOConfig:
   """On CUDA, let float32 matrix products use TF32 tensor cores (about 1e-3 relative error; MLPs of
   <= 512 units need no more). Off gives full float32, as the GPU tests that compare batched against
   per-step passes need."""
+  align_inputs: bool = True
+  """Zero-pad the update's network inputs (and the first layers' weights, inside the pass) to a
+  multiple of 8 columns, so that cuBLAS runs its aligned GEMM kernels for the first layers; the same
+  maths (tests/test_ppo.py checks the update against the unpadded one). Off only to measure it
+  (bench/update_profile.py)."""
   cuda_graph_rollout: bool = True
   """On CUDA, capture the rollout's policy half-steps as CUDA graphs too (2 x horizon + 1 graphs in
   one pool; with several ranks the normaliser reductions stay outside them). On an H100 it cut the

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from catwarp.distributed import SINGLE, Dist
@@ -33,6 +34,29 @@ def mlp(n_in: int, hidden: tuple[int, ...], n_out: int) -> nn.Sequential:
     n_in = h
   layers.append(nn.Linear(n_in, n_out))
   return nn.Sequential(*layers)
+
+
+ALIGN = 8
+"""Columns that a matrix's rows are padded to for cuBLAS's aligned GEMM kernels (16 bytes or more in
+float32 and bfloat16): g1-flat's 49 observations would otherwise send the first layer of both
+networks to its slow unaligned (align1) kernels."""
+
+
+def aligned_width(n: int) -> int:
+  """n rounded up to a multiple of ALIGN."""
+  return -(-n // ALIGN) * ALIGN
+
+
+def mlp_aligned(net: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+  """net(x[:, :in_features]) for x (B, aligned_width(in_features)) zero-padded past in_features, with
+  rows 16-byte aligned (a view into a wider table will do): the first layer's weight is padded with
+  zero columns alike, so its GEMMs (forward, and the weight gradient) run aligned. The padding adds
+  exact zeros, and the padded weight's gradient is sliced back to the (out, in_features) parameter."""
+  first = net[0]
+  h = F.linear(x, F.pad(first.weight, (0, x.shape[-1] - first.in_features)), first.bias)
+  for layer in list(net)[1:]:
+    h = layer(h)
+  return h
 
 
 class RunningNorm(nn.Module):
@@ -104,6 +128,10 @@ class ActorCritic(nn.Module):
   def value_normalized(self, critic_obs_n: torch.Tensor) -> torch.Tensor:
     """V of normalised critic inputs (..., num_critic_obs) -> (...)."""
     return self.critic(critic_obs_n).squeeze(-1)
+
+  def heads_aligned(self, obs_n: torch.Tensor, critic_obs_n: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(mu (B, na), V (B,)) of normalised inputs zero-padded to aligned widths (see mlp_aligned)."""
+    return mlp_aligned(self.actor, obs_n), mlp_aligned(self.critic, critic_obs_n).squeeze(-1)
 
   def value(self, critic_obs: torch.Tensor) -> torch.Tensor:
     """(B,) values."""

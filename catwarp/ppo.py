@@ -5,11 +5,12 @@ from __future__ import annotations
 import dataclasses
 
 import torch
+import torch.nn.functional as F
 
 from catwarp.config import PPOConfig
 from catwarp.distributed import SINGLE, Dist
 from catwarp.gae import cat_gae
-from catwarp.modules import ActorCritic, gaussian_entropy, gaussian_log_prob
+from catwarp.modules import ActorCritic, aligned_width, gaussian_entropy, gaussian_log_prob
 
 
 class NonFiniteLossError(RuntimeError):
@@ -166,7 +167,10 @@ class PPO:
     logp_old, v_old, adv_mb, ret = rest.unbind(1)
     # no weight cache: casts are recorded into a captured graph, and the weights change between steps
     with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=c.bf16, cache_enabled=False):
-      mu, v = pol.actor(obs_mb), pol.value_normalized(cobs_mb)
+      if c.align_inputs:
+        mu, v = pol.heads_aligned(obs_mb, cobs_mb)
+      else:
+        mu, v = pol.actor(obs_mb), pol.value_normalized(cobs_mb)
     mu, v = mu.float(), v.float()  # no-ops in float32
     logp = gaussian_log_prob(act_mb, mu, pol.log_std)
     ratio = torch.exp(logp - logp_old)
@@ -208,7 +212,12 @@ class PPO:
       old_log_std = pol.log_std.detach().clone()
       # Every per-sample quantity in one (samples, D) table, the observations normalised once (the
       # normalisers stay fixed during the update): a minibatch is then one gather, not eight.
-      obs_n, cobs_n = pol.normalize(flat(rollout.obs), flat(rollout.critic_obs))
+      # With align_inputs the two observation blocks are zero-padded to multiples of ALIGN columns, so
+      # that a minibatch's blocks start 16-byte aligned and its rows are too (140 floats for g1-flat).
+      obs_n, cobs_n = (
+        F.pad(x, (0, aligned_width(x.shape[1]) - x.shape[1])) if c.align_inputs else x
+        for x in pol.normalize(flat(rollout.obs), flat(rollout.critic_obs))
+      )
       table = torch.cat([obs_n, cobs_n, act, old_mu, torch.stack([old_logp, old_v, adv, returns], 1)], 1)
     widths = (obs_n.shape[1], cobs_n.shape[1], act.shape[1], act.shape[1], 4)
     st["sums"].zero_()

@@ -22,8 +22,9 @@ def test_throughput_bench_writes_json_and_png(tmp_path):
   assert [r["nworld"] for r in payload["results"]] == [2, 3]
   assert payload["complete"] and not (tmp_path / ".tp.json.tmp").exists()
   for row in payload["results"]:
-    for stage in ("physics", "env", "env_random_actions", "rollout", "training"):
+    for stage in ("physics", "physics_random_actions", "env", "env_random_actions", "rollout", "training"):
       assert row[stage] > 0
+    assert row["training_vs_physics_random"] == row["training"] / row["physics_random_actions"]
     assert 0 < row["update_share"] < 1
     split = row["rollout_split_s"]  # policy and storage half-steps timed alone; the env is the rest
     assert split["policy"] > 0 and split["storage"] > 0
@@ -36,6 +37,32 @@ def test_throughput_bench_writes_json_and_png(tmp_path):
     assert row["compile_s"] > 0 and row["first_step_s"] > 0
     assert row["kernel_profile"] is None  # Warp's activity timing is CUDA-only
   assert out.with_suffix(".png").stat().st_size > 1000
+
+
+def test_replayed_physics_steps_the_recorded_states():
+  """The random-action physics limit replays the states the env visited: the physics graph launched
+  on a recorded state lands on the next recorded state in every world that was not reset."""
+  import torch
+  import warp as wp
+
+  from catwarp.benchmark import _physics_graph, record_random_action_states, time_replay
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.tasks import make_task
+
+  env = Env(make_task("g1-flat"), EnvConfig(nworld=3, device="cpu", seed=3))
+  graph = _physics_graph(env)
+  states = record_random_action_states(env, 6)
+  assert not torch.equal(states[0]["ctrl"], states[1]["ctrl"])  # fresh actions every step
+  checked = 0
+  for k in range(len(states) - 1):
+    assert time_replay(env, graph, [states[k]]) > 0
+    qpos, qvel = (wp.to_torch(getattr(env.d, f)) for f in ("qpos", "qvel"))
+    kept = states[k]["done"] == 0
+    torch.testing.assert_close(qpos[kept], states[k + 1]["qpos"][kept], rtol=0, atol=0)
+    torch.testing.assert_close(qvel[kept], states[k + 1]["qvel"][kept], rtol=0, atol=0)
+    checked += int(kept.sum())
+  assert checked > 0
 
 
 def test_kernel_times_are_split_into_ours_and_mujoco_warps():

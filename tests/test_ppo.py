@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from catwarp.config import PPOConfig
-from catwarp.modules import ActorCritic, RunningNorm, gaussian_entropy, gaussian_log_prob
+from catwarp.modules import ALIGN, ActorCritic, RunningNorm, aligned_width, gaussian_entropy, gaussian_log_prob, mlp, mlp_aligned
 from catwarp.ppo import PPO, Rollout
 
 
@@ -128,18 +128,21 @@ CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA de
 
 
 @pytest.mark.parametrize(
-  "device, fused, compile",
+  "device, fused, compile, align",
   [
-    ("cpu", False, "off"),
-    pytest.param("cuda", False, "off", marks=CUDA),
-    pytest.param("cuda", True, "off", marks=CUDA),
-    pytest.param("cuda", True, "on", marks=CUDA),  # compiled loss and compiled (foreach) Adam step
+    ("cpu", False, "off", True),
+    ("cpu", False, "off", False),  # the network inputs as they come, not padded to ALIGN columns
+    pytest.param("cuda", False, "off", True, marks=CUDA),
+    pytest.param("cuda", True, "off", True, marks=CUDA),
+    pytest.param("cuda", True, "on", True, marks=CUDA),  # compiled loss and compiled (foreach) Adam step
   ],
 )
-def test_update_matches_a_plain_reference(device, fused, compile):
+def test_update_matches_a_plain_reference(device, fused, compile, align):
   """On CUDA this also pins the capturable Adam (foreach, fused or compiled) with its device-tensor lr
   to stock Adam."""
-  cfg = PPOConfig(horizon=4, epochs=3, minibatch_size=8, lr=1e-2, value_clip=0.2, fused_adam=fused, compile=compile)
+  cfg = PPOConfig(
+    horizon=4, epochs=3, minibatch_size=8, lr=1e-2, value_clip=0.2, fused_adam=fused, compile=compile, align_inputs=align
+  )
   r = rollout(seed=3)
   g = torch.Generator().manual_seed(4)
   r.dones.copy_((torch.rand(4, 8, generator=g) < 0.2).float())
@@ -165,6 +168,23 @@ def test_update_matches_a_plain_reference(device, fused, compile):
   for (name, a), b in zip(pol.state_dict().items(), ref.state_dict().values()):
     torch.testing.assert_close(a.cpu(), b, rtol=1e-5, atol=1e-6, msg=name)
   assert not torch.equal(ref.state_dict()["actor.0.weight"], start["actor.0.weight"])
+
+
+def test_aligned_mlp_pass_matches_the_plain_one():
+  """mlp_aligned on inputs zero-padded to ALIGN columns (a view into a wider table, as the update
+  takes them): the plain MLP's output and the same gradients, in the parameters' own shapes."""
+  torch.manual_seed(0)
+  net = mlp(5, (16, 8), 3)
+  x = torch.randn(32, 5)
+  assert aligned_width(5) == ALIGN == 8 and aligned_width(16) == 16
+  table = torch.cat([x, torch.zeros(32, 3), torch.randn(32, 4)], 1)  # padded block, then other columns
+  out = {}
+  for name, y in (("plain", net(x)), ("aligned", mlp_aligned(net, table[:, :8]))):
+    out[name] = (y, torch.autograd.grad(y.square().sum(), list(net.parameters())))
+  torch.testing.assert_close(out["aligned"][0], out["plain"][0], rtol=1e-6, atol=1e-6)
+  for a, b, p in zip(out["aligned"][1], out["plain"][1], net.parameters()):
+    assert a.shape == p.shape
+    torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
 
 
 def test_compiled_update_matches_the_eager_one():
