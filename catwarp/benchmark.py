@@ -6,8 +6,9 @@ For each nworld, in one process on one device:
   env       our whole captured env step (physics + every kernel)      -> env-steps/s
   rollout   env step + policy inference + storage (Runner.collect)    -> env-steps/s
   training  one PPO iteration (rollout + update)                      -> env-steps/s, update share
-plus compile/first-step time, peak device memory per stage and contact-buffer use, and (on CUDA) the
-GPU time of every kernel of one env step, ours against MuJoCo-Warp's.
+plus the ms of our kernels alone (the env step's graph without its physics), compile/first-step
+time, peak device memory per stage and contact-buffer use, and (on CUDA) the GPU time of every
+kernel of one env step, ours against MuJoCo-Warp's.
 """
 
 from __future__ import annotations
@@ -105,6 +106,14 @@ def _physics_graph(env: Env):
     with wp.ScopedCapture(device=env.device, stream=env.stream) as capture:
       for _ in range(env.cfg.decimation):
         mjw.step(env.m, env.d)
+  return capture.graph
+
+
+def _kernels_graph(env: Env):
+  """The env step with its physics left out, captured once: every one of our kernels and copies."""
+  with wp.ScopedDevice(env.device), env._scoped_stream():
+    with wp.ScopedCapture(device=env.device, stream=env.stream) as capture:
+      env._step_body(physics=False)
   return capture.graph
 
 
@@ -341,6 +350,15 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   row["physics"] = cfg.steps * nworld / secs
   row["memory_bytes"]["physics"] = mem.read()
 
+  kernels = _kernels_graph(env)
+
+  def kernels_alone():
+    with wp.ScopedDevice(env.device), env._scoped_stream():
+      wp.capture_launch(kernels)
+
+  # our kernels' own share of the env step, as captured (gaps between kernels included)
+  row["kernels_ms_per_step"] = 1e3 * _time_steps(env, kernels_alone, cfg.steps) / cfg.steps
+
   mem.reset()
   secs = _time_steps(env, lambda: env.step(zeros), cfg.steps)
   row["env"] = cfg.steps * nworld / secs
@@ -443,9 +461,9 @@ def plot(rows: list[dict], path: pathlib.Path, title: str) -> None:
 def table(rows: list[dict]) -> str:
   cols = (
     "nworld", "physics", "env", "phys rand", "env rand", "rollout", "training", "env/phys", "train/phys",
-    "train/phys rand", "update", "pol/sto/upd ms", "no-graph train", "contacts",
+    "train/phys rand", "update", "kernels ms/step", "pol/sto/upd ms", "no-graph train", "contacts",
   )  # fmt: skip
-  widths = (7, 11, 11, 11, 11, 11, 11, 8, 10, 15, 7, 16, 14, 9)
+  widths = (7, 11, 11, 11, 11, 11, 11, 8, 10, 15, 7, 15, 16, 14, 9)
   lines = [" ".join(f"{c:>{w}}" for c, w in zip(cols, widths))]
   for r in rows:
     base = r.get("baseline_no_cuda_graphs")
@@ -453,6 +471,7 @@ def table(rows: list[dict]) -> str:
       r["nworld"], f"{r['physics']:.0f}", f"{r['env']:.0f}", f"{r['physics_random_actions']:.0f}", f"{r['env_random_actions']:.0f}",
       f"{r['rollout']:.0f}", f"{r['training']:.0f}", f"{r['env_vs_physics']:.2f}", f"{r['training_vs_physics']:.2f}",
       f"{r['training_vs_physics_random']:.2f}", f"{r['update_share']:.2f}",
+      f"{r['kernels_ms_per_step']:.3f}",
       "/".join(f"{1e3 * x:.1f}" for x in (r["rollout_split_s"]["policy"], r["rollout_split_s"]["storage"], r["update_s"])),
       f"{base['training']:.0f}" if base else "-", f"{r['contacts']['share']:.3f}",
     )  # fmt: skip

@@ -135,14 +135,16 @@ class Env:
   def _launch(self, kernel, dim, inputs):
     wp.launch(kernel, dim=dim, inputs=inputs, device=self.device)
 
-  def _step_body(self) -> None:
+  def _step_body(self, physics: bool = True) -> None:
+    """One policy step: ctrl from the actions, `decimation` physics steps (physics=False leaves them
+    out, which only the benchmark's kernels-alone stage does), then every kernel of the task and CaT."""
     n, t, d = self.nworld, self.task, self.d
     self._launch(
       mdp.actions_to_ctrl_kernel,
       (n, t.num_actions),
       [self.actuators, self.default_ctrl, t.action_scale, t.action_clip, self.actions, d.ctrl],
     )
-    for _ in range(self.cfg.decimation):
+    for _ in range(self.cfg.decimation if physics else 0):
       mjw.step(self.m, d)
     t.evaluate(self)  # reward, c, terminated from (s_{t+1}, a_t, a_{t-1})
     nc = t.layout.size

@@ -25,6 +25,7 @@ def test_throughput_bench_writes_json_and_png(tmp_path):
     for stage in ("physics", "physics_random_actions", "env", "env_random_actions", "rollout", "training"):
       assert row[stage] > 0
     assert row["training_vs_physics_random"] == row["training"] / row["physics_random_actions"]
+    assert row["kernels_ms_per_step"] > 0
     assert 0 < row["update_share"] < 1
     split = row["rollout_split_s"]  # policy and storage half-steps timed alone; the env is the rest
     assert split["policy"] > 0 and split["storage"] > 0
