@@ -163,7 +163,7 @@ class PPO:
     diagnostics [loss, surrogate, value loss, entropy, KL(old || new), clip fraction] (6,), detached.
     With `cfg.compile` this is what torch.compile fuses (forward and, through autograd, backward)."""
     c, pol = self.cfg, self.policy
-    obs_mb, cobs_mb, act_mb, mu_old, rest = rows.split(widths, dim=1)
+    obs_mb, cobs_mb, act_mb, mu_old, rest, *_ = rows.split(widths, dim=1)
     logp_old, v_old, adv_mb, ret = rest.unbind(1)
     # no weight cache: casts are recorded into a captured graph, and the weights change between steps
     with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=c.bf16, cache_enabled=False):
@@ -212,14 +212,13 @@ class PPO:
       old_log_std = pol.log_std.detach().clone()
       # Every per-sample quantity in one (samples, D) table, the observations normalised once (the
       # normalisers stay fixed during the update): a minibatch is then one gather, not eight.
-      # With align_inputs the two observation blocks are zero-padded to multiples of ALIGN columns, so
-      # that a minibatch's blocks start 16-byte aligned and its rows are too (140 floats for g1-flat).
-      obs_n, cobs_n = (
-        F.pad(x, (0, aligned_width(x.shape[1]) - x.shape[1])) if c.align_inputs else x
-        for x in pol.normalize(flat(rollout.obs), flat(rollout.critic_obs))
-      )
-      table = torch.cat([obs_n, cobs_n, act, old_mu, torch.stack([old_logp, old_v, adv, returns], 1)], 1)
+      # With align_inputs the two observation blocks and the whole row are zero-padded to multiples of
+      # ALIGN columns, so that a minibatch's observation blocks start, and its rows run, 16-byte aligned.
+      pad = lambda x: F.pad(x, (0, aligned_width(x.shape[1]) - x.shape[1])) if c.align_inputs else x  # noqa: E731
+      obs_n, cobs_n = (pad(x) for x in pol.normalize(flat(rollout.obs), flat(rollout.critic_obs)))
+      table = pad(torch.cat([obs_n, cobs_n, act, old_mu, torch.stack([old_logp, old_v, adv, returns], 1)], 1))
     widths = (obs_n.shape[1], cobs_n.shape[1], act.shape[1], act.shape[1], 4)
+    widths += (table.shape[1] - sum(widths),)  # the row's padding (0 columns without align_inputs)
     st["sums"].zero_()
     params = list(pol.parameters())
     for e in range(c.epochs):
