@@ -100,21 +100,32 @@ def _sync(device: str) -> None:
     torch.cuda.synchronize()
 
 
-def _physics_graph(env: Env):
-  """decimation x mjw.step on the env's Model/Data, captured once (the env's own kernels left out)."""
+def _capture(env: Env, body):
+  """body() captured once as a Warp graph on the env's device and stream."""
   with wp.ScopedDevice(env.device), env._scoped_stream():
     with wp.ScopedCapture(device=env.device, stream=env.stream) as capture:
-      for _ in range(env.cfg.decimation):
-        mjw.step(env.m, env.d)
+      body()
   return capture.graph
+
+
+def _launch(env: Env, graph) -> None:
+  with wp.ScopedDevice(env.device), env._scoped_stream():
+    wp.capture_launch(graph)
+
+
+def _physics_graph(env: Env):
+  """decimation x mjw.step on the env's Model/Data (the env's own kernels left out)."""
+
+  def physics():
+    for _ in range(env.cfg.decimation):
+      mjw.step(env.m, env.d)
+
+  return _capture(env, physics)
 
 
 def _kernels_graph(env: Env):
-  """The env step with its physics left out, captured once: every one of our kernels and copies."""
-  with wp.ScopedDevice(env.device), env._scoped_stream():
-    with wp.ScopedCapture(device=env.device, stream=env.stream) as capture:
-      env._step_body(physics=False)
-  return capture.graph
+  """The env step with its physics left out: every one of our kernels and copies."""
+  return _capture(env, lambda: env._step_body(physics=False))
 
 
 def _time_steps(env: Env, launch, steps: int, chunk: int = 50) -> float:
@@ -341,23 +352,12 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   graph = _physics_graph(env)
   env.view("actions").zero_()
   mem.reset()
-
-  def physics():
-    with wp.ScopedDevice(env.device), env._scoped_stream():
-      wp.capture_launch(graph)
-
-  secs = _time_steps(env, physics, cfg.steps)
+  secs = _time_steps(env, lambda: _launch(env, graph), cfg.steps)
   row["physics"] = cfg.steps * nworld / secs
   row["memory_bytes"]["physics"] = mem.read()
 
-  kernels = _kernels_graph(env)
-
-  def kernels_alone():
-    with wp.ScopedDevice(env.device), env._scoped_stream():
-      wp.capture_launch(kernels)
-
-  # our kernels' own share of the env step, as captured (gaps between kernels included)
-  row["kernels_ms_per_step"] = 1e3 * _time_steps(env, kernels_alone, cfg.steps) / cfg.steps
+  kernels = _kernels_graph(env)  # our kernels' own share of the env step, gaps between them included
+  row["kernels_ms_per_step"] = 1e3 * _time_steps(env, lambda: _launch(env, kernels), cfg.steps) / cfg.steps
 
   mem.reset()
   secs = _time_steps(env, lambda: env.step(zeros), cfg.steps)

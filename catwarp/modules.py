@@ -51,9 +51,11 @@ def mlp_aligned(net: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
   """net(x[:, :in_features]) for x (B, aligned_width(in_features)) zero-padded past in_features, with
   rows 16-byte aligned (a view into a wider table will do): the first layer's weight is padded with
   zero columns alike, so its GEMMs (forward, and the weight gradient) run aligned. The padding adds
-  exact zeros, and the padded weight's gradient is sliced back to the (out, in_features) parameter."""
+  exact zeros, and the padded weight's gradient is sliced back to the (out, in_features) parameter.
+  Unpadded x (B, in_features) is the plain pass."""
   first = net[0]
-  h = F.linear(x, F.pad(first.weight, (0, x.shape[-1] - first.in_features)), first.bias)
+  pad = x.shape[-1] - first.in_features
+  h = F.linear(x, F.pad(first.weight, (0, pad)) if pad else first.weight, first.bias)
   for layer in list(net)[1:]:
     h = layer(h)
   return h
@@ -130,7 +132,7 @@ class ActorCritic(nn.Module):
     return self.critic(critic_obs_n).squeeze(-1)
 
   def heads_aligned(self, obs_n: torch.Tensor, critic_obs_n: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """(mu (B, na), V (B,)) of normalised inputs zero-padded to aligned widths (see mlp_aligned)."""
+    """(mu (B, na), V (B,)) of normalised inputs, zero-padded to aligned widths or not (see mlp_aligned)."""
     return mlp_aligned(self.actor, obs_n), mlp_aligned(self.critic, critic_obs_n).squeeze(-1)
 
   def value(self, critic_obs: torch.Tensor) -> torch.Tensor:

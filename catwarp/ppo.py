@@ -167,10 +167,7 @@ class PPO:
     logp_old, v_old, adv_mb, ret = rest.unbind(1)
     # no weight cache: casts are recorded into a captured graph, and the weights change between steps
     with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=c.bf16, cache_enabled=False):
-      if c.align_inputs:
-        mu, v = pol.heads_aligned(obs_mb, cobs_mb)
-      else:
-        mu, v = pol.actor(obs_mb), pol.value_normalized(cobs_mb)
+      mu, v = pol.heads_aligned(obs_mb, cobs_mb)  # the plain pass where align_inputs left them unpadded
     mu, v = mu.float(), v.float()  # no-ops in float32
     logp = gaussian_log_prob(act_mb, mu, pol.log_std)
     ratio = torch.exp(logp - logp_old)
