@@ -6,8 +6,8 @@
 # NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
 # VARIANT_NWORLD (the compile/foreach/bf16/update phases' sizes, default "4096 8192"), STEPS, TRAIN_S, MJSITE,
 # MJBACK override the defaults; PEER_JSON names the throughput JSON in OUT that the peer phase reuses
-# for catwarp (default throughput.json; e.g. throughput_compile.json); THROUGHPUT_ARGS adds options to the throughput phase (e.g.
-# "--no-baseline"), TRAIN_ARGS to the train phase (e.g. "--ppo.bf16").
+# for catwarp (default throughput.json; e.g. throughput_compile.json); THROUGHPUT_ARGS adds options
+# to the throughput phase (e.g. "--no-baseline"), TRAIN_ARGS to the train phase (e.g. "--ppo.bf16").
 set -uo pipefail
 out=${1:?output folder}
 shift
@@ -40,8 +40,8 @@ run_phase() {
     peer)  # mjlab's files may still be on their way: wait for gpu_unpack.sh to finish them
       for _ in $(seq 600); do [ -f "$MJSITE/.complete" ] && break; sleep 1; done
       [ -f "$MJSITE/.complete" ] || { echo "gpu_evidence: no mjlab in $MJSITE after 10 min" | tee -a "$out/steps.txt" >&2; return 1; }
-      local reuse=()  # catwarp's run: PEER_JSON (a file in OUT, default the throughput phase's) if it ran in this call, else measured here
-      [ -f "$out/${PEER_JSON:-throughput.json}" ] && reuse=(--catwarp-json "$out/${PEER_JSON:-throughput.json}")
+      local ours="$out/${PEER_JSON:-throughput.json}" reuse=()  # catwarp's run, if made in this call; else measured here
+      [ -f "$ours" ] && reuse=(--catwarp-json "$ours")
       python3 bench/peers/compare.py --nworld 4096 8192 --mjlab-path "$MJSITE" --mjlab-fallback "$MJBACK" \
         "${reuse[@]}" --iterations 5 --out "$out/peer_mjlab.json" > "$out/peer.txt" 2>&1 ;;
     train)
