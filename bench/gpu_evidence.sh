@@ -2,21 +2,21 @@
 # Issue 3's GPU evidence on a machine staged as bench/README.md says (catwarp's site folder on
 # PYTHONPATH, mjlab's in $MJSITE and $MJBACK). Writes everything under OUT; runs the phases named
 # (default: all, in this order), so that a phase can start while the next one's files still travel.
-#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [foreach] [bf16] [update] [peer] [train]
+#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train]
 # NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
-# VARIANT_NWORLD (the compile/foreach/bf16/update phases' sizes, default "4096 8192"), STEPS, TRAIN_S, MJSITE,
+# VARIANT_NWORLD (the compile/eager/foreach/bf16/update phases' sizes, default "4096 8192"), STEPS, TRAIN_S, MJSITE,
 # MJBACK override the defaults; PEER_JSON names the throughput JSON in OUT that the peer phase reuses
 # for catwarp (default throughput.json; e.g. throughput_compile.json); THROUGHPUT_ARGS adds options
 # to the throughput phase (e.g. "--no-baseline"), TRAIN_ARGS to the train phase (e.g. "--ppo.bf16").
 set -uo pipefail
 out=${1:?output folder}
 shift
-phases=${*:-tests throughput compile foreach bf16 update peer train}
+phases=${*:-tests throughput compile eager foreach bf16 update peer train}
 mkdir -p "$out"
 : "${MJSITE:=/tmp/mjsite}" "${MJBACK:=/tmp/mjback}" "${TRAIN_S:=240}" "${STEPS:=100}"
 step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
 for phase in $phases; do  # every name checked before anything runs
-  case $phase in tests|throughput|compile|foreach|bf16|update|peer|train) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
+  case $phase in tests|throughput|compile|eager|foreach|bf16|update|peer|train) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
 done
 run_phase() {
   case $1 in
@@ -25,17 +25,20 @@ run_phase() {
     throughput)
       python3 -m catwarp.cli bench throughput --nworld ${NWORLD:-4096 8192 1024 16384} --steps "$STEPS" ${THROUGHPUT_ARGS:-} \
         --out "$out/throughput.json" > "$out/throughput.txt" 2>&1 ;;
-    compile)  # the defaults with torch.compile (loss, GAE, Adam's step, the rollout's policy half-step)
+    compile)  # torch.compile on (loss, GAE, Adam's step, the rollout's policy half-step): the CUDA default, at the target sizes
       python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --ppo.compile on \
         --out "$out/throughput_compile.json" > "$out/throughput_compile.txt" 2>&1 ;;
-    foreach)  # the defaults with torch's foreach Adam instead of its fused kernel
-      python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --ppo.no-fused-adam \
+    eager)  # torch.compile off (the default before 2026-12-15 15:30), fused Adam
+      python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --ppo.compile off \
+        --out "$out/throughput_eager.json" > "$out/throughput_eager.txt" 2>&1 ;;
+    foreach)  # eager (not compiled), with torch's foreach Adam instead of its fused kernel
+      python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --ppo.compile off --ppo.no-fused-adam \
         --out "$out/throughput_foreach.json" > "$out/throughput_foreach.txt" 2>&1 ;;
     bf16)  # compiled, and the network passes of the update under bfloat16 autocast
       python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --ppo.compile on \
         --ppo.bf16 --out "$out/throughput_bf16.json" > "$out/throughput_bf16.txt" 2>&1 ;;
     update)  # the update alone on synthetic rollouts: each variant's ms, and its kernels by GPU time
-      python3 bench/update_profile.py --nworld ${VARIANT_NWORLD:-4096 8192} --variants compile compile-unaligned defaults unaligned compile+bf16 \
+      python3 bench/update_profile.py --nworld ${VARIANT_NWORLD:-4096 8192} --variants compile compile-unaligned eager eager-unaligned compile+bf16 \
         --out "$out/update_profile.json" > "$out/update_profile.txt" 2>&1 ;;
     peer)  # mjlab's files may still be on their way: wait for gpu_unpack.sh to finish them
       for _ in $(seq 600); do [ -f "$MJSITE/.complete" ] && break; sleep 1; done

@@ -26,13 +26,14 @@ from catwarp.config import PPOConfig  # noqa: E402
 from catwarp.modules import ActorCritic  # noqa: E402
 from catwarp.ppo import PPO, Rollout  # noqa: E402
 
-VARIANTS = {  # PPOConfig fields over the defaults (fused Adam, float32 with TF32, aligned inputs)
+VARIANTS = {  # PPOConfig fields over the defaults (compiled on CUDA, fused Adam, float32 with TF32, aligned inputs)
   "defaults": {},
   "compile": dict(compile="on"),
   "compile+bf16": dict(compile="on", bf16=True),
   "compile-unaligned": dict(compile="on", align_inputs=False),
-  "unaligned": dict(align_inputs=False),
-  "foreach-adam": dict(fused_adam=False),
+  "eager": dict(compile="off"),
+  "eager-unaligned": dict(compile="off", align_inputs=False),
+  "foreach-adam": dict(compile="off", fused_adam=False),
 }
 
 

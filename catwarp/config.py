@@ -112,14 +112,15 @@ class PPOConfig:
   """On CUDA, capture the whole PPO update as one CUDA graph and replay it every iteration (the same
   maths; tests/test_cuda_graphs.py checks it against the eager update on the GPU). On an H100 it
   cut the update at 4096 worlds from 200 to 39 ms (bench/results)."""
-  compile: Literal["auto", "on", "off"] = "off"
+  compile: Literal["auto", "on", "off"] = "auto"
   """torch.compile the minibatch loss, the CaT-GAE loop, Adam's step (CUDA only) and the rollout's
   policy half-step: Inductor fuses each into far fewer kernels (each is bound by kernel latency, not
-  arithmetic). 'auto' compiles on CUDA only. Compiles at the first collect and update (about 20 s).
-  Checked against eager on the CPU (tests/test_ppo.py) and, before Adam's step was compiled too, on
-  an H100 (captured against eager, update and rollout), where it cut the update at 4096 worlds from
-  31.8 to 23.8 ms in float32 (bench/update_profile.py). Off by default until the compiled Adam step
-  has passed the CUDA tests; then 'auto' is meant to become the default."""
+  arithmetic). 'auto' (the default) compiles on CUDA only; the CPU runs eagerly. Compiles at the
+  first collect and update (about 20 s). Checked against eager on the CPU and, on an H100, against
+  eager and the captured graphs, for the update, the rollout and a resumed update
+  (tests/test_ppo.py, tests/test_cuda_graphs.py). On an H100 it cut the update at 4096 worlds from
+  30.4 to 22.4 ms (bench/update_profile.py), and a compiled 4-minute g1-flat run tracked at 0.85
+  (bench/results/h100_20261215_1530)."""
   fused_adam: bool = True
   """On CUDA, Adam as torch's fused kernel (one launch for every parameter) instead of its foreach
   kernels, where Adam's step is not compiled. Matches stock Adam on an H100 (tests/test_ppo.py)."""

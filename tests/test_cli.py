@@ -60,7 +60,7 @@ def test_checkpoint_from_before_the_graph_and_compile_flags_changed_still_loads(
   ppo = ckpt["config"]["ppo"]
   assert ppo.pop("cuda_graph_update") is True and ppo.pop("cuda_graph_rollout") is True
   ppo["cuda_graphs"] = False  # how runs of before the split recorded it
-  assert ppo["compile"] == "off"
+  assert ppo["compile"] == "auto"
   ppo["compile"] = True  # and compile, before it became auto / on / off
   torch.save(ckpt, tmp_path / "model.pt")
   _, policy = env_and_policy_from_checkpoint(str(tmp_path / "model.pt"), nworld=1, device="cpu")
