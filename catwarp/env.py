@@ -97,7 +97,10 @@ class Env:
   def _allocate(self) -> None:
     n, t = self.nworld, self.task
     nc = t.layout.size
-    self.actuators = wp.array(t.actuator_ids(self.mjm).astype(np.int32), dtype=int)
+    # (nu,): the action index driving each actuator, -1 for those that hold the keyframe's ctrl
+    actuator_action = np.full(self.mjm.nu, -1, np.int32)
+    actuator_action[np.asarray(t.actuator_ids(self.mjm), np.int64)] = np.arange(t.num_actions, dtype=np.int32)
+    self.actuator_action = wp.array(actuator_action, dtype=int)
     self.default_ctrl = wp.array(self.mjm.key_ctrl[0].astype(np.float32), dtype=float)
     self.actions = wp.zeros((n, t.num_actions), dtype=float)
     self.last_actions = wp.zeros((n, t.num_actions), dtype=float)
@@ -141,8 +144,8 @@ class Env:
     n, t, d = self.nworld, self.task, self.d
     self._launch(
       mdp.actions_to_ctrl_kernel,
-      (n, t.num_actions),
-      [self.actuators, self.default_ctrl, t.action_scale, t.action_clip, self.actions, d.ctrl],
+      (n, self.mjm.nu),
+      [self.actuator_action, self.default_ctrl, t.action_scale, t.action_clip, self.actions, d.ctrl],
     )
     for _ in range(self.cfg.decimation if physics else 0):
       mjw.step(self.m, d)
@@ -161,17 +164,17 @@ class Env:
         self.delta, d.overflow, self.episode_step, self.episode_return, self.done, self.timeout, self.stats,
       ],
     )  # fmt: skip
-    self._launch(
-      mdp.last_action_kernel, (n, t.num_actions), [self.done, self.actions, t.action_clip, self.last_actions]
-    )
+    self._launch(mdp.last_action_kernel, (n, t.num_actions), [self.actions, t.action_clip, self.last_actions])
     t.observe(self, only_reset=False)
-    wp.copy(self.terminal_obs, self.critic_obs)  # s_{t+1} before reset, to bootstrap time-outs
+    wp.copy(self.terminal_obs, self.critic_obs)  # s_{t+1} (with a_t) before reset, to bootstrap time-outs
     self._reset_masked(self.done)
     t.observe(self, only_reset=True)
 
   def _reset_masked(self, mask: wp.array) -> None:
     self._launch(
-      mdp.reset_physics_kernel, self.nworld, [self.mjm.nv, self.mjm.nbody, mask, self.d.qacc_warmstart, self.d.xfrc_applied]
+      mdp.reset_physics_kernel,
+      self.nworld,
+      [self.mjm.nv, self.mjm.nbody, self.task.num_actions, mask, self.d.qacc_warmstart, self.d.xfrc_applied, self.last_actions],
     )
     self.task.reset(self, mask)
     self._launch(mdp.tick_kernel, 1, [self.step_counter])

@@ -1,17 +1,25 @@
 """Foot states for the gait, clearance and tilt constraints, read from MuJoCo-Warp data.
 
 Shapes: nfeet feet per world; every per-foot buffer is (nworld, nfeet).
+
+`contact_prev` holds the foot's ground contact at the previous policy step: 1 in contact, 0 in a
+swing that began with a lift-off, SPAWNED after a reset until the foot first touches the ground. A
+touchdown ends a swing, and only a swing that began with a lift-off: a foot spawned above the
+ground (joint noise lifts some soles) lands without having swung, so its landing is no touchdown
+and its spawn height is no apex.
 """
 
 import warp as wp
 
-CONTACT_DIST = 0.002  # a foot geom closer than this (m) to another geom is in contact
+CONTACT_DIST = 0.002  # a foot geom closer than this (m) to the ground is in contact
+SPAWNED = -1  # contact_prev after a reset: no lift-off seen yet
 
 
 @wp.kernel
 def foot_contact_kernel(
   # Model:
   geom_foot: wp.array(dtype=int),
+  geom_ground: wp.array(dtype=int),
   # Data in:
   nacon_in: wp.array(dtype=int),
   contact_geom_in: wp.array(dtype=wp.vec2i),
@@ -20,15 +28,18 @@ def foot_contact_kernel(
   # Out:
   foot_contact_out: wp.array2d(dtype=int),
 ):
-  """One thread per pool contact: mark the foot (geom_foot[g] >= 0) that touches something."""
+  """One thread per pool contact: mark the foot (geom_foot[g] >= 0) that touches the ground
+  (geom_ground[g] != 0). Contacts of a foot with anything else (the other foot, a leg) do not count."""
   cid = wp.tid()
-  if cid >= nacon_in[0]:
+  if cid >= nacon_in[0] or contact_dist_in[cid] > CONTACT_DIST:
     return
   g = contact_geom_in[cid]
-  f = geom_foot[g[0]]
-  if f < 0:
+  f = int(-1)
+  if geom_ground[g[1]] != 0:
+    f = geom_foot[g[0]]
+  elif geom_ground[g[0]] != 0:
     f = geom_foot[g[1]]
-  if f < 0 or contact_dist_in[cid] > CONTACT_DIST:
+  if f < 0:
     return
   foot_contact_out[contact_worldid_in[cid], f] = 1
 
@@ -60,17 +71,20 @@ def foot_state_kernel(
   # gravity (0, 0, -1) in the foot frame is -R^T e_z = -(R[2, 0], R[2, 1], R[2, 2]).
   tilt = wp.sqrt(rot[2, 0] * rot[2, 0] + rot[2, 1] * rot[2, 1])
   contact = foot_contact_in[worldid, f]
+  prev = contact_prev_inout[worldid, f]
   touchdown = int(0)
   if contact != 0:
-    if contact_prev_inout[worldid, f] == 0:
+    if prev == 0:
       touchdown = 1
       last_apex_out[worldid, f] = apex_inout[worldid, f]
     apex_inout[worldid, f] = h
     swing_time_inout[worldid, f] = 0.0
+    contact_prev_inout[worldid, f] = 1
   else:
     apex_inout[worldid, f] = wp.max(apex_inout[worldid, f], h)
     swing_time_inout[worldid, f] = swing_time_inout[worldid, f] + dt
-  contact_prev_inout[worldid, f] = contact
+    if prev != SPAWNED:
+      contact_prev_inout[worldid, f] = 0
   height_out[worldid, f] = h
   touchdown_out[worldid, f] = touchdown
   tilt_out[worldid, f] = tilt

@@ -11,6 +11,7 @@ Observation layout (nobs = 3 * njoint + 13), see `obs_layout`:
 
 import warp as wp
 
+from catwarp.kernels.feet import SPAWNED
 from catwarp.kernels.math import quat_rotate_inv
 from catwarp.kernels.mdp import Stat, add_to_row
 
@@ -212,7 +213,7 @@ def reset_kernel(
   qpos_out[worldid, 6] = wp.sin(half)
   phase_out[worldid] = wp.randf(rng)
   for f in range(2):
-    contact_prev_out[worldid, f] = 1  # spawned standing: the first contact is no touchdown
+    contact_prev_out[worldid, f] = SPAWNED  # the first landing closes no swing (feet.py)
     apex_out[worldid, f] = 0.0
     last_apex_out[worldid, f] = 0.0
     swing_time_out[worldid, f] = 0.0

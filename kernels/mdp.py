@@ -36,7 +36,7 @@ class Stat:
 @wp.kernel
 def actions_to_ctrl_kernel(
   # Model:
-  actuator_ids: wp.array(dtype=int),
+  actuator_action: wp.array(dtype=int),
   default_ctrl: wp.array(dtype=float),
   action_scale: float,
   action_clip: float,
@@ -45,11 +45,15 @@ def actions_to_ctrl_kernel(
   # Out:
   ctrl_out: wp.array2d(dtype=float),
 ):
-  """PD position target q_0 + alpha * a (Eq. 4); actuators outside the policy keep their default."""
-  worldid, k = wp.tid()
-  a = wp.clamp(actions_in[worldid, k], -action_clip, action_clip)
-  actid = actuator_ids[k]
-  ctrl_out[worldid, actid] = default_ctrl[actid] + action_scale * a
+  """PD position target of every actuator (launched over (nworld, nu)): q_0 + alpha * a_k (Eq. 4)
+  for an actuator the policy drives (actuator_action[a] = k >= 0), q_0 (the keyframe's ctrl) for the
+  others, which hold the keyframe pose."""
+  worldid, actid = wp.tid()
+  target = default_ctrl[actid]
+  k = actuator_action[actid]
+  if k >= 0:
+    target += action_scale * wp.clamp(actions_in[worldid, k], -action_clip, action_clip)
+  ctrl_out[worldid, actid] = target
 
 
 @wp.kernel
@@ -128,18 +132,15 @@ def done_kernel(
 @wp.kernel
 def last_action_kernel(
   # In:
-  done_in: wp.array(dtype=int),
   actions_in: wp.array2d(dtype=float),
   action_clip: float,
   # Out:
   last_actions_out: wp.array2d(dtype=float),
 ):
-  """a_{t-1} for the next observation; zero after a reset."""
+  """a_t, clipped as applied: the previous action of s_{t+1}, the terminal observation included
+  (reset_physics_kernel zeroes it for the worlds that reset, before their first observation)."""
   worldid, k = wp.tid()
-  a = wp.clamp(actions_in[worldid, k], -action_clip, action_clip)
-  if done_in[worldid] != 0:
-    a = 0.0
-  last_actions_out[worldid, k] = a
+  last_actions_out[worldid, k] = wp.clamp(actions_in[worldid, k], -action_clip, action_clip)
 
 
 @wp.kernel
@@ -147,13 +148,16 @@ def reset_physics_kernel(
   # Model:
   nv: int,
   nbody: int,
+  na: int,
   # In:
   mask_in: wp.array(dtype=int),
   # Out:
   qacc_warmstart_out: wp.array2d(dtype=float),
   xfrc_applied_out: wp.array2d(dtype=wp.spatial_vector),
+  last_actions_out: wp.array2d(dtype=float),
 ):
-  """Clear solver warm start and applied forces of reset worlds (the task writes qpos/qvel)."""
+  """Clear solver warm start, applied forces and the previous action of reset worlds (the task
+  writes qpos/qvel)."""
   worldid = wp.tid()
   if mask_in[worldid] == 0:
     return
@@ -161,3 +165,5 @@ def reset_physics_kernel(
     qacc_warmstart_out[worldid, i] = 0.0
   for b in range(nbody):
     xfrc_applied_out[worldid, b] = wp.spatial_vector()
+  for k in range(na):
+    last_actions_out[worldid, k] = 0.0

@@ -140,6 +140,8 @@ class VelocityTask:
       if "_foot_" in name:
         geom_foot[g] = 0 if name.startswith("left") else 1
     self.geom_foot = i32(geom_foot)
+    # the ground: geoms of the world body (the floor plane; terrain later), static in every world
+    self.geom_ground = i32(mjm.geom_bodyid == 0)
     self.foot_body = i32([mjm.body(b).id for b in g1.FEET])
     self.foot_contact = wp.zeros((n, 2), dtype=int)
     self.contact_prev = wp.zeros((n, 2), dtype=int)
@@ -163,7 +165,7 @@ class VelocityTask:
     wp.launch(
       feet_k.foot_contact_kernel,
       d.naconmax,
-      inputs=[self.geom_foot, d.nacon, d.contact.geom, d.contact.dist, d.contact.worldid, self.foot_contact],
+      inputs=[self.geom_foot, self.geom_ground, d.nacon, d.contact.geom, d.contact.dist, d.contact.worldid, self.foot_contact],
     )
     wp.launch(
       feet_k.foot_state_kernel,

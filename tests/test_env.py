@@ -87,3 +87,49 @@ def test_non_finite_state_is_detected_and_reset():
   assert stats[Stat.NAN_WORLDS] >= 1
   assert env.view("done")[2] == 1 and env.view("timeout")[2] == 0
   assert np.all(np.isfinite(env.d.qpos.numpy())) and torch.isfinite(env.view("obs")).all()
+
+
+def test_undriven_actuators_hold_the_keyframe_targets():
+  env = make_env(True)
+  env.step(actions_at(0, 4))
+  driven = env.task.actuator_ids(env.mjm)
+  undriven = np.setdiff1d(np.arange(env.mjm.nu), driven)
+  assert len(undriven) == 17  # waist and arms
+  ctrl = env.d.ctrl.numpy()
+  np.testing.assert_allclose(ctrl[:, undriven], np.broadcast_to(env.mjm.key_ctrl[0][undriven], (4, 17)), atol=1e-6)
+  elbow = env.mjm.actuator("left_elbow").id
+  assert ctrl[0, elbow] == pytest.approx(0.9)  # the keyframe's elbow, not 0 rad
+  a = np.clip(actions_at(0, 4).numpy(), -5, 5)
+  np.testing.assert_allclose(ctrl[:, driven], env.mjm.key_ctrl[0][driven] + 0.25 * a, atol=1e-6)
+
+
+def test_only_the_floor_is_ground_for_the_feet():
+  env = make_env(False, nworld=1)
+  ground = env.task.geom_ground.numpy()
+  assert ground.sum() == 1 and env.mjm.geom(int(np.argmax(ground))).name == "floor"
+
+
+def test_fresh_worlds_see_no_clearance_violation_from_their_spawn_height():
+  # About a third of fresh worlds landed a foot that joint noise had lifted, and that landing was
+  # counted as the end of a swing whose apex was the spawn height.
+  env = make_env(True, nworld=16)
+  env.set_progress(1.0)  # final h_apex_min; the clearance term is computed whatever its p_max
+  clearance = env.task.layout.slices()["clearance"]
+  for _ in range(5):
+    env.step(torch.zeros(16, 12))
+    assert torch.all(env.view("c")[:, clearance] <= 0), env.view("c")[:, clearance]
+
+
+def test_terminal_observation_carries_the_last_action():
+  env = Env(VelocityTask(), EnvConfig(nworld=4, device="cpu", seed=3, episode_length_s=0.1, stagger_episodes=False))
+  lay = env.task.obs_layout["last_action"]
+  seen = 0
+  for t in range(12):
+    a = actions_at(t, 4) * 4  # some beyond the clip of 5
+    env.step(a)
+    ended = env.view("timeout").bool()
+    if ended.any():
+      seen += int(ended.sum())
+      torch.testing.assert_close(env.view("terminal_obs")[ended][:, lay], a.clamp(-5, 5)[ended])
+      assert torch.all(env.view("obs")[ended][:, lay] == 0)  # the new episode starts from a zero action
+  assert seen >= 4

@@ -145,15 +145,20 @@ def test_constraints_table1(state):
 
 
 def test_foot_contact_and_swing_apex():
-  # contacts: world 0 foot 0 touches (dist -0.001), world 1 foot 1 is 1 cm away (not a contact),
-  # a non-foot pair in world 2, and a pool entry past nacon that must be ignored.
+  # geoms: 0 the ground, 1 left foot, 2 right foot, 3 a shin. Contacts: world 0 left foot on the
+  # ground (dist -0.001); world 1 right foot 1 cm above it (no contact); world 2 a shin on the ground;
+  # world 3 the feet against each other and the right foot against the shin (neither is ground
+  # contact); a pool entry past nacon that must be ignored.
   geom_foot = i32([-1, 0, 1, -1])
-  contact_geom = wp.array(np.array([[0, 1], [2, 0], [3, 0], [0, 2]], np.int32), dtype=wp.vec2i, device="cpu")
-  dist = f32([-0.001, 0.01, -0.01, -0.01])
-  worldid = i32([0, 1, 2, 0])
-  foot_contact = wp.zeros((3, 2), dtype=int, device="cpu")
-  launch(feet_k.foot_contact_kernel, 4, [geom_foot, i32([3]), contact_geom, dist, worldid, foot_contact])
-  np.testing.assert_array_equal(foot_contact.numpy(), [[1, 0], [0, 0], [0, 0]])
+  geom_ground = i32([1, 0, 0, 0])
+  pairs = [[0, 1], [2, 0], [3, 0], [1, 2], [2, 3], [0, 2]]
+  contact_geom = wp.array(np.array(pairs, np.int32), dtype=wp.vec2i, device="cpu")
+  dist = f32([-0.001, 0.01, -0.01, -0.01, -0.01, -0.01])
+  worldid = i32([0, 1, 2, 3, 3, 0])
+  foot_contact = wp.zeros((4, 2), dtype=int, device="cpu")
+  args = [geom_foot, geom_ground, i32([5]), contact_geom, dist, worldid, foot_contact]
+  launch(feet_k.foot_contact_kernel, 6, args)
+  np.testing.assert_array_equal(foot_contact.numpy(), [[1, 0], [0, 0], [0, 0], [0, 0]])
 
   # one world, one foot (body 1) over three steps: swing up to 0.2 m, down to 0.1 m, then touchdown.
   foot_body = i32([1])
@@ -174,3 +179,34 @@ def test_foot_contact_and_swing_apex():
   assert last_apex.numpy()[0, 0] == pytest.approx(0.2)  # apex of the completed swing
   assert swing.numpy()[0, 0] == 0.0
   assert tilt.numpy()[0, 0] == pytest.approx(np.sin(0.3), rel=1e-5)
+
+
+def _foot_steps(prev, apex, last_apex, steps):
+  """Runs foot_state_kernel for one foot over [(height, contact)]; returns the touchdown flags."""
+  swing = wp.zeros((1, 1), dtype=float, device="cpu")
+  height, td, tilt = (wp.zeros((1, 1), dtype=t, device="cpu") for t in (float, int, float))
+  xmat = wp.array(np.eye(3, dtype=np.float32)[None, None], dtype=wp.mat33, device="cpu")
+  out = []
+  for z, contact in steps:
+    xpos = wp.array(np.array([[[0, 0, z]]], np.float32), dtype=wp.vec3, device="cpu")
+    launch(
+      feet_k.foot_state_kernel,
+      (1, 1),
+      [i32([0]), 0.02, xpos, xmat, i32([[contact]]), prev, apex, swing, height, last_apex, td, tilt],
+    )
+    out.append(int(td.numpy()[0, 0]))
+  return out
+
+
+def test_a_foot_spawned_in_the_air_lands_without_a_touchdown():
+  # reset_kernel's state: prev = SPAWNED. A foot 4 cm up at spawn that lands at step 2 closed no swing
+  # (before the fix the reset claimed contact, so its landing was a touchdown with apex 0.04 m: a
+  # clearance violation for a third of fresh worlds); its next lift-off starts a real swing.
+  prev = i32([[feet_k.SPAWNED]])
+  apex, last_apex = wp.zeros((1, 1), dtype=float, device="cpu"), wp.zeros((1, 1), dtype=float, device="cpu")
+  td = _foot_steps(prev, apex, last_apex, [(0.04, 0), (0.03, 1), (0.03, 1), (0.12, 0), (0.03, 1)])
+  assert td == [0, 0, 0, 0, 1]
+  assert last_apex.numpy()[0, 0] == pytest.approx(0.12)
+  # a foot spawned on the ground: its first contact is no touchdown either
+  prev = i32([[feet_k.SPAWNED]])
+  assert _foot_steps(prev, apex, last_apex, [(0.03, 1), (0.1, 0), (0.03, 1)]) == [0, 0, 1]

@@ -6,19 +6,20 @@ import warp as wp
 from conftest import f32, i32, launch
 
 from catwarp.kernels import cartpole as cp_k
+from catwarp.kernels import feet as feet_k
 from catwarp.kernels import locomotion as loco_k
 from catwarp.kernels import mdp
 from catwarp.kernels.mdp import Stat
 
 
-def test_actions_to_ctrl_is_eq4_with_clipping():
-  actuator_ids = i32([2, 0])
+def test_actions_to_ctrl_is_eq4_with_clipping_and_holds_undriven_actuators():
+  actuator_action = i32([1, -1, 0])  # actuator 2 takes action 0, actuator 0 action 1, actuator 1 none
   default = f32([0.1, 0.2, 0.3])
   actions = f32([[1.0, -2.0], [9.0, 0.0]])
   ctrl = f32([[7.0, 7.0, 7.0], [7.0, 7.0, 7.0]])
-  launch(mdp.actions_to_ctrl_kernel, (2, 2), [actuator_ids, default, 0.25, 5.0, actions, ctrl])
-  # ctrl[a_k] = q0[a_k] + 0.25 * clip(a, -5, 5); actuator 1 is not driven by the policy
-  np.testing.assert_allclose(ctrl.numpy(), [[0.1 - 0.5, 7.0, 0.3 + 0.25], [0.1, 7.0, 0.3 + 1.25]], rtol=1e-6)
+  launch(mdp.actions_to_ctrl_kernel, (2, 3), [actuator_action, default, 0.25, 5.0, actions, ctrl])
+  # ctrl[a] = q0[a] + 0.25 * clip(action, -5, 5); the undriven actuator 1 gets its keyframe target 0.2
+  np.testing.assert_allclose(ctrl.numpy(), [[0.1 - 0.5, 0.2, 0.3 + 0.25], [0.1, 0.2, 0.3 + 1.25]], rtol=1e-6)
 
 
 def test_done_kernel_bookkeeping():
@@ -67,17 +68,19 @@ def test_done_kernel_bookkeeping():
   np.testing.assert_array_equal(stats.numpy()[:, Stat.OVERFLOW_WORLDS] - 1.0, [1, 0, 0, 0])
 
 
-def test_last_action_is_clipped_and_zeroed_after_reset():
+def test_last_action_is_clipped_and_kept_for_the_terminal_observation():
   out = wp.zeros((2, 2), dtype=float, device="cpu")
-  launch(mdp.last_action_kernel, (2, 2), [i32([0, 1]), f32([[7.0, -1.0], [1.0, 1.0]]), 5.0, out])
-  np.testing.assert_array_equal(out.numpy(), [[5.0, -1.0], [0.0, 0.0]])
+  launch(mdp.last_action_kernel, (2, 2), [f32([[7.0, -1.0], [1.0, 1.0]]), 5.0, out])
+  np.testing.assert_array_equal(out.numpy(), [[5.0, -1.0], [1.0, 1.0]])
 
 
 def test_reset_physics_clears_masked_worlds_only():
   warm = f32(np.ones((2, 3)))
   xfrc = wp.array(np.ones((2, 2, 6), np.float32), dtype=wp.spatial_vector, device="cpu")
-  launch(mdp.reset_physics_kernel, 2, [3, 2, i32([1, 0]), warm, xfrc])
+  last = f32(np.ones((2, 4)))
+  launch(mdp.reset_physics_kernel, 2, [3, 2, 4, i32([1, 0]), warm, xfrc, last])
   np.testing.assert_array_equal(warm.numpy(), [[0, 0, 0], [1, 1, 1]])
+  np.testing.assert_array_equal(last.numpy(), [[0, 0, 0, 0], [1, 1, 1, 1]])
   assert np.all(xfrc.numpy()[0] == 0) and np.all(xfrc.numpy()[1] == 1)
 
 
@@ -137,7 +140,7 @@ def test_reset_kernel_keyframe_noise_heading_and_feet():
   assert np.all(np.abs(q[:, 7:] - key[7:]) <= 0.1 + 1e-6) and q[:, 7:].std() > 0.02
   np.testing.assert_allclose(np.linalg.norm(q[:, 3:7], axis=1), 1.0, rtol=1e-6)
   assert np.all(q[:, 4:6] == 0)  # heading only: rotation about z
-  assert np.all(prev.numpy()[1:] == 1) and np.all(apex.numpy()[1:] == 0) and np.all(swing.numpy()[1:] == 0)
+  assert np.all(prev.numpy()[1:] == feet_k.SPAWNED) and np.all(apex.numpy()[1:] == 0) and np.all(swing.numpy()[1:] == 0)
   assert np.all((phase.numpy()[1:] >= 0) & (phase.numpy()[1:] < 1))
 
 
