@@ -79,9 +79,14 @@ class PPOConfig:
   minibatch_size: int = 16384
   """Samples per gradient step."""
   lr: float = 3e-4
-  """Adam learning rate (constant unless lr_schedule says otherwise)."""
-  lr_schedule: Literal["fixed", "adaptive", "linear"] = "fixed"
-  """'adaptive' follows the KL divergence (Eq. 7), 'linear' anneals to 0 over max_iterations."""
+  """Adam learning rate: the constant one with lr_schedule 'fixed', the starting one otherwise."""
+  lr_schedule: Literal["fixed", "adaptive", "linear"] = "adaptive"
+  """'adaptive' follows the KL divergence every minibatch step (Eq. 7: lr / 1.5 above 2 x desired_kl,
+  x 1.5 below half of it, within [1e-5, 1e-2]); 'fixed' keeps lr (the paper's baseline); 'linear'
+  anneals it to 0 over the run. Adaptive is the default because the learned action std of g1-flat
+  falls about 10x in a few minutes: at a fixed lr the same Adam steps then move mu by more and more
+  standard deviations (KL per update 0.009 -> 0.1, clip fraction 0.6), and single updates with a KL
+  of 1.4-3.0 preceded every training collapse in the committed H100 runs (bench/results/stability)."""
   desired_kl: float = 0.01
   """KL threshold of the adaptive schedule."""
   gamma: float = 0.99
@@ -160,6 +165,8 @@ class PPOConfig:
       raise ValueError(f"ppo.gamma in (0, 1] and ppo.lam in [0, 1] required, got {self.gamma}, {self.lam}")
     if self.lr <= 0:
       raise ValueError(f"ppo.lr must be > 0, got {self.lr}")
+    if self.desired_kl <= 0:
+      raise ValueError(f"ppo.desired_kl must be > 0, got {self.desired_kl}")
     if self.compile not in ("auto", "on", "off"):
       raise ValueError(f"ppo.compile must be 'auto', 'on' or 'off', got {self.compile!r}")
     if self.init_std <= 0:
@@ -173,7 +180,8 @@ class RunConfig:
   max_iterations: int = 1500
   """PPO iterations; curricula progress with iteration / max_iterations."""
   max_time_s: float | None = None
-  """Stop after this much training wall time; curricula then progress with the larger of both fractions."""
+  """Stop after this much training wall time; curricula then progress with the larger of both fractions.
+  The first two iterations of a process (compilation and graph capture) are not counted (warmup_s)."""
   log_dir: str = "runs"
   """Folder for TensorBoard logs, checkpoints and the run's config."""
   run_name: str | None = None

@@ -140,12 +140,31 @@ class PPO:
     self.updates += 1
     if c.lr_schedule == "linear":
       self.set_lr(c.lr * max(0.0, 1.0 - progress))
-    host = torch.cat([st["sums"] / (c.epochs * n_mb), st["explained"].view(1), self._lr.view(1)]).tolist()
-    means, explained, lr = host[:6], host[6], host[7]
+    elif c.lr_schedule == "adaptive":
+      self._adapt_lr(st["sums"][4] / (c.epochs * n_mb))
+    std = self.policy.log_std.detach().exp().mean().view(1)
+    host = torch.cat([st["sums"] / (c.epochs * n_mb), st["explained"].view(1), self._lr.view(1), std]).tolist()
+    means, explained, lr, action_std = host[:6], host[6], host[7], host[8]
     if not all(map(lambda x: x == x and abs(x) != float("inf"), means)):
       raise NonFiniteLossError(f"non-finite PPO loss {means}; aborting so no checkpoint is written from it")
     keys = ("loss", "surrogate", "value_loss", "entropy", "approx_kl", "clipfrac")
-    return {**dict(zip(keys, means)), "explained_variance": explained, "lr": lr}
+    return {**dict(zip(keys, means)), "explained_variance": explained, "lr": lr, "action_std": action_std}
+
+  @torch.no_grad()
+  def _adapt_lr(self, kl: torch.Tensor) -> None:
+    """Eq. 7 once per update, on the device: lr / 1.5 if the update's mean KL(old || new) over its
+    minibatch steps exceeded 2 x desired_kl, lr x 1.5 if it stayed below half of it (lr kept in
+    [1e-5, 1e-2]). Once per update, not per minibatch step: within an update the first steps always
+    see a KL near 0 (the policy starts as the old one), which would raise lr at every update and
+    make it swing between its bounds."""
+    c, lr = self.cfg, self._lr
+    lr.copy_(
+      torch.where(
+        kl > 2 * c.desired_kl,
+        (lr / 1.5).clamp_min(1e-5),
+        torch.where(kl < 0.5 * c.desired_kl, (lr * 1.5).clamp_max(1e-2), lr),
+      )
+    )
 
   def _capture(self, rollout: Rollout, mb: int, n_mb: int, key: tuple) -> None:
     graph = torch.cuda.CUDAGraph()
@@ -231,13 +250,3 @@ class PPO:
         self._adam_step()
         with torch.no_grad():
           st["sums"].add_(stats)
-          if c.lr_schedule == "adaptive":  # Eq. 7, on the device
-            kl = self.dist.all_reduce_(stats[4].clone(), "mean")
-            lr = self._lr
-            lr.copy_(
-              torch.where(
-                kl > 2 * c.desired_kl,
-                (lr / 1.5).clamp_min(1e-5),
-                torch.where(kl < 0.5 * c.desired_kl, (lr * 1.5).clamp_max(1e-2), lr),
-              )
-            )

@@ -79,8 +79,22 @@ def test_update_improves_the_surrogate_and_follows_the_lr_schedule(schedule):
     assert info["lr"] == pytest.approx(1e-3)
   elif schedule == "linear":
     assert info["lr"] == pytest.approx(1e-3 * 0.75)
-  else:  # KL far above 2 x desired: every minibatch divides lr by 1.5 (Eq. 7), down to the floor
-    assert info["lr"] == pytest.approx(max(1e-5, 1e-3 / 1.5**16))
+  else:  # the update's mean KL far above 2 x desired: lr / 1.5 for the next update (Eq. 7)
+    assert info["lr"] == pytest.approx(1e-3 / 1.5)
+    for _ in range(20):
+      fill_old(pol, r)
+      info = ppo.update(r, torch.zeros(8), progress=0.25)
+    assert info["lr"] == pytest.approx(1e-5)  # the floor
+
+
+def test_adaptive_lr_rises_when_the_kl_stays_small():
+  cfg = PPOConfig(horizon=4, epochs=1, minibatch_size=32, lr=1e-4, lr_schedule="adaptive", desired_kl=1e3)
+  pol, ppo = make(cfg)
+  r = rollout()
+  fill_old(pol, r)
+  info = ppo.update(r, torch.zeros(8), progress=0.0)
+  assert info["approx_kl"] < 0.5 * cfg.desired_kl
+  assert info["lr"] == pytest.approx(1.5e-4)
 
 
 def test_value_clipping_bounds_the_value_step():
