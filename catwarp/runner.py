@@ -19,6 +19,11 @@ from catwarp.modules import ActorCritic
 from catwarp.ppo import PPO, Rollout
 
 CHECKPOINT_VERSION = 1
+WARMUP_ITERATIONS = 2
+"""The first iterations of a process compile (Warp modules, torch.compile) and capture the CUDA
+graphs: about 20 s on an H100, 1-2 s once compiled. They count as iterations but not as training
+time, so that a wall-time budget (run.max_time_s) buys the same training however warm the caches
+are; their time is kept apart as warmup_s."""
 
 
 class CheckpointError(ValueError):
@@ -80,7 +85,9 @@ class Runner:
     self.ppo = PPO(self.policy, ppo_cfg, env.torch_device, dist)
     self.global_batch = ppo_cfg.horizon * env.nworld * dist.world_size
     self.iteration = 0
-    self.elapsed_s = 0.0
+    self.elapsed_s = 0.0  # training wall time: what max_time_s and the curricula count
+    self.warmup_s = 0.0  # wall time of this process's first WARMUP_ITERATIONS iterations (compilation)
+    self._process_iterations = 0
     self.history: list[dict] = []
     name = run_cfg.run_name or f"{env.task.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     self.dir = pathlib.Path(run_cfg.log_dir) / name
@@ -123,6 +130,7 @@ class Runner:
       "num_actions": t.num_actions,
       "iteration": self.iteration,
       "elapsed_s": self.elapsed_s,
+      "warmup_s": self.warmup_s,
       "policy": self.policy.state_dict(),
       "optimizer": self.ppo.optimizer.state_dict(),
       "lr": self.ppo.lr,
@@ -148,6 +156,7 @@ class Runner:
     self.ppo.set_lr(payload["lr"])
     self.iteration = int(payload["iteration"])
     self.elapsed_s = float(payload.get("elapsed_s", 0.0))
+    self.warmup_s = float(payload.get("warmup_s", 0.0))
     self.history = list(payload.get("history", []))
     self.env.c_max.assign(np.asarray(payload["c_max"], np.float32))
     self.env.c_max_initialized.fill_(1)
@@ -274,7 +283,11 @@ class Runner:
         torch.cuda.synchronize(self.env.torch_device)
       t2 = time.perf_counter()
       self.iteration += 1
-      self.elapsed_s = self._rank0_clock(self.elapsed_s + t2 - t0)
+      self._process_iterations += 1
+      if self._process_iterations <= WARMUP_ITERATIONS:  # they learn, but their time is compilation
+        self.warmup_s = self._rank0_clock(self.warmup_s + t2 - t0)
+      else:
+        self.elapsed_s = self._rank0_clock(self.elapsed_s + t2 - t0)
       self._log(info, t1 - t0, t2 - t1)
       if self.iteration % self.run_cfg.save_interval == 0:
         self.save()
@@ -311,6 +324,7 @@ class Runner:
     row = {
       "iteration": self.iteration,
       "elapsed_s": self.elapsed_s,
+      "warmup_s": self.warmup_s,
       "env_steps_per_s": env_steps / (t_collect + t_update),
       "collect_s": t_collect,
       "update_s": t_update,
