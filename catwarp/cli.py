@@ -16,6 +16,7 @@ import tyro
 
 from catwarp.config import CaTConfig, EnvConfig, PPOConfig, RunConfig
 from catwarp.robots.g1 import G1Options
+from catwarp.suite import SuiteConfig
 from catwarp.tasks.cartpole import CartPoleConfig
 from catwarp.tasks.velocity import VelocityConfig
 
@@ -56,7 +57,12 @@ class Eval:
   device: str | None = None
   """Device; None picks CUDA when present."""
   output: str | None = None
-  """JSON output path; None writes eval.json beside the checkpoint."""
+  """JSON output path; None writes eval.json (suite.json with --suite) beside the checkpoint."""
+  suite: bool = False
+  """Run the evaluation suite instead (command grid, push recovery, the paper's protocol: see
+  catwarp/suite.py); --trials, --duration-s and --command are then unused."""
+  suite_config: SuiteConfig = dataclasses.field(default_factory=SuiteConfig)
+  """Sizes, times and targets of the suite."""
 
 
 @dataclasses.dataclass
@@ -119,13 +125,22 @@ def train_rank(dist, args: Train) -> None:
 
 
 def run_eval(args: Eval) -> None:
+  from catwarp.benchmark import write_json
   from catwarp.evaluate import evaluate_checkpoint
+  from catwarp.suite import evaluate_suite, format_table
 
+  ckpt = pathlib.Path(args.checkpoint)
+  name = "suite.json" if args.suite else "eval.json"
+  out = pathlib.Path(args.output) if args.output else (ckpt if ckpt.is_dir() else ckpt.parent) / name
+  if args.suite:
+    result = evaluate_suite(args.checkpoint, args.suite_config, args.device)
+    write_json(out, result)
+    print(format_table(result))
+    print(f"wrote {out}")
+    return
   if args.trials < 1 or args.duration_s <= 0:
     raise ValueError("eval needs --trials >= 1 and --duration-s > 0")
   result = evaluate_checkpoint(args.checkpoint, args.trials, args.duration_s, args.command, args.device)
-  ckpt = pathlib.Path(args.checkpoint)
-  out = pathlib.Path(args.output) if args.output else (ckpt if ckpt.is_dir() else ckpt.parent) / "eval.json"
   text = json.dumps(dataclasses.asdict(result), indent=2)
   out.parent.mkdir(parents=True, exist_ok=True)
   out.write_text(text)

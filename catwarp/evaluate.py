@@ -90,10 +90,12 @@ def env_and_policy_from_checkpoint(
   seed: int = 1,
   command: tuple[float, float, float] | None = None,
   episode_length_s: float | None = None,
+  resample_s: float | None = None,
 ):
   """Rebuild the checkpoint's task and env (nworld worlds, unstaggered clocks) and load its policy.
 
-  With `command`, the g1 tasks track that fixed (v_x, v_y, w_z) instead of sampling commands.
+  With `command`, the g1 tasks track that fixed (v_x, v_y, w_z) instead of sampling commands;
+  `resample_s` overrides their resampling period.
   """
   from catwarp.tasks import make_task
   from catwarp.tasks.velocity import VelocityConfig
@@ -106,6 +108,8 @@ def env_and_policy_from_checkpoint(
     vel = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg.get("velocity", {}).items()}
     if command is not None:
       vel.update(command_lo=tuple(command), command_hi=tuple(command), small_command=0.0)
+    if resample_s is not None:
+      vel["resample_s"] = resample_s
     velocity = VelocityConfig(**vel)
   from catwarp.robots.g1 import G1Options
 

@@ -144,6 +144,8 @@ def command_kernel(
   command_lo: wp.vec3,
   command_hi: wp.vec3,
   small_command: float,
+  command_fixed_on: wp.array(dtype=int),
+  command_fixed: wp.array2d(dtype=float),
   # Data in:
   step_counter: wp.array(dtype=int),
   episode_step_in: wp.array(dtype=int),
@@ -151,9 +153,14 @@ def command_kernel(
   # Out:
   command_out: wp.array2d(dtype=float),
 ):
-  """Resample (v_x, v_y, w_z) in masked (reset) worlds and every resample_steps of an episode."""
+  """Resample (v_x, v_y, w_z) in masked (reset) worlds and every resample_steps of an episode; with
+  command_fixed_on[0] != 0 (evaluation) each world gets its own row of command_fixed (nworld, 3)."""
   worldid = wp.tid()
   if mask_in[worldid] == 0 and episode_step_in[worldid] % resample_steps != 0:
+    return
+  if command_fixed_on[0] != 0:
+    for j in range(3):
+      command_out[worldid, j] = command_fixed[worldid, j]
     return
   rng = wp.rand_init(seed + 7919 * step_counter[0], 3 * worldid + 1)
   c = wp.vec3()

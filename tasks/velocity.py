@@ -153,6 +153,8 @@ class VelocityTask:
     self.foot_tilt = wp.zeros((n, 2), dtype=float)
     self.phase = wp.zeros(n, dtype=float)
     self.command = wp.zeros((n, 3), dtype=float)
+    self.command_fixed_on = wp.zeros(1, dtype=int)  # read by the captured graph: set in place
+    self.command_fixed = wp.zeros((n, 3), dtype=float)
     self.track_lin = wp.zeros(n, dtype=float)
     self.r_vel = wp.zeros(n, dtype=float)
     self.r_tau = wp.zeros(n, dtype=float)
@@ -222,9 +224,20 @@ class VelocityTask:
       env.nworld,
       inputs=[
         env.cfg.seed, self.resample_steps, wp.vec3(*c.command_lo), wp.vec3(*c.command_hi), c.small_command,
-        env.step_counter, env.episode_step, mask, self.command,
+        self.command_fixed_on, self.command_fixed, env.step_counter, env.episode_step, mask, self.command,
       ],
     )  # fmt: skip
+
+  def set_commands(self, env, commands: np.ndarray | None) -> None:
+    """Give world i the fixed command commands[i] (nworld, 3) from the next reset on, in place of
+    sampled ones (the evaluation suite's grid); None goes back to sampling."""
+    with wp.ScopedDevice(env.device), env._scoped_stream():
+      if commands is not None:
+        commands = np.asarray(commands, np.float32)
+        if commands.shape != (env.nworld, 3):
+          raise ValueError(f"set_commands needs ({env.nworld}, 3) commands, got {commands.shape}")
+        self.command_fixed.assign(commands)
+      self.command_fixed_on.fill_(int(commands is not None))
 
   def set_progress(self, env, progress: float) -> None:
     c = self.cfg

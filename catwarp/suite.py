@@ -1,0 +1,287 @@
+"""The evaluation suite of a velocity-tracking policy: a command grid, push recovery and the paper's
+protocol, all measured from MuJoCo-Warp's state in one rollout of one env.
+
+Every case is a group of worlds with a fixed command (VelocityTask.set_commands); a world is one
+trial from a fresh reset and ends at its first fall. Per case, from the base's state after a settle:
+
+  v_xy_error      mean over trials of || mean_t v_xy - v_xy^des ||   (m/s, base frame)
+  yaw_rate_error  mean over trials of | mean_t w_z - w_z^des |        (rad/s, base frame)
+  v_x_mae, v_y_mae, yaw_rate_mae   the same per step, | v_t - v^des | averaged over alive steps
+  track_lin       the paper's linear tracking term exp(-||v^des_xy - v_xy|| / 0.25) per alive step
+  falls           share of trials that fell
+The targets are on the trial means: a walking pelvis sways by about +-0.1 m/s within each stride,
+which the per-step errors measure along with the tracking (they are reported beside). Push cases
+walk at 0.6 m/s and get a horizontal velocity kick in a random direction at push_time_s; their
+figure is the share of the trials alive at the kick that fall within push_window_s. The paper's
+protocol (0.6 m/s, 250 trials of 20 s, deterministic policy) is one more case, measured from t = 0
+with the violation rate of every constraint (share of alive steps with any element violated).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+import torch
+import warp as wp
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+  name: str
+  command: tuple[float, float, float]
+  """(v_x, v_y, w_z) in the base frame, m/s and rad/s."""
+  push: float = 0.0
+  """Horizontal velocity kick (m/s) at push_time_s; 0 for none."""
+
+
+GRID = (
+  Case("forward 0.3", (0.3, 0.0, 0.0)),
+  Case("forward 0.6", (0.6, 0.0, 0.0)),
+  Case("forward 1.0", (1.0, 0.0, 0.0)),
+  Case("backward 0.5", (-0.5, 0.0, 0.0)),
+  Case("left 0.3", (0.0, 0.3, 0.0)),
+  Case("right 0.3", (0.0, -0.3, 0.0)),
+  Case("turn left 0.5", (0.0, 0.0, 0.5)),
+  Case("turn right 0.5", (0.0, 0.0, -0.5)),
+  Case("walk and turn", (0.6, 0.0, 0.3)),
+  Case("stand", (0.0, 0.0, 0.0)),
+)
+PUSHES = (Case("push 0.3", (0.6, 0.0, 0.0), 0.3), Case("push 0.6", (0.6, 0.0, 0.0), 0.6), Case("push 1.0", (0.6, 0.0, 0.0), 1.0))
+PROTOCOL = Case("paper protocol", (0.6, 0.0, 0.0))
+
+
+@dataclasses.dataclass
+class SuiteConfig:
+  """Sizes, times and targets of the evaluation suite."""
+
+  trials: int = 64
+  """Trials (worlds) per grid and push case."""
+  protocol_trials: int = 250
+  """Trials of the paper's protocol case."""
+  duration_s: float = 20.0
+  """Length of every trial, s (the protocol's 20 s)."""
+  settle_s: float = 2.0
+  """Grid errors are measured after this long."""
+  push_time_s: float = 5.0
+  """When the push cases get their kick, s."""
+  push_window_s: float = 5.0
+  """A pushed trial that falls within this long after the kick counts as a fall."""
+  seed: int = 1
+  """Seed of the resets and of the push directions."""
+  max_v_xy_error: float = 0.05
+  """Target on every grid case's v_xy_error, m/s."""
+  max_yaw_rate_error: float = 0.1
+  """Target on every grid case's yaw_rate_error, rad/s."""
+  max_push_falls: float = 0.02
+  """Target on the share of falls after the 0.6 m/s kick."""
+
+  def validate(self, policy_dt: float) -> None:
+    if self.trials < 1 or self.protocol_trials < 1:
+      raise ValueError("suite: --suite.trials and --suite.protocol-trials must be >= 1")
+    if self.duration_s < policy_dt:
+      raise ValueError(f"suite: --suite.duration-s must be at least one policy step ({policy_dt} s)")
+    if not 0 <= self.settle_s < self.duration_s:
+      raise ValueError("suite: --suite.settle-s must lie in [0, duration_s)")
+    if not 0 < self.push_time_s < self.duration_s or self.push_window_s <= 0:
+      raise ValueError("suite: --suite.push-time-s must lie in (0, duration_s) and --suite.push-window-s be > 0")
+
+
+def cases() -> tuple[Case, ...]:
+  return GRID + PUSHES + (PROTOCOL,)
+
+
+def base_velocity(qpos: torch.Tensor, qvel: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+  """(v (N, 3) linear velocity in the base frame, w_z (N,) yaw rate) of a free base: qpos (N, >= 7)
+  with the quaternion (w, x, y, z) at 3:7, qvel (N, >= 6) with the world linear velocity at 0:3 and
+  the body-frame angular velocity at 3:6 (MuJoCo's free joint)."""
+  w, u = qpos[:, 3:4], qpos[:, 4:7]
+  v = qvel[:, 0:3]
+  # R^T v for a unit quaternion: v - 2w (u x v) + 2 u x (u x v)
+  uv = torch.linalg.cross(u, v)
+  return v - 2 * w * uv + 2 * torch.linalg.cross(u, uv), qvel[:, 5]
+
+
+class Meter:
+  """Per-world sums over a suite rollout, on the device; `summary()` groups them by case.
+
+  commands (N, 3), case_of (N,) index into `case_list`, push_step: the step (0-based) after which
+  the kicks are applied, settle_steps: grid figures count steps from this one on."""
+
+  def __init__(self, case_list, commands: torch.Tensor, case_of: torch.Tensor, settle_steps: int, push_step: int,
+               window_steps: int, term_slices: dict[str, slice] | None = None, hard: torch.Tensor | None = None):  # fmt: skip
+    n, dev = commands.shape[0], commands.device
+    self.case_list, self.commands, self.case_of = case_list, commands, case_of
+    self.settle_steps, self.push_step, self.window_steps = settle_steps, push_step, window_steps
+    self.term_slices, self.hard = term_slices or {}, hard
+    z = lambda *s: torch.zeros((n, *s), dtype=torch.float64, device=dev)  # noqa: E731
+    self.alive = torch.ones(n, dtype=torch.bool, device=dev)
+    self.fell_at = torch.full((n,), -1, dtype=torch.long, device=dev)
+    self.steps_all, self.track_all = z(), z()
+    self.steps, self.v_sum, self.abs_err, self.track = z(), z(3), z(3), z()
+    self.violated = z(len(self.term_slices) + 2)  # per term, then any hard, any soft
+    self.t = 0
+
+  def record(self, qpos, qvel, c: torch.Tensor | None, done: torch.Tensor, timeout: torch.Tensor) -> None:
+    """One policy step: the state after it, the constraints c (N, ncstr) and the env's done and
+    time-out flags (N,). Worlds that ended earlier are not counted."""
+    a = self.alive
+    v, wz = base_velocity(qpos, qvel)
+    meas = torch.stack([v[:, 0], v[:, 1], wz], 1).double()
+    err = meas - self.commands
+    track = torch.exp(-err[:, :2].norm(dim=1) / 0.25)
+    af = a.double()
+    self.steps_all += af
+    self.track_all += track * af
+    if self.t >= self.settle_steps:
+      self.steps += af
+      self.v_sum += meas * af[:, None]
+      self.abs_err += err.abs() * af[:, None]
+      self.track += track * af
+    if c is not None and self.term_slices:
+      viol = c > 0
+      cols = [viol[:, sl].any(-1) for sl in self.term_slices.values()]
+      cols += [(viol & self.hard).any(-1), (viol & ~self.hard).any(-1)]
+      self.violated += torch.stack(cols, 1).double() * af[:, None]
+    fell = done.bool() & ~timeout.bool() & a
+    self.fell_at = torch.where(fell, torch.full_like(self.fell_at, self.t), self.fell_at)
+    self.alive = a & ~done.bool()
+    self.t += 1
+
+  def summary(self) -> list[dict]:
+    """One dict per case (host floats)."""
+    h = {k: getattr(self, k).cpu().numpy() for k in ("steps_all", "track_all", "steps", "v_sum", "abs_err", "track", "violated", "fell_at")}
+    case_of, cmd = self.case_of.cpu().numpy(), self.commands.cpu().numpy()
+    out = []
+    for i, case in enumerate(self.case_list):
+      w = case_of == i
+      fell_at = h["fell_at"][w]
+      row: dict = {"name": case.name, "command": list(case.command), "trials": int(w.sum()), "falls": float(np.mean(fell_at >= 0))}
+      steps, measured = h["steps"][w], h["steps"][w] > 0
+      mean_v = h["v_sum"][w][measured] / steps[measured][:, None]
+      e = mean_v - cmd[w][measured]
+      nsteps = max(float(steps.sum()), 1.0)
+      row.update(
+        v_xy_error=float(np.linalg.norm(e[:, :2], axis=1).mean()) if measured.any() else math.nan,
+        yaw_rate_error=float(np.abs(e[:, 2]).mean()) if measured.any() else math.nan,
+        v_x_mae=float(h["abs_err"][w][:, 0].sum() / nsteps),
+        v_y_mae=float(h["abs_err"][w][:, 1].sum() / nsteps),
+        yaw_rate_mae=float(h["abs_err"][w][:, 2].sum() / nsteps),
+        track_lin=float(h["track"][w].sum() / nsteps),
+        measured_trials=int(measured.sum()),
+      )
+      if case.push:
+        # the kick comes before step push_step: a trial that fell at an earlier step was not kicked
+        kicked = (fell_at < 0) | (fell_at >= self.push_step)
+        after = (fell_at >= self.push_step) & (fell_at < self.push_step + self.window_steps)
+        row.update(push=case.push, falls_before_push=float(np.mean(~kicked)),
+                   falls_after_push=float(after.sum() / max(kicked.sum(), 1)))  # fmt: skip
+      if case is PROTOCOL:
+        alive = max(float(h["steps_all"][w].sum()), 1.0)
+        viol = h["violated"][w].sum(0) / alive
+        row.update(
+          track_lin=float(h["track_all"][w].sum() / alive),
+          violation_rate={k: float(v) for k, v in zip(self.term_slices, viol)},
+          hard_violation_rate=float(viol[-2]) if self.term_slices else math.nan,
+          soft_violation_rate=float(viol[-1]) if self.term_slices else math.nan,
+        )
+      out.append(row)
+    return out
+
+
+def judge(rows: list[dict], cfg: SuiteConfig) -> dict:
+  """The walk targets: every grid case within both error bounds and without falls, and at most
+  max_push_falls after the 0.6 m/s kick. Returns {target: bool} and 'walks' (all of them)."""
+  grid = [r for r in rows if r["name"] in {c.name for c in GRID}]
+  push = [r for r in rows if r.get("push") == 0.6]
+  ok = lambda x, lim: x == x and x <= lim  # noqa: E731  (NaN: no trial measured)
+  passed = {
+    "v_xy_error": all(ok(r["v_xy_error"], cfg.max_v_xy_error) for r in grid),
+    "yaw_rate_error": all(ok(r["yaw_rate_error"], cfg.max_yaw_rate_error) for r in grid),
+    "no_falls": all(r["falls"] == 0 for r in grid),
+    "push_0.6": all(ok(r["falls_after_push"], cfg.max_push_falls) for r in push) and bool(push),
+  }
+  return {**passed, "walks": all(passed.values())}
+
+
+@torch.no_grad()
+def run_suite(env, policy, cfg: SuiteConfig) -> dict:
+  """The suite on `env` (a VelocityTask env of exactly suite_worlds(cfg) worlds, unstaggered clocks,
+  episodes longer than duration_s) with the deterministic `policy`. Returns the JSON-ready result."""
+  t0 = time.perf_counter()
+  cfg.validate(env.policy_dt)
+  case_list = cases()
+  sizes = [cfg.protocol_trials if c is PROTOCOL else cfg.trials for c in case_list]
+  if env.nworld != sum(sizes):
+    raise ValueError(f"the suite needs {sum(sizes)} worlds, the env has {env.nworld}")
+  dev = env.torch_device
+  case_of = torch.repeat_interleave(torch.arange(len(case_list), device=dev), torch.tensor(sizes, device=dev))
+  commands = torch.tensor([c.command for c in case_list], dtype=torch.float64, device=dev)[case_of]
+  kick = torch.tensor([c.push for c in case_list], dtype=torch.float64, device=dev)[case_of]
+  gen = torch.Generator(device="cpu").manual_seed(cfg.seed)
+  angle = (2 * math.pi * torch.rand(env.nworld, generator=gen, dtype=torch.float64)).to(dev)
+  kick_xy = torch.stack([kick * torch.cos(angle), kick * torch.sin(angle)], 1).float()
+
+  env.task.set_commands(env, commands.cpu().numpy())
+  env.set_progress(1.0)
+  env.reset()
+  steps = int(round(cfg.duration_s / env.policy_dt))
+  push_step = int(round(cfg.push_time_s / env.policy_dt))
+  layout = env.task.layout
+  hard = torch.tensor([t.hard for t in layout.terms for _ in range(t.size)], device=dev)
+  meter = Meter(case_list, commands, case_of, int(round(cfg.settle_s / env.policy_dt)), push_step,
+                int(round(cfg.push_window_s / env.policy_dt)), layout.slices(), hard)  # fmt: skip
+  qpos, qvel = wp.to_torch(env.d.qpos), wp.to_torch(env.d.qvel)
+  obs, c, done, timeout = env.view("obs"), env.view("c"), env.view("done"), env.view("timeout")
+  for t in range(steps):
+    if t == push_step:  # the kick, written into MuJoCo-Warp's state between two policy steps
+      qvel[:, 0:2] += kick_xy * meter.alive[:, None]
+    env.step(policy.mu(obs))
+    meter.record(qpos, qvel, c, done, timeout)
+  env.task.set_commands(env, None)
+  rows = meter.summary()
+  return {
+    "cases": rows,
+    "targets": {"max_v_xy_error": cfg.max_v_xy_error, "max_yaw_rate_error": cfg.max_yaw_rate_error, "max_push_falls": cfg.max_push_falls},
+    "passed": judge(rows, cfg),
+    "config": dataclasses.asdict(cfg),
+    "wall_s": time.perf_counter() - t0,
+  }
+
+
+def suite_worlds(cfg: SuiteConfig) -> int:
+  return cfg.trials * (len(GRID) + len(PUSHES)) + cfg.protocol_trials
+
+
+def evaluate_suite(checkpoint: str, cfg: SuiteConfig | None = None, device: str | None = None) -> dict:
+  """Rebuild the checkpoint's env with one world per trial and run the suite."""
+  from catwarp.evaluate import env_and_policy_from_checkpoint
+
+  cfg = cfg or SuiteConfig()
+  if cfg.trials < 1 or cfg.protocol_trials < 1:
+    raise ValueError("suite: --suite.trials and --suite.protocol-trials must be >= 1")
+  env, policy = env_and_policy_from_checkpoint(
+    checkpoint, suite_worlds(cfg), device, cfg.seed, episode_length_s=cfg.duration_s + 1.0, resample_s=cfg.duration_s + 1.0
+  )
+  if not hasattr(env.task, "set_commands"):
+    raise ValueError(f"the evaluation suite is for velocity-tracking tasks; {env.task.name} has no commands")
+  return {"checkpoint": str(checkpoint), "task": env.task.name, **run_suite(env, policy, cfg)}
+
+
+def format_table(result: dict) -> str:
+  """The suite as a plain-text table (one line per case)."""
+  head = f"{'case':<16} {'command':>17} {'falls':>6} {'v_xy err':>9} {'yaw err':>8} {'vx mae':>7} {'vy mae':>7} {'yaw mae':>8} {'track':>6}"
+  lines = [head]
+  for r in result["cases"]:
+    cmd = "(" + ", ".join(f"{x:+.1f}" for x in r["command"]) + ")"
+    falls = r.get("falls_after_push", r["falls"])
+    lines.append(
+      f"{r['name']:<16} {cmd:>17} {100 * falls:5.1f}% {r['v_xy_error']:9.3f} {r['yaw_rate_error']:8.3f} "
+      f"{r['v_x_mae']:7.3f} {r['v_y_mae']:7.3f} {r['yaw_rate_mae']:8.3f} {r['track_lin']:6.3f}"
+    )
+  p = result["passed"]
+  lines.append("targets: " + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in p.items() if k != "walks"))
+  lines.append(f"walks: {'yes' if p['walks'] else 'no'}")
+  return "\n".join(lines)

@@ -1,0 +1,134 @@
+"""The evaluation suite's measurement on scripted base states, and the suite end to end on the CPU."""
+
+import json
+import math
+import pathlib
+
+import numpy as np
+import pytest
+import torch
+
+from catwarp import suite
+
+CKPT = pathlib.Path(__file__).parents[1] / "bench/results/g1_flat_h100/model.pt"
+
+
+def yaw_quat(yaw):
+  return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+
+
+def test_base_velocity_rotates_the_world_velocity_into_the_base_frame():
+  rng = np.random.default_rng(0)
+  q = rng.normal(size=(5, 4))
+  q /= np.linalg.norm(q, axis=1, keepdims=True)
+  qpos = np.concatenate([np.zeros((5, 3)), q], 1)
+  qvel = rng.normal(size=(5, 6))
+  v, wz = suite.base_velocity(torch.tensor(qpos), torch.tensor(qvel))
+  for i in range(5):
+    w, x, y, z = q[i]
+    r = np.array([
+      [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])  # fmt: skip
+    np.testing.assert_allclose(v[i].numpy(), r.T @ qvel[i, :3], atol=1e-12)
+  np.testing.assert_array_equal(wz.numpy(), qvel[:, 5])
+
+
+def scripted_meter(case_list, commands, case_of, settle=2, push_step=4, window=3):
+  return suite.Meter(case_list, torch.tensor(commands, dtype=torch.float64), torch.tensor(case_of), settle, push_step, window)
+
+
+def test_meter_gives_the_known_errors_of_a_scripted_base():
+  # Case 0 commands 0.6 m/s forward; its two worlds face yaw 0.7 rad and move at 0.5 m/s along their
+  # own heading (a world-frame velocity), with a lateral sway of +-0.1 m/s and yaw rate 0.05 rad/s.
+  # Case 1 commands a 0.5 rad/s turn; its world turns at 0.3 and drifts 0.2 m/s to its left.
+  cases = (suite.Case("fwd", (0.6, 0.0, 0.0)), suite.Case("turn", (0.0, 0.0, 0.5)))
+  commands = [[0.6, 0, 0], [0.6, 0, 0], [0, 0, 0.5]]
+  meter = scripted_meter(cases, commands, [0, 0, 1])
+  yaw = 0.7
+  heading, left = np.array([math.cos(yaw), math.sin(yaw)]), np.array([-math.sin(yaw), math.cos(yaw)])
+  steps = 10
+  for t in range(steps):
+    sway = 0.1 if t % 2 else -0.1
+    qpos = np.array([[0, 0, 0.7, *yaw_quat(yaw)]] * 3)
+    qvel = np.zeros((3, 6))
+    qvel[0, :2] = qvel[1, :2] = 0.5 * heading + sway * left
+    qvel[0:2, 5] = 0.05
+    qvel[2, :2] = 0.2 * left
+    qvel[2, 5] = 0.3
+    zeros = torch.zeros(3, dtype=torch.int32)
+    meter.record(torch.tensor(qpos), torch.tensor(qvel), None, zeros, zeros)
+  rows = {r["name"]: r for r in meter.summary()}
+  fwd, turn = rows["fwd"], rows["turn"]
+  # 8 measured steps (after the 2-step settle): the sway averages out of the trial mean
+  assert fwd["v_xy_error"] == pytest.approx(0.1)  # || (0.5, 0) - (0.6, 0) ||
+  assert fwd["v_x_mae"] == pytest.approx(0.1) and fwd["v_y_mae"] == pytest.approx(0.1)  # sway counted per step
+  assert fwd["yaw_rate_error"] == pytest.approx(0.05) and fwd["yaw_rate_mae"] == pytest.approx(0.05)
+  assert fwd["track_lin"] == pytest.approx(math.exp(-math.hypot(0.1, 0.1) / 0.25))
+  assert turn["v_xy_error"] == pytest.approx(0.2) and turn["v_y_mae"] == pytest.approx(0.2)
+  assert turn["yaw_rate_error"] == pytest.approx(0.2)
+  assert fwd["falls"] == turn["falls"] == 0.0 and fwd["trials"] == 2 and turn["measured_trials"] == 1
+
+
+def test_meter_counts_falls_and_falls_after_a_push():
+  # One push case of 4 worlds, kick before step 4, window of 3 steps: world 0 falls at step 1 (before
+  # the kick), world 1 at step 5 (within the window), world 2 at step 8 (after it), world 3 never.
+  cases = (suite.Case("push", (0.6, 0.0, 0.0), push=0.6),)
+  meter = scripted_meter(cases, [[0.6, 0, 0]] * 4, [0, 0, 0, 0])
+  fall_step = {0: 1, 1: 5, 2: 8}
+  qpos = torch.tensor([[0, 0, 0.7, 1.0, 0, 0, 0]] * 4, dtype=torch.float64)
+  qvel = torch.zeros((4, 6), dtype=torch.float64)
+  for t in range(10):
+    done = torch.tensor([int(fall_step.get(w) == t) for w in range(4)])
+    meter.record(qpos, qvel, None, done, torch.zeros(4, dtype=torch.int32))
+  (row,) = meter.summary()
+  assert row["falls"] == pytest.approx(3 / 4)
+  assert row["falls_before_push"] == pytest.approx(1 / 4)
+  assert row["falls_after_push"] == pytest.approx(1 / 3)  # of the 3 trials alive at the kick
+  # a time-out is no fall, and a world that ended is no longer counted
+  meter = scripted_meter(cases, [[0.6, 0, 0]] * 4, [0, 0, 0, 0])
+  one = torch.tensor([1, 0, 0, 0])
+  meter.record(qpos, qvel, None, one, one)
+  meter.record(qpos, qvel, None, one, torch.zeros(4, dtype=torch.int32))
+  assert meter.summary()[0]["falls"] == 0.0
+
+
+def test_judge_applies_every_target():
+  cfg = suite.SuiteConfig()
+  good = [{"name": c.name, "v_xy_error": 0.01, "yaw_rate_error": 0.02, "falls": 0.0} for c in suite.GRID]
+  push = [{"name": "push 0.6", "push": 0.6, "falls": 0.0, "falls_after_push": 0.0}]
+  assert suite.judge(good + push, cfg)["walks"]
+  for key, bad in (("v_xy_error", 0.06), ("yaw_rate_error", 0.2), ("falls", 0.01), ("v_xy_error", math.nan)):
+    rows = [dict(r) for r in good]
+    rows[3][key] = bad
+    verdict = suite.judge(rows + push, cfg)
+    assert not verdict["walks"]
+  assert not suite.judge(good + [{**push[0], "falls_after_push": 0.03}], cfg)["push_0.6"]
+  assert not suite.judge(good, cfg)["push_0.6"]  # no push case measured: not met
+
+
+def test_suite_runs_end_to_end_on_the_cpu(tmp_path):
+  from catwarp.cli import main
+
+  out = tmp_path / "suite.json"
+  args = ["eval", "--checkpoint", str(CKPT), "--suite", "--device", "cpu", "--output", str(out),
+          "--suite-config.trials", "1", "--suite-config.protocol-trials", "2", "--suite-config.duration-s", "3",
+          "--suite-config.settle-s", "1", "--suite-config.push-time-s", "1.5", "--suite-config.push-window-s", "1"]  # fmt: skip
+  assert main(args) == 0
+  result = json.loads(out.read_text())
+  names = [r["name"] for r in result["cases"]]
+  assert names == [c.name for c in suite.cases()]
+  assert sum(r["trials"] for r in result["cases"]) == 13 + 2
+  fwd = result["cases"][names.index("forward 0.6")]
+  assert fwd["falls"] == 0.0 and fwd["v_xy_error"] < 0.3  # the committed policy walks forward
+  stand = result["cases"][names.index("stand")]
+  assert fwd["v_x_mae"] != stand["v_x_mae"]  # each case tracked its own command
+  proto = result["cases"][names.index("paper protocol")]
+  assert set(proto["violation_rate"]) == {"joint_upper", "joint_lower", "torque", "joint_velocity", "action_rate", "ori", "height", "gait", "clearance", "tilt"}
+  assert set(result["passed"]) == {"v_xy_error", "yaw_rate_error", "no_falls", "push_0.6", "walks"}
+
+
+def test_suite_refuses_a_duration_shorter_than_a_policy_step():
+  with pytest.raises(ValueError, match="duration-s"):
+    suite.SuiteConfig(duration_s=0.01).validate(0.02)
