@@ -2,12 +2,16 @@
 # Issue 3's GPU evidence on a machine staged as bench/README.md says (catwarp's site folder on
 # PYTHONPATH, mjlab's in $MJSITE and $MJBACK). Writes everything under OUT; runs the phases named
 # (default: all, in this order), so that a phase can start while the next one's files still travel.
-#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train]
+#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking]
 # NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
 # VARIANT_NWORLD (the compile/eager/foreach/bf16/update phases' sizes, default "4096 8192"), STEPS, TRAIN_S, MJSITE,
 # MJBACK override the defaults; PEER_JSON names the throughput JSON in OUT that the peer phase reuses
 # for catwarp (default throughput.json; e.g. throughput_compile.json); THROUGHPUT_ARGS adds options
 # to the throughput phase (e.g. "--no-baseline"), TRAIN_ARGS to the train phase (e.g. "--ppo.bf16").
+# ttw: bench/time_to_walk.py into OUT/ttw with TTW_SEEDS (default "0 1 2") and TTW_BUDGETS (default
+# "30 60 90 120 180 240"), TTW_ARGS added (e.g. "--all-budgets --keep-checkpoints"); it resumes the table
+# in OUT/ttw. walking: the throughput bench at VARIANT_NWORLD with the physics limit on the states of
+# WALK_CKPT's policy (default OUT/ttw/runs/seed0_budget240/model.pt).
 set -uo pipefail
 out=${1:?output folder}
 shift
@@ -49,6 +53,12 @@ run_phase() {
         "${reuse[@]}" --iterations 5 --out "$out/peer_mjlab.json" > "$out/peer.txt" 2>&1 ;;
     train)
       python3 bench/train_eval.py --nworld 4096 --max-time-s "$TRAIN_S" ${TRAIN_ARGS:-} --out "$out/train" > "$out/train.txt" 2>&1 ;;
+    ttw)  # time to walk: fresh training processes per (seed, budget), the suite on each
+      python3 bench/time_to_walk.py --seeds ${TTW_SEEDS:-0 1 2} --budgets ${TTW_BUDGETS:-30 60 90 120 180 240} ${TTW_ARGS:-} \
+        --out "$out/ttw" >> "$out/ttw.txt" 2>&1 ;;
+    walking)  # the physics limit on a walking policy's states, beside the other stages
+      python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline \
+        --checkpoint "${WALK_CKPT:-$out/ttw/runs/seed0_budget240/model.pt}" --out "$out/throughput_walking.json" > "$out/throughput_walking.txt" 2>&1 ;;
   esac
 }
 failed=()

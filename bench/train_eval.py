@@ -1,15 +1,15 @@
-"""Train a task under a wall-time budget, evaluate it with the paper's protocol, write JSON and a PNG.
+"""Train a task under a wall-time budget, evaluate it (the suite and the paper's protocol), write JSON and a PNG.
 
-  python bench/train_eval.py --task g1-flat --max-time-s 780 --out bench/results/g1_flat
+  python bench/train_eval.py --task g1-flat --max-time-s 240 --out bench/results/g1_flat
 
-Writes OUT/summary.json (device, versions, nworld, env-steps/s, wall time, evaluation metrics per
-constraint, pass/fail against the targets of the core issue), OUT/curve.png and OUT/model.pt.
+Writes OUT/summary.json (device, versions, nworld, env-steps/s, training and warm-up wall time, the
+evaluation suite of catwarp/suite.py with the paper's protocol as one of its cases, the learning's
+stability figures, pass/fail against the targets), OUT/curve.png and OUT/model.pt.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import pathlib
 import shutil
 import sys
@@ -20,6 +20,32 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from common import environment_facts, write_json  # noqa: E402
 
 TARGETS = {"track_lin": 0.75, "falls": 0.02, "hard_violation_rate": 0.001, "soft_violation_rate": 0.02}
+COLLAPSE_FROM = 0.7
+"""Stability is judged once the training tracking term has reached this."""
+
+
+def stability(history: list[dict]) -> dict:
+  """Figures of a training history: the largest fall of the tracking term below its running best
+  once it has reached COLLAPSE_FROM (a collapse: more than 0.1), and the PPO update's KL and clip
+  fraction over the second half of the run (median and maximum)."""
+  import numpy as np
+
+  track = np.array([h["track_lin"] for h in history])
+  reached = np.flatnonzero(track >= COLLAPSE_FROM)
+  drop = None
+  if reached.size:
+    tail = track[reached[0] :]
+    drop = float(np.max(np.maximum.accumulate(tail) - tail))
+  half = history[len(history) // 2 :]
+  kl, clip = np.array([h["approx_kl"] for h in half]), np.array([h["clipfrac"] for h in half])
+  return {
+    "first_reached_s": float(history[reached[0]]["elapsed_s"]) if reached.size else None,
+    "max_drop_after_reached": drop,
+    "collapsed": drop is not None and drop > 0.1,
+    "approx_kl_median": float(np.median(kl)), "approx_kl_max": float(kl.max()),
+    "clipfrac_median": float(np.median(clip)), "clipfrac_max": float(clip.max()),
+    "final_action_std": history[-1].get("action_std"), "final_lr": history[-1].get("lr"),
+  }  # fmt: skip
 
 
 def plot_curve(history: list[dict], path: pathlib.Path) -> None:
@@ -29,7 +55,7 @@ def plot_curve(history: list[dict], path: pathlib.Path) -> None:
   import matplotlib.pyplot as plt
 
   t = [h["elapsed_s"] / 60 for h in history]
-  fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
+  fig, axes = plt.subplots(1, 4, figsize=(18, 3.8))
   axes[0].plot(t, [h["track_lin"] for h in history], label="lin. tracking term of r_vel")
   axes[0].plot(t, [h["reward"] for h in history], label="reward / step")
   axes[0].axhline(TARGETS["track_lin"], color="k", ls=":", lw=0.8)
@@ -40,6 +66,11 @@ def plot_curve(history: list[dict], path: pathlib.Path) -> None:
     axes[2].plot(t, [max(h[key], 1e-5) for h in history], label=key[10:])
   axes[2].set_yscale("log")
   axes[2].set_title("violated elements per step", fontsize=9)
+  for key in ("approx_kl", "clipfrac", "action_std", "lr"):
+    if key in history[-1]:
+      axes[3].plot(t, [max(h[key], 1e-6) for h in history], label=key)
+  axes[3].set_yscale("log")
+  axes[3].set_title("PPO update", fontsize=9)
   for ax in axes:
     ax.set_xlabel("training wall time (min)")
     ax.legend(fontsize=7)
@@ -48,19 +79,45 @@ def plot_curve(history: list[dict], path: pathlib.Path) -> None:
   fig.savefig(path, dpi=110)
 
 
+def summarize_run(run_dir: pathlib.Path, process_wall_s: float) -> tuple[dict, list[dict]]:
+  """(figures of the finished training run in run_dir, its history)."""
+  import torch
+
+  payload = torch.load(run_dir / "model.pt", map_location="cpu", weights_only=False)
+  history = payload["history"]
+  nworld = payload["config"]["env"]["nworld"] * payload["config"].get("gpus", 1)
+  sps = [h["env_steps_per_s"] for h in history[5:]] or [history[-1]["env_steps_per_s"]]
+  figures = {
+    "iterations": len(history),
+    "training_wall_s": float(payload["elapsed_s"]),
+    "warmup_s": float(payload.get("warmup_s", 0.0)),
+    "process_wall_s": process_wall_s,
+    # everything a user waits for besides training: imports, model build, Warp compilation, graph
+    # capture, the warm-up iterations (compilation) and the final checkpoint
+    "startup_s": process_wall_s - float(payload["elapsed_s"]),
+    "env_steps_total": len(history) * payload["config"]["ppo"]["horizon"] * nworld,
+    "env_steps_per_s_mean": sum(sps) / len(sps),
+    "update_share": sum(h["update_s"] for h in history) / sum(h["update_s"] + h["collect_s"] for h in history),
+    "stability": stability(history),
+  }
+  return figures, history
+
+
 def main() -> int:
   p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   p.add_argument("--task", default="g1-flat")
   p.add_argument("--nworld", type=int, default=4096)
-  p.add_argument("--max-time-s", type=float, default=780.0)
+  p.add_argument("--max-time-s", type=float, default=240.0)
   p.add_argument("--max-iterations", type=int, default=100000)
-  p.add_argument("--trials", type=int, default=250)
+  p.add_argument("--trials", type=int, default=250, help="trials of the paper's protocol")
+  p.add_argument("--suite-trials", type=int, default=64, help="trials per case of the suite's grid and pushes")
+  p.add_argument("--suite-duration-s", type=float, default=20.0)
   p.add_argument("--out", default="bench/results/g1_flat")
   p.add_argument("--device", default=None)
   args, extra = p.parse_known_args()
 
   from catwarp import cli
-  from catwarp.evaluate import evaluate_checkpoint
+  from catwarp.suite import SuiteConfig, evaluate_suite, format_table
 
   out = pathlib.Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
@@ -73,33 +130,28 @@ def main() -> int:
   code = cli.main(train_argv)
   if code != 0:
     return code
-  train_wall = time.perf_counter() - t0
-
-  import torch
-
-  payload = torch.load(run_dir / "model.pt", map_location="cpu", weights_only=False)
-  history = payload["history"]
-  result = evaluate_checkpoint(str(run_dir / "model.pt"), trials=args.trials, device=args.device)
-  metrics = dataclasses.asdict(result)
+  figures, history = summarize_run(run_dir, time.perf_counter() - t0)
+  suite_cfg = SuiteConfig(trials=args.suite_trials, protocol_trials=args.trials, duration_s=args.suite_duration_s)
+  suite_cfg.push_time_s = min(suite_cfg.push_time_s, args.suite_duration_s / 2)
+  suite_cfg.settle_s = min(suite_cfg.settle_s, args.suite_duration_s / 2)
+  result = evaluate_suite(str(run_dir / "model.pt"), suite_cfg, args.device)
+  proto = next(r for r in result["cases"] if r["name"] == "paper protocol")
   passed = {
-    "track_lin": metrics["track_lin"] >= TARGETS["track_lin"],
-    "falls": metrics["falls"] <= TARGETS["falls"],
-    "hard_violation_rate": metrics["hard_violation_rate"] <= TARGETS["hard_violation_rate"],
-    "soft_violation_rate": metrics["soft_violation_rate"] <= TARGETS["soft_violation_rate"],
-    "train_time": history[-1]["elapsed_s"] <= 15 * 60,
+    "track_lin": proto["track_lin"] >= TARGETS["track_lin"],
+    "falls": proto["falls"] <= TARGETS["falls"],
+    "hard_violation_rate": proto["hard_violation_rate"] <= TARGETS["hard_violation_rate"],
+    "soft_violation_rate": proto["soft_violation_rate"] <= TARGETS["soft_violation_rate"],
+    "train_time": figures["training_wall_s"] <= 15 * 60,
+    "suite_walks": result["passed"]["walks"],
   }
-  sps = [h["env_steps_per_s"] for h in history[5:]] or [history[-1]["env_steps_per_s"]]
   summary = {
     **environment_facts(),
     "task": args.task,
     "nworld": args.nworld,
-    "iterations": len(history),
-    "training_wall_s": history[-1]["elapsed_s"],
-    "process_wall_s_incl_compile": train_wall,
-    "env_steps_total": sum(payload["config"]["ppo"]["horizon"] * args.nworld for _ in history),
-    "env_steps_per_s_mean": sum(sps) / len(sps),
-    "update_share": sum(h["update_s"] for h in history) / sum(h["update_s"] + h["collect_s"] for h in history),
-    "eval": metrics,
+    "train_args": extra,
+    **figures,
+    "protocol": proto,
+    "suite": result,
     "targets": TARGETS,
     "passed": passed,
     "final_train_row": history[-1],
@@ -107,8 +159,8 @@ def main() -> int:
   write_json(out / "summary.json", summary)
   plot_curve(history, out / "curve.png")
   shutil.copy(run_dir / "model.pt", out / "model.pt")
-  print({k: summary[k] for k in ("device", "iterations", "training_wall_s", "env_steps_per_s_mean")})
-  print(metrics)
+  print({k: summary[k] for k in ("device", "iterations", "training_wall_s", "startup_s", "env_steps_per_s_mean")})
+  print(format_table(result))
   print(passed)
   return 0
 

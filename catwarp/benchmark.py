@@ -62,6 +62,12 @@ class Throughput:
   kernel_steps: int = 20
   """Env steps run eagerly under Warp's CUDA activity timing for the per-kernel profile (0 skips it;
   CUDA only)."""
+  checkpoint: str | None = None
+  """A trained policy of the task (model.pt or its run folder): the physics limit is then also timed
+  on the states it visits while walking under commands sampled as in training (physics_walking),
+  the limit that training spends most of its time at."""
+  walking_warmup_steps: int = 100
+  """Policy steps the checkpoint's policy walks from fresh resets before its states are recorded."""
 
   def validate(self) -> None:
     if not self.nworld or min(self.nworld) < 1:
@@ -70,8 +76,10 @@ class Throughput:
       raise ValueError(f"bench: --gpus and --scaling-nworld need values >= 1, got {self.gpus}, {self.scaling_nworld}")
     if self.steps < 1 or self.iterations < 1:
       raise ValueError("bench: --steps and --iterations must be >= 1")
-    if self.kernel_steps < 0:
-      raise ValueError(f"bench: --kernel-steps must be >= 0, got {self.kernel_steps}")
+    if self.kernel_steps < 0 or self.walking_warmup_steps < 0:
+      raise ValueError("bench: --kernel-steps and --walking-warmup-steps must be >= 0")
+    if self.checkpoint is not None and not pathlib.Path(self.checkpoint).exists():
+      raise ValueError(f"bench: --checkpoint {self.checkpoint} does not exist")
 
 
 class _Memory:
@@ -153,17 +161,22 @@ def _state_views(env: Env) -> dict[str, torch.Tensor]:
   return {f: wp.to_torch(getattr(env.d, f)) for f in _STATE_FIELDS if getattr(env.d, f).size}
 
 
-def record_random_action_states(env: Env, steps: int) -> list[dict[str, torch.Tensor]]:
-  """From fresh resets, `steps` env steps under N(0, 1) actions; for each, the state that enters its
-  physics (qpos, qvel, act, qacc_warmstart as the last step's resets left them, and the ctrl this
-  step's actions give) and `done` (nworld,) after it (1 where the world was reset)."""
+def record_states(env: Env, steps: int, act=None, warmup: int = 0) -> list[dict[str, torch.Tensor]]:
+  """From fresh resets (and `warmup` unrecorded steps), `steps` env steps under the actions act(obs)
+  gives (N(0, 1) actions when act is None); for each, the state that enters its physics (qpos, qvel,
+  act, qacc_warmstart as the last step's resets left them, and the ctrl this step's actions give)
+  and `done` (nworld,) after it (1 where the world was reset)."""
   views = _state_views(env)
-  actions = env.view("actions")
+  actions, obs = env.view("actions"), env.view("obs")
+  policy = (lambda: actions.normal_()) if act is None else (lambda: actions.copy_(act(obs)))
   env.reset()
+  for _ in range(warmup):
+    policy()
+    env.step()
   states = []
   for _ in range(steps):
     state = {f: v.clone() for f, v in views.items() if f != "ctrl"}
-    actions.normal_()
+    policy()
     env.step()
     state["ctrl"] = views["ctrl"].clone()  # what actions_to_ctrl wrote before the substeps
     state["done"] = env.view("done").clone()
@@ -196,17 +209,32 @@ def time_replay(env: Env, graph, states: list[dict[str, torch.Tensor]]) -> float
   return total + sum(s.elapsed_time(e) for s, e in events) / 1e3
 
 
-def _replay_physics(env: Env, graph, steps: int, chunk: int = 50) -> float:
-  """Seconds of the physics graph alone on the states the env visits under N(0, 1) actions, recorded
-  and replayed `chunk` steps at a time. Standing robots, which the `physics` stage steps, load the
-  solver differently from the flailing and falling ones an untrained policy drives, which the
-  rollout and training stages step: this is the limit those stages are held to."""
+def _replay_physics(env: Env, graph, steps: int, chunk: int = 50, act=None, warmup: int = 0) -> float:
+  """Seconds of the physics graph alone on the states the env visits under N(0, 1) actions (or a
+  policy's act(obs), after `warmup` steps from each reset), recorded and replayed `chunk` steps at a
+  time. Standing robots, which the `physics` stage steps, load the solver differently from the
+  flailing and falling ones an untrained policy drives, which the rollout and training stages
+  step, and from the walking ones of a trained policy, which most of training steps."""
   total, done = 0.0, 0
   while done < steps:
     n = min(chunk, steps - done)
-    total += time_replay(env, graph, record_random_action_states(env, n))
+    total += time_replay(env, graph, record_states(env, n, act, warmup))
     done += n
   return total
+
+
+def _walking_policy(cfg: Throughput, env: Env):
+  """act(obs) of the checkpoint's deterministic policy, for the env of the bench's task."""
+  from catwarp.runner import check_fits, load_checkpoint, make_policy
+
+  payload = load_checkpoint(cfg.checkpoint, env.torch_device)
+  check_fits(payload, env, cfg.checkpoint)
+  ppo = {k: tuple(v) if isinstance(v, list) else v for k, v in payload["config"]["ppo"].items()}
+  fields = {f.name for f in dataclasses.fields(PPOConfig)}
+  policy = make_policy(env, PPOConfig(**{k: v for k, v in ppo.items() if k in fields}))
+  policy.load_state_dict(payload["policy"])
+  policy.eval()
+  return torch.no_grad()(policy.mu)
 
 
 _HASH = re.compile(r"_[0-9a-f]{8}$")  # Kernel.get_mangled_name: key + "_" + 8 hex digits
@@ -375,6 +403,12 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   used, _ = env.contact_usage()
   row["contacts"]["used_random_actions"] = used
   row["physics_random_actions"] = cfg.steps * nworld / _replay_physics(env, graph, cfg.steps)
+  if cfg.checkpoint is not None:
+    walk = _walking_policy(cfg, env)
+    env.set_progress(1.0)  # the trained policy's constraints
+    secs = _replay_physics(env, graph, cfg.steps, act=walk, warmup=cfg.walking_warmup_steps)
+    row["physics_walking"] = cfg.steps * nworld / secs
+    env.set_progress(0.0)
   env.view("actions").zero_()  # the profile steps standing robots, as the env stage does
   row["kernel_profile"] = _kernel_profile(env, cfg.kernel_steps)
 
@@ -388,6 +422,8 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   # the stages that step flailing robots, over the physics limit on the states they visit
   for stage in ("env_random_actions", "rollout", "training"):
     row[f"{stage}_vs_physics_random"] = row[stage] / row["physics_random_actions"]
+    if "physics_walking" in row:
+      row[f"{stage}_vs_physics_walking"] = row[stage] / row["physics_walking"]
   return row
 
 
@@ -444,6 +480,8 @@ def plot(rows: list[dict], path: pathlib.Path, title: str) -> None:
   for stage in STAGES:
     ax.plot(n, [r[stage] for r in rows], marker="o", label=stage)
   ax.plot(n, [r["physics_random_actions"] for r in rows], marker=".", ls=":", color="C0", label="physics, N(0, 1) actions")
+  if all("physics_walking" in r for r in rows):
+    ax.plot(n, [r["physics_walking"] for r in rows], marker=".", ls="--", color="C0", label="physics, walking policy")
   base = [r.get("baseline_no_cuda_graphs") for r in rows]
   if all(base):
     ax.plot(n, [b["training"] for b in base], marker="x", ls="--", color="grey", label="training, no CUDA graphs")
@@ -507,6 +545,7 @@ def run_throughput(cfg: Throughput) -> dict:
     "iterations": cfg.iterations,
     "ppo": dataclasses.asdict(cfg.ppo),
     "robot": dataclasses.asdict(cfg.robot),
+    "checkpoint": cfg.checkpoint,
     "units": "env-steps/s (one env-step = one policy step of one world)",
     "results": [],
     "scaling": None,
@@ -524,6 +563,12 @@ def run_throughput(cfg: Throughput) -> dict:
   payload["complete"] = True
   _write(payload, out, f"{cfg.task} on {facts['device']}")
   print(table(rows))
+  for r in rows:
+    if "physics_walking" in r:
+      print(
+        f"nworld {r['nworld']}: physics on a walking policy's states {r['physics_walking']:.0f} env-steps/s; "
+        f"training / that limit {r['training_vs_physics_walking']:.2f}"
+      )
   for r in payload["scaling"] or []:
     print(f"{r['gpus']} GPU(s) x {r['nworld_per_gpu']} worlds: {r['training']:.0f} training env-steps/s, efficiency {r['efficiency']:.2f}")
   print(f"wrote {out} and {out.with_suffix('.png')}")

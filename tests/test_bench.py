@@ -40,20 +40,47 @@ def test_throughput_bench_writes_json_and_png(tmp_path):
   assert out.with_suffix(".png").stat().st_size > 1000
 
 
+def test_throughput_times_the_physics_on_a_walking_policys_states(tmp_path):
+  ckpt = pathlib.Path(__file__).parents[1] / "bench/results/g1_flat_h100/model.pt"
+  out = tmp_path / "tp.json"
+  args = ["--nworld", "2", "--steps", "3", "--iterations", "1", "--device", "cpu", "--no-baseline", "--checkpoint", str(ckpt),
+          "--walking-warmup-steps", "5", "--ppo.horizon", "4", "--ppo.minibatch-size", "8", "--out", str(out)]  # fmt: skip
+  assert main(["bench", "throughput", *args]) == 0
+  (row,) = json.loads(out.read_text())["results"]
+  assert row["physics_walking"] > 0
+  assert row["training_vs_physics_walking"] == row["training"] / row["physics_walking"]
+  assert main(["bench", "throughput", "--checkpoint", str(tmp_path / "none.pt"), "--device", "cpu"]) == 2
+
+
+def test_recorded_walking_states_come_from_the_policy():
+  import torch
+
+  from catwarp.benchmark import record_states
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.tasks import make_task
+
+  env = Env(make_task("g1-flat"), EnvConfig(nworld=2, device="cpu", seed=3))
+  states = record_states(env, 3, act=lambda obs: torch.full((2, 12), 0.4), warmup=2)
+  key = env.mjm.key_ctrl[0][env.task.actuator_ids(env.mjm)]
+  for st in states:  # every recorded step's PD targets are q_0 + 0.25 * 0.4
+    torch.testing.assert_close(st["ctrl"][:, env.task.actuator_ids(env.mjm)], torch.tensor(key + 0.1, dtype=torch.float32).expand(2, 12))
+
+
 def test_replayed_physics_steps_the_recorded_states():
   """The random-action physics limit replays the states the env visited: the physics graph launched
   on a recorded state lands on the next recorded state in every world that was not reset."""
   import torch
   import warp as wp
 
-  from catwarp.benchmark import _physics_graph, record_random_action_states, time_replay
+  from catwarp.benchmark import _physics_graph, record_states, time_replay
   from catwarp.config import EnvConfig
   from catwarp.env import Env
   from catwarp.tasks import make_task
 
   env = Env(make_task("g1-flat"), EnvConfig(nworld=3, device="cpu", seed=3))
   graph = _physics_graph(env)
-  states = record_random_action_states(env, 6)
+  states = record_states(env, 6)
   assert not torch.equal(states[0]["ctrl"], states[1]["ctrl"])  # fresh actions every step
   checked = 0
   for k in range(len(states) - 1):
@@ -110,14 +137,68 @@ def test_bench_script_and_bad_options(tmp_path):
 
 def test_train_eval_script_writes_summary_and_curve(tmp_path):
   script = pathlib.Path(__file__).parents[1] / "bench/train_eval.py"
-  args = ["--nworld", "4", "--max-time-s", "3", "--trials", "2", "--device", "cpu", "--out", str(tmp_path),
-          "--ppo.horizon", "4", "--ppo.minibatch-size", "8", "--ppo.epochs", "1", "--run.no-console"]  # fmt: skip
+  args = ["--nworld", "4", "--max-time-s", "3", "--trials", "2", "--suite-trials", "1", "--suite-duration-s", "1",
+          "--device", "cpu", "--out", str(tmp_path), "--ppo.horizon", "4", "--ppo.minibatch-size", "8", "--ppo.epochs", "1",
+          "--run.no-console"]  # fmt: skip
   proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
   assert proc.returncode == 0, proc.stderr[-2000:]
   summary = json.loads((tmp_path / "summary.json").read_text())
-  assert summary["device"] == "cpu" and summary["nworld"] == 4 and summary["iterations"] >= 1
-  assert summary["eval"]["trials"] == 2 and set(summary["passed"]) >= {"track_lin", "falls", "train_time"}
+  assert summary["device"] == "cpu" and summary["nworld"] == 4 and summary["iterations"] > 2
+  assert summary["protocol"]["trials"] == 2 and summary["protocol"]["name"] == "paper protocol"
+  assert set(summary["passed"]) >= {"track_lin", "falls", "train_time", "suite_walks"}
+  # the budget counts training only: the two warm-up iterations (compilation) are kept apart
+  assert summary["training_wall_s"] >= 3.0 and summary["warmup_s"] > 0
+  assert summary["startup_s"] > summary["warmup_s"]
+  assert summary["stability"]["approx_kl_median"] >= 0
   assert (tmp_path / "curve.png").stat().st_size > 1000 and (tmp_path / "model.pt").is_file()
+
+
+def test_stability_finds_the_largest_drop_after_reaching_the_threshold():
+  te = _bench_module("train_eval")
+  track = [0.2, 0.5, 0.72, 0.8, 0.75, 0.6, 0.78, 0.79]  # peak 0.8 then 0.6: a drop of 0.2
+  hist = [{"track_lin": x, "elapsed_s": float(i), "approx_kl": 0.01 * i, "clipfrac": 0.1} for i, x in enumerate(track)]
+  s = te.stability(hist)
+  assert s["first_reached_s"] == 2.0 and s["max_drop_after_reached"] == pytest.approx(0.2) and s["collapsed"]
+  assert s["approx_kl_median"] == pytest.approx(0.055) and s["approx_kl_max"] == pytest.approx(0.07)
+  assert te.stability(hist[:2])["max_drop_after_reached"] is None  # never reached 0.7
+
+
+def test_time_to_walk_measures_resumes_and_stops_at_the_first_budget_that_walks(tmp_path, monkeypatch):
+  ttw = _bench_module("time_to_walk")
+  calls = []
+
+  def fake_measure(args, train_args, seed, budget, runs):  # a seed walks from 60 s of training
+    calls.append((seed, budget))
+    walks = budget >= 60
+    return {"seed": seed, "budget_s": budget, "walks": walks, "targets_met": 4 if walks else 2,
+            "training_wall_s": budget, "warmup_s": 1.0, "startup_s": 5.0, "env_steps_per_s_mean": 1.0,
+            "stability": {"max_drop_after_reached": None, "approx_kl_median": 0.01},
+            "curve": {k: [0.0, 1.0] for k in ttw.CURVE_KEYS}}  # fmt: skip
+
+  monkeypatch.setattr(ttw, "measure", fake_measure)
+  argv = ["--seeds", "0", "1", "--budgets", "120", "30", "60", "--out", str(tmp_path), "--device", "cpu"]
+  assert ttw.main(argv) == 0
+  assert calls == [(0, 30), (0, 60), (1, 30), (1, 60)]  # smallest first, stops at the first that walks
+  table = json.loads((tmp_path / "time_to_walk.json").read_text())
+  assert table["seeds"] == [
+    {"seed": 0, "smallest_budget_s": 60, "measured_budgets_s": [30, 60]},
+    {"seed": 1, "smallest_budget_s": 60, "measured_budgets_s": [30, 60]},
+  ]
+  assert (tmp_path / "time_to_walk.png").stat().st_size > 1000 and (tmp_path / "curves.png").is_file()
+  calls.clear()  # a second call resumes: only the new seed is measured
+  assert ttw.main(argv[:3] + ["2"] + argv[3:]) == 0
+  assert calls == [(2, 30), (2, 60)]
+  with pytest.raises(SystemExit, match="other settings"):  # a table of other settings is not mixed in
+    ttw.main(argv + ["--ppo.lr", "1e-3"])
+
+
+def _bench_module(name: str):
+  path = pathlib.Path(__file__).parents[1] / "bench" / f"{name}.py"
+  sys.path.insert(0, str(path.parent))
+  spec = importlib.util.spec_from_file_location(name, path)
+  mod = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(mod)
+  return mod
 
 
 STAND_IN_MJLAB = '''

@@ -1,0 +1,215 @@
+"""Time to walk: for each seed, the smallest training budget whose policy passes the evaluation suite.
+
+  python bench/time_to_walk.py --seeds 0 1 2 --budgets 30 60 90 120 180 240 --out bench/results/time_to_walk
+
+For each seed, budgets are tried from the smallest up: each is a fresh `catwarp train` process (as a
+user runs it) with --run.max-time-s BUDGET, then the suite (catwarp/suite.py) on its checkpoint.
+A seed stops at its first budget that walks (--all-budgets measures every one). The table is
+written after every run and a run that is already in it is not measured again, so an interrupted
+table resumes where it stopped; partial tables are valid output.
+
+OUT/time_to_walk.json: device, versions, the train arguments, one row per (seed, budget) with its
+training time, its warm-up (compilation, apart from the budget), its start-up (process wall time
+minus training), the suite's figures and the stability figures, and `seeds`: per seed its
+`smallest_budget_s` (null when no measured budget walked). OUT/time_to_walk.png: the targets met
+against the budget, one line per seed; OUT/curves.png: the training curves of the measured runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import shutil
+import subprocess
+import sys
+import time
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+
+from common import environment_facts, write_json  # noqa: E402
+from train_eval import summarize_run  # noqa: E402
+
+TARGET_KEYS = ("v_xy_error", "yaw_rate_error", "no_falls", "push_0.6")
+
+
+def parse(argv: list[str] | None):
+  p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  p.add_argument("--task", default="g1-flat")
+  p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+  p.add_argument("--budgets", type=float, nargs="+", default=[30, 60, 90, 120, 180, 240])
+  p.add_argument("--nworld", type=int, default=4096)
+  p.add_argument("--all-budgets", action="store_true", help="measure every budget, not only up to the first that walks")
+  p.add_argument("--suite-trials", type=int, default=64)
+  p.add_argument("--protocol-trials", type=int, default=250)
+  p.add_argument("--suite-duration-s", type=float, default=20.0)
+  p.add_argument("--keep-checkpoints", action="store_true", help="keep every run's model.pt (else only the rows)")
+  p.add_argument("--out", default="bench/results/time_to_walk")
+  p.add_argument("--device", default=None)
+  args, train_args = p.parse_known_args(argv)
+  if not args.seeds or not args.budgets or min(args.budgets) <= 0 or args.nworld < 1:
+    p.error("--seeds and --budgets need values, budgets > 0, --nworld >= 1")
+  return args, train_args
+
+
+def key(seed: int, budget: float) -> str:
+  return f"seed{seed}_budget{budget:g}"
+
+
+def load(path: pathlib.Path, header: dict) -> dict:
+  """The table measured so far, if it was measured with the same task, world count and arguments."""
+  if path.is_file():
+    old = json.loads(path.read_text())
+    same = all(old.get(k) == header[k] for k in ("task", "nworld", "train_args", "suite"))
+    if not same:
+      raise SystemExit(f"time_to_walk: {path} holds a table of other settings; pass another --out")
+    return old
+  return {**header, "rows": {}}
+
+
+def smallest_budgets(table: dict, seeds: list[int]) -> list[dict]:
+  out = []
+  for s in seeds:
+    rows = sorted((r for r in table["rows"].values() if r["seed"] == s), key=lambda r: r["budget_s"])
+    walked = [r["budget_s"] for r in rows if r["walks"]]
+    out.append({"seed": s, "smallest_budget_s": min(walked) if walked else None, "measured_budgets_s": [r["budget_s"] for r in rows]})
+  return out
+
+
+def plot(table: dict, out: pathlib.Path) -> None:
+  import matplotlib
+
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+
+  rows = list(table["rows"].values())
+  fig, ax = plt.subplots(figsize=(6, 3.8))
+  for s in sorted({r["seed"] for r in rows}):
+    mine = sorted((r for r in rows if r["seed"] == s), key=lambda r: r["budget_s"])
+    ax.plot([r["budget_s"] for r in mine], [r["targets_met"] for r in mine], marker="o", label=f"seed {s}")
+  ax.axhline(len(TARGET_KEYS), color="k", ls=":", lw=0.8)
+  ax.set_xlabel("training budget (s of wall time, warm-up apart)")
+  ax.set_ylabel(f"suite targets met (of {len(TARGET_KEYS)})")
+  ax.set_ylim(-0.2, len(TARGET_KEYS) + 0.2)
+  ax.set_title(f"time to walk, {table['task']} on {table['device']}", fontsize=9)
+  ax.grid(alpha=0.3)
+  ax.legend(fontsize=8)
+  fig.tight_layout()
+  fig.savefig(out, dpi=110)
+  plt.close(fig)
+
+
+CURVE_KEYS = ("elapsed_s", "track_lin", "fall_rate", "approx_kl", "clipfrac", "action_std", "lr")
+
+
+def plot_curves(table: dict, out: pathlib.Path) -> None:
+  """Training curves of every measured run (the compact `curve` of each row)."""
+  import matplotlib
+
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+
+  fig, axes = plt.subplots(1, 4, figsize=(19, 3.8))
+  for name, row in sorted(table["rows"].items()):
+    c = row["curve"]
+    for ax, k in zip(axes, ("track_lin", "approx_kl", "clipfrac", "action_std")):
+      ax.plot(c["elapsed_s"], c[k], label=name, lw=1)
+  titles = ("lin. tracking term (training)", "approx KL per update", "clip fraction", "mean action std")
+  for ax, title in zip(axes, titles):
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("training wall time (s)")
+    ax.grid(alpha=0.3)
+  axes[1].set_yscale("log")
+  axes[0].legend(fontsize=6)
+  fig.tight_layout()
+  fig.savefig(out, dpi=110)
+  plt.close(fig)
+
+
+def measure(args, train_args: list[str], seed: int, budget: float, runs: pathlib.Path) -> dict:
+  """One fresh training process and the suite on its checkpoint: the table's row."""
+  from catwarp.suite import evaluate_suite
+
+  name = key(seed, budget)
+  shutil.rmtree(runs / name, ignore_errors=True)
+  cmd = [
+    sys.executable, "-m", "catwarp.cli", "train", "--task", args.task, "--env.nworld", str(args.nworld),
+    "--env.seed", str(seed), "--run.max-time-s", str(budget), "--run.max-iterations", "1000000",
+    "--run.log-dir", str(runs), "--run.run-name", name, "--run.no-console",
+  ] + (["--env.device", args.device] if args.device else []) + train_args  # fmt: skip
+  t0 = time.perf_counter()
+  proc = subprocess.run(cmd, capture_output=True, text=True)
+  wall = time.perf_counter() - t0
+  if proc.returncode != 0:
+    raise SystemExit(f"time_to_walk: training {name} failed ({proc.returncode}): {proc.stderr.strip().splitlines()[-1:]}")
+  figures, history = summarize_run(runs / name, wall)
+  cfg = suite_config(args)
+  result = evaluate_suite(str(runs / name / "model.pt"), cfg, args.device)
+  passed = result["passed"]
+  row = {
+    "seed": seed,
+    "budget_s": budget,
+    **figures,
+    "walks": passed["walks"],
+    "targets_met": sum(bool(passed[k]) for k in TARGET_KEYS),
+    "passed": passed,
+    "cases": result["cases"],
+    "suite_wall_s": result["wall_s"],
+    "curve": {k: [h.get(k) for h in history] for k in CURVE_KEYS},
+  }
+  return row
+
+
+def suite_config(args):
+  from catwarp.suite import SuiteConfig
+
+  cfg = SuiteConfig(trials=args.suite_trials, protocol_trials=args.protocol_trials, duration_s=args.suite_duration_s)
+  cfg.push_time_s = min(cfg.push_time_s, args.suite_duration_s / 2)
+  cfg.settle_s = min(cfg.settle_s, args.suite_duration_s / 2)
+  return cfg
+
+
+def main(argv: list[str] | None = None) -> int:
+  import dataclasses
+
+  args, train_args = parse(argv)
+  out = pathlib.Path(args.out)
+  out.mkdir(parents=True, exist_ok=True)
+  runs = out / "runs"
+  header = {**environment_facts(), "task": args.task, "nworld": args.nworld, "train_args": train_args,
+            "suite": dataclasses.asdict(suite_config(args))}  # fmt: skip
+  path = out / "time_to_walk.json"
+  table = load(path, header)
+  table.update(date=header["date"])
+  for seed in args.seeds:
+    for budget in sorted(args.budgets):
+      k = key(seed, budget)
+      row = table["rows"].get(k)
+      if row is None:
+        row = measure(args, train_args, seed, budget, runs)
+        table["rows"][k] = row
+        table["seeds"] = smallest_budgets(table, args.seeds)
+        write_json(path, table)
+        plot(table, out / "time_to_walk.png")
+        plot_curves(table, out / "curves.png")
+        if not args.keep_checkpoints:
+          (runs / k / "model.pt").unlink(missing_ok=True)
+        s = row["stability"]
+        print(
+          f"seed {seed} budget {budget:g} s: walks={row['walks']} targets {row['targets_met']}/{len(TARGET_KEYS)} | "
+          f"train {row['training_wall_s']:.0f} s, warm-up {row['warmup_s']:.0f} s, start-up {row['startup_s']:.0f} s | "
+          f"{row['env_steps_per_s_mean']:.0f} env-steps/s | max drop {s['max_drop_after_reached']} kl {s['approx_kl_median']:.4f}",
+          flush=True,
+        )
+      if row["walks"] and not args.all_budgets:
+        break
+  table["seeds"] = smallest_budgets(table, args.seeds)
+  write_json(path, table)
+  plot(table, out / "time_to_walk.png")
+  for s in table["seeds"]:
+    print(f"seed {s['seed']}: smallest budget that walks {s['smallest_budget_s']} (measured {s['measured_budgets_s']})")
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
