@@ -57,7 +57,7 @@ run_phase() {
       python3 bench/time_to_walk.py --seeds ${TTW_SEEDS:-0 1 2} --budgets ${TTW_BUDGETS:-30 60 90 120 180 240} ${TTW_ARGS:-} \
         --out "$out/ttw" >> "$out/ttw.txt" 2>&1 ;;
     walking)  # the physics limit on a walking policy's states, beside the other stages
-      python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline \
+      python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline ${THROUGHPUT_ARGS:-} \
         --checkpoint "${WALK_CKPT:-$out/ttw/runs/seed0_budget240/model.pt}" --out "$out/throughput_walking.json" > "$out/throughput_walking.txt" 2>&1 ;;
   esac
 }
