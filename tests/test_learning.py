@@ -39,7 +39,8 @@ def torch_seed(s: int) -> None:
 
 
 def test_committed_g1_policy_walks_on_the_cpu():
-  """The policy trained on the H100 (bench/results/g1_flat_h100) tracks 0.6 m/s on Warp's CPU device.
+  """The policy trained on an H200 (bench/results/h200_20261216_0658, 240 s, passes the evaluation
+  suite there) tracks 0.6 m/s on Warp's CPU device.
 
   Guards the observation layout, kernels and checkpoint format against silent changes.
   """
@@ -47,10 +48,8 @@ def test_committed_g1_policy_walks_on_the_cpu():
 
   from catwarp.evaluate import evaluate_checkpoint
 
-  ckpt = pathlib.Path(__file__).parents[1] / "bench/results/g1_flat_h100/model.pt"
-  # Trained while the arms were still pulled to 0 rad: with the keyframe's arms it needs its first
-  # seconds to settle (0.59 over 3 s, 0.76 over 10 s on the CPU), then walks as before.
-  result = evaluate_checkpoint(str(ckpt), trials=4, duration_s=10.0, device="cpu")
+  ckpt = pathlib.Path(__file__).parents[1] / "bench/results/h200_20261216_0658/model.pt"
+  result = evaluate_checkpoint(str(ckpt), trials=4, duration_s=5.0, device="cpu")
   assert result.falls == 0.0
-  assert result.track_lin > 0.6  # a standing or falling robot scores < 0.25 at 0.6 m/s
+  assert result.track_lin > 0.7  # 0.78 here; a standing or falling robot scores < 0.25 at 0.6 m/s
   assert result.hard_violation_rate < 0.01

@@ -10,7 +10,7 @@ import torch
 
 from catwarp import suite
 
-CKPT = pathlib.Path(__file__).parents[1] / "bench/results/g1_flat_h100/model.pt"
+CKPT = pathlib.Path(__file__).parents[1] / "bench/results/h200_20261216_0658/model.pt"
 
 
 def yaw_quat(yaw):
