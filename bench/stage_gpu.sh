@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Pack what the GPU machine lacks, installed for its Python 3.12 and xz-compressed, into chunks of
-# <= 57 MiB under .whl/g1, g2, ... (git-ignored; a call carries at most 64 MiB with the work tree;
+# equal chunks under .whl/g1, g2, ..., each small enough to travel with the work tree (a call carries
+# at most 64 MiB in all; git-ignored;
 # STAGE_PREFIX=c names them c1, c2, ...):
 #   site/    warp-lang, mujoco(-core), mujoco-warp, tyro and its two needs, pytest (for the CUDA-only
 #            tests) and the G1 files of example-robot-data as the package lays them out (the whole
@@ -31,7 +32,13 @@ fi
 if [ "$mode" = "--with-mjlab" ] || [ "$mode" = "--mjlab-only" ]; then
   bash bench/peers/stage_mjlab.sh "$tree/out"
 fi
-tar -C "$tree/out" -cf - . | xz -T2 -6 | split -b 57M -d -a 2 - .whl/part-
+tar -C "$tree/out" -cf - . | xz -T2 -6 > .whl/bundle.tar.xz
+# as few equal chunks as fit beside the tracked work tree in one call (64 MiB, 1 MiB of margin)
+worktree=$(git ls-files -z | xargs -0 du -cb | tail -n 1 | cut -f1)
+room=$((64 * 1024 * 1024 - worktree - 1024 * 1024))
+size=$(stat -c %s .whl/bundle.tar.xz)
+split -n $(((size + room - 1) / room)) -d -a 2 .whl/bundle.tar.xz .whl/part-
+rm .whl/bundle.tar.xz
 i=0
 for f in .whl/part-*; do i=$((i+1)); mkdir -p ".whl/$prefix$i"; mv "$f" ".whl/$prefix$i/"; done
 rm -rf "$tree"
