@@ -28,6 +28,7 @@ import time
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 from common import environment_facts, write_json  # noqa: E402
+from train_eval import suite_config as train_eval_suite_config  # noqa: E402
 from train_eval import summarize_run  # noqa: E402
 
 TARGET_KEYS = ("v_xy_error", "yaw_rate_error", "no_falls", "push_0.6")
@@ -161,12 +162,7 @@ def measure(args, train_args: list[str], seed: int, budget: float, runs: pathlib
 
 
 def suite_config(args):
-  from catwarp.suite import SuiteConfig
-
-  cfg = SuiteConfig(trials=args.suite_trials, protocol_trials=args.protocol_trials, duration_s=args.suite_duration_s)
-  cfg.push_time_s = min(cfg.push_time_s, args.suite_duration_s / 2)
-  cfg.settle_s = min(cfg.settle_s, args.suite_duration_s / 2)
-  return cfg
+  return train_eval_suite_config(args.suite_trials, args.protocol_trials, args.suite_duration_s)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -103,6 +103,17 @@ def summarize_run(run_dir: pathlib.Path, process_wall_s: float) -> tuple[dict, l
   return figures, history
 
 
+def suite_config(trials: int, protocol_trials: int, duration_s: float):
+  """The suite's config with these sizes; a trial shorter than the defaults' times settles and is
+  pushed halfway through (the CPU tests' short runs)."""
+  from catwarp.suite import SuiteConfig
+
+  cfg = SuiteConfig(trials=trials, protocol_trials=protocol_trials, duration_s=duration_s)
+  cfg.push_time_s = min(cfg.push_time_s, duration_s / 2)
+  cfg.settle_s = min(cfg.settle_s, duration_s / 2)
+  return cfg
+
+
 def main() -> int:
   p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   p.add_argument("--task", default="g1-flat")
@@ -117,7 +128,7 @@ def main() -> int:
   args, extra = p.parse_known_args()
 
   from catwarp import cli
-  from catwarp.suite import SuiteConfig, evaluate_suite, format_table
+  from catwarp.suite import evaluate_suite, format_table
 
   out = pathlib.Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
@@ -131,9 +142,7 @@ def main() -> int:
   if code != 0:
     return code
   figures, history = summarize_run(run_dir, time.perf_counter() - t0)
-  suite_cfg = SuiteConfig(trials=args.suite_trials, protocol_trials=args.trials, duration_s=args.suite_duration_s)
-  suite_cfg.push_time_s = min(suite_cfg.push_time_s, args.suite_duration_s / 2)
-  suite_cfg.settle_s = min(suite_cfg.settle_s, args.suite_duration_s / 2)
+  suite_cfg = suite_config(args.suite_trials, args.trials, args.suite_duration_s)
   result = evaluate_suite(str(run_dir / "model.pt"), suite_cfg, args.device)
   proto = next(r for r in result["cases"] if r["name"] == "paper protocol")
   passed = {

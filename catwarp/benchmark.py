@@ -225,15 +225,10 @@ def _replay_physics(env: Env, graph, steps: int, chunk: int = 50, act=None, warm
 
 def _walking_policy(cfg: Throughput, env: Env):
   """act(obs) of the checkpoint's deterministic policy, for the env of the bench's task."""
-  from catwarp.runner import check_fits, load_checkpoint, make_policy
+  from catwarp.evaluate import policy_from_checkpoint
+  from catwarp.runner import load_checkpoint
 
-  payload = load_checkpoint(cfg.checkpoint, env.torch_device)
-  check_fits(payload, env, cfg.checkpoint)
-  ppo = {k: tuple(v) if isinstance(v, list) else v for k, v in payload["config"]["ppo"].items()}
-  fields = {f.name for f in dataclasses.fields(PPOConfig)}
-  policy = make_policy(env, PPOConfig(**{k: v for k, v in ppo.items() if k in fields}))
-  policy.load_state_dict(payload["policy"])
-  policy.eval()
+  policy = policy_from_checkpoint(load_checkpoint(cfg.checkpoint, env.torch_device), env, cfg.checkpoint)
   return torch.no_grad()(policy.mu)
 
 

@@ -120,8 +120,14 @@ def env_and_policy_from_checkpoint(
   if episode_length_s is not None:
     env_cfg.episode_length_s = episode_length_s
   env = Env(task, env_cfg, CaTConfig(**cfg.get("cat", {})))
-  check_fits(payload, env, checkpoint)
-  ppo = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg.get("ppo", {}).items()}
+  return env, policy_from_checkpoint(payload, env, checkpoint)
+
+
+def policy_from_checkpoint(payload: dict, env: Env, source: str):
+  """The policy of a loaded checkpoint `payload` in eval mode, for `env` (checked to fit),
+  with the PPO settings of runs made under older option names mapped to today's."""
+  check_fits(payload, env, source)
+  ppo = {k: tuple(v) if isinstance(v, list) else v for k, v in payload.get("config", {}).get("ppo", {}).items()}
   if "cuda_graphs" in ppo:  # runs from before the flag was split into update and rollout
     legacy = ppo.pop("cuda_graphs")
     ppo.setdefault("cuda_graph_update", legacy)
@@ -133,7 +139,7 @@ def env_and_policy_from_checkpoint(
   policy = make_policy(env, ppo_cfg)
   policy.load_state_dict(payload["policy"])
   policy.eval()
-  return env, policy
+  return policy
 
 
 def evaluate_checkpoint(
