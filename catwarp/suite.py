@@ -80,13 +80,13 @@ class SuiteConfig:
 
   def validate(self, policy_dt: float) -> None:
     if self.trials < 1 or self.protocol_trials < 1:
-      raise ValueError("suite: --suite.trials and --suite.protocol-trials must be >= 1")
+      raise ValueError("suite: --suite-config.trials and --suite-config.protocol-trials must be >= 1")
     if self.duration_s < policy_dt:
-      raise ValueError(f"suite: --suite.duration-s must be at least one policy step ({policy_dt} s)")
+      raise ValueError(f"suite: --suite-config.duration-s must be at least one policy step ({policy_dt} s)")
     if not 0 <= self.settle_s < self.duration_s:
-      raise ValueError("suite: --suite.settle-s must lie in [0, duration_s)")
+      raise ValueError("suite: --suite-config.settle-s must lie in [0, duration_s)")
     if not 0 < self.push_time_s < self.duration_s or self.push_window_s <= 0:
-      raise ValueError("suite: --suite.push-time-s must lie in (0, duration_s) and --suite.push-window-s be > 0")
+      raise ValueError("suite: --suite-config.push-time-s must lie in (0, duration_s) and --suite-config.push-window-s be > 0")
 
 
 def cases() -> tuple[Case, ...]:
@@ -261,7 +261,7 @@ def evaluate_suite(checkpoint: str, cfg: SuiteConfig | None = None, device: str 
 
   cfg = cfg or SuiteConfig()
   if cfg.trials < 1 or cfg.protocol_trials < 1:
-    raise ValueError("suite: --suite.trials and --suite.protocol-trials must be >= 1")
+    raise ValueError("suite: --suite-config.trials and --suite-config.protocol-trials must be >= 1")
   env, policy = env_and_policy_from_checkpoint(
     checkpoint, suite_worlds(cfg), device, cfg.seed, episode_length_s=cfg.duration_s + 1.0, resample_s=cfg.duration_s + 1.0
   )
