@@ -95,6 +95,9 @@ def summarize_run(run_dir: pathlib.Path, process_wall_s: float) -> tuple[dict, l
     # everything a user waits for besides training: imports, model build, Warp compilation, graph
     # capture, the warm-up iterations (compilation) and the final checkpoint
     "startup_s": process_wall_s - float(payload["elapsed_s"]),
+    # of which: imports, env construction (model build, Warp modules, mujoco_warp's data, the env
+    # step's graph) and the runner (networks, optimiser); the rest is warm-up, the final save and exit
+    "startup_stages_s": payload.get("startup", {}),
     "env_steps_total": len(history) * payload["config"]["ppo"]["horizon"] * nworld,
     "env_steps_per_s_mean": sum(sps) / len(sps),
     "update_share": sum(h["update_s"] for h in history) / sum(h["update_s"] + h["collect_s"] for h in history),

@@ -106,19 +106,24 @@ def run_train(args: Train) -> None:
 
 def train_rank(dist, args: Train) -> None:
   """One rank of `catwarp train` (the only one without data parallelism)."""
+  t0 = time.perf_counter()
   from catwarp.distributed import device_for
   from catwarp.env import Env
   from catwarp.runner import Runner, config_to_dict
   from catwarp.tasks import make_task
 
+  t1 = time.perf_counter()
   task = make_task(args.task, velocity=args.velocity, cartpole=args.cartpole, robot=args.robot)
   env_cfg = dataclasses.replace(args.env, seed=args.env.seed + dist.rank, device=device_for(dist, args.env.device))
   env = Env(task, env_cfg, args.cat)
+  t2 = time.perf_counter()
   config = config_to_dict(
     task=args.task, env=args.env, cat=args.cat, ppo=args.ppo, run=args.run, velocity=args.velocity,
     cartpole=args.cartpole, robot=args.robot, gpus=dist.world_size,
   )
   runner = Runner(env, args.ppo, args.run, config, dist=dist)
+  # where a user's wait before the first iteration goes (the warm-up iterations are warmup_s)
+  runner.startup = {"imports_s": t1 - t0, "env_s": t2 - t1, "runner_s": time.perf_counter() - t2}
   runner.learn()
   if dist.is_main:
     print(f"saved {runner.dir / 'model.pt'}")

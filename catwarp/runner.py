@@ -88,6 +88,7 @@ class Runner:
     self.elapsed_s = 0.0  # training wall time: what max_time_s and the curricula count
     self.warmup_s = 0.0  # wall time of this process's first WARMUP_ITERATIONS iterations (compilation)
     self._process_iterations = 0
+    self.startup: dict[str, float] = {}  # this process's start-up in s by stage, set by the CLI
     self.history: list[dict] = []
     name = run_cfg.run_name or f"{env.task.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     self.dir = pathlib.Path(run_cfg.log_dir) / name
@@ -131,6 +132,7 @@ class Runner:
       "iteration": self.iteration,
       "elapsed_s": self.elapsed_s,
       "warmup_s": self.warmup_s,
+      "startup": self.startup,
       "policy": self.policy.state_dict(),
       "optimizer": self.ppo.optimizer.state_dict(),
       "lr": self.ppo.lr,

@@ -149,6 +149,9 @@ def test_train_eval_script_writes_summary_and_curve(tmp_path):
   # the budget counts training only: the two warm-up iterations (compilation) are kept apart
   assert summary["training_wall_s"] >= 3.0 and summary["warmup_s"] > 0
   assert summary["startup_s"] > summary["warmup_s"]
+  stages = summary["startup_stages_s"]
+  assert set(stages) == {"imports_s", "env_s", "runner_s"} and stages["env_s"] > 0
+  assert summary["startup_s"] > summary["warmup_s"] + sum(stages.values())
   assert summary["stability"]["approx_kl_median"] >= 0
   assert (tmp_path / "curve.png").stat().st_size > 1000 and (tmp_path / "model.pt").is_file()
 
