@@ -119,21 +119,24 @@ class Meter:
     z = lambda *s: torch.zeros((n, *s), dtype=torch.float64, device=dev)  # noqa: E731
     self.alive = torch.ones(n, dtype=torch.bool, device=dev)
     self.fell_at = torch.full((n,), -1, dtype=torch.long, device=dev)
-    self.steps_all, self.track_all = z(), z()
+    self.steps_all, self.state_steps_all, self.track_all = z(), z(), z()
     self.steps, self.v_sum, self.abs_err, self.track = z(), z(3), z(3), z()
     self.violated = z(len(self.term_slices) + 2)  # per term, then any hard, any soft
     self.t = 0
 
   def record(self, qpos, qvel, c: torch.Tensor | None, done: torch.Tensor, timeout: torch.Tensor) -> None:
     """One policy step: the state after it, the constraints c (N, ncstr) and the env's done and
-    time-out flags (N,). Worlds that ended earlier are not counted."""
+    time-out flags (N,). Worlds that ended earlier are not counted; a world that ends at this step
+    counts with its constraints (computed before its reset) but not with its state, which is
+    already the reset's."""
     a = self.alive
     v, wz = base_velocity(qpos, qvel)
     meas = torch.stack([v[:, 0], v[:, 1], wz], 1).double()
     err = meas - self.commands
     track = torch.exp(-err[:, :2].norm(dim=1) / 0.25)
-    af = a.double()
-    self.steps_all += af
+    self.steps_all += a.double()
+    af = (a & ~done.bool()).double()  # alive through this step: its state is its own
+    self.state_steps_all += af
     self.track_all += track * af
     if self.t >= self.settle_steps:
       self.steps += af
@@ -144,7 +147,7 @@ class Meter:
       viol = c > 0
       cols = [viol[:, sl].any(-1) for sl in self.term_slices.values()]
       cols += [(viol & self.hard).any(-1), (viol & ~self.hard).any(-1)]
-      self.violated += torch.stack(cols, 1).double() * af[:, None]
+      self.violated += torch.stack(cols, 1).double() * a.double()[:, None]
     fell = done.bool() & ~timeout.bool() & a
     self.fell_at = torch.where(fell, torch.full_like(self.fell_at, self.t), self.fell_at)
     self.alive = a & ~done.bool()
@@ -152,7 +155,7 @@ class Meter:
 
   def summary(self) -> list[dict]:
     """One dict per case (host floats)."""
-    h = {k: getattr(self, k).cpu().numpy() for k in ("steps_all", "track_all", "steps", "v_sum", "abs_err", "track", "violated", "fell_at")}
+    h = {k: getattr(self, k).cpu().numpy() for k in ("steps_all", "state_steps_all", "track_all", "steps", "v_sum", "abs_err", "track", "violated", "fell_at")}
     case_of, cmd = self.case_of.cpu().numpy(), self.commands.cpu().numpy()
     out = []
     for i, case in enumerate(self.case_list):
@@ -182,7 +185,7 @@ class Meter:
         alive = max(float(h["steps_all"][w].sum()), 1.0)
         viol = h["violated"][w].sum(0) / alive
         row.update(
-          track_lin=float(h["track_all"][w].sum() / alive),
+          track_lin=float(h["track_all"][w].sum() / max(float(h["state_steps_all"][w].sum()), 1.0)),
           violation_rate={k: float(v) for k, v in zip(self.term_slices, viol)},
           hard_violation_rate=float(viol[-2]) if self.term_slices else math.nan,
           soft_violation_rate=float(viol[-1]) if self.term_slices else math.nan,

@@ -92,6 +92,18 @@ def test_meter_counts_falls_and_falls_after_a_push():
   meter.record(qpos, qvel, None, one, one)
   meter.record(qpos, qvel, None, one, torch.zeros(4, dtype=torch.int32))
   assert meter.summary()[0]["falls"] == 0.0
+  # the step a world falls at shows the reset's state: it counts for the constraints, not the errors
+  cases = (suite.Case("fwd", (0.6, 0.0, 0.0)),)
+  meter = suite.Meter(cases, torch.tensor([[0.6, 0, 0]], dtype=torch.float64), torch.tensor([0]), 0, 99, 1,
+                      {"height": slice(0, 1)}, torch.tensor([False]))  # fmt: skip
+  walking = torch.tensor([[0.6, 0, 0, 0, 0, 0]], dtype=torch.float64)
+  for t in range(5):
+    fell = torch.tensor([int(t == 4)])
+    qv = torch.zeros_like(walking) if t == 4 else walking  # the reset zeroed the velocity
+    meter.record(qpos[:1], qv, torch.tensor([[1.0 if t == 4 else -1.0]]), fell, torch.zeros(1, dtype=torch.int32))
+  (row,) = meter.summary()
+  assert row["falls"] == 1.0 and row["v_xy_error"] == pytest.approx(0.0) and row["v_x_mae"] == pytest.approx(0.0)
+  assert row["track_lin"] == pytest.approx(1.0)
 
 
 def test_judge_applies_every_target():
