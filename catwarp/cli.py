@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
 
   from catwarp.benchmark import Throughput, run_throughput
   from catwarp.robots.urdf import RobotPackageError
-  from catwarp.runner import CheckpointError
+  from catwarp.runner import CheckpointError, Interrupted
 
   argv = list(sys.argv[1:] if argv is None else argv)
   try:
@@ -210,6 +210,12 @@ def main(argv: list[str] | None = None) -> int:
   handlers = {Train: run_train, Eval: run_eval, View: run_view, Throughput: run_throughput}
   try:
     handlers[type(cmd)](cmd)
+  except Interrupted as e:  # the iteration finished and its checkpoint is written
+    print(f"catwarp: {e}", file=sys.stderr)
+    return e.exit_code
+  except KeyboardInterrupt:  # a second Ctrl-C, or one before training started
+    print("catwarp: interrupted", file=sys.stderr)
+    return 130
   except (ValueError, CheckpointError, RobotPackageError, FileNotFoundError, OverflowError, FloatingPointError) as e:
     print(f"catwarp: error: {e}", file=sys.stderr)
     return 2

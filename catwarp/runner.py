@@ -6,6 +6,9 @@ import dataclasses
 import json
 import os
 import pathlib
+import signal
+import sys
+import threading
 import time
 
 import numpy as np
@@ -28,6 +31,42 @@ are; their time is kept apart as warmup_s."""
 
 class CheckpointError(ValueError):
   pass
+
+
+class Interrupted(Exception):
+  """Training stopped by SIGINT or SIGTERM once its current iteration had finished; the checkpoint of
+  that iteration is written. `exit_code` is the shell's 128 + signal number."""
+
+  def __init__(self, signum: int, iteration: int, path: pathlib.Path):
+    self.exit_code = 128 + signum
+    name = signal.Signals(signum).name
+    super().__init__(f"stopped by {name} after iteration {iteration}; checkpoint written to {path} (resume with --run.resume {path.parent})")
+
+
+class _StopOnSignals:
+  """While active (in the main thread), the first SIGINT or SIGTERM only asks the training loop to
+  stop after its current iteration; a second one aborts at once (KeyboardInterrupt)."""
+
+  SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+  def __init__(self, announce: bool):
+    self.signum, self.announce, self._old = 0, announce, {}
+
+  def _handle(self, signum, frame):
+    if self.signum:
+      raise KeyboardInterrupt
+    self.signum = signum
+    if self.announce:
+      print(f"catwarp: {signal.Signals(signum).name}: stopping after this iteration (again to abort)", file=sys.stderr, flush=True)
+
+  def __enter__(self):
+    if threading.current_thread() is threading.main_thread():
+      self._old = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+    return self
+
+  def __exit__(self, *exc):
+    for s, h in self._old.items():
+      signal.signal(s, h)
 
 
 def make_policy(env: Env, cfg: PPOConfig) -> ActorCritic:
@@ -271,7 +310,25 @@ class Runner:
       (self.dir / "config.json").write_text(json.dumps(self.config_dict, indent=2, default=str))
       self.writer = SummaryWriter(str(self.dir))
     self.env.pop_stats()
-    while self.iteration < self.run_cfg.max_iterations:
+    with _StopOnSignals(announce=self.dist.is_main) as stop:
+      self._loop(stop)
+      path = self.save()
+    if self.writer is not None:
+      self.writer.close()
+    if stop.signum:
+      raise Interrupted(stop.signum, self.iteration, path)
+    return self.history
+
+  def _stop_asked(self, stop: _StopOnSignals) -> bool:
+    """Whether a signal asked to stop; with several ranks, whether any rank's did (all stop together)."""
+    if not self.dist.enabled:
+      return bool(stop.signum)
+    flag = torch.tensor([float(stop.signum)], device=self.env.torch_device)
+    stop.signum = int(self.dist.all_reduce_(flag, "max")[0])
+    return bool(stop.signum)
+
+  def _loop(self, stop: _StopOnSignals) -> None:
+    while self.iteration < self.run_cfg.max_iterations and not self._stop_asked(stop):
       if self.run_cfg.max_time_s is not None and self.elapsed_s >= self.run_cfg.max_time_s:
         break
       t0 = time.perf_counter()
@@ -293,10 +350,6 @@ class Runner:
       self._log(info, t1 - t0, t2 - t1)
       if self.iteration % self.run_cfg.save_interval == 0:
         self.save()
-    self.save()
-    if self.writer is not None:
-      self.writer.close()
-    return self.history
 
   def _rank0_clock(self, elapsed: float) -> float:
     """Rank 0's training time everywhere: the same progress, curricula and stopping iteration."""
