@@ -6,7 +6,7 @@ constraints, terminations), CaT delta and c_max, episode bookkeeping, resets, ob
 
 Buffers (N = nworld):
   actions (N, na), last_actions (N, na), obs (N, nobs), critic_obs (N, ncobs), terminal_obs (N, ncobs)
-  reward (N,), delta (N,), c (N, ncstr), done / terminated / timeout (N,) int32
+  reward (N,), delta (N,), c (N, ncstr), done / terminated / timeout / nonfinite (N,) int32
   c_max / p_max (ncstr,); per-world sums since the last pop_stats: stats (N, Stat.SIZE), violated (N, ncstr)
 """
 
@@ -116,6 +116,7 @@ class Env:
     self.violated = wp.zeros((n, nc), dtype=float)
     self.p_max = wp.zeros(nc, dtype=float)
     self.terminated = wp.zeros(n, dtype=int)
+    self.nonfinite = wp.zeros(n, dtype=int)
     self.done = wp.zeros(n, dtype=int)
     self.timeout = wp.zeros(n, dtype=int)
     self.episode_step = wp.zeros(n, dtype=int)
@@ -151,6 +152,11 @@ class Env:
       mjw.step(self.m, d)
     t.evaluate(self)  # reward, c, terminated from (s_{t+1}, a_t, a_{t-1})
     nc = t.layout.size
+    self._launch(
+      mdp.nonfinite_kernel,
+      n,
+      [self.mjm.nq, self.mjm.nv, nc, d.qpos, d.qvel, self.reward, self.c, self.terminated, self.nonfinite, self.stats],
+    )
     self._launch(cat_k.batch_max_kernel, (n, nc), [self.c, self.batch_max, self.violated])
     self._launch(
       cat_k.cmax_update_kernel, nc, [self.cat.tau, self.batch_max, self.c_max_initialized, self.c_max]
@@ -160,13 +166,14 @@ class Env:
       mdp.done_kernel,
       n,
       [
-        self.mjm.nq, self.mjm.nv, self.max_episode_steps, d.qpos, d.qvel, self.terminated, self.reward,
-        self.delta, d.overflow, self.episode_step, self.episode_return, self.done, self.timeout, self.stats,
+        self.max_episode_steps, self.terminated, self.reward, self.delta, d.overflow, self.episode_step,
+        self.episode_return, self.done, self.timeout, self.stats,
       ],
     )  # fmt: skip
     self._launch(mdp.last_action_kernel, (n, t.num_actions), [self.actions, t.action_clip, self.last_actions])
     t.observe(self, only_reset=False)
     wp.copy(self.terminal_obs, self.critic_obs)  # s_{t+1} (with a_t) before reset, to bootstrap time-outs
+    self._launch(mdp.clear_rows_kernel, self.terminal_obs.shape, [self.nonfinite, self.terminal_obs])
     self._reset_masked(self.done)
     t.observe(self, only_reset=True)
 
@@ -226,7 +233,10 @@ class Env:
     """(stats (Stat.SIZE,), violated world-steps per constraint element (ncstr,)) since the last call:
     the per-world rows summed over worlds (in float64, one device-to-host copy), then zeroed."""
     with wp.ScopedDevice(self.device), self._scoped_stream():
-      sums = torch.cat([self.view("stats").sum(0, dtype=torch.float64), self.view("violated").sum(0, dtype=torch.float64)])
+      # nansum: a task's own statistic of a world's non-finite step is NaN (that world is counted in
+      # NAN_WORLDS and reset); it must not wipe out the other worlds' sums
+      stats = self.view("stats").to(torch.float64).nansum(0)
+      sums = torch.cat([stats, self.view("violated").sum(0, dtype=torch.float64)])
       host = sums.cpu().numpy()
       self.stats.zero_()
       self.violated.zero_()

@@ -32,12 +32,15 @@ class Rollout:
   dones: torch.Tensor
   timeouts: torch.Tensor
   terminal_values: torch.Tensor
+  nonfinite: torch.Tensor
+  """1 where the step left a non-finite state (the env reset that world): the update leaves the
+  sample out. 0 everywhere in a rollout made without the env (tests)."""
 
   @classmethod
   def empty(cls, horizon: int, n: int, num_obs: int, num_critic_obs: int, num_actions: int, device) -> Rollout:
     z = lambda *s: torch.zeros((horizon, n, *s), device=device)  # noqa: E731
     return cls(
-      z(num_obs), z(num_critic_obs), z(num_actions), z(), z(), z(num_actions), z(), z(), z(), z(), z()
+      z(num_obs), z(num_critic_obs), z(num_actions), z(), z(), z(num_actions), z(), z(), z(), z(), z(), z()
     )
 
 
@@ -183,28 +186,29 @@ class PPO:
     With `cfg.compile` this is what torch.compile fuses (forward and, through autograd, backward)."""
     c, pol = self.cfg, self.policy
     obs_mb, cobs_mb, act_mb, mu_old, rest, *_ = rows.split(widths, dim=1)
-    logp_old, v_old, adv_mb, ret = rest.unbind(1)
+    logp_old, v_old, adv_mb, ret, w = rest.unbind(1)  # w: 1, or 0 for a sample left out
+    mean = lambda x: (w * x).sum() / w.sum().clamp_min(1.0)  # noqa: E731  (the plain mean when w = 1)
     # no weight cache: casts are recorded into a captured graph, and the weights change between steps
     with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=c.bf16, cache_enabled=False):
       mu, v = pol.heads_aligned(obs_mb, cobs_mb)  # the plain pass where align_inputs left them unpadded
     mu, v = mu.float(), v.float()  # no-ops in float32
     logp = gaussian_log_prob(act_mb, mu, pol.log_std)
     ratio = torch.exp(logp - logp_old)
-    surrogate = -torch.min(ratio * adv_mb, torch.clamp(ratio, 1 - c.clip, 1 + c.clip) * adv_mb).mean()
+    surrogate = -mean(torch.min(ratio * adv_mb, torch.clamp(ratio, 1 - c.clip, 1 + c.clip) * adv_mb))
     v_loss = (v - ret).pow(2)
     if c.value_clip is not None:  # Eq. 8-9
       v_clipped = v_old + (v - v_old).clamp(-c.value_clip, c.value_clip)
       v_loss = torch.max(v_loss, (v_clipped - ret).pow(2))
-    v_loss = v_loss.mean()
+    v_loss = mean(v_loss)
     entropy = gaussian_entropy(pol.log_std)
     loss = surrogate + 0.5 * c.value_coef * v_loss - c.entropy_coef * entropy
     # KL(old || new) of diagonal Gaussians per sample, summed over actions; "new" is the policy of
     # this forward pass, before the optimiser steps.
     log_std, mu = pol.log_std.detach(), mu.detach()
-    kl = (
-      (log_std - old_log_std) + (torch.exp(2 * old_log_std) + (mu_old - mu).pow(2)) / (2 * torch.exp(2 * log_std)) - 0.5
-    ).sum(-1).mean()
-    clipfrac = ((ratio.detach() - 1).abs() > c.clip).float().mean()
+    kl = mean(
+      ((log_std - old_log_std) + (torch.exp(2 * old_log_std) + (mu_old - mu).pow(2)) / (2 * torch.exp(2 * log_std)) - 0.5).sum(-1)
+    )
+    clipfrac = mean(((ratio.detach() - 1).abs() > c.clip).float())
     return loss, torch.stack([loss.detach(), surrogate.detach(), v_loss.detach(), entropy.detach(), kl, clipfrac])
 
   def _body(self, rollout: Rollout, mb: int, n_mb: int) -> None:
@@ -218,9 +222,13 @@ class PPO:
     flat = lambda x: x.reshape(-1, *x.shape[2:])  # noqa: E731
     act, old_logp, old_v, old_mu = flat(rollout.actions), flat(rollout.log_probs), flat(rollout.values), flat(rollout.mu)
     adv, returns = flat(adv), flat(returns)
-    n = adv.numel() * self.dist.world_size  # moments over every rank's samples (equal counts)
-    mean = self.dist.all_reduce_(adv.sum()) / n
-    std = (self.dist.all_reduce_((adv - mean).pow(2).sum()) / (n - 1)).sqrt()
+    # w = 0 leaves out the samples of steps that ended in a non-finite state (their reward and
+    # bootstrap are meaningless); the advantages' moments are over every rank's kept samples
+    w = 1.0 - flat(rollout.nonfinite)
+    adv, returns = torch.where(w > 0, adv, 0.0), torch.where(w > 0, returns, old_v)
+    n = self.dist.all_reduce_(w.sum()).clamp_min(2.0)
+    mean = self.dist.all_reduce_((w * adv).sum()) / n
+    std = (self.dist.all_reduce_((w * (adv - mean).pow(2)).sum()) / (n - 1)).sqrt()
     adv = (adv - mean) / (std + 1e-8)
     with torch.no_grad():
       var_r = returns.var()
@@ -232,8 +240,8 @@ class PPO:
       # ALIGN columns, so that a minibatch's observation blocks start, and its rows run, 16-byte aligned.
       pad = lambda x: F.pad(x, (0, aligned_width(x.shape[1]) - x.shape[1])) if c.align_inputs else x  # noqa: E731
       obs_n, cobs_n = (pad(x) for x in pol.normalize(flat(rollout.obs), flat(rollout.critic_obs)))
-      table = pad(torch.cat([obs_n, cobs_n, act, old_mu, torch.stack([old_logp, old_v, adv, returns], 1)], 1))
-    widths = (obs_n.shape[1], cobs_n.shape[1], act.shape[1], act.shape[1], 4)
+      table = pad(torch.cat([obs_n, cobs_n, act, old_mu, torch.stack([old_logp, old_v, adv, returns, w], 1)], 1))
+    widths = (obs_n.shape[1], cobs_n.shape[1], act.shape[1], act.shape[1], 5)
     widths += (table.shape[1] - sum(widths),)  # the row's padding (0 columns without align_inputs)
     st["sums"].zero_()
     params = list(pol.parameters())

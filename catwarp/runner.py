@@ -138,7 +138,7 @@ class Runner:
     self.rollout = Rollout.empty(
       ppo_cfg.horizon, env.nworld, t.num_obs, t.num_critic_obs, t.num_actions, env.torch_device
     )
-    names = ("obs", "critic_obs", "actions", "reward", "delta", "done", "timeout", "terminal_obs")
+    names = ("obs", "critic_obs", "actions", "reward", "delta", "done", "timeout", "terminal_obs", "nonfinite")
     self.views = {k: env.view(k) for k in names}
     self.last_values = torch.zeros(env.nworld, device=env.torch_device)
     # The critic's normalised inputs of one rollout, (2 x horizon + 1, N, num_critic_obs): s_t for
@@ -247,6 +247,7 @@ class Runner:
     r.delta[t].copy_(v["delta"])
     r.dones[t].copy_(v["done"])
     r.timeouts[t].copy_(v["timeout"])
+    r.nonfinite[t].copy_(v["nonfinite"])
     self.critic_in[self.ppo_cfg.horizon + t].copy_(self._norm_critic(v["terminal_obs"]))
 
   def _critic_pass(self) -> None:
@@ -391,6 +392,7 @@ class Runner:
       "episode_length_s": stats[Stat.LENGTH_SUM] / episodes * self.env.policy_dt if stats[Stat.EPISODES] else float("nan"),
       "fall_rate": stats[Stat.FALLS] / steps,
       "overflow_rate": stats[Stat.OVERFLOW_WORLDS] / steps,
+      "nonfinite_worlds": stats[Stat.NAN_WORLDS],
       "progress": self.progress(),
       **info,
     }
@@ -408,7 +410,8 @@ class Runner:
       print(
         f"it {self.iteration:5d} | {row['env_steps_per_s']:9.0f} steps/s | r {row['reward']:.3f} | "
         f"track {row['track_lin']:.3f} err {row['track_err']:.3f} | delta {row['delta']:.3f} | "
-        f"ep {row['episode_length_s']:.1f}s | viol% {viol}",
+        f"ep {row['episode_length_s']:.1f}s | viol% {viol}"
+        + (f" | non-finite worlds reset: {int(row['nonfinite_worlds'])}" if row["nonfinite_worlds"] else ""),
         flush=True,
       )
     return row

@@ -68,14 +68,50 @@ def add_to_row(stats: wp.array2d(dtype=float), worldid: int, column: int, value:
 
 
 @wp.kernel
-def done_kernel(
+def nonfinite_kernel(
   # Model:
   nq: int,
   nv: int,
-  max_episode_steps: int,
+  ncstr: int,
   # Data in:
   qpos_in: wp.array2d(dtype=float),
   qvel_in: wp.array2d(dtype=float),
+  # In/out:
+  reward_inout: wp.array(dtype=float),
+  c_inout: wp.array2d(dtype=float),
+  terminated_inout: wp.array(dtype=int),
+  # Out:
+  nonfinite_out: wp.array(dtype=int),
+  # In/out (this world's row):
+  stats_inout: wp.array2d(dtype=float),
+):
+  """Contain a world whose state (or reward, or constraints) is not finite, right after the task's
+  kernels: its reward and c become 0, so that neither the batch maximum c_max nor the update sees
+  them, and it terminates (its reset follows in this step). nonfinite marks its sample, which the
+  update leaves out."""
+  worldid = wp.tid()
+  finite = is_finite(reward_inout[worldid])
+  for i in range(nq):
+    finite = finite and is_finite(qpos_in[worldid, i])
+  for i in range(nv):
+    finite = finite and is_finite(qvel_in[worldid, i])
+  for k in range(ncstr):
+    finite = finite and is_finite(c_inout[worldid, k])
+  nonfinite_out[worldid] = int(not finite)
+  if finite:
+    return
+  reward_inout[worldid] = 0.0
+  for k in range(ncstr):
+    c_inout[worldid, k] = 0.0
+  terminated_inout[worldid] = 1
+  add_to_row(stats_inout, worldid, Stat.NAN_WORLDS, 1.0)
+
+
+@wp.kernel
+def done_kernel(
+  # Model:
+  max_episode_steps: int,
+  # Data in:
   terminated_in: wp.array(dtype=int),
   reward_in: wp.array(dtype=float),
   delta_in: wp.array(dtype=float),
@@ -89,13 +125,9 @@ def done_kernel(
   # In/out (this world's row):
   stats_inout: wp.array2d(dtype=float),
 ):
-  """done = terminated, time-out, non-finite state or buffer overflow; only time-outs are bootstrapped."""
+  """done = terminated (a fall, or a non-finite state: nonfinite_kernel), time-out or buffer
+  overflow; only time-outs are bootstrapped."""
   worldid = wp.tid()
-  finite = bool(True)
-  for i in range(nq):
-    finite = finite and is_finite(qpos_in[worldid, i])
-  for i in range(nv):
-    finite = finite and is_finite(qvel_in[worldid, i])
   # A world whose buffers overflowed stepped on truncated contacts/constraints: end its episode like a
   # fall (no bootstrap from a state we cannot trust) and count it; the runner aborts if it is not rare.
   overflowed = (overflow_inout[worldid] & OVERFLOW_MASK) != 0
@@ -106,13 +138,11 @@ def done_kernel(
   step = episode_step_inout[worldid] + 1
   r = reward_in[worldid]
   ret = episode_return_inout[worldid] + r
-  terminated = terminated_in[worldid] != 0 or not finite or overflowed
+  terminated = terminated_in[worldid] != 0 or overflowed
   timeout = (not terminated) and step >= max_episode_steps
   add_to_row(stats_inout, worldid, Stat.STEPS, 1.0)
   add_to_row(stats_inout, worldid, Stat.REWARD_SUM, r)
   add_to_row(stats_inout, worldid, Stat.DELTA_SUM, delta_in[worldid])
-  if not finite:
-    add_to_row(stats_inout, worldid, Stat.NAN_WORLDS, 1.0)
   if terminated or timeout:
     add_to_row(stats_inout, worldid, Stat.EPISODES, 1.0)
     add_to_row(stats_inout, worldid, Stat.RETURN_SUM, ret)
@@ -127,6 +157,14 @@ def done_kernel(
   episode_return_inout[worldid] = ret
   done_out[worldid] = int(terminated or timeout)
   timeout_out[worldid] = int(timeout)
+
+
+@wp.kernel
+def clear_rows_kernel(mask_in: wp.array(dtype=int), rows_out: wp.array2d(dtype=float)):
+  """rows_out[w, :] = 0 where mask_in[w] != 0 (launched over rows_out's shape)."""
+  worldid, k = wp.tid()
+  if mask_in[worldid] != 0:
+    rows_out[worldid, k] = 0.0
 
 
 @wp.kernel

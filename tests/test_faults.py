@@ -1,5 +1,6 @@
-"""Faults a training run must survive, on the CPU: signals to a training process."""
+"""Faults a training run must survive, on the CPU: signals to a training process, non-finite worlds."""
 
+import math
 import os
 import signal
 import subprocess
@@ -44,3 +45,42 @@ def test_a_signal_finishes_the_iteration_saves_and_exits_non_zero(tmp_path, sig)
   payload = torch.load(tmp_path / "run" / "model.pt", weights_only=False)
   assert payload["iteration"] >= 3 and f"after iteration {payload['iteration']};" in lines[-1]
   assert len(payload["history"]) == payload["iteration"]  # every finished iteration is in it
+
+
+def nan_injecting_runner(tmp_path, max_nan_fraction: float):
+  """A cart-pole runner whose world 5 of 128 gets a NaN position every 7th env step."""
+  import warp as wp
+
+  from catwarp.config import EnvConfig, PPOConfig, RunConfig
+  from catwarp.env import Env
+  from catwarp.runner import Runner
+  from catwarp.tasks import make_task
+
+  env = Env(make_task("cartpole"), EnvConfig(nworld=128, device="cpu", seed=0))
+  step, count = env.step, [0]
+
+  def step_with_nan(actions=None):
+    count[0] += 1
+    if count[0] % 7 == 0:
+      wp.to_torch(env.d.qpos)[5, 0] = float("nan")
+    step(actions)
+
+  env.step = step_with_nan
+  ppo = PPOConfig(horizon=16, minibatch_size=512, epochs=2, actor_hidden=(32,), critic_hidden=(32,))
+  run = RunConfig(max_iterations=4, log_dir=str(tmp_path), run_name="nan", console=False, max_nan_fraction=max_nan_fraction)
+  torch.manual_seed(0)
+  return Runner(env, ppo, run)
+
+
+def test_non_finite_worlds_are_reset_counted_and_left_out(tmp_path):
+  # before containment, one NaN world in 128 reached the PPO loss and ended the run with a traceback
+  history = nan_injecting_runner(tmp_path, max_nan_fraction=0.01).learn()
+  assert len(history) == 4
+  assert sum(r["nonfinite_worlds"] for r in history) >= 4 * 16 // 7 - 1
+  for r in history:
+    assert all(math.isfinite(r[k]) for k in ("loss", "value_loss", "reward", "delta", "approx_kl"))
+
+
+def test_too_many_non_finite_worlds_stop_the_run_with_one_line(tmp_path):
+  with pytest.raises(FloatingPointError, match=r"world-steps had a non-finite state in iteration 1; stopping"):
+    nan_injecting_runner(tmp_path, max_nan_fraction=1e-4).learn()

@@ -24,9 +24,7 @@ def test_actions_to_ctrl_is_eq4_with_clipping_and_holds_undriven_actuators():
 
 def test_done_kernel_bookkeeping():
   n = 4
-  qpos = np.zeros((n, 2), np.float32)
-  qpos[3, 1] = np.inf  # non-finite state
-  terminated = i32([0, 1, 0, 0])
+  terminated = i32([0, 1, 0, 1])  # world 3: terminated by nonfinite_kernel
   reward = f32([1.0, 2.0, 3.0, 4.0])
   delta = f32([0.0, 0.5, 0.25, 0.0])
   overflow = i32([0, 0, 512, 0])  # ITERATIONS only: not an overflow
@@ -36,11 +34,8 @@ def test_done_kernel_bookkeeping():
   stats = wp.zeros((n, Stat.SIZE), dtype=float, device="cpu")
   stats.fill_(1.0)  # rows accumulate: every figure below is one more than this step's
   launch(
-    mdp.done_kernel,
-    n,
-    [2, 2, 10, f32(qpos), f32(np.zeros((n, 2))), terminated, reward, delta, overflow, episode_step,
-     episode_return, done, timeout, stats],
-  )  # fmt: skip
+    mdp.done_kernel, n, [10, terminated, reward, delta, overflow, episode_step, episode_return, done, timeout, stats]
+  )
   np.testing.assert_array_equal(done.numpy(), [0, 1, 1, 1])
   np.testing.assert_array_equal(timeout.numpy(), [0, 0, 1, 0])
   np.testing.assert_array_equal(episode_step.numpy(), [6, 0, 0, 0])
@@ -50,7 +45,6 @@ def test_done_kernel_bookkeeping():
   np.testing.assert_array_equal(rows[:, Stat.EPISODES], [0, 1, 1, 1])
   np.testing.assert_array_equal(rows[:, Stat.FALLS], [0, 1, 0, 1])
   np.testing.assert_array_equal(rows[:, Stat.TIMEOUTS], [0, 0, 1, 0])
-  np.testing.assert_array_equal(rows[:, Stat.NAN_WORLDS], [0, 0, 0, 1])
   np.testing.assert_allclose(rows[:, Stat.RETURN_SUM], [0.0, 22.0, 33.0, 4.0])
   np.testing.assert_array_equal(rows[:, Stat.LENGTH_SUM], [0, 8, 10, 1])
   np.testing.assert_array_equal(rows[:, Stat.STEPS], [1, 1, 1, 1])
@@ -61,11 +55,32 @@ def test_done_kernel_bookkeeping():
   launch(
     mdp.done_kernel,
     1,
-    [2, 2, 10, f32(np.zeros((1, 2))), f32(np.zeros((1, 2))), i32([0]), f32([0.0]), f32([0.0]), i32([1]),
-     i32([0]), f32([0.0]), done, timeout, stats],
+    [10, i32([0]), f32([0.0]), f32([0.0]), i32([1]), i32([0]), f32([0.0]), done, timeout, stats],
   )  # fmt: skip
   assert done.numpy()[0] == 1 and timeout.numpy()[0] == 0
   np.testing.assert_array_equal(stats.numpy()[:, Stat.OVERFLOW_WORLDS] - 1.0, [1, 0, 0, 0])
+
+
+def test_nonfinite_worlds_are_contained_before_c_max_and_the_update_see_them():
+  # world 1: NaN in qvel; world 2: inf in its reward; world 3: NaN in one constraint; world 0 is fine
+  n, nq, nv, nc = 4, 2, 2, 3
+  qpos, qvel = np.zeros((n, nq), np.float32), np.ones((n, nv), np.float32)
+  qvel[1, 1] = np.nan
+  reward = f32([1.0, 2.0, np.inf, 4.0])
+  c = np.full((n, nc), 0.5, np.float32)
+  c[3, 2] = np.nan
+  c, terminated = f32(c), i32([0, 0, 0, 0])
+  nonfinite = wp.zeros(n, dtype=int, device="cpu")
+  stats = wp.zeros((n, Stat.SIZE), dtype=float, device="cpu")
+  launch(mdp.nonfinite_kernel, n, [nq, nv, nc, f32(qpos), f32(qvel), reward, c, terminated, nonfinite, stats])
+  np.testing.assert_array_equal(nonfinite.numpy(), [0, 1, 1, 1])
+  np.testing.assert_array_equal(terminated.numpy(), [0, 1, 1, 1])
+  np.testing.assert_array_equal(reward.numpy(), [1.0, 0.0, 0.0, 0.0])
+  np.testing.assert_array_equal(c.numpy(), [[0.5] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3])
+  np.testing.assert_array_equal(stats.numpy()[:, Stat.NAN_WORLDS], [0, 1, 1, 1])
+  rows = f32(np.arange(8).reshape(4, 2))
+  launch(mdp.clear_rows_kernel, (4, 2), [nonfinite, rows])
+  np.testing.assert_array_equal(rows.numpy(), [[0, 1], [0, 0], [0, 0], [0, 0]])
 
 
 def test_last_action_is_clipped_and_kept_for_the_terminal_observation():

@@ -97,6 +97,32 @@ def test_adaptive_lr_rises_when_the_kl_stays_small():
   assert info["lr"] == pytest.approx(1.5e-4)
 
 
+def test_samples_of_non_finite_steps_are_left_out_of_the_update():
+  """Two rollouts that differ only in what the samples marked nonfinite contribute themselves (their
+  actions and behaviour log-probabilities; their rewards feed earlier steps' advantages, as any
+  termination's do, and the env zeroes them) give the same update; without the mark, it changes."""
+  cfg = PPOConfig(horizon=4, epochs=2, minibatch_size=8, lr=1e-2)
+  mark = torch.zeros(4, 8)
+  mark[1, 3] = mark[2, 5] = 1.0
+  results = []
+  for garbage, marked in ((0.0, True), (1e3, True), (1e3, False)):
+    pol, ppo = make(cfg)
+    r = rollout()
+    fill_old(pol, r)
+    r.actions[mark.bool()] += garbage
+    r.log_probs[mark.bool()] -= garbage
+    if marked:
+      r.nonfinite.copy_(mark)
+    torch.manual_seed(3)  # the same minibatch permutations
+    info = ppo.update(r, torch.zeros(8), progress=0.0)
+    results.append(({k: v.clone() for k, v in pol.state_dict().items()}, info))
+  (a, ia), (b, ib), (c, _) = results
+  for k in a:
+    torch.testing.assert_close(a[k], b[k], msg=k)
+  assert ia["value_loss"] == pytest.approx(ib["value_loss"]) and ia["approx_kl"] == pytest.approx(ib["approx_kl"])
+  assert not torch.allclose(a["actor.0.weight"], c["actor.0.weight"])
+
+
 def test_value_clipping_bounds_the_value_step():
   base = PPOConfig(horizon=4, epochs=1, minibatch_size=32, lr=1e-2, entropy_coef=0.0)
   losses = {}
@@ -238,11 +264,11 @@ def test_bf16_minibatch_loss_and_gradient_are_close_to_float32(device):
     logp, mu = (x.cpu() for x in pol.log_prob(obs.to(device), act.to(device)))
     v = pol.value(obs.to(device)).cpu()
   logp_old, v_old = logp + 0.1 * torch.randn(b, generator=g), v + 0.2 * torch.randn(b, generator=g)
-  rest = torch.stack([logp_old, v_old, torch.randn(b, generator=g), v + torch.randn(b, generator=g)], 1)
+  rest = torch.stack([logp_old, v_old, torch.randn(b, generator=g), v + torch.randn(b, generator=g), torch.ones(b)], 1)
   rows = torch.cat([obs, obs, act, mu + 0.05 * torch.randn(b, 2, generator=g), rest], 1).to(device)
   out = {}
   for name, ppo in (("f32", ppo32), ("bf16", ppo16)):
-    loss, stats = ppo._minibatch_loss(rows, (3, 3, 2, 2, 4), pol.log_std.detach().clone())
+    loss, stats = ppo._minibatch_loss(rows, (3, 3, 2, 2, 5), pol.log_std.detach().clone())
     grad = torch.cat([x.flatten() for x in torch.autograd.grad(loss, list(pol.parameters()))])
     out[name] = (stats, grad)
   (s32, g32), (s16, g16) = out["f32"], out["bf16"]
