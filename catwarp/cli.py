@@ -97,8 +97,10 @@ def run_train(args: Train) -> None:
     raise ValueError(f"--gpus must be >= 1, got {args.gpus}")
   dist = distributed.from_env(args.env.device)  # launched by torchrun
   if dist is None and args.gpus > 1:
-    if args.run.run_name is None:  # every rank must agree on the run folder
-      args = dataclasses.replace(args, run=dataclasses.replace(args.run, run_name=f"{args.task}-{time.strftime('%Y%m%d-%H%M%S')}"))
+    if args.run.run_name is None and args.run.resume is None:  # every rank must agree on the run folder
+      from catwarp.runner import run_dir
+
+      args = dataclasses.replace(args, run=dataclasses.replace(args.run, run_name=run_dir(args.run, args.task).name))
     distributed.spawn(train_rank, args.gpus, args.env.device, args)
     return
   train_rank(dist or distributed.SINGLE, args)
@@ -109,8 +111,12 @@ def train_rank(dist, args: Train) -> None:
   t0 = time.perf_counter()
   from catwarp.distributed import device_for
   from catwarp.env import Env
-  from catwarp.runner import Runner, config_to_dict
+  from catwarp.runner import Runner, claim_run_dir, config_to_dict
   from catwarp.tasks import make_task
+
+  if dist.is_main:  # before any work: refuse a folder that holds a run or that another training writes to
+    folder, _lock = claim_run_dir(args.run, args.task)  # held until this rank returns
+    args = dataclasses.replace(args, run=dataclasses.replace(args.run, run_name=folder.name, log_dir=str(folder.parent)))
 
   t1 = time.perf_counter()
   task = make_task(args.task, velocity=args.velocity, cartpole=args.cartpole, robot=args.robot)

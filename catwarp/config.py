@@ -190,6 +190,9 @@ class RunConfig:
   """Iterations between checkpoints (the last iteration is always saved)."""
   resume: str | None = None
   """Checkpoint to continue from (a .pt file, or a run folder holding model.pt)."""
+  overwrite: bool = False
+  """Train into a run folder that already holds a run, replacing its checkpoint and config (without
+  it such a folder is refused; a folder another training is writing to is always refused)."""
   console: bool = True
   """Print a live progress line."""
   max_nan_fraction: float = 0.01

@@ -107,6 +107,66 @@ def check_fits(payload: dict, env: Env, source: str) -> None:
     raise CheckpointError(f"checkpoint {source} does not fit task {t.name}: it has {got}, the task needs {want}")
 
 
+def holds_run(folder: pathlib.Path) -> bool:
+  """Whether a training already wrote into `folder` (its config or a checkpoint)."""
+  return (folder / "config.json").exists() or (folder / "model.pt").exists()
+
+
+def run_dir(run_cfg: RunConfig, task_name: str) -> pathlib.Path:
+  """The folder a training writes to: the resumed run's (a run folder, or the folder of a .pt file,
+  unless run_name names another), else log_dir/run_name, else log_dir/<task>-<time> with a suffix
+  (-2, -3, ...) that the folders already there do not have."""
+  if run_cfg.resume:
+    src = pathlib.Path(run_cfg.resume)
+    if src.is_dir():
+      return src
+    if run_cfg.run_name is None:
+      return src.parent
+  if run_cfg.run_name is not None:
+    return pathlib.Path(run_cfg.log_dir) / run_cfg.run_name
+  base = pathlib.Path(run_cfg.log_dir) / f"{task_name}-{time.strftime('%Y%m%d-%H%M%S')}"
+  folder, k = base, 1
+  while folder.exists():
+    k += 1
+    folder = base.with_name(f"{base.name}-{k}")
+  return folder
+
+
+class RunLock:
+  """An exclusive lock on a run folder (flock on <folder>/.lock), held until close() or the process
+  ends: a second training into the same folder fails at once instead of interleaving its files."""
+
+  def __init__(self, folder: pathlib.Path):
+    import fcntl
+
+    folder.mkdir(parents=True, exist_ok=True)
+    self._file = open(folder / ".lock", "a+")  # noqa: SIM115 - held for the run's lifetime
+    try:
+      fcntl.flock(self._file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+      self._file.close()
+      raise ValueError(f"another training is writing to {folder} (its .lock is held); wait for it or pick another --run.run-name") from None
+
+  def close(self) -> None:
+    self._file.close()
+
+
+def claim_run_dir(run_cfg: RunConfig, task_name: str) -> tuple[pathlib.Path, RunLock]:
+  """The run folder (run_dir), checked and locked before any work: a folder that holds a run is only
+  written to with --run.resume or --run.overwrite."""
+  folder = run_dir(run_cfg, task_name)
+  if holds_run(folder) and not run_cfg.resume and not run_cfg.overwrite:
+    raise ValueError(
+      f"{folder} already holds a run: --run.resume {folder} continues it, --run.overwrite replaces it, "
+      "or pick another --run.run-name"
+    )
+  lock = RunLock(folder)
+  if run_cfg.overwrite and not run_cfg.resume:  # the old run's files go, its TensorBoard curves too
+    for f in [folder / "model.pt", folder / "config.json", *folder.glob("events.out.tfevents.*")]:
+      f.unlink(missing_ok=True)
+  return folder, lock
+
+
 class Runner:
   def __init__(
     self, env: Env, ppo_cfg: PPOConfig, run_cfg: RunConfig, config_dict: dict | None = None, dist: Dist = SINGLE
@@ -129,8 +189,7 @@ class Runner:
     self._process_iterations = 0
     self.startup: dict[str, float] = {}  # this process's start-up in s by stage, set by the CLI
     self.history: list[dict] = []
-    name = run_cfg.run_name or f"{env.task.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    self.dir = pathlib.Path(run_cfg.log_dir) / name
+    self.dir = run_dir(run_cfg, env.task.name)
     if run_cfg.resume:
       self._resume(run_cfg.resume)
     self.writer = None
@@ -201,10 +260,6 @@ class Runner:
     self.history = list(payload.get("history", []))
     self.env.c_max.assign(np.asarray(payload["c_max"], np.float32))
     self.env.c_max_initialized.fill_(1)
-    if pathlib.Path(source).is_dir():
-      self.dir = pathlib.Path(source)
-    elif self.run_cfg.run_name is None:
-      self.dir = pathlib.Path(source).parent
 
   # -- training -----------------------------------------------------------------------------------------
 

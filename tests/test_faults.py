@@ -84,3 +84,40 @@ def test_non_finite_worlds_are_reset_counted_and_left_out(tmp_path):
 def test_too_many_non_finite_worlds_stop_the_run_with_one_line(tmp_path):
   with pytest.raises(FloatingPointError, match=r"world-steps had a non-finite state in iteration 1; stopping"):
     nan_injecting_runner(tmp_path, max_nan_fraction=1e-4).learn()
+
+
+CARTPOLE = ["train", "--task", "cartpole", "--env.device", "cpu", "--env.nworld", "4", "--ppo.horizon", "4",
+            "--ppo.minibatch-size", "8", "--ppo.epochs", "1", "--run.max-iterations", "1", "--run.no-console"]  # fmt: skip
+
+
+def test_a_run_folder_is_owned_by_its_run(tmp_path, capsys, monkeypatch):
+  from catwarp.cli import main
+  from catwarp.runner import RunLock, run_dir
+
+  args = CARTPOLE + ["--run.log-dir", str(tmp_path), "--run.run-name", "r"]
+  assert main(args) == 0
+  before = (tmp_path / "r" / "model.pt").read_bytes()
+  capsys.readouterr()
+  assert main(args) == 2  # a second training into it is refused before any work, and nothing changes
+  err = capsys.readouterr().err.strip()
+  assert len(err.splitlines()) == 1 and "already holds a run: --run.resume" in err
+  assert (tmp_path / "r" / "model.pt").read_bytes() == before
+  assert main(args + ["--run.overwrite"]) == 0  # unless asked for
+  assert len(list((tmp_path / "r").glob("events.out.tfevents.*"))) == 1  # the old run's curves went
+  lock = RunLock(tmp_path / "busy")  # a folder another training writes to is refused, overwrite or not
+  try:
+    capsys.readouterr()
+    assert main(CARTPOLE + ["--run.log-dir", str(tmp_path), "--run.run-name", "busy", "--run.overwrite"]) == 2
+    assert "another training is writing to" in capsys.readouterr().err
+  finally:
+    lock.close()
+  # generated names never land in an existing folder
+  from catwarp.config import RunConfig
+
+  import catwarp.runner
+
+  monkeypatch.setattr(catwarp.runner.time, "strftime", lambda fmt: "20261216-120000")  # two runs in one second
+  cfg = RunConfig(log_dir=str(tmp_path))
+  first = run_dir(cfg, "t")
+  first.mkdir()
+  assert first.name == "t-20261216-120000" and run_dir(cfg, "t").name == "t-20261216-120000-2"
