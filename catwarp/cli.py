@@ -215,6 +215,10 @@ def main(argv: list[str] | None = None) -> int:
     return int(e.code or 0)
   handlers = {Train: run_train, Eval: run_eval, View: run_view, Throughput: run_throughput}
   try:
+    if isinstance(cmd, Train) and cmd.run.resume:
+      from catwarp.resume import resumed
+
+      cmd = resumed(cmd, argv)  # the run's own settings; the command line overrides what it names
     handlers[type(cmd)](cmd)
   except Interrupted as e:  # the iteration finished and its checkpoint is written
     print(f"catwarp: {e}", file=sys.stderr)

@@ -173,6 +173,20 @@ class PPOConfig:
       raise ValueError(f"ppo.init_std must be > 0, got {self.init_std}")
 
 
+def ppo_fields(stored: dict) -> dict:
+  """PPOConfig fields of a stored ppo section (a checkpoint's config), with the options of older
+  runs mapped to today's: cuda_graphs (split into the update's and the rollout's) and a boolean
+  compile (now auto / on / off)."""
+  ppo = {k: tuple(v) if isinstance(v, list) else v for k, v in stored.items()}
+  if "cuda_graphs" in ppo:
+    legacy = ppo.pop("cuda_graphs")
+    ppo.setdefault("cuda_graph_update", legacy)
+    ppo.setdefault("cuda_graph_rollout", legacy)
+  if isinstance(ppo.get("compile"), bool):
+    ppo["compile"] = "on" if ppo["compile"] else "off"
+  return ppo
+
+
 @dataclasses.dataclass
 class RunConfig:
   """Training loop, logging and checkpoints."""

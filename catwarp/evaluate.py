@@ -13,7 +13,7 @@ import time
 import torch
 import warp as wp
 
-from catwarp.config import CaTConfig, EnvConfig, PPOConfig
+from catwarp.config import CaTConfig, EnvConfig, PPOConfig, ppo_fields
 from catwarp.env import Env
 from catwarp.runner import check_fits, load_checkpoint, make_policy
 
@@ -127,14 +127,7 @@ def policy_from_checkpoint(payload: dict, env: Env, source: str):
   """The policy of a loaded checkpoint `payload` in eval mode, for `env` (checked to fit),
   with the PPO settings of runs made under older option names mapped to today's."""
   check_fits(payload, env, source)
-  ppo = {k: tuple(v) if isinstance(v, list) else v for k, v in payload.get("config", {}).get("ppo", {}).items()}
-  if "cuda_graphs" in ppo:  # runs from before the flag was split into update and rollout
-    legacy = ppo.pop("cuda_graphs")
-    ppo.setdefault("cuda_graph_update", legacy)
-    ppo.setdefault("cuda_graph_rollout", legacy)
-  if isinstance(ppo.get("compile"), bool):  # runs from before compile became auto / on / off
-    ppo["compile"] = "on" if ppo["compile"] else "off"
-  ppo_cfg = PPOConfig(**ppo)
+  ppo_cfg = PPOConfig(**ppo_fields(payload.get("config", {}).get("ppo", {})))
   ppo_cfg.validate()
   policy = make_policy(env, ppo_cfg)
   policy.load_state_dict(payload["policy"])

@@ -71,7 +71,7 @@ def test_checkpoint_of_another_task_is_refused(trained, capsys):
   code = main(["train", "--task", "cartpole", *TINY, "--run.max-iterations", "1", "--run.resume", str(trained)])
   assert code == 2
   err = capsys.readouterr().err.strip().splitlines()
-  assert len(err) == 1 and "does not fit task cartpole" in err[0]
+  assert len(err) == 1 and "--task cartpole does not fit the resumed run, a g1-flat run" in err[0]
 
 
 def test_missing_checkpoint_and_invalid_options_give_one_line_errors(tmp_path, capsys):

@@ -121,3 +121,30 @@ def test_a_run_folder_is_owned_by_its_run(tmp_path, capsys, monkeypatch):
   first = run_dir(cfg, "t")
   first.mkdir()
   assert first.name == "t-20261216-120000" and run_dir(cfg, "t").name == "t-20261216-120000-2"
+
+
+def test_resume_takes_the_runs_own_settings_and_overrides_only_what_is_named(tmp_path, capsys):
+  import json
+
+  from catwarp.cli import main
+  from catwarp.resume import named_options
+
+  assert named_options(["train", "--ppo.lr", "1e-3", "--run.no-console", "--env.nworld=8", "--task", "x"]) == {
+    "ppo.lr", "run.console", "env.nworld", "task"
+  }  # fmt: skip
+  run = tmp_path / "r"
+  assert main(CARTPOLE + ["--ppo.lr", "1e-3", "--cartpole.x-lim", "0.4", "--run.log-dir", str(tmp_path), "--run.run-name", "r"]) == 0
+  capsys.readouterr()
+  # a plain resume would have trained 4096 worlds at lr 3e-4 with the default cart-pole
+  assert main(["train", "--run.resume", str(run), "--run.max-iterations", "2", "--ppo.epochs", "2"]) == 0
+  err = capsys.readouterr().err
+  assert f"resuming {run} at iteration 1 with its own settings; overridden: ppo.epochs=2, run.max_iterations=2" in err
+  cfg = json.loads((run / "config.json").read_text())
+  assert cfg["task"] == "cartpole" and cfg["env"]["nworld"] == 4 and cfg["env"]["device"] == "cpu"
+  assert cfg["ppo"]["lr"] == 1e-3 and cfg["ppo"]["epochs"] == 2 and cfg["cartpole"]["x_lim"] == 0.4
+  assert torch.load(run / "model.pt", weights_only=False)["iteration"] == 2
+  # a run at its limit says so and exits non-zero; another task does not fit
+  assert main(["train", "--run.resume", str(run)]) == 2
+  assert "already reached its limit (--run.max-iterations 2; it is at iteration 2" in capsys.readouterr().err
+  assert main(["train", "--run.resume", str(run), "--task", "g1-flat", "--run.max-iterations", "3"]) == 2
+  assert "--task g1-flat does not fit the resumed run, a cartpole run" in capsys.readouterr().err

@@ -1,0 +1,88 @@
+"""`catwarp train --run.resume RUN`: the run's own settings, with only the options the command line
+names taken from it.
+
+A checkpoint stores every section of the `Train` command it was made with (task, env, cat, ppo,
+run, the task configs, robot). Resuming rebuilds them from there, so that a plain
+`--run.resume RUN` continues the same run, and then overrides only the fields named on the command
+line (`--ppo.lr 1e-4`, `--run.max-iterations 3000`), which it reports in one line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+
+from catwarp.config import ppo_fields
+
+SECTIONS = ("env", "cat", "ppo", "run", "velocity", "cartpole", "robot")
+TOP_LEVEL = ("task", "gpus")
+
+
+def named_options(argv: list[str]) -> set[str]:
+  """The dotted field names an argv sets: '--ppo.lr' -> 'ppo.lr', '--run.no-console' -> 'run.console',
+  '--task' -> 'task'."""
+  out = set()
+  for tok in argv:
+    if not tok.startswith("--") or tok in ("--help",):
+      continue
+    parts = tok[2:].split("=", 1)[0].split(".")
+    leaf = parts[-1].removeprefix("no-").replace("-", "_")
+    out.add(".".join([p.replace("-", "_") for p in parts[:-1]] + [leaf]))
+  return out
+
+
+def _section(cls, stored: dict, current, named: set[str], prefix: str, dropped: list[str]):
+  """`cls` from the stored fields, with those named on the command line taken from `current`."""
+  fields = {f.name for f in dataclasses.fields(cls)}
+  kept = {}
+  if prefix == "ppo":
+    stored = ppo_fields(stored)
+  for k, v in stored.items():
+    if k in fields:
+      kept[k] = tuple(v) if isinstance(v, list) else v
+    else:
+      dropped.append(f"{prefix}.{k}")
+  base = cls(**kept)
+  return dataclasses.replace(base, **{f: getattr(current, f) for f in fields if f"{prefix}.{f}" in named})
+
+
+def resumed(args, argv: list[str]):
+  """`args` (a cli.Train) for a resume: the checkpoint's settings, overridden where argv names an
+  option. Raises ValueError when the run already reached its limits."""
+  from catwarp.runner import load_checkpoint
+
+  payload = load_checkpoint(args.run.resume)
+  stored = payload.get("config", {})
+  named = named_options(argv)
+  dropped: list[str] = []
+  parts = {}
+  for name in SECTIONS:
+    current = getattr(args, name)
+    parts[name] = _section(type(current), stored.get(name, {}), current, named, name, dropped) if name in stored else current
+  for name in TOP_LEVEL:
+    parts[name] = getattr(args, name) if name in named or name not in stored else stored[name]
+  if parts["task"] != payload["task"]:
+    raise ValueError(f"--task {parts['task']} does not fit the resumed run, a {payload['task']} run")
+  parts["run"] = dataclasses.replace(parts["run"], resume=args.run.resume)
+  out = dataclasses.replace(args, **parts)
+  run = out.run
+  it, elapsed = int(payload["iteration"]), float(payload.get("elapsed_s", 0.0))
+  if it >= run.max_iterations or (run.max_time_s is not None and elapsed >= run.max_time_s):
+    limit = f"--run.max-iterations {run.max_iterations}" if it >= run.max_iterations else f"--run.max-time-s {run.max_time_s}"
+    raise ValueError(
+      f"{args.run.resume} already reached its limit ({limit}; it is at iteration {it}, {elapsed:.0f} s of training): "
+      "raise --run.max-iterations or --run.max-time-s to continue it"
+    )
+  overrides = sorted(n for n in named if n.split(".")[0] in SECTIONS + TOP_LEVEL and n != "run.resume")
+  shown = ", ".join(f"{n}={_get(out, n)!r}" for n in overrides) or "none"
+  note = f"; stored options this version does not know, left out: {', '.join(dropped)}" if dropped else ""
+  if os.environ.get("RANK", "0") == "0":  # once under torchrun
+    print(f"catwarp: resuming {args.run.resume} at iteration {it} with its own settings; overridden: {shown}{note}", file=sys.stderr)
+  return out
+
+
+def _get(obj, dotted: str):
+  for part in dotted.split("."):
+    obj = getattr(obj, part, None)
+  return obj
