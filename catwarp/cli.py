@@ -91,7 +91,7 @@ class Bench:
 def run_train(args: Train) -> None:
   from catwarp import distributed
 
-  for part in (args.env, args.cat, args.ppo, args.run, args.velocity, args.robot):
+  for part in (args.env, args.cat, args.ppo, args.run, args.velocity, args.cartpole, args.robot):
     part.validate()
   if args.gpus < 1:
     raise ValueError(f"--gpus must be >= 1, got {args.gpus}")
@@ -196,6 +196,22 @@ def _parse(argv: list[str] | None, commands: dict | None = None, prog: str = "ca
     raise SystemExit(2) from None
 
 
+TASK_SECTIONS = {"g1-flat": ("velocity", "robot"), "cartpole": ("cartpole",)}
+"""The option sections of each task's own config."""
+
+
+def _refuse_other_tasks_options(task: str, argv: list[str]) -> None:
+  """An option of another task's config (--velocity.h-min for cartpole) would be silently unused."""
+  from catwarp.resume import named_options
+
+  others = {sec: t for t, secs in TASK_SECTIONS.items() if t != task for sec in secs if sec not in TASK_SECTIONS.get(task, ())}
+  for name in sorted(named_options(argv)):
+    section = name.split(".")[0]
+    if section in others:
+      flag = next(tok for tok in argv if tok.startswith(f"--{section}."))
+      raise ValueError(f"{flag.split('=')[0]} is an option of the {others[section]} task, not of {task}")
+
+
 def main(argv: list[str] | None = None) -> int:
   """Entry point of `catwarp`; returns the exit code (2 with a one-line error for bad input)."""
   from torch.multiprocessing import ProcessRaisedException
@@ -219,6 +235,8 @@ def main(argv: list[str] | None = None) -> int:
       from catwarp.resume import resumed
 
       cmd = resumed(cmd, argv)  # the run's own settings; the command line overrides what it names
+    if isinstance(cmd, Train):
+      _refuse_other_tasks_options(cmd.task, argv)
     handlers[type(cmd)](cmd)
   except Interrupted as e:  # the iteration finished and its checkpoint is written
     print(f"catwarp: {e}", file=sys.stderr)

@@ -1,9 +1,37 @@
-"""Typed configuration. Every field is documented; the CLI is generated from these dataclasses."""
+"""Typed configuration. Every field is documented; the CLI is generated from these dataclasses.
+
+Each config's validate() refuses values that would train nonsense, in one line that names the CLI
+option (`--ppo.clip must be > 0, got -0.1`); every float, and every float in a tuple, must be finite.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Literal
+
+INT32_MAX = 2**31 - 1
+
+
+def option(section: str, field: str) -> str:
+  """The CLI option of a config field: ('velocity', 'command_lo') -> '--velocity.command-lo'."""
+  return f"--{section}.{field.replace('_', '-')}"
+
+
+def require(ok: bool, section: str, field: str, rule: str, value) -> None:
+  """ValueError naming the option unless `ok`."""
+  if not ok:
+    raise ValueError(f"{option(section, field)} {rule}, got {value!r}")
+
+
+def require_finite(cfg, section: str) -> None:
+  """Every float field of the dataclass `cfg` (and every float of a tuple field) is finite."""
+  for f in dataclasses.fields(cfg):
+    v = getattr(cfg, f.name)
+    values = v if isinstance(v, tuple) else (v,)
+    for x in values:
+      if isinstance(x, float) and not math.isfinite(x):
+        raise ValueError(f"{option(section, f.name)} must be finite, got {v!r}")
 
 
 @dataclasses.dataclass
@@ -30,16 +58,15 @@ class EnvConfig:
   """Warp/torch device, e.g. 'cuda:0' or 'cpu'; None picks CUDA when present."""
 
   def validate(self) -> None:
-    if self.nworld < 1:
-      raise ValueError(f"env.nworld must be >= 1, got {self.nworld}")
-    if self.decimation < 1:
-      raise ValueError(f"env.decimation must be >= 1, got {self.decimation}")
-    if self.episode_length_s <= 0:
-      raise ValueError(f"env.episode_length_s must be > 0, got {self.episode_length_s}")
+    require_finite(self, "env")
+    require(self.nworld >= 1, "env", "nworld", "must be >= 1", self.nworld)
+    require(self.decimation >= 1, "env", "decimation", "must be >= 1", self.decimation)
+    # the episode clock is an int32 of policy steps: 1e5 s keeps it in range down to 0.1 ms steps
+    require(0 < self.episode_length_s <= 1e5, "env", "episode_length_s", "must lie in (0, 1e5] s", self.episode_length_s)
+    require(0 <= self.seed <= INT32_MAX, "env", "seed", f"must lie in [0, {INT32_MAX}]", self.seed)
     for name in ("nconmax", "njmax"):
       v = getattr(self, name)
-      if v is not None and v < 1:
-        raise ValueError(f"env.{name} must be >= 1, got {v}")
+      require(v is None or v >= 1, "env", name, "must be >= 1", v)
 
 
 @dataclasses.dataclass
@@ -58,14 +85,14 @@ class CaTConfig:
   """Training progress at which they are fully enabled (and h_apex_min reaches its final value)."""
 
   def validate(self) -> None:
-    if not 0.0 <= self.tau < 1.0:
-      raise ValueError(f"cat.tau must be in [0, 1), got {self.tau}")
+    require_finite(self, "cat")
+    require(0.0 <= self.tau < 1.0, "cat", "tau", "must lie in [0, 1)", self.tau)
     for name in ("soft_p_max_start", "soft_p_max_end"):
-      v = getattr(self, name)
-      if not 0.0 < v <= 1.0:
-        raise ValueError(f"cat.{name} must be in (0, 1], got {v}")
-    if not 0.0 <= self.late_start < self.late_end <= 1.0:
-      raise ValueError(f"cat.late_start < cat.late_end must lie in [0, 1], got {self.late_start}, {self.late_end}")
+      require(0.0 < getattr(self, name) <= 1.0, "cat", name, "must lie in (0, 1]", getattr(self, name))
+    require(
+      0.0 <= self.late_start < self.late_end <= 1.0, "cat", "late_start",
+      "must be below --cat.late-end, both in [0, 1]", (self.late_start, self.late_end),
+    )  # fmt: skip
 
 
 @dataclasses.dataclass
@@ -159,18 +186,21 @@ class PPOConfig:
     return self.cuda_graph_update or self.cuda_graph_rollout
 
   def validate(self) -> None:
-    if self.horizon < 1 or self.epochs < 1 or self.minibatch_size < 1:
-      raise ValueError("ppo.horizon, ppo.epochs and ppo.minibatch_size must be >= 1")
-    if not (0.0 < self.gamma <= 1.0 and 0.0 <= self.lam <= 1.0):
-      raise ValueError(f"ppo.gamma in (0, 1] and ppo.lam in [0, 1] required, got {self.gamma}, {self.lam}")
-    if self.lr <= 0:
-      raise ValueError(f"ppo.lr must be > 0, got {self.lr}")
-    if self.desired_kl <= 0:
-      raise ValueError(f"ppo.desired_kl must be > 0, got {self.desired_kl}")
-    if self.compile not in ("auto", "on", "off"):
-      raise ValueError(f"ppo.compile must be 'auto', 'on' or 'off', got {self.compile!r}")
-    if self.init_std <= 0:
-      raise ValueError(f"ppo.init_std must be > 0, got {self.init_std}")
+    require_finite(self, "ppo")
+    for name in ("horizon", "epochs", "minibatch_size"):
+      require(getattr(self, name) >= 1, "ppo", name, "must be >= 1", getattr(self, name))
+    require(0.0 < self.gamma <= 1.0, "ppo", "gamma", "must lie in (0, 1]", self.gamma)
+    require(0.0 <= self.lam <= 1.0, "ppo", "lam", "must lie in [0, 1]", self.lam)
+    for name in ("lr", "desired_kl", "clip", "value_coef", "init_std"):
+      require(getattr(self, name) > 0, "ppo", name, "must be > 0", getattr(self, name))
+    require(self.entropy_coef >= 0, "ppo", "entropy_coef", "must be >= 0", self.entropy_coef)
+    for name in ("value_clip", "max_grad_norm"):
+      v = getattr(self, name)
+      require(v is None or v > 0, "ppo", name, "must be > 0 (or None)", v)
+    for name in ("actor_hidden", "critic_hidden"):
+      v = getattr(self, name)
+      require(all(h >= 1 for h in v), "ppo", name, "must be layer widths >= 1", v)
+    require(self.compile in ("auto", "on", "off"), "ppo", "compile", "must be 'auto', 'on' or 'off'", self.compile)
 
 
 def ppo_fields(stored: dict) -> dict:
@@ -216,9 +246,9 @@ class RunConfig:
   constraint buffers (those worlds are reset; a larger share means the buffers are too small)."""
 
   def validate(self) -> None:
-    if self.max_iterations < 1:
-      raise ValueError(f"run.max_iterations must be >= 1, got {self.max_iterations}")
-    if self.max_time_s is not None and self.max_time_s <= 0:
-      raise ValueError(f"run.max_time_s must be > 0, got {self.max_time_s}")
-    if self.save_interval < 1:
-      raise ValueError(f"run.save_interval must be >= 1, got {self.save_interval}")
+    require_finite(self, "run")
+    require(self.max_iterations >= 1, "run", "max_iterations", "must be >= 1", self.max_iterations)
+    require(self.max_time_s is None or self.max_time_s > 0, "run", "max_time_s", "must be > 0", self.max_time_s)
+    require(self.save_interval >= 1, "run", "save_interval", "must be >= 1", self.save_interval)
+    for name in ("max_nan_fraction", "max_overflow_fraction"):
+      require(0.0 <= getattr(self, name) <= 1.0, "run", name, "must lie in [0, 1]", getattr(self, name))

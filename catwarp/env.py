@@ -22,7 +22,7 @@ import torch
 import warp as wp
 
 from catwarp import cat as cat_host
-from catwarp.config import CaTConfig, EnvConfig
+from catwarp.config import INT32_MAX, CaTConfig, EnvConfig
 from catwarp.kernels import cat as cat_k
 from catwarp.kernels import mdp
 from catwarp.kernels.constraints import Layout
@@ -69,6 +69,8 @@ class Env:
     self.mjm = task.build_model()
     self.policy_dt = self.mjm.opt.timestep * cfg.decimation
     self.max_episode_steps = max(1, int(round(cfg.episode_length_s / self.policy_dt)))
+    if self.max_episode_steps > INT32_MAX // 2:  # the episode clock is an int32 on the device
+      raise ValueError(f"--env.episode-length-s {cfg.episode_length_s} is {self.max_episode_steps} policy steps, over the int32 clock")
     self.stream = None
     self._views: dict[str, torch.Tensor] = {}
     if self.device.startswith("cuda"):

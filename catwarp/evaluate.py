@@ -146,4 +146,6 @@ def evaluate_checkpoint(
   # the protocol's trials end at duration_s, not by a time-out
   env, policy = env_and_policy_from_checkpoint(checkpoint, trials, device, seed, command, duration_s + 1.0)
   steps = int(round(duration_s / env.policy_dt))
+  if steps < 1:
+    raise ValueError(f"--duration-s {duration_s} is shorter than one policy step ({env.policy_dt} s)")
   return evaluate_policy(env, policy, steps)

@@ -81,8 +81,12 @@ class G1Options:
   """Add an accelerometer to the pelvis IMU (costs one post-constraint RNE pass per step)."""
 
   def validate(self) -> None:
-    if self.timestep <= 0 or self.iterations < 1 or self.ls_iterations < 1:
-      raise ValueError("robot.timestep must be > 0 and robot.iterations, robot.ls_iterations >= 1")
+    from catwarp.config import require, require_finite
+
+    require_finite(self, "robot")
+    require(self.timestep > 0, "robot", "timestep", "must be > 0", self.timestep)
+    for name in ("iterations", "ls_iterations"):
+      require(getattr(self, name) >= 1, "robot", name, "must be >= 1", getattr(self, name))
 
 
 def urdf_path() -> pathlib.Path:

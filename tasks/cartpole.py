@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 import warp as wp
 
+from catwarp.config import require, require_finite
 from catwarp.kernels import cartpole as cp_k
 from catwarp.kernels.constraints import Layout, Term
 
@@ -31,6 +32,13 @@ class CartPoleConfig:
   reset_noise: float = 0.05
   """Uniform reset noise on (x, theta, xdot, thetadot)."""
 
+  def validate(self) -> None:
+    require_finite(self, "cartpole")
+    for name in ("x_lim", "force_scale"):
+      require(getattr(self, name) > 0, "cartpole", name, "must be > 0", getattr(self, name))
+    require(0 < self.fall_angle < np.pi / 2, "cartpole", "fall_angle", "must lie in (0, pi/2)", self.fall_angle)
+    require(self.reset_noise >= 0, "cartpole", "reset_noise", "must be >= 0", self.reset_noise)
+
 
 class CartPoleTask:
   nconmax = 1
@@ -42,6 +50,7 @@ class CartPoleTask:
 
   def __init__(self, cfg: CartPoleConfig | None = None):
     self.cfg = cfg or CartPoleConfig()
+    self.cfg.validate()
     self.name = "cartpole"
     self.layout = Layout((Term("cart_position", 1, hard=True),))
     self.action_scale = self.cfg.force_scale

@@ -14,6 +14,7 @@ import numpy as np
 import warp as wp
 
 from catwarp.cat import late_ramp
+from catwarp.config import require, require_finite
 from catwarp.kernels import constraints as cstr_k
 from catwarp.kernels import feet as feet_k
 from catwarp.kernels import locomotion as loco_k
@@ -80,13 +81,18 @@ class VelocityConfig:
   """Range of the random heading at reset, rad."""
 
   def validate(self) -> None:
+    require_finite(self, "velocity")
     lo, hi = np.asarray(self.command_lo), np.asarray(self.command_hi)
-    if lo.shape != (3,) or hi.shape != (3,) or np.any(lo > hi):
-      raise ValueError(f"task.command_lo must be <= task.command_hi elementwise, got {self.command_lo}, {self.command_hi}")
-    if self.action_scale <= 0 or self.action_clip <= 0 or self.gait_period_s <= 0 or self.resample_s <= 0:
-      raise ValueError("task.action_scale, action_clip, gait_period_s and resample_s must be > 0")
-    if not 0 < self.torque_fraction <= 1 or not 0 < self.joint_velocity_fraction <= 1:
-      raise ValueError("task.torque_fraction and task.joint_velocity_fraction must be in (0, 1]")
+    ok = lo.shape == (3,) and hi.shape == (3,) and bool(np.all(lo <= hi))
+    require(ok, "velocity", "command_lo", "must be 3 values <= --velocity.command-hi elementwise", (self.command_lo, self.command_hi))
+    for name in ("action_scale", "action_clip", "gait_period_s", "resample_s"):
+      require(getattr(self, name) > 0, "velocity", name, "must be > 0", getattr(self, name))
+    for name in ("torque_fraction", "joint_velocity_fraction"):
+      require(0 < getattr(self, name) <= 1, "velocity", name, "must lie in (0, 1]", getattr(self, name))
+    for name in ("small_command", "action_rate_lim", "ori_lim", "h_min", "h_apex_min_start", "h_apex_min_end",
+                 "tilt_lim", "fall_height", "joint_noise", "yaw_range"):  # fmt: skip
+      require(getattr(self, name) >= 0, "velocity", name, "must be >= 0", getattr(self, name))
+    require(-1 <= self.fall_gravity_z <= 1, "velocity", "fall_gravity_z", "must lie in [-1, 1]", self.fall_gravity_z)
 
 
 class VelocityTask:

@@ -78,7 +78,7 @@ def test_missing_checkpoint_and_invalid_options_give_one_line_errors(tmp_path, c
   assert main(["eval", "--checkpoint", str(tmp_path / "nope.pt")]) == 2
   assert "does not exist" in capsys.readouterr().err
   assert main(["train", *TINY, "--env.nworld", "0"]) == 2
-  assert capsys.readouterr().err.strip() == "catwarp: error: env.nworld must be >= 1, got 0"
+  assert capsys.readouterr().err.strip() == "catwarp: error: --env.nworld must be >= 1, got 0"
   bad = tmp_path / "bad.pt"
   bad.write_text("not a checkpoint")
   assert main(["eval", "--checkpoint", str(bad)]) == 2

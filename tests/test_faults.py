@@ -148,3 +148,44 @@ def test_resume_takes_the_runs_own_settings_and_overrides_only_what_is_named(tmp
   assert "already reached its limit (--run.max-iterations 2; it is at iteration 2" in capsys.readouterr().err
   assert main(["train", "--run.resume", str(run), "--task", "g1-flat", "--run.max-iterations", "3"]) == 2
   assert "--task g1-flat does not fit the resumed run, a cartpole run" in capsys.readouterr().err
+
+
+BAD_INPUT = [
+  # (arguments, what the one line must say)
+  (["--ppo.clip", "-0.1"], "--ppo.clip must be > 0, got -0.1"),
+  (["--ppo.lr", "nan"], "--ppo.lr must be finite, got nan"),
+  (["--ppo.actor-hidden", "64", "0"], "--ppo.actor-hidden must be layer widths >= 1, got (64, 0)"),
+  (["--ppo.value-clip", "0"], "--ppo.value-clip must be > 0 (or None), got 0.0"),
+  (["--ppo.entropy-coef", "-1"], "--ppo.entropy-coef must be >= 0, got -1.0"),
+  (["--env.episode-length-s", "1e12"], "--env.episode-length-s must lie in (0, 1e5] s, got 1000000000000.0"),
+  (["--env.seed", "-3"], "--env.seed must lie in [0, 2147483647], got -3"),
+  (["--cat.tau", "1.0"], "--cat.tau must lie in [0, 1), got 1.0"),
+  (["--run.max-nan-fraction", "2"], "--run.max-nan-fraction must lie in [0, 1], got 2.0"),
+  (["--run.max-time-s", "inf"], "--run.max-time-s must be finite, got inf"),
+  (["--cartpole.x-lim", "-1"], "--cartpole.x-lim must be > 0, got -1.0"),
+  (["--cartpole.fall-angle", "3"], "--cartpole.fall-angle must lie in (0, pi/2), got 3.0"),
+  (["--task", "g1-flat", "--velocity.command-lo", "2", "0", "0"], "--velocity.command-lo must be 3 values <= --velocity.command-hi"),
+  (["--task", "g1-flat", "--velocity.joint-noise", "-0.1"], "--velocity.joint-noise must be >= 0, got -0.1"),
+  (["--task", "g1-flat", "--robot.timestep", "0"], "--robot.timestep must be > 0, got 0.0"),
+  (["--velocity.h-min", "0.3"], "--velocity.h-min is an option of the g1-flat task, not of cartpole"),
+]
+
+
+@pytest.mark.parametrize("args, says", BAD_INPUT, ids=[next(x for x in a if x != "--task" and x != "g1-flat") for a, _ in BAD_INPUT])
+def test_bad_input_gives_one_line_naming_the_option_and_exit_2(tmp_path, capsys, args, says):
+  from catwarp.cli import main
+
+  assert main(CARTPOLE + ["--run.log-dir", str(tmp_path)] + args) == 2
+  err = capsys.readouterr().err.strip().splitlines()
+  assert len(err) == 1 and err[0].startswith("catwarp: error: ") and says in err[0], err
+  assert not any(tmp_path.iterdir())  # refused before any work
+
+
+def test_eval_refuses_a_duration_shorter_than_one_policy_step(capsys):
+  import pathlib
+
+  from catwarp.cli import main
+
+  ckpt = pathlib.Path(__file__).parents[1] / "bench/results/h200_20261216_0658/model.pt"
+  assert main(["eval", "--checkpoint", str(ckpt), "--trials", "1", "--duration-s", "0.001", "--device", "cpu", "--output", "/dev/null"]) == 2
+  assert "shorter than one policy step" in capsys.readouterr().err
