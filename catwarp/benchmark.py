@@ -25,7 +25,7 @@ import mujoco_warp as mjw
 import torch
 import warp as wp
 
-from catwarp.config import CaTConfig, EnvConfig, PPOConfig, RunConfig
+from catwarp.config import CaTConfig, EnvConfig, PPOConfig, RunConfig, writable_file
 from catwarp.env import Env
 from catwarp.robots.g1 import G1Options
 
@@ -47,7 +47,7 @@ class Throughput:
   device: str | None = None
   """Device; None picks CUDA when present."""
   out: str | None = None
-  """JSON path; None writes bench/results/throughput_<device>.json. A PNG is written beside it."""
+  """JSON path; None writes runs/bench/throughput_<device>.json. A PNG is written beside it."""
   ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(cuda_graph_update=True, cuda_graph_rollout=True))
   """PPO settings of the rollout and training stages (CUDA graphs on; the baseline turns them off)."""
   robot: G1Options = dataclasses.field(default_factory=G1Options)
@@ -530,8 +530,8 @@ def run_throughput(cfg: Throughput) -> dict:
   cfg.ppo.validate()
   facts = environment_facts()
   device_tag = facts["device"].replace(" ", "_").lower()
-  out = pathlib.Path(cfg.out) if cfg.out else pathlib.Path("bench/results") / f"throughput_{device_tag}.json"
-  out.parent.mkdir(parents=True, exist_ok=True)
+  out = pathlib.Path(cfg.out) if cfg.out else pathlib.Path("runs/bench") / f"throughput_{device_tag}.json"
+  writable_file(out, "--out")
   payload = {
     **facts,
     "task": cfg.task,

@@ -14,7 +14,7 @@ from typing import Literal
 
 import tyro
 
-from catwarp.config import CaTConfig, EnvConfig, PPOConfig, RunConfig
+from catwarp.config import CaTConfig, EnvConfig, PPOConfig, RunConfig, writable_file
 from catwarp.robots.g1 import G1Options
 from catwarp.suite import SuiteConfig
 from catwarp.tasks.cartpole import CartPoleConfig
@@ -57,7 +57,7 @@ class Eval:
   device: str | None = None
   """Device; None picks CUDA when present."""
   output: str | None = None
-  """JSON output path; None writes eval.json (suite.json with --suite) beside the checkpoint."""
+  """JSON output path; None writes runs/eval/<run folder>/eval.json (suite.json with --suite)."""
   suite: bool = False
   """Run the evaluation suite instead (command grid, push recovery, the paper's protocol: see
   catwarp/suite.py); --trials, --duration-s and --command are then unused."""
@@ -142,20 +142,24 @@ def run_eval(args: Eval) -> None:
 
   ckpt = pathlib.Path(args.checkpoint)
   name = "suite.json" if args.suite else "eval.json"
-  out = pathlib.Path(args.output) if args.output else (ckpt if ckpt.is_dir() else ckpt.parent) / name
+  # by default under runs/, never beside a checkpoint that may lie in the repository's tracked files
+  out = pathlib.Path(args.output) if args.output else pathlib.Path("runs/eval") / (ckpt if ckpt.is_dir() else ckpt.parent).name / name
+  writable_file(out, "--output")  # before the evaluation, not after it
+  if not args.suite and (args.trials < 1 or args.duration_s <= 0):
+    raise ValueError("eval needs --trials >= 1 and --duration-s > 0")
   if args.suite:
     result = evaluate_suite(args.checkpoint, args.suite_config, args.device)
-    write_json(out, result)
     print(format_table(result))
-    print(f"wrote {out}")
-    return
-  if args.trials < 1 or args.duration_s <= 0:
-    raise ValueError("eval needs --trials >= 1 and --duration-s > 0")
-  result = evaluate_checkpoint(args.checkpoint, args.trials, args.duration_s, args.command, args.device)
-  text = json.dumps(dataclasses.asdict(result), indent=2)
-  out.parent.mkdir(parents=True, exist_ok=True)
-  out.write_text(text)
-  print(text)
+  else:
+    result = dataclasses.asdict(evaluate_checkpoint(args.checkpoint, args.trials, args.duration_s, args.command, args.device))
+    print(json.dumps(result, indent=2))
+  try:
+    write_json(out, result)
+  except OSError as e:  # the result is printed above: a full disk loses the file, not the numbers
+    if args.suite:
+      print(json.dumps(result, indent=2, default=float))
+    raise ValueError(f"--output {out}: the result could not be written ({e.strerror or e}); it is printed above") from None
+  print(f"wrote {out}")
 
 
 def run_view(args: View) -> None:

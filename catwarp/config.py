@@ -24,6 +24,23 @@ def require(ok: bool, section: str, field: str, rule: str, value) -> None:
     raise ValueError(f"{option(section, field)} {rule}, got {value!r}")
 
 
+def writable_file(path, flag: str):
+  """`path` (a pathlib.Path) checked before any work: it names a file, not a folder, in a folder
+  that can be made and written; else a ValueError naming the CLI option `flag`."""
+  import os
+
+  if path.is_dir():
+    raise ValueError(f"{flag} {path} is a folder; name a file")
+  try:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    probe = path.parent / f".{path.name}.probe{os.getpid()}"
+    probe.write_text("")
+    probe.unlink()
+  except OSError as e:
+    raise ValueError(f"{flag} {path}: cannot write there ({e.strerror or e})") from None
+  return path
+
+
 def require_finite(cfg, section: str) -> None:
   """Every float field of the dataclass `cfg` (and every float of a tuple field) is finite."""
   for f in dataclasses.fields(cfg):

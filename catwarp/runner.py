@@ -14,7 +14,7 @@ import time
 import numpy as np
 import torch
 
-from catwarp.config import PPOConfig, RunConfig
+from catwarp.config import PPOConfig, RunConfig, writable_file
 from catwarp.distributed import SINGLE, Dist
 from catwarp.env import Env
 from catwarp.kernels.mdp import Stat
@@ -155,6 +155,7 @@ def claim_run_dir(run_cfg: RunConfig, task_name: str) -> tuple[pathlib.Path, Run
   """The run folder (run_dir), checked and locked before any work: a folder that holds a run is only
   written to with --run.resume or --run.overwrite."""
   folder = run_dir(run_cfg, task_name)
+  writable_file(folder / "config.json", "--run.log-dir" if not run_cfg.resume else "--run.resume")
   if holds_run(folder) and not run_cfg.resume and not run_cfg.overwrite:
     raise ValueError(
       f"{folder} already holds a run: --run.resume {folder} continues it, --run.overwrite replaces it, "

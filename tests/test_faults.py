@@ -1,6 +1,8 @@
-"""Faults a training run must survive, on the CPU: signals to a training process, non-finite worlds."""
+"""Faults and bad input, on the CPU: signals to a training process, non-finite worlds, run folders,
+resume, file problems and a table of bad options (each a one-line error and exit 2)."""
 
 import math
+import pathlib
 import os
 import signal
 import subprocess
@@ -189,3 +191,45 @@ def test_eval_refuses_a_duration_shorter_than_one_policy_step(capsys):
   ckpt = pathlib.Path(__file__).parents[1] / "bench/results/h200_20261216_0658/model.pt"
   assert main(["eval", "--checkpoint", str(ckpt), "--trials", "1", "--duration-s", "0.001", "--device", "cpu", "--output", "/dev/null"]) == 2
   assert "shorter than one policy step" in capsys.readouterr().err
+
+
+CKPT = pathlib.Path(__file__).parents[1] / "bench/results/h200_20261216_0658/model.pt"
+
+
+def test_file_problems_are_one_line_errors_before_any_work(tmp_path, capsys, monkeypatch):
+  import errno
+  import json
+
+  import catwarp.benchmark
+  from catwarp.cli import main
+
+  a_file = tmp_path / "file"
+  a_file.write_text("")
+  cases = [
+    (CARTPOLE + ["--run.log-dir", str(a_file)], "--run.log-dir"),  # a log dir that is a file
+    (["eval", "--checkpoint", str(CKPT), "--output", str(tmp_path)], "is a folder; name a file"),
+    (["eval", "--checkpoint", str(CKPT), "--output", str(a_file / "eval.json")], "--output"),
+    (["bench", "throughput", "--device", "cpu", "--out", str(a_file / "tp.json")], "--out"),
+  ]
+  for argv, says in cases:
+    t0 = time.perf_counter()
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0], (argv, err)
+    assert time.perf_counter() - t0 < 10  # refused before building an env
+  # a finished evaluation whose file cannot be written prints its result instead of losing it
+  def full_disk(path, payload):
+    raise OSError(errno.ENOSPC, "No space left on device")
+
+  monkeypatch.setattr(catwarp.benchmark, "write_json", full_disk)
+  out = tmp_path / "eval.json"
+  assert main(["eval", "--checkpoint", str(CKPT), "--trials", "1", "--duration-s", "0.1", "--device", "cpu", "--output", str(out)]) == 2
+  captured = capsys.readouterr()
+  assert json.loads(captured.out)["trials"] == 1 and not out.exists()
+  assert captured.err.strip().endswith("the result could not be written (No space left on device); it is printed above")
+  monkeypatch.undo()
+  # by default eval writes under runs/, not beside the checkpoint in the repository
+  monkeypatch.chdir(tmp_path)
+  assert main(["eval", "--checkpoint", str(CKPT), "--trials", "1", "--duration-s", "0.1", "--device", "cpu"]) == 0
+  assert (tmp_path / "runs/eval/h200_20261216_0658/eval.json").is_file()
+  assert not (CKPT.parent / "eval.json").exists()
