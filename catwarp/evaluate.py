@@ -15,7 +15,7 @@ import warp as wp
 
 from catwarp.config import CaTConfig, EnvConfig, PPOConfig, ppo_fields
 from catwarp.env import Env
-from catwarp.runner import check_fits, load_checkpoint, make_policy
+from catwarp.runner import CheckpointError, check_fits, load_checkpoint, make_policy
 
 
 @dataclasses.dataclass
@@ -100,26 +100,34 @@ def env_and_policy_from_checkpoint(
   from catwarp.tasks import make_task
   from catwarp.tasks.velocity import VelocityConfig
 
-  payload = load_checkpoint(checkpoint)
-  cfg = payload.get("config", {})
-  task_name = payload["task"]
-  velocity = None
-  if task_name.startswith("g1"):
-    vel = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg.get("velocity", {}).items()}
-    if command is not None:
-      vel.update(command_lo=tuple(command), command_hi=tuple(command), small_command=0.0)
-    if resample_s is not None:
-      vel["resample_s"] = resample_s
-    velocity = VelocityConfig(**vel)
   from catwarp.robots.g1 import G1Options
+  from catwarp.tasks.cartpole import CartPoleConfig
 
-  robot = G1Options(**cfg["robot"]) if "robot" in cfg else None
-  task = make_task(task_name, velocity=velocity, robot=robot)
-  env_cfg = EnvConfig(**{**cfg.get("env", {}), "nworld": nworld, "device": device, "seed": seed})
+  payload = load_checkpoint(checkpoint)
+  cfg = payload["config"]
+  task_name = payload["task"]
+  tup = lambda d: {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}  # noqa: E731
+  try:  # a config of another catwarp version: one line saying which field does not fit
+    velocity = cartpole = robot = None
+    if task_name.startswith("g1"):
+      vel = tup(cfg.get("velocity", {}))
+      if command is not None:
+        vel.update(command_lo=tuple(command), command_hi=tuple(command), small_command=0.0)
+      if resample_s is not None:
+        vel["resample_s"] = resample_s
+      velocity = VelocityConfig(**vel)
+      robot = G1Options(**cfg["robot"]) if "robot" in cfg else None
+    elif "cartpole" in cfg:
+      cartpole = CartPoleConfig(**cfg["cartpole"])
+    env_cfg = EnvConfig(**{**cfg.get("env", {}), "nworld": nworld, "device": device, "seed": seed})
+    cat = CaTConfig(**cfg.get("cat", {}))
+  except TypeError as e:
+    raise CheckpointError(f"checkpoint {checkpoint}: its config does not fit this catwarp ({e})") from None
+  task = make_task(task_name, velocity=velocity, cartpole=cartpole, robot=robot)
   env_cfg.stagger_episodes = False
   if episode_length_s is not None:
     env_cfg.episode_length_s = episode_length_s
-  env = Env(task, env_cfg, CaTConfig(**cfg.get("cat", {})))
+  env = Env(task, env_cfg, cat)
   return env, policy_from_checkpoint(payload, env, checkpoint)
 
 
@@ -127,10 +135,17 @@ def policy_from_checkpoint(payload: dict, env: Env, source: str):
   """The policy of a loaded checkpoint `payload` in eval mode, for `env` (checked to fit),
   with the PPO settings of runs made under older option names mapped to today's."""
   check_fits(payload, env, source)
-  ppo_cfg = PPOConfig(**ppo_fields(payload.get("config", {}).get("ppo", {})))
+  try:
+    ppo_cfg = PPOConfig(**ppo_fields(payload.get("config", {}).get("ppo", {})))
+  except TypeError as e:
+    raise CheckpointError(f"checkpoint {source}: its config does not fit this catwarp ({e})") from None
   ppo_cfg.validate()
   policy = make_policy(env, ppo_cfg)
-  policy.load_state_dict(payload["policy"])
+  try:
+    policy.load_state_dict(payload["policy"])
+  except (RuntimeError, KeyError) as e:  # missing, unexpected or misshapen tensors
+    lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()][:2]  # the heading and the first misfit
+    raise CheckpointError(f"checkpoint {source}: its policy does not fit the network ({' '.join(lines)})") from None
   policy.eval()
   return policy
 

@@ -22,6 +22,7 @@ from catwarp.modules import ActorCritic
 from catwarp.ppo import PPO, Rollout
 
 CHECKPOINT_VERSION = 1
+CHECKPOINT_KEYS = ("task", "num_obs", "num_critic_obs", "num_actions", "iteration", "policy", "optimizer", "lr", "c_max", "config")
 WARMUP_ITERATIONS = 2
 """The first iterations of a process compile (Warp modules, torch.compile) and capture the CUDA
 graphs: about 20 s on an H100, 1-2 s once compiled. They count as iterations but not as training
@@ -94,8 +95,13 @@ def load_checkpoint(path: str | os.PathLike, device="cpu") -> dict:
     payload = torch.load(p, map_location=device, weights_only=False)
   except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
     raise CheckpointError(f"checkpoint {p} cannot be read: {e}") from e
-  if not isinstance(payload, dict) or payload.get("version") != CHECKPOINT_VERSION:
-    raise CheckpointError(f"{p} is not a catwarp checkpoint (version {CHECKPOINT_VERSION})")
+  if not isinstance(payload, dict) or "version" not in payload:
+    raise CheckpointError(f"{p} is not a catwarp checkpoint")
+  if payload["version"] != CHECKPOINT_VERSION:
+    raise CheckpointError(f"checkpoint {p} is of version {payload['version']!r}; this catwarp reads version {CHECKPOINT_VERSION}")
+  missing = [k for k in CHECKPOINT_KEYS if k not in payload]
+  if missing:
+    raise CheckpointError(f"checkpoint {p} lacks {', '.join(missing)}")
   return payload
 
 

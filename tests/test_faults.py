@@ -233,3 +233,52 @@ def test_file_problems_are_one_line_errors_before_any_work(tmp_path, capsys, mon
   assert main(["eval", "--checkpoint", str(CKPT), "--trials", "1", "--duration-s", "0.1", "--device", "cpu"]) == 0
   assert (tmp_path / "runs/eval/h200_20261216_0658/eval.json").is_file()
   assert not (CKPT.parent / "eval.json").exists()
+
+
+def test_checkpoints_that_do_not_fit_give_one_line(tmp_path, capsys):
+  from catwarp.cli import main
+
+  good = torch.load(CKPT, map_location="cpu", weights_only=False)
+  truncated = tmp_path / "truncated.pt"
+  truncated.write_bytes(CKPT.read_bytes()[: 100_000])
+  cases = {"truncated": (truncated, "cannot be read")}
+
+  def variant(name, change, says):
+    payload = {**good, "config": {k: dict(v) if isinstance(v, dict) else v for k, v in good["config"].items()}}
+    payload["policy"] = dict(good["policy"])
+    change(payload)
+    path = tmp_path / f"{name}.pt"
+    torch.save(payload, path)
+    cases[name] = (path, says)
+
+  torch.save(torch.zeros(3), tmp_path / "foreign.pt")
+  cases["foreign"] = (tmp_path / "foreign.pt", "is not a catwarp checkpoint")
+  variant("version", lambda p: p.update(version=7), "is of version 7; this catwarp reads version 1")
+  variant("missing", lambda p: p.pop("policy"), "lacks policy")
+  variant("shape", lambda p: p["policy"].update({"actor.0.weight": torch.zeros(3, 3)}), "size mismatch for actor.0.weight")
+  variant("field", lambda p: p["config"]["env"].update(warp_speed=9), "its config does not fit this catwarp (")
+  for name, (path, says) in cases.items():
+    assert main(["eval", "--checkpoint", str(path), "--trials", "1", "--duration-s", "0.1", "--device", "cpu",
+                 "--output", str(tmp_path / "e.json")]) == 2, name  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0], (name, err)
+
+
+def test_kill_9_loses_at_most_the_iterations_since_the_last_checkpoint(tmp_path):
+  from catwarp.cli import main
+
+  env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+  cmd = [*TRAIN[:-1], "2", "--run.log-dir", str(tmp_path), "--run.run-name", "run"]  # a checkpoint every 2 iterations
+  proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env)
+  for line in proc.stdout:
+    if line.startswith("it ") and int(line.split()[1]) >= 5:
+      break
+  proc.kill()  # SIGKILL: no handler runs
+  proc.wait(timeout=60)
+  saved = torch.load(tmp_path / "run" / "model.pt", weights_only=False)
+  assert saved["iteration"] >= 4 and saved["iteration"] % 2 == 0 and len(saved["history"]) == saved["iteration"]
+  # the lock died with the process: the run resumes where its checkpoint stands
+  n = saved["iteration"]
+  assert main(["train", "--run.resume", str(tmp_path / "run"), "--run.max-iterations", str(n + 2)]) == 0
+  resumed = torch.load(tmp_path / "run" / "model.pt", weights_only=False)
+  assert resumed["iteration"] == n + 2 and [h["iteration"] for h in resumed["history"]] == list(range(1, n + 3))
