@@ -121,6 +121,8 @@ def train_rank(dist, args: Train) -> None:
   t1 = time.perf_counter()
   task = make_task(args.task, velocity=args.velocity, cartpole=args.cartpole, robot=args.robot)
   env_cfg = dataclasses.replace(args.env, seed=args.env.seed + dist.rank, device=device_for(dist, args.env.device))
+  if dist.is_main and args.run.console:
+    _announce(args, env_cfg, dist.world_size)
   env = Env(task, env_cfg, args.cat)
   t2 = time.perf_counter()
   config = config_to_dict(
@@ -133,6 +135,30 @@ def train_rank(dist, args: Train) -> None:
   runner.learn()
   if dist.is_main:
     print(f"saved {runner.dir / 'model.pt'}")
+
+
+CPU_ENV_STEPS_PER_S = 8000
+"""About what Warp's CPU device steps of the G1 with a few worlds (DESIGN.md), for the warning below."""
+
+
+def _announce(args: Train, env_cfg: EnvConfig, ranks: int) -> None:
+  """One line before the long start: device, task, worlds, and that the first run compiles."""
+  from catwarp.env import resolve_device
+
+  device = resolve_device(env_cfg.device)
+  print(
+    f"catwarp: training {args.task} with {env_cfg.nworld} worlds x {ranks} rank(s) on {device}; compiling "
+    "kernels, about a minute on the first run (cached afterwards)",
+    flush=True,
+  )
+  if device == "cpu" and env_cfg.nworld >= 1024:
+    per_it = env_cfg.nworld * args.ppo.horizon / CPU_ENV_STEPS_PER_S
+    print(
+      f"catwarp: warning: {env_cfg.nworld} worlds on the CPU take about {per_it:.0f} s per iteration "
+      f"(~{CPU_ENV_STEPS_PER_S // 1000}k env-steps/s); try --env.nworld 64 for a quick run, a GPU for training",
+      file=sys.stderr,
+      flush=True,
+    )
 
 
 def run_eval(args: Eval) -> None:

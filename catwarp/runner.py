@@ -468,11 +468,19 @@ class Runner:
         if k != "iteration":
           self.writer.add_scalar(k if "/" in k else f"train/{k}", val, self.iteration)
     if self.run_cfg.console and self.dist.is_main:
+      if len(self.history) == 1:  # once: what the short names and figures mean
+        terms = [t.name for t in self.env.task.layout.terms]
+        print(
+          "legend: r reward per step, track/err linear tracking term and error (m/s), delta mean CaT delta, "
+          "ep mean episode length; violated constraint elements per 100 world-steps (several elements "
+          "per constraint, so over 100 is possible): " + ", ".join(f"{_abbrev(t)} {t}" for t in terms),
+          flush=True,
+        )
       viol = " ".join(f"{_abbrev(k[10:])}={100 * v:.1f}" for k, v in row.items() if k.startswith("violation/"))
       print(
         f"it {self.iteration:5d} | {row['env_steps_per_s']:9.0f} steps/s | r {row['reward']:.3f} | "
         f"track {row['track_lin']:.3f} err {row['track_err']:.3f} | delta {row['delta']:.3f} | "
-        f"ep {row['episode_length_s']:.1f}s | viol% {viol}"
+        f"ep {row['episode_length_s']:.1f}s | viol/100 {viol}"
         + (f" | non-finite worlds reset: {int(row['nonfinite_worlds'])}" if row["nonfinite_worlds"] else ""),
         flush=True,
       )

@@ -282,3 +282,22 @@ def test_kill_9_loses_at_most_the_iterations_since_the_last_checkpoint(tmp_path)
   assert main(["train", "--run.resume", str(tmp_path / "run"), "--run.max-iterations", str(n + 2)]) == 0
   resumed = torch.load(tmp_path / "run" / "model.pt", weights_only=False)
   assert resumed["iteration"] == n + 2 and [h["iteration"] for h in resumed["history"]] == list(range(1, n + 3))
+
+
+def test_the_console_says_what_runs_and_what_its_figures_mean(tmp_path, capsys):
+  import dataclasses
+
+  from catwarp.cli import Train, _announce, main
+  from catwarp.config import EnvConfig
+
+  args = [a for a in CARTPOLE if a != "--run.no-console"]
+  assert main(args + ["--run.log-dir", str(tmp_path)]) == 0
+  out = capsys.readouterr().out.splitlines()
+  assert out[0].startswith("catwarp: training cartpole with 4 worlds x 1 rank(s) on cpu; compiling kernels")
+  legend = next(ln for ln in out if ln.startswith("legend:"))
+  assert "per 100 world-steps" in legend and "cp cart_position" in legend
+  assert any(ln.startswith("it ") and "viol/100 cp=" in ln for ln in out)
+  train = Train()  # GPU-sized defaults on the CPU: a warning with the expected time per iteration
+  _announce(train, dataclasses.replace(EnvConfig(), device="cpu"), 1)
+  err = capsys.readouterr().err
+  assert "warning: 4096 worlds on the CPU take about 12 s per iteration" in err
