@@ -185,7 +185,7 @@ def run_eval(args: Eval) -> None:
     if args.suite:
       print(json.dumps(result, indent=2, default=float))
     raise ValueError(f"--output {out}: the result could not be written ({e.strerror or e}); it is printed above") from None
-  print(f"wrote {out}")
+  print(f"wrote {out}", file=sys.stderr)  # stdout stays the result alone
 
 
 def run_view(args: View) -> None:
