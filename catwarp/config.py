@@ -15,7 +15,7 @@ INT32_MAX = 2**31 - 1
 
 def option(section: str, field: str) -> str:
   """The CLI option of a config field: ('velocity', 'command_lo') -> '--velocity.command-lo'."""
-  return f"--{section}.{field.replace('_', '-')}"
+  return f"--{section.replace('_', '-')}.{field.replace('_', '-')}"
 
 
 def require(ok: bool, section: str, field: str, rule: str, value) -> None:

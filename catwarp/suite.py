@@ -27,6 +27,8 @@ import numpy as np
 import torch
 import warp as wp
 
+from catwarp.config import require, require_finite
+
 
 @dataclasses.dataclass(frozen=True)
 class Case:
@@ -78,15 +80,20 @@ class SuiteConfig:
   max_push_falls: float = 0.02
   """Target on the share of falls after the 0.6 m/s kick."""
 
-  def validate(self, policy_dt: float) -> None:
-    if self.trials < 1 or self.protocol_trials < 1:
-      raise ValueError("suite: --suite-config.trials and --suite-config.protocol-trials must be >= 1")
-    if self.duration_s < policy_dt:
-      raise ValueError(f"suite: --suite-config.duration-s must be at least one policy step ({policy_dt} s)")
-    if not 0 <= self.settle_s < self.duration_s:
-      raise ValueError("suite: --suite-config.settle-s must lie in [0, duration_s)")
-    if not 0 < self.push_time_s < self.duration_s or self.push_window_s <= 0:
-      raise ValueError("suite: --suite-config.push-time-s must lie in (0, duration_s) and --suite-config.push-window-s be > 0")
+  def validate(self, policy_dt: float | None = None) -> None:
+    """Ranges and finiteness; with policy_dt (once the env is built) also a trial of >= one step."""
+    sec = "suite_config"
+    require_finite(self, sec)
+    for name in ("trials", "protocol_trials"):
+      require(getattr(self, name) >= 1, sec, name, "must be >= 1", getattr(self, name))
+    require(self.duration_s > 0, sec, "duration_s", "must be > 0", self.duration_s)
+    if policy_dt is not None:
+      require(self.duration_s >= policy_dt, sec, "duration_s", f"must be at least one policy step ({policy_dt} s)", self.duration_s)
+    require(0 <= self.settle_s < self.duration_s, sec, "settle_s", "must lie in [0, duration_s)", self.settle_s)
+    require(0 < self.push_time_s < self.duration_s, sec, "push_time_s", "must lie in (0, duration_s)", self.push_time_s)
+    require(self.push_window_s > 0, sec, "push_window_s", "must be > 0", self.push_window_s)
+    for name in ("max_v_xy_error", "max_yaw_rate_error", "max_push_falls"):
+      require(getattr(self, name) >= 0, sec, name, "must be >= 0", getattr(self, name))
 
 
 def cases() -> tuple[Case, ...]:
@@ -263,8 +270,7 @@ def evaluate_suite(checkpoint: str, cfg: SuiteConfig | None = None, device: str 
   from catwarp.evaluate import env_and_policy_from_checkpoint
 
   cfg = cfg or SuiteConfig()
-  if cfg.trials < 1 or cfg.protocol_trials < 1:
-    raise ValueError("suite: --suite-config.trials and --suite-config.protocol-trials must be >= 1")
+  cfg.validate()  # before the env is built; run_suite adds the policy-step check
   env, policy = env_and_policy_from_checkpoint(
     checkpoint, suite_worlds(cfg), device, cfg.seed, episode_length_s=cfg.duration_s + 1.0, resample_s=cfg.duration_s + 1.0
   )

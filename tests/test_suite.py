@@ -141,6 +141,10 @@ def test_suite_runs_end_to_end_on_the_cpu(tmp_path):
   assert set(result["passed"]) == {"v_xy_error", "yaw_rate_error", "no_falls", "push_0.6", "walks"}
 
 
-def test_suite_refuses_a_duration_shorter_than_a_policy_step():
-  with pytest.raises(ValueError, match="duration-s"):
+def test_suite_refuses_a_duration_shorter_than_a_policy_step_and_bad_values():
+  with pytest.raises(ValueError, match=r"--suite-config.duration-s must be at least one policy step"):
     suite.SuiteConfig(duration_s=0.01).validate(0.02)
+  with pytest.raises(ValueError, match=r"--suite-config.max-v-xy-error must be finite, got nan"):
+    suite.SuiteConfig(max_v_xy_error=float("nan")).validate()
+  with pytest.raises(ValueError, match=r"--suite-config.trials must be >= 1, got 0"):
+    suite.SuiteConfig(trials=0).validate()
