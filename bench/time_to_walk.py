@@ -58,19 +58,21 @@ def key(seed: int, budget: float) -> str:
 
 
 def load(path: pathlib.Path, header: dict) -> dict:
-  """The table measured so far, if it was measured with the same task, world count and arguments."""
+  """The table measured so far, if it was measured on the same device with the same task, world count
+  and arguments (budgets measured on other cards are not comparable)."""
   if path.is_file():
     old = json.loads(path.read_text())
-    same = all(old.get(k) == header[k] for k in ("task", "nworld", "train_args", "suite"))
+    same = all(old.get(k) == header[k] for k in ("device", "task", "nworld", "train_args", "suite"))
     if not same:
-      raise SystemExit(f"time_to_walk: {path} holds a table of other settings; pass another --out")
+      raise SystemExit(f"time_to_walk: {path} holds a table of other settings or of another device; pass another --out")
     return old
   return {**header, "rows": {}}
 
 
 def smallest_budgets(table: dict, seeds: list[int]) -> list[dict]:
+  """Per seed (those asked for and those already in the table): the smallest measured budget that walked."""
   out = []
-  for s in seeds:
+  for s in sorted(set(seeds) | {r["seed"] for r in table["rows"].values()}):
     rows = sorted((r for r in table["rows"].values() if r["seed"] == s), key=lambda r: r["budget_s"])
     walked = [r["budget_s"] for r in rows if r["walks"]]
     out.append({"seed": s, "smallest_budget_s": min(walked) if walked else None, "measured_budgets_s": [r["budget_s"] for r in rows]})

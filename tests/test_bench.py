@@ -191,8 +191,17 @@ def test_time_to_walk_measures_resumes_and_stops_at_the_first_budget_that_walks(
   calls.clear()  # a second call resumes: only the new seed is measured
   assert ttw.main(argv[:3] + ["2"] + argv[3:]) == 0
   assert calls == [(2, 30), (2, 60)]
+  calls.clear()  # a call for one seed keeps the other seeds' summaries
+  assert ttw.main(["--seeds", "1", "--budgets", "240", "--all-budgets", "--out", str(tmp_path), "--device", "cpu"]) == 0
+  assert calls == [(1, 240)]
+  table = json.loads((tmp_path / "time_to_walk.json").read_text())
+  assert [s["seed"] for s in table["seeds"]] == [0, 1, 2] and table["seeds"][1]["measured_budgets_s"] == [30, 60, 240]
   with pytest.raises(SystemExit, match="other settings"):  # a table of other settings is not mixed in
     ttw.main(argv + ["--ppo.lr", "1e-3"])
+  table["device"] = "another card"  # nor one measured on another device
+  (tmp_path / "time_to_walk.json").write_text(json.dumps(table))
+  with pytest.raises(SystemExit, match="another device"):
+    ttw.main(argv)
 
 
 def _bench_module(name: str):
