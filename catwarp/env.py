@@ -80,9 +80,11 @@ class Env:
       torch.cuda.set_stream(wp.stream_to_torch(self.stream))
     with wp.ScopedDevice(self.device), self._scoped_stream():
       self.m = mjw.put_model(self.mjm)
-      # Overflows are counted by our kernels and raised by the runner; the solver's iteration limit is
-      # routine with few iterations, so mujoco_warp should not print for it.
-      self.m.opt.warn_overflow = int(mdp.OVERFLOW_MASK)
+      # mujoco_warp prints from its kernels for every world that overflows or hits an iteration limit,
+      # which floods the console at thousands of worlds. Its per-world flags (d.overflow) are set
+      # either way: done_kernel counts them (Stat.OVERFLOW_WORLDS, Stat.SOLVER_LIMIT), the runner
+      # reports them in the iteration line and stops on overflows that are not rare.
+      self.m.opt.warn_overflow = 0
       self.d = mjw.make_data(
         self.mjm, nworld=cfg.nworld, nconmax=cfg.nconmax or task.nconmax, njmax=cfg.njmax or task.njmax
       )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import pathlib
 import signal
@@ -454,6 +455,7 @@ class Runner:
       "episode_length_s": stats[Stat.LENGTH_SUM] / episodes * self.env.policy_dt if stats[Stat.EPISODES] else float("nan"),
       "fall_rate": stats[Stat.FALLS] / steps,
       "overflow_rate": stats[Stat.OVERFLOW_WORLDS] / steps,
+      "solver_limit_rate": stats[Stat.SOLVER_LIMIT] / steps,
       "nonfinite_worlds": stats[Stat.NAN_WORLDS],
       "progress": self.progress(),
       **info,
@@ -472,19 +474,38 @@ class Runner:
         terms = [t.name for t in self.env.task.layout.terms]
         print(
           "legend: r reward per step, track/err linear tracking term and error (m/s), delta mean CaT delta, "
-          "ep mean episode length; violated constraint elements per 100 world-steps (several elements "
-          "per constraint, so over 100 is possible): " + ", ".join(f"{_abbrev(t)} {t}" for t in terms),
+          "ep mean episode length (- before any episode ended); violated constraint elements per 100 "
+          "world-steps (several elements per constraint, so over 100 is possible): " + ", ".join(f"{_abbrev(t)} {t}" for t in terms)
+          + "; shown only when not zero: MuJoCo-Warp's world-steps with overflowed contact/constraint "
+          "buffers (ended like falls) and with its solver at its iteration limit, in %",
           flush=True,
         )
       viol = " ".join(f"{_abbrev(k[10:])}={100 * v:.1f}" for k, v in row.items() if k.startswith("violation/"))
       print(
         f"it {self.iteration:5d} | {row['env_steps_per_s']:9.0f} steps/s | r {row['reward']:.3f} | "
         f"track {row['track_lin']:.3f} err {row['track_err']:.3f} | delta {row['delta']:.3f} | "
-        f"ep {row['episode_length_s']:.1f}s | viol/100 {viol}"
-        + (f" | non-finite worlds reset: {int(row['nonfinite_worlds'])}" if row["nonfinite_worlds"] else ""),
+        f"ep {_seconds(row['episode_length_s'])} | viol/100 {viol}"
+        + _mjw_flags(row),
         flush=True,
       )
     return row
+
+
+def _seconds(x: float) -> str:
+  """An episode length for the console: '-' before any episode has ended."""
+  return f"{x:.1f}s" if math.isfinite(x) else "-"
+
+
+def _mjw_flags(row: dict) -> str:
+  """The iteration line's tail of faults, each shown only when it happened."""
+  parts = []
+  if row["nonfinite_worlds"]:
+    parts.append(f"non-finite worlds reset: {int(row['nonfinite_worlds'])}")
+  if row["overflow_rate"]:
+    parts.append(f"overflow {100 * row['overflow_rate']:.2g}%")
+  if row["solver_limit_rate"]:
+    parts.append(f"solver limit {100 * row['solver_limit_rate']:.2g}%")
+  return "".join(f" | {p}" for p in parts)
 
 
 def _abbrev(name: str) -> str:

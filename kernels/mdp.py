@@ -11,8 +11,10 @@ from catwarp.kernels.math import is_finite
 
 # mujoco_warp OverflowType bits that mean the physics ran on truncated buffers: NEFC, NJMAX_NNZ,
 # BROADPHASE, NARROWPHASE, CCD, HFIELD, CONTACT_MATCH, NVMAX, EPA_HORIZON, TACTILE. The solver's
-# iteration limits (ITERATIONS 512, LS_ITERATIONS 1024) are not overflows and are ignored.
+# iteration limits (ITERATIONS 512, LS_ITERATIONS 1024) are not overflows: the step is usable, only
+# less converged; they are counted apart (SOLVER_LIMIT_MASK).
 OVERFLOW_MASK = 1 | 2 | 4 | 8 | 16 | 32 | 64 | 128 | 256 | 2048
+SOLVER_LIMIT_MASK = 512 | 1024
 
 
 class Stat:
@@ -30,6 +32,7 @@ class Stat:
   TRACK_ERR = 9  # sum of ||v_des - v||_2
   DELTA_SUM = 10  # sum of CaT delta
   REWARD_SUM = 11  # sum of rewards
+  SOLVER_LIMIT = 12  # world-steps whose constraint solver or line search hit its iteration limit
   SIZE = 16
 
 
@@ -133,7 +136,9 @@ def done_kernel(
   overflowed = (overflow_inout[worldid] & OVERFLOW_MASK) != 0
   if overflowed:
     add_to_row(stats_inout, worldid, Stat.OVERFLOW_WORLDS, 1.0)
-  overflow_inout[worldid] = 0
+  if (overflow_inout[worldid] & SOLVER_LIMIT_MASK) != 0:
+    add_to_row(stats_inout, worldid, Stat.SOLVER_LIMIT, 1.0)
+  overflow_inout[worldid] = 0  # mujoco_warp ORs its flags in: cleared once per policy step
 
   step = episode_step_inout[worldid] + 1
   r = reward_in[worldid]

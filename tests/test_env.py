@@ -133,3 +133,24 @@ def test_terminal_observation_carries_the_last_action():
       torch.testing.assert_close(env.view("terminal_obs")[ended][:, lay], a.clamp(-5, 5)[ended])
       assert torch.all(env.view("obs")[ended][:, lay] == 0)  # the new episode starts from a zero action
   assert seen >= 4
+
+
+def test_solver_limits_are_counted_not_printed(capfd):
+  import ctypes
+
+  import mujoco_warp as mjw
+
+  libc = ctypes.CDLL(None)
+  env = make_env(False, nworld=4)
+  env.m.opt.iterations = 1  # one solver iteration cannot converge: every world hits the limit
+  env.m.opt.ls_iterations = 1
+  for t in range(3):
+    env.step(actions_at(t, 4))
+  libc.fflush(None)  # Warp's CPU kernels print through C's stdio
+  stats, _ = env.pop_stats()
+  assert stats[Stat.SOLVER_LIMIT] == stats[Stat.STEPS] == 12 and stats[Stat.OVERFLOW_WORLDS] == 0
+  assert "limit reached" not in capfd.readouterr().out
+  env.m.opt.warn_overflow = int(mjw.OverflowType.ALL)  # MuJoCo-Warp's own prints, which the env turns off
+  env.step(actions_at(3, 4))
+  libc.fflush(None)
+  assert "iterations limit reached" in capfd.readouterr().out

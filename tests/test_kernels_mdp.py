@@ -27,7 +27,7 @@ def test_done_kernel_bookkeeping():
   terminated = i32([0, 1, 0, 1])  # world 3: terminated by nonfinite_kernel
   reward = f32([1.0, 2.0, 3.0, 4.0])
   delta = f32([0.0, 0.5, 0.25, 0.0])
-  overflow = i32([0, 0, 512, 0])  # ITERATIONS only: not an overflow
+  overflow = i32([0, 0, 512, 1024])  # the solver's and the line search's iteration limits: no overflow
   episode_step = i32([5, 7, 9, 0])  # world 2 reaches max_episode_steps = 10
   episode_return = f32([10.0, 20.0, 30.0, 0.0])
   done, timeout = wp.zeros(n, dtype=int, device="cpu"), wp.zeros(n, dtype=int, device="cpu")
@@ -51,6 +51,7 @@ def test_done_kernel_bookkeeping():
   np.testing.assert_allclose(rows[:, Stat.REWARD_SUM], reward.numpy())
   np.testing.assert_allclose(rows[:, Stat.DELTA_SUM], delta.numpy())
   np.testing.assert_array_equal(rows[:, Stat.OVERFLOW_WORLDS], 0)
+  np.testing.assert_array_equal(rows[:, Stat.SOLVER_LIMIT], [0, 0, 1, 1])
   # a real buffer overflow (NEFC) ends the episode like a fall and is counted
   launch(
     mdp.done_kernel,
@@ -59,6 +60,7 @@ def test_done_kernel_bookkeeping():
   )  # fmt: skip
   assert done.numpy()[0] == 1 and timeout.numpy()[0] == 0
   np.testing.assert_array_equal(stats.numpy()[:, Stat.OVERFLOW_WORLDS] - 1.0, [1, 0, 0, 0])
+  np.testing.assert_array_equal(stats.numpy()[:, Stat.SOLVER_LIMIT] - 1.0, [0, 0, 1, 1])
 
 
 def test_nonfinite_worlds_are_contained_before_c_max_and_the_update_see_them():
