@@ -28,6 +28,8 @@ import time
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 from common import environment_facts, write_json  # noqa: E402
+
+from catwarp import suite  # noqa: E402
 from train_eval import suite_config as train_eval_suite_config  # noqa: E402
 from train_eval import summarize_run  # noqa: E402
 
@@ -41,6 +43,7 @@ def parse(argv: list[str] | None):
   p.add_argument("--budgets", type=float, nargs="+", default=[30, 60, 90, 120, 180, 240])
   p.add_argument("--nworld", type=int, default=4096)
   p.add_argument("--all-budgets", action="store_true", help="measure every budget, not only up to the first that walks")
+  p.add_argument("--plot-only", action="store_true", help="only redraw OUT's PNGs from its table (any machine)")
   p.add_argument("--suite-trials", type=int, default=64)
   p.add_argument("--protocol-trials", type=int, default=250)
   p.add_argument("--suite-duration-s", type=float, default=20.0)
@@ -79,24 +82,45 @@ def smallest_budgets(table: dict, seeds: list[int]) -> list[dict]:
   return out
 
 
+def worst_grid_errors(row: dict) -> tuple[float, float]:
+  """The largest trial-mean v_xy and yaw-rate errors over the command grid (what the targets bound)."""
+  grid = {c.name for c in suite.GRID}
+  cases = [c for c in row["cases"] if c["name"] in grid]
+  return max(c["v_xy_error"] for c in cases), max(c["yaw_rate_error"] for c in cases)
+
+
 def plot(table: dict, out: pathlib.Path) -> None:
+  """Left: suite targets met against the budget per seed (seeds drawn a little apart, so that equal
+  results do not hide each other). Right: the worst grid errors against their limits."""
   import matplotlib
 
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
 
   rows = list(table["rows"].values())
-  fig, ax = plt.subplots(figsize=(6, 3.8))
-  for s in sorted({r["seed"] for r in rows}):
+  seeds = sorted({r["seed"] for r in rows})
+  fig, (ax, ax_err) = plt.subplots(1, 2, figsize=(11, 3.8))
+  for i, s in enumerate(seeds):
     mine = sorted((r for r in rows if r["seed"] == s), key=lambda r: r["budget_s"])
-    ax.plot([r["budget_s"] for r in mine], [r["targets_met"] for r in mine], marker="o", label=f"seed {s}")
+    b = [r["budget_s"] for r in mine]
+    off = 0.06 * (i - (len(seeds) - 1) / 2)
+    ax.plot(b, [r["targets_met"] + off for r in mine], marker="o", label=f"seed {s}")
+    v_xy, yaw = zip(*(worst_grid_errors(r) for r in mine))
+    line = ax_err.plot(b, yaw, marker="o", label=f"seed {s} yaw rate (rad/s)")[0]
+    ax_err.plot(b, v_xy, marker="s", ls="--", color=line.get_color(), label=f"seed {s} v_xy (m/s)")
   ax.axhline(len(TARGET_KEYS), color="k", ls=":", lw=0.8)
-  ax.set_xlabel("training budget (s of wall time, warm-up apart)")
   ax.set_ylabel(f"suite targets met (of {len(TARGET_KEYS)})")
-  ax.set_ylim(-0.2, len(TARGET_KEYS) + 0.2)
+  ax.set_ylim(-0.2, len(TARGET_KEYS) + 0.3)
   ax.set_title(f"time to walk, {table['task']} on {table['device']}", fontsize=9)
-  ax.grid(alpha=0.3)
-  ax.legend(fontsize=8)
+  lim = table["suite"]
+  ax_err.axhline(lim["max_yaw_rate_error"], color="k", ls=":", lw=0.8)
+  ax_err.axhline(lim["max_v_xy_error"], color="k", ls="--", lw=0.8)
+  ax_err.set_ylabel("worst error over the command grid")
+  ax_err.set_title("worst trial-mean errors (dotted: yaw-rate limit, dashed: v_xy limit)", fontsize=9)
+  for a in (ax, ax_err):
+    a.set_xlabel("training budget (s of wall time, warm-up apart)")
+    a.grid(alpha=0.3)
+    a.legend(fontsize=7)
   fig.tight_layout()
   fig.savefig(out, dpi=110)
   plt.close(fig)
@@ -177,6 +201,11 @@ def main(argv: list[str] | None = None) -> int:
   header = {**environment_facts(), "task": args.task, "nworld": args.nworld, "train_args": train_args,
             "suite": dataclasses.asdict(suite_config(args))}  # fmt: skip
   path = out / "time_to_walk.json"
+  if args.plot_only:
+    table = json.loads(path.read_text())
+    plot(table, out / "time_to_walk.png")
+    plot_curves(table, out / "curves.png")
+    return 0
   table = load(path, header)
   table.update(date=header["date"])
   for seed in args.seeds:
