@@ -130,6 +130,7 @@ def main() -> int:
   p.add_argument("--device", default=None)
   args, extra = p.parse_known_args()
 
+  import catwarp
   from catwarp import cli
   from catwarp.suite import evaluate_suite, format_table
 
@@ -141,11 +142,11 @@ def main() -> int:
     "--run.max-iterations", str(args.max_iterations), "--run.log-dir", str(out), "--run.run-name", "run",
     "--run.overwrite",  # a bench measures afresh into its OUT
   ] + (["--env.device", args.device] if args.device else []) + extra  # fmt: skip
-  t0 = time.perf_counter()
   code = cli.main(train_argv)
   if code != 0:
     return code
-  figures, history = summarize_run(run_dir, time.perf_counter() - t0)
+  # from catwarp's first import, as a `catwarp train` process would count its start-up (its imports included)
+  figures, history = summarize_run(run_dir, time.perf_counter() - catwarp.STARTED)
   suite_cfg = suite_config(args.suite_trials, args.trials, args.suite_duration_s)
   result = evaluate_suite(str(run_dir / "model.pt"), suite_cfg, args.device)
   proto = next(r for r in result["cases"] if r["name"] == "paper protocol")

@@ -108,7 +108,7 @@ def run_train(args: Train) -> None:
 
 def train_rank(dist, args: Train) -> None:
   """One rank of `catwarp train` (the only one without data parallelism)."""
-  t0 = time.perf_counter()
+  import catwarp
   from catwarp.distributed import device_for
   from catwarp.env import Env
   from catwarp.runner import Runner, claim_run_dir, config_to_dict
@@ -131,7 +131,8 @@ def train_rank(dist, args: Train) -> None:
   )
   runner = Runner(env, args.ppo, args.run, config, dist=dist)
   # where a user's wait before the first iteration goes (the warm-up iterations are warmup_s)
-  runner.startup = {"imports_s": t1 - t0, "env_s": t2 - t1, "runner_s": time.perf_counter() - t2}
+  # imports_s: from catwarp's first import (torch, warp, mujoco and the arguments' parsing) to here
+  runner.startup = {"imports_s": t1 - catwarp.STARTED, "env_s": t2 - t1, "runner_s": time.perf_counter() - t2}
   runner.learn()
   if dist.is_main:
     print(f"saved {runner.dir / 'model.pt'}")

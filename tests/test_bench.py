@@ -151,6 +151,7 @@ def test_train_eval_script_writes_summary_and_curve(tmp_path):
   assert summary["startup_s"] > summary["warmup_s"]
   stages = summary["startup_stages_s"]
   assert set(stages) == {"imports_s", "env_s", "runner_s"} and stages["env_s"] > 0
+  assert stages["imports_s"] > 0.3  # torch, warp and mujoco: counted from catwarp's first import
   assert summary["startup_s"] > summary["warmup_s"] + sum(stages.values())
   assert summary["stability"]["approx_kl_median"] >= 0
   assert (tmp_path / "curve.png").stat().st_size > 1000 and (tmp_path / "model.pt").is_file()
@@ -176,6 +177,7 @@ def test_time_to_walk_measures_resumes_and_stops_at_the_first_budget_that_walks(
     return {"seed": seed, "budget_s": budget, "walks": walks, "targets_met": 4 if walks else 2,
             "training_wall_s": budget, "warmup_s": 1.0, "startup_s": 5.0, "env_steps_per_s_mean": 1.0,
             "stability": {"max_drop_after_reached": None, "approx_kl_median": 0.01},
+            "cases": [{"name": c.name, "v_xy_error": 0.02, "yaw_rate_error": 0.3 / budget} for c in ttw.suite.GRID],
             "curve": {k: [0.0, 1.0] for k in ttw.CURVE_KEYS}}  # fmt: skip
 
   monkeypatch.setattr(ttw, "measure", fake_measure)
@@ -202,6 +204,9 @@ def test_time_to_walk_measures_resumes_and_stops_at_the_first_budget_that_walks(
   (tmp_path / "time_to_walk.json").write_text(json.dumps(table))
   with pytest.raises(SystemExit, match="another device"):
     ttw.main(argv)
+  (tmp_path / "time_to_walk.png").unlink()  # but any machine may redraw its figures
+  assert ttw.main(["--plot-only", "--out", str(tmp_path)]) == 0 and (tmp_path / "time_to_walk.png").is_file()
+  assert ttw.worst_grid_errors(table["rows"]["seed1_budget240"]) == (0.02, 0.3 / 240)
 
 
 def _bench_module(name: str):
