@@ -6,6 +6,8 @@ Observation (5,): (x, sin theta, cos theta, xdot, thetadot). Constraint layout: 
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
+
 
 @wp.kernel
 def cartpole_evaluate_kernel(

@@ -7,6 +7,8 @@
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
+
 CMAX_FLOOR = 1.0e-6
 
 

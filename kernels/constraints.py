@@ -10,6 +10,8 @@ import warp as wp
 
 from catwarp.kernels.locomotion import base_frame
 
+wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
+
 
 @dataclasses.dataclass(frozen=True)
 class Term:

@@ -11,6 +11,8 @@ and its spawn height is no apex.
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
+
 CONTACT_DIST = 0.002  # a foot geom closer than this (m) to the ground is in contact
 SPAWNED = -1  # contact_prev after a reset: no lift-off seen yet
 

@@ -15,6 +15,8 @@ from catwarp.kernels.feet import SPAWNED
 from catwarp.kernels.math import quat_rotate_inv
 from catwarp.kernels.mdp import Stat, add_to_row
 
+wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
+
 
 def obs_layout(njoint: int) -> dict[str, slice]:
   n = njoint

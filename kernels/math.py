@@ -2,6 +2,8 @@
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
+
 
 @wp.func
 def quat_rotate_inv(qw: float, qx: float, qy: float, qz: float, v: wp.vec3) -> wp.vec3:

@@ -9,6 +9,8 @@ import warp as wp
 
 from catwarp.kernels.math import is_finite
 
+wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
+
 # mujoco_warp OverflowType bits that mean the physics ran on truncated buffers: NEFC, NJMAX_NNZ,
 # BROADPHASE, NARROWPHASE, CCD, HFIELD, CONTACT_MATCH, NVMAX, EPA_HORIZON, TACTILE. The solver's
 # iteration limits (ITERATIONS 512, LS_ITERATIONS 1024) are not overflows: the step is usable, only

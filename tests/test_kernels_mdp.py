@@ -180,3 +180,17 @@ def test_cartpole_kernels():
   obs = wp.zeros((3, 5), dtype=float, device="cpu")
   launch(cp_k.cartpole_observe_kernel, 3, [0, qpos, qvel, i32([0, 0, 0]), obs])
   np.testing.assert_allclose(obs.numpy(), np.stack([q[:, 0], np.sin(q[:, 1]), np.cos(q[:, 1]), v[:, 0], v[:, 1]], 1), rtol=1e-6)
+
+
+def test_every_kernel_module_compiles_forward_only():
+  # no kernel of ours is differentiated: adjoint code would only lengthen the first compilation
+  import importlib
+  import pkgutil
+
+  import catwarp.kernels
+
+  names = [m.name for m in pkgutil.iter_modules(catwarp.kernels.__path__)]
+  assert {"mdp", "locomotion", "constraints", "feet", "cat"} <= set(names)
+  for name in names:
+    module = importlib.import_module(f"catwarp.kernels.{name}")
+    assert wp.get_module(module.__name__).options["enable_backward"] is False, name
