@@ -233,6 +233,44 @@ class Env:
       self.p_max.assign(cat_host.p_max_vector(self.task.layout, self.cat, progress))
       self.task.set_progress(self, progress)
 
+  # -- state, for checkpoints ------------------------------------------------------------------------
+
+  # MuJoCo-Warp Data fields that carry a world from one policy step to the next (MuJoCo's integration
+  # state and the solver's warm start); the rest of Data is recomputed by the next physics step.
+  DATA_STATE = ("time", "qpos", "qvel", "act", "qacc_warmstart", "ctrl", "qfrc_applied", "xfrc_applied",
+                "mocap_pos", "mocap_quat", "eq_active", "userdata")  # fmt: skip
+
+  def _state_arrays(self) -> dict[str, wp.array]:
+    """Every buffer whose contents the next step depends on: the Data state above, then every Warp
+    array of the env and of its task (constants among them cost little and are checked on load)."""
+    out = {f"data.{k}": getattr(self.d, k) for k in self.DATA_STATE if getattr(self.d, k, None) is not None}
+    for prefix, owner in (("env", self), ("task", self.task)):
+      for k, v in vars(owner).items():
+        if isinstance(v, wp.array) and v.size:
+          out[f"{prefix}.{k}"] = v
+    return out
+
+  def state_dict(self) -> dict[str, np.ndarray]:
+    """The worlds' full state at a policy-step boundary, as numpy arrays: with it, stepping on from
+    load_state_dict gives the numbers stepping on from here would (same device, same actions)."""
+    with wp.ScopedDevice(self.device), self._scoped_stream():
+      return {k: v.numpy().copy() for k, v in self._state_arrays().items()}
+
+  def load_state_dict(self, state: dict[str, np.ndarray]) -> str | None:
+    """Write a state_dict back in place (captured graphs stay valid). Returns None, or (writing
+    nothing) why it does not fit this env: another world count, task or model."""
+    arrays = self._state_arrays()
+    if set(state) != set(arrays):
+      return f"it holds other buffers ({', '.join(sorted(set(state) ^ set(arrays))[:3])})"
+    for k, v in arrays.items():
+      want = tuple(v.shape) + tuple(getattr(v.dtype, "_shape_", ()))  # a vector dtype adds its length
+      if tuple(state[k].shape) != want:
+        return f"{k} has shape {tuple(state[k].shape)}, this env's {want}"
+    with wp.ScopedDevice(self.device), self._scoped_stream():
+      for k, v in arrays.items():
+        v.assign(state[k])
+    return None
+
   def pop_stats(self) -> tuple[np.ndarray, np.ndarray]:
     """(stats (Stat.SIZE,), violated world-steps per constraint element (ncstr,)) since the last call:
     the per-world rows summed over worlds (in float64, one device-to-host copy), then zeroed."""

@@ -23,6 +23,7 @@ from catwarp.modules import ActorCritic
 from catwarp.ppo import PPO, Rollout
 
 CHECKPOINT_VERSION = 1
+STATE_FILE = "state.pt"
 CHECKPOINT_KEYS = ("task", "num_obs", "num_critic_obs", "num_actions", "iteration", "policy", "optimizer", "lr", "c_max", "config")
 WARMUP_ITERATIONS = 2
 """The first iterations of a process compile (Warp modules, torch.compile) and capture the CUDA
@@ -198,6 +199,7 @@ class Runner:
     self.startup: dict[str, float] = {}  # this process's start-up in s by stage, set by the CLI
     self.history: list[dict] = []
     self.dir = run_dir(run_cfg, env.task.name)
+    self._rng_to_restore: dict | None = None  # state.pt's generators, set in learn() (resume)
     if run_cfg.resume:
       self._resume(run_cfg.resume)
     self.writer = None
@@ -248,10 +250,48 @@ class Runner:
     }
 
   def save(self, name: str = "model.pt") -> pathlib.Path:
+    """model.pt (the policy, its optimiser and the run's config and history) and, beside it,
+    state.pt (the worlds and the random generators, for a resume that continues exactly; single
+    process only). state.pt is written first: a kill between the two leaves a state.pt of a later
+    iteration than model.pt, which a resume detects."""
     path = self.dir / name
     if self.dist.is_main:
+      if not self.dist.enabled:
+        save_checkpoint(path.with_name(STATE_FILE), self.training_state())
       save_checkpoint(path, self.payload())
     return path
+
+  def training_state(self) -> dict:
+    rng = {"cpu": torch.get_rng_state()}
+    if self.env.torch_device.type == "cuda":
+      rng["cuda"] = torch.cuda.get_rng_state(self.env.torch_device)
+    return {"version": CHECKPOINT_VERSION, "iteration": self.iteration, "env": self.env.state_dict(), "rng": rng}
+
+  def _resume_state(self, source: str, iteration: int) -> None:
+    """The worlds and generators of state.pt beside the checkpoint, when they are of its iteration;
+    otherwise the worlds start from fresh resets, which is said in one line."""
+    src = pathlib.Path(source)
+    path = (src if src.is_dir() else src.parent) / STATE_FILE
+    why = None
+    if self.dist.enabled:
+      why = "several ranks (each rank's worlds are not saved)"
+    elif not path.is_file():
+      why = f"no {STATE_FILE} beside the checkpoint"
+    else:
+      try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+      except Exception as e:  # noqa: BLE001 - a damaged state only costs exactness
+        state, why = None, f"{path} cannot be read ({str(e).splitlines()[0][:80]})"
+      if state is not None and state.get("iteration") != iteration:
+        why = f"{path} is of iteration {state.get('iteration')}, the checkpoint of {iteration}"
+      elif state is not None:
+        why = self.env.load_state_dict(state["env"])
+        if why is None:
+          self._rng_to_restore = state["rng"]
+          return
+        why = f"{path} does not fit this env: {why}"
+    if self.dist.is_main and self.run_cfg.console:
+      print(f"catwarp: resuming with fresh worlds: {why}", file=sys.stderr, flush=True)
 
   def _resume(self, source: str) -> None:
     payload = load_checkpoint(source, self.env.torch_device)
@@ -268,6 +308,7 @@ class Runner:
     self.history = list(payload.get("history", []))
     self.env.c_max.assign(np.asarray(payload["c_max"], np.float32))
     self.env.c_max_initialized.fill_(1)
+    self._resume_state(source, self.iteration)
 
   # -- training -----------------------------------------------------------------------------------------
 
@@ -374,6 +415,11 @@ class Runner:
       (self.dir / "config.json").write_text(json.dumps(self.config_dict, indent=2, default=str))
       self.writer = SummaryWriter(str(self.dir))
     self.env.pop_stats()
+    if self._rng_to_restore is not None:  # last: nothing between here and the first step draws
+      torch.set_rng_state(self._rng_to_restore["cpu"])
+      if "cuda" in self._rng_to_restore and self.env.torch_device.type == "cuda":
+        torch.cuda.set_rng_state(self._rng_to_restore["cuda"], self.env.torch_device)
+      self._rng_to_restore = None
     with _StopOnSignals(announce=self.dist.is_main) as stop:
       self._loop(stop)
       path = self.save()

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import torch
+import warp as wp
 
 from catwarp.config import EnvConfig
 from catwarp.env import Env
@@ -154,3 +155,29 @@ def test_solver_limits_are_counted_not_printed(capfd):
   env.step(actions_at(3, 4))
   libc.fflush(None)
   assert "iterations limit reached" in capfd.readouterr().out
+
+
+def test_a_restored_state_steps_on_exactly_as_the_original():
+  def short_episodes():  # time-outs every 5 steps: the continuation resets worlds (the reset's random draws)
+    return Env(VelocityTask(), EnvConfig(nworld=4, device="cpu", seed=3, episode_length_s=0.1, stagger_episodes=False))
+
+  a, b = short_episodes(), short_episodes()
+  for t in range(3):
+    a.step(actions_at(t, 4))
+  state = a.state_dict()
+  assert state["data.qpos"].shape == (4, a.mjm.nq) and "env.step_counter" in state and "task.command" in state
+  resets = 0
+  for t in range(3, 8):
+    a.step(actions_at(t, 4))
+    resets += int(a.view("done").sum())
+  assert resets >= 4
+  expect = {k: a.view(k).clone() for k in ("obs", "reward", "c", "done")}
+  expect["qpos"] = wp.to_torch(a.d.qpos).clone()
+  assert b.load_state_dict(state) is None  # into b's own arrays: its captured graph replays on them
+  for t in range(3, 8):
+    b.step(actions_at(t, 4))
+  torch.testing.assert_close(wp.to_torch(b.d.qpos), expect.pop("qpos"), rtol=0, atol=0)
+  for k, v in expect.items():
+    torch.testing.assert_close(b.view(k), v, rtol=0, atol=0)
+  other = Env(VelocityTask(), EnvConfig(nworld=2, device="cpu", seed=3))
+  assert "has shape (4," in other.load_state_dict(state)  # another world count: refused, nothing written

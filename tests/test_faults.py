@@ -152,6 +152,55 @@ def test_resume_takes_the_runs_own_settings_and_overrides_only_what_is_named(tmp
   assert "--task g1-flat does not fit the resumed run, a cartpole run" in capsys.readouterr().err
 
 
+TIMING = {"elapsed_s", "warmup_s", "env_steps_per_s", "collect_s", "update_s"}
+
+
+def test_resume_continues_exactly_as_the_uninterrupted_run(tmp_path, monkeypatch, capsys):
+  from catwarp import runner as runner_mod
+  from catwarp.cli import main
+
+  args = ["train", "--task", "cartpole", "--env.device", "cpu", "--env.nworld", "8", "--ppo.horizon", "8",
+          "--ppo.minibatch-size", "32", "--ppo.epochs", "2", "--run.max-iterations", "6"]  # fmt: skip
+
+  def run(name: str, stop_at: int | None = None) -> pathlib.Path:
+    stop_asked = runner_mod.Runner._stop_asked
+    if stop_at is not None:  # as if Ctrl-C came during iteration stop_at
+
+      def stop_there(self, stop):
+        if self.iteration == stop_at:
+          stop.signum = signal.SIGINT
+        return stop_asked(self, stop)
+
+      monkeypatch.setattr(runner_mod.Runner, "_stop_asked", stop_there)
+    code = main(args + ["--run.log-dir", str(tmp_path), "--run.run-name", name])
+    monkeypatch.setattr(runner_mod.Runner, "_stop_asked", stop_asked)
+    assert code == (0 if stop_at is None else 130)
+    return tmp_path / name
+
+  def figures(folder: pathlib.Path):
+    payload = torch.load(folder / "model.pt", weights_only=False)
+    rows = [{k: v for k, v in h.items() if k not in TIMING} for h in payload["history"]]
+    return rows, payload["policy"], payload["optimizer"]
+
+  straight = figures(run("straight"))
+  resumed = run("resumed", stop_at=3)
+  assert torch.load(resumed / "model.pt", weights_only=False)["iteration"] == 3
+  assert torch.load(resumed / runner_mod.STATE_FILE, weights_only=False)["iteration"] == 3
+  assert main(["train", "--run.resume", str(resumed)]) == 0
+  rows, policy, optimizer = figures(resumed)
+  assert len(rows) == 6 and rows == straight[0]  # every logged number of every iteration, exactly
+  assert all(torch.equal(policy[k], straight[1][k]) for k in policy)
+  assert all(torch.equal(a, b) for a, b in zip(optimizer["state"][0].values(), straight[2]["state"][0].values()))
+  # without state.pt the worlds restart from fresh resets, which is said, and the numbers differ
+  fresh = run("fresh", stop_at=3)
+  (fresh / runner_mod.STATE_FILE).unlink()
+  capsys.readouterr()
+  assert main(["train", "--run.resume", str(fresh)]) == 0
+  assert "resuming with fresh worlds: no state.pt beside the checkpoint" in capsys.readouterr().err
+  rows = figures(fresh)[0]
+  assert rows[:3] == straight[0][:3] and rows[3:] != straight[0][3:]
+
+
 BAD_INPUT = [
   # (arguments, what the one line must say)
   (["--ppo.clip", "-0.1"], "--ppo.clip must be > 0, got -0.1"),
