@@ -231,8 +231,13 @@ class PPO:
     std = (self.dist.all_reduce_((w * (adv - mean).pow(2)).sum()) / (n - 1)).sqrt()
     adv = (adv - mean) / (std + 1e-8)
     with torch.no_grad():
-      var_r = returns.var()
-      st["explained"].copy_(torch.where(var_r > 0, 1 - (returns - old_v).var() / var_r, torch.zeros_like(var_r)))
+      # 1 - Var(returns - V) / Var(returns) over every rank's kept samples (float64 sums: one reduction)
+      r64, e64, w64 = returns.double(), (returns - old_v).double(), w.double()
+      sums = torch.stack([w64.sum(), (w64 * r64).sum(), (w64 * r64**2).sum(), (w64 * e64).sum(), (w64 * e64**2).sum()])
+      k, sr, srr, se, see = self.dist.all_reduce_(sums).unbind()
+      k = k.clamp_min(2.0)
+      var_r, var_e = (srr - sr**2 / k) / (k - 1), (see - se**2 / k) / (k - 1)
+      st["explained"].copy_(torch.where(var_r > 0, 1 - var_e / var_r, torch.zeros_like(var_r)).float())
       old_log_std = pol.log_std.detach().clone()
       # Every per-sample quantity in one (samples, D) table, the observations normalised once (the
       # normalisers stay fixed during the update): a minibatch is then one gather, not eight.

@@ -40,7 +40,7 @@ def update_once(rollout: Rollout, last: torch.Tensor, dist=distributed.SINGLE) -
   pol = ActorCritic(OBS, OBS, ACT, (16,), (16,))
   total = rollout.rewards.numel()
   cfg = PPOConfig(epochs=1, minibatch_size=total, lr=1e-2, value_clip=0.3, max_grad_norm=0.5)  # one step
-  PPO(pol, cfg, torch.device("cpu"), dist).update(rollout, last, progress=0.0)
+  pol.info = PPO(pol, cfg, torch.device("cpu"), dist).update(rollout, last, progress=0.0)
   return pol
 
 
@@ -52,14 +52,17 @@ def _update_rank(dist, out: str) -> None:
   norm = RunningNorm(OBS)
   for t in range(T):  # each rank sees its worlds; the merged statistics must be the union's
     norm.update(r.obs[t, mine], dist)
-  torch.save({"policy": pol.state_dict(), "norm": norm.state_dict()}, pathlib.Path(out) / f"rank{dist.rank}.pt")
+  torch.save({"policy": pol.state_dict(), "norm": norm.state_dict(), "info": pol.info}, pathlib.Path(out) / f"rank{dist.rank}.pt")
 
 
 def test_two_ranks_apply_the_update_of_the_union_batch(tmp_path):
   distributed.spawn(_update_rank, 2, "cpu", str(tmp_path))
   ranks = [torch.load(tmp_path / f"rank{i}.pt") for i in range(2)]
   r = union_rollout()
-  single = update_once(r, torch.linspace(-1, 1, 2 * N)).state_dict()
+  one = update_once(r, torch.linspace(-1, 1, 2 * N))
+  single = one.state_dict()
+  for k in ("loss", "approx_kl", "explained_variance"):  # the logged figures are the union batch's too
+    assert ranks[0]["info"][k] == ranks[1]["info"][k] == pytest.approx(one.info[k], rel=1e-4, abs=1e-6), k
   for k, v in single.items():
     torch.testing.assert_close(ranks[0]["policy"][k], ranks[1]["policy"][k], rtol=0, atol=0)  # identical ranks
     torch.testing.assert_close(ranks[0]["policy"][k], v, rtol=1e-5, atol=1e-6)  # = one process, all worlds
