@@ -101,9 +101,34 @@ def run_train(args: Train) -> None:
       from catwarp.runner import run_dir
 
       args = dataclasses.replace(args, run=dataclasses.replace(args.run, run_name=run_dir(args.run, args.task).name))
-    distributed.spawn(train_rank, args.gpus, args.env.device, args)
+    distributed.spawn(_spawned_rank, args.gpus, args.env.device, args)
     return
   train_rank(dist or distributed.SINGLE, args)
+
+
+def _spawned_rank(dist, args: Train) -> None:
+  """A rank of `train --gpus N`: errors become the exit code the spawning process returns, with one
+  line from rank 0 (and from another rank for a failure of its own: NaN, overflow and signal stops
+  are decided by all ranks together)."""
+  from catwarp.robots.urdf import RobotPackageError
+  from catwarp.runner import CheckpointError, Interrupted
+
+  try:
+    train_rank(dist, args)
+    return
+  except Interrupted as e:
+    line, code, own = f"catwarp: {e}", e.exit_code, False
+  except KeyboardInterrupt:  # a second signal
+    line, code, own = "catwarp: interrupted", 130, False
+  except (FloatingPointError, OverflowError) as e:  # decided by all ranks on global counts
+    line, code, own = f"catwarp: error: {e}", 2, False
+  except (ValueError, CheckpointError, RobotPackageError, FileNotFoundError) as e:
+    line, code, own = f"catwarp: error: {e}", 2, True
+  if dist.is_main:
+    print(line, file=sys.stderr, flush=True)
+  elif own:
+    print(f"{line} (rank {dist.rank})", file=sys.stderr, flush=True)
+  raise SystemExit(code)
 
 
 def train_rank(dist, args: Train) -> None:
@@ -245,7 +270,7 @@ def _refuse_other_tasks_options(task: str, argv: list[str]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
   """Entry point of `catwarp`; returns the exit code (2 with a one-line error for bad input)."""
-  from torch.multiprocessing import ProcessRaisedException
+  from torch.multiprocessing import ProcessExitedException, ProcessRaisedException
 
   from catwarp.benchmark import Throughput, run_throughput
   from catwarp.robots.urdf import RobotPackageError
@@ -277,6 +302,11 @@ def main(argv: list[str] | None = None) -> int:
     return 130
   except (ValueError, CheckpointError, RobotPackageError, FileNotFoundError, OverflowError, FloatingPointError) as e:
     print(f"catwarp: error: {e}", file=sys.stderr)
+    return 2
+  except ProcessExitedException as e:  # a rank of `train --gpus N` ended by a handled error, line printed
+    if e.exit_code in (2, 130, 143):
+      return e.exit_code
+    print(f"catwarp: error: a training rank ended with exit code {e.exit_code}", file=sys.stderr)
     return 2
   except ProcessRaisedException as e:  # a rank of `train --gpus N` failed; its traceback is above
     last = [ln for ln in str(e).strip().splitlines() if ln.strip()][-1]

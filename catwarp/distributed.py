@@ -128,6 +128,7 @@ def _free_port() -> int:
 
 
 def _entry(rank: int, world_size: int, port: int, device: str | None, fn: Callable, args: tuple) -> None:
+  os.setpgid(0, 0)  # signals come from the spawning process only (spawn's forward), once each
   os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
   d = init(rank, world_size, rank, device)
   try:
@@ -144,6 +145,24 @@ def spawn(fn: Callable, world_size: int, device: str | None, *args) -> None:
     raise ValueError(f"--gpus must be >= 1, got {world_size}")
   if on_cuda(device) and world_size > torch.cuda.device_count():
     raise ValueError(f"--gpus {world_size} asked for, but torch sees {torch.cuda.device_count()} CUDA device(s)")
+  import signal
+
   import torch.multiprocessing as mp
 
-  mp.spawn(_entry, args=(world_size, _free_port(), device, fn, args), nprocs=world_size, join=True)
+  ctx = mp.start_processes(_entry, args=(world_size, _free_port(), device, fn, args), nprocs=world_size, join=False)
+
+  def forward(signum, frame):
+    """The ranks sit in their own process groups (_entry), so a terminal's Ctrl-C and a SIGTERM to
+    this process reach only here: each is passed on once to every rank, whose training finishes its
+    iteration and saves on the first and aborts on the second, as a single process would."""
+    for proc in ctx.processes:
+      if proc.is_alive():
+        os.kill(proc.pid, signum)
+
+  old = {sig: signal.signal(sig, forward) for sig in (signal.SIGINT, signal.SIGTERM)}
+  try:
+    while not ctx.join(timeout=1.0, grace_period=60.0):  # a failed rank: the others get 60 s to end
+      pass
+  finally:
+    for sig, handler in old.items():
+      signal.signal(sig, handler)

@@ -65,6 +65,8 @@ class _StopOnSignals:
   def __enter__(self):
     if threading.current_thread() is threading.main_thread():
       self._old = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+      for s in self.SIGNALS:  # restart interrupted system calls: gloo's and NCCL's waits do not expect EINTR
+        signal.siginterrupt(s, False)
     return self
 
   def __exit__(self, *exc):
@@ -422,7 +424,9 @@ class Runner:
       self._rng_to_restore = None
     with _StopOnSignals(announce=self.dist.is_main) as stop:
       self._loop(stop)
+      self._stop_asked(stop)  # with several ranks: all end with the same signal, or none
       path = self.save()
+      self.dist.barrier()  # no rank ends (and has its spawner stop the others) before rank 0 has saved
     if self.writer is not None:
       self.writer.close()
     if stop.signum:
@@ -434,8 +438,11 @@ class Runner:
     if not self.dist.enabled:
       return bool(stop.signum)
     flag = torch.tensor([float(stop.signum)], device=self.env.torch_device)
-    stop.signum = int(self.dist.all_reduce_(flag, "max")[0])
-    return bool(stop.signum)
+    asked = int(self.dist.all_reduce_(flag, "max")[0])
+    # every rank decides on the reduced flag; a signal that arrived here during the reduction is kept
+    # for the next check (overwriting it lost a SIGTERM that came to every rank in the reduction)
+    stop.signum = max(stop.signum, asked)
+    return bool(asked)
 
   def _loop(self, stop: _StopOnSignals) -> None:
     while self.iteration < self.run_cfg.max_iterations and not self._stop_asked(stop):

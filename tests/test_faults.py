@@ -49,21 +49,23 @@ def test_a_signal_finishes_the_iteration_saves_and_exits_non_zero(tmp_path, sig)
   assert len(payload["history"]) == payload["iteration"]  # every finished iteration is in it
 
 
-def nan_injecting_runner(tmp_path, max_nan_fraction: float):
-  """A cart-pole runner whose world 5 of 128 gets a NaN position every 7th env step."""
+def nan_injecting_runner(tmp_path, max_nan_fraction: float, dist=None, inject: bool = True):
+  """A cart-pole runner whose world 5 of 128 gets a NaN position every 7th env step (with `inject`)."""
   import warp as wp
 
+  from catwarp import distributed
   from catwarp.config import EnvConfig, PPOConfig, RunConfig
   from catwarp.env import Env
   from catwarp.runner import Runner
   from catwarp.tasks import make_task
 
-  env = Env(make_task("cartpole"), EnvConfig(nworld=128, device="cpu", seed=0))
+  dist = dist or distributed.SINGLE
+  env = Env(make_task("cartpole"), EnvConfig(nworld=128, device="cpu", seed=dist.rank))
   step, count = env.step, [0]
 
   def step_with_nan(actions=None):
     count[0] += 1
-    if count[0] % 7 == 0:
+    if inject and count[0] % 7 == 0:
       wp.to_torch(env.d.qpos)[5, 0] = float("nan")
     step(actions)
 
@@ -71,7 +73,7 @@ def nan_injecting_runner(tmp_path, max_nan_fraction: float):
   ppo = PPOConfig(horizon=16, minibatch_size=512, epochs=2, actor_hidden=(32,), critic_hidden=(32,))
   run = RunConfig(max_iterations=4, log_dir=str(tmp_path), run_name="nan", console=False, max_nan_fraction=max_nan_fraction)
   torch.manual_seed(0)
-  return Runner(env, ppo, run)
+  return Runner(env, ppo, run, dist=dist)
 
 
 def test_non_finite_worlds_are_reset_counted_and_left_out(tmp_path):
@@ -86,6 +88,64 @@ def test_non_finite_worlds_are_reset_counted_and_left_out(tmp_path):
 def test_too_many_non_finite_worlds_stop_the_run_with_one_line(tmp_path):
   with pytest.raises(FloatingPointError, match=r"world-steps had a non-finite state in iteration 1; stopping"):
     nan_injecting_runner(tmp_path, max_nan_fraction=1e-4).learn()
+
+
+def _nan_rank(dist, folder: str, max_nan_fraction: float) -> None:
+  """One of two ranks; only rank 1's worlds turn non-finite. Saves what the rank ended with."""
+  runner = nan_injecting_runner(pathlib.Path(folder), max_nan_fraction, dist, inject=dist.rank == 1)
+  try:
+    runner.learn()
+    error = None
+  except FloatingPointError as e:
+    error = str(e)
+  out = {"policy": runner.policy.state_dict(), "history": runner.history, "error": error}
+  torch.save(out, pathlib.Path(folder) / f"rank{dist.rank}.pt")
+
+
+@pytest.mark.parametrize("max_nan_fraction", [0.01, 1e-4])
+def test_non_finite_worlds_of_one_rank_are_contained_or_stop_every_rank(tmp_path, max_nan_fraction):
+  from catwarp import distributed
+
+  distributed.spawn(_nan_rank, 2, "cpu", str(tmp_path), max_nan_fraction)
+  r0, r1 = (torch.load(tmp_path / f"rank{i}.pt", weights_only=False) for i in range(2))
+  untimed = [[{k: v for k, v in h.items() if k not in TIMING} for h in r["history"]] for r in (r0, r1)]
+  assert untimed[0] == untimed[1]  # global counts: the same rows, the same decisions
+  for k in r0["policy"]:
+    torch.testing.assert_close(r0["policy"][k], r1["policy"][k], rtol=0, atol=0)
+  if max_nan_fraction == 0.01:  # contained: rank 1's non-finite worlds counted, the run goes on
+    assert r0["error"] is None and r1["error"] is None and len(r0["history"]) == 4
+    assert sum(h["nonfinite_worlds"] for h in r0["history"]) >= 4 * 16 // 7 - 1
+    assert all(math.isfinite(h["loss"]) for h in r0["history"])
+  else:  # too many: both ranks stop at the same iteration with the same line
+    assert r0["error"] == r1["error"] and "non-finite state in iteration 1; stopping" in r0["error"]
+
+
+@pytest.mark.parametrize("how", ["Ctrl-C to the group", "SIGTERM to the spawner"])
+def test_a_signal_stops_every_rank_of_a_two_rank_run_with_one_checkpoint(tmp_path, how):
+  # Before: the spawner died of the KeyboardInterrupt and its ranks were left without a checkpoint,
+  # and a SIGTERM that came during the ranks' stop-flag reduction was lost.
+  env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+  cmd = TRAIN + ["--gpus", "2", "--run.log-dir", str(tmp_path), "--run.run-name", "run"]
+  proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+  for line in proc.stdout:
+    if line.startswith("it ") and int(line.split()[1]) >= 3:
+      break
+  sig = signal.SIGINT if how.startswith("Ctrl-C") else signal.SIGTERM
+  if sig == signal.SIGINT:
+    os.killpg(proc.pid, sig)  # what a terminal does
+  else:
+    proc.send_signal(sig)  # what `kill PID` or a scheduler does
+  try:
+    out, err = proc.communicate(timeout=120)
+  except subprocess.TimeoutExpired:
+    os.killpg(proc.pid, signal.SIGKILL)
+    raise
+  assert proc.returncode == 128 + sig and "Traceback" not in err
+  lines = [ln for ln in err.splitlines() if ln.startswith("catwarp:")]
+  assert lines[0].startswith(f"catwarp: {sig.name}: stopping after this iteration") and len(lines) == 2
+  payload = torch.load(tmp_path / "run" / "model.pt", weights_only=False)
+  assert payload["iteration"] >= 3 and lines[-1].startswith(f"catwarp: stopped by {sig.name} after iteration {payload['iteration']};")
+  assert len(payload["history"]) == payload["iteration"] and payload["config"]["gpus"] == 2
 
 
 CARTPOLE = ["train", "--task", "cartpole", "--env.device", "cpu", "--env.nworld", "4", "--ppo.horizon", "4",
