@@ -2,7 +2,7 @@
 # Issue 3's GPU evidence on a machine staged as bench/README.md says (catwarp's site folder on
 # PYTHONPATH, mjlab's in $MJSITE and $MJBACK). Writes everything under OUT; runs the phases named
 # (default: all, in this order), so that a phase can start while the next one's files still travel.
-#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking]
+#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak]
 # NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
 # VARIANT_NWORLD (the compile/eager/foreach/bf16/update phases' sizes, default "4096 8192"), STEPS, TRAIN_S, MJSITE,
 # MJBACK override the defaults; PEER_JSON names the throughput JSON in OUT that the peer phase reuses
@@ -11,7 +11,8 @@
 # ttw: bench/time_to_walk.py into OUT/ttw with TTW_SEEDS (default "0 1 2") and TTW_BUDGETS (default
 # "30 60 90 120 180 240"), TTW_ARGS added (e.g. "--all-budgets --keep-checkpoints"); it resumes the table
 # in OUT/ttw. walking: the throughput bench at VARIANT_NWORLD with the physics limit on the states of
-# WALK_CKPT's policy (default OUT/ttw/runs/seed0_budget240/model.pt).
+# WALK_CKPT's policy (default OUT/ttw/runs/seed0_budget240/model.pt). soak: bench/soak.py into OUT/soak,
+# SOAK_MIN minutes (default 25) of g1-flat at 4096 worlds, memory sampled every minute.
 set -uo pipefail
 out=${1:?output folder}
 shift
@@ -20,7 +21,7 @@ mkdir -p "$out"
 : "${MJSITE:=/tmp/mjsite}" "${MJBACK:=/tmp/mjback}" "${TRAIN_S:=240}" "${STEPS:=100}"
 step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
 for phase in $phases; do  # every name checked before anything runs
-  case $phase in tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
+  case $phase in tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
 done
 run_phase() {
   case $1 in
@@ -59,6 +60,8 @@ run_phase() {
     walking)  # the physics limit on a walking policy's states, beside the other stages
       python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline ${THROUGHPUT_ARGS:-} \
         --checkpoint "${WALK_CKPT:-$out/ttw/runs/seed0_budget240/model.pt}" --out "$out/throughput_walking.json" > "$out/throughput_walking.txt" 2>&1 ;;
+    soak)  # one long run: device memory and host RSS every minute, throughput per minute
+      python3 bench/soak.py --minutes "${SOAK_MIN:-25}" --nworld 4096 --out "$out/soak" > "$out/soak.txt" 2>&1 ;;
   esac
 }
 failed=()

@@ -275,3 +275,26 @@ def test_update_profile_times_each_variant_on_the_cpu(tmp_path):
   with pytest.raises(SystemExit):  # bad input is refused before anything runs
     mod.main(["--nworld", "0", "--device", "cpu", "--out", str(tmp_path / "bad.json")])
   assert not (tmp_path / "bad.json").exists()
+
+
+def test_soak_samples_memory_and_judges_growth_and_throughput(tmp_path):
+  soak = _bench_module("soak")
+  script = pathlib.Path(__file__).parents[1] / "bench/soak.py"
+  args = ["--minutes", "0.05", "--interval-s", "0.5", "--nworld", "4", "--device", "cpu", "--task", "cartpole",
+          "--ppo.horizon", "8", "--ppo.minibatch-size", "16", "--out", str(tmp_path)]  # fmt: skip
+  proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
+  assert proc.returncode == 0, proc.stderr[-2000:]
+  result = json.loads((tmp_path / "soak.json").read_text())
+  assert result["exit_code"] == 0 and result["iterations"] >= 1 and result["device"] == "cpu"
+  assert len(result["samples"]) >= 2 and max(s["rss_mib"] for s in result["samples"]) > 50  # torch alone is more
+  assert all(s["gpu_mib"] is None for s in result["samples"])  # no nvidia-smi row on the CPU
+  assert (tmp_path / "soak.png").stat().st_size > 1000
+  # the verdicts on hand-made samples: growth after the settling minutes, the slowest minute's ratio
+  opts = soak.parse(["--settle-min", "1", "--max-gpu-growth-mib", "64", "--max-rss-growth-mib", "100"])[0]
+  samples = [{"t_s": t, "rss_mib": r, "gpu_mib": g} for t, r, g in [(0, 10, None), (60, 500, 900), (120, 550, 900), (180, 700, 1000)]]
+  history = [{"elapsed_s": e, "env_steps_per_s": v} for e, v in [(10, 1.0), (70, 100.0), (80, 110.0), (130, 90.0), (190, 80.0)]]
+  minutes = soak.per_minute(history)
+  assert [m["env_steps_per_s"] for m in minutes] == [1.0, 105.0, 90.0, 80.0]
+  v = soak.verdicts(samples, minutes, opts)
+  assert v["gpu_growth_mib"] == 100 and v["gpu_flat"] is False and v["rss_growth_mib"] == 200 and v["rss_flat"] is False
+  assert v["throughput_min_over_median"] == pytest.approx(80 / 90) and v["throughput_steady"] is True
