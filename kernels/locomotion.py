@@ -146,6 +146,7 @@ def command_kernel(
   command_lo: wp.vec3,
   command_hi: wp.vec3,
   small_command: float,
+  single_axis_fraction: float,
   command_fixed_on: wp.array(dtype=int),
   command_fixed: wp.array2d(dtype=float),
   # Data in:
@@ -156,7 +157,10 @@ def command_kernel(
   command_out: wp.array2d(dtype=float),
 ):
   """Resample (v_x, v_y, w_z) in masked (reset) worlds and every resample_steps of an episode; with
-  command_fixed_on[0] != 0 (evaluation) each world gets its own row of command_fixed (nworld, 3)."""
+  command_fixed_on[0] != 0 (evaluation) each world gets its own row of command_fixed (nworld, 3).
+  A share single_axis_fraction of the samples keeps one component (uniformly chosen), the others
+  zeroed, as in the evaluation grid's pure walks and turns (its draws come from a stream of their
+  own, so that 0 gives the mixed commands alone, draw for draw)."""
   worldid = wp.tid()
   if mask_in[worldid] == 0 and episode_step_in[worldid] % resample_steps != 0:
     return
@@ -168,6 +172,12 @@ def command_kernel(
   c = wp.vec3()
   for j in range(3):
     c[j] = command_lo[j] + (command_hi[j] - command_lo[j]) * wp.randf(rng)
+  single = wp.rand_init(seed + 7919 * step_counter[0] + 104729, 3 * worldid + 1)
+  if wp.randf(single) < single_axis_fraction:
+    axis = wp.min(int(3.0 * wp.randf(single)), 2)
+    for j in range(3):
+      if j != axis:
+        c[j] = 0.0
   if wp.sqrt(c[0] * c[0] + c[1] * c[1]) < small_command and wp.abs(c[2]) < small_command:
     c = wp.vec3()
   for j in range(3):

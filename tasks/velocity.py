@@ -49,6 +49,9 @@ class VelocityConfig:
   """Upper bounds of the commands."""
   small_command: float = 0.1
   """Commands with |v_xy| and |w_z| below this are set to zero (standing)."""
+  single_axis_fraction: float = 0.0
+  """Share of sampled commands with one non-zero component (v_x, v_y or w_z, chosen uniformly), like
+  the evaluation grid's pure walks and turns; the others mix all three."""
   resample_s: float = 10.0
   """Seconds between command resamplings within an episode."""
   w_vel: float = 1.0
@@ -93,6 +96,8 @@ class VelocityConfig:
                  "tilt_lim", "fall_height", "joint_noise", "yaw_range"):  # fmt: skip
       require(getattr(self, name) >= 0, "velocity", name, "must be >= 0", getattr(self, name))
     require(-1 <= self.fall_gravity_z <= 1, "velocity", "fall_gravity_z", "must lie in [-1, 1]", self.fall_gravity_z)
+    f = self.single_axis_fraction
+    require(0 <= f <= 1, "velocity", "single_axis_fraction", "must lie in [0, 1]", f)
 
 
 class VelocityTask:
@@ -230,7 +235,7 @@ class VelocityTask:
       env.nworld,
       inputs=[
         env.cfg.seed, self.resample_steps, wp.vec3(*c.command_lo), wp.vec3(*c.command_hi), c.small_command,
-        self.command_fixed_on, self.command_fixed, env.step_counter, env.episode_step, mask, self.command,
+        c.single_axis_fraction, self.command_fixed_on, self.command_fixed, env.step_counter, env.episode_step, mask, self.command,
       ],
     )  # fmt: skip
 

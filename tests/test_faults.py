@@ -277,6 +277,7 @@ BAD_INPUT = [
   (["--cartpole.fall-angle", "3"], "--cartpole.fall-angle must lie in (0, pi/2), got 3.0"),
   (["--task", "g1-flat", "--velocity.command-lo", "2", "0", "0"], "--velocity.command-lo must be 3 values <= --velocity.command-hi"),
   (["--task", "g1-flat", "--velocity.joint-noise", "-0.1"], "--velocity.joint-noise must be >= 0, got -0.1"),
+  (["--task", "g1-flat", "--velocity.single-axis-fraction", "1.5"], "--velocity.single-axis-fraction must lie in [0, 1], got 1.5"),
   (["--task", "g1-flat", "--robot.timestep", "0"], "--robot.timestep must be > 0, got 0.0"),
   (["--velocity.h-min", "0.3"], "--velocity.h-min is an option of the g1-flat task, not of cartpole"),
 ]

@@ -119,7 +119,7 @@ def test_commands_resample_in_range_on_schedule_and_zero_small_ones():
   steps = np.zeros(n, np.int32)
   steps[n // 2 :] = 7  # not on the 10-step schedule and not reset: keep their command
   off, table = i32([0]), f32(np.zeros((n, 3)))
-  launch(loco_k.command_kernel, n, [0, 10, lo, hi, 0.1, off, table, i32([3]), i32(steps), i32(np.zeros(n)), cmd])
+  launch(loco_k.command_kernel, n, [0, 10, lo, hi, 0.1, 0.0, off, table, i32([3]), i32(steps), i32(np.zeros(n)), cmd])
   c = cmd.numpy()
   assert np.all(c[n // 2 :] == 9.0)
   fresh = c[: n // 2]
@@ -127,11 +127,23 @@ def test_commands_resample_in_range_on_schedule_and_zero_small_ones():
   small = (np.linalg.norm(fresh[:, :2], axis=1) < 0.1) & (np.abs(fresh[:, 2]) < 0.1)
   assert not np.any(small & np.any(fresh != 0, axis=1))  # small commands are exactly zero
   assert fresh[:, 0].std() > 0.3  # spread over the range (uniform on [-0.5, 1]: std 0.43)
-  launch(loco_k.command_kernel, n, [0, 10, lo, hi, 0.1, off, table, i32([3]), i32(steps), i32(np.ones(n)), cmd])
+  assert np.mean(np.count_nonzero(fresh, axis=1) == 1) < 0.01  # mixed commands only
+  # a share of single-axis commands: that share has one non-zero component, on each axis about equally
+  mixed = fresh.copy()
+  launch(loco_k.command_kernel, n, [0, 10, lo, hi, 0.1, 0.5, off, table, i32([3]), i32(steps), i32(np.zeros(n)), cmd])
+  some = cmd.numpy()[: n // 2]
+  one = np.count_nonzero(some, axis=1) <= 1
+  assert 0.45 < one.mean() < 0.55
+  axes = np.argmax(some[one] != 0, axis=1)[np.any(some[one] != 0, axis=1)]
+  assert all(0.25 < np.mean(axes == j) < 0.42 for j in range(3)), np.bincount(axes)
+  kept = some[one] != 0
+  np.testing.assert_array_equal(some[one][kept], mixed[one][kept])  # the kept component is the one sampled
+  np.testing.assert_array_equal(some[~one], mixed[~one])  # the others: the same draws as without the option
+  launch(loco_k.command_kernel, n, [0, 10, lo, hi, 0.1, 0.0, off, table, i32([3]), i32(steps), i32(np.ones(n)), cmd])
   assert not np.any(cmd.numpy()[n // 2 :] == 9.0)  # reset worlds resample whatever their clock
   # fixed commands (the evaluation suite): each reset or scheduled world copies its own row
   fixed = np.stack([np.arange(n), -np.arange(n), np.full(n, 0.05)], 1).astype(np.float32)
-  launch(loco_k.command_kernel, n, [0, 10, lo, hi, 0.1, i32([1]), f32(fixed), i32([4]), i32(steps), i32(np.zeros(n)), cmd])
+  launch(loco_k.command_kernel, n, [0, 10, lo, hi, 0.1, 0.0, i32([1]), f32(fixed), i32([4]), i32(steps), i32(np.zeros(n)), cmd])
   np.testing.assert_array_equal(cmd.numpy()[: n // 2], fixed[: n // 2])  # on schedule (step 0)
   assert not np.any(cmd.numpy()[n // 2 :] == fixed[n // 2 :])  # off schedule: kept
 
