@@ -298,3 +298,35 @@ def test_soak_samples_memory_and_judges_growth_and_throughput(tmp_path):
   v = soak.verdicts(samples, minutes, opts)
   assert v["gpu_growth_mib"] == 100 and v["gpu_flat"] is False and v["rss_growth_mib"] == 200 and v["rss_flat"] is False
   assert v["throughput_min_over_median"] == pytest.approx(80 / 90) and v["throughput_steady"] is True
+
+
+def test_levers_compares_variants_at_each_seed_and_budget(tmp_path, monkeypatch):
+  levers = _bench_module("levers")
+  seen = []
+
+  def fake_measure(args, train_args, seed, budget, runs):  # the turning lever halves the yaw error
+    seen.append((tuple(train_args), seed, budget))
+    yaw = 0.3 if not train_args else 0.15
+    cases = [{"name": c.name, "v_xy_error": 0.04, "yaw_rate_error": yaw} for c in levers.time_to_walk.suite.GRID]
+    cases.append({"name": "push 0.6", "push": 0.6, "falls_after_push": 0.0})
+    return {"seed": seed, "budget_s": budget, "walks": False, "targets_met": 3, "iterations": 500,
+            "env_steps_per_s_mean": 5.7e5, "training_wall_s": budget, "warmup_s": 1.0, "startup_s": 5.0,
+            "stability": {"first_reached_s": 60.0, "max_drop_after_reached": 0.01, "approx_kl_median": 0.01},
+            "cases": cases, "curve": {k: [0.0, 1.0] for k in levers.time_to_walk.CURVE_KEYS}}  # fmt: skip
+
+  monkeypatch.setattr(levers.time_to_walk, "measure", fake_measure)
+  argv = ["--variant", "base=", "--variant", "turns=--velocity.single-axis-fraction 0.3", "--seeds", "0", "1",
+          "--budgets", "90", "--device", "cpu", "--out", str(tmp_path)]  # fmt: skip
+  assert levers.main(argv) == 0
+  assert seen == [((), 0, 90), ((), 1, 90), (("--velocity.single-axis-fraction", "0.3"), 0, 90), (("--velocity.single-axis-fraction", "0.3"), 1, 90)]
+  result = json.loads((tmp_path / "levers.json").read_text())
+  assert [(r["variant"], r["seed"], r["worst_yaw_rate_error"]) for r in result["rows"]] == [
+    ("base", 0, 0.3), ("base", 1, 0.3), ("turns", 0, 0.15), ("turns", 1, 0.15)
+  ]  # fmt: skip
+  assert result["rows"][0]["falls_after_push_0.6"] == 0.0 and (tmp_path / "turns" / "time_to_walk.json").is_file()
+  md = (tmp_path / "levers.md").read_text().splitlines()
+  assert len(md) == 6 and md[4].startswith("| turns | 0 | 90 s | no | 3 | 0.040 | 0.150 | 0.0% | 60 s | 0.010 | 500 | 570k |")
+  seen.clear()  # a second call resumes: nothing is measured again
+  assert levers.main(argv) == 0 and seen == []
+  with pytest.raises(SystemExit):
+    levers.parse(["--variant", "noequals"])
