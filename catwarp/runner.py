@@ -292,7 +292,7 @@ class Runner:
           self._rng_to_restore = state["rng"]
           return
         why = f"{path} does not fit this env: {why}"
-    if self.dist.is_main and self.run_cfg.console:
+    if self.dist.is_main:  # even without the console: the run will not repeat the uninterrupted one
       print(f"catwarp: resuming with fresh worlds: {why}", file=sys.stderr, flush=True)
 
   def _resume(self, source: str) -> None:
