@@ -77,6 +77,9 @@ class G1Options:
   """Line-search iterations per solver iteration."""
   floor: bool = True
   """Add a flat ground plane."""
+  imu: bool = True
+  """Add the pelvis IMU's sensors (gyro, velocimeter, orientation): for deployment-like observations
+  and export; the training observations are read from the state, so they only cost time there."""
   imu_accelerometer: bool = True
   """Add an accelerometer to the pelvis IMU (costs one post-constraint RNE pass per step)."""
 
@@ -193,11 +196,12 @@ def build_spec(opts: G1Options = G1Options()) -> mujoco.MjSpec:
   pelvis = bodies[PELVIS]
   imu = urdf_io.read_fixed_joint_origin(path, "imu_in_pelvis_joint")
   pelvis.add_site(name="imu", pos=imu, size=[0.01, 0, 0])
-  for kind, sname in [
+  sensors = [
     (mujoco.mjtSensor.mjSENS_GYRO, "imu_gyro"),
     (mujoco.mjtSensor.mjSENS_VELOCIMETER, "imu_linvel"),
     (mujoco.mjtSensor.mjSENS_FRAMEQUAT, "imu_quat"),
-  ] + ([(mujoco.mjtSensor.mjSENS_ACCELEROMETER, "imu_acc")] if opts.imu_accelerometer else []):
+  ] + ([(mujoco.mjtSensor.mjSENS_ACCELEROMETER, "imu_acc")] if opts.imu_accelerometer else [])
+  for kind, sname in sensors if opts.imu else []:
     s = spec.add_sensor(name=sname, type=kind, objname="imu")
     s.objtype = mujoco.mjtObj.mjOBJ_SITE
 

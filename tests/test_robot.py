@@ -58,3 +58,19 @@ def test_missing_robot_file_is_a_clear_error():
 
   with pytest.raises(urdf_io.RobotPackageError, match="no file"):
     urdf_io.robot_file("no_such_robot/robot.urdf")
+
+
+def test_the_imu_can_be_left_out_without_changing_the_dynamics():
+  from catwarp.robots.g1 import G1Options, build_model
+
+  models = [build_model(G1Options(imu=imu)) for imu in (True, False)]
+  assert models[0].nsensor == 4 and models[1].nsensor == 0
+  qpos = []
+  for m in models:
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key("stand").id)
+    d.ctrl[:] = m.key_ctrl[0] + 0.05
+    for _ in range(50):
+      mujoco.mj_step(m, d)
+    qpos.append(d.qpos.copy())
+  np.testing.assert_array_equal(qpos[0], qpos[1])  # sensors only read the state
