@@ -111,7 +111,7 @@ def _spawned_rank(dist, args: Train) -> None:
   line from rank 0 (and from another rank for a failure of its own: NaN, overflow and signal stops
   are decided by all ranks together)."""
   from catwarp.robots.urdf import RobotPackageError
-  from catwarp.runner import CheckpointError, Interrupted
+  from catwarp.runner import CheckpointError, CheckpointWriteError, Interrupted
 
   try:
     train_rank(dist, args)
@@ -122,7 +122,7 @@ def _spawned_rank(dist, args: Train) -> None:
     line, code, own = "catwarp: interrupted", 130, False
   except (FloatingPointError, OverflowError) as e:  # decided by all ranks on global counts
     line, code, own = f"catwarp: error: {e}", 2, False
-  except (ValueError, CheckpointError, RobotPackageError, FileNotFoundError) as e:
+  except (ValueError, CheckpointError, CheckpointWriteError, RobotPackageError, FileNotFoundError) as e:
     line, code, own = f"catwarp: error: {e}", 2, True
   if dist.is_main:
     print(line, file=sys.stderr, flush=True)
@@ -274,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
 
   from catwarp.benchmark import Throughput, run_throughput
   from catwarp.robots.urdf import RobotPackageError
-  from catwarp.runner import CheckpointError, Interrupted
+  from catwarp.runner import CheckpointError, CheckpointWriteError, Interrupted
 
   argv = list(sys.argv[1:] if argv is None else argv)
   try:
@@ -300,7 +300,9 @@ def main(argv: list[str] | None = None) -> int:
   except KeyboardInterrupt:  # a second Ctrl-C, or one before training started
     print("catwarp: interrupted", file=sys.stderr)
     return 130
-  except (ValueError, CheckpointError, RobotPackageError, FileNotFoundError, OverflowError, FloatingPointError) as e:
+  except (
+    ValueError, CheckpointError, CheckpointWriteError, RobotPackageError, FileNotFoundError, OverflowError, FloatingPointError
+  ) as e:  # fmt: skip
     print(f"catwarp: error: {e}", file=sys.stderr)
     return 2
   except ProcessExitedException as e:  # a rank of `train --gpus N` ended by a handled error, line printed

@@ -82,11 +82,20 @@ def make_policy(env: Env, cfg: PPOConfig) -> ActorCritic:
 
 
 def save_checkpoint(path: pathlib.Path, payload: dict) -> None:
-  """Write atomically: a temporary file in the same folder, then rename over the target."""
+  """Write atomically: a temporary file in the same folder, then rename over the target. On failure
+  (a full disk, say) the target is untouched, the partial temporary file removed, and OSError raised."""
   path.parent.mkdir(parents=True, exist_ok=True)
   tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-  torch.save(payload, tmp)
-  os.replace(tmp, path)
+  try:
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+  except BaseException:
+    tmp.unlink(missing_ok=True)
+    raise
+
+
+class CheckpointWriteError(OSError):
+  """The last checkpoint of a run could not be written; the one before it is kept."""
 
 
 def load_checkpoint(path: str | os.PathLike, device="cpu") -> dict:
@@ -202,6 +211,7 @@ class Runner:
     self.history: list[dict] = []
     self.dir = run_dir(run_cfg, env.task.name)
     self._rng_to_restore: dict | None = None  # state.pt's generators, set in learn() (resume)
+    self.saved_iteration = 0  # the iteration of the last checkpoint written (rank 0)
     if run_cfg.resume:
       self._resume(run_cfg.resume)
     self.writer = None
@@ -261,7 +271,21 @@ class Runner:
       if not self.dist.enabled:
         save_checkpoint(path.with_name(STATE_FILE), self.training_state())
       save_checkpoint(path, self.payload())
+      self.saved_iteration = self.iteration
     return path
+
+  def _save_or_warn(self, final: bool) -> pathlib.Path:
+    """A periodic save that fails (a full disk) is said in one line and training goes on, its
+    previous checkpoint kept; the final one raises CheckpointWriteError (one line, exit 2)."""
+    try:
+      return self.save()
+    except OSError as e:
+      kept = f"the checkpoint of iteration {self.saved_iteration} is kept" if self.saved_iteration else "no checkpoint is kept"
+      what = f"could not write the checkpoint of iteration {self.iteration} in {self.dir} ({e.strerror or e}); {kept}"
+      if final:
+        raise CheckpointWriteError(what) from e
+      print(f"catwarp: warning: {what}; training goes on and retries at the next save", file=sys.stderr, flush=True)
+      return self.dir / "model.pt"
 
   def training_state(self) -> dict:
     rng = {"cpu": torch.get_rng_state()}
@@ -305,6 +329,7 @@ class Runner:
       raise CheckpointError(f"checkpoint {source} does not fit the network: {str(e).splitlines()[0]}") from e
     self.ppo.set_lr(payload["lr"])
     self.iteration = int(payload["iteration"])
+    self.saved_iteration = self.iteration
     self.elapsed_s = float(payload.get("elapsed_s", 0.0))
     self.warmup_s = float(payload.get("warmup_s", 0.0))
     self.history = list(payload.get("history", []))
@@ -425,7 +450,7 @@ class Runner:
     with _StopOnSignals(announce=self.dist.is_main) as stop:
       self._loop(stop)
       self._stop_asked(stop)  # with several ranks: all end with the same signal, or none
-      path = self.save()
+      path = self._save_or_warn(final=True)
       self.dist.barrier()  # no rank ends (and has its spawner stop the others) before rank 0 has saved
     if self.writer is not None:
       self.writer.close()
@@ -466,7 +491,7 @@ class Runner:
         self.elapsed_s = self._rank0_clock(self.elapsed_s + t2 - t0)
       self._log(info, t1 - t0, t2 - t1)
       if self.iteration % self.run_cfg.save_interval == 0:
-        self.save()
+        self._save_or_warn(final=False)
 
   def _rank0_clock(self, elapsed: float) -> float:
     """Rank 0's training time everywhere: the same progress, curricula and stopping iteration."""

@@ -261,6 +261,49 @@ def test_resume_continues_exactly_as_the_uninterrupted_run(tmp_path, monkeypatch
   assert rows[:3] == straight[0][:3] and rows[3:] != straight[0][3:]
 
 
+def test_a_full_disk_at_a_save_keeps_the_last_checkpoint_and_the_run(tmp_path, monkeypatch, capsys):
+  import errno
+
+  from catwarp import runner as runner_mod
+  from catwarp.cli import main
+
+  real = runner_mod.save_checkpoint
+
+  def fill_at(*iterations):
+    def save(path, payload):  # the disk is full at these iterations (the real writer's clean-up: below)
+      if payload["iteration"] in iterations:
+        raise OSError(errno.ENOSPC, "No space left on device")
+      return real(path, payload)
+
+    monkeypatch.setattr(runner_mod, "save_checkpoint", save)
+
+  args = CARTPOLE[:-2] + ["5", "--run.no-console", "--run.save-interval", "2", "--run.log-dir", str(tmp_path)]
+  fill_at(4)  # a periodic save fails: one warning, training goes on, the next save succeeds
+  assert main(args + ["--run.run-name", "periodic"]) == 0
+  err = capsys.readouterr().err
+  assert "catwarp: warning: could not write the checkpoint of iteration 4" in err and "No space left on device" in err
+  assert "the checkpoint of iteration 2 is kept; training goes on" in err
+  assert torch.load(tmp_path / "periodic" / "model.pt", weights_only=False)["iteration"] == 5
+  fill_at(5)  # the final save fails: one line, exit 2, the iteration-4 checkpoint intact
+  assert main(args + ["--run.run-name", "final"]) == 2
+  err = capsys.readouterr().err.strip().splitlines()
+  assert err == [f"catwarp: error: could not write the checkpoint of iteration 5 in {tmp_path / 'final'} (No space left on device); the checkpoint of iteration 4 is kept"]
+  assert torch.load(tmp_path / "final" / "model.pt", weights_only=False)["iteration"] == 4
+  # the real writer leaves neither a partial file nor a changed target when torch.save fails
+  monkeypatch.setattr(runner_mod, "save_checkpoint", real)
+
+  def torch_save_fails(obj, f):
+    pathlib.Path(f).write_bytes(b"partial")
+    raise OSError(errno.ENOSPC, "No space left on device")
+
+  monkeypatch.setattr(runner_mod.torch, "save", torch_save_fails)
+  before = (tmp_path / "final" / "model.pt").read_bytes()
+  with pytest.raises(OSError):
+    real(tmp_path / "final" / "model.pt", {"iteration": 6})
+  assert (tmp_path / "final" / "model.pt").read_bytes() == before
+  assert not [q.name for q in (tmp_path / "final").iterdir() if ".tmp" in q.name]  # no partial file left
+
+
 BAD_INPUT = [
   # (arguments, what the one line must say)
   (["--ppo.clip", "-0.1"], "--ppo.clip must be > 0, got -0.1"),
