@@ -125,12 +125,12 @@ class PPOConfig:
   lr: float = 3e-4
   """Adam learning rate: the constant one with lr_schedule 'fixed', the starting one otherwise."""
   lr_schedule: Literal["fixed", "adaptive", "linear"] = "adaptive"
-  """'adaptive' follows the KL divergence every minibatch step (Eq. 7: lr / 1.5 above 2 x desired_kl,
-  x 1.5 below half of it, within [1e-5, 1e-2]); 'fixed' keeps lr (the paper's baseline); 'linear'
-  anneals it to 0 over the run. Adaptive is the default because the learned action std of g1-flat
-  falls about 10x in a few minutes: at a fixed lr the same Adam steps then move mu by more and more
-  standard deviations (KL per update 0.009 -> 0.1, clip fraction 0.6), and single updates with a KL
-  of 1.4-3.0 preceded every training collapse in the committed H100 runs (bench/results/stability)."""
+  """'adaptive' follows the KL divergence once per update (Eq. 7 on the update's mean KL: lr / 1.5
+  above 2 x desired_kl, x 1.5 below half of it, within [1e-5, 1e-2]); 'fixed' keeps lr (the paper's
+  baseline); 'linear' anneals it to 0 over the run. Adaptive is the default because the learned
+  action std of g1-flat falls about 10x in a few minutes: at a fixed lr the same Adam steps then move
+  mu by more and more standard deviations (KL per update 0.009 -> 0.08, clip fraction 0.55), and
+  single updates with a KL of 1.4-45 preceded every collapse (bench/results/h200_20261216_0903)."""
   desired_kl: float = 0.01
   """KL threshold of the adaptive schedule."""
   gamma: float = 0.99
