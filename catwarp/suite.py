@@ -188,15 +188,15 @@ class Meter:
         after = (fell_at >= self.push_step) & (fell_at < self.push_step + self.window_steps)
         row.update(push=case.push, falls_before_push=float(np.mean(~kicked)),
                    falls_after_push=float(after.sum() / max(kicked.sum(), 1)))  # fmt: skip
-      if case is PROTOCOL:
-        alive = max(float(h["steps_all"][w].sum()), 1.0)
-        viol = h["violated"][w].sum(0) / alive
-        row.update(
-          track_lin=float(h["track_all"][w].sum() / max(float(h["state_steps_all"][w].sum()), 1.0)),
-          violation_rate={k: float(v) for k, v in zip(self.term_slices, viol)},
-          hard_violation_rate=float(viol[-2]) if self.term_slices else math.nan,
-          soft_violation_rate=float(viol[-1]) if self.term_slices else math.nan,
-        )
+      # every case: the share of alive steps with a constraint violated (where turning, say, strains them)
+      viol = h["violated"][w].sum(0) / max(float(h["steps_all"][w].sum()), 1.0)
+      row.update(
+        violation_rate={k: float(v) for k, v in zip(self.term_slices, viol)},
+        hard_violation_rate=float(viol[-2]) if self.term_slices else math.nan,
+        soft_violation_rate=float(viol[-1]) if self.term_slices else math.nan,
+      )
+      if case is PROTOCOL:  # the paper's figure: the tracking term over the whole trial
+        row.update(track_lin=float(h["track_all"][w].sum() / max(float(h["state_steps_all"][w].sum()), 1.0)))
       out.append(row)
     return out
 
@@ -281,15 +281,18 @@ def evaluate_suite(checkpoint: str, cfg: SuiteConfig | None = None, device: str 
 
 def format_table(result: dict) -> str:
   """The suite as a plain-text table (one line per case)."""
-  head = f"{'case':<16} {'command':>17} {'falls':>6} {'v_xy err':>9} {'yaw err':>8} {'vx mae':>7} {'vy mae':>7} {'yaw mae':>8} {'track':>6}"
+  head = (f"{'case':<16} {'command':>17} {'falls':>6} {'v_xy err':>9} {'yaw err':>8} {'vx mae':>7} {'vy mae':>7} "
+          f"{'yaw mae':>8} {'track':>6} {'hard %':>7} {'soft %':>7}")  # fmt: skip
   lines = [head]
   for r in result["cases"]:
     cmd = "(" + ", ".join(f"{x:+.1f}" for x in r["command"]) + ")"
     falls = r.get("falls_after_push", r["falls"])
     lines.append(
       f"{r['name']:<16} {cmd:>17} {100 * falls:5.1f}% {r['v_xy_error']:9.3f} {r['yaw_rate_error']:8.3f} "
-      f"{r['v_x_mae']:7.3f} {r['v_y_mae']:7.3f} {r['yaw_rate_mae']:8.3f} {r['track_lin']:6.3f}"
+      f"{r['v_x_mae']:7.3f} {r['v_y_mae']:7.3f} {r['yaw_rate_mae']:8.3f} {r['track_lin']:6.3f} "
+      f"{100 * r['hard_violation_rate']:7.3f} {100 * r['soft_violation_rate']:7.3f}"
     )
+  lines.append("falls: of the trials (push cases: within the window after the kick); hard/soft %: alive steps with a constraint violated")
   p = result["passed"]
   lines.append("targets: " + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in p.items() if k != "walks"))
   lines.append(f"walks: {'yes' if p['walks'] else 'no'}")

@@ -104,6 +104,9 @@ def test_meter_counts_falls_and_falls_after_a_push():
   (row,) = meter.summary()
   assert row["falls"] == 1.0 and row["v_xy_error"] == pytest.approx(0.0) and row["v_x_mae"] == pytest.approx(0.0)
   assert row["track_lin"] == pytest.approx(1.0)
+  # every case has its violation rates: 1 of its 5 alive steps violated the (soft) height constraint
+  assert row["violation_rate"] == {"height": pytest.approx(0.2)}
+  assert row["soft_violation_rate"] == pytest.approx(0.2) and row["hard_violation_rate"] == 0.0
 
 
 def test_judge_applies_every_target():
@@ -136,6 +139,7 @@ def test_suite_runs_end_to_end_on_the_cpu(tmp_path):
   assert fwd["falls"] == 0.0 and fwd["v_xy_error"] < 0.3  # the committed policy walks forward
   stand = result["cases"][names.index("stand")]
   assert fwd["v_x_mae"] != stand["v_x_mae"]  # each case tracked its own command
+  assert all(0 <= r["soft_violation_rate"] <= 1 and 0 <= r["hard_violation_rate"] <= 1 for r in result["cases"])
   proto = result["cases"][names.index("paper protocol")]
   assert set(proto["violation_rate"]) == {"joint_upper", "joint_lower", "torque", "joint_velocity", "action_rate", "ori", "height", "gait", "clearance", "tilt"}
   assert set(result["passed"]) == {"v_xy_error", "yaw_rate_error", "no_falls", "push_0.6", "walks"}
