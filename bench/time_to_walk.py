@@ -220,7 +220,8 @@ def main(argv: list[str] | None = None) -> int:
         plot(table, out / "time_to_walk.png")
         plot_curves(table, out / "curves.png")
         if not args.keep_checkpoints:
-          (runs / k / "model.pt").unlink(missing_ok=True)
+          for name in ("model.pt", "state.pt"):  # the policy, and the worlds kept for an exact resume
+            (runs / k / name).unlink(missing_ok=True)
         s = row["stability"]
         print(
           f"seed {seed} budget {budget:g} s: walks={row['walks']} targets {row['targets_met']}/{len(TARGET_KEYS)} | "
