@@ -61,8 +61,8 @@ def summary_row(name: str, row: dict) -> dict:
 
 
 def markdown(rows: list[dict]) -> str:
-  def f(x, fmt):
-    return "-" if x is None else format(x, fmt)
+  def f(x, fmt, unit=""):
+    return "-" if x is None else format(x, fmt) + unit
 
   lines = [
     "| variant | seed | budget | walks | targets | worst v_xy (m/s) | worst yaw (rad/s) | falls after 0.6 kick | tracking 0.7 at | largest fall | iterations | env-steps/s |",
@@ -72,7 +72,7 @@ def markdown(rows: list[dict]) -> str:
     lines.append(
       f"| {r['variant']} | {r['seed']} | {r['budget_s']:g} s | {'yes' if r['walks'] else 'no'} | {r['targets_met']} | "
       f"{f(r['worst_v_xy_error'], '.3f')} | {f(r['worst_yaw_rate_error'], '.3f')} | {f(r['falls_after_push_0.6'], '.1%')} | "
-      f"{f(r['first_reached_s'], '.0f')} s | {f(r['max_drop_after_reached'], '.3f')} | {r['iterations']} | {r['env_steps_per_s'] / 1e3:.0f}k |"
+      f"{f(r['first_reached_s'], '.0f', ' s')} | {f(r['max_drop_after_reached'], '.3f')} | {r['iterations']} | {r['env_steps_per_s'] / 1e3:.0f}k |"
     )
   return "\n".join(lines) + "\n"
 
