@@ -3,8 +3,8 @@
   python bench/soak.py --minutes 25 --nworld 4096 --out bench/results/soak
 
 Every --interval-s (default 60) the training process's host RSS (/proc/PID/status) and device memory
-(its row of `nvidia-smi --query-compute-apps`: Warp's pool and torch's allocator together; null
-without nvidia-smi) are sampled. After the run, its checkpoint's history gives env-steps/s per
+(its row of `nvidia-smi --query-compute-apps`: Warp's pool and torch's allocator together; in a
+container, GPU 0's memory in use; null without nvidia-smi) are sampled. After the run, its checkpoint's history gives env-steps/s per
 iteration, averaged per minute of training. OUT/soak.json holds the samples, the per-minute
 throughput and three verdicts, judged after the first --settle-min minutes (compilation, first
 allocations): device memory flat (grows by at most --max-gpu-growth-mib), no host RSS growth beyond
@@ -58,17 +58,25 @@ def host_rss_mib(pid: int) -> float | None:
   return None
 
 
-def gpu_mib(pid: int) -> float | None:
-  """Device memory that nvidia-smi reports for process pid, in MiB; None without nvidia-smi or row."""
+def _nvidia_smi(query: str) -> list[list[str]]:
   if shutil.which("nvidia-smi") is None:
-    return None
-  q = ["nvidia-smi", "--query-compute-apps=pid,used_memory", "--format=csv,noheader,nounits"]
+    return []
   try:
-    out = subprocess.run(q, capture_output=True, text=True, timeout=20).stdout
+    out = subprocess.run(["nvidia-smi", query, "--format=csv,noheader,nounits"], capture_output=True, text=True, timeout=20).stdout
   except (subprocess.SubprocessError, OSError):
-    return None
-  used = [float(b) for a, b in (ln.split(",") for ln in out.strip().splitlines() if "," in ln) if int(a) == pid]
-  return sum(used) if used else None
+    return []
+  return [[x.strip() for x in ln.split(",")] for ln in out.strip().splitlines() if ln.strip()]
+
+
+def gpu_mib(pid: int) -> float | None:
+  """Device memory of process pid in MiB: its nvidia-smi row, or (in a container, where nvidia-smi
+  sees other process ids) the memory in use on GPU 0, nothing else running there; None without a GPU."""
+  rows = _nvidia_smi("--query-compute-apps=pid,used_memory")
+  mine = [float(r[1]) for r in rows if len(r) == 2 and r[0].isdigit() and int(r[0]) == pid]
+  if mine:
+    return sum(mine)
+  total = _nvidia_smi("--query-gpu=memory.used")
+  return float(total[0][0]) if total and total[0] and total[0][0].replace(".", "").isdigit() else None
 
 
 def per_minute(history: list[dict]) -> list[dict]:
