@@ -73,6 +73,10 @@ class EnvConfig:
   """Capture the whole env step as one graph (CUDA graph on a GPU, Warp's CPU graph on the CPU)."""
   device: str | None = None
   """Warp/torch device, e.g. 'cuda:0' or 'cpu'; None picks CUDA when present."""
+  compile_workers: int = 0
+  """Threads that compile the task's static Warp modules (its `warp_modules`) in parallel before the
+  first step, on a cold kernel cache; 0 compiles every module at its first use, one after another.
+  Measured on the CPU only so far (G1, 2 threads: a cold env build of 29.5-30 s took 23.4-24.1 s)."""
 
   def validate(self) -> None:
     require_finite(self, "env")
@@ -84,6 +88,7 @@ class EnvConfig:
     for name in ("nconmax", "njmax"):
       v = getattr(self, name)
       require(v is None or v >= 1, "env", name, "must be >= 1", v)
+    require(0 <= self.compile_workers <= 256, "env", "compile_workers", "must lie in [0, 256]", self.compile_workers)
 
 
 @dataclasses.dataclass

@@ -41,6 +41,9 @@ class Task(Protocol):
   nconmax: int
   njmax: int
 
+  # optional: `warp_modules`, the static Warp modules (Python module names) one step of the task
+  # loads, which EnvConfig.compile_workers compiles in parallel up front
+
   def build_model(self) -> mujoco.MjModel: ...
   def actuator_ids(self, mjm: mujoco.MjModel) -> np.ndarray: ...
   def setup(self, env: Env) -> None: ...
@@ -79,6 +82,7 @@ class Env:
       self.stream = wp.get_stream(self.device)
       torch.cuda.set_stream(wp.stream_to_torch(self.stream))
     with wp.ScopedDevice(self.device), self._scoped_stream():
+      self._preload_modules(cfg.compile_workers)
       self.m = mjw.put_model(self.mjm)
       # mujoco_warp prints from its kernels for every world that overflows or hits an iteration limit,
       # which floods the console at thousands of worlds. Its per-world flags (d.overflow) are set
@@ -95,6 +99,17 @@ class Env:
     self.graph = None
     if cfg.graph:
       self._capture()
+
+  def _preload_modules(self, workers: int) -> None:
+    """Compile the task's static Warp modules on `workers` threads before anything launches (the
+    native compilers release the GIL); modules already loaded from the cache cost nothing."""
+    names = getattr(self.task, "warp_modules", ())
+    if workers < 1 or not names:
+      return
+    import importlib
+
+    modules = [wp.get_module(importlib.import_module(n).__name__) for n in names]
+    wp.force_load(self.device, modules=modules, max_workers=workers)
 
   # -- buffers -------------------------------------------------------------------------------------
 

@@ -103,6 +103,14 @@ class VelocityConfig:
 class VelocityTask:
   """Task protocol of catwarp.env for the G1: kernels of kernels/feet, locomotion, constraints."""
 
+  # the static Warp modules one env step loads (kernel builders' modules are made at first use and
+  # cannot be compiled ahead); tests/test_env.py checks this list against a step
+  warp_modules = (
+    "mujoco_warp._src.forward", "mujoco_warp._src.sensor", "mujoco_warp._src.smooth", "mujoco_warp._src.passive",
+    "mujoco_warp._src.derivative", "mujoco_warp._src.solver", "mujoco_warp._src.support", "mujoco_warp._src.constraint",
+    "catwarp.kernels.mdp", "catwarp.kernels.locomotion", "catwarp.kernels.feet", "catwarp.kernels.constraints",
+    "catwarp.kernels.cat",
+  )  # fmt: skip
   nconmax = 32  # 8 foot spheres, plus capsules of a falling robot
   njmax = 128  # 4 pyramidal rows per contact, plus joint limits
 

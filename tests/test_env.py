@@ -181,3 +181,36 @@ def test_a_restored_state_steps_on_exactly_as_the_original():
     torch.testing.assert_close(b.view(k), v, rtol=0, atol=0)
   other = Env(VelocityTask(), EnvConfig(nworld=2, device="cpu", seed=3))
   assert "has shape (4," in other.load_state_dict(state)  # another world count: refused, nothing written
+
+
+LOADED_MODULES = """
+import sys, torch, warp as wp
+from warp._src.context import user_modules
+from catwarp.config import EnvConfig
+from catwarp.env import Env
+from catwarp.tasks.velocity import VelocityTask
+if sys.argv[1]:
+  wp.config.kernel_cache_dir = sys.argv[1]
+env = Env(VelocityTask(), EnvConfig(nworld=2, device="cpu", seed=0, compile_workers=int(sys.argv[2])))
+env.step(torch.zeros(2, 12))
+static = ("mujoco_warp._src.", "catwarp.kernels.")
+print(" ".join(sorted(n for n, m in user_modules.items() if n.startswith(static) and m.execs)))
+"""
+
+
+def test_the_g1_tasks_warp_modules_are_those_a_step_loads_and_preload_in_parallel(tmp_path):
+  import subprocess
+  import sys
+
+  def run(workers: int, cache: str) -> tuple[set[str], str]:  # a fresh process
+    env = {**__import__("os").environ, "CATWARP_VERBOSE": "1"}
+    proc = subprocess.run([sys.executable, "-c", LOADED_MODULES, cache, str(workers)], capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return set(proc.stdout.split("\n")[-2].split()), proc.stdout + proc.stderr
+
+  loaded, _ = run(0, "")  # no preload (the usual kernel cache): what one step loads by itself
+  assert loaded == set(VelocityTask.warp_modules)  # no stale and no missing entry
+  loaded, log = run(2, str(tmp_path / "cold"))  # a cold cache, the static modules compiled on two threads first
+  assert loaded == set(VelocityTask.warp_modules)
+  compiled = [ln.split()[1] for ln in log.splitlines() if ln.startswith("Module ") and "(compiled)" in ln]
+  assert len(compiled) == len(set(compiled)) and set(VelocityTask.warp_modules) <= set(compiled)  # each once

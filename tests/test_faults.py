@@ -313,6 +313,7 @@ BAD_INPUT = [
   (["--ppo.entropy-coef", "-1"], "--ppo.entropy-coef must be >= 0, got -1.0"),
   (["--env.episode-length-s", "1e12"], "--env.episode-length-s must lie in (0, 1e5] s, got 1000000000000.0"),
   (["--env.seed", "-3"], "--env.seed must lie in [0, 2147483647], got -3"),
+  (["--env.compile-workers", "-1"], "--env.compile-workers must lie in [0, 256], got -1"),
   (["--cat.tau", "1.0"], "--cat.tau must lie in [0, 1), got 1.0"),
   (["--run.max-nan-fraction", "2"], "--run.max-nan-fraction must lie in [0, 1], got 2.0"),
   (["--run.max-time-s", "inf"], "--run.max-time-s must be finite, got inf"),
