@@ -2,7 +2,7 @@
 # Issue 3's GPU evidence on a machine staged as bench/README.md says (catwarp's site folder on
 # PYTHONPATH, mjlab's in $MJSITE and $MJBACK). Writes everything under OUT; runs the phases named
 # (default: all, in this order), so that a phase can start while the next one's files still travel.
-#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers]
+#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart]
 # NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
 # VARIANT_NWORLD (the compile/eager/foreach/bf16/update phases' sizes, default "4096 8192"), STEPS, TRAIN_S, MJSITE,
 # MJBACK override the defaults; PEER_JSON names the throughput JSON in OUT that the peer phase reuses
@@ -14,7 +14,8 @@
 # WALK_CKPT's policy (default OUT/ttw/runs/seed0_budget240/model.pt). soak: bench/soak.py into OUT/soak,
 # SOAK_MIN minutes (default 25) of g1-flat at 4096 worlds, memory sampled every minute. levers:
 # bench/levers.py into OUT/levers at LEVER_BUDGETS (default 120) x LEVER_SEEDS (default 0): a screen of
-# the baseline and three levers on turning and speed (confirm a winner over 3 seeds).
+# the baseline and three levers on turning and speed (confirm a winner over 3 seeds). coldstart:
+# bench/cold_start.py into OUT/cold_start: fresh caches, --env.compile-workers 0 and 8, cold then warm.
 set -uo pipefail
 out=${1:?output folder}
 shift
@@ -23,7 +24,7 @@ mkdir -p "$out"
 : "${MJSITE:=/tmp/mjsite}" "${MJBACK:=/tmp/mjback}" "${TRAIN_S:=240}" "${STEPS:=100}"
 step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
 for phase in $phases; do  # every name checked before anything runs
-  case $phase in tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
+  case $phase in tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
 done
 run_phase() {
   case $1 in
@@ -68,6 +69,8 @@ run_phase() {
       python3 bench/levers.py --budgets ${LEVER_BUDGETS:-120} --seeds ${LEVER_SEEDS:-0} --out "$out/levers" \
         --variant base= --variant "turns=--velocity.single-axis-fraction 0.3" --variant "noimu=--robot.no-imu" \
         --variant "kl02=--ppo.desired-kl 0.02" >> "$out/levers.txt" 2>&1 ;;
+    coldstart)  # a first run on a fresh machine, with and without the parallel module compilation
+      python3 bench/cold_start.py --workers 0 8 --out "$out/cold_start" > "$out/cold_start.txt" 2>&1 ;;
   esac
 }
 failed=()

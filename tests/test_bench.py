@@ -330,3 +330,16 @@ def test_levers_compares_variants_at_each_seed_and_budget(tmp_path, monkeypatch)
   assert levers.main(argv) == 0 and seen == []
   with pytest.raises(SystemExit):
     levers.parse(["--variant", "noequals"])
+
+
+def test_cold_start_measures_a_cold_and_a_warm_process(tmp_path):
+  script = pathlib.Path(__file__).parents[1] / "bench/cold_start.py"
+  args = ["--task", "cartpole", "--nworld", "4", "--device", "cpu", "--workers", "0", "--iterations", "3",
+          "--ppo.horizon", "4", "--ppo.minibatch-size", "8", "--out", str(tmp_path)]  # fmt: skip
+  proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
+  assert proc.returncode == 0, proc.stderr[-2000:]
+  result = json.loads((tmp_path / "cold_start.json").read_text())
+  cold, warm = result["rows"]
+  assert (cold["caches"], warm["caches"]) == ("cold", "warm") and cold["compile_workers"] == 0
+  assert cold["iterations"] == warm["iterations"] == 3 and set(cold["startup_stages_s"]) == {"imports_s", "env_s", "runner_s"}
+  assert cold["startup_stages_s"]["env_s"] > warm["startup_stages_s"]["env_s"]  # the empty kernel cache compiled

@@ -1,0 +1,81 @@
+"""Cold start-up: what a first `catwarp train` on a fresh machine waits, with and without the
+parallel compilation of the task's Warp modules (--env.compile-workers).
+
+  python bench/cold_start.py --workers 0 8 --out bench/results/cold_start
+
+Each variant is a fresh process with empty Warp kernel and torch Inductor caches (temporary
+folders through WARP_CACHE_PATH and TORCHINDUCTOR_CACHE_DIR) training --iterations iterations;
+then the same variant once more on the caches it filled (the warm start a second run sees).
+OUT/cold_start.json: per variant and cache state, the process wall time, the start-up stages the
+checkpoint records (imports, env construction with its Warp compilation, runner) and the warm-up
+iterations (torch.compile and graph capture). Options this script does not know go to `catwarp train`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pathlib
+import subprocess
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+
+from common import environment_facts, write_json  # noqa: E402
+
+
+def parse(argv: list[str] | None):
+  p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  p.add_argument("--task", default="g1-flat")
+  p.add_argument("--nworld", type=int, default=4096)
+  p.add_argument("--workers", type=int, nargs="+", default=[0, 8], help="--env.compile-workers values")
+  p.add_argument("--iterations", type=int, default=3, help="training iterations per process (2 are warm-up)")
+  p.add_argument("--device", default=None)
+  p.add_argument("--out", default="runs/bench/cold_start")
+  args, train_args = p.parse_known_args(argv)
+  if min(args.workers) < 0 or args.iterations < 1 or args.nworld < 1:
+    p.error("--workers must be >= 0, --iterations and --nworld >= 1")
+  return args, train_args
+
+
+def one_run(args, train_args: list[str], workers: int, caches: pathlib.Path, run: pathlib.Path) -> dict:
+  import torch
+
+  cmd = [
+    sys.executable, "-m", "catwarp.cli", "train", "--task", args.task, "--env.nworld", str(args.nworld),
+    "--env.compile-workers", str(workers), "--run.max-iterations", str(args.iterations), "--run.log-dir",
+    str(run.parent), "--run.run-name", run.name, "--run.overwrite", "--run.no-console",
+  ] + (["--env.device", args.device] if args.device else []) + train_args  # fmt: skip
+  env = {**os.environ, "WARP_CACHE_PATH": str(caches / "warp"), "TORCHINDUCTOR_CACHE_DIR": str(caches / "inductor")}
+  t0 = time.perf_counter()
+  proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+  wall = time.perf_counter() - t0
+  if proc.returncode != 0:
+    raise SystemExit(f"cold_start: training failed ({proc.returncode}): {proc.stderr.strip().splitlines()[-1:]}")
+  payload = torch.load(run / "model.pt", map_location="cpu", weights_only=False)
+  return {"process_wall_s": wall, "startup_stages_s": payload.get("startup", {}), "warmup_s": payload["warmup_s"],
+          "training_s": payload["elapsed_s"], "iterations": payload["iteration"]}  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+  args, train_args = parse(argv)
+  out = pathlib.Path(args.out)
+  out.mkdir(parents=True, exist_ok=True)
+  rows = []
+  for workers in args.workers:
+    with tempfile.TemporaryDirectory(prefix="catwarp-caches-") as tmp:
+      for cache in ("cold", "warm"):  # the second process finds the caches the first one filled
+        row = {"compile_workers": workers, "caches": cache, **one_run(args, train_args, workers, pathlib.Path(tmp), out / "run")}
+        rows.append(row)
+        s = row["startup_stages_s"]
+        print(f"workers {workers}, {cache} caches: process {row['process_wall_s']:.1f} s, env {s.get('env_s', 0):.1f} s, "
+              f"warm-up {row['warmup_s']:.1f} s", flush=True)  # fmt: skip
+        write_json(out / "cold_start.json", {**environment_facts(), "task": args.task, "nworld": args.nworld,
+                                             "train_args": train_args, "rows": rows})  # fmt: skip
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
