@@ -209,6 +209,14 @@ def test_time_to_walk_measures_resumes_and_stops_at_the_first_budget_that_walks(
   assert ttw.worst_grid_errors(table["rows"]["seed1_budget240"]) == (0.02, 0.3 / 240)
 
 
+def _run_script(name: str, args: list[str], out: pathlib.Path) -> dict:
+  """bench/NAME.py run as a user runs it, with --out OUT; returns its OUT/NAME.json."""
+  script = pathlib.Path(__file__).parents[1] / "bench" / f"{name}.py"
+  proc = subprocess.run([sys.executable, str(script), *args, "--out", str(out)], capture_output=True, text=True)
+  assert proc.returncode == 0, proc.stderr[-2000:]
+  return json.loads((out / f"{name}.json").read_text())
+
+
 def _bench_module(name: str):
   path = pathlib.Path(__file__).parents[1] / "bench" / f"{name}.py"
   sys.path.insert(0, str(path.parent))
@@ -279,12 +287,8 @@ def test_update_profile_times_each_variant_on_the_cpu(tmp_path):
 
 def test_soak_samples_memory_and_judges_growth_and_throughput(tmp_path):
   soak = _bench_module("soak")
-  script = pathlib.Path(__file__).parents[1] / "bench/soak.py"
-  args = ["--minutes", "0.05", "--interval-s", "0.5", "--nworld", "4", "--device", "cpu", "--task", "cartpole",
-          "--ppo.horizon", "8", "--ppo.minibatch-size", "16", "--out", str(tmp_path)]  # fmt: skip
-  proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
-  assert proc.returncode == 0, proc.stderr[-2000:]
-  result = json.loads((tmp_path / "soak.json").read_text())
+  result = _run_script("soak", ["--minutes", "0.05", "--interval-s", "0.5", "--nworld", "4", "--device", "cpu",
+                                 "--task", "cartpole", "--ppo.horizon", "8", "--ppo.minibatch-size", "16"], tmp_path)  # fmt: skip
   assert result["exit_code"] == 0 and result["iterations"] >= 1 and result["device"] == "cpu"
   assert len(result["samples"]) >= 2 and max(s["rss_mib"] for s in result["samples"]) > 50  # torch alone is more
   assert all(s["gpu_mib"] is None for s in result["samples"])  # no nvidia-smi row on the CPU
@@ -333,12 +337,8 @@ def test_levers_compares_variants_at_each_seed_and_budget(tmp_path, monkeypatch)
 
 
 def test_cold_start_measures_a_cold_and_a_warm_process(tmp_path):
-  script = pathlib.Path(__file__).parents[1] / "bench/cold_start.py"
-  args = ["--task", "cartpole", "--nworld", "4", "--device", "cpu", "--workers", "0", "--iterations", "3",
-          "--ppo.horizon", "4", "--ppo.minibatch-size", "8", "--out", str(tmp_path)]  # fmt: skip
-  proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
-  assert proc.returncode == 0, proc.stderr[-2000:]
-  result = json.loads((tmp_path / "cold_start.json").read_text())
+  result = _run_script("cold_start", ["--task", "cartpole", "--nworld", "4", "--device", "cpu", "--workers", "0",
+                                       "--iterations", "3", "--ppo.horizon", "4", "--ppo.minibatch-size", "8"], tmp_path)  # fmt: skip
   cold, warm = result["rows"]
   assert (cold["caches"], warm["caches"]) == ("cold", "warm") and cold["compile_workers"] == 0
   assert cold["iterations"] == warm["iterations"] == 3 and set(cold["startup_stages_s"]) == {"imports_s", "env_s", "runner_s"}
