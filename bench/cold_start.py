@@ -44,7 +44,7 @@ def one_run(args, train_args: list[str], workers: int, caches: pathlib.Path, run
   import torch
 
   cmd = [
-    sys.executable, "-m", "catwarp.cli", "train", "--task", args.task, "--env.nworld", str(args.nworld),
+    sys.executable, "-m", "catwarp.cli", "train", args.task, "--env.nworld", str(args.nworld),
     "--env.compile-workers", str(workers), "--run.max-iterations", str(args.iterations), "--run.log-dir",
     str(run.parent), "--run.run-name", run.name, "--run.overwrite", "--run.no-console",
   ] + (["--env.device", args.device] if args.device else []) + train_args  # fmt: skip

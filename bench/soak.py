@@ -142,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
   out = pathlib.Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
   cmd = [
-    sys.executable, "-m", "catwarp.cli", "train", "--task", args.task, "--env.nworld", str(args.nworld),
+    sys.executable, "-m", "catwarp.cli", "train", args.task, "--env.nworld", str(args.nworld),
     "--run.max-time-s", str(60 * args.minutes), "--run.max-iterations", "100000000", "--run.log-dir", str(out),
     "--run.run-name", "run", "--run.overwrite", "--run.no-console",
   ] + (["--env.device", args.device] if args.device else []) + train_args  # fmt: skip

@@ -160,7 +160,7 @@ def measure(args, train_args: list[str], seed: int, budget: float, runs: pathlib
   name = key(seed, budget)
   shutil.rmtree(runs / name, ignore_errors=True)
   cmd = [
-    sys.executable, "-m", "catwarp.cli", "train", "--task", args.task, "--env.nworld", str(args.nworld),
+    sys.executable, "-m", "catwarp.cli", "train", args.task, "--env.nworld", str(args.nworld),
     "--env.seed", str(seed), "--run.max-time-s", str(budget), "--run.max-iterations", "1000000",
     "--run.log-dir", str(runs), "--run.run-name", name, "--run.no-console",
   ] + (["--env.device", args.device] if args.device else []) + train_args  # fmt: skip

@@ -138,7 +138,7 @@ def main() -> int:
   out.mkdir(parents=True, exist_ok=True)
   run_dir = out / "run"
   train_argv = [
-    "train", "--task", args.task, "--env.nworld", str(args.nworld), "--run.max-time-s", str(args.max_time_s),
+    "train", args.task, "--env.nworld", str(args.nworld), "--run.max-time-s", str(args.max_time_s),
     "--run.max-iterations", str(args.max_iterations), "--run.log-dir", str(out), "--run.run-name", "run",
     "--run.overwrite",  # a bench measures afresh into its OUT
   ] + (["--env.device", args.device] if args.device else []) + extra  # fmt: skip

@@ -10,36 +10,54 @@ import pathlib
 import re
 import sys
 import time
-from typing import Literal
+from typing import Annotated, Any, ClassVar
 
 import tyro
 
 from catwarp.config import CaTConfig, EnvConfig, PPOConfig, RunConfig, writable_file
-from catwarp.robots.g1 import G1Options
+from catwarp.env import TaskEntry
 from catwarp.suite import SuiteConfig
-from catwarp.tasks.cartpole import CartPoleConfig
-from catwarp.tasks.velocity import VelocityConfig
+from catwarp.tasks import TASKS
 
 
 @dataclasses.dataclass
 class Train:
-  """Train a policy with CaT-PPO."""
+  """Train a policy with CaT-PPO: `catwarp train TASK [OPTIONS]` (`catwarp train --help` lists the
+  tasks, `catwarp train TASK --help` their options); `catwarp train --run.resume RUN` continues a run."""
 
-  task: Literal["g1-flat", "cartpole"] = "g1-flat"
-  """Task to learn."""
   env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
   cat: CaTConfig = dataclasses.field(default_factory=CaTConfig)
   ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
   run: RunConfig = dataclasses.field(default_factory=RunConfig)
-  velocity: VelocityConfig = dataclasses.field(default_factory=VelocityConfig)
-  """Task config of the g1-* tasks."""
-  cartpole: CartPoleConfig = dataclasses.field(default_factory=CartPoleConfig)
-  """Task config of the cartpole task."""
-  robot: G1Options = dataclasses.field(default_factory=G1Options)
-  """Simulation options of the G1 model (physics timestep, solver iterations, ...)."""
   gpus: int = 1
   """Data-parallel processes, one per GPU (gloo processes on the CPU), each with --env.nworld worlds.
   Under torchrun this is taken from the launcher."""
+  task: Any = None
+  """The task's config (its option sections, e.g. --velocity.*); set by the task's subcommand."""
+  task_name: ClassVar[str] = ""
+
+  @property
+  def entry(self) -> TaskEntry:
+    return TASKS[self.task_name]
+
+
+def _train_command(entry: TaskEntry) -> type:
+  """`catwarp train NAME`: Train with the task's sections as its top-level options."""
+  section = tyro.conf.arg(name="", prefix_name=False)
+  cls = dataclasses.make_dataclass(
+    "Train_" + entry.name.replace("-", "_"),
+    [("task", Annotated[entry.config, section], dataclasses.field(default_factory=entry.config))],
+    bases=(Train,),
+  )
+  cls.__doc__ = f"Train {entry.name} with CaT-PPO: {entry.summary}"
+  cls.task_name = entry.name
+  cls.__module__ = __name__  # picklable (train --gpus N sends it to its ranks) as a name of this module
+  globals()[cls.__name__] = cls
+  return cls
+
+
+TRAIN = {name: _train_command(entry) for name, entry in TASKS.items()}
+"""The `catwarp train` subcommand of every registered task."""
 
 
 @dataclasses.dataclass
@@ -91,8 +109,9 @@ class Bench:
 def run_train(args: Train) -> None:
   from catwarp import distributed
 
-  for part in (args.env, args.cat, args.ppo, args.run, args.velocity, args.cartpole, args.robot):
+  for part in (args.env, args.cat, args.ppo, args.run):
     part.validate()
+  args.entry.validate(args.task)
   if args.gpus < 1:
     raise ValueError(f"--gpus must be >= 1, got {args.gpus}")
   dist = distributed.from_env(args.env.device)  # launched by torchrun
@@ -100,7 +119,7 @@ def run_train(args: Train) -> None:
     if args.run.run_name is None and args.run.resume is None:  # every rank must agree on the run folder
       from catwarp.runner import run_dir
 
-      args = dataclasses.replace(args, run=dataclasses.replace(args.run, run_name=run_dir(args.run, args.task).name))
+      args = dataclasses.replace(args, run=dataclasses.replace(args.run, run_name=run_dir(args.run, args.task_name).name))
     distributed.spawn(_spawned_rank, args.gpus, args.env.device, args)
     return
   train_rank(dist or distributed.SINGLE, args)
@@ -137,22 +156,21 @@ def train_rank(dist, args: Train) -> None:
   from catwarp.distributed import device_for
   from catwarp.env import Env
   from catwarp.runner import Runner, claim_run_dir, config_to_dict
-  from catwarp.tasks import make_task
 
   if dist.is_main:  # before any work: refuse a folder that holds a run or that another training writes to
-    folder, _lock = claim_run_dir(args.run, args.task)  # held until this rank returns
+    folder, _lock = claim_run_dir(args.run, args.task_name)  # held until this rank returns
     args = dataclasses.replace(args, run=dataclasses.replace(args.run, run_name=folder.name, log_dir=str(folder.parent)))
 
   t1 = time.perf_counter()
-  task = make_task(args.task, velocity=args.velocity, cartpole=args.cartpole, robot=args.robot)
+  task = args.entry.build(args.task)
   env_cfg = dataclasses.replace(args.env, seed=args.env.seed + dist.rank, device=device_for(dist, args.env.device))
   if dist.is_main and args.run.console:
     _announce(args, env_cfg, dist.world_size)
   env = Env(task, env_cfg, args.cat)
   t2 = time.perf_counter()
+  sections = {name: getattr(args.task, name) for name in args.entry.sections()}
   config = config_to_dict(
-    task=args.task, env=args.env, cat=args.cat, ppo=args.ppo, run=args.run, velocity=args.velocity,
-    cartpole=args.cartpole, robot=args.robot, gpus=dist.world_size,
+    task=args.task_name, env=args.env, cat=args.cat, ppo=args.ppo, run=args.run, gpus=dist.world_size, **sections
   )
   runner = Runner(env, args.ppo, args.run, config, dist=dist)
   # where a user's wait before the first iteration goes (the warm-up iterations are warmup_s)
@@ -173,7 +191,7 @@ def _announce(args: Train, env_cfg: EnvConfig, ranks: int) -> None:
 
   device = resolve_device(env_cfg.device)
   print(
-    f"catwarp: training {args.task} with {env_cfg.nworld} worlds x {ranks} rank(s) on {device}; compiling "
+    f"catwarp: training {args.task_name} with {env_cfg.nworld} worlds x {ranks} rank(s) on {device}; compiling "
     "kernels, about a minute on the first run (cached afterwards)",
     flush=True,
   )
@@ -236,7 +254,7 @@ def _parse(argv: list[str] | None, commands: dict | None = None, prog: str = "ca
   buf = io.StringIO()
   try:
     with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
-      commands = commands or {"train": Train, "eval": Eval, "view": View, "bench": Bench}
+      commands = commands or {"train": TrainTasks, "eval": Eval, "view": View, "bench": Bench}
       return tyro.extras.subcommand_cli_from_dict(commands, args=argv, prog=prog)
   except SystemExit as e:
     text = buf.getvalue()
@@ -252,20 +270,58 @@ def _parse(argv: list[str] | None, commands: dict | None = None, prog: str = "ca
     raise SystemExit(2) from None
 
 
-TASK_SECTIONS = {"g1-flat": ("velocity", "robot"), "cartpole": ("cartpole",)}
-"""The option sections of each task's own config."""
+@dataclasses.dataclass
+class TrainTasks:
+  """Train a policy with CaT-PPO: `catwarp train TASK --help` (listed here for the help; main dispatches the tasks)."""
+
+
+def _option_value(argv: list[str], flag: str) -> str | None:
+  """The value given to `flag` in argv (`--flag V` or `--flag=V`), None when absent."""
+  for i, tok in enumerate(argv):
+    if tok == flag and i + 1 < len(argv):
+      return argv[i + 1]
+    if tok.startswith(flag + "="):
+      return tok.split("=", 1)[1]
+  return None
 
 
 def _refuse_other_tasks_options(task: str, argv: list[str]) -> None:
-  """An option of another task's config (--velocity.h-min for cartpole) would be silently unused."""
-  from catwarp.resume import named_options
+  """A one-line error for an option of another task's sections (--velocity.h-min for cartpole)."""
+  own = set(TASKS[task].sections())
+  for tok in argv:
+    section = tok[2:].split(".", 1)[0] if tok.startswith("--") and "." in tok else None
+    owner = next((n for n, e in TASKS.items() if section in e.sections()), None)
+    if section not in own and owner is not None:
+      print(f"catwarp: error: {tok.split('=')[0]} is an option of the {owner} task, not of {task}", file=sys.stderr)
+      raise SystemExit(2)
 
-  others = {sec: t for t, secs in TASK_SECTIONS.items() if t != task for sec in secs if sec not in TASK_SECTIONS.get(task, ())}
-  for name in sorted(named_options(argv)):
-    section = name.split(".")[0]
-    if section in others:
-      flag = next(tok for tok in argv if tok.startswith(f"--{section}."))
-      raise ValueError(f"{flag.split('=')[0]} is an option of the {others[section]} task, not of {task}")
+
+def _train_argv(argv: list[str]) -> list[str]:
+  """argv after `train` with its task first: as given, or a resumed run's own task (`catwarp train
+  --run.resume RUN`). Anything else is a one-line error and exit code 2."""
+  if argv[:1] and argv[0] in ("-h", "--help"):
+    return argv
+  if argv[:1] and argv[0] in TRAIN:
+    _refuse_other_tasks_options(argv[0], argv[1:])
+    return argv
+  task = _option_value(argv, "--task")
+  resume = _option_value(argv, "--run.resume")
+  if task is not None:
+    line = f"the task is a subcommand: catwarp train {task} [OPTIONS] (known tasks: {', '.join(TRAIN)})"
+  elif resume is not None:
+    from catwarp.runner import CheckpointError, load_checkpoint
+
+    try:
+      task = str(load_checkpoint(resume)["task"])
+    except (CheckpointError, FileNotFoundError) as e:
+      line = f"--run.resume: {e}"
+    else:
+      return _train_argv([task, *argv])
+  else:
+    got = f"got {argv[0]!r}; " if argv and not argv[0].startswith("-") else ""
+    line = f"name the task: catwarp train TASK [OPTIONS], {got}known tasks: {', '.join(TRAIN)} (or --run.resume RUN)"
+  print(f"catwarp: error: {line}", file=sys.stderr)
+  raise SystemExit(2)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -281,6 +337,8 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ["bench"] and argv[1:2] not in (["-h"], ["--help"]):
       # `catwarp bench <name> ...`: one subcommand per benchmark
       cmd = _parse(argv[1:], {"throughput": Throughput}, prog="catwarp bench")
+    elif argv[:1] == ["train"]:  # `catwarp train TASK ...`: one subcommand per registered task
+      cmd = _parse(_train_argv(argv[1:]), TRAIN, prog="catwarp train")
     else:
       cmd = _parse(argv)
   except SystemExit as e:
@@ -291,9 +349,7 @@ def main(argv: list[str] | None = None) -> int:
       from catwarp.resume import resumed
 
       cmd = resumed(cmd, argv)  # the run's own settings; the command line overrides what it names
-    if isinstance(cmd, Train):
-      _refuse_other_tasks_options(cmd.task, argv)
-    handlers[type(cmd)](cmd)
+    handlers[next(t for t in handlers if isinstance(cmd, t))](cmd)
   except Interrupted as e:  # the iteration finished and its checkpoint is written
     print(f"catwarp: {e}", file=sys.stderr)
     return e.exit_code

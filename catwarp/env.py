@@ -13,7 +13,8 @@ Buffers (N = nworld):
 from __future__ import annotations
 
 import contextlib
-from typing import Protocol
+import dataclasses
+from typing import Any, Callable, Protocol
 
 import mujoco
 import mujoco_warp as mjw
@@ -51,6 +52,40 @@ class Task(Protocol):
   def observe(self, env: Env, only_reset: bool) -> None: ...
   def reset(self, env: Env, mask: wp.array) -> None: ...
   def set_progress(self, env: Env, progress: float) -> None: ...
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskEntry:
+  """A task as the registry (`catwarp.tasks.TASKS`) knows it: its name, its config and how to build it.
+
+  `config` is a dataclass whose fields are the task's option sections, each a dataclass with a
+  `validate()` (G1FlatConfig: `velocity`, `robot`, shown as `--velocity.*` and `--robot.*`); `build`
+  turns one instance into the `Task`. A checkpoint stores `name` and the sections at the top level
+  of its config, beside env, cat, ppo and run.
+  """
+
+  name: str
+  config: type
+  build: Callable[[Any], Task]
+  summary: str
+  """One line for `catwarp train --help`."""
+
+  def sections(self) -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(self.config))
+
+  def validate(self, config) -> None:
+    for name in self.sections():
+      getattr(config, name).validate()
+
+  def config_from_dict(self, stored: dict, **replace: dict):
+    """The config from a checkpoint's stored sections (missing ones take their defaults; lists become
+    tuples), with `replace[section]` fields put over them. TypeError names a field that does not fit."""
+    default, parts = self.config(), {}
+    for name in self.sections():
+      fields = {k: tuple(v) if isinstance(v, list) else v for k, v in stored.get(name, {}).items()}
+      fields.update(replace.get(name, {}))
+      parts[name] = type(getattr(default, name))(**fields)
+    return self.config(**parts)
 
 
 def resolve_device(device: str | None) -> str:

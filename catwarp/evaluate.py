@@ -94,36 +94,27 @@ def env_and_policy_from_checkpoint(
 ):
   """Rebuild the checkpoint's task and env (nworld worlds, unstaggered clocks) and load its policy.
 
-  With `command`, the g1 tasks track that fixed (v_x, v_y, w_z) instead of sampling commands;
-  `resample_s` overrides their resampling period.
+  With `command`, a task whose config has `with_fixed_command` (the velocity tasks) tracks that fixed
+  (v_x, v_y, w_z) instead of sampling commands; `resample_s` overrides their resampling period.
   """
-  from catwarp.tasks import make_task
-  from catwarp.tasks.velocity import VelocityConfig
-
-  from catwarp.robots.g1 import G1Options
-  from catwarp.tasks.cartpole import CartPoleConfig
+  from catwarp.tasks import task_entry
 
   payload = load_checkpoint(checkpoint)
   cfg = payload["config"]
-  task_name = payload["task"]
-  tup = lambda d: {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}  # noqa: E731
+  try:
+    entry = task_entry(payload["task"])
+  except ValueError as e:
+    raise CheckpointError(f"checkpoint {checkpoint}: {e}") from None
   try:  # a config of another catwarp version: one line saying which field does not fit
-    velocity = cartpole = robot = None
-    if task_name.startswith("g1"):
-      vel = tup(cfg.get("velocity", {}))
-      if command is not None:
-        vel.update(command_lo=tuple(command), command_hi=tuple(command), small_command=0.0)
-      if resample_s is not None:
-        vel["resample_s"] = resample_s
-      velocity = VelocityConfig(**vel)
-      robot = G1Options(**cfg["robot"]) if "robot" in cfg else None
-    elif "cartpole" in cfg:
-      cartpole = CartPoleConfig(**cfg["cartpole"])
+    task_cfg = entry.config_from_dict(cfg)
+    if hasattr(task_cfg, "with_fixed_command"):
+      task_cfg = task_cfg.with_fixed_command(command, resample_s)
     env_cfg = EnvConfig(**{**cfg.get("env", {}), "nworld": nworld, "device": device, "seed": seed})
     cat = CaTConfig(**cfg.get("cat", {}))
   except TypeError as e:
     raise CheckpointError(f"checkpoint {checkpoint}: its config does not fit this catwarp ({e})") from None
-  task = make_task(task_name, velocity=velocity, cartpole=cartpole, robot=robot)
+  entry.validate(task_cfg)
+  task = entry.build(task_cfg)
   env_cfg.stagger_episodes = False
   if episode_length_s is not None:
     env_cfg.episode_length_s = episode_length_s

@@ -1,8 +1,9 @@
 """`catwarp train --run.resume RUN`: the run's own settings, with only the options the command line
 names taken from it.
 
-A checkpoint stores every section of the `Train` command it was made with (task, env, cat, ppo,
-run, the task configs, robot). Resuming rebuilds them from there, so that a plain
+A checkpoint stores every section of the `Train` command it was made with (the task's name, env,
+cat, ppo, run, gpus and the task's own sections such as velocity and robot). Resuming rebuilds them
+from there, so that a plain
 `--run.resume RUN` continues the same run, and then overrides only the fields named on the command
 line (`--ppo.lr 1e-4`, `--run.max-iterations 3000`), which it reports in one line.
 """
@@ -15,13 +16,14 @@ import sys
 
 from catwarp.config import ppo_fields
 
-SECTIONS = ("env", "cat", "ppo", "run", "velocity", "cartpole", "robot")
-TOP_LEVEL = ("task", "gpus")
+SECTIONS = ("env", "cat", "ppo", "run")
+"""The sections every task's `Train` has; the task adds its own (TaskEntry.sections)."""
+TOP_LEVEL = ("gpus",)
 
 
 def named_options(argv: list[str]) -> set[str]:
   """The dotted field names an argv sets: '--ppo.lr' -> 'ppo.lr', '--run.no-console' -> 'run.console',
-  '--task' -> 'task'."""
+  '--gpus' -> 'gpus'."""
   out = set()
   for tok in argv:
     if not tok.startswith("--") or tok in ("--help",):
@@ -53,17 +55,23 @@ def resumed(args, argv: list[str]):
   from catwarp.runner import load_checkpoint
 
   payload = load_checkpoint(args.run.resume)
+  if args.task_name != payload["task"]:
+    raise ValueError(
+      f"catwarp train {args.task_name} does not fit the resumed run, a {payload['task']} run "
+      f"(catwarp train --run.resume RUN takes the run's own task)"
+    )
   stored = payload.get("config", {})
   named = named_options(argv)
   dropped: list[str] = []
-  parts = {}
-  for name in SECTIONS:
-    current = getattr(args, name)
-    parts[name] = _section(type(current), stored.get(name, {}), current, named, name, dropped) if name in stored else current
+
+  def section(owner, name):
+    current = getattr(owner, name)
+    return _section(type(current), stored.get(name, {}), current, named, name, dropped) if name in stored else current
+
+  parts = {name: section(args, name) for name in SECTIONS}
+  parts["task"] = dataclasses.replace(args.task, **{name: section(args.task, name) for name in args.entry.sections()})
   for name in TOP_LEVEL:
     parts[name] = getattr(args, name) if name in named or name not in stored else stored[name]
-  if parts["task"] != payload["task"]:
-    raise ValueError(f"--task {parts['task']} does not fit the resumed run, a {payload['task']} run")
   parts["run"] = dataclasses.replace(parts["run"], resume=args.run.resume)
   out = dataclasses.replace(args, **parts)
   run = out.run
@@ -74,7 +82,8 @@ def resumed(args, argv: list[str]):
       f"{args.run.resume} already reached its limit ({limit}; it is at iteration {it}, {elapsed:.0f} s of training): "
       "raise --run.max-iterations or --run.max-time-s to continue it"
     )
-  overrides = sorted(n for n in named if n.split(".")[0] in SECTIONS + TOP_LEVEL and n != "run.resume")
+  known = SECTIONS + TOP_LEVEL + args.entry.sections()
+  overrides = sorted(n for n in named if n.split(".")[0] in known and n != "run.resume")
   shown = ", ".join(f"{n}={_get(out, n)!r}" for n in overrides) or "none"
   note = f"; stored options this version does not know, left out: {', '.join(dropped)}" if dropped else ""
   if os.environ.get("RANK", "0") == "0":  # once under torchrun
@@ -82,7 +91,8 @@ def resumed(args, argv: list[str]):
   return out
 
 
-def _get(obj, dotted: str):
+def _get(args, dotted: str):
+  obj = args.task if dotted.split(".")[0] in args.entry.sections() else args
   for part in dotted.split("."):
     obj = getattr(obj, part, None)
   return obj

@@ -22,7 +22,9 @@ from catwarp.kernels.mdp import Stat
 from catwarp.modules import ActorCritic
 from catwarp.ppo import PPO, Rollout
 
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2
+"""2: the config holds the task's own sections only (1 held every task's: they load the same way)."""
+READS_VERSIONS = (1, 2)
 STATE_FILE = "state.pt"
 CHECKPOINT_KEYS = ("task", "num_obs", "num_critic_obs", "num_actions", "iteration", "policy", "optimizer", "lr", "c_max", "config")
 WARMUP_ITERATIONS = 2
@@ -110,8 +112,9 @@ def load_checkpoint(path: str | os.PathLike, device="cpu") -> dict:
     raise CheckpointError(f"checkpoint {p} cannot be read: {e}") from e
   if not isinstance(payload, dict) or "version" not in payload:
     raise CheckpointError(f"{p} is not a catwarp checkpoint")
-  if payload["version"] != CHECKPOINT_VERSION:
-    raise CheckpointError(f"checkpoint {p} is of version {payload['version']!r}; this catwarp reads version {CHECKPOINT_VERSION}")
+  if payload["version"] not in READS_VERSIONS:
+    known = ", ".join(map(str, READS_VERSIONS))
+    raise CheckpointError(f"checkpoint {p} is of version {payload['version']!r}; this catwarp reads versions {known}")
   missing = [k for k in CHECKPOINT_KEYS if k not in payload]
   if missing:
     raise CheckpointError(f"checkpoint {p} lacks {', '.join(missing)}")

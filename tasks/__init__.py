@@ -1,18 +1,31 @@
-"""Task registry: a task is a typed config plus a choice of kernels (see catwarp.env.Task)."""
+"""The task registry: every task is registered once, here, by its `TaskEntry` (catwarp.env).
+
+A new task is a new module that defines its config, its `Task` class and a `TaskEntry`, plus one
+name in the tuple below. `catwarp train NAME` then shows its options, checkpoints record NAME, and
+eval, view and resume rebuild it from there.
+"""
 
 from __future__ import annotations
 
-TASKS = ("g1-flat", "cartpole")
+from catwarp.env import Task, TaskEntry
+from catwarp.tasks import cartpole, velocity
+
+TASKS: dict[str, TaskEntry] = {e.name: e for e in (velocity.G1_FLAT, cartpole.CARTPOLE)}
 
 
-def make_task(name: str, velocity=None, cartpole=None, robot=None):
-  """Task object by name; `velocity`/`cartpole` are the task configs, `robot` the G1Options (None: defaults)."""
-  if name == "g1-flat":
-    from catwarp.tasks.velocity import VelocityTask
+def task_entry(name: str) -> TaskEntry:
+  try:
+    return TASKS[name]
+  except KeyError:
+    raise ValueError(f"unknown task {name!r}; known tasks: {', '.join(TASKS)}") from None
 
-    return VelocityTask(velocity, robot=robot, name=name)
-  if name == "cartpole":
-    from catwarp.tasks.cartpole import CartPoleTask
 
-    return CartPoleTask(cartpole)
-  raise ValueError(f"unknown task {name!r}; known tasks: {', '.join(TASKS)}")
+def make_task(name: str, config=None, **sections) -> Task:
+  """The task `name` from its config (None: the defaults), with `sections` (e.g. robot=G1Options(...))
+  put in place of the config's own."""
+  import dataclasses
+
+  entry = task_entry(name)
+  config = dataclasses.replace(config or entry.config(), **sections)
+  entry.validate(config)
+  return entry.build(config)

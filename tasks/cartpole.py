@@ -13,6 +13,7 @@ import numpy as np
 import warp as wp
 
 from catwarp.config import require, require_finite
+from catwarp.env import TaskEntry
 from catwarp.kernels import cartpole as cp_k
 from catwarp.kernels.constraints import Layout, Term
 
@@ -38,6 +39,14 @@ class CartPoleConfig:
       require(getattr(self, name) > 0, "cartpole", name, "must be > 0", getattr(self, name))
     require(0 < self.fall_angle < np.pi / 2, "cartpole", "fall_angle", "must lie in (0, pi/2)", self.fall_angle)
     require(self.reset_noise >= 0, "cartpole", "reset_noise", "must be >= 0", self.reset_noise)
+
+
+@dataclasses.dataclass
+class CartPoleTaskConfig:
+  """The option sections of the cartpole task."""
+
+  cartpole: CartPoleConfig = dataclasses.field(default_factory=CartPoleConfig)
+  """Rail limit, reward and reset of the cart-pole."""
 
 
 class CartPoleTask:
@@ -100,3 +109,9 @@ class CartPoleTask:
 
   def set_progress(self, env, progress: float) -> None:
     pass
+
+
+CARTPOLE = TaskEntry(
+  "cartpole", CartPoleTaskConfig, lambda c: CartPoleTask(c.cartpole),
+  "Cart-pole driven right within a hard rail limit: a CPU-sized check that CaT learns from delta.",
+)

@@ -15,6 +15,7 @@ import warp as wp
 
 from catwarp.cat import late_ramp
 from catwarp.config import require, require_finite
+from catwarp.env import TaskEntry
 from catwarp.kernels import constraints as cstr_k
 from catwarp.kernels import feet as feet_k
 from catwarp.kernels import locomotion as loco_k
@@ -98,6 +99,26 @@ class VelocityConfig:
     require(-1 <= self.fall_gravity_z <= 1, "velocity", "fall_gravity_z", "must lie in [-1, 1]", self.fall_gravity_z)
     f = self.single_axis_fraction
     require(0 <= f <= 1, "velocity", "single_axis_fraction", "must lie in [0, 1]", f)
+
+
+@dataclasses.dataclass
+class G1FlatConfig:
+  """The option sections of the g1-flat task."""
+
+  velocity: VelocityConfig = dataclasses.field(default_factory=VelocityConfig)
+  """Commands, rewards and constraints of velocity tracking (Table I)."""
+  robot: g1.G1Options = dataclasses.field(default_factory=g1.G1Options)
+  """Simulation options of the G1 model (physics timestep, solver iterations, ...)."""
+
+  def with_fixed_command(self, command: tuple[float, float, float] | None, resample_s: float | None) -> G1FlatConfig:
+    """For evaluation: track `command` (v_x, v_y, w_z) in every world instead of sampling, and/or
+    resample every `resample_s` seconds (None leaves either as trained)."""
+    vel = self.velocity
+    if command is not None:
+      vel = dataclasses.replace(vel, command_lo=tuple(command), command_hi=tuple(command), small_command=0.0)
+    if resample_s is not None:
+      vel = dataclasses.replace(vel, resample_s=resample_s)
+    return dataclasses.replace(self, velocity=vel)
 
 
 class VelocityTask:
@@ -262,3 +283,9 @@ class VelocityTask:
     c = self.cfg
     h = c.h_apex_min_start + late_ramp(env.cat, progress) * (c.h_apex_min_end - c.h_apex_min_start)
     self.h_apex_min.assign(np.array([h], np.float32))
+
+
+G1_FLAT = TaskEntry(
+  "g1-flat", G1FlatConfig, lambda c: VelocityTask(c.velocity, robot=c.robot, name="g1-flat"),
+  "G1 velocity tracking on flat ground with CaT (paper Sec. IV, Table I).",
+)

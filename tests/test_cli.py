@@ -16,7 +16,7 @@ TINY = ["--env.nworld", "4", "--env.device", "cpu", "--ppo.horizon", "4", "--ppo
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
   out = tmp_path_factory.mktemp("runs")
-  code = main(["train", "--task", "g1-flat", *TINY, "--run.max-iterations", "2", "--run.log-dir", str(out), "--run.run-name", "a"])
+  code = main(["train", "g1-flat", *TINY, "--run.max-iterations", "2", "--run.log-dir", str(out), "--run.run-name", "a"])
   assert code == 0
   return out / "a"
 
@@ -24,6 +24,7 @@ def trained(tmp_path_factory):
 def test_train_writes_checkpoint_logs_and_config(trained):
   ckpt = torch.load(trained / "model.pt", weights_only=False)
   assert ckpt["iteration"] == 2 and ckpt["task"] == "g1-flat" and len(ckpt["history"]) == 2
+  assert {"velocity", "robot"} <= set(ckpt["config"]) and "cartpole" not in ckpt["config"]  # its own sections
   assert ckpt["num_obs"] == 49 and ckpt["num_actions"] == 12
   assert json.loads((trained / "config.json").read_text())["env"]["nworld"] == 4
   assert any(p.name.startswith("events.out.tfevents") for p in trained.iterdir())
@@ -35,7 +36,7 @@ def test_train_writes_checkpoint_logs_and_config(trained):
 
 def test_resume_continues_the_run(trained):
   before = torch.load(trained / "model.pt", weights_only=False)
-  code = main(["train", "--task", "g1-flat", *TINY, "--run.max-iterations", "3", "--run.resume", str(trained)])
+  code = main(["train", "g1-flat", *TINY, "--run.max-iterations", "3", "--run.resume", str(trained)])
   assert code == 0
   after = torch.load(trained / "model.pt", weights_only=False)
   assert after["iteration"] == 3 and len(after["history"]) == 3
@@ -67,17 +68,42 @@ def test_checkpoint_from_before_the_graph_and_compile_flags_changed_still_loads(
   torch.testing.assert_close(policy.state_dict()["actor.0.weight"], ckpt["policy"]["actor.0.weight"])
 
 
+def test_a_cartpole_checkpoint_evaluates_with_its_own_config(tmp_path):
+  from catwarp.evaluate import env_and_policy_from_checkpoint
+  from catwarp.runner import CHECKPOINT_VERSION
+
+  assert main(["train", "cartpole", *TINY, "--cartpole.x-lim", "0.4", "--run.max-iterations", "1", "--run.log-dir", str(tmp_path), "--run.run-name", "c"]) == 0
+  ckpt = torch.load(tmp_path / "c" / "model.pt", weights_only=False)
+  assert ckpt["version"] == CHECKPOINT_VERSION and ckpt["task"] == "cartpole"
+  assert "cartpole" in ckpt["config"] and "velocity" not in ckpt["config"] and "robot" not in ckpt["config"]
+  env, _ = env_and_policy_from_checkpoint(str(tmp_path / "c"), nworld=2, device="cpu")
+  assert env.task.name == "cartpole" and env.task.cfg.x_lim == 0.4
+
+
+def test_a_version_1_checkpoint_still_evaluates(trained, tmp_path):
+  """Version 1 stored every task's sections; the task's own are taken, the others ignored."""
+  from catwarp.evaluate import env_and_policy_from_checkpoint
+
+  ckpt = torch.load(trained / "model.pt", weights_only=False)
+  ckpt["version"] = 1
+  ckpt["config"]["cartpole"] = {"x_lim": 0.5, "target_speed": 1.0}
+  ckpt["config"]["velocity"]["h_min"] = 0.55
+  torch.save(ckpt, tmp_path / "model.pt")
+  env, _ = env_and_policy_from_checkpoint(str(tmp_path / "model.pt"), nworld=1, device="cpu")
+  assert env.task.name == "g1-flat" and env.task.cfg.h_min == 0.55
+
+
 def test_checkpoint_of_another_task_is_refused(trained, capsys):
-  code = main(["train", "--task", "cartpole", *TINY, "--run.max-iterations", "1", "--run.resume", str(trained)])
+  code = main(["train", "cartpole", *TINY, "--run.max-iterations", "1", "--run.resume", str(trained)])
   assert code == 2
   err = capsys.readouterr().err.strip().splitlines()
-  assert len(err) == 1 and "--task cartpole does not fit the resumed run, a g1-flat run" in err[0]
+  assert len(err) == 1 and "catwarp train cartpole does not fit the resumed run, a g1-flat run" in err[0]
 
 
 def test_missing_checkpoint_and_invalid_options_give_one_line_errors(tmp_path, capsys):
   assert main(["eval", "--checkpoint", str(tmp_path / "nope.pt")]) == 2
   assert "does not exist" in capsys.readouterr().err
-  assert main(["train", *TINY, "--env.nworld", "0"]) == 2
+  assert main(["train", "g1-flat", *TINY, "--env.nworld", "0"]) == 2
   assert capsys.readouterr().err.strip() == "catwarp: error: --env.nworld must be >= 1, got 0"
   bad = tmp_path / "bad.pt"
   bad.write_text("not a checkpoint")
@@ -86,7 +112,7 @@ def test_missing_checkpoint_and_invalid_options_give_one_line_errors(tmp_path, c
 
 
 def test_unknown_option_exits_non_zero():
-  proc = subprocess.run([sys.executable, "-m", "catwarp.cli", "train", "--no-such-option", "1"], capture_output=True, text=True)
+  proc = subprocess.run([sys.executable, "-m", "catwarp.cli", "train", "g1-flat", "--no-such-option", "1"], capture_output=True, text=True)
   assert proc.returncode == 2
   assert proc.stderr.strip() == "catwarp: error: Unrecognized options: --no-such-option, 1"
 
@@ -101,7 +127,7 @@ def test_missing_robot_package_is_a_one_line_error(monkeypatch, capsys, tmp_path
   monkeypatch.setattr(urdf_io, "robots_root", missing)
   g1.build_model.cache_clear()
   try:
-    assert main(["train", *TINY, "--run.log-dir", str(tmp_path)]) == 2
+    assert main(["train", "g1-flat", *TINY, "--run.log-dir", str(tmp_path)]) == 2
   finally:
     g1.build_model.cache_clear()
   assert capsys.readouterr().err.strip() == "catwarp: error: example-robot-data is not installed"
@@ -109,7 +135,7 @@ def test_missing_robot_package_is_a_one_line_error(monkeypatch, capsys, tmp_path
 
 def test_buffer_overflow_stops_training_with_a_clear_error(tmp_path, capsys):
   # one constraint row per world cannot hold the feet's contacts: every step overflows
-  code = main(["train", *TINY, "--env.njmax", "1", "--run.max-iterations", "2", "--run.log-dir", str(tmp_path)])
+  code = main(["train", "g1-flat", *TINY, "--env.njmax", "1", "--run.max-iterations", "2", "--run.log-dir", str(tmp_path)])
   assert code == 2
   err = capsys.readouterr().err.strip()
   assert err.startswith("catwarp: error: contact/constraint buffers overflowed") and "--env.njmax" in err

@@ -115,8 +115,8 @@ def test_two_rank_training_stays_in_step_and_only_rank_0_writes(tmp_path):
 def test_cli_gpus_flag_validates_and_runs_two_cpu_ranks(tmp_path):
   from catwarp.cli import main
 
-  assert main(["train", "--gpus", "0"]) == 2
-  args = ["train", "--task", "cartpole", "--gpus", "2", "--env.device", "cpu", "--env.nworld", "4", "--ppo.horizon", "4",
+  assert main(["train", "cartpole", "--gpus", "0"]) == 2
+  args = ["train", "cartpole", "--gpus", "2", "--env.device", "cpu", "--env.nworld", "4", "--ppo.horizon", "4",
           "--ppo.minibatch-size", "8", "--run.max-iterations", "2", "--run.log-dir", str(tmp_path), "--run.no-console"]  # fmt: skip
   assert main(args) == 0
   (run,) = tmp_path.iterdir()

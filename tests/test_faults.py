@@ -13,7 +13,7 @@ import pytest
 import torch
 
 TRAIN = [
-  sys.executable, "-m", "catwarp.cli", "train", "--task", "cartpole", "--env.device", "cpu", "--env.nworld", "8",
+  sys.executable, "-m", "catwarp.cli", "train", "cartpole", "--env.device", "cpu", "--env.nworld", "8",
   "--ppo.horizon", "8", "--ppo.minibatch-size", "64", "--ppo.epochs", "1", "--run.max-iterations", "1000000",
   "--run.save-interval", "1000000",
 ]  # fmt: skip
@@ -148,7 +148,7 @@ def test_a_signal_stops_every_rank_of_a_two_rank_run_with_one_checkpoint(tmp_pat
   assert len(payload["history"]) == payload["iteration"] and payload["config"]["gpus"] == 2
 
 
-CARTPOLE = ["train", "--task", "cartpole", "--env.device", "cpu", "--env.nworld", "4", "--ppo.horizon", "4",
+CARTPOLE = ["train", "cartpole", "--env.device", "cpu", "--env.nworld", "4", "--ppo.horizon", "4",
             "--ppo.minibatch-size", "8", "--ppo.epochs", "1", "--run.max-iterations", "1", "--run.no-console"]  # fmt: skip
 
 
@@ -191,8 +191,8 @@ def test_resume_takes_the_runs_own_settings_and_overrides_only_what_is_named(tmp
   from catwarp.cli import main
   from catwarp.resume import named_options
 
-  assert named_options(["train", "--ppo.lr", "1e-3", "--run.no-console", "--env.nworld=8", "--task", "x"]) == {
-    "ppo.lr", "run.console", "env.nworld", "task"
+  assert named_options(["train", "--ppo.lr", "1e-3", "--run.no-console", "--env.nworld=8", "--gpus", "1"]) == {
+    "ppo.lr", "run.console", "env.nworld", "gpus"
   }  # fmt: skip
   run = tmp_path / "r"
   assert main(CARTPOLE + ["--ppo.lr", "1e-3", "--cartpole.x-lim", "0.4", "--run.log-dir", str(tmp_path), "--run.run-name", "r"]) == 0
@@ -208,8 +208,8 @@ def test_resume_takes_the_runs_own_settings_and_overrides_only_what_is_named(tmp
   # a run at its limit says so and exits non-zero; another task does not fit
   assert main(["train", "--run.resume", str(run)]) == 2
   assert "already reached its limit (--run.max-iterations 2; it is at iteration 2" in capsys.readouterr().err
-  assert main(["train", "--run.resume", str(run), "--task", "g1-flat", "--run.max-iterations", "3"]) == 2
-  assert "--task g1-flat does not fit the resumed run, a cartpole run" in capsys.readouterr().err
+  assert main(["train", "g1-flat", "--run.resume", str(run), "--run.max-iterations", "3"]) == 2
+  assert "catwarp train g1-flat does not fit the resumed run, a cartpole run" in capsys.readouterr().err
 
 
 TIMING = {"elapsed_s", "warmup_s", "env_steps_per_s", "collect_s", "update_s"}
@@ -219,7 +219,7 @@ def test_resume_continues_exactly_as_the_uninterrupted_run(tmp_path, monkeypatch
   from catwarp import runner as runner_mod
   from catwarp.cli import main
 
-  args = ["train", "--task", "cartpole", "--env.device", "cpu", "--env.nworld", "8", "--ppo.horizon", "8",
+  args = ["train", "cartpole", "--env.device", "cpu", "--env.nworld", "8", "--ppo.horizon", "8",
           "--ppo.minibatch-size", "32", "--ppo.epochs", "2", "--run.max-iterations", "6"]  # fmt: skip
 
   def run(name: str, stop_at: int | None = None) -> pathlib.Path:
@@ -319,19 +319,28 @@ BAD_INPUT = [
   (["--run.max-time-s", "inf"], "--run.max-time-s must be finite, got inf"),
   (["--cartpole.x-lim", "-1"], "--cartpole.x-lim must be > 0, got -1.0"),
   (["--cartpole.fall-angle", "3"], "--cartpole.fall-angle must lie in (0, pi/2), got 3.0"),
-  (["--task", "g1-flat", "--velocity.command-lo", "2", "0", "0"], "--velocity.command-lo must be 3 values <= --velocity.command-hi"),
-  (["--task", "g1-flat", "--velocity.joint-noise", "-0.1"], "--velocity.joint-noise must be >= 0, got -0.1"),
-  (["--task", "g1-flat", "--velocity.single-axis-fraction", "1.5"], "--velocity.single-axis-fraction must lie in [0, 1], got 1.5"),
-  (["--task", "g1-flat", "--robot.timestep", "0"], "--robot.timestep must be > 0, got 0.0"),
+  (["g1-flat", "--velocity.command-lo", "2", "0", "0"], "--velocity.command-lo must be 3 values <= --velocity.command-hi"),
+  (["g1-flat", "--velocity.joint-noise", "-0.1"], "--velocity.joint-noise must be >= 0, got -0.1"),
+  (["g1-flat", "--velocity.single-axis-fraction", "1.5"], "--velocity.single-axis-fraction must lie in [0, 1], got 1.5"),
+  (["g1-flat", "--robot.timestep", "0"], "--robot.timestep must be > 0, got 0.0"),
   (["--velocity.h-min", "0.3"], "--velocity.h-min is an option of the g1-flat task, not of cartpole"),
+  (["g1-flat", "--cartpole.x-lim", "0.3"], "--cartpole.x-lim is an option of the cartpole task, not of g1-flat"),
+  (["--task", "g1-flat"], "the task is a subcommand: catwarp train g1-flat [OPTIONS]"),
+  (["no-such-task"], "name the task: catwarp train TASK [OPTIONS], got 'no-such-task'; known tasks: g1-flat, cartpole"),
 ]
 
 
-@pytest.mark.parametrize("args, says", BAD_INPUT, ids=[next(x for x in a if x != "--task" and x != "g1-flat") for a, _ in BAD_INPUT])
+@pytest.mark.parametrize("args, says", BAD_INPUT, ids=[" ".join(a[:2]) for a, _ in BAD_INPUT])
 def test_bad_input_gives_one_line_naming_the_option_and_exit_2(tmp_path, capsys, args, says):
+  """Each case's arguments follow `train cartpole` and tiny CPU options, or take the place of
+  `cartpole` where they start with a task name or `--task`."""
   from catwarp.cli import main
 
-  assert main(CARTPOLE + ["--run.log-dir", str(tmp_path)] + args) == 2
+  if args[0].startswith("--") and args[0] != "--task":
+    argv = CARTPOLE + ["--run.log-dir", str(tmp_path)] + args
+  else:
+    argv = ["train"] + args + CARTPOLE[2:] + ["--run.log-dir", str(tmp_path)]
+  assert main(argv) == 2
   err = capsys.readouterr().err.strip().splitlines()
   assert len(err) == 1 and err[0].startswith("catwarp: error: ") and says in err[0], err
   assert not any(tmp_path.iterdir())  # refused before any work
@@ -407,7 +416,7 @@ def test_checkpoints_that_do_not_fit_give_one_line(tmp_path, capsys):
 
   torch.save(torch.zeros(3), tmp_path / "foreign.pt")
   cases["foreign"] = (tmp_path / "foreign.pt", "is not a catwarp checkpoint")
-  variant("version", lambda p: p.update(version=7), "is of version 7; this catwarp reads version 1")
+  variant("version", lambda p: p.update(version=7), "is of version 7; this catwarp reads versions 1, 2")
   variant("missing", lambda p: p.pop("policy"), "lacks policy")
   variant("shape", lambda p: p["policy"].update({"actor.0.weight": torch.zeros(3, 3)}), "size mismatch for actor.0.weight")
   variant("field", lambda p: p["config"]["env"].update(warp_speed=9), "its config does not fit this catwarp (")
