@@ -7,7 +7,8 @@ constraints, terminations), CaT delta and c_max, episode bookkeeping, resets, ob
 Buffers (N = nworld):
   actions (N, na), last_actions (N, na), obs (N, nobs), critic_obs (N, ncobs), terminal_obs (N, ncobs)
   reward (N,), delta (N,), c (N, ncstr), done / terminated / timeout / nonfinite (N,) int32
-  c_max / p_max (ncstr,); per-world sums since the last pop_stats: stats (N, Stat.SIZE), violated (N, ncstr)
+  metrics (N, max(nmetric, 1)): the task's per-step figures (Task.metrics), written by its kernels
+  c_max / p_max (ncstr,); per-world sums since the last pop_stats: stats (N, Stat.SIZE + nmetric), violated (N, ncstr)
 """
 
 from __future__ import annotations
@@ -29,6 +30,18 @@ from catwarp.kernels import mdp
 from catwarp.kernels.constraints import Layout
 
 
+@dataclasses.dataclass(frozen=True)
+class Metric:
+  """A per-world figure that a task writes every step into `env.metrics[:, j]`, j its place in
+  `Task.metrics`. Training logs its mean over the iteration's world-steps as `name` (TensorBoard
+  train/NAME) and prints it as `label`; evaluation reports its mean over alive steps."""
+
+  name: str
+  label: str
+  doc: str
+  """What it is, with its unit: for the console's legend."""
+
+
 class Task(Protocol):
   """What a task supplies to `Env`: data (sizes, layout, defaults) plus launches of its kernels."""
 
@@ -41,6 +54,7 @@ class Task(Protocol):
   action_clip: float
   nconmax: int
   njmax: int
+  metrics: tuple[Metric, ...]
 
   # optional: `warp_modules`, the static Warp modules (Python module names) one step of the task
   # loads, which EnvConfig.compile_workers compiles in parallel up front
@@ -175,7 +189,9 @@ class Env:
     self.timeout = wp.zeros(n, dtype=int)
     self.episode_step = wp.zeros(n, dtype=int)
     self.episode_return = wp.zeros(n, dtype=float)
-    self.stats = wp.zeros((n, mdp.Stat.SIZE), dtype=float)
+    self.nmetric = len(t.metrics)
+    self.metrics = wp.zeros((n, max(self.nmetric, 1)), dtype=float)
+    self.stats = wp.zeros((n, mdp.Stat.SIZE + self.nmetric), dtype=float)
     self.step_counter = wp.zeros(1, dtype=int)
     self.all_worlds = wp.ones(n, dtype=int)
 
@@ -220,8 +236,8 @@ class Env:
       mdp.done_kernel,
       n,
       [
-        self.max_episode_steps, self.terminated, self.reward, self.delta, d.overflow, self.episode_step,
-        self.episode_return, self.done, self.timeout, self.stats,
+        self.max_episode_steps, self.nmetric, self.terminated, self.reward, self.delta, self.metrics, d.overflow,
+        self.episode_step, self.episode_return, self.done, self.timeout, self.stats,
       ],
     )  # fmt: skip
     self._launch(mdp.last_action_kernel, (n, t.num_actions), [self.actions, t.action_clip, self.last_actions])
@@ -322,7 +338,7 @@ class Env:
     return None
 
   def pop_stats(self) -> tuple[np.ndarray, np.ndarray]:
-    """(stats (Stat.SIZE,), violated world-steps per constraint element (ncstr,)) since the last call:
+    """(stats (Stat.SIZE + nmetric,), violated world-steps per constraint element (ncstr,)) since the last call:
     the per-world rows summed over worlds (in float64, one device-to-host copy), then zeroed."""
     with wp.ScopedDevice(self.device), self._scoped_stream():
       # nansum: a task's own statistic of a world's non-finite step is NaN (that world is counted in
@@ -332,7 +348,8 @@ class Env:
       host = sums.cpu().numpy()
       self.stats.zero_()
       self.violated.zero_()
-    return host[: mdp.Stat.SIZE], host[mdp.Stat.SIZE :]
+    k = mdp.Stat.SIZE + self.nmetric
+    return host[:k], host[k:]
 
   def contact_usage(self) -> tuple[int, int]:
     """(contacts in the pool after the last step, pool size)."""

@@ -1,8 +1,9 @@
 """Evaluation protocol (paper Sec. V-A): fixed command, N trials of T seconds, deterministic policy.
 
 Each world is one trial from a fresh reset; it ends at its first fall or at the time-out. Reported:
-the mean linear-velocity tracking term of r_vel over alive steps, the fall rate, and per constraint the
-share of alive steps in which any of its elements was violated (hard and soft summaries too).
+the mean of each of the task's metrics over alive steps (the velocity tasks': the linear tracking term
+of r_vel and its error), the fall rate, and per constraint the share of alive steps in which any of its
+elements was violated (hard and soft summaries too).
 """
 
 from __future__ import annotations
@@ -11,7 +12,6 @@ import dataclasses
 import time
 
 import torch
-import warp as wp
 
 from catwarp.config import CaTConfig, EnvConfig, PPOConfig, ppo_fields
 from catwarp.env import Env
@@ -23,7 +23,8 @@ class EvalResult:
   trials: int
   duration_s: float
   command: tuple[float, float, float]
-  track_lin: float
+  metrics: dict[str, float]
+  """The task's metrics (Task.metrics) averaged over alive steps."""
   falls: float
   hard_violation_rate: float
   soft_violation_rate: float
@@ -42,11 +43,11 @@ def evaluate_policy(env: Env, policy, steps: int) -> EvalResult:
   env.reset()
   obs, done, timeout = env.view("obs"), env.view("done"), env.view("timeout")
   c = env.view("c")
-  track = wp.to_torch(env.task.track_lin) if hasattr(env.task, "track_lin") else None
+  metrics = env.view("metrics")[:, : env.nmetric]
   alive = torch.ones(env.nworld, dtype=torch.bool, device=dev)
   fell = torch.zeros(env.nworld, dtype=torch.bool, device=dev)
   alive_steps = torch.zeros((), device=dev)
-  track_sum = torch.zeros((), device=dev)
+  metric_sums = torch.zeros(env.nmetric, device=dev)
   slices = layout.slices()
   hard = torch.tensor([t.hard for t in layout.terms for _ in range(t.size)], device=dev)
   per_term = {k: torch.zeros((), device=dev) for k in slices}
@@ -57,8 +58,7 @@ def evaluate_policy(env: Env, policy, steps: int) -> EvalResult:
     a = alive.float()
     alive_steps += a.sum()
     lengths += a
-    if track is not None:
-      track_sum += (track * a).sum()
+    metric_sums += (metrics * a[:, None]).sum(0)
     viol = c > 0
     for k, sl in slices.items():
       per_term[k] += (viol[:, sl].any(-1).float() * a).sum()
@@ -73,7 +73,7 @@ def evaluate_policy(env: Env, policy, steps: int) -> EvalResult:
     trials=env.nworld,
     duration_s=steps * env.policy_dt,
     command=cmd,  # type: ignore[arg-type]
-    track_lin=float(track_sum) / n if track is not None else float("nan"),
+    metrics={m.name: float(v) / n for m, v in zip(env.task.metrics, metric_sums.tolist())},
     falls=float(fell.float().mean()),
     hard_violation_rate=float(hard_sum) / n,
     soft_violation_rate=float(soft_sum) / n,

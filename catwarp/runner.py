@@ -529,8 +529,7 @@ class Runner:
       "collect_s": t_collect,
       "update_s": t_update,
       "reward": stats[Stat.REWARD_SUM] / steps,
-      "track_lin": stats[Stat.TRACK_LIN] / steps,
-      "track_err": stats[Stat.TRACK_ERR] / steps,
+      **{m.name: stats[Stat.SIZE + j] / steps for j, m in enumerate(self.env.task.metrics)},
       "delta": stats[Stat.DELTA_SUM] / steps,
       "episode_return": stats[Stat.RETURN_SUM] / episodes if stats[Stat.EPISODES] else float("nan"),
       "episode_length_s": stats[Stat.LENGTH_SUM] / episodes * self.env.policy_dt if stats[Stat.EPISODES] else float("nan"),
@@ -553,8 +552,9 @@ class Runner:
     if self.run_cfg.console and self.dist.is_main:
       if len(self.history) == 1:  # once: what the short names and figures mean
         terms = [t.name for t in self.env.task.layout.terms]
+        metrics = "".join(f"{m.label} {m.doc}, " for m in self.env.task.metrics)
         print(
-          "legend: r reward per step, track/err linear tracking term and error (m/s), delta mean CaT delta, "
+          f"legend: r reward per step, {metrics}delta mean CaT delta, "
           "ep mean episode length (- before any episode ended); violated constraint elements per 100 "
           "world-steps (several elements per constraint, so over 100 is possible): " + ", ".join(f"{_abbrev(t)} {t}" for t in terms)
           + "; shown only when not zero: MuJoCo-Warp's world-steps with overflowed contact/constraint "
@@ -562,13 +562,10 @@ class Runner:
           flush=True,
         )
       viol = " ".join(f"{_abbrev(k[10:])}={100 * v:.1f}" for k, v in row.items() if k.startswith("violation/"))
-      print(
-        f"it {self.iteration:5d} | {row['env_steps_per_s']:9.0f} steps/s | r {row['reward']:.3f} | "
-        f"track {row['track_lin']:.3f} err {row['track_err']:.3f} | delta {row['delta']:.3f} | "
-        f"ep {_seconds(row['episode_length_s'])} | viol/100 {viol}"
-        + _mjw_flags(row),
-        flush=True,
-      )
+      task = " ".join(f"{m.label} {row[m.name]:.3f}" for m in self.env.task.metrics)
+      parts = [f"it {self.iteration:5d}", f"{row['env_steps_per_s']:9.0f} steps/s", f"r {row['reward']:.3f}", task,
+               f"delta {row['delta']:.3f}", f"ep {_seconds(row['episode_length_s'])}", f"viol/100 {viol}"]  # fmt: skip
+      print(" | ".join(p for p in parts if p) + _mjw_flags(row), flush=True)
     return row
 
 

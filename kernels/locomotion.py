@@ -13,9 +13,12 @@ import warp as wp
 
 from catwarp.kernels.feet import SPAWNED
 from catwarp.kernels.math import quat_rotate_inv
-from catwarp.kernels.mdp import Stat, add_to_row
 
 wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
+
+# columns of the velocity task's metrics (env.metrics), in the order tasks.velocity declares them
+METRIC_TRACK_LIN = wp.constant(0)
+METRIC_TRACK_ERR = wp.constant(1)
 
 
 def obs_layout(njoint: int) -> dict[str, slice]:
@@ -93,14 +96,14 @@ def reward_kernel(
   actuator_force_in: wp.array2d(dtype=float),
   command_in: wp.array2d(dtype=float),
   # Out:
-  track_lin_out: wp.array(dtype=float),
   r_vel_out: wp.array(dtype=float),
   r_tau_out: wp.array(dtype=float),
   reward_out: wp.array(dtype=float),
-  # In/out:
-  stats_inout: wp.array2d(dtype=float),
+  metrics_out: wp.array2d(dtype=float),
 ):
-  """Table I: r_vel = exp(-||v^des_xy - v_xy|| / 0.25) + 0.5 exp(-|w^des_z - w_z| / 0.25), r_tau = ||tau||."""
+  """Table I: r_vel = exp(-||v^des_xy - v_xy|| / 0.25) + 0.5 exp(-|w^des_z - w_z| / 0.25), r_tau = ||tau||;
+  the task's metrics (N, 2): the linear tracking term (METRIC_TRACK_LIN) and ||v^des_xy - v_xy||
+  (METRIC_TRACK_ERR)."""
   worldid = wp.tid()
   g, v = base_frame(qpos_in, qvel_in, worldid)
   ex = command_in[worldid, 0] - v[0]
@@ -113,12 +116,11 @@ def reward_kernel(
     t = actuator_force_in[worldid, actid[k]]
     tau2 += t * t
   r_tau = wp.sqrt(tau2)
-  track_lin_out[worldid] = lin
   r_vel_out[worldid] = lin + ang
   r_tau_out[worldid] = r_tau
   reward_out[worldid] = w_vel * (lin + ang) + w_tau * r_tau
-  add_to_row(stats_inout, worldid, Stat.TRACK_LIN, lin)  # this world's own row: no atomics
-  add_to_row(stats_inout, worldid, Stat.TRACK_ERR, err)
+  metrics_out[worldid, METRIC_TRACK_LIN] = lin
+  metrics_out[worldid, METRIC_TRACK_ERR] = err
 
 
 @wp.kernel

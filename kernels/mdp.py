@@ -20,7 +20,8 @@ SOLVER_LIMIT_MASK = 512 | 1024
 
 
 class Stat:
-  """Column indices into the `stats` buffer, shape (nworld, Stat.SIZE)."""
+  """Column indices into the `stats` buffer, shape (nworld, Stat.SIZE + nmetric): these task-independent
+  sums first, then one column per metric the task declares (`Task.metrics`), at Stat.SIZE + j."""
 
   EPISODES = 0  # finished episodes
   RETURN_SUM = 1  # sum of undiscounted episode returns of finished episodes
@@ -30,12 +31,10 @@ class Stat:
   NAN_WORLDS = 5  # world-steps whose state was not finite (reset immediately)
   OVERFLOW_WORLDS = 6  # world-steps whose contact/constraint buffers overflowed
   STEPS = 7  # world-steps taken
-  TRACK_LIN = 8  # sum of the linear velocity tracking term of r_vel
-  TRACK_ERR = 9  # sum of ||v_des - v||_2
-  DELTA_SUM = 10  # sum of CaT delta
-  REWARD_SUM = 11  # sum of rewards
-  SOLVER_LIMIT = 12  # world-steps whose constraint solver or line search hit its iteration limit
-  SIZE = 16
+  DELTA_SUM = 8  # sum of CaT delta
+  REWARD_SUM = 9  # sum of rewards
+  SOLVER_LIMIT = 10  # world-steps whose constraint solver or line search hit its iteration limit
+  SIZE = 11
 
 
 @wp.kernel
@@ -116,10 +115,12 @@ def nonfinite_kernel(
 def done_kernel(
   # Model:
   max_episode_steps: int,
+  nmetric: int,
   # Data in:
   terminated_in: wp.array(dtype=int),
   reward_in: wp.array(dtype=float),
   delta_in: wp.array(dtype=float),
+  metrics_in: wp.array2d(dtype=float),
   # In/out:
   overflow_inout: wp.array(dtype=int),
   episode_step_inout: wp.array(dtype=int),
@@ -131,7 +132,8 @@ def done_kernel(
   stats_inout: wp.array2d(dtype=float),
 ):
   """done = terminated (a fall, or a non-finite state: nonfinite_kernel), time-out or buffer
-  overflow; only time-outs are bootstrapped."""
+  overflow; only time-outs are bootstrapped. Adds the step to this world's statistics, the task's
+  metrics (metrics_in[w, j], j < nmetric) at Stat.SIZE + j."""
   worldid = wp.tid()
   # A world whose buffers overflowed stepped on truncated contacts/constraints: end its episode like a
   # fall (no bootstrap from a state we cannot trust) and count it; the runner aborts if it is not rare.
@@ -150,6 +152,8 @@ def done_kernel(
   add_to_row(stats_inout, worldid, Stat.STEPS, 1.0)
   add_to_row(stats_inout, worldid, Stat.REWARD_SUM, r)
   add_to_row(stats_inout, worldid, Stat.DELTA_SUM, delta_in[worldid])
+  for j in range(nmetric):
+    add_to_row(stats_inout, worldid, Stat.SIZE + j, metrics_in[worldid, j])
   if terminated or timeout:
     add_to_row(stats_inout, worldid, Stat.EPISODES, 1.0)
     add_to_row(stats_inout, worldid, Stat.RETURN_SUM, ret)

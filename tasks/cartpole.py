@@ -50,6 +50,7 @@ class CartPoleTaskConfig:
 
 
 class CartPoleTask:
+  metrics = ()
   nconmax = 1
   njmax = 8
   num_actions = 1

@@ -15,7 +15,7 @@ import warp as wp
 
 from catwarp.cat import late_ramp
 from catwarp.config import require, require_finite
-from catwarp.env import TaskEntry
+from catwarp.env import Metric, TaskEntry
 from catwarp.kernels import constraints as cstr_k
 from catwarp.kernels import feet as feet_k
 from catwarp.kernels import locomotion as loco_k
@@ -132,6 +132,10 @@ class VelocityTask:
     "catwarp.kernels.mdp", "catwarp.kernels.locomotion", "catwarp.kernels.feet", "catwarp.kernels.constraints",
     "catwarp.kernels.cat",
   )  # fmt: skip
+  metrics = (  # in the columns kernels/locomotion.py writes (METRIC_TRACK_LIN, METRIC_TRACK_ERR)
+    Metric("track_lin", "track", "linear tracking term of r_vel, exp(-||v^des_xy - v_xy|| / 0.25)"),
+    Metric("track_err", "err", "linear velocity error ||v^des_xy - v_xy||, m/s"),
+  )
   nconmax = 32  # 8 foot spheres, plus capsules of a falling robot
   njmax = 128  # 4 pyramidal rows per contact, plus joint limits
 
@@ -195,7 +199,6 @@ class VelocityTask:
     self.command = wp.zeros((n, 3), dtype=float)
     self.command_fixed_on = wp.zeros(1, dtype=int)  # read by the captured graph: set in place
     self.command_fixed = wp.zeros((n, 3), dtype=float)
-    self.track_lin = wp.zeros(n, dtype=float)
     self.r_vel = wp.zeros(n, dtype=float)
     self.r_tau = wp.zeros(n, dtype=float)
     self.h_apex_min = wp.zeros(1, dtype=float)
@@ -222,7 +225,7 @@ class VelocityTask:
       n,
       inputs=[
         self.num_actions, self.actid, c.w_vel, c.w_tau, d.qpos, d.qvel, d.actuator_force, self.command,
-        self.track_lin, self.r_vel, self.r_tau, env.reward, env.stats,
+        self.r_vel, self.r_tau, env.reward, env.metrics,
       ],
     )  # fmt: skip
     wp.launch(

@@ -50,7 +50,7 @@ def test_eval_accepts_the_checkpoint(trained, tmp_path):
   assert code == 0
   result = json.loads(out.read_text())
   assert result["trials"] == 3 and result["duration_s"] == pytest.approx(0.5)
-  assert 0.0 <= result["track_lin"] <= 1.0 and 0.0 <= result["falls"] <= 1.0
+  assert 0.0 <= result["metrics"]["track_lin"] <= 1.0 and 0.0 <= result["falls"] <= 1.0
   assert set(result["violation_rate"]) >= {"joint_upper", "gait", "clearance", "tilt"}
 
 

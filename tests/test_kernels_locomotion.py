@@ -11,7 +11,7 @@ from conftest import f32, i32, launch
 from catwarp.kernels import constraints as cstr_k
 from catwarp.kernels import feet as feet_k
 from catwarp.kernels import locomotion as loco_k
-from catwarp.kernels.mdp import Stat
+from catwarp.tasks.velocity import VelocityTask
 
 N, J = 3, 2
 
@@ -84,11 +84,13 @@ def test_rewards_table1(state):
   qpos, qvel = state
   tau = np.array([[10.0, -20.0, 99.0], [0.0, 0.0, 1.0], [3.0, 4.0, 0.0]], np.float32)  # actuator 2 not a policy joint
   cmd = np.array([[0.6, 0.0, 0.0], [0.0, 0.3, -0.5], [1.0, 1.0, 1.0]], np.float32)
-  outs = [wp.zeros(N, dtype=float, device="cpu") for _ in range(4)]
-  stats = wp.zeros((N, Stat.SIZE), dtype=float, device="cpu")  # one row per world
+  outs = [wp.zeros(N, dtype=float, device="cpu") for _ in range(3)]
+  metrics = wp.zeros((N, 2), dtype=float, device="cpu")  # the task's metrics: tracking term, error
   w_tau = -0.01
-  launch(loco_k.reward_kernel, N, [J, i32([0, 1]), 1.0, w_tau, f32(qpos), f32(qvel), f32(tau), f32(cmd), *outs, stats])
-  track, r_vel, r_tau, reward = (o.numpy() for o in outs)
+  launch(loco_k.reward_kernel, N, [J, i32([0, 1]), 1.0, w_tau, f32(qpos), f32(qvel), f32(tau), f32(cmd), *outs, metrics])
+  r_vel, r_tau, reward = (o.numpy() for o in outs)
+  track, track_err = metrics.numpy()[:, 0], metrics.numpy()[:, 1]
+  assert [m.name for m in VelocityTask.metrics] == ["track_lin", "track_err"]  # the columns the kernel writes
   for w, (_, v) in enumerate(np_base(qpos, qvel)):
     err = np.linalg.norm(cmd[w, :2] - v[:2])
     lin = np.exp(-err / 0.25)
@@ -97,8 +99,7 @@ def test_rewards_table1(state):
     assert r_vel[w] == pytest.approx(lin + ang, rel=1e-4)
     assert r_tau[w] == pytest.approx(np.linalg.norm(tau[w, :2]), rel=1e-5)
     assert reward[w] == pytest.approx(lin + ang + w_tau * np.linalg.norm(tau[w, :2]), rel=1e-4)
-    assert stats.numpy()[w, Stat.TRACK_LIN] == pytest.approx(lin, rel=1e-4, abs=1e-7)
-    assert stats.numpy()[w, Stat.TRACK_ERR] == pytest.approx(err, rel=1e-4)
+    assert track_err[w] == pytest.approx(err, rel=1e-4)
 
 
 def test_constraints_table1(state):

@@ -31,11 +31,14 @@ def test_done_kernel_bookkeeping():
   episode_step = i32([5, 7, 9, 0])  # world 2 reaches max_episode_steps = 10
   episode_return = f32([10.0, 20.0, 30.0, 0.0])
   done, timeout = wp.zeros(n, dtype=int, device="cpu"), wp.zeros(n, dtype=int, device="cpu")
-  stats = wp.zeros((n, Stat.SIZE), dtype=float, device="cpu")
+  metrics = np.array([[0.5, -1.0], [0.25, 2.0], [1.0, 0.0], [0.0, 3.0]], np.float32)  # a task's two metrics
+  stats = wp.zeros((n, Stat.SIZE + 2), dtype=float, device="cpu")
   stats.fill_(1.0)  # rows accumulate: every figure below is one more than this step's
   launch(
-    mdp.done_kernel, n, [10, terminated, reward, delta, overflow, episode_step, episode_return, done, timeout, stats]
-  )
+    mdp.done_kernel,
+    n,
+    [10, 2, terminated, reward, delta, f32(metrics), overflow, episode_step, episode_return, done, timeout, stats],
+  )  # fmt: skip
   np.testing.assert_array_equal(done.numpy(), [0, 1, 1, 1])
   np.testing.assert_array_equal(timeout.numpy(), [0, 0, 1, 0])
   np.testing.assert_array_equal(episode_step.numpy(), [6, 0, 0, 0])
@@ -52,11 +55,12 @@ def test_done_kernel_bookkeeping():
   np.testing.assert_allclose(rows[:, Stat.DELTA_SUM], delta.numpy())
   np.testing.assert_array_equal(rows[:, Stat.OVERFLOW_WORLDS], 0)
   np.testing.assert_array_equal(rows[:, Stat.SOLVER_LIMIT], [0, 0, 1, 1])
+  np.testing.assert_allclose(rows[:, Stat.SIZE :], metrics)  # the task's metrics after the fixed columns
   # a real buffer overflow (NEFC) ends the episode like a fall and is counted
   launch(
     mdp.done_kernel,
     1,
-    [10, i32([0]), f32([0.0]), f32([0.0]), i32([1]), i32([0]), f32([0.0]), done, timeout, stats],
+    [10, 0, i32([0]), f32([0.0]), f32([0.0]), f32(np.zeros((1, 1))), i32([1]), i32([0]), f32([0.0]), done, timeout, stats],
   )  # fmt: skip
   assert done.numpy()[0] == 1 and timeout.numpy()[0] == 0
   np.testing.assert_array_equal(stats.numpy()[:, Stat.OVERFLOW_WORLDS] - 1.0, [1, 0, 0, 0])

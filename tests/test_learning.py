@@ -51,5 +51,5 @@ def test_committed_g1_policy_walks_on_the_cpu():
   ckpt = pathlib.Path(__file__).parents[1] / "bench/results/h200_20261216_0658/model.pt"
   result = evaluate_checkpoint(str(ckpt), trials=4, duration_s=5.0, device="cpu")
   assert result.falls == 0.0
-  assert result.track_lin > 0.7  # 0.78 here; a standing or falling robot scores < 0.25 at 0.6 m/s
+  assert result.metrics["track_lin"] > 0.7  # 0.78 here; a standing or falling robot scores < 0.25 at 0.6 m/s
   assert result.hard_violation_rate < 0.01
