@@ -1,13 +1,15 @@
 """Table I constraints as per-world, per-element violations: c > 0 is violated.
 
-`c` has shape (nworld, ncstr) with the element layout of `LocomotionLayout`. The base is a free
-joint (see locomotion.py); feet come from feet.py as (nworld, 2) buffers.
+`c` has shape (nworld, ncstr) with the element layout of `locomotion_layout`, whose offsets the
+kernel takes as arguments (`Layout.offsets`), so the layout is the one place a term is placed. The
+base is a free joint (see locomotion.py); feet come from feet.py as (nworld, nfeet) buffers.
 """
 
 import dataclasses
 
 import warp as wp
 
+from catwarp.kernels.ground import Ground, ground_height
 from catwarp.kernels.locomotion import base_frame
 
 wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
@@ -42,8 +44,14 @@ class Layout:
   def slices(self) -> dict[str, slice]:
     return {t.name: slice(self.offset(t.name), self.offset(t.name) + t.size) for t in self.terms}
 
+  def offsets(self) -> list[int]:
+    """The offset of every term, in layout order: the trailing arguments of the kernel that writes c."""
+    return [self.offset(t.name) for t in self.terms]
 
-def locomotion_layout(njoint: int) -> Layout:
+
+def locomotion_layout(njoint: int, nfeet: int = 2) -> Layout:
+  """The G1's Table I terms, the feet's (gait, clearance, tilt) one element per foot. The order of the
+  terms is the order of the offset arguments of locomotion_constraint_kernel."""
   return Layout((
     Term("joint_upper", njoint, hard=True),
     Term("joint_lower", njoint, hard=True),
@@ -52,9 +60,9 @@ def locomotion_layout(njoint: int) -> Layout:
     Term("action_rate", njoint, hard=False),
     Term("ori", 1, hard=False),
     Term("height", 1, hard=False),
-    Term("gait", 2, hard=False),
-    Term("clearance", 2, hard=False, late=True),
-    Term("tilt", 2, hard=False, late=True),
+    Term("gait", nfeet, hard=False),
+    Term("clearance", nfeet, hard=False, late=True),
+    Term("tilt", nfeet, hard=False, late=True),
   ))
 
 
@@ -62,6 +70,8 @@ def locomotion_layout(njoint: int) -> Layout:
 def locomotion_constraint_kernel(
   # Model:
   njoint: int,
+  nfeet: int,
+  phase_offset: wp.array(dtype=float),
   qadr: wp.array(dtype=int),
   dadr: wp.array(dtype=int),
   actid: wp.array(dtype=int),
@@ -76,6 +86,7 @@ def locomotion_constraint_kernel(
   h_min: float,
   tilt_lim: float,
   h_apex_min: wp.array(dtype=float),
+  ground: Ground,
   # Data in:
   qpos_in: wp.array2d(dtype=float),
   qvel_in: wp.array2d(dtype=float),
@@ -89,33 +100,42 @@ def locomotion_constraint_kernel(
   foot_tilt_in: wp.array2d(dtype=float),
   # Out:
   c_out: wp.array2d(dtype=float),
+  # Layout (Layout.offsets of locomotion_layout):
+  o_joint_upper: int,
+  o_joint_lower: int,
+  o_torque: int,
+  o_joint_velocity: int,
+  o_action_rate: int,
+  o_ori: int,
+  o_height: int,
+  o_gait: int,
+  o_clearance: int,
+  o_tilt: int,
 ):
-  """Writes c for one world in the order of locomotion_layout (h_apex_min is (1,), set by the curriculum)."""
+  """Writes c for one world (h_apex_min is (1,), set by the curriculum). Foot f's gait clock is
+  phi + 2 pi phase_offset[f]: it should stand while its sine is above 0.1 and swing below -0.1."""
   worldid = wp.tid()
-  n = njoint
-  for k in range(n):
+  for k in range(njoint):
     q = qpos_in[worldid, qadr[k]]
-    c_out[worldid, k] = q - q_upper[k]
-    c_out[worldid, n + k] = q_lower[k] - q
-    c_out[worldid, 2 * n + k] = wp.abs(actuator_force_in[worldid, actid[k]]) - tau_lim[k]
-    c_out[worldid, 3 * n + k] = wp.abs(qvel_in[worldid, dadr[k]]) - qdot_lim[k]
+    c_out[worldid, o_joint_upper + k] = q - q_upper[k]
+    c_out[worldid, o_joint_lower + k] = q_lower[k] - q
+    c_out[worldid, o_torque + k] = wp.abs(actuator_force_in[worldid, actid[k]]) - tau_lim[k]
+    c_out[worldid, o_joint_velocity + k] = wp.abs(qvel_in[worldid, dadr[k]]) - qdot_lim[k]
     a = wp.clamp(actions_in[worldid, k], -action_clip, action_clip)
-    c_out[worldid, 4 * n + k] = wp.abs((a - last_actions_in[worldid, k]) / dt) - action_rate_lim
-  i = 5 * n
+    c_out[worldid, o_action_rate + k] = wp.abs((a - last_actions_in[worldid, k]) / dt) - action_rate_lim
   g, v = base_frame(qpos_in, qvel_in, worldid)
-  c_out[worldid, i] = wp.sqrt(g[0] * g[0] + g[1] * g[1]) - ori_lim
-  c_out[worldid, i + 1] = h_min - qpos_in[worldid, 2]
-  phi = 2.0 * wp.pi * phase_in[worldid]
-  for f in range(2):
-    s = wp.sin(phi + float(f) * wp.pi)
+  c_out[worldid, o_ori] = wp.sqrt(g[0] * g[0] + g[1] * g[1]) - ori_lim
+  c_out[worldid, o_height] = h_min - (qpos_in[worldid, 2] - ground_height(ground, qpos_in[worldid, 0], qpos_in[worldid, 1]))
+  for f in range(nfeet):
+    s = wp.sin(2.0 * wp.pi * (phase_in[worldid] + phase_offset[f]))
     contact = foot_contact_in[worldid, f] != 0
     gait = (contact and s > 0.1) or ((not contact) and s < -0.1)
-    c_out[worldid, i + 2 + f] = float(gait)
+    c_out[worldid, o_gait + f] = float(gait)
     clearance = float(0.0)
     if foot_touchdown_in[worldid, f] != 0:
       clearance = h_apex_min[0] - foot_last_apex_in[worldid, f]
-    c_out[worldid, i + 4 + f] = clearance
+    c_out[worldid, o_clearance + f] = clearance
     tilt = float(0.0)
     if not contact:
       tilt = foot_tilt_in[worldid, f] - tilt_lim
-    c_out[worldid, i + 6 + f] = tilt
+    c_out[worldid, o_tilt + f] = tilt

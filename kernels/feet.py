@@ -11,6 +11,8 @@ and its spawn height is no apex.
 
 import warp as wp
 
+from catwarp.kernels.ground import Ground, ground_height
+
 wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
 
 CONTACT_DIST = 0.002  # a foot geom closer than this (m) to the ground is in contact
@@ -51,6 +53,7 @@ def foot_state_kernel(
   # Model:
   foot_body: wp.array(dtype=int),
   dt: float,
+  ground: Ground,
   # Data in:
   xpos_in: wp.array2d(dtype=wp.vec3),
   xmat_in: wp.array2d(dtype=wp.mat33),
@@ -65,10 +68,11 @@ def foot_state_kernel(
   touchdown_out: wp.array2d(dtype=int),
   tilt_out: wp.array2d(dtype=float),
 ):
-  """Height of the foot frame above flat ground, apex of the swing, touchdown events, ||^j g_xy|| of each foot."""
+  """Height of the foot frame above the ground below it, apex of the swing, touchdown events, ||^j g_xy|| of each foot."""
   worldid, f = wp.tid()
   body = foot_body[f]
-  h = xpos_in[worldid, body][2]  # flat ground at z = 0
+  p = xpos_in[worldid, body]
+  h = p[2] - ground_height(ground, p[0], p[1])
   rot = xmat_in[worldid, body]
   # gravity (0, 0, -1) in the foot frame is -R^T e_z = -(R[2, 0], R[2, 1], R[2, 2]).
   tilt = wp.sqrt(rot[2, 0] * rot[2, 0] + rot[2, 1] * rot[2, 1])

@@ -4,14 +4,15 @@ The base is a free joint: qpos[0:3] position, qpos[3:7] quaternion (w, x, y, z),
 linear velocity, qvel[3:6] body-frame angular velocity. `qadr`/`dadr` (njoint,) address the
 policy's joints in qpos/qvel; `actid` (njoint,) their actuators.
 
-Observation layout (nobs = 3 * njoint + 13), see `obs_layout`:
+Observation layout (nobs = 3 * njoint + 2 * nfeet + 9), see `obs_layout`:
   [q - q_0 (njoint), qdot (njoint), a_{t-1} (njoint), w (3), ^w g (3),
-   cos phi_L, sin phi_L, cos phi_R, sin phi_R (4), v_x^des, v_y^des, w_z^des (3)]
+   cos phi_f, sin phi_f per foot (2 nfeet; phi_f = phi + 2 pi phase_offset[f]), v_x^des, v_y^des, w_z^des (3)]
 """
 
 import warp as wp
 
 from catwarp.kernels.feet import SPAWNED
+from catwarp.kernels.ground import Ground, ground_height
 from catwarp.kernels.math import quat_rotate_inv
 
 wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
@@ -21,9 +22,10 @@ METRIC_TRACK_LIN = wp.constant(0)
 METRIC_TRACK_ERR = wp.constant(1)
 
 
-def obs_layout(njoint: int) -> dict[str, slice]:
+def obs_layout(njoint: int, nfeet: int = 2) -> dict[str, slice]:
+  """Slices of the actor observation, in the order observation_kernel writes them (its offsets)."""
   n = njoint
-  names = [("q", n), ("qdot", n), ("last_action", n), ("ang_vel", 3), ("gravity", 3), ("phase", 4), ("command", 3)]
+  names = [("q", n), ("qdot", n), ("last_action", n), ("ang_vel", 3), ("gravity", 3), ("phase", 2 * nfeet), ("command", 3)]
   out, i = {}, 0
   for name, size in names:
     out[name] = slice(i, i + size)
@@ -47,6 +49,8 @@ def base_frame(qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float), wor
 def observation_kernel(
   # Model:
   njoint: int,
+  nfeet: int,
+  phase_offset: wp.array(dtype=float),
   qadr: wp.array(dtype=int),
   dadr: wp.array(dtype=int),
   q0: wp.array(dtype=float),
@@ -74,13 +78,13 @@ def observation_kernel(
   for j in range(3):
     obs_out[worldid, i + j] = qvel_in[worldid, 3 + j]
     obs_out[worldid, i + 3 + j] = g[j]
-  phi = 2.0 * wp.pi * phase_in[worldid]
-  obs_out[worldid, i + 6] = wp.cos(phi)
-  obs_out[worldid, i + 7] = wp.sin(phi)
-  obs_out[worldid, i + 8] = wp.cos(phi + wp.pi)
-  obs_out[worldid, i + 9] = wp.sin(phi + wp.pi)
+  for f in range(nfeet):
+    phi = 2.0 * wp.pi * (phase_in[worldid] + phase_offset[f])
+    obs_out[worldid, i + 6 + 2 * f] = wp.cos(phi)
+    obs_out[worldid, i + 7 + 2 * f] = wp.sin(phi)
+  i += 6 + 2 * nfeet
   for j in range(3):
-    obs_out[worldid, i + 10 + j] = command_in[worldid, j]
+    obs_out[worldid, i + j] = command_in[worldid, j]
 
 
 @wp.kernel
@@ -128,16 +132,18 @@ def termination_kernel(
   # Model:
   fall_height: float,
   fall_gravity_z: float,
+  ground: Ground,
   # Data in:
   qpos_in: wp.array2d(dtype=float),
   qvel_in: wp.array2d(dtype=float),
   # Out:
   terminated_out: wp.array(dtype=int),
 ):
-  """A fall: base below fall_height or tilted so that ^w g_z > fall_gravity_z."""
+  """A fall: base less than fall_height above the ground or tilted so that ^w g_z > fall_gravity_z."""
   worldid = wp.tid()
   g, v = base_frame(qpos_in, qvel_in, worldid)
-  terminated_out[worldid] = int(qpos_in[worldid, 2] < fall_height or g[2] > fall_gravity_z)
+  h = qpos_in[worldid, 2] - ground_height(ground, qpos_in[worldid, 0], qpos_in[worldid, 1])
+  terminated_out[worldid] = int(h < fall_height or g[2] > fall_gravity_z)
 
 
 @wp.kernel
@@ -188,7 +194,7 @@ def command_kernel(
 
 @wp.kernel
 def phase_kernel(phase_step: float, phase_inout: wp.array(dtype=float)):
-  """Gait clock phi / 2 pi in [0, 1): the left leg at phi, the right leg at phi + pi."""
+  """Gait clock phi / 2 pi in [0, 1); foot f runs at phi + 2 pi phase_offset[f] (the robot's gait)."""
   worldid = wp.tid()
   phase_inout[worldid] = wp.mod(phase_inout[worldid] + phase_step, 1.0)
 
@@ -200,10 +206,13 @@ def reset_kernel(
   nq: int,
   nv: int,
   njoint: int,
+  nfeet: int,
   qadr: wp.array(dtype=int),
   key_qpos: wp.array(dtype=float),
   joint_noise: float,
   yaw_range: float,
+  ground: Ground,
+  spawn_origin: wp.array(dtype=wp.vec2),
   # In:
   step_counter: wp.array(dtype=int),
   mask_in: wp.array(dtype=int),
@@ -216,13 +225,18 @@ def reset_kernel(
   last_apex_out: wp.array2d(dtype=float),
   swing_time_out: wp.array2d(dtype=float),
 ):
-  """Reset masked worlds to the standing keyframe with joint noise, a random heading and gait phase."""
+  """Reset masked worlds to the standing keyframe with joint noise, a random heading and gait phase,
+  the base at the world's spawn origin (x, y) and the keyframe's height above the ground there."""
   worldid = wp.tid()
   if mask_in[worldid] == 0:
     return
   rng = wp.rand_init(seed + 7919 * step_counter[0], 3 * worldid + 2)
   for i in range(nq):
     qpos_out[worldid, i] = key_qpos[i]
+  o = spawn_origin[worldid]
+  qpos_out[worldid, 0] = key_qpos[0] + o[0]
+  qpos_out[worldid, 1] = key_qpos[1] + o[1]
+  qpos_out[worldid, 2] = key_qpos[2] + ground_height(ground, o[0] + key_qpos[0], o[1] + key_qpos[1])
   for i in range(nv):
     qvel_out[worldid, i] = 0.0
   for k in range(njoint):
@@ -233,7 +247,7 @@ def reset_kernel(
   qpos_out[worldid, 5] = 0.0
   qpos_out[worldid, 6] = wp.sin(half)
   phase_out[worldid] = wp.randf(rng)
-  for f in range(2):
+  for f in range(nfeet):
     contact_prev_out[worldid, f] = SPAWNED  # the first landing closes no swing (feet.py)
     apex_out[worldid, f] = 0.0
     last_apex_out[worldid, f] = 0.0

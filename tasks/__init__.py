@@ -8,9 +8,9 @@ eval, view and resume rebuild it from there.
 from __future__ import annotations
 
 from catwarp.env import Task, TaskEntry
-from catwarp.tasks import cartpole, velocity
+from catwarp.tasks import cartpole, g1_flat, solo12_flat
 
-TASKS: dict[str, TaskEntry] = {e.name: e for e in (velocity.G1_FLAT, cartpole.CARTPOLE)}
+TASKS: dict[str, TaskEntry] = {e.name: e for e in (g1_flat.G1_FLAT, solo12_flat.SOLO12_FLAT, cartpole.CARTPOLE)}
 
 
 def task_entry(name: str) -> TaskEntry:

@@ -1,8 +1,9 @@
-"""G1 velocity tracking with CaT (paper Sec. IV, Table I), on flat ground.
+"""Velocity tracking with CaT (paper Sec. IV, Table I) for any legged RobotDescription, on flat ground.
 
-Limits are the G1's: torque and joint velocity from its URDF (stated fractions), the geometric ones
-scaled from the H1's Table I by the ratio of standing pelvis heights, G1 0.78 m / H1 1.04 m = 0.75.
-`PAPER_H1_LIMITS` keeps the paper's values for reference and for an H1-sized robot.
+VelocityConfig's defaults are the G1's limits: torque and joint velocity as stated fractions of its
+URDF's, the geometric ones scaled from the H1's Table I by the ratio of standing pelvis heights,
+G1 0.78 m / H1 1.04 m = 0.75. `PAPER_H1_LIMITS` keeps the paper's values for reference and for an
+H1-sized robot; another robot's task file sets its own (tasks/solo12_flat.py).
 """
 
 from __future__ import annotations
@@ -15,12 +16,12 @@ import warp as wp
 
 from catwarp.cat import late_ramp
 from catwarp.config import require, require_finite
-from catwarp.env import Metric, TaskEntry
+from catwarp.env import Metric
 from catwarp.kernels import constraints as cstr_k
 from catwarp.kernels import feet as feet_k
+from catwarp.kernels import ground as ground_k
 from catwarp.kernels import locomotion as loco_k
-from catwarp.robots import g1
-from catwarp.robots import urdf as urdf_io
+from catwarp.robots.description import RobotDescription
 
 # Table I for the H1 (leg / ankle / arm where three values are given).
 PAPER_H1_LIMITS = {
@@ -102,15 +103,13 @@ class VelocityConfig:
 
 
 @dataclasses.dataclass
-class G1FlatConfig:
-  """The option sections of the g1-flat task."""
+class VelocitySections:
+  """The option sections of a velocity-tracking task; a robot's task adds `robot`, its SimOptions."""
 
   velocity: VelocityConfig = dataclasses.field(default_factory=VelocityConfig)
   """Commands, rewards and constraints of velocity tracking (Table I)."""
-  robot: g1.G1Options = dataclasses.field(default_factory=g1.G1Options)
-  """Simulation options of the G1 model (physics timestep, solver iterations, ...)."""
 
-  def with_fixed_command(self, command: tuple[float, float, float] | None, resample_s: float | None) -> G1FlatConfig:
+  def with_fixed_command(self, command: tuple[float, float, float] | None, resample_s: float | None):
     """For evaluation: track `command` (v_x, v_y, w_z) in every world instead of sampling, and/or
     resample every `resample_s` seconds (None leaves either as trained)."""
     vel = self.velocity
@@ -122,7 +121,8 @@ class G1FlatConfig:
 
 
 class VelocityTask:
-  """Task protocol of catwarp.env for the G1: kernels of kernels/feet, locomotion, constraints."""
+  """Task protocol of catwarp.env for a legged robot (a RobotDescription): kernels of kernels/feet,
+  locomotion and constraints, with one gait clock per foot at the robot's phase offsets."""
 
   # the static Warp modules one env step loads (kernel builders' modules are made at first use and
   # cannot be compiled ahead); tests/test_env.py checks this list against a step
@@ -133,28 +133,31 @@ class VelocityTask:
     "catwarp.kernels.cat",
   )  # fmt: skip
   metrics = (  # in the columns kernels/locomotion.py writes (METRIC_TRACK_LIN, METRIC_TRACK_ERR)
-    Metric("track_lin", "track", "linear tracking term of r_vel, exp(-||v^des_xy - v_xy|| / 0.25)"),
-    Metric("track_err", "err", "linear velocity error ||v^des_xy - v_xy||, m/s"),
+    Metric("track_lin", "track", "linear tracking term of r_vel exp(-||v^des_xy - v_xy|| / 0.25)"),
+    Metric("track_err", "err", "linear velocity error ||v^des_xy - v_xy|| in m/s"),
   )
   nconmax = 32  # 8 foot spheres, plus capsules of a falling robot
   njmax = 128  # 4 pyramidal rows per contact, plus joint limits
 
-  def __init__(self, cfg: VelocityConfig | None = None, robot: g1.G1Options | None = None, name: str = "g1-flat"):
+  def __init__(self, description: RobotDescription, cfg: VelocityConfig | None = None, robot=None, name: str = "velocity"):
+    """`description` the robot, `robot` its SimOptions (None: the defaults), `name` the registry's."""
+    self.description = description
     self.cfg = cfg or VelocityConfig()
     self.cfg.validate()
-    self.robot = robot or g1.G1Options()
+    self.robot = robot or description.options()
     self.name = name
-    self.joints = g1.LEG_JOINTS
+    self.joints = description.policy_joints
+    self.nfeet = description.nfeet
     self.num_actions = len(self.joints)
-    self.num_obs = 3 * self.num_actions + 13
+    self.obs_layout = loco_k.obs_layout(self.num_actions, self.nfeet)
+    self.num_obs = max(s.stop for s in self.obs_layout.values())
     self.num_critic_obs = self.num_obs
-    self.layout = cstr_k.locomotion_layout(self.num_actions)
-    self.obs_layout = loco_k.obs_layout(self.num_actions)
+    self.layout = cstr_k.locomotion_layout(self.num_actions, self.nfeet)
     self.action_scale = self.cfg.action_scale
     self.action_clip = self.cfg.action_clip
 
   def build_model(self) -> mujoco.MjModel:
-    return g1.build_model(self.robot)
+    return self.description.build_model(self.robot)
 
   def actuator_ids(self, mjm: mujoco.MjModel) -> np.ndarray:
     by_joint = {mjm.joint(int(mjm.actuator_trnid[a, 0])).name: a for a in range(mjm.nu)}
@@ -163,9 +166,9 @@ class VelocityTask:
   # -- Task protocol --------------------------------------------------------------------------------
 
   def setup(self, env) -> None:
-    mjm, n, c = env.mjm, env.nworld, self.cfg
+    mjm, n, c, nf = env.mjm, env.nworld, self.cfg, self.nfeet
     jids = [mjm.joint(j).id for j in self.joints]
-    limits = urdf_io.read_joint_limits(g1.urdf_path())
+    limits = self.description.joint_limits()
     key = mjm.key_qpos[0]
     f32 = lambda x: wp.array(np.asarray(x, np.float32), dtype=float)  # noqa: E731
     i32 = lambda x: wp.array(np.asarray(x, np.int32), dtype=int)  # noqa: E731
@@ -173,28 +176,34 @@ class VelocityTask:
     self.dadr = i32([mjm.jnt_dofadr[j] for j in jids])
     self.actid = i32(self.actuator_ids(mjm))
     self.q0 = f32([key[mjm.jnt_qposadr[j]] for j in jids])
-    self.q_lower = f32([mjm.jnt_range[j, 0] for j in jids])
-    self.q_upper = f32([mjm.jnt_range[j, 1] for j in jids])
+    self.q_lower = f32([limits[j].lower for j in self.joints])
+    self.q_upper = f32([limits[j].upper for j in self.joints])
     self.tau_lim = f32([c.torque_fraction * limits[j].effort for j in self.joints])
     self.qdot_lim = f32([c.joint_velocity_fraction * limits[j].velocity for j in self.joints])
     self.key_qpos = f32(key)
+    # foot f's geoms: its body's `*_foot_*` spheres (robots/spec.py)
+    foot_ids = [mjm.body(b).id for b in self.description.feet]
     geom_foot = np.full(mjm.ngeom, -1, np.int32)
     for g in range(mjm.ngeom):
-      name = mjm.geom(g).name
-      if "_foot_" in name:
-        geom_foot[g] = 0 if name.startswith("left") else 1
+      if "_foot_" in mjm.geom(g).name and mjm.geom_bodyid[g] in foot_ids:
+        geom_foot[g] = foot_ids.index(mjm.geom_bodyid[g])
+    if not all((geom_foot == f).any() for f in range(nf)):
+      raise ValueError(f"{self.description.name}: every foot body needs a `*_foot_*` geom; found {geom_foot.tolist()}")
     self.geom_foot = i32(geom_foot)
     # the ground: geoms of the world body (the floor plane; terrain later), static in every world
     self.geom_ground = i32(mjm.geom_bodyid == 0)
-    self.foot_body = i32([mjm.body(b).id for b in g1.FEET])
-    self.foot_contact = wp.zeros((n, 2), dtype=int)
-    self.contact_prev = wp.zeros((n, 2), dtype=int)
-    self.touchdown = wp.zeros((n, 2), dtype=int)
-    self.apex = wp.zeros((n, 2), dtype=float)
-    self.last_apex = wp.zeros((n, 2), dtype=float)
-    self.swing_time = wp.zeros((n, 2), dtype=float)
-    self.foot_height = wp.zeros((n, 2), dtype=float)
-    self.foot_tilt = wp.zeros((n, 2), dtype=float)
+    self.foot_body = i32(foot_ids)
+    self.phase_offset = f32(self.description.gait_phase_offsets)
+    self.ground = ground_k.flat_ground()  # what the heights above ground are measured from
+    self.spawn_origin = wp.zeros(n, dtype=wp.vec2)  # (x, y) per world: all at the origin on flat ground
+    self.foot_contact = wp.zeros((n, nf), dtype=int)
+    self.contact_prev = wp.zeros((n, nf), dtype=int)
+    self.touchdown = wp.zeros((n, nf), dtype=int)
+    self.apex = wp.zeros((n, nf), dtype=float)
+    self.last_apex = wp.zeros((n, nf), dtype=float)
+    self.swing_time = wp.zeros((n, nf), dtype=float)
+    self.foot_height = wp.zeros((n, nf), dtype=float)
+    self.foot_tilt = wp.zeros((n, nf), dtype=float)
     self.phase = wp.zeros(n, dtype=float)
     self.command = wp.zeros((n, 3), dtype=float)
     self.command_fixed_on = wp.zeros(1, dtype=int)  # read by the captured graph: set in place
@@ -214,9 +223,9 @@ class VelocityTask:
     )
     wp.launch(
       feet_k.foot_state_kernel,
-      (n, 2),
+      (n, self.nfeet),
       inputs=[
-        self.foot_body, env.policy_dt, d.xpos, d.xmat, self.foot_contact, self.contact_prev, self.apex,
+        self.foot_body, env.policy_dt, self.ground, d.xpos, d.xmat, self.foot_contact, self.contact_prev, self.apex,
         self.swing_time, self.foot_height, self.last_apex, self.touchdown, self.foot_tilt,
       ],
     )  # fmt: skip
@@ -232,13 +241,15 @@ class VelocityTask:
       cstr_k.locomotion_constraint_kernel,
       n,
       inputs=[
-        self.num_actions, self.qadr, self.dadr, self.actid, self.q_lower, self.q_upper, self.tau_lim,
-        self.qdot_lim, c.action_rate_lim, c.action_clip, env.policy_dt, c.ori_lim, c.h_min, c.tilt_lim,
-        self.h_apex_min, d.qpos, d.qvel, d.actuator_force, env.actions, env.last_actions, self.phase,
-        self.foot_contact, self.touchdown, self.last_apex, self.foot_tilt, env.c,
+        self.num_actions, self.nfeet, self.phase_offset, self.qadr, self.dadr, self.actid, self.q_lower, self.q_upper,
+        self.tau_lim, self.qdot_lim, c.action_rate_lim, c.action_clip, env.policy_dt, c.ori_lim, c.h_min, c.tilt_lim,
+        self.h_apex_min, self.ground, d.qpos, d.qvel, d.actuator_force, env.actions, env.last_actions, self.phase,
+        self.foot_contact, self.touchdown, self.last_apex, self.foot_tilt, env.c, *self.layout.offsets(),
       ],
     )  # fmt: skip
-    wp.launch(loco_k.termination_kernel, n, inputs=[c.fall_height, c.fall_gravity_z, d.qpos, d.qvel, env.terminated])
+    wp.launch(
+      loco_k.termination_kernel, n, inputs=[c.fall_height, c.fall_gravity_z, self.ground, d.qpos, d.qvel, env.terminated]
+    )
     wp.launch(loco_k.phase_kernel, n, inputs=[env.policy_dt / c.gait_period_s, self.phase])
 
   def observe(self, env, only_reset: bool) -> None:
@@ -246,8 +257,8 @@ class VelocityTask:
       loco_k.observation_kernel,
       env.nworld,
       inputs=[
-        self.num_actions, self.qadr, self.dadr, self.q0, int(only_reset), env.d.qpos, env.d.qvel,
-        env.last_actions, self.phase, self.command, env.done, env.obs,
+        self.num_actions, self.nfeet, self.phase_offset, self.qadr, self.dadr, self.q0, int(only_reset), env.d.qpos,
+        env.d.qvel, env.last_actions, self.phase, self.command, env.done, env.obs,
       ],
     )  # fmt: skip
 
@@ -257,8 +268,8 @@ class VelocityTask:
       loco_k.reset_kernel,
       env.nworld,
       inputs=[
-        env.cfg.seed, env.mjm.nq, env.mjm.nv, self.num_actions, self.qadr, self.key_qpos, c.joint_noise,
-        c.yaw_range, env.step_counter, mask, d.qpos, d.qvel, self.phase, self.contact_prev, self.apex,
+        env.cfg.seed, env.mjm.nq, env.mjm.nv, self.num_actions, self.nfeet, self.qadr, self.key_qpos, c.joint_noise,
+        c.yaw_range, self.ground, self.spawn_origin, env.step_counter, mask, d.qpos, d.qvel, self.phase, self.contact_prev, self.apex,
         self.last_apex, self.swing_time,
       ],
     )  # fmt: skip
@@ -287,8 +298,3 @@ class VelocityTask:
     h = c.h_apex_min_start + late_ramp(env.cat, progress) * (c.h_apex_min_end - c.h_apex_min_start)
     self.h_apex_min.assign(np.array([h], np.float32))
 
-
-G1_FLAT = TaskEntry(
-  "g1-flat", G1FlatConfig, lambda c: VelocityTask(c.velocity, robot=c.robot, name="g1-flat"),
-  "G1 velocity tracking on flat ground with CaT (paper Sec. IV, Table I).",
-)

@@ -8,11 +8,11 @@ import warp as wp
 from catwarp.config import EnvConfig
 from catwarp.env import Env
 from catwarp.kernels.mdp import Stat
-from catwarp.tasks.velocity import VelocityTask
+from catwarp.tasks import make_task
 
 
 def make_env(graph: bool, nworld: int = 4) -> Env:
-  return Env(VelocityTask(), EnvConfig(nworld=nworld, device="cpu", graph=graph, seed=3))
+  return Env(make_task("g1-flat"), EnvConfig(nworld=nworld, device="cpu", graph=graph, seed=3))
 
 
 def actions_at(t: int, n: int) -> torch.Tensor:
@@ -122,7 +122,7 @@ def test_fresh_worlds_see_no_clearance_violation_from_their_spawn_height():
 
 
 def test_terminal_observation_carries_the_last_action():
-  env = Env(VelocityTask(), EnvConfig(nworld=4, device="cpu", seed=3, episode_length_s=0.1, stagger_episodes=False))
+  env = Env(make_task("g1-flat"), EnvConfig(nworld=4, device="cpu", seed=3, episode_length_s=0.1, stagger_episodes=False))
   lay = env.task.obs_layout["last_action"]
   seen = 0
   for t in range(12):
@@ -159,7 +159,7 @@ def test_solver_limits_are_counted_not_printed(capfd):
 
 def test_a_restored_state_steps_on_exactly_as_the_original():
   def short_episodes():  # time-outs every 5 steps: the continuation resets worlds (the reset's random draws)
-    return Env(VelocityTask(), EnvConfig(nworld=4, device="cpu", seed=3, episode_length_s=0.1, stagger_episodes=False))
+    return Env(make_task("g1-flat"), EnvConfig(nworld=4, device="cpu", seed=3, episode_length_s=0.1, stagger_episodes=False))
 
   a, b = short_episodes(), short_episodes()
   for t in range(3):
@@ -179,7 +179,7 @@ def test_a_restored_state_steps_on_exactly_as_the_original():
   torch.testing.assert_close(wp.to_torch(b.d.qpos), expect.pop("qpos"), rtol=0, atol=0)
   for k, v in expect.items():
     torch.testing.assert_close(b.view(k), v, rtol=0, atol=0)
-  other = Env(VelocityTask(), EnvConfig(nworld=2, device="cpu", seed=3))
+  other = Env(make_task("g1-flat"), EnvConfig(nworld=2, device="cpu", seed=3))
   assert "has shape (4," in other.load_state_dict(state)  # another world count: refused, nothing written
 
 
@@ -188,10 +188,10 @@ import sys, torch, warp as wp
 from warp._src.context import user_modules
 from catwarp.config import EnvConfig
 from catwarp.env import Env
-from catwarp.tasks.velocity import VelocityTask
+from catwarp.tasks import make_task
 if sys.argv[1]:
   wp.config.kernel_cache_dir = sys.argv[1]
-env = Env(VelocityTask(), EnvConfig(nworld=2, device="cpu", seed=0, compile_workers=int(sys.argv[2])))
+env = Env(make_task("g1-flat"), EnvConfig(nworld=2, device="cpu", seed=0, compile_workers=int(sys.argv[2])))
 env.step(torch.zeros(2, 12))
 static = ("mujoco_warp._src.", "catwarp.kernels.")
 print(" ".join(sorted(n for n, m in user_modules.items() if n.startswith(static) and m.execs)))
@@ -209,8 +209,8 @@ def test_the_g1_tasks_warp_modules_are_those_a_step_loads_and_preload_in_paralle
     return set(proc.stdout.split("\n")[-2].split()), proc.stdout + proc.stderr
 
   loaded, _ = run(0, "")  # no preload (the usual kernel cache): what one step loads by itself
-  assert loaded == set(VelocityTask.warp_modules)  # no stale and no missing entry
+  assert loaded == set(make_task("g1-flat").warp_modules)  # no stale and no missing entry
   loaded, log = run(2, str(tmp_path / "cold"))  # a cold cache, the static modules compiled on two threads first
-  assert loaded == set(VelocityTask.warp_modules)
+  assert loaded == set(make_task("g1-flat").warp_modules)
   compiled = [ln.split()[1] for ln in log.splitlines() if ln.startswith("Module ") and "(compiled)" in ln]
-  assert len(compiled) == len(set(compiled)) and set(VelocityTask.warp_modules) <= set(compiled)  # each once
+  assert len(compiled) == len(set(compiled)) and set(make_task("g1-flat").warp_modules) <= set(compiled)  # each once

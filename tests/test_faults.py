@@ -326,7 +326,7 @@ BAD_INPUT = [
   (["--velocity.h-min", "0.3"], "--velocity.h-min is an option of the g1-flat task, not of cartpole"),
   (["g1-flat", "--cartpole.x-lim", "0.3"], "--cartpole.x-lim is an option of the cartpole task, not of g1-flat"),
   (["--task", "g1-flat"], "the task is a subcommand: catwarp train g1-flat [OPTIONS]"),
-  (["no-such-task"], "name the task: catwarp train TASK [OPTIONS], got 'no-such-task'; known tasks: g1-flat, cartpole"),
+  (["no-such-task"], "name the task: catwarp train TASK [OPTIONS], got 'no-such-task'; known tasks: g1-flat, solo12-flat, cartpole"),
 ]
 
 

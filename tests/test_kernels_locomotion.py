@@ -10,6 +10,7 @@ from conftest import f32, i32, launch
 
 from catwarp.kernels import constraints as cstr_k
 from catwarp.kernels import feet as feet_k
+from catwarp.kernels.ground import flat_ground
 from catwarp.kernels import locomotion as loco_k
 from catwarp.tasks.velocity import VelocityTask
 
@@ -46,37 +47,36 @@ def np_base(qpos, qvel):
   return out
 
 
-def test_observation_layout(state):
+@pytest.mark.parametrize("offsets", [(0.0, 0.5), (0.0, 0.5, 0.5, 0.0)], ids=["biped", "trot"])
+def test_observation_layout(state, offsets):
   qpos, qvel = state
   q0 = np.array([0.1, -0.2], np.float32)
   last = np.array([[0.5, -0.5]] * N, np.float32)
   phase = np.array([0.0, 0.25, 0.6], np.float32)
   cmd = np.arange(N * 3, dtype=np.float32).reshape(N, 3)
-  obs = wp.zeros((N, 3 * J + 13), dtype=float, device="cpu")
-  launch(
-    loco_k.observation_kernel,
-    N,
-    [J, i32([7, 8]), i32([6, 7]), f32(q0), 0, f32(qpos), f32(qvel), f32(last), f32(phase), f32(cmd), i32([0] * N), obs],
-  )
+  nf = len(offsets)
+  lay = loco_k.obs_layout(J, nf)
+  nobs = 3 * J + 2 * nf + 9
+  obs = wp.zeros((N, nobs), dtype=float, device="cpu")
+  head = [J, nf, f32(offsets), i32([7, 8]), i32([6, 7]), f32(q0)]
+  launch(loco_k.observation_kernel, N, [*head, 0, f32(qpos), f32(qvel), f32(last), f32(phase), f32(cmd), i32([0] * N), obs])
   o = obs.numpy()
-  lay = loco_k.obs_layout(J)
   for w, (g, _) in enumerate(np_base(qpos, qvel)):
     np.testing.assert_allclose(o[w, lay["q"]], qpos[w, 7:] - q0, atol=1e-6)
     np.testing.assert_allclose(o[w, lay["qdot"]], qvel[w, 6:], atol=1e-6)
     np.testing.assert_allclose(o[w, lay["last_action"]], last[w])
     np.testing.assert_allclose(o[w, lay["ang_vel"]], qvel[w, 3:6], atol=1e-6)
     np.testing.assert_allclose(o[w, lay["gravity"]], g, atol=1e-5)
-    phi = 2 * np.pi * phase[w]
-    np.testing.assert_allclose(o[w, lay["phase"]], [np.cos(phi), np.sin(phi), np.cos(phi + np.pi), np.sin(phi + np.pi)], atol=1e-5)
+    phi = 2 * np.pi * (phase[w] + np.array(offsets))  # foot f's clock
+    np.testing.assert_allclose(o[w, lay["phase"]], np.stack([np.cos(phi), np.sin(phi)], 1).ravel(), atol=1e-5)
     np.testing.assert_allclose(o[w, lay["command"]], cmd[w])
-  assert lay["command"].stop == 3 * J + 13
+  assert lay["command"].stop == nobs
+  if nf == 2:  # the biped's: the right leg's clock is the left's plus pi
+    phi = 2 * np.pi * phase[1]
+    np.testing.assert_allclose(o[1, lay["phase"]], [np.cos(phi), np.sin(phi), np.cos(phi + np.pi), np.sin(phi + np.pi)], atol=1e-5)
   # only_reset leaves worlds that were not reset untouched
-  obs2 = wp.zeros((N, 3 * J + 13), dtype=float, device="cpu")
-  launch(
-    loco_k.observation_kernel,
-    N,
-    [J, i32([7, 8]), i32([6, 7]), f32(q0), 1, f32(qpos), f32(qvel), f32(last), f32(phase), f32(cmd), i32([0, 1, 0]), obs2],
-  )
+  obs2 = wp.zeros((N, nobs), dtype=float, device="cpu")
+  launch(loco_k.observation_kernel, N, [*head, 1, f32(qpos), f32(qvel), f32(last), f32(phase), f32(cmd), i32([0, 1, 0]), obs2])
   assert np.all(obs2.numpy()[[0, 2]] == 0) and np.allclose(obs2.numpy()[1], o[1])
 
 
@@ -102,27 +102,29 @@ def test_rewards_table1(state):
     assert track_err[w] == pytest.approx(err, rel=1e-4)
 
 
-def test_constraints_table1(state):
+@pytest.mark.parametrize("offsets, ground_z", [((0.0, 0.5), 0.0), ((0.0, 0.5, 0.5, 0.0), 0.0), ((0.0, 0.5), 0.3)], ids=["biped", "trot", "raised ground"])
+def test_constraints_table1(state, offsets, ground_z):
   qpos, qvel = state
   tau = np.array([[50.0, -10.0], [0.0, 0.0], [-80.0, 5.0]], np.float32)
   act = np.array([[1.0, -1.0], [0.0, 0.0], [9.0, 0.2]], np.float32)  # 9 is clipped to 5
   last = np.array([[0.0, 0.0], [0.0, 0.5], [0.0, 0.0]], np.float32)
   phase = np.array([0.25, 0.75, 0.0], np.float32)  # sin(phi_L) = 1, -1, 0
-  contact = np.array([[1, 0], [1, 1], [0, 0]], np.int32)
-  touchdown = np.array([[1, 0], [0, 1], [0, 0]], np.int32)
-  last_apex = np.array([[0.05, 0.3], [0.1, 0.2], [0.0, 0.0]], np.float32)
-  foot_tilt = np.array([[0.5, 0.01], [0.2, 0.2], [0.1, 0.0]], np.float32)
+  nf = len(offsets)
+  contact = np.resize(np.array([[1, 0], [1, 1], [0, 0]], np.int32), (N, nf))
+  touchdown = np.resize(np.array([[1, 0], [0, 1], [0, 0]], np.int32), (N, nf))
+  last_apex = np.resize(np.array([[0.05, 0.3], [0.1, 0.2], [0.0, 0.0]], np.float32), (N, nf))
+  foot_tilt = np.resize(np.array([[0.5, 0.01], [0.2, 0.2], [0.1, 0.0]], np.float32), (N, nf))
   lo, hi, tau_lim, qd_lim = [-0.5, -0.5], [0.5, 0.5], [40.0, 40.0], [1.0, 2.0]
   ar_lim, clip, dt, ori_lim, h_min, tilt_lim, h_apex = 80.0, 5.0, 0.02, 0.07, 0.6, 0.07, 0.15
-  layout = cstr_k.locomotion_layout(J)
+  layout = cstr_k.locomotion_layout(J, nf)
   c = wp.zeros((N, layout.size), dtype=float, device="cpu")
   launch(
     cstr_k.locomotion_constraint_kernel,
     N,
     [
-      J, i32([7, 8]), i32([6, 7]), i32([0, 1]), f32(lo), f32(hi), f32(tau_lim), f32(qd_lim), ar_lim, clip, dt,
-      ori_lim, h_min, tilt_lim, f32([h_apex]), f32(qpos), f32(qvel), f32(tau), f32(act), f32(last), f32(phase),
-      i32(contact), i32(touchdown), f32(last_apex), f32(foot_tilt), c,
+      J, nf, f32(offsets), i32([7, 8]), i32([6, 7]), i32([0, 1]), f32(lo), f32(hi), f32(tau_lim), f32(qd_lim), ar_lim,
+      clip, dt, ori_lim, h_min, tilt_lim, f32([h_apex]), flat_ground(ground_z), f32(qpos), f32(qvel), f32(tau), f32(act), f32(last),
+      f32(phase), i32(contact), i32(touchdown), f32(last_apex), f32(foot_tilt), c, *layout.offsets(),
     ],
   )  # fmt: skip
   c = c.numpy()
@@ -135,8 +137,8 @@ def test_constraints_table1(state):
     np.testing.assert_allclose(c[w, s["joint_velocity"]], np.abs(qd) - qd_lim, atol=1e-5)
     np.testing.assert_allclose(c[w, s["action_rate"]], np.abs((np.clip(act[w], -clip, clip) - last[w]) / dt) - ar_lim, rtol=1e-5)
     assert c[w, s["ori"]][0] == pytest.approx(np.linalg.norm(g[:2]) - ori_lim, abs=1e-5)
-    assert c[w, s["height"]][0] == pytest.approx(h_min - qpos[w, 2], abs=1e-6)
-    sins = np.sin(2 * np.pi * phase[w] + np.array([0, np.pi]))
+    assert c[w, s["height"]][0] == pytest.approx(h_min - (qpos[w, 2] - ground_z), abs=1e-6)
+    sins = np.sin(2 * np.pi * (phase[w] + np.array(offsets)))
     gait = (contact[w] & (sins > 0.1)) | ((1 - contact[w]) & (sins < -0.1))
     np.testing.assert_array_equal(c[w, s["gait"]], gait.astype(np.float32))
     np.testing.assert_allclose(c[w, s["clearance"]], np.where(touchdown[w], h_apex - last_apex[w], 0), atol=1e-6)
@@ -168,16 +170,17 @@ def test_foot_contact_and_swing_apex():
   rot = np.eye(3, dtype=np.float32)
   rot[1:, 1:] = [[np.cos(0.3), -np.sin(0.3)], [np.sin(0.3), np.cos(0.3)]]  # foot rolled by 0.3 rad
   xmat = wp.array(np.stack([np.eye(3), rot])[None].astype(np.float32), dtype=wp.mat33, device="cpu")
+  ground = flat_ground(0.05)  # heights are measured from the ground, here 5 cm up
   for z, contact, want_td in [(0.2, 0, 0), (0.1, 0, 0), (0.04, 1, 1), (0.04, 1, 0)]:
-    xpos = wp.array(np.array([[[0, 0, 0], [0, 0, z]]], np.float32), dtype=wp.vec3, device="cpu")
+    xpos = wp.array(np.array([[[0, 0, 0], [0, 0, z + 0.05]]], np.float32), dtype=wp.vec3, device="cpu")
     launch(
       feet_k.foot_state_kernel,
       (1, 1),
-      [foot_body, 0.02, xpos, xmat, i32([[contact]]), prev, apex, swing, height, last_apex, td, tilt],
+      [foot_body, 0.02, ground, xpos, xmat, i32([[contact]]), prev, apex, swing, height, last_apex, td, tilt],
     )
     assert td.numpy()[0, 0] == want_td
-    assert height.numpy()[0, 0] == pytest.approx(z)
-  assert last_apex.numpy()[0, 0] == pytest.approx(0.2)  # apex of the completed swing
+    assert height.numpy()[0, 0] == pytest.approx(z, abs=1e-6)
+  assert last_apex.numpy()[0, 0] == pytest.approx(0.2)  # apex of the completed swing, above the ground
   assert swing.numpy()[0, 0] == 0.0
   assert tilt.numpy()[0, 0] == pytest.approx(np.sin(0.3), rel=1e-5)
 
@@ -193,7 +196,7 @@ def _foot_steps(prev, apex, last_apex, steps):
     launch(
       feet_k.foot_state_kernel,
       (1, 1),
-      [i32([0]), 0.02, xpos, xmat, i32([[contact]]), prev, apex, swing, height, last_apex, td, tilt],
+      [i32([0]), 0.02, flat_ground(), xpos, xmat, i32([[contact]]), prev, apex, swing, height, last_apex, td, tilt],
     )
     out.append(int(td.numpy()[0, 0]))
   return out

@@ -9,6 +9,7 @@ from catwarp.kernels import cartpole as cp_k
 from catwarp.kernels import feet as feet_k
 from catwarp.kernels import locomotion as loco_k
 from catwarp.kernels import mdp
+from catwarp.kernels.ground import flat_ground
 from catwarp.kernels.mdp import Stat
 
 
@@ -112,8 +113,11 @@ def test_termination_on_height_and_tilt():
   a = 1.2  # world 2 pitched by 1.2 rad: g_z = -cos(1.2) = -0.36 > -0.5
   qpos[2, 3:7] = [np.cos(a / 2), 0.0, np.sin(a / 2), 0.0]
   out = wp.zeros(3, dtype=int, device="cpu")
-  launch(loco_k.termination_kernel, 3, [0.35, -0.5, f32(qpos), f32(np.zeros((3, 6))), out])
+  launch(loco_k.termination_kernel, 3, [0.35, -0.5, flat_ground(), f32(qpos), f32(np.zeros((3, 6))), out])
   np.testing.assert_array_equal(out.numpy(), [0, 1, 1])
+  # the height is measured from the ground: on a floor 0.4 m up, 0.7 m is 0.3 m above it
+  launch(loco_k.termination_kernel, 3, [0.35, -0.5, flat_ground(0.4), f32(qpos), f32(np.zeros((3, 6))), out])
+  np.testing.assert_array_equal(out.numpy(), [1, 1, 1])
 
 
 def test_commands_resample_in_range_on_schedule_and_zero_small_ones():
@@ -167,15 +171,19 @@ def test_reset_kernel_keyframe_noise_heading_and_feet():
   apex, last_apex, swing = (f32(np.full((n, 2), 3.0)) for _ in range(3))
   mask = np.ones(n, np.int32)
   mask[0] = 0
+  origin = np.zeros((n, 2), np.float32)
+  origin[1] = [3.0, -2.0]  # world 1 spawns elsewhere: its own tile, later
   launch(
     loco_k.reset_kernel,
     n,
-    [0, nq, nv, 2, i32([7, 8]), f32(key), 0.1, 2 * np.pi, i32([0]), i32(mask), qpos, qvel, phase, prev, apex, last_apex, swing],
+    [0, nq, nv, 2, 2, i32([7, 8]), f32(key), 0.1, 2 * np.pi, flat_ground(0.25), wp.array(origin, dtype=wp.vec2, device="cpu"),
+     i32([0]), i32(mask), qpos, qvel, phase, prev, apex, last_apex, swing],
   )  # fmt: skip
   q, v = qpos.numpy(), qvel.numpy()
   assert np.all(q[0] == 5.0) and np.all(v[0] == 5.0)  # unmasked world untouched
-  q, v = q[1:], v[1:]
-  assert np.all(v == 0) and np.all(q[:, :3] == key[:3])
+  np.testing.assert_allclose(q[1, :3], [3.0, -2.0, key[2] + 0.25], rtol=1e-6)  # its origin, the keyframe's height above ground
+  q, v = q[2:], v[2:]
+  assert np.all(v == 0) and np.allclose(q[:, :3], key[:3] + [0, 0, 0.25])
   assert np.all(np.abs(q[:, 7:] - key[7:]) <= 0.1 + 1e-6) and q[:, 7:].std() > 0.02
   np.testing.assert_allclose(np.linalg.norm(q[:, 3:7], axis=1), 1.0, rtol=1e-6)
   assert np.all(q[:, 4:6] == 0)  # heading only: rotation about z

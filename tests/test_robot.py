@@ -74,3 +74,31 @@ def test_the_imu_can_be_left_out_without_changing_the_dynamics():
       mujoco.mj_step(m, d)
     qpos.append(d.qpos.copy())
   np.testing.assert_array_equal(qpos[0], qpos[1])  # sensors only read the state
+
+
+def test_solo12_model_feet_limits_and_standing_keyframe():
+  from catwarp.robots import solo12
+
+  m = solo12.build_model()
+  path = solo12.urdf_path()
+  hinges = [m.joint(j).name for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
+  assert hinges == list(urdf_io.read_joint_limits(path)) == list(solo12.JOINTS)
+  np.testing.assert_allclose(m.body_mass.sum(), urdf_io.read_total_mass(path), rtol=1e-6)
+  assert m.nmesh == 0 and m.nu == 12
+  for j in solo12.JOINTS:
+    a = m.actuator(j).id
+    np.testing.assert_allclose(m.actuator_forcerange[a], [-solo12.ACTUATOR_EFFORT, solo12.ACTUATOR_EFFORT])
+    np.testing.assert_allclose(m.actuator_biasprm[a, :3], [0.0, -solo12.GAINS.kp, -solo12.GAINS.kd])
+  feet = [g for g in range(m.ngeom) if "_foot_" in m.geom(g).name]
+  assert [m.body(m.geom_bodyid[g]).name for g in feet] == list(solo12.FEET)  # one ball per foot body
+  d = mujoco.MjData(m)
+  mujoco.mj_resetDataKeyframe(m, d, m.key("stand").id)
+  mujoco.mj_forward(m, d)
+  soles = np.array([d.geom_xpos[g][2] - m.geom_size[g][0] for g in feet])
+  np.testing.assert_allclose(soles, 0.002, atol=1e-4)  # the four balls 2 mm above the floor, level
+  assert d.ncon == 0 and 0.25 < d.qpos[2] < 0.35
+  # the shins stop short of the balls: a leg's colliders touch the floor only through its foot
+  for _ in range(200):
+    mujoco.mj_step(m, d)
+  touching = {m.geom(c.geom2 if c.geom1 == 0 else c.geom1).name for c in d.contact[: d.ncon]}
+  assert touching == {f"{leg}_foot_0" for leg in solo12.LEGS}

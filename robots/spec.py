@@ -1,0 +1,182 @@
+"""MjSpec helpers every robot builder uses: a URDF with a free base, primitive colliders fitted to
+its meshes, foot spheres, PD position actuators (Eq. 4), a floor, solver options and a standing
+keyframe. A robot module (g1.py, solo12.py) says which links, joints and gains; these say how."""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+from collections.abc import Callable, Iterable, Mapping
+
+import mujoco
+import numpy as np
+
+from catwarp.robots.urdf import JointLimits
+
+
+@dataclasses.dataclass(frozen=True)
+class SimOptions:
+  """Simulation options of a built robot model (the task's `--robot.*` options)."""
+
+  timestep: float = 0.005
+  """Physics step in seconds (200 Hz); the policy runs every `decimation` steps."""
+  iterations: int = 5
+  """Newton solver iterations per step."""
+  ls_iterations: int = 10
+  """Line-search iterations per solver iteration."""
+  floor: bool = True
+  """Add a flat ground plane."""
+
+  def validate(self) -> None:
+    from catwarp.config import require, require_finite
+
+    require_finite(self, "robot")
+    require(self.timestep > 0, "robot", "timestep", "must be > 0", self.timestep)
+    for name in ("iterations", "ls_iterations"):
+      require(getattr(self, name) >= 1, "robot", name, "must be >= 1", getattr(self, name))
+
+
+@dataclasses.dataclass(frozen=True)
+class PDGains:
+  kp: float
+  """N m/rad."""
+  kd: float
+  """N m s/rad."""
+  armature: float
+  """Reflected rotor inertia, kg m^2."""
+
+
+def urdf_with_free_base(path: pathlib.Path, base_link: str, mesh_prefix: str) -> str:
+  """The URDF's text with `package://` mesh paths made absolute and a floating joint (MuJoCo's free
+  joint) from a world link to `base_link`."""
+  text = path.read_text().replace(mesh_prefix, str(path.parent.parent / "meshes") + "/")
+  free = (
+    '<link name="world"/><joint name="floating_base_joint" type="floating">'
+    f'<parent link="world"/><child link="{base_link}"/></joint>'
+  )
+  anchor = f'<link name="{base_link}">'
+  if anchor not in text:
+    raise ValueError(f"{path.name} has no link {base_link!r}")
+  return text.replace(anchor, free + anchor, 1)
+
+
+def mesh_points_by_body(mjm: mujoco.MjModel) -> dict[int, np.ndarray]:
+  """Vertices (k, 3) of every mesh geom, in its body's frame, grouped by body id."""
+  out: dict[int, list[np.ndarray]] = {}
+  for g in range(mjm.ngeom):
+    if mjm.geom_type[g] != mujoco.mjtGeom.mjGEOM_MESH:
+      continue
+    k = mjm.geom_dataid[g]
+    v = mjm.mesh_vert[mjm.mesh_vertadr[k] : mjm.mesh_vertadr[k] + mjm.mesh_vertnum[k]]
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, mjm.geom_quat[g])
+    out.setdefault(int(mjm.geom_bodyid[g]), []).append(v @ rot.reshape(3, 3).T + mjm.geom_pos[g])
+  return {b: np.concatenate(p) for b, p in out.items()}
+
+
+def fit_capsule(verts: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+  """Capsule along the principal axis of a point cloud (k, 3): end points (3,), (3,) and radius."""
+  center = verts.mean(0)
+  x = verts - center
+  _, _, vt = np.linalg.svd(x, full_matrices=False)
+  axis = vt[0]
+  t = x @ axis
+  radial = np.linalg.norm(x - np.outer(t, axis), axis=1)
+  radius = float(np.percentile(radial, 70))
+  lo, hi = np.percentile(t, 2), np.percentile(t, 98)
+  half = max(0.0, (hi - lo) / 2 - radius)
+  mid = center + axis * (lo + hi) / 2
+  return mid - axis * half, mid + axis * half, radius
+
+
+def strip_geometry(spec: mujoco.MjSpec) -> None:
+  """Delete every geom and mesh (after their points were read): colliders are added back as primitives."""
+  for geom in list(spec.geoms):
+    spec.delete(geom)
+  for mesh in list(spec.meshes):
+    spec.delete(mesh)
+
+
+def add_capsule_colliders(spec: mujoco.MjSpec, with_meshes: mujoco.MjModel, skip: Iterable[str] = ()) -> None:
+  """One capsule per body with meshes, fitted to them; bodies in `skip` (the feet) get none. The
+  capsules collide with the ground only (contype 0, conaffinity 1)."""
+  skip = set(skip)
+  bodies = {b.name: b for b in spec.bodies}
+  for bid, verts in mesh_points_by_body(with_meshes).items():
+    name = with_meshes.body(bid).name
+    if name in skip:
+      continue
+    a, b, r = fit_capsule(verts)
+    body = spec.worldbody if bid == 0 else bodies[name]
+    body.add_geom(
+      name=f"{name}_collider", type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=np.concatenate([a, b]), size=[r, 0, 0],
+      contype=0, conaffinity=1, group=1, rgba=[0.7, 0.7, 0.75, 1], mass=0, density=0,
+    )  # fmt: skip
+
+
+FOOT_FRICTION = (1.0, 0.005, 0.0001)
+
+
+def add_foot_spheres(body: mujoco.MjsBody, name: str, centers: Iterable[np.ndarray], radius: float) -> None:
+  """Massless contact spheres `{name}_foot_{i}` on a foot body, at `centers` (body frame). They collide
+  with the ground and with each other's feet (contype 2, conaffinity 3)."""
+  for i, p in enumerate(centers):
+    body.add_geom(
+      name=f"{name}_foot_{i}", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=np.asarray(p), size=[radius, 0, 0],
+      contype=2, conaffinity=3, friction=list(FOOT_FRICTION), group=1, rgba=[0.2, 0.6, 0.9, 1], density=0,
+    )  # fmt: skip
+
+
+def add_pd_actuators(
+  spec: mujoco.MjSpec, limits: Mapping[str, JointLimits], gains: Callable[[str], PDGains], name: Callable[[str], str]
+) -> None:
+  """A PD position actuator (Eq. 4) on every hinge: gains(joint), force range +-limits[joint].effort,
+  named name(joint)."""
+  for j in spec.joints:
+    if j.type == mujoco.mjtJoint.mjJNT_FREE:
+      continue
+    g = gains(j.name)
+    j.armature = g.armature
+    act = spec.add_actuator(name=name(j.name), target=j.name)
+    act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+    act.set_to_position(kp=g.kp, kv=g.kd)
+    act.forcelimited = True
+    act.forcerange = [-limits[j.name].effort, limits[j.name].effort]
+    act.ctrllimited = False
+
+
+def add_floor(spec: mujoco.MjSpec) -> None:
+  """A ground plane on the world body (contype 1: the feet's and the colliders' ground) and a light."""
+  spec.worldbody.add_geom(
+    name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], contype=1, conaffinity=0,
+    friction=list(FOOT_FRICTION), rgba=[0.35, 0.4, 0.45, 1],
+  )  # fmt: skip
+  spec.worldbody.add_light(pos=[0, 0, 4], dir=[0, 0, -1])
+
+
+def set_solver(spec: mujoco.MjSpec, opts: SimOptions) -> None:
+  """Implicit-fast integration, Newton solver with pyramidal cones, the options' step and iterations."""
+  spec.option.timestep = opts.timestep
+  spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+  spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON
+  spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+  spec.option.iterations = opts.iterations
+  spec.option.ls_iterations = opts.ls_iterations
+
+
+def add_stand_keyframe(spec: mujoco.MjSpec, pose: Mapping[str, float], lift: float = 0.002) -> None:
+  """Keyframe `stand`: the joints at `pose` (others at 0, rad), the base at the height that puts the
+  lowest foot sphere `lift` m above z = 0, and every actuator's target at its joint's pose."""
+  m = spec.compile()
+  d = mujoco.MjData(m)
+  qpos = m.qpos0.copy()
+  for name, value in pose.items():
+    qpos[m.jnt_qposadr[m.joint(name).id]] = value
+  qpos[2] = 1.0
+  d.qpos[:] = qpos
+  mujoco.mj_kinematics(m, d)
+  feet = [g for g in range(m.ngeom) if "_foot_" in m.geom(g).name]
+  lowest = min(d.geom_xpos[g][2] - m.geom_size[g][0] for g in feet)
+  qpos[2] = 1.0 - lowest + lift
+  ctrl = np.array([qpos[m.jnt_qposadr[m.actuator_trnid[a, 0]]] for a in range(m.nu)])
+  spec.add_key(name="stand", qpos=qpos, ctrl=ctrl)
