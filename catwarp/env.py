@@ -42,30 +42,107 @@ class Metric:
   """What it is, with its unit: for the console's legend."""
 
 
+@dataclasses.dataclass(frozen=True)
+class TaskBuffers:
+  """What a task's methods may touch, handed to each of them by Env (N = nworld, na = num_actions).
+
+  Read only: mjm, m, the sizes and clocks, actions / last_actions (N, na) (a_t and a_{t-1}, clipped
+  as applied), done (N,) int (the worlds that ended this step), step_counter (1,) int (env steps so
+  far, a random-stream key), episode_step (N,) int. Written by the task, each by the method that
+  says so below: d's qpos / qvel (reset), reward (N,), c (N, ncstr) in the order of `Task.layout`,
+  terminated (N,) int, metrics (N, >= nmetric), obs (N, nobs) and critic_obs (N, ncobs; the same
+  buffer as obs unless the task declares num_critic_obs != num_obs).
+  """
+
+  mjm: mujoco.MjModel
+  m: mjw.Model
+  d: mjw.Data
+  nworld: int
+  policy_dt: float
+  """Seconds per policy step (physics timestep x decimation)."""
+  seed: int
+  cat: CaTConfig
+  """The CaT curricula's settings (late_start/late_end for ramped limits)."""
+  device: str
+  stream: Any
+  """The env's Warp stream (None on the CPU): launch on it, as the captured step does."""
+  step_counter: wp.array
+  episode_step: wp.array
+  actions: wp.array
+  last_actions: wp.array
+  done: wp.array
+  reward: wp.array
+  c: wp.array
+  terminated: wp.array
+  metrics: wp.array
+  obs: wp.array
+  critic_obs: wp.array
+
+  def scoped(self):
+    """Device and stream for a launch outside the env's own step (set_commands, say)."""
+    stack = contextlib.ExitStack()
+    stack.enter_context(wp.ScopedDevice(self.device))
+    if self.stream is not None:
+      stack.enter_context(wp.ScopedStream(self.stream))
+    return stack
+
+
 class Task(Protocol):
-  """What a task supplies to `Env`: data (sizes, layout, defaults) plus launches of its kernels."""
+  """What a task supplies to `Env`: data (sizes, layout, metrics) plus launches of its kernels.
+
+  Every method gets the TaskBuffers it may touch (`io`), not the Env; those that run inside the
+  captured step (evaluate, observe, reset) may only launch kernels and must not synchronise.
+  """
 
   name: str
   num_actions: int
+  """na: the action vector's size (the actuators it drives: actuator_ids)."""
   num_obs: int
+  """The actor's observation size."""
   num_critic_obs: int
+  """The critic's; != num_obs makes an asymmetric critic, whose input observe writes to io.critic_obs."""
   layout: Layout
+  """The constraint terms, in the order of c's last axis."""
   action_scale: float
   action_clip: float
   nconmax: int
   njmax: int
   metrics: tuple[Metric, ...]
+  """The per-step figures it writes to io.metrics[:, j] (logged, printed and evaluated by name)."""
 
   # optional: `warp_modules`, the static Warp modules (Python module names) one step of the task
   # loads, which EnvConfig.compile_workers compiles in parallel up front
 
-  def build_model(self) -> mujoco.MjModel: ...
-  def actuator_ids(self, mjm: mujoco.MjModel) -> np.ndarray: ...
-  def setup(self, env: Env) -> None: ...
-  def evaluate(self, env: Env) -> None: ...
-  def observe(self, env: Env, only_reset: bool) -> None: ...
-  def reset(self, env: Env, mask: wp.array) -> None: ...
-  def set_progress(self, env: Env, progress: float) -> None: ...
+  def build_model(self) -> mujoco.MjModel:
+    """The MuJoCo model, with a keyframe 0 that resets start from and whose ctrl the undriven hold."""
+    ...
+
+  def actuator_ids(self, mjm: mujoco.MjModel) -> np.ndarray:
+    """(na,) the actuator each action element drives."""
+    ...
+
+  def setup(self, io: TaskBuffers) -> None:
+    """Once, before the first reset: allocate the task's own buffers (sized io.nworld)."""
+    ...
+
+  def evaluate(self, io: TaskBuffers) -> None:
+    """After the physics steps, from (s_{t+1}, a_t, a_{t-1}): write io.reward, io.c, io.terminated
+    and io.metrics for every world."""
+    ...
+
+  def observe(self, io: TaskBuffers, only_reset: bool) -> None:
+    """Write io.obs (and io.critic_obs when asymmetric) from the state: for every world, or with
+    only_reset only for the worlds with io.done set (after their reset)."""
+    ...
+
+  def reset(self, io: TaskBuffers, mask: wp.array) -> None:
+    """Write the start state (io.d.qpos, io.d.qvel) and the task's own per-episode state of the
+    worlds with mask[w] != 0 ((N,) int)."""
+    ...
+
+  def set_progress(self, io: TaskBuffers, progress: float) -> None:
+    """Training progress in [0, 1] for the task's curricula; outside the captured step, in place."""
+    ...
 
 
 @dataclasses.dataclass(frozen=True)
@@ -142,7 +219,13 @@ class Env:
         self.mjm, nworld=cfg.nworld, nconmax=cfg.nconmax or task.nconmax, njmax=cfg.njmax or task.njmax
       )
       self._allocate()
-      task.setup(self)
+      self.io = TaskBuffers(
+        mjm=self.mjm, m=self.m, d=self.d, nworld=self.nworld, policy_dt=self.policy_dt, seed=cfg.seed, cat=self.cat,
+        device=self.device, stream=self.stream, step_counter=self.step_counter, episode_step=self.episode_step,
+        actions=self.actions, last_actions=self.last_actions, done=self.done, reward=self.reward, c=self.c,
+        terminated=self.terminated, metrics=self.metrics, obs=self.obs, critic_obs=self.critic_obs,
+      )  # fmt: skip
+      task.setup(self.io)
     self.set_progress(0.0)
     self.reset()
     self.graph = None
@@ -220,7 +303,7 @@ class Env:
     )
     for _ in range(self.cfg.decimation if physics else 0):
       mjw.step(self.m, d)
-    t.evaluate(self)  # reward, c, terminated from (s_{t+1}, a_t, a_{t-1})
+    t.evaluate(self.io)  # reward, c, terminated from (s_{t+1}, a_t, a_{t-1})
     nc = t.layout.size
     self._launch(
       mdp.nonfinite_kernel,
@@ -241,11 +324,11 @@ class Env:
       ],
     )  # fmt: skip
     self._launch(mdp.last_action_kernel, (n, t.num_actions), [self.actions, t.action_clip, self.last_actions])
-    t.observe(self, only_reset=False)
+    t.observe(self.io, only_reset=False)
     wp.copy(self.terminal_obs, self.critic_obs)  # s_{t+1} (with a_t) before reset, to bootstrap time-outs
     self._launch(mdp.clear_rows_kernel, self.terminal_obs.shape, [self.nonfinite, self.terminal_obs])
     self._reset_masked(self.done)
-    t.observe(self, only_reset=True)
+    t.observe(self.io, only_reset=True)
 
   def _reset_masked(self, mask: wp.array) -> None:
     self._launch(
@@ -253,7 +336,7 @@ class Env:
       self.nworld,
       [self.mjm.nv, self.mjm.nbody, self.task.num_actions, mask, self.d.qacc_warmstart, self.d.xfrc_applied, self.last_actions],
     )
-    self.task.reset(self, mask)
+    self.task.reset(self.io, mask)
     self._launch(mdp.tick_kernel, 1, [self.step_counter])
 
   def _capture(self) -> None:
@@ -287,7 +370,7 @@ class Env:
         self.episode_step.zero_()
       self.last_actions.zero_()
       self.done.assign(np.ones(self.nworld, np.int32))
-      self.task.observe(self, only_reset=False)
+      self.task.observe(self.io, only_reset=False)
       self.done.zero_()
       self.episode_return.zero_()
       mjw.forward(self.m, self.d)
@@ -297,7 +380,7 @@ class Env:
     self.progress = float(progress)
     with wp.ScopedDevice(self.device), self._scoped_stream():
       self.p_max.assign(cat_host.p_max_vector(self.task.layout, self.cat, progress))
-      self.task.set_progress(self, progress)
+      self.task.set_progress(self.io, progress)
 
   # -- state, for checkpoints ------------------------------------------------------------------------
 

@@ -234,7 +234,7 @@ def run_suite(env, policy, cfg: SuiteConfig) -> dict:
   angle = (2 * math.pi * torch.rand(env.nworld, generator=gen, dtype=torch.float64)).to(dev)
   kick_xy = torch.stack([kick * torch.cos(angle), kick * torch.sin(angle)], 1).float()
 
-  env.task.set_commands(env, commands.cpu().numpy())
+  env.task.set_commands(env.io, commands.cpu().numpy())
   env.set_progress(1.0)
   env.reset()
   steps = int(round(cfg.duration_s / env.policy_dt))
@@ -250,7 +250,7 @@ def run_suite(env, policy, cfg: SuiteConfig) -> dict:
       qvel[:, 0:2] += kick_xy * meter.alive[:, None]
     env.step(policy.mu(obs))
     meter.record(qpos, qvel, c, done, timeout)
-  env.task.set_commands(env, None)
+  env.task.set_commands(env.io, None)
   rows = meter.summary()
   return {
     "cases": rows,

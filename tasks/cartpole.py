@@ -13,7 +13,7 @@ import numpy as np
 import warp as wp
 
 from catwarp.config import require, require_finite
-from catwarp.env import TaskEntry
+from catwarp.env import TaskBuffers, TaskEntry
 from catwarp.kernels import cartpole as cp_k
 from catwarp.kernels.constraints import Layout, Term
 
@@ -85,30 +85,30 @@ class CartPoleTask:
   def actuator_ids(self, mjm: mujoco.MjModel) -> np.ndarray:
     return np.array([0])
 
-  def setup(self, env) -> None:
+  def setup(self, io: TaskBuffers) -> None:
     pass
 
-  def evaluate(self, env) -> None:
+  def evaluate(self, io: TaskBuffers) -> None:
     c = self.cfg
     wp.launch(
       cp_k.cartpole_evaluate_kernel,
-      env.nworld,
-      inputs=[c.x_lim, c.target_speed, c.fall_angle, env.d.qpos, env.d.qvel, env.reward, env.c, env.terminated],
+      io.nworld,
+      inputs=[c.x_lim, c.target_speed, c.fall_angle, io.d.qpos, io.d.qvel, io.reward, io.c, io.terminated],
     )
 
-  def observe(self, env, only_reset: bool) -> None:
+  def observe(self, io: TaskBuffers, only_reset: bool) -> None:
     wp.launch(
-      cp_k.cartpole_observe_kernel, env.nworld, inputs=[int(only_reset), env.d.qpos, env.d.qvel, env.done, env.obs]
+      cp_k.cartpole_observe_kernel, io.nworld, inputs=[int(only_reset), io.d.qpos, io.d.qvel, io.done, io.obs]
     )
 
-  def reset(self, env, mask: wp.array) -> None:
+  def reset(self, io: TaskBuffers, mask: wp.array) -> None:
     wp.launch(
       cp_k.cartpole_reset_kernel,
-      env.nworld,
-      inputs=[env.cfg.seed, self.cfg.reset_noise, env.step_counter, mask, env.d.qpos, env.d.qvel],
+      io.nworld,
+      inputs=[io.seed, self.cfg.reset_noise, io.step_counter, mask, io.d.qpos, io.d.qvel],
     )
 
-  def set_progress(self, env, progress: float) -> None:
+  def set_progress(self, io: TaskBuffers, progress: float) -> None:
     pass
 
 

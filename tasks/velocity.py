@@ -16,7 +16,7 @@ import warp as wp
 
 from catwarp.cat import late_ramp
 from catwarp.config import require, require_finite
-from catwarp.env import Metric
+from catwarp.env import Metric, TaskBuffers
 from catwarp.kernels import constraints as cstr_k
 from catwarp.kernels import feet as feet_k
 from catwarp.kernels import ground as ground_k
@@ -165,8 +165,8 @@ class VelocityTask:
 
   # -- Task protocol --------------------------------------------------------------------------------
 
-  def setup(self, env) -> None:
-    mjm, n, c, nf = env.mjm, env.nworld, self.cfg, self.nfeet
+  def setup(self, io: TaskBuffers) -> None:
+    mjm, n, c, nf = io.mjm, io.nworld, self.cfg, self.nfeet
     jids = [mjm.joint(j).id for j in self.joints]
     limits = self.description.joint_limits()
     key = mjm.key_qpos[0]
@@ -211,10 +211,10 @@ class VelocityTask:
     self.r_vel = wp.zeros(n, dtype=float)
     self.r_tau = wp.zeros(n, dtype=float)
     self.h_apex_min = wp.zeros(1, dtype=float)
-    self.resample_steps = max(1, int(round(c.resample_s / env.policy_dt)))
+    self.resample_steps = max(1, int(round(c.resample_s / io.policy_dt)))
 
-  def evaluate(self, env) -> None:
-    n, c, d = env.nworld, self.cfg, env.d
+  def evaluate(self, io: TaskBuffers) -> None:
+    n, c, d = io.nworld, self.cfg, io.d
     self.foot_contact.zero_()
     wp.launch(
       feet_k.foot_contact_kernel,
@@ -225,7 +225,7 @@ class VelocityTask:
       feet_k.foot_state_kernel,
       (n, self.nfeet),
       inputs=[
-        self.foot_body, env.policy_dt, self.ground, d.xpos, d.xmat, self.foot_contact, self.contact_prev, self.apex,
+        self.foot_body, io.policy_dt, self.ground, d.xpos, d.xmat, self.foot_contact, self.contact_prev, self.apex,
         self.swing_time, self.foot_height, self.last_apex, self.touchdown, self.foot_tilt,
       ],
     )  # fmt: skip
@@ -234,7 +234,7 @@ class VelocityTask:
       n,
       inputs=[
         self.num_actions, self.actid, c.w_vel, c.w_tau, d.qpos, d.qvel, d.actuator_force, self.command,
-        self.r_vel, self.r_tau, env.reward, env.metrics,
+        self.r_vel, self.r_tau, io.reward, io.metrics,
       ],
     )  # fmt: skip
     wp.launch(
@@ -242,59 +242,59 @@ class VelocityTask:
       n,
       inputs=[
         self.num_actions, self.nfeet, self.phase_offset, self.qadr, self.dadr, self.actid, self.q_lower, self.q_upper,
-        self.tau_lim, self.qdot_lim, c.action_rate_lim, c.action_clip, env.policy_dt, c.ori_lim, c.h_min, c.tilt_lim,
-        self.h_apex_min, self.ground, d.qpos, d.qvel, d.actuator_force, env.actions, env.last_actions, self.phase,
-        self.foot_contact, self.touchdown, self.last_apex, self.foot_tilt, env.c, *self.layout.offsets(),
+        self.tau_lim, self.qdot_lim, c.action_rate_lim, c.action_clip, io.policy_dt, c.ori_lim, c.h_min, c.tilt_lim,
+        self.h_apex_min, self.ground, d.qpos, d.qvel, d.actuator_force, io.actions, io.last_actions, self.phase,
+        self.foot_contact, self.touchdown, self.last_apex, self.foot_tilt, io.c, *self.layout.offsets(),
       ],
     )  # fmt: skip
     wp.launch(
-      loco_k.termination_kernel, n, inputs=[c.fall_height, c.fall_gravity_z, self.ground, d.qpos, d.qvel, env.terminated]
+      loco_k.termination_kernel, n, inputs=[c.fall_height, c.fall_gravity_z, self.ground, d.qpos, d.qvel, io.terminated]
     )
-    wp.launch(loco_k.phase_kernel, n, inputs=[env.policy_dt / c.gait_period_s, self.phase])
+    wp.launch(loco_k.phase_kernel, n, inputs=[io.policy_dt / c.gait_period_s, self.phase])
 
-  def observe(self, env, only_reset: bool) -> None:
+  def observe(self, io: TaskBuffers, only_reset: bool) -> None:
     wp.launch(
       loco_k.observation_kernel,
-      env.nworld,
+      io.nworld,
       inputs=[
-        self.num_actions, self.nfeet, self.phase_offset, self.qadr, self.dadr, self.q0, int(only_reset), env.d.qpos,
-        env.d.qvel, env.last_actions, self.phase, self.command, env.done, env.obs,
+        self.num_actions, self.nfeet, self.phase_offset, self.qadr, self.dadr, self.q0, int(only_reset), io.d.qpos,
+        io.d.qvel, io.last_actions, self.phase, self.command, io.done, io.obs,
       ],
     )  # fmt: skip
 
-  def reset(self, env, mask: wp.array) -> None:
-    c, d = self.cfg, env.d
+  def reset(self, io: TaskBuffers, mask: wp.array) -> None:
+    c, d = self.cfg, io.d
     wp.launch(
       loco_k.reset_kernel,
-      env.nworld,
+      io.nworld,
       inputs=[
-        env.cfg.seed, env.mjm.nq, env.mjm.nv, self.num_actions, self.nfeet, self.qadr, self.key_qpos, c.joint_noise,
-        c.yaw_range, self.ground, self.spawn_origin, env.step_counter, mask, d.qpos, d.qvel, self.phase, self.contact_prev, self.apex,
+        io.seed, io.mjm.nq, io.mjm.nv, self.num_actions, self.nfeet, self.qadr, self.key_qpos, c.joint_noise,
+        c.yaw_range, self.ground, self.spawn_origin, io.step_counter, mask, d.qpos, d.qvel, self.phase, self.contact_prev, self.apex,
         self.last_apex, self.swing_time,
       ],
     )  # fmt: skip
     wp.launch(
       loco_k.command_kernel,
-      env.nworld,
+      io.nworld,
       inputs=[
-        env.cfg.seed, self.resample_steps, wp.vec3(*c.command_lo), wp.vec3(*c.command_hi), c.small_command,
-        c.single_axis_fraction, self.command_fixed_on, self.command_fixed, env.step_counter, env.episode_step, mask, self.command,
+        io.seed, self.resample_steps, wp.vec3(*c.command_lo), wp.vec3(*c.command_hi), c.small_command,
+        c.single_axis_fraction, self.command_fixed_on, self.command_fixed, io.step_counter, io.episode_step, mask, self.command,
       ],
     )  # fmt: skip
 
-  def set_commands(self, env, commands: np.ndarray | None) -> None:
+  def set_commands(self, io: TaskBuffers, commands: np.ndarray | None) -> None:
     """Give world i the fixed command commands[i] (nworld, 3) from the next reset on, in place of
     sampled ones (the evaluation suite's grid); None goes back to sampling."""
-    with wp.ScopedDevice(env.device), env._scoped_stream():
+    with io.scoped():
       if commands is not None:
         commands = np.asarray(commands, np.float32)
-        if commands.shape != (env.nworld, 3):
-          raise ValueError(f"set_commands needs ({env.nworld}, 3) commands, got {commands.shape}")
+        if commands.shape != (io.nworld, 3):
+          raise ValueError(f"set_commands needs ({io.nworld}, 3) commands, got {commands.shape}")
         self.command_fixed.assign(commands)
       self.command_fixed_on.fill_(int(commands is not None))
 
-  def set_progress(self, env, progress: float) -> None:
+  def set_progress(self, io: TaskBuffers, progress: float) -> None:
     c = self.cfg
-    h = c.h_apex_min_start + late_ramp(env.cat, progress) * (c.h_apex_min_end - c.h_apex_min_start)
+    h = c.h_apex_min_start + late_ramp(io.cat, progress) * (c.h_apex_min_end - c.h_apex_min_start)
     self.h_apex_min.assign(np.array([h], np.float32))
 

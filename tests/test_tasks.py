@@ -106,3 +106,39 @@ def test_cartpole_constraint_is_the_rail_limit():
   env.step(torch.ones(3, 1))
   x = env.d.qpos.numpy()[:, 0]
   np.testing.assert_allclose(env.view("c").numpy()[:, env.task.layout.slices()["cart_position"]][:, 0], np.abs(x) - env.task.cfg.x_lim, atol=1e-6)
+
+
+def test_a_task_may_give_its_critic_other_observations(tmp_path):
+  """An asymmetric critic is declared by the task (num_critic_obs != num_obs) and written by its
+  observe into io.critic_obs; the runner's critic then reads those."""
+  import warp as wp
+
+  from catwarp.config import PPOConfig, RunConfig
+  from catwarp.runner import Runner
+  from catwarp.tasks.cartpole import CartPoleTask
+
+  @wp.kernel
+  def privileged_kernel(obs: wp.array2d(dtype=float), qpos: wp.array2d(dtype=float), critic_obs: wp.array2d(dtype=float)):
+    w = wp.tid()
+    for k in range(5):
+      critic_obs[w, k] = obs[w, k]
+    critic_obs[w, 5] = qpos[w, 1]  # the pole angle itself: only the critic gets it
+
+  class PrivilegedCartPole(CartPoleTask):
+    num_critic_obs = 6
+
+    def observe(self, io, only_reset):
+      super().observe(io, only_reset)
+      wp.launch(privileged_kernel, io.nworld, inputs=[io.obs, io.d.qpos, io.critic_obs])
+
+  env = Env(PrivilegedCartPole(), EnvConfig(nworld=8, device="cpu", seed=0))
+  assert env.view("critic_obs").data_ptr() != env.view("obs").data_ptr()
+  env.reset()
+  env.step(torch.zeros(8, 1))
+  np.testing.assert_allclose(env.view("critic_obs")[:, 5].numpy(), env.d.qpos.numpy()[:, 1], atol=1e-6)
+  np.testing.assert_allclose(env.view("critic_obs")[:, :5].numpy(), env.view("obs").numpy(), atol=1e-6)
+  ppo = PPOConfig(horizon=4, minibatch_size=16, epochs=1, actor_hidden=(8,), critic_hidden=(8,))
+  runner = Runner(env, ppo, RunConfig(console=False, log_dir=str(tmp_path), max_iterations=1))
+  assert runner.policy.critic[0].in_features == 6 and runner.policy.actor[0].in_features == 5
+  runner.learn()
+  assert runner.iteration == 1
