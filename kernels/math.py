@@ -14,13 +14,5 @@ def quat_rotate_inv(qw: float, qx: float, qy: float, qz: float, v: wp.vec3) -> w
 
 
 @wp.func
-def quat_rotate(qw: float, qx: float, qy: float, qz: float, v: wp.vec3) -> wp.vec3:
-  """R(q) v: a body-frame vector expressed in the world frame."""
-  u = wp.vec3(qx, qy, qz)
-  t = 2.0 * wp.cross(u, v)
-  return v + qw * t + wp.cross(u, t)
-
-
-@wp.func
 def is_finite(x: float) -> bool:
   return not (wp.isnan(x) or wp.isinf(x))

@@ -5,18 +5,21 @@ each world adds to its own row without atomics, so no two threads contend for an
 sums the rows and zeroes them once per PPO iteration, so the rollout needs no host synchronisation.
 """
 
+import functools
+import operator
+
+import mujoco_warp as mjw
 import warp as wp
 
 from catwarp.kernels.math import is_finite
 
 wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
 
-# mujoco_warp OverflowType bits that mean the physics ran on truncated buffers: NEFC, NJMAX_NNZ,
-# BROADPHASE, NARROWPHASE, CCD, HFIELD, CONTACT_MATCH, NVMAX, EPA_HORIZON, TACTILE. The solver's
-# iteration limits (ITERATIONS 512, LS_ITERATIONS 1024) are not overflows: the step is usable, only
-# less converged; they are counted apart (SOLVER_LIMIT_MASK).
-OVERFLOW_MASK = 1 | 2 | 4 | 8 | 16 | 32 | 64 | 128 | 256 | 2048
-SOLVER_LIMIT_MASK = 512 | 1024
+# mujoco_warp's OverflowType bits that mean the physics ran on truncated buffers: every flag but the
+# solver's iteration limits (ITERATIONS, LS_ITERATIONS), which are no overflow: the step is usable,
+# only less converged; they are counted apart (SOLVER_LIMIT_MASK).
+SOLVER_LIMIT_MASK = int(mjw.OverflowType.ITERATIONS) | int(mjw.OverflowType.LS_ITERATIONS)
+OVERFLOW_MASK = functools.reduce(operator.or_, (int(f) for f in mjw.OverflowType)) & ~SOLVER_LIMIT_MASK
 
 
 class Stat:

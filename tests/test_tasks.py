@@ -142,3 +142,11 @@ def test_a_task_may_give_its_critic_other_observations(tmp_path):
   assert runner.policy.critic[0].in_features == 6 and runner.policy.actor[0].in_features == 5
   runner.learn()
   assert runner.iteration == 1
+
+
+def test_the_package_exports_its_main_names():
+  import catwarp
+
+  for name in catwarp.__all__:
+    assert getattr(catwarp, name) is not None, name
+  assert catwarp.TASKS is TASKS
