@@ -67,7 +67,11 @@ def main(argv: list[str] | None = None) -> int:
   for workers in args.workers:
     with tempfile.TemporaryDirectory(prefix="catwarp-caches-") as tmp:
       for cache in ("cold", "warm"):  # the second process finds the caches the first one filled
-        row = {"compile_workers": workers, "caches": cache, **one_run(args, train_args, workers, pathlib.Path(tmp), out / "run")}
+        row = {
+          "compile_workers": workers,
+          "caches": cache,
+          **one_run(args, train_args, workers, pathlib.Path(tmp), out / "run"),
+        }
         rows.append(row)
         s = row["startup_stages_s"]
         print(f"workers {workers}, {cache} caches: process {row['process_wall_s']:.1f} s, env {s.get('env_s', 0):.1f} s, "

@@ -62,7 +62,9 @@ def _nvidia_smi(query: str) -> list[list[str]]:
   if shutil.which("nvidia-smi") is None:
     return []
   try:
-    out = subprocess.run(["nvidia-smi", query, "--format=csv,noheader,nounits"], capture_output=True, text=True, timeout=20).stdout
+    out = subprocess.run(
+      ["nvidia-smi", query, "--format=csv,noheader,nounits"], capture_output=True, text=True, timeout=20
+    ).stdout
   except (subprocess.SubprocessError, OSError):
     return []
   return [[x.strip() for x in ln.split(",")] for ln in out.strip().splitlines() if ln.strip()]
@@ -162,7 +164,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:  # the training finishes its iteration and saves
       proc.send_signal(signal.SIGINT)
       proc.wait()
-  payload = torch.load(out / "run" / "model.pt", map_location="cpu", weights_only=False) if (out / "run" / "model.pt").is_file() else None
+  payload = (
+    torch.load(out / "run" / "model.pt", map_location="cpu", weights_only=False)
+    if (out / "run" / "model.pt").is_file()
+    else None
+  )
   history = payload["history"] if payload else []
   minutes = per_minute(history)
   result = {

@@ -28,10 +28,10 @@ import time
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 from common import environment_facts, write_json  # noqa: E402
-
-from catwarp import suite  # noqa: E402
 from train_eval import suite_config as train_eval_suite_config  # noqa: E402
 from train_eval import summarize_run  # noqa: E402
+
+from catwarp import suite  # noqa: E402
 
 TARGET_KEYS = ("v_xy_error", "yaw_rate_error", "no_falls", "push_0.6")
 
@@ -78,7 +78,13 @@ def smallest_budgets(table: dict, seeds: list[int]) -> list[dict]:
   for s in sorted(set(seeds) | {r["seed"] for r in table["rows"].values()}):
     rows = sorted((r for r in table["rows"].values() if r["seed"] == s), key=lambda r: r["budget_s"])
     walked = [r["budget_s"] for r in rows if r["walks"]]
-    out.append({"seed": s, "smallest_budget_s": min(walked) if walked else None, "measured_budgets_s": [r["budget_s"] for r in rows]})
+    out.append(
+      {
+        "seed": s,
+        "smallest_budget_s": min(walked) if walked else None,
+        "measured_budgets_s": [r["budget_s"] for r in rows],
+      }
+    )
   return out
 
 
@@ -168,7 +174,9 @@ def measure(args, train_args: list[str], seed: int, budget: float, runs: pathlib
   proc = subprocess.run(cmd, capture_output=True, text=True)
   wall = time.perf_counter() - t0
   if proc.returncode != 0:
-    raise SystemExit(f"time_to_walk: training {name} failed ({proc.returncode}): {proc.stderr.strip().splitlines()[-1:]}")
+    raise SystemExit(
+      f"time_to_walk: training {name} failed ({proc.returncode}): {proc.stderr.strip().splitlines()[-1:]}"
+    )
   figures, history = summarize_run(runs / name, wall)
   cfg = suite_config(args)
   result = evaluate_suite(str(runs / name / "model.pt"), cfg, args.device)

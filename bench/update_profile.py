@@ -83,7 +83,13 @@ def time_variant(cfg: PPOConfig, rollout: Rollout, dims: tuple[int, int, int], u
   mb = min(cfg.minibatch_size, rollout.rewards.numel())
   steps = cfg.epochs * (rollout.rewards.numel() // mb)
   med = times[len(times) // 2]
-  return {"update_ms": 1e3 * med, "ms_per_minibatch_step": 1e3 * med / steps, "minibatch_steps": steps, "warmup_s": warm_s, "graph": ppo._graph is not None}
+  return {
+    "update_ms": 1e3 * med,
+    "ms_per_minibatch_step": 1e3 * med / steps,
+    "minibatch_steps": steps,
+    "warmup_s": warm_s,
+    "graph": ppo._graph is not None,
+  }
 
 
 def kernel_table(cfg: PPOConfig, rollout: Rollout, dims: tuple[int, int, int], device, top: int) -> list[dict]:
@@ -129,7 +135,9 @@ def main(argv: list[str] | None = None) -> int:
     for name in a.variants:
       cfg = dataclasses.replace(base, **VARIANTS[name])
       row["variants"][name] = time_variant(cfg, rollout, tuple(a.dims), a.updates, device)
-      print(n, name, {k: round(v, 3) if isinstance(v, float) else v for k, v in row["variants"][name].items()}, flush=True)
+      print(
+        n, name, {k: round(v, 3) if isinstance(v, float) else v for k, v in row["variants"][name].items()}, flush=True
+      )
     row["kernels"] = None
     if device.type == "cuda":
       first = dataclasses.replace(base, **VARIANTS[a.variants[0]])

@@ -411,7 +411,9 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   row.update(_time_ppo(env, ppo, cfg.iterations, mem, row["memory_bytes"]))
   if cfg.baseline and ppo.cuda_graphs:
     # the same stages without CUDA graphs for the policy and the update, measured on the same env
-    row["baseline_no_cuda_graphs"] = _time_ppo(env, dataclasses.replace(ppo, cuda_graph_update=False, cuda_graph_rollout=False), cfg.iterations, mem, {})
+    row["baseline_no_cuda_graphs"] = _time_ppo(
+      env, dataclasses.replace(ppo, cuda_graph_update=False, cuda_graph_rollout=False), cfg.iterations, mem, {}
+    )
   for stage in STAGES[1:]:
     row[f"{stage}_vs_physics"] = row[stage] / row["physics"]
   # the stages that step flailing robots, over the physics limit on the states they visit
@@ -474,7 +476,9 @@ def plot(rows: list[dict], path: pathlib.Path, title: str) -> None:
   n = [r["nworld"] for r in rows]
   for stage in STAGES:
     ax.plot(n, [r[stage] for r in rows], marker="o", label=stage)
-  ax.plot(n, [r["physics_random_actions"] for r in rows], marker=".", ls=":", color="C0", label="physics, N(0, 1) actions")
+  ax.plot(
+    n, [r["physics_random_actions"] for r in rows], marker=".", ls=":", color="C0", label="physics, N(0, 1) actions"
+  )
   if all("physics_walking" in r for r in rows):
     ax.plot(n, [r["physics_walking"] for r in rows], marker=".", ls="--", color="C0", label="physics, walking policy")
   base = [r.get("baseline_no_cuda_graphs") for r in rows]
@@ -565,7 +569,9 @@ def run_throughput(cfg: Throughput) -> dict:
         f"training / that limit {r['training_vs_physics_walking']:.2f}"
       )
   for r in payload["scaling"] or []:
-    print(f"{r['gpus']} GPU(s) x {r['nworld_per_gpu']} worlds: {r['training']:.0f} training env-steps/s, efficiency {r['efficiency']:.2f}")
+    print(
+      f"{r['gpus']} GPU(s) x {r['nworld_per_gpu']} worlds: {r['training']:.0f} training env-steps/s, efficiency {r['efficiency']:.2f}"
+    )
   print(f"wrote {out} and {out.with_suffix('.png')}")
   return payload
 
@@ -598,5 +604,10 @@ def environment_facts() -> dict:
     "device": dev,
     "date": time.strftime("%Y-%m-%dT%H:%M:%S"),
     "python": platform.python_version(),
-    "versions": {"warp": wp.__version__, "mujoco": mujoco.__version__, "mujoco_warp": mjw.__version__, "torch": torch.__version__},
+    "versions": {
+      "warp": wp.__version__,
+      "mujoco": mujoco.__version__,
+      "mujoco_warp": mjw.__version__,
+      "torch": torch.__version__,
+    },
   }

@@ -119,7 +119,9 @@ def run_train(args: Train) -> None:
     if args.run.run_name is None and args.run.resume is None:  # every rank must agree on the run folder
       from catwarp.runner import run_dir
 
-      args = dataclasses.replace(args, run=dataclasses.replace(args.run, run_name=run_dir(args.run, args.task_name).name))
+      args = dataclasses.replace(
+        args, run=dataclasses.replace(args.run, run_name=run_dir(args.run, args.task_name).name)
+      )
     distributed.spawn(_spawned_rank, args.gpus, args.env.device, args)
     return
   train_rank(dist or distributed.SINGLE, args)
@@ -159,7 +161,9 @@ def train_rank(dist, args: Train) -> None:
 
   if dist.is_main:  # before any work: refuse a folder that holds a run or that another training writes to
     folder, _lock = claim_run_dir(args.run, args.task_name)  # held until this rank returns
-    args = dataclasses.replace(args, run=dataclasses.replace(args.run, run_name=folder.name, log_dir=str(folder.parent)))
+    args = dataclasses.replace(
+      args, run=dataclasses.replace(args.run, run_name=folder.name, log_dir=str(folder.parent))
+    )
 
   t1 = time.perf_counter()
   task = args.entry.build(args.task)
@@ -213,7 +217,11 @@ def run_eval(args: Eval) -> None:
   ckpt = pathlib.Path(args.checkpoint)
   name = "suite.json" if args.suite else "eval.json"
   # by default under runs/, never beside a checkpoint that may lie in the repository's tracked files
-  out = pathlib.Path(args.output) if args.output else pathlib.Path("runs/eval") / (ckpt if ckpt.is_dir() else ckpt.parent).name / name
+  out = (
+    pathlib.Path(args.output)
+    if args.output
+    else pathlib.Path("runs/eval") / (ckpt if ckpt.is_dir() else ckpt.parent).name / name
+  )
   writable_file(out, "--output")  # before the evaluation, not after it
   if not args.suite and (args.trials < 1 or args.duration_s <= 0):
     raise ValueError("eval needs --trials >= 1 and --duration-s > 0")
@@ -221,14 +229,18 @@ def run_eval(args: Eval) -> None:
     result = evaluate_suite(args.checkpoint, args.suite_config, args.device)
     print(format_table(result))
   else:
-    result = dataclasses.asdict(evaluate_checkpoint(args.checkpoint, args.trials, args.duration_s, args.command, args.device))
+    result = dataclasses.asdict(
+      evaluate_checkpoint(args.checkpoint, args.trials, args.duration_s, args.command, args.device)
+    )
     print(json.dumps(result, indent=2))
   try:
     write_json(out, result)
   except OSError as e:  # the result is printed above: a full disk loses the file, not the numbers
     if args.suite:
       print(json.dumps(result, indent=2, default=float))
-    raise ValueError(f"--output {out}: the result could not be written ({e.strerror or e}); it is printed above") from None
+    raise ValueError(
+      f"--output {out}: the result could not be written ({e.strerror or e}); it is printed above"
+    ) from None
   print(f"wrote {out}", file=sys.stderr)  # stdout stays the result alone
 
 

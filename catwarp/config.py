@@ -83,7 +83,9 @@ class EnvConfig:
     require(self.nworld >= 1, "env", "nworld", "must be >= 1", self.nworld)
     require(self.decimation >= 1, "env", "decimation", "must be >= 1", self.decimation)
     # the episode clock is an int32 of policy steps: 1e5 s keeps it in range down to 0.1 ms steps
-    require(0 < self.episode_length_s <= 1e5, "env", "episode_length_s", "must lie in (0, 1e5] s", self.episode_length_s)
+    require(
+      0 < self.episode_length_s <= 1e5, "env", "episode_length_s", "must lie in (0, 1e5] s", self.episode_length_s
+    )
     require(0 <= self.seed <= INT32_MAX, "env", "seed", f"must lie in [0, {INT32_MAX}]", self.seed)
     for name in ("nconmax", "njmax"):
       v = getattr(self, name)

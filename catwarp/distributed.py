@@ -23,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import socket
-from typing import Callable
+from collections.abc import Callable
 
 import torch
 import torch.distributed as tdist

@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-from typing import Any, Callable, Protocol
+from collections.abc import Callable
+from typing import Any, Protocol
 
 import mujoco
 import mujoco_warp as mjw
@@ -199,7 +200,9 @@ class Env:
     self.policy_dt = self.mjm.opt.timestep * cfg.decimation
     self.max_episode_steps = max(1, int(round(cfg.episode_length_s / self.policy_dt)))
     if self.max_episode_steps > INT32_MAX // 2:  # the episode clock is an int32 on the device
-      raise ValueError(f"--env.episode-length-s {cfg.episode_length_s} is {self.max_episode_steps} policy steps, over the int32 clock")
+      raise ValueError(
+        f"--env.episode-length-s {cfg.episode_length_s} is {self.max_episode_steps} policy steps, over the int32 clock"
+      )
     self.stream = None
     self._views: dict[str, torch.Tensor] = {}
     if self.device.startswith("cuda"):
@@ -311,9 +314,7 @@ class Env:
       [self.mjm.nq, self.mjm.nv, nc, d.qpos, d.qvel, self.reward, self.c, self.terminated, self.nonfinite, self.stats],
     )
     self._launch(cat_k.batch_max_kernel, (n, nc), [self.c, self.batch_max, self.violated])
-    self._launch(
-      cat_k.cmax_update_kernel, nc, [self.cat.tau, self.batch_max, self.c_max_initialized, self.c_max]
-    )
+    self._launch(cat_k.cmax_update_kernel, nc, [self.cat.tau, self.batch_max, self.c_max_initialized, self.c_max])
     self._launch(cat_k.delta_kernel, n, [nc, self.p_max, self.c_max, self.c, self.delta])
     self._launch(
       mdp.done_kernel,
@@ -334,7 +335,15 @@ class Env:
     self._launch(
       mdp.reset_physics_kernel,
       self.nworld,
-      [self.mjm.nv, self.mjm.nbody, self.task.num_actions, mask, self.d.qacc_warmstart, self.d.xfrc_applied, self.last_actions],
+      [
+        self.mjm.nv,
+        self.mjm.nbody,
+        self.task.num_actions,
+        mask,
+        self.d.qacc_warmstart,
+        self.d.xfrc_applied,
+        self.last_actions,
+      ],
     )
     self.task.reset(self.io, mask)
     self._launch(mdp.tick_kernel, 1, [self.step_counter])

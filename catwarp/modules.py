@@ -139,7 +139,9 @@ class ActorCritic(nn.Module):
     """(B,) values."""
     return self.critic(self.critic_obs_norm(critic_obs)).squeeze(-1)
 
-  def act(self, obs: torch.Tensor, noise: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+  def act(
+    self, obs: torch.Tensor, noise: torch.Tensor | None = None
+  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Sample a = mu(obs) + std * noise, noise ~ N(0, 1) (B, na) drawn here unless given:
     (actions (B, na), log_prob (B,), mu (B, na))."""
     mu = self.mu(obs)

@@ -39,9 +39,7 @@ class Rollout:
   @classmethod
   def empty(cls, horizon: int, n: int, num_obs: int, num_critic_obs: int, num_actions: int, device) -> Rollout:
     z = lambda *s: torch.zeros((horizon, n, *s), device=device)  # noqa: E731
-    return cls(
-      z(num_obs), z(num_critic_obs), z(num_actions), z(), z(), z(num_actions), z(), z(), z(), z(), z(), z()
-    )
+    return cls(z(num_obs), z(num_critic_obs), z(num_actions), z(), z(), z(num_actions), z(), z(), z(), z(), z(), z())
 
 
 class PPO:
@@ -175,7 +173,9 @@ class PPO:
       with torch.cuda.graph(graph):
         self._body(rollout, mb, n_mb)
     except RuntimeError as e:
-      raise RuntimeError(f"CUDA-graph capture of the PPO update failed ({e}); --ppo.no-cuda-graph-update runs it eagerly") from e
+      raise RuntimeError(
+        f"CUDA-graph capture of the PPO update failed ({e}); --ppo.no-cuda-graph-update runs it eagerly"
+      ) from e
     self._graph, self._graph_key = graph, key
 
   def _minibatch_loss(
@@ -206,7 +206,11 @@ class PPO:
     # this forward pass, before the optimiser steps.
     log_std, mu = pol.log_std.detach(), mu.detach()
     kl = mean(
-      ((log_std - old_log_std) + (torch.exp(2 * old_log_std) + (mu_old - mu).pow(2)) / (2 * torch.exp(2 * log_std)) - 0.5).sum(-1)
+      (
+        (log_std - old_log_std)
+        + (torch.exp(2 * old_log_std) + (mu_old - mu).pow(2)) / (2 * torch.exp(2 * log_std))
+        - 0.5
+      ).sum(-1)
     )
     clipfrac = mean(((ratio.detach() - 1).abs() > c.clip).float())
     return loss, torch.stack([loss.detach(), surrogate.detach(), v_loss.detach(), entropy.detach(), kl, clipfrac])
@@ -220,7 +224,12 @@ class PPO:
       rollout.timeouts, c.gamma, c.lam,
     )  # fmt: skip
     flat = lambda x: x.reshape(-1, *x.shape[2:])  # noqa: E731
-    act, old_logp, old_v, old_mu = flat(rollout.actions), flat(rollout.log_probs), flat(rollout.values), flat(rollout.mu)
+    act, old_logp, old_v, old_mu = (
+      flat(rollout.actions),
+      flat(rollout.log_probs),
+      flat(rollout.values),
+      flat(rollout.mu),
+    )
     adv, returns = flat(adv), flat(returns)
     # w = 0 leaves out the samples of steps that ended in a non-finite state (their reward and
     # bootstrap are meaningless); the advantages' moments are over every rank's kept samples

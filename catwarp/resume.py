@@ -77,7 +77,9 @@ def resumed(args, argv: list[str]):
   run = out.run
   it, elapsed = int(payload["iteration"]), float(payload.get("elapsed_s", 0.0))
   if it >= run.max_iterations or (run.max_time_s is not None and elapsed >= run.max_time_s):
-    limit = f"--run.max-iterations {run.max_iterations}" if it >= run.max_iterations else f"--run.max-time-s {run.max_time_s}"
+    limit = (
+      f"--run.max-iterations {run.max_iterations}" if it >= run.max_iterations else f"--run.max-time-s {run.max_time_s}"
+    )
     raise ValueError(
       f"{args.run.resume} already reached its limit ({limit}; it is at iteration {it}, {elapsed:.0f} s of training): "
       "raise --run.max-iterations or --run.max-time-s to continue it"
@@ -87,7 +89,10 @@ def resumed(args, argv: list[str]):
   shown = ", ".join(f"{n}={_get(out, n)!r}" for n in overrides) or "none"
   note = f"; stored options this version does not know, left out: {', '.join(dropped)}" if dropped else ""
   if os.environ.get("RANK", "0") == "0":  # once under torchrun
-    print(f"catwarp: resuming {args.run.resume} at iteration {it} with its own settings; overridden: {shown}{note}", file=sys.stderr)
+    print(
+      f"catwarp: resuming {args.run.resume} at iteration {it} with its own settings; overridden: {shown}{note}",
+      file=sys.stderr,
+    )
   return out
 
 

@@ -26,7 +26,18 @@ CHECKPOINT_VERSION = 2
 """2: the config holds the task's own sections only (1 held every task's: they load the same way)."""
 READS_VERSIONS = (1, 2)
 STATE_FILE = "state.pt"
-CHECKPOINT_KEYS = ("task", "num_obs", "num_critic_obs", "num_actions", "iteration", "policy", "optimizer", "lr", "c_max", "config")
+CHECKPOINT_KEYS = (
+  "task",
+  "num_obs",
+  "num_critic_obs",
+  "num_actions",
+  "iteration",
+  "policy",
+  "optimizer",
+  "lr",
+  "c_max",
+  "config",
+)
 WARMUP_ITERATIONS = 2
 """The first iterations of a process compile (Warp modules, torch.compile) and capture the CUDA
 graphs: about 20 s on an H100, 1-2 s once compiled. They count as iterations but not as training
@@ -45,7 +56,9 @@ class Interrupted(Exception):
   def __init__(self, signum: int, iteration: int, path: pathlib.Path):
     self.exit_code = 128 + signum
     name = signal.Signals(signum).name
-    super().__init__(f"stopped by {name} after iteration {iteration}; checkpoint written to {path} (resume with --run.resume {path.parent})")
+    super().__init__(
+      f"stopped by {name} after iteration {iteration}; checkpoint written to {path} (resume with --run.resume {path.parent})"
+    )
 
 
 class _StopOnSignals:
@@ -62,7 +75,11 @@ class _StopOnSignals:
       raise KeyboardInterrupt
     self.signum = signum
     if self.announce:
-      print(f"catwarp: {signal.Signals(signum).name}: stopping after this iteration (again to abort)", file=sys.stderr, flush=True)
+      print(
+        f"catwarp: {signal.Signals(signum).name}: stopping after this iteration (again to abort)",
+        file=sys.stderr,
+        flush=True,
+      )
 
   def __enter__(self):
     if threading.current_thread() is threading.main_thread():
@@ -167,7 +184,9 @@ class RunLock:
       fcntl.flock(self._file, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
       self._file.close()
-      raise ValueError(f"another training is writing to {folder} (its .lock is held); wait for it or pick another --run.run-name") from None
+      raise ValueError(
+        f"another training is writing to {folder} (its .lock is held); wait for it or pick another --run.run-name"
+      ) from None
 
   def close(self) -> None:
     self._file.close()
@@ -283,7 +302,11 @@ class Runner:
     try:
       return self.save()
     except OSError as e:
-      kept = f"the checkpoint of iteration {self.saved_iteration} is kept" if self.saved_iteration else "no checkpoint is kept"
+      kept = (
+        f"the checkpoint of iteration {self.saved_iteration} is kept"
+        if self.saved_iteration
+        else "no checkpoint is kept"
+      )
       what = f"could not write the checkpoint of iteration {self.iteration} in {self.dir} ({e.strerror or e}); {kept}"
       if final:
         raise CheckpointWriteError(what) from e
@@ -532,7 +555,9 @@ class Runner:
       **{m.name: stats[Stat.SIZE + j] / steps for j, m in enumerate(self.env.task.metrics)},
       "delta": stats[Stat.DELTA_SUM] / steps,
       "episode_return": stats[Stat.RETURN_SUM] / episodes if stats[Stat.EPISODES] else float("nan"),
-      "episode_length_s": stats[Stat.LENGTH_SUM] / episodes * self.env.policy_dt if stats[Stat.EPISODES] else float("nan"),
+      "episode_length_s": stats[Stat.LENGTH_SUM] / episodes * self.env.policy_dt
+      if stats[Stat.EPISODES]
+      else float("nan"),
       "fall_rate": stats[Stat.FALLS] / steps,
       "overflow_rate": stats[Stat.OVERFLOW_WORLDS] / steps,
       "solver_limit_rate": stats[Stat.SOLVER_LIMIT] / steps,
@@ -556,7 +581,8 @@ class Runner:
         print(
           f"legend: r reward per step, {metrics}delta mean CaT delta, "
           "ep mean episode length (- before any episode ended); violated constraint elements per 100 "
-          "world-steps (several elements per constraint, so over 100 is possible): " + ", ".join(f"{_abbrev(t)} {t}" for t in terms)
+          "world-steps (several elements per constraint, so over 100 is possible): "
+          + ", ".join(f"{_abbrev(t)} {t}" for t in terms)
           + "; shown only when not zero: MuJoCo-Warp's world-steps with overflowed contact/constraint "
           "buffers (ended like falls) and with its solver at its iteration limit, in %",
           flush=True,

@@ -51,7 +51,11 @@ GRID = (
   Case("walk and turn", (0.6, 0.0, 0.3)),
   Case("stand", (0.0, 0.0, 0.0)),
 )
-PUSHES = (Case("push 0.3", (0.6, 0.0, 0.0), 0.3), Case("push 0.6", (0.6, 0.0, 0.0), 0.6), Case("push 1.0", (0.6, 0.0, 0.0), 1.0))
+PUSHES = (
+  Case("push 0.3", (0.6, 0.0, 0.0), 0.3),
+  Case("push 0.6", (0.6, 0.0, 0.0), 0.6),
+  Case("push 1.0", (0.6, 0.0, 0.0), 1.0),
+)
 PROTOCOL = Case("paper protocol", (0.6, 0.0, 0.0))
 
 
@@ -88,7 +92,13 @@ class SuiteConfig:
       require(getattr(self, name) >= 1, sec, name, "must be >= 1", getattr(self, name))
     require(self.duration_s > 0, sec, "duration_s", "must be > 0", self.duration_s)
     if policy_dt is not None:
-      require(self.duration_s >= policy_dt, sec, "duration_s", f"must be at least one policy step ({policy_dt} s)", self.duration_s)
+      require(
+        self.duration_s >= policy_dt,
+        sec,
+        "duration_s",
+        f"must be at least one policy step ({policy_dt} s)",
+        self.duration_s,
+      )
     require(0 <= self.settle_s < self.duration_s, sec, "settle_s", "must lie in [0, duration_s)", self.settle_s)
     require(0 < self.push_time_s < self.duration_s, sec, "push_time_s", "must lie in (0, duration_s)", self.push_time_s)
     require(self.push_window_s > 0, sec, "push_window_s", "must be > 0", self.push_window_s)
@@ -162,13 +172,31 @@ class Meter:
 
   def summary(self) -> list[dict]:
     """One dict per case (host floats)."""
-    h = {k: getattr(self, k).cpu().numpy() for k in ("steps_all", "state_steps_all", "track_all", "steps", "v_sum", "abs_err", "track", "violated", "fell_at")}
+    h = {
+      k: getattr(self, k).cpu().numpy()
+      for k in (
+        "steps_all",
+        "state_steps_all",
+        "track_all",
+        "steps",
+        "v_sum",
+        "abs_err",
+        "track",
+        "violated",
+        "fell_at",
+      )
+    }
     case_of, cmd = self.case_of.cpu().numpy(), self.commands.cpu().numpy()
     out = []
     for i, case in enumerate(self.case_list):
       w = case_of == i
       fell_at = h["fell_at"][w]
-      row: dict = {"name": case.name, "command": list(case.command), "trials": int(w.sum()), "falls": float(np.mean(fell_at >= 0))}
+      row: dict = {
+        "name": case.name,
+        "command": list(case.command),
+        "trials": int(w.sum()),
+        "falls": float(np.mean(fell_at >= 0)),
+      }
       steps, measured = h["steps"][w], h["steps"][w] > 0
       mean_v = h["v_sum"][w][measured] / steps[measured][:, None]
       e = mean_v - cmd[w][measured]
@@ -254,7 +282,11 @@ def run_suite(env, policy, cfg: SuiteConfig) -> dict:
   rows = meter.summary()
   return {
     "cases": rows,
-    "targets": {"max_v_xy_error": cfg.max_v_xy_error, "max_yaw_rate_error": cfg.max_yaw_rate_error, "max_push_falls": cfg.max_push_falls},
+    "targets": {
+      "max_v_xy_error": cfg.max_v_xy_error,
+      "max_yaw_rate_error": cfg.max_yaw_rate_error,
+      "max_push_falls": cfg.max_push_falls,
+    },
     "passed": judge(rows, cfg),
     "config": dataclasses.asdict(cfg),
     "wall_s": time.perf_counter() - t0,
@@ -272,7 +304,12 @@ def evaluate_suite(checkpoint: str, cfg: SuiteConfig | None = None, device: str 
   cfg = cfg or SuiteConfig()
   cfg.validate()  # before the env is built; run_suite adds the policy-step check
   env, policy = env_and_policy_from_checkpoint(
-    checkpoint, suite_worlds(cfg), device, cfg.seed, episode_length_s=cfg.duration_s + 1.0, resample_s=cfg.duration_s + 1.0
+    checkpoint,
+    suite_worlds(cfg),
+    device,
+    cfg.seed,
+    episode_length_s=cfg.duration_s + 1.0,
+    resample_s=cfg.duration_s + 1.0,
   )
   if not hasattr(env.task, "set_commands"):
     raise ValueError(f"the evaluation suite is for velocity-tracking tasks; {env.task.name} has no commands")
@@ -292,7 +329,9 @@ def format_table(result: dict) -> str:
       f"{r['v_x_mae']:7.3f} {r['v_y_mae']:7.3f} {r['yaw_rate_mae']:8.3f} {r['track_lin']:6.3f} "
       f"{100 * r['hard_violation_rate']:7.3f} {100 * r['soft_violation_rate']:7.3f}"
     )
-  lines.append("falls: of the trials (push cases: within the window after the kick); hard/soft %: alive steps with a constraint violated")
+  lines.append(
+    "falls: of the trials (push cases: within the window after the kick); hard/soft %: alive steps with a constraint violated"
+  )
   p = result["passed"]
   lines.append("targets: " + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in p.items() if k != "walks"))
   lines.append(f"walks: {'yes' if p['walks'] else 'no'}")

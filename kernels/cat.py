@@ -1,8 +1,8 @@
 """Constraints as Terminations (paper Eq. 3) on a violation buffer `c` of shape (nworld, ncstr).
 
-  c_i^+   = max(0, c_i)
-  c_max_i <- tau * c_max_i + (1 - tau) * max(1e-6, max_env c_i^+)   (first batch: c_max_i = batch max)
-  delta   = max_i p_max_i * clip(c_i^+ / c_max_i, 0, 1)
+c_i^+   = max(0, c_i)
+c_max_i <- tau * c_max_i + (1 - tau) * max(1e-6, max_env c_i^+)   (first batch: c_max_i = batch max)
+delta   = max_i p_max_i * clip(c_i^+ / c_max_i, 0, 1)
 """
 
 import warp as wp

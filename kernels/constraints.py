@@ -52,18 +52,20 @@ class Layout:
 def locomotion_layout(njoint: int, nfeet: int = 2) -> Layout:
   """The G1's Table I terms, the feet's (gait, clearance, tilt) one element per foot. The order of the
   terms is the order of the offset arguments of locomotion_constraint_kernel."""
-  return Layout((
-    Term("joint_upper", njoint, hard=True),
-    Term("joint_lower", njoint, hard=True),
-    Term("torque", njoint, hard=False),
-    Term("joint_velocity", njoint, hard=False),
-    Term("action_rate", njoint, hard=False),
-    Term("ori", 1, hard=False),
-    Term("height", 1, hard=False),
-    Term("gait", nfeet, hard=False),
-    Term("clearance", nfeet, hard=False, late=True),
-    Term("tilt", nfeet, hard=False, late=True),
-  ))
+  return Layout(
+    (
+      Term("joint_upper", njoint, hard=True),
+      Term("joint_lower", njoint, hard=True),
+      Term("torque", njoint, hard=False),
+      Term("joint_velocity", njoint, hard=False),
+      Term("action_rate", njoint, hard=False),
+      Term("ori", 1, hard=False),
+      Term("height", 1, hard=False),
+      Term("gait", nfeet, hard=False),
+      Term("clearance", nfeet, hard=False, late=True),
+      Term("tilt", nfeet, hard=False, late=True),
+    )
+  )
 
 
 @wp.kernel
@@ -125,7 +127,9 @@ def locomotion_constraint_kernel(
     c_out[worldid, o_action_rate + k] = wp.abs((a - last_actions_in[worldid, k]) / dt) - action_rate_lim
   g, v = base_frame(qpos_in, qvel_in, worldid)
   c_out[worldid, o_ori] = wp.sqrt(g[0] * g[0] + g[1] * g[1]) - ori_lim
-  c_out[worldid, o_height] = h_min - (qpos_in[worldid, 2] - ground_height(ground, qpos_in[worldid, 0], qpos_in[worldid, 1]))
+  c_out[worldid, o_height] = h_min - (
+    qpos_in[worldid, 2] - ground_height(ground, qpos_in[worldid, 0], qpos_in[worldid, 1])
+  )
   for f in range(nfeet):
     s = wp.sin(2.0 * wp.pi * (phase_in[worldid] + phase_offset[f]))
     contact = foot_contact_in[worldid, f] != 0

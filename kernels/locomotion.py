@@ -25,7 +25,15 @@ METRIC_TRACK_ERR = wp.constant(1)
 def obs_layout(njoint: int, nfeet: int = 2) -> dict[str, slice]:
   """Slices of the actor observation, in the order observation_kernel writes them (its offsets)."""
   n = njoint
-  names = [("q", n), ("qdot", n), ("last_action", n), ("ang_vel", 3), ("gravity", 3), ("phase", 2 * nfeet), ("command", 3)]
+  names = [
+    ("q", n),
+    ("qdot", n),
+    ("last_action", n),
+    ("ang_vel", 3),
+    ("gravity", 3),
+    ("phase", 2 * nfeet),
+    ("command", 3),
+  ]
   out, i = {}, 0
   for name, size in names:
     out[name] = slice(i, i + size)

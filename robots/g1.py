@@ -85,14 +85,18 @@ def build_spec(opts: G1Options = G1Options()) -> mujoco.MjSpec:
   foot_points: dict[str, list[np.ndarray]] = {}
   for g in range(with_meshes.ngeom):
     if with_meshes.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE:
-      foot_points.setdefault(with_meshes.body(with_meshes.geom_bodyid[g]).name, []).append(with_meshes.geom_pos[g].copy())
+      foot_points.setdefault(with_meshes.body(with_meshes.geom_bodyid[g]).name, []).append(
+        with_meshes.geom_pos[g].copy()
+      )
   robot_spec.strip_geometry(spec)
   robot_spec.add_capsule_colliders(spec, with_meshes, skip=FEET)
   bodies = {b.name: b for b in spec.bodies}
   for name, pts in foot_points.items():
     # lift the larger sphere so that the sole stays where the URDF puts it
     centers = [np.array(p) + [0, 0, FOOT_SPHERE_RADIUS - 0.005] for p in pts]
-    robot_spec.add_foot_spheres(bodies[name], "left" if name.startswith("left") else "right", centers, FOOT_SPHERE_RADIUS)
+    robot_spec.add_foot_spheres(
+      bodies[name], "left" if name.startswith("left") else "right", centers, FOOT_SPHERE_RADIUS
+    )
   robot_spec.add_pd_actuators(spec, urdf_io.read_joint_limits(path), pd_gains, lambda j: j.removesuffix("_joint"))
 
   pelvis = bodies[PELVIS]

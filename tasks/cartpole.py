@@ -97,9 +97,7 @@ class CartPoleTask:
     )
 
   def observe(self, io: TaskBuffers, only_reset: bool) -> None:
-    wp.launch(
-      cp_k.cartpole_observe_kernel, io.nworld, inputs=[int(only_reset), io.d.qpos, io.d.qvel, io.done, io.obs]
-    )
+    wp.launch(cp_k.cartpole_observe_kernel, io.nworld, inputs=[int(only_reset), io.d.qpos, io.d.qvel, io.done, io.obs])
 
   def reset(self, io: TaskBuffers, mask: wp.array) -> None:
     wp.launch(
@@ -113,6 +111,8 @@ class CartPoleTask:
 
 
 CARTPOLE = TaskEntry(
-  "cartpole", CartPoleTaskConfig, lambda c: CartPoleTask(c.cartpole),
+  "cartpole",
+  CartPoleTaskConfig,
+  lambda c: CartPoleTask(c.cartpole),
   "Cart-pole driven right within a hard rail limit: a CPU-sized check that CaT learns from delta.",
 )

@@ -18,6 +18,8 @@ class G1FlatConfig(VelocitySections):
 
 
 G1_FLAT = TaskEntry(
-  "g1-flat", G1FlatConfig, lambda c: VelocityTask(G1, c.velocity, robot=c.robot, name="g1-flat"),
+  "g1-flat",
+  G1FlatConfig,
+  lambda c: VelocityTask(G1, c.velocity, robot=c.robot, name="g1-flat"),
   "G1 velocity tracking on flat ground with CaT (paper Sec. IV, Table I).",
 )

@@ -50,6 +50,8 @@ class Solo12FlatConfig(VelocitySections):
 
 
 SOLO12_FLAT = TaskEntry(
-  "solo12-flat", Solo12FlatConfig, lambda c: VelocityTask(SOLO12, c.velocity, robot=c.robot, name="solo12-flat"),
+  "solo12-flat",
+  Solo12FlatConfig,
+  lambda c: VelocityTask(SOLO12, c.velocity, robot=c.robot, name="solo12-flat"),
   "Solo-12 velocity tracking on flat ground with CaT's constraints and a trot (CaT's original robot).",
 )

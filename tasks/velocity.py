@@ -89,7 +89,13 @@ class VelocityConfig:
     require_finite(self, "velocity")
     lo, hi = np.asarray(self.command_lo), np.asarray(self.command_hi)
     ok = lo.shape == (3,) and hi.shape == (3,) and bool(np.all(lo <= hi))
-    require(ok, "velocity", "command_lo", "must be 3 values <= --velocity.command-hi elementwise", (self.command_lo, self.command_hi))
+    require(
+      ok,
+      "velocity",
+      "command_lo",
+      "must be 3 values <= --velocity.command-hi elementwise",
+      (self.command_lo, self.command_hi),
+    )
     for name in ("action_scale", "action_clip", "gait_period_s", "resample_s"):
       require(getattr(self, name) > 0, "velocity", name, "must be > 0", getattr(self, name))
     for name in ("torque_fraction", "joint_velocity_fraction"):
@@ -139,7 +145,9 @@ class VelocityTask:
   nconmax = 32  # 8 foot spheres, plus capsules of a falling robot
   njmax = 128  # 4 pyramidal rows per contact, plus joint limits
 
-  def __init__(self, description: RobotDescription, cfg: VelocityConfig | None = None, robot=None, name: str = "velocity"):
+  def __init__(
+    self, description: RobotDescription, cfg: VelocityConfig | None = None, robot=None, name: str = "velocity"
+  ):
     """`description` the robot, `robot` its SimOptions (None: the defaults), `name` the registry's."""
     self.description = description
     self.cfg = cfg or VelocityConfig()
@@ -219,7 +227,15 @@ class VelocityTask:
     wp.launch(
       feet_k.foot_contact_kernel,
       d.naconmax,
-      inputs=[self.geom_foot, self.geom_ground, d.nacon, d.contact.geom, d.contact.dist, d.contact.worldid, self.foot_contact],
+      inputs=[
+        self.geom_foot,
+        self.geom_ground,
+        d.nacon,
+        d.contact.geom,
+        d.contact.dist,
+        d.contact.worldid,
+        self.foot_contact,
+      ],
     )
     wp.launch(
       feet_k.foot_state_kernel,
@@ -297,4 +313,3 @@ class VelocityTask:
     c = self.cfg
     h = c.h_apex_min_start + late_ramp(io.cat, progress) * (c.h_apex_min_end - c.h_apex_min_start)
     self.h_apex_min.assign(np.array([h], np.float32))
-

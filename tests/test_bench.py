@@ -29,7 +29,9 @@ def test_throughput_bench_writes_json_and_png(tmp_path):
     assert 0 < row["update_share"] < 1
     split = row["rollout_split_s"]  # policy and storage half-steps timed alone; the env is the rest
     assert split["policy"] > 0 and split["storage"] > 0
-    assert split["policy"] + split["storage"] + split["env"] == pytest.approx(4 * row["nworld"] / row["rollout"])  # horizon 4
+    assert split["policy"] + split["storage"] + split["env"] == pytest.approx(
+      4 * row["nworld"] / row["rollout"]
+    )  # horizon 4
     base = row["baseline_no_cuda_graphs"]  # the eager baseline is timed in the same run
     assert base["training"] > 0 and base["rollout"] > 0 and 0 < base["update_share"] < 1
     assert row["env_vs_physics"] == row["env"] / row["physics"]
@@ -64,7 +66,9 @@ def test_recorded_walking_states_come_from_the_policy():
   states = record_states(env, 3, act=lambda obs: torch.full((2, 12), 0.4), warmup=2)
   key = env.mjm.key_ctrl[0][env.task.actuator_ids(env.mjm)]
   for st in states:  # every recorded step's PD targets are q_0 + 0.25 * 0.4
-    torch.testing.assert_close(st["ctrl"][:, env.task.actuator_ids(env.mjm)], torch.tensor(key + 0.1, dtype=torch.float32).expand(2, 12))
+    torch.testing.assert_close(
+      st["ctrl"][:, env.task.actuator_ids(env.mjm)], torch.tensor(key + 0.1, dtype=torch.float32).expand(2, 12)
+    )
 
 
 def test_replayed_physics_steps_the_recorded_states():
@@ -120,7 +124,12 @@ def test_kernel_times_are_split_into_ours_and_mujoco_warps():
   assert out["ms_per_step"] == pytest.approx({"catwarp": 0.013, "mujoco_warp": 0.32, "copies": 0.002})
   by = {k["name"]: k for k in out["kernels"]}
   assert [k["name"] for k in out["kernels"]] == ["solve_kernel", "delta_kernel", "memset", "batch_max_kernel"]
-  assert by["delta_kernel"] == {"name": "delta_kernel", "group": "catwarp", "launches_per_step": 1.0, "ms_per_step": pytest.approx(0.012)}
+  assert by["delta_kernel"] == {
+    "name": "delta_kernel",
+    "group": "catwarp",
+    "launches_per_step": 1.0,
+    "ms_per_step": pytest.approx(0.012),
+  }
   assert by["solve_kernel"]["group"] == "mujoco_warp" and by["memset"]["group"] == "copies"
   fill = split_kernel_times([res("builtin kernel wp::fill", wp.TIMING_KERNEL_BUILTIN, 0.006)], ours, steps=3)
   assert fill["ms_per_step"] == pytest.approx({"catwarp": 0.0, "mujoco_warp": 0.0, "copies": 0.002})
@@ -129,7 +138,16 @@ def test_kernel_times_are_split_into_ours_and_mujoco_warps():
 
 def test_bench_script_and_bad_options(tmp_path):
   proc = subprocess.run(
-    [sys.executable, str(pathlib.Path(__file__).parents[1] / "bench/throughput.py"), "--nworld", "0", "--device", "cpu"], capture_output=True, text=True
+    [
+      sys.executable,
+      str(pathlib.Path(__file__).parents[1] / "bench/throughput.py"),
+      "--nworld",
+      "0",
+      "--device",
+      "cpu",
+    ],
+    capture_output=True,
+    text=True,
   )
   assert proc.returncode == 2
   assert proc.stderr.strip().endswith("bench: --nworld needs values >= 1, got (0,)")
@@ -226,13 +244,13 @@ def _bench_module(name: str):
   return mod
 
 
-STAND_IN_MJLAB = '''
+STAND_IN_MJLAB = """
 import json, pathlib, sys
 a = sys.argv[1:]
 n = [int(x) for x in a[a.index("--nworld") + 1 : a.index("--iterations")]]
 pathlib.Path(a[a.index("--out") + 1]).write_text(json.dumps({"peer": "mjlab", "device": "cpu", "date": "d", "results": [
   {"nworld": k, "training": 50.0, "update_share": 0.3, "sim": {"iterations": 7, "ls_iterations": 9}} for k in n]}))
-'''
+"""
 
 
 def test_peer_compare_runs_both_sides_and_writes_ratios(tmp_path):
@@ -268,11 +286,30 @@ def test_throughput_bench_measures_data_parallel_scaling(tmp_path):
 
 def test_update_profile_times_each_variant_on_the_cpu(tmp_path):
   """bench/update_profile.py end to end on synthetic rollouts of 4 worlds (no timing checks)."""
-  spec = importlib.util.spec_from_file_location("update_profile", pathlib.Path(__file__).parents[1] / "bench" / "update_profile.py")
+  spec = importlib.util.spec_from_file_location(
+    "update_profile", pathlib.Path(__file__).parents[1] / "bench" / "update_profile.py"
+  )
   mod = importlib.util.module_from_spec(spec)
   spec.loader.exec_module(mod)
   out = tmp_path / "up.json"
-  assert mod.main(["--nworld", "4", "--updates", "1", "--variants", "defaults", "foreach-adam", "--device", "cpu", "--out", str(out)]) == 0
+  assert (
+    mod.main(
+      [
+        "--nworld",
+        "4",
+        "--updates",
+        "1",
+        "--variants",
+        "defaults",
+        "foreach-adam",
+        "--device",
+        "cpu",
+        "--out",
+        str(out),
+      ]
+    )
+    == 0
+  )
   payload = json.loads(out.read_text())
   assert payload["device"] == "cpu" and payload["dims"] == [49, 49, 12]
   (row,) = payload["results"]
@@ -295,8 +332,13 @@ def test_soak_samples_memory_and_judges_growth_and_throughput(tmp_path):
   assert (tmp_path / "soak.png").stat().st_size > 1000
   # the verdicts on hand-made samples: growth after the settling minutes, the slowest minute's ratio
   opts = soak.parse(["--settle-min", "1", "--max-gpu-growth-mib", "64", "--max-rss-growth-mib", "100"])[0]
-  samples = [{"t_s": t, "rss_mib": r, "gpu_mib": g} for t, r, g in [(0, 10, None), (60, 500, 900), (120, 550, 900), (180, 700, 1000)]]
-  history = [{"elapsed_s": e, "env_steps_per_s": v} for e, v in [(10, 1.0), (70, 100.0), (80, 110.0), (130, 90.0), (190, 80.0)]]
+  samples = [
+    {"t_s": t, "rss_mib": r, "gpu_mib": g}
+    for t, r, g in [(0, 10, None), (60, 500, 900), (120, 550, 900), (180, 700, 1000)]
+  ]
+  history = [
+    {"elapsed_s": e, "env_steps_per_s": v} for e, v in [(10, 1.0), (70, 100.0), (80, 110.0), (130, 90.0), (190, 80.0)]
+  ]
   minutes = soak.per_minute(history)
   assert [m["env_steps_per_s"] for m in minutes] == [1.0, 105.0, 90.0, 80.0]
   v = soak.verdicts(samples, minutes, opts)
@@ -322,14 +364,21 @@ def test_levers_compares_variants_at_each_seed_and_budget(tmp_path, monkeypatch)
   argv = ["--variant", "base=", "--variant", "turns=--velocity.single-axis-fraction 0.3", "--seeds", "0", "1",
           "--budgets", "90", "--device", "cpu", "--out", str(tmp_path)]  # fmt: skip
   assert levers.main(argv) == 0
-  assert seen == [((), 0, 90), ((), 1, 90), (("--velocity.single-axis-fraction", "0.3"), 0, 90), (("--velocity.single-axis-fraction", "0.3"), 1, 90)]
+  assert seen == [
+    ((), 0, 90),
+    ((), 1, 90),
+    (("--velocity.single-axis-fraction", "0.3"), 0, 90),
+    (("--velocity.single-axis-fraction", "0.3"), 1, 90),
+  ]
   result = json.loads((tmp_path / "levers.json").read_text())
   assert [(r["variant"], r["seed"], r["worst_yaw_rate_error"]) for r in result["rows"]] == [
     ("base", 0, 0.3), ("base", 1, 0.3), ("turns", 0, 0.15), ("turns", 1, 0.15)
   ]  # fmt: skip
   assert result["rows"][0]["falls_after_push_0.6"] == 0.0 and (tmp_path / "turns" / "time_to_walk.json").is_file()
   md = (tmp_path / "levers.md").read_text().splitlines()
-  assert len(md) == 6 and md[4].startswith("| turns | 0 | 90 s | no | 3 | 0.040 | 0.150 | 0.0% | 60 s | 0.010 | 500 | 570k |")
+  assert len(md) == 6 and md[4].startswith(
+    "| turns | 0 | 90 s | no | 3 | 0.040 | 0.150 | 0.0% | 60 s | 0.010 | 500 | 570k |"
+  )
   seen.clear()  # a second call resumes: nothing is measured again
   assert levers.main(argv) == 0 and seen == []
   with pytest.raises(SystemExit):
@@ -341,5 +390,9 @@ def test_cold_start_measures_a_cold_and_a_warm_process(tmp_path):
                                        "--iterations", "3", "--ppo.horizon", "4", "--ppo.minibatch-size", "8"], tmp_path)  # fmt: skip
   cold, warm = result["rows"]
   assert (cold["caches"], warm["caches"]) == ("cold", "warm") and cold["compile_workers"] == 0
-  assert cold["iterations"] == warm["iterations"] == 3 and set(cold["startup_stages_s"]) == {"imports_s", "env_s", "runner_s"}
+  assert cold["iterations"] == warm["iterations"] == 3 and set(cold["startup_stages_s"]) == {
+    "imports_s",
+    "env_s",
+    "runner_s",
+  }
   assert cold["startup_stages_s"]["env_s"] > warm["startup_stages_s"]["env_s"]  # the empty kernel cache compiled

@@ -64,7 +64,9 @@ def test_p_max_curricula():
   assert late_ramp(cfg, 0.1) == 0.0 and late_ramp(cfg, 0.45) == pytest.approx(0.5) and late_ramp(cfg, 0.9) == 1.0
   layout = Layout((Term("hard", 2, hard=True), Term("soft", 1, hard=False), Term("late", 1, hard=False, late=True)))
   np.testing.assert_allclose(p_max_vector(layout, cfg, 0.1), [1, 1, soft_p_max(cfg, 0.1), 0], rtol=1e-6)
-  np.testing.assert_allclose(p_max_vector(layout, cfg, 0.45), [1, 1, soft_p_max(cfg, 0.45), soft_p_max(cfg, 0.45) / 2], rtol=1e-6)
+  np.testing.assert_allclose(
+    p_max_vector(layout, cfg, 0.45), [1, 1, soft_p_max(cfg, 0.45), soft_p_max(cfg, 0.45) / 2], rtol=1e-6
+  )
 
 
 def test_config_validation_names_the_field():

@@ -16,7 +16,9 @@ TINY = ["--env.nworld", "4", "--env.device", "cpu", "--ppo.horizon", "4", "--ppo
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
   out = tmp_path_factory.mktemp("runs")
-  code = main(["train", "g1-flat", *TINY, "--run.max-iterations", "2", "--run.log-dir", str(out), "--run.run-name", "a"])
+  code = main(
+    ["train", "g1-flat", *TINY, "--run.max-iterations", "2", "--run.log-dir", str(out), "--run.run-name", "a"]
+  )
   assert code == 0
   return out / "a"
 
@@ -40,13 +42,29 @@ def test_resume_continues_the_run(trained):
   assert code == 0
   after = torch.load(trained / "model.pt", weights_only=False)
   assert after["iteration"] == 3 and len(after["history"]) == 3
-  assert [(h["iteration"], h["reward"]) for h in after["history"][:2]] == [(h["iteration"], h["reward"]) for h in before["history"]]
+  assert [(h["iteration"], h["reward"]) for h in after["history"][:2]] == [
+    (h["iteration"], h["reward"]) for h in before["history"]
+  ]
   assert not torch.equal(after["policy"]["actor.0.weight"], before["policy"]["actor.0.weight"])
 
 
 def test_eval_accepts_the_checkpoint(trained, tmp_path):
   out = tmp_path / "eval.json"
-  code = main(["eval", "--checkpoint", str(trained / "model.pt"), "--trials", "3", "--duration-s", "0.5", "--device", "cpu", "--output", str(out)])
+  code = main(
+    [
+      "eval",
+      "--checkpoint",
+      str(trained / "model.pt"),
+      "--trials",
+      "3",
+      "--duration-s",
+      "0.5",
+      "--device",
+      "cpu",
+      "--output",
+      str(out),
+    ]
+  )
   assert code == 0
   result = json.loads(out.read_text())
   assert result["trials"] == 3 and result["duration_s"] == pytest.approx(0.5)
@@ -72,7 +90,24 @@ def test_a_cartpole_checkpoint_evaluates_with_its_own_config(tmp_path):
   from catwarp.evaluate import env_and_policy_from_checkpoint
   from catwarp.runner import CHECKPOINT_VERSION
 
-  assert main(["train", "cartpole", *TINY, "--cartpole.x-lim", "0.4", "--run.max-iterations", "1", "--run.log-dir", str(tmp_path), "--run.run-name", "c"]) == 0
+  assert (
+    main(
+      [
+        "train",
+        "cartpole",
+        *TINY,
+        "--cartpole.x-lim",
+        "0.4",
+        "--run.max-iterations",
+        "1",
+        "--run.log-dir",
+        str(tmp_path),
+        "--run.run-name",
+        "c",
+      ]
+    )
+    == 0
+  )
   ckpt = torch.load(tmp_path / "c" / "model.pt", weights_only=False)
   assert ckpt["version"] == CHECKPOINT_VERSION and ckpt["task"] == "cartpole"
   assert "cartpole" in ckpt["config"] and "velocity" not in ckpt["config"] and "robot" not in ckpt["config"]
@@ -112,7 +147,9 @@ def test_missing_checkpoint_and_invalid_options_give_one_line_errors(tmp_path, c
 
 
 def test_unknown_option_exits_non_zero():
-  proc = subprocess.run([sys.executable, "-m", "catwarp.cli", "train", "g1-flat", "--no-such-option", "1"], capture_output=True, text=True)
+  proc = subprocess.run(
+    [sys.executable, "-m", "catwarp.cli", "train", "g1-flat", "--no-such-option", "1"], capture_output=True, text=True
+  )
   assert proc.returncode == 2
   assert proc.stderr.strip() == "catwarp: error: Unrecognized options: --no-such-option, 1"
 
@@ -135,7 +172,9 @@ def test_missing_robot_package_is_a_one_line_error(monkeypatch, capsys, tmp_path
 
 def test_buffer_overflow_stops_training_with_a_clear_error(tmp_path, capsys):
   # one constraint row per world cannot hold the feet's contacts: every step overflows
-  code = main(["train", "g1-flat", *TINY, "--env.njmax", "1", "--run.max-iterations", "2", "--run.log-dir", str(tmp_path)])
+  code = main(
+    ["train", "g1-flat", *TINY, "--env.njmax", "1", "--run.max-iterations", "2", "--run.log-dir", str(tmp_path)]
+  )
   assert code == 2
   err = capsys.readouterr().err.strip()
   assert err.startswith("catwarp: error: contact/constraint buffers overflowed") and "--env.njmax" in err

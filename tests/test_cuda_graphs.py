@@ -56,7 +56,14 @@ def random_rollout(seed, T=6, N=64, obs=5, act=3, dev="cuda"):
 )
 def test_graph_update_matches_eager(schedule, fused, compiled, bf16):
   cfg = PPOConfig(
-    epochs=3, minibatch_size=96, lr=1e-3, lr_schedule=schedule, value_clip=0.2, fused_adam=fused, compile="on" if compiled else "off", bf16=bf16
+    epochs=3,
+    minibatch_size=96,
+    lr=1e-3,
+    lr_schedule=schedule,
+    value_clip=0.2,
+    fused_adam=fused,
+    compile="on" if compiled else "off",
+    bf16=bf16,
   )
   runs = {}
   for graphs in (False, True):
@@ -67,7 +74,18 @@ def test_graph_update_matches_eager(schedule, fused, compiled, bf16):
     infos = []
     for it in range(3):  # eager warm-up, capture + replay, replay on new data in the same buffers
       fresh = random_rollout(it)
-      for name in ("obs", "critic_obs", "actions", "log_probs", "values", "mu", "rewards", "delta", "dones", "timeouts"):
+      for name in (
+        "obs",
+        "critic_obs",
+        "actions",
+        "log_probs",
+        "values",
+        "mu",
+        "rewards",
+        "delta",
+        "dones",
+        "timeouts",
+      ):
         getattr(r, name).copy_(getattr(fresh, name))
       torch.manual_seed(100 + it)  # the same minibatch permutations in both runs
       infos.append(ppo.update(r, torch.randn(64, device="cuda"), progress=0.1))
@@ -94,7 +112,11 @@ def test_graph_rollout_stores_what_the_policy_computes(compiled):
 
   env = Env(make_task("g1-flat"), EnvConfig(nworld=32, device="cuda:0", seed=3), CaTConfig())
   torch.manual_seed(0)
-  runner = Runner(env, PPOConfig(horizon=8, cuda_graph_rollout=True, compile="on" if compiled else "off", tf32=False), RunConfig(console=False, log_dir="/tmp/catwarp-test"))
+  runner = Runner(
+    env,
+    PPOConfig(horizon=8, cuda_graph_rollout=True, compile="on" if compiled else "off", tf32=False),
+    RunConfig(console=False, log_dir="/tmp/catwarp-test"),
+  )
   shadow = copy.deepcopy(runner.policy)  # same weights (no update runs here), fresh normalisers
   views, close = runner.views, functools.partial(torch.testing.assert_close, rtol=1e-4, atol=1e-4)
   previous = None

@@ -52,7 +52,9 @@ def _update_rank(dist, out: str) -> None:
   norm = RunningNorm(OBS)
   for t in range(T):  # each rank sees its worlds; the merged statistics must be the union's
     norm.update(r.obs[t, mine], dist)
-  torch.save({"policy": pol.state_dict(), "norm": norm.state_dict(), "info": pol.info}, pathlib.Path(out) / f"rank{dist.rank}.pt")
+  torch.save(
+    {"policy": pol.state_dict(), "norm": norm.state_dict(), "info": pol.info}, pathlib.Path(out) / f"rank{dist.rank}.pt"
+  )
 
 
 def test_two_ranks_apply_the_update_of_the_union_batch(tmp_path):

@@ -122,7 +122,9 @@ def test_fresh_worlds_see_no_clearance_violation_from_their_spawn_height():
 
 
 def test_terminal_observation_carries_the_last_action():
-  env = Env(make_task("g1-flat"), EnvConfig(nworld=4, device="cpu", seed=3, episode_length_s=0.1, stagger_episodes=False))
+  env = Env(
+    make_task("g1-flat"), EnvConfig(nworld=4, device="cpu", seed=3, episode_length_s=0.1, stagger_episodes=False)
+  )
   lay = env.task.obs_layout["last_action"]
   seen = 0
   for t in range(12):
@@ -159,7 +161,9 @@ def test_solver_limits_are_counted_not_printed(capfd):
 
 def test_a_restored_state_steps_on_exactly_as_the_original():
   def short_episodes():  # time-outs every 5 steps: the continuation resets worlds (the reset's random draws)
-    return Env(make_task("g1-flat"), EnvConfig(nworld=4, device="cpu", seed=3, episode_length_s=0.1, stagger_episodes=False))
+    return Env(
+      make_task("g1-flat"), EnvConfig(nworld=4, device="cpu", seed=3, episode_length_s=0.1, stagger_episodes=False)
+    )
 
   a, b = short_episodes(), short_episodes()
   for t in range(3):
@@ -204,7 +208,9 @@ def test_the_g1_tasks_warp_modules_are_those_a_step_loads_and_preload_in_paralle
 
   def run(workers: int, cache: str) -> tuple[set[str], str]:  # a fresh process
     env = {**__import__("os").environ, "CATWARP_VERBOSE": "1"}
-    proc = subprocess.run([sys.executable, "-c", LOADED_MODULES, cache, str(workers)], capture_output=True, text=True, env=env)
+    proc = subprocess.run(
+      [sys.executable, "-c", LOADED_MODULES, cache, str(workers)], capture_output=True, text=True, env=env
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     return set(proc.stdout.split("\n")[-2].split()), proc.stdout + proc.stderr
 

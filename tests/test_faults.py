@@ -2,8 +2,8 @@
 resume, file problems and a table of bad options (each a one-line error and exit 2)."""
 
 import math
-import pathlib
 import os
+import pathlib
 import signal
 import subprocess
 import sys
@@ -71,7 +71,9 @@ def nan_injecting_runner(tmp_path, max_nan_fraction: float, dist=None, inject: b
 
   env.step = step_with_nan
   ppo = PPOConfig(horizon=16, minibatch_size=512, epochs=2, actor_hidden=(32,), critic_hidden=(32,))
-  run = RunConfig(max_iterations=4, log_dir=str(tmp_path), run_name="nan", console=False, max_nan_fraction=max_nan_fraction)
+  run = RunConfig(
+    max_iterations=4, log_dir=str(tmp_path), run_name="nan", console=False, max_nan_fraction=max_nan_fraction
+  )
   torch.manual_seed(0)
   return Runner(env, ppo, run, dist=dist)
 
@@ -126,7 +128,9 @@ def test_a_signal_stops_every_rank_of_a_two_rank_run_with_one_checkpoint(tmp_pat
   # and a SIGTERM that came during the ranks' stop-flag reduction was lost.
   env = {**os.environ, "PYTHONUNBUFFERED": "1"}
   cmd = TRAIN + ["--gpus", "2", "--run.log-dir", str(tmp_path), "--run.run-name", "run"]
-  proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+  proc = subprocess.Popen(
+    cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True
+  )
   for line in proc.stdout:
     if line.startswith("it ") and int(line.split()[1]) >= 3:
       break
@@ -144,7 +148,9 @@ def test_a_signal_stops_every_rank_of_a_two_rank_run_with_one_checkpoint(tmp_pat
   lines = [ln for ln in err.splitlines() if ln.startswith("catwarp:")]
   assert lines[0].startswith(f"catwarp: {sig.name}: stopping after this iteration") and len(lines) == 2
   payload = torch.load(tmp_path / "run" / "model.pt", weights_only=False)
-  assert payload["iteration"] >= 3 and lines[-1].startswith(f"catwarp: stopped by {sig.name} after iteration {payload['iteration']};")
+  assert payload["iteration"] >= 3 and lines[-1].startswith(
+    f"catwarp: stopped by {sig.name} after iteration {payload['iteration']};"
+  )
   assert len(payload["history"]) == payload["iteration"] and payload["config"]["gpus"] == 2
 
 
@@ -174,9 +180,8 @@ def test_a_run_folder_is_owned_by_its_run(tmp_path, capsys, monkeypatch):
   finally:
     lock.close()
   # generated names never land in an existing folder
-  from catwarp.config import RunConfig
-
   import catwarp.runner
+  from catwarp.config import RunConfig
 
   monkeypatch.setattr(catwarp.runner.time, "strftime", lambda fmt: "20261216-120000")  # two runs in one second
   cfg = RunConfig(log_dir=str(tmp_path))
@@ -195,7 +200,12 @@ def test_resume_takes_the_runs_own_settings_and_overrides_only_what_is_named(tmp
     "ppo.lr", "run.console", "env.nworld", "gpus"
   }  # fmt: skip
   run = tmp_path / "r"
-  assert main(CARTPOLE + ["--ppo.lr", "1e-3", "--cartpole.x-lim", "0.4", "--run.log-dir", str(tmp_path), "--run.run-name", "r"]) == 0
+  assert (
+    main(
+      CARTPOLE + ["--ppo.lr", "1e-3", "--cartpole.x-lim", "0.4", "--run.log-dir", str(tmp_path), "--run.run-name", "r"]
+    )
+    == 0
+  )
   capsys.readouterr()
   # a plain resume would have trained 4096 worlds at lr 3e-4 with the default cart-pole
   assert main(["train", "--run.resume", str(run), "--run.max-iterations", "2", "--ppo.epochs", "2"]) == 0
@@ -287,7 +297,9 @@ def test_a_full_disk_at_a_save_keeps_the_last_checkpoint_and_the_run(tmp_path, m
   fill_at(5)  # the final save fails: one line, exit 2, the iteration-4 checkpoint intact
   assert main(args + ["--run.run-name", "final"]) == 2
   err = capsys.readouterr().err.strip().splitlines()
-  assert err == [f"catwarp: error: could not write the checkpoint of iteration 5 in {tmp_path / 'final'} (No space left on device); the checkpoint of iteration 4 is kept"]
+  assert err == [
+    f"catwarp: error: could not write the checkpoint of iteration 5 in {tmp_path / 'final'} (No space left on device); the checkpoint of iteration 4 is kept"
+  ]
   assert torch.load(tmp_path / "final" / "model.pt", weights_only=False)["iteration"] == 4
   # the real writer leaves neither a partial file nor a changed target when torch.save fails
   monkeypatch.setattr(runner_mod, "save_checkpoint", real)
@@ -319,14 +331,23 @@ BAD_INPUT = [
   (["--run.max-time-s", "inf"], "--run.max-time-s must be finite, got inf"),
   (["--cartpole.x-lim", "-1"], "--cartpole.x-lim must be > 0, got -1.0"),
   (["--cartpole.fall-angle", "3"], "--cartpole.fall-angle must lie in (0, pi/2), got 3.0"),
-  (["g1-flat", "--velocity.command-lo", "2", "0", "0"], "--velocity.command-lo must be 3 values <= --velocity.command-hi"),
+  (
+    ["g1-flat", "--velocity.command-lo", "2", "0", "0"],
+    "--velocity.command-lo must be 3 values <= --velocity.command-hi",
+  ),
   (["g1-flat", "--velocity.joint-noise", "-0.1"], "--velocity.joint-noise must be >= 0, got -0.1"),
-  (["g1-flat", "--velocity.single-axis-fraction", "1.5"], "--velocity.single-axis-fraction must lie in [0, 1], got 1.5"),
+  (
+    ["g1-flat", "--velocity.single-axis-fraction", "1.5"],
+    "--velocity.single-axis-fraction must lie in [0, 1], got 1.5",
+  ),
   (["g1-flat", "--robot.timestep", "0"], "--robot.timestep must be > 0, got 0.0"),
   (["--velocity.h-min", "0.3"], "--velocity.h-min is an option of the g1-flat task, not of cartpole"),
   (["g1-flat", "--cartpole.x-lim", "0.3"], "--cartpole.x-lim is an option of the cartpole task, not of g1-flat"),
   (["--task", "g1-flat"], "the task is a subcommand: catwarp train g1-flat [OPTIONS]"),
-  (["no-such-task"], "name the task: catwarp train TASK [OPTIONS], got 'no-such-task'; known tasks: g1-flat, solo12-flat, cartpole"),
+  (
+    ["no-such-task"],
+    "name the task: catwarp train TASK [OPTIONS], got 'no-such-task'; known tasks: g1-flat, solo12-flat, cartpole",
+  ),
 ]
 
 
@@ -352,7 +373,24 @@ def test_eval_refuses_a_duration_shorter_than_one_policy_step(capsys):
   from catwarp.cli import main
 
   ckpt = pathlib.Path(__file__).parents[1] / "bench/results/h200_20261216_0658/model.pt"
-  assert main(["eval", "--checkpoint", str(ckpt), "--trials", "1", "--duration-s", "0.001", "--device", "cpu", "--output", "/dev/null"]) == 2
+  assert (
+    main(
+      [
+        "eval",
+        "--checkpoint",
+        str(ckpt),
+        "--trials",
+        "1",
+        "--duration-s",
+        "0.001",
+        "--device",
+        "cpu",
+        "--output",
+        "/dev/null",
+      ]
+    )
+    == 2
+  )
   assert "shorter than one policy step" in capsys.readouterr().err
 
 
@@ -380,13 +418,31 @@ def test_file_problems_are_one_line_errors_before_any_work(tmp_path, capsys, mon
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and says in err[0], (argv, err)
     assert time.perf_counter() - t0 < 10  # refused before building an env
+
   # a finished evaluation whose file cannot be written prints its result instead of losing it
   def full_disk(path, payload):
     raise OSError(errno.ENOSPC, "No space left on device")
 
   monkeypatch.setattr(catwarp.benchmark, "write_json", full_disk)
   out = tmp_path / "eval.json"
-  assert main(["eval", "--checkpoint", str(CKPT), "--trials", "1", "--duration-s", "0.1", "--device", "cpu", "--output", str(out)]) == 2
+  assert (
+    main(
+      [
+        "eval",
+        "--checkpoint",
+        str(CKPT),
+        "--trials",
+        "1",
+        "--duration-s",
+        "0.1",
+        "--device",
+        "cpu",
+        "--output",
+        str(out),
+      ]
+    )
+    == 2
+  )
   captured = capsys.readouterr()
   assert json.loads(captured.out)["trials"] == 1 and not out.exists()
   assert captured.err.strip().endswith("the result could not be written (No space left on device); it is printed above")
@@ -403,7 +459,7 @@ def test_checkpoints_that_do_not_fit_give_one_line(tmp_path, capsys):
 
   good = torch.load(CKPT, map_location="cpu", weights_only=False)
   truncated = tmp_path / "truncated.pt"
-  truncated.write_bytes(CKPT.read_bytes()[: 100_000])
+  truncated.write_bytes(CKPT.read_bytes()[:100_000])
   cases = {"truncated": (truncated, "cannot be read")}
 
   def variant(name, change, says):
@@ -418,7 +474,9 @@ def test_checkpoints_that_do_not_fit_give_one_line(tmp_path, capsys):
   cases["foreign"] = (tmp_path / "foreign.pt", "is not a catwarp checkpoint")
   variant("version", lambda p: p.update(version=7), "is of version 7; this catwarp reads versions 1, 2")
   variant("missing", lambda p: p.pop("policy"), "lacks policy")
-  variant("shape", lambda p: p["policy"].update({"actor.0.weight": torch.zeros(3, 3)}), "size mismatch for actor.0.weight")
+  variant(
+    "shape", lambda p: p["policy"].update({"actor.0.weight": torch.zeros(3, 3)}), "size mismatch for actor.0.weight"
+  )
   variant("field", lambda p: p["config"]["env"].update(warp_speed=9), "its config does not fit this catwarp (")
   for name, (path, says) in cases.items():
     assert main(["eval", "--checkpoint", str(path), "--trials", "1", "--duration-s", "0.1", "--device", "cpu",

@@ -8,7 +8,9 @@ from catwarp.gae import cat_gae
 
 def run(rewards, values, last, terminal, delta, dones, timeouts, gamma=0.5, lam=0.5):
   t = lambda x: torch.tensor(x, dtype=torch.float32).reshape(-1, 1)  # noqa: E731
-  adv, ret = cat_gae(t(rewards), t(values), torch.tensor([last]), t(terminal), t(delta), t(dones), t(timeouts), gamma, lam)
+  adv, ret = cat_gae(
+    t(rewards), t(values), torch.tensor([last]), t(terminal), t(delta), t(dones), t(timeouts), gamma, lam
+  )
   return adv.flatten().tolist(), ret.flatten().tolist()
 
 

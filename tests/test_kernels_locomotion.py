@@ -10,8 +10,8 @@ from conftest import f32, i32, launch
 
 from catwarp.kernels import constraints as cstr_k
 from catwarp.kernels import feet as feet_k
-from catwarp.kernels.ground import flat_ground
 from catwarp.kernels import locomotion as loco_k
+from catwarp.kernels.ground import flat_ground
 from catwarp.tasks.velocity import VelocityTask
 
 N, J = 3, 2
@@ -59,7 +59,9 @@ def test_observation_layout(state, offsets):
   nobs = 3 * J + 2 * nf + 9
   obs = wp.zeros((N, nobs), dtype=float, device="cpu")
   head = [J, nf, f32(offsets), i32([7, 8]), i32([6, 7]), f32(q0)]
-  launch(loco_k.observation_kernel, N, [*head, 0, f32(qpos), f32(qvel), f32(last), f32(phase), f32(cmd), i32([0] * N), obs])
+  launch(
+    loco_k.observation_kernel, N, [*head, 0, f32(qpos), f32(qvel), f32(last), f32(phase), f32(cmd), i32([0] * N), obs]
+  )
   o = obs.numpy()
   for w, (g, _) in enumerate(np_base(qpos, qvel)):
     np.testing.assert_allclose(o[w, lay["q"]], qpos[w, 7:] - q0, atol=1e-6)
@@ -73,10 +75,16 @@ def test_observation_layout(state, offsets):
   assert lay["command"].stop == nobs
   if nf == 2:  # the biped's: the right leg's clock is the left's plus pi
     phi = 2 * np.pi * phase[1]
-    np.testing.assert_allclose(o[1, lay["phase"]], [np.cos(phi), np.sin(phi), np.cos(phi + np.pi), np.sin(phi + np.pi)], atol=1e-5)
+    np.testing.assert_allclose(
+      o[1, lay["phase"]], [np.cos(phi), np.sin(phi), np.cos(phi + np.pi), np.sin(phi + np.pi)], atol=1e-5
+    )
   # only_reset leaves worlds that were not reset untouched
   obs2 = wp.zeros((N, nobs), dtype=float, device="cpu")
-  launch(loco_k.observation_kernel, N, [*head, 1, f32(qpos), f32(qvel), f32(last), f32(phase), f32(cmd), i32([0, 1, 0]), obs2])
+  launch(
+    loco_k.observation_kernel,
+    N,
+    [*head, 1, f32(qpos), f32(qvel), f32(last), f32(phase), f32(cmd), i32([0, 1, 0]), obs2],
+  )
   assert np.all(obs2.numpy()[[0, 2]] == 0) and np.allclose(obs2.numpy()[1], o[1])
 
 
@@ -87,7 +95,9 @@ def test_rewards_table1(state):
   outs = [wp.zeros(N, dtype=float, device="cpu") for _ in range(3)]
   metrics = wp.zeros((N, 2), dtype=float, device="cpu")  # the task's metrics: tracking term, error
   w_tau = -0.01
-  launch(loco_k.reward_kernel, N, [J, i32([0, 1]), 1.0, w_tau, f32(qpos), f32(qvel), f32(tau), f32(cmd), *outs, metrics])
+  launch(
+    loco_k.reward_kernel, N, [J, i32([0, 1]), 1.0, w_tau, f32(qpos), f32(qvel), f32(tau), f32(cmd), *outs, metrics]
+  )
   r_vel, r_tau, reward = (o.numpy() for o in outs)
   track, track_err = metrics.numpy()[:, 0], metrics.numpy()[:, 1]
   assert [m.name for m in VelocityTask.metrics] == ["track_lin", "track_err"]  # the columns the kernel writes
@@ -102,7 +112,11 @@ def test_rewards_table1(state):
     assert track_err[w] == pytest.approx(err, rel=1e-4)
 
 
-@pytest.mark.parametrize("offsets, ground_z", [((0.0, 0.5), 0.0), ((0.0, 0.5, 0.5, 0.0), 0.0), ((0.0, 0.5), 0.3)], ids=["biped", "trot", "raised ground"])
+@pytest.mark.parametrize(
+  "offsets, ground_z",
+  [((0.0, 0.5), 0.0), ((0.0, 0.5, 0.5, 0.0), 0.0), ((0.0, 0.5), 0.3)],
+  ids=["biped", "trot", "raised ground"],
+)
 def test_constraints_table1(state, offsets, ground_z):
   qpos, qvel = state
   tau = np.array([[50.0, -10.0], [0.0, 0.0], [-80.0, 5.0]], np.float32)
@@ -135,7 +149,9 @@ def test_constraints_table1(state, offsets, ground_z):
     np.testing.assert_allclose(c[w, s["joint_lower"]], np.array(lo) - q, atol=1e-6)
     np.testing.assert_allclose(c[w, s["torque"]], np.abs(tau[w]) - tau_lim, atol=1e-5)
     np.testing.assert_allclose(c[w, s["joint_velocity"]], np.abs(qd) - qd_lim, atol=1e-5)
-    np.testing.assert_allclose(c[w, s["action_rate"]], np.abs((np.clip(act[w], -clip, clip) - last[w]) / dt) - ar_lim, rtol=1e-5)
+    np.testing.assert_allclose(
+      c[w, s["action_rate"]], np.abs((np.clip(act[w], -clip, clip) - last[w]) / dt) - ar_lim, rtol=1e-5
+    )
     assert c[w, s["ori"]][0] == pytest.approx(np.linalg.norm(g[:2]) - ori_lim, abs=1e-5)
     assert c[w, s["height"]][0] == pytest.approx(h_min - (qpos[w, 2] - ground_z), abs=1e-6)
     sins = np.sin(2 * np.pi * (phase[w] + np.array(offsets)))
@@ -165,7 +181,11 @@ def test_foot_contact_and_swing_apex():
 
   # one world, one foot (body 1) over three steps: swing up to 0.2 m, down to 0.1 m, then touchdown.
   foot_body = i32([1])
-  prev, apex, swing = wp.ones((1, 1), dtype=int, device="cpu"), wp.zeros((1, 1), dtype=float, device="cpu"), wp.zeros((1, 1), dtype=float, device="cpu")
+  prev, apex, swing = (
+    wp.ones((1, 1), dtype=int, device="cpu"),
+    wp.zeros((1, 1), dtype=float, device="cpu"),
+    wp.zeros((1, 1), dtype=float, device="cpu"),
+  )
   height, last_apex, td, tilt = (wp.zeros((1, 1), dtype=t, device="cpu") for t in (float, float, int, float))
   rot = np.eye(3, dtype=np.float32)
   rot[1:, 1:] = [[np.cos(0.3), -np.sin(0.3)], [np.sin(0.3), np.cos(0.3)]]  # foot rolled by 0.3 rad

@@ -1,7 +1,6 @@
 """Episode, action, command, reset and cart-pole kernels against numpy on hand-made inputs."""
 
 import numpy as np
-import pytest
 import warp as wp
 from conftest import f32, i32, launch
 
@@ -151,7 +150,11 @@ def test_commands_resample_in_range_on_schedule_and_zero_small_ones():
   assert not np.any(cmd.numpy()[n // 2 :] == 9.0)  # reset worlds resample whatever their clock
   # fixed commands (the evaluation suite): each reset or scheduled world copies its own row
   fixed = np.stack([np.arange(n), -np.arange(n), np.full(n, 0.05)], 1).astype(np.float32)
-  launch(loco_k.command_kernel, n, [0, 10, lo, hi, 0.1, 0.0, i32([1]), f32(fixed), i32([4]), i32(steps), i32(np.zeros(n)), cmd])
+  launch(
+    loco_k.command_kernel,
+    n,
+    [0, 10, lo, hi, 0.1, 0.0, i32([1]), f32(fixed), i32([4]), i32(steps), i32(np.zeros(n)), cmd],
+  )
   np.testing.assert_array_equal(cmd.numpy()[: n // 2], fixed[: n // 2])  # on schedule (step 0)
   assert not np.any(cmd.numpy()[n // 2 :] == fixed[n // 2 :])  # off schedule: kept
 
@@ -181,7 +184,9 @@ def test_reset_kernel_keyframe_noise_heading_and_feet():
   )  # fmt: skip
   q, v = qpos.numpy(), qvel.numpy()
   assert np.all(q[0] == 5.0) and np.all(v[0] == 5.0)  # unmasked world untouched
-  np.testing.assert_allclose(q[1, :3], [3.0, -2.0, key[2] + 0.25], rtol=1e-6)  # its origin, the keyframe's height above ground
+  np.testing.assert_allclose(
+    q[1, :3], [3.0, -2.0, key[2] + 0.25], rtol=1e-6
+  )  # its origin, the keyframe's height above ground
   q, v = q[2:], v[2:]
   assert np.all(v == 0) and np.allclose(q[:, :3], key[:3] + [0, 0, 0.25])
   assert np.all(np.abs(q[:, 7:] - key[7:]) <= 0.1 + 1e-6) and q[:, 7:].std() > 0.02
@@ -203,7 +208,9 @@ def test_cartpole_kernels():
   np.testing.assert_array_equal(terminated.numpy(), [0, 0, 1])
   obs = wp.zeros((3, 5), dtype=float, device="cpu")
   launch(cp_k.cartpole_observe_kernel, 3, [0, qpos, qvel, i32([0, 0, 0]), obs])
-  np.testing.assert_allclose(obs.numpy(), np.stack([q[:, 0], np.sin(q[:, 1]), np.cos(q[:, 1]), v[:, 0], v[:, 1]], 1), rtol=1e-6)
+  np.testing.assert_allclose(
+    obs.numpy(), np.stack([q[:, 0], np.sin(q[:, 1]), np.cos(q[:, 1]), v[:, 0], v[:, 1]], 1), rtol=1e-6
+  )
 
 
 def test_every_kernel_module_compiles_forward_only():

@@ -8,7 +8,16 @@ import pytest
 import torch
 
 from catwarp.config import PPOConfig
-from catwarp.modules import ALIGN, ActorCritic, RunningNorm, aligned_width, gaussian_entropy, gaussian_log_prob, mlp, mlp_aligned
+from catwarp.modules import (
+  ALIGN,
+  ActorCritic,
+  RunningNorm,
+  aligned_width,
+  gaussian_entropy,
+  gaussian_log_prob,
+  mlp,
+  mlp_aligned,
+)
 from catwarp.ppo import PPO, Rollout
 
 
@@ -141,7 +150,9 @@ def reference_update(pol, cfg, r, last_values, perms):
   from catwarp.gae import cat_gae
 
   rewards = r.rewards.clamp_min(cfg.reward_clip_min)
-  adv, ret = cat_gae(rewards, r.values, last_values, r.terminal_values, r.delta, r.dones, r.timeouts, cfg.gamma, cfg.lam)
+  adv, ret = cat_gae(
+    rewards, r.values, last_values, r.terminal_values, r.delta, r.dones, r.timeouts, cfg.gamma, cfg.lam
+  )
   obs, cobs, act = r.obs.flatten(0, 1), r.critic_obs.flatten(0, 1), r.actions.flatten(0, 1)
   old_logp, old_v, adv, ret = r.log_probs.flatten(), r.values.flatten(), adv.flatten(), ret.flatten()
   adv = (adv - adv.mean()) / (adv.std() + 1e-8)
@@ -181,7 +192,14 @@ def test_update_matches_a_plain_reference(device, fused, compile, align):
   """On CUDA this also pins the capturable Adam (foreach, fused or compiled) with its device-tensor lr
   to stock Adam."""
   cfg = PPOConfig(
-    horizon=4, epochs=3, minibatch_size=8, lr=1e-2, value_clip=0.2, fused_adam=fused, compile=compile, align_inputs=align
+    horizon=4,
+    epochs=3,
+    minibatch_size=8,
+    lr=1e-2,
+    value_clip=0.2,
+    fused_adam=fused,
+    compile=compile,
+    align_inputs=align,
   )
   r = rollout(seed=3)
   g = torch.Generator().manual_seed(4)

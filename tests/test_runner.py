@@ -14,7 +14,9 @@ def test_collect_stores_the_values_of_each_step_and_bootstraps_time_outs(tmp_pat
   """The critic runs once after the last step, over inputs normalised step by step: every V(s_t),
   V(s_terminal) of the timed-out worlds and V(s_T) must equal the critic applied at that step."""
   # 0.1 s episodes of 0.02 s steps: every world times out within the horizon, some more than once
-  env = Env(make_task("cartpole"), EnvConfig(nworld=16, decimation=2, episode_length_s=0.1, device="cpu", seed=1), CaTConfig())
+  env = Env(
+    make_task("cartpole"), EnvConfig(nworld=16, decimation=2, episode_length_s=0.1, device="cpu", seed=1), CaTConfig()
+  )
   torch.manual_seed(0)
   runner = Runner(env, PPOConfig(horizon=12), RunConfig(console=False, log_dir=str(tmp_path)))
   # Kick the normaliser off its initial state, so that per-step and end-of-rollout statistics differ.
@@ -50,9 +52,13 @@ def test_compiled_policy_step_collects_what_the_eager_one_does(tmp_path):
   critic-input normalisation): two collects from the same seeds must store the same rollout."""
   runs = []
   for compiled in (False, True):
-    env = Env(make_task("cartpole"), EnvConfig(nworld=8, decimation=2, episode_length_s=0.1, device="cpu", seed=2), CaTConfig())
+    env = Env(
+      make_task("cartpole"), EnvConfig(nworld=8, decimation=2, episode_length_s=0.1, device="cpu", seed=2), CaTConfig()
+    )
     torch.manual_seed(0)
-    runner = Runner(env, PPOConfig(horizon=6, compile="on" if compiled else "off"), RunConfig(console=False, log_dir=str(tmp_path)))
+    runner = Runner(
+      env, PPOConfig(horizon=6, compile="on" if compiled else "off"), RunConfig(console=False, log_dir=str(tmp_path))
+    )
     for _ in range(2):
       last = runner.collect()
     runs.append((runner, last.clone()))

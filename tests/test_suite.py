@@ -36,7 +36,9 @@ def test_base_velocity_rotates_the_world_velocity_into_the_base_frame():
 
 
 def scripted_meter(case_list, commands, case_of, settle=2, push_step=4, window=3):
-  return suite.Meter(case_list, torch.tensor(commands, dtype=torch.float64), torch.tensor(case_of), settle, push_step, window)
+  return suite.Meter(
+    case_list, torch.tensor(commands, dtype=torch.float64), torch.tensor(case_of), settle, push_step, window
+  )
 
 
 def test_meter_gives_the_known_errors_of_a_scripted_base():
@@ -141,7 +143,18 @@ def test_suite_runs_end_to_end_on_the_cpu(tmp_path):
   assert fwd["v_x_mae"] != stand["v_x_mae"]  # each case tracked its own command
   assert all(0 <= r["soft_violation_rate"] <= 1 and 0 <= r["hard_violation_rate"] <= 1 for r in result["cases"])
   proto = result["cases"][names.index("paper protocol")]
-  assert set(proto["violation_rate"]) == {"joint_upper", "joint_lower", "torque", "joint_velocity", "action_rate", "ori", "height", "gait", "clearance", "tilt"}
+  assert set(proto["violation_rate"]) == {
+    "joint_upper",
+    "joint_lower",
+    "torque",
+    "joint_velocity",
+    "action_rate",
+    "ori",
+    "height",
+    "gait",
+    "clearance",
+    "tilt",
+  }
   assert set(result["passed"]) == {"v_xy_error", "yaw_rate_error", "no_falls", "push_0.6", "walks"}
 
 

@@ -105,7 +105,9 @@ def test_cartpole_constraint_is_the_rail_limit():
   env.reset()
   env.step(torch.ones(3, 1))
   x = env.d.qpos.numpy()[:, 0]
-  np.testing.assert_allclose(env.view("c").numpy()[:, env.task.layout.slices()["cart_position"]][:, 0], np.abs(x) - env.task.cfg.x_lim, atol=1e-6)
+  np.testing.assert_allclose(
+    env.view("c").numpy()[:, env.task.layout.slices()["cart_position"]][:, 0], np.abs(x) - env.task.cfg.x_lim, atol=1e-6
+  )
 
 
 def test_a_task_may_give_its_critic_other_observations(tmp_path):
@@ -118,7 +120,9 @@ def test_a_task_may_give_its_critic_other_observations(tmp_path):
   from catwarp.tasks.cartpole import CartPoleTask
 
   @wp.kernel
-  def privileged_kernel(obs: wp.array2d(dtype=float), qpos: wp.array2d(dtype=float), critic_obs: wp.array2d(dtype=float)):
+  def privileged_kernel(
+    obs: wp.array2d(dtype=float), qpos: wp.array2d(dtype=float), critic_obs: wp.array2d(dtype=float)
+  ):
     w = wp.tid()
     for k in range(5):
       critic_obs[w, k] = obs[w, k]

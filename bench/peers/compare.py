@@ -141,7 +141,9 @@ def compare(cfg: Compare) -> dict:
 
 
 def table(rows: list[dict]) -> str:
-  lines = [f"{'nworld':>7} {'catwarp':>11} {'catwarp*':>11} {'mjlab':>11} {'ratio':>6} {'ratio*':>6}   (* = mjlab's solver iterations)"]
+  lines = [
+    f"{'nworld':>7} {'catwarp':>11} {'catwarp*':>11} {'mjlab':>11} {'ratio':>6} {'ratio*':>6}   (* = mjlab's solver iterations)"
+  ]
   for r in rows:
     mm = r.get("catwarp_matched_solver_training")
     lines.append(
@@ -157,7 +159,11 @@ def plot(rows: list[dict], path: pathlib.Path, device: str) -> None:
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
 
-  series = [("catwarp", "catwarp_training"), ("catwarp, mjlab's solver iterations", "catwarp_matched_solver_training"), ("mjlab", "mjlab_training")]
+  series = [
+    ("catwarp", "catwarp_training"),
+    ("catwarp, mjlab's solver iterations", "catwarp_matched_solver_training"),
+    ("mjlab", "mjlab_training"),
+  ]
   series = [(label, key) for label, key in series if all(key in r for r in rows)]
   fig, ax = plt.subplots(figsize=(6, 4))
   width = 0.8 / len(series)

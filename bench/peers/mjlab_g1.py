@@ -148,18 +148,20 @@ def measure(cfg: Peer, nworld: int) -> dict:
 
 def main(cfg: Peer) -> dict:
   sys.meta_path.append(_Placeholder())
+  import mjlab.tasks  # noqa: F401  (registers the tasks)
   import mujoco
   import torch
   import warp
-
-  import mjlab.tasks  # noqa: F401  (registers the tasks)
   from mjlab.utils.torch import configure_torch_backends
 
   configure_torch_backends()  # as mjlab's train script does (TF32)
   rows = []
   for n in cfg.nworld:
     rows.append(measure(cfg, n))
-    print(f"mjlab {cfg.task} nworld {n}: {rows[-1]['training']:.0f} env-steps/s, update share {rows[-1]['update_share']:.2f}", flush=True)
+    print(
+      f"mjlab {cfg.task} nworld {n}: {rows[-1]['training']:.0f} env-steps/s, update share {rows[-1]['update_share']:.2f}",
+      flush=True,
+    )
     if torch.cuda.is_available():
       torch.cuda.empty_cache()
   payload = {
