@@ -111,11 +111,7 @@ def build_spec(opts: G1Options = G1Options()) -> mujoco.MjSpec:
     s = spec.add_sensor(name=sname, type=kind, objname="imu")
     s.objtype = mujoco.mjtObj.mjOBJ_SITE
 
-  if opts.floor:
-    robot_spec.add_floor(spec)
-  robot_spec.set_solver(spec, opts)
-  spec.compiler.discardvisual = True
-  robot_spec.add_stand_keyframe(spec, DEFAULT_POSE)
+  robot_spec.finish(spec, opts, DEFAULT_POSE)
   return spec
 
 

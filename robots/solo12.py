@@ -92,11 +92,7 @@ def build_spec(opts: SimOptions = SimOptions()) -> mujoco.MjSpec:
       size=[r, 0, 0], contype=0, conaffinity=1, group=1, rgba=[0.7, 0.7, 0.75, 1], mass=0, density=0,
     )  # fmt: skip
   robot_spec.add_pd_actuators(spec, LIMITS, lambda j: GAINS, lambda j: j)
-  if opts.floor:
-    robot_spec.add_floor(spec)
-  robot_spec.set_solver(spec, opts)
-  spec.compiler.discardvisual = True
-  robot_spec.add_stand_keyframe(spec, DEFAULT_POSE)
+  robot_spec.finish(spec, opts, DEFAULT_POSE)
   return spec
 
 

@@ -180,3 +180,13 @@ def add_stand_keyframe(spec: mujoco.MjSpec, pose: Mapping[str, float], lift: flo
   qpos[2] = 1.0 - lowest + lift
   ctrl = np.array([qpos[m.jnt_qposadr[m.actuator_trnid[a, 0]]] for a in range(m.nu)])
   spec.add_key(name="stand", qpos=qpos, ctrl=ctrl)
+
+
+def finish(spec: mujoco.MjSpec, opts: SimOptions, pose: Mapping[str, float]) -> None:
+  """The last steps of every builder: the floor (when opts.floor), the solver options, no visual
+  geoms, and the `stand` keyframe at `pose`."""
+  if opts.floor:
+    add_floor(spec)
+  set_solver(spec, opts)
+  spec.compiler.discardvisual = True
+  add_stand_keyframe(spec, pose)
