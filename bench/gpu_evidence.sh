@@ -2,7 +2,7 @@
 # Issue 3's GPU evidence on a machine staged as bench/README.md says (catwarp's site folder on
 # PYTHONPATH, mjlab's in $MJSITE and $MJBACK). Writes everything under OUT; runs the phases named
 # (default: all, in this order), so that a phase can start while the next one's files still travel.
-#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart]
+#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart] [solo]
 # NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
 # VARIANT_NWORLD (the compile/eager/foreach/bf16/update phases' sizes, default "4096 8192"), STEPS, TRAIN_S, MJSITE,
 # MJBACK override the defaults; PEER_JSON names the throughput JSON in OUT that the peer phase reuses
@@ -16,6 +16,7 @@
 # bench/levers.py into OUT/levers at LEVER_BUDGETS (default 120) x LEVER_SEEDS (default 0): a screen of
 # the baseline and three levers on turning and speed (confirm a winner over 3 seeds). coldstart:
 # bench/cold_start.py into OUT/cold_start: fresh caches, --env.compile-workers 0 and 8, cold then warm.
+# solo: bench/train_eval.py on solo12-flat into OUT/solo12, SOLO_S seconds of training (default 240).
 set -uo pipefail
 out=${1:?output folder}
 shift
@@ -24,7 +25,7 @@ mkdir -p "$out"
 : "${MJSITE:=/tmp/mjsite}" "${MJBACK:=/tmp/mjback}" "${TRAIN_S:=240}" "${STEPS:=100}"
 step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
 for phase in $phases; do  # every name checked before anything runs
-  case $phase in tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
+  case $phase in tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|solo) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
 done
 run_phase() {
   case $1 in
@@ -69,6 +70,8 @@ run_phase() {
       python3 bench/levers.py --budgets ${LEVER_BUDGETS:-120} --seeds ${LEVER_SEEDS:-0} --out "$out/levers" \
         --variant base= --variant "turns=--velocity.single-axis-fraction 0.3" --variant "noimu=--robot.no-imu" \
         --variant "kl02=--ppo.desired-kl 0.02" >> "$out/levers.txt" 2>&1 ;;
+    solo)  # Solo-12 (solo12-flat): train under a wall-time budget, then the suite
+      python3 bench/train_eval.py --task solo12-flat --nworld 4096 --max-time-s "${SOLO_S:-240}" --out "$out/solo12" > "$out/solo12.txt" 2>&1 ;;
     coldstart)  # a first run on a fresh machine, with and without the parallel module compilation
       python3 bench/cold_start.py --workers 0 8 --out "$out/cold_start" > "$out/cold_start.txt" 2>&1 ;;
   esac
