@@ -7,7 +7,7 @@
 # VARIANT_NWORLD (the compile/eager/foreach/bf16/update phases' sizes, default "4096 8192"), STEPS, TRAIN_S, MJSITE,
 # MJBACK override the defaults; PEER_JSON names the throughput JSON in OUT that the peer phase reuses
 # for catwarp (default throughput.json; e.g. throughput_compile.json); THROUGHPUT_ARGS adds options
-# to the throughput phase (e.g. "--no-baseline"), TRAIN_ARGS to the train phase (e.g. "--ppo.bf16").
+# to the throughput phase (e.g. "--no-baseline"), TRAIN_ARGS to the train phase (e.g. "--accel.bf16").
 # ttw: bench/time_to_walk.py into OUT/ttw with TTW_SEEDS (default "0 1 2") and TTW_BUDGETS (default
 # "30 60 90 120 180 240"), TTW_ARGS added (e.g. "--all-budgets --keep-checkpoints"); it resumes the table
 # in OUT/ttw. walking: the throughput bench at VARIANT_NWORLD with the physics limit on the states of
@@ -35,17 +35,17 @@ run_phase() {
       python3 -m catwarp.cli bench throughput --nworld ${NWORLD:-4096 8192 1024 16384} --steps "$STEPS" ${THROUGHPUT_ARGS:-} \
         --out "$out/throughput.json" > "$out/throughput.txt" 2>&1 ;;
     compile)  # torch.compile on (loss, GAE, Adam's step, the rollout's policy half-step): the CUDA default, at the target sizes
-      python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --ppo.compile on \
+      python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --accel.compile on \
         --out "$out/throughput_compile.json" > "$out/throughput_compile.txt" 2>&1 ;;
     eager)  # torch.compile off (the default before 2026-12-15 15:30), fused Adam
-      python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --ppo.compile off \
+      python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --accel.compile off \
         --out "$out/throughput_eager.json" > "$out/throughput_eager.txt" 2>&1 ;;
     foreach)  # eager (not compiled), with torch's foreach Adam instead of its fused kernel
-      python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --ppo.compile off --ppo.no-fused-adam \
+      python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --accel.compile off --accel.no-fused-adam \
         --out "$out/throughput_foreach.json" > "$out/throughput_foreach.txt" 2>&1 ;;
     bf16)  # compiled, and the network passes of the update under bfloat16 autocast
-      python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --ppo.compile on \
-        --ppo.bf16 --out "$out/throughput_bf16.json" > "$out/throughput_bf16.txt" 2>&1 ;;
+      python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --accel.compile on \
+        --accel.bf16 --out "$out/throughput_bf16.json" > "$out/throughput_bf16.txt" 2>&1 ;;
     update)  # the update alone on synthetic rollouts: each variant's ms, and its kernels by GPU time
       python3 bench/update_profile.py --nworld ${VARIANT_NWORLD:-4096 8192} --variants compile compile-unaligned eager eager-unaligned compile+bf16 \
         --out "$out/update_profile.json" > "$out/update_profile.txt" 2>&1 ;;

@@ -2,7 +2,7 @@
 
   python3 bench/update_profile.py --nworld 4096 8192 --out bench/results/update_profile.json
 
-For each PPO variant (flag sets of PPOConfig) it times the update (ms per update, the median of
+For each variant (sets of AccelConfig switches) it times the update (ms per update, the median of
 --updates updates after two warm-up ones, which on CUDA capture its graph) and, on CUDA, lists the
 first variant's kernels by total GPU time from one eager update under torch.profiler. The rollout has the shapes of a
 task (g1-flat's by default: 49 observations for actor and critic, 12 actions); its contents are random,
@@ -21,12 +21,12 @@ import torch
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from catwarp.benchmark import write_json  # noqa: E402
-from catwarp.config import PPOConfig  # noqa: E402
+from catwarp.config import AccelConfig, PPOConfig  # noqa: E402
 from catwarp.modules import ActorCritic  # noqa: E402
 from catwarp.ppo import PPO, Rollout  # noqa: E402
+from catwarp.records import write_json  # noqa: E402
 
-VARIANTS = {  # PPOConfig fields over the defaults (compiled on CUDA, fused Adam, float32 with TF32, aligned inputs)
+VARIANTS = {  # AccelConfig fields over the defaults (compiled on CUDA, fused Adam, float32 with TF32, aligned inputs)
   "defaults": {},
   "compile": dict(compile="on"),
   "compile+bf16": dict(compile="on", bf16=True),
@@ -56,12 +56,14 @@ def _sync(device: torch.device) -> None:
     torch.cuda.synchronize(device)
 
 
-def _warm_ppo(cfg: PPOConfig, rollout: Rollout, dims: tuple[int, int, int], device) -> tuple[PPO, torch.Tensor, float]:
+def _warm_ppo(
+  cfg: PPOConfig, accel: AccelConfig, rollout: Rollout, dims: tuple[int, int, int], device
+) -> tuple[PPO, torch.Tensor, float]:
   """A fresh policy and PPO after two updates (eager, which creates Adam's state and compiles; then,
   with the graph on, its capture): (ppo, V(s_T) zeros (N,), seconds the two took)."""
   torch.manual_seed(0)
   policy = ActorCritic(*dims, cfg.actor_hidden, cfg.critic_hidden, cfg.init_std).to(device)
-  ppo = PPO(policy, cfg, device)
+  ppo = PPO(policy, cfg, device, accel=accel)
   last = torch.zeros(rollout.rewards.shape[1], device=device)
   t0 = time.perf_counter()
   for _ in range(2):
@@ -70,8 +72,10 @@ def _warm_ppo(cfg: PPOConfig, rollout: Rollout, dims: tuple[int, int, int], devi
   return ppo, last, time.perf_counter() - t0
 
 
-def time_variant(cfg: PPOConfig, rollout: Rollout, dims: tuple[int, int, int], updates: int, device) -> dict:
-  ppo, last, warm_s = _warm_ppo(cfg, rollout, dims, device)
+def time_variant(
+  cfg: PPOConfig, accel: AccelConfig, rollout: Rollout, dims: tuple[int, int, int], updates: int, device
+) -> dict:
+  ppo, last, warm_s = _warm_ppo(cfg, accel, rollout, dims, device)
   times = []
   for _ in range(updates):
     _sync(device)
@@ -88,15 +92,17 @@ def time_variant(cfg: PPOConfig, rollout: Rollout, dims: tuple[int, int, int], u
     "ms_per_minibatch_step": 1e3 * med / steps,
     "minibatch_steps": steps,
     "warmup_s": warm_s,
-    "graph": ppo._graph is not None,
+    "graph": ppo.captured,
   }
 
 
-def kernel_table(cfg: PPOConfig, rollout: Rollout, dims: tuple[int, int, int], device, top: int) -> list[dict]:
+def kernel_table(
+  cfg: PPOConfig, accel: AccelConfig, rollout: Rollout, dims: tuple[int, int, int], device, top: int
+) -> list[dict]:
   """One eager update (no graph) under torch.profiler: kernels by total GPU time."""
   from torch.profiler import ProfilerActivity, profile
 
-  ppo, last, _ = _warm_ppo(dataclasses.replace(cfg, cuda_graph_update=False), rollout, dims, device)
+  ppo, last, _ = _warm_ppo(cfg, dataclasses.replace(accel, cuda_graph_update=False), rollout, dims, device)
   with profile(activities=[ProfilerActivity.CUDA]) as prof:
     ppo.update(rollout, last, 0.0)
     _sync(device)
@@ -124,24 +130,27 @@ def main(argv: list[str] | None = None) -> int:
   device = torch.device(a.device)
   if device.type == "cuda" and not torch.cuda.is_available():
     p.error(f"--device {a.device}: no CUDA device here")
-  torch.backends.cuda.matmul.allow_tf32 = True  # as PPOConfig.tf32 (default on) has the Runner do
+  torch.backends.cuda.matmul.allow_tf32 = True  # as AccelConfig.tf32 (default on) has the Runner do
   torch.backends.cudnn.allow_tf32 = True
   base = PPOConfig()
   name = torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
-  out = {"device": name, "torch": torch.__version__, "dims": a.dims, "ppo": dataclasses.asdict(base), "results": []}
+  out = {
+    "device": name, "torch": torch.__version__, "dims": a.dims, "ppo": dataclasses.asdict(base),
+    "accel": dataclasses.asdict(AccelConfig()), "results": [],
+  }  # fmt: skip
   for n in a.nworld:
     rollout = synthetic_rollout(base.horizon, n, *a.dims, device)
     row = {"nworld": n, "variants": {}}
     for name in a.variants:
-      cfg = dataclasses.replace(base, **VARIANTS[name])
-      row["variants"][name] = time_variant(cfg, rollout, tuple(a.dims), a.updates, device)
+      accel = AccelConfig(**VARIANTS[name])
+      row["variants"][name] = time_variant(base, accel, rollout, tuple(a.dims), a.updates, device)
       print(
         n, name, {k: round(v, 3) if isinstance(v, float) else v for k, v in row["variants"][name].items()}, flush=True
       )
     row["kernels"] = None
     if device.type == "cuda":
-      first = dataclasses.replace(base, **VARIANTS[a.variants[0]])
-      row["kernels"] = kernel_table(first, rollout, tuple(a.dims), device, a.top)
+      first = AccelConfig(**VARIANTS[a.variants[0]])
+      row["kernels"] = kernel_table(base, first, rollout, tuple(a.dims), device, a.top)
       total = sum(r["gpu_ms"] for r in row["kernels"])
       print(f"{n}: top kernels of one eager '{a.variants[0]}' update ({total:.1f} ms in these):")
       for r in row["kernels"]:

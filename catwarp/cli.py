@@ -14,7 +14,7 @@ from typing import Annotated, Any, ClassVar
 
 import tyro
 
-from catwarp.config import CaTConfig, EnvConfig, PPOConfig, RunConfig, writable_file
+from catwarp.config import AccelConfig, CaTConfig, EnvConfig, PPOConfig, RunConfig, writable_file
 from catwarp.env import TaskEntry
 from catwarp.suite import SuiteConfig
 from catwarp.tasks import TASKS
@@ -28,6 +28,7 @@ class Train:
   env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
   cat: CaTConfig = dataclasses.field(default_factory=CaTConfig)
   ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
+  accel: AccelConfig = dataclasses.field(default_factory=AccelConfig)
   run: RunConfig = dataclasses.field(default_factory=RunConfig)
   gpus: int = 1
   """Data-parallel processes, one per GPU (gloo processes on the CPU), each with --env.nworld worlds.
@@ -109,7 +110,7 @@ class Bench:
 def run_train(args: Train) -> None:
   from catwarp import distributed
 
-  for part in (args.env, args.cat, args.ppo, args.run):
+  for part in (args.env, args.cat, args.ppo, args.accel, args.run):
     part.validate()
   args.entry.validate(args.task)
   if args.gpus < 1:
@@ -174,9 +175,10 @@ def train_rank(dist, args: Train) -> None:
   t2 = time.perf_counter()
   sections = {name: getattr(args.task, name) for name in args.entry.sections()}
   config = config_to_dict(
-    task=args.task_name, env=args.env, cat=args.cat, ppo=args.ppo, run=args.run, gpus=dist.world_size, **sections
-  )
-  runner = Runner(env, args.ppo, args.run, config, dist=dist)
+    task=args.task_name, env=args.env, cat=args.cat, ppo=args.ppo, accel=args.accel, run=args.run,
+    gpus=dist.world_size, **sections,
+  )  # fmt: skip
+  runner = Runner(env, args.ppo, args.run, config, dist=dist, accel=args.accel)
   # where a user's wait before the first iteration goes (the warm-up iterations are warmup_s)
   # imports_s: from catwarp's first import (torch, warp, mujoco and the arguments' parsing) to here
   runner.startup = {"imports_s": t1 - catwarp.STARTED, "env_s": t2 - t1, "runner_s": time.perf_counter() - t2}
@@ -210,8 +212,8 @@ def _announce(args: Train, env_cfg: EnvConfig, ranks: int) -> None:
 
 
 def run_eval(args: Eval) -> None:
-  from catwarp.benchmark import write_json
   from catwarp.evaluate import evaluate_checkpoint
+  from catwarp.records import write_json
   from catwarp.suite import evaluate_suite, format_table
 
   ckpt = pathlib.Path(args.checkpoint)
@@ -336,26 +338,49 @@ def _train_argv(argv: list[str]) -> list[str]:
   raise SystemExit(2)
 
 
+def bench_script(name: str):
+  """bench/NAME.py as the module NAME. The benchmarks are scripts of the source checkout, not
+  installed with the library: bench/ is looked for beside the catwarp package (an editable install),
+  then in the working folder, and put on sys.path as the scripts put it (a spawned rank of the
+  scaling runs imports the module by name)."""
+  import importlib
+
+  beside = pathlib.Path(__file__).resolve().parents[1] / "bench"
+  for folder in (beside, pathlib.Path.cwd() / "bench"):
+    if (folder / f"{name}.py").is_file():
+      if str(folder) not in sys.path:
+        sys.path.insert(0, str(folder))
+      return importlib.import_module(name)
+  raise FileNotFoundError(
+    f"catwarp bench needs the repository's bench/ folder (a source checkout): no {beside / name}.py"
+  )
+
+
 def main(argv: list[str] | None = None) -> int:
   """Entry point of `catwarp`; returns the exit code (2 with a one-line error for bad input)."""
   from torch.multiprocessing import ProcessExitedException, ProcessRaisedException
 
-  from catwarp.benchmark import Throughput, run_throughput
   from catwarp.robots.urdf import RobotPackageError
   from catwarp.runner import CheckpointError, CheckpointWriteError, Interrupted
 
   argv = list(sys.argv[1:] if argv is None else argv)
+  handlers = {Train: run_train, Eval: run_eval, View: run_view}
   try:
     if argv[:1] == ["bench"] and argv[1:2] not in (["-h"], ["--help"]):
-      # `catwarp bench <name> ...`: one subcommand per benchmark
-      cmd = _parse(argv[1:], {"throughput": Throughput}, prog="catwarp bench")
+      # `catwarp bench <name> ...`: one subcommand per benchmark, each a script of bench/
+      try:
+        throughput = bench_script("throughput")
+      except FileNotFoundError as e:
+        print(f"catwarp: error: {e}", file=sys.stderr)
+        return 2
+      handlers[throughput.Throughput] = throughput.run_throughput
+      cmd = _parse(argv[1:], {"throughput": throughput.Throughput}, prog="catwarp bench")
     elif argv[:1] == ["train"]:  # `catwarp train TASK ...`: one subcommand per registered task
       cmd = _parse(_train_argv(argv[1:]), TRAIN, prog="catwarp train")
     else:
       cmd = _parse(argv)
   except SystemExit as e:
     return int(e.code or 0)
-  handlers = {Train: run_train, Eval: run_eval, View: run_view, Throughput: run_throughput}
   try:
     if isinstance(cmd, Train) and cmd.run.resume:
       from catwarp.resume import resumed

@@ -164,50 +164,6 @@ class PPOConfig:
   """Running mean/std normalisation of observations (actor and critic)."""
   reward_clip_min: float | None = 0.0
   """Clip rewards from below (the CaT code keeps r >= 0); None disables it."""
-  cuda_graph_update: bool = True
-  """On CUDA, capture the whole PPO update as one CUDA graph and replay it every iteration (the same
-  maths; tests/test_cuda_graphs.py checks it against the eager update on the GPU). On an H100 it
-  cut the update at 4096 worlds from 200 to 39 ms (bench/results)."""
-  compile: Literal["auto", "on", "off"] = "auto"
-  """torch.compile the minibatch loss, the CaT-GAE loop, Adam's step (CUDA only) and the rollout's
-  policy half-step: Inductor fuses each into far fewer kernels (each is bound by kernel latency, not
-  arithmetic). 'auto' (the default) compiles on CUDA only; the CPU runs eagerly. Compiles at the
-  first collect and update (about 20 s). Checked against eager on the CPU and, on an H100, against
-  eager and the captured graphs, for the update, the rollout and a resumed update
-  (tests/test_ppo.py, tests/test_cuda_graphs.py). On an H100 it cut the update at 4096 worlds from
-  30.4 to 22.4 ms (bench/update_profile.py), and a compiled 4-minute g1-flat run tracked at 0.85
-  (bench/results/h100_20261215_1530)."""
-  fused_adam: bool = True
-  """On CUDA, Adam as torch's fused kernel (one launch for every parameter) instead of its foreach
-  kernels, where Adam's step is not compiled. Matches stock Adam on an H100 (tests/test_ppo.py)."""
-  bf16: bool = False
-  """Run the update's network passes (forward and backward matrix products) under bfloat16 autocast;
-  parameters, Adam, log-probabilities and losses stay float32. Off by default: it trades precision of
-  the probability ratio for speed, and no policy has been trained with it yet;
-  `catwarp bench throughput --ppo.bf16` measures what it gains."""
-  tf32: bool = True
-  """On CUDA, let float32 matrix products use TF32 tensor cores (about 1e-3 relative error; MLPs of
-  <= 512 units need no more). Off gives full float32, as the GPU tests that compare batched against
-  per-step passes need."""
-  align_inputs: bool = True
-  """Zero-pad the update's network inputs (and the first layers' weights, inside the pass) to a
-  multiple of 8 columns, so that cuBLAS runs its aligned GEMM kernels for the first layers; the same
-  maths (tests/test_ppo.py checks the update against the unpadded one). Off only to measure it
-  (bench/update_profile.py)."""
-  cuda_graph_rollout: bool = True
-  """On CUDA, capture the rollout's policy half-steps as CUDA graphs too (2 x horizon + 1 graphs in
-  one pool; with several ranks the normaliser reductions stay outside them). On an H100 it cut the
-  policy half-steps of a 4096-world rollout from 21 to 4 ms, about 1 % of the rollout, since eager
-  launches mostly hide behind the physics; tests/test_cuda_graphs.py checks it there."""
-
-  def compiles(self, device) -> bool:
-    """Whether torch.compile is used on `device` (a torch.device or its name)."""
-    return self.compile == "on" or (self.compile == "auto" and str(device).startswith("cuda"))
-
-  @property
-  def cuda_graphs(self) -> bool:
-    """Whether any CUDA graph is asked for."""
-    return self.cuda_graph_update or self.cuda_graph_rollout
 
   def validate(self) -> None:
     require_finite(self, "ppo")
@@ -224,21 +180,76 @@ class PPOConfig:
     for name in ("actor_hidden", "critic_hidden"):
       v = getattr(self, name)
       require(all(h >= 1 for h in v), "ppo", name, "must be layer widths >= 1", v)
-    require(self.compile in ("auto", "on", "off"), "ppo", "compile", "must be 'auto', 'on' or 'off'", self.compile)
+
+
+@dataclasses.dataclass
+class AccelConfig:
+  """How the update and the rollout run on the device. Compilation, CUDA graphs, fused Adam and
+  aligned inputs do the same maths as the plain eager path (the tests check each against it); bf16
+  and tf32 trade float precision for speed. bench/README.md has what each one gains."""
+
+  compile: Literal["auto", "on", "off"] = "auto"
+  """torch.compile the minibatch loss, the CaT-GAE loop, Adam's step (CUDA only) and the rollout's
+  policy half-step. 'auto' compiles on CUDA and runs eagerly on the CPU; compiling takes about 20 s
+  at the first collect and update."""
+  cuda_graph_update: bool = True
+  """On CUDA, capture the whole PPO update as one CUDA graph and replay it every iteration."""
+  cuda_graph_rollout: bool = True
+  """On CUDA, capture the rollout's policy and storage half-steps as CUDA graphs (2 x horizon + 1
+  graphs in one pool; with several ranks the normaliser reductions stay outside them)."""
+  fused_adam: bool = True
+  """On CUDA, Adam as torch's fused kernel instead of its foreach kernels, where Adam's step is not
+  compiled."""
+  bf16: bool = False
+  """Run the update's network passes under bfloat16 autocast; parameters, Adam, log-probabilities
+  and losses stay float32. Off by default: it trades precision of the probability ratio for speed,
+  and no policy has been trained with it yet."""
+  tf32: bool = True
+  """On CUDA, let float32 matrix products use TF32 tensor cores (about 1e-3 relative error). Off
+  gives full float32, as the GPU tests that compare batched against per-step passes need."""
+  align_inputs: bool = True
+  """Zero-pad the update's network inputs (and the first layers' weights, inside the pass) to a
+  multiple of 8 columns, so that cuBLAS takes its aligned kernels; the same maths."""
+
+  def compiles(self, device) -> bool:
+    """Whether torch.compile is used on `device` (a torch.device or its name)."""
+    return self.compile == "on" or (self.compile == "auto" and str(device).startswith("cuda"))
+
+  @property
+  def cuda_graphs(self) -> bool:
+    """Whether any CUDA graph is asked for."""
+    return self.cuda_graph_update or self.cuda_graph_rollout
+
+  def validate(self) -> None:
+    require(self.compile in ("auto", "on", "off"), "accel", "compile", "must be 'auto', 'on' or 'off'", self.compile)
+
+
+ACCEL_FIELDS = tuple(f.name for f in dataclasses.fields(AccelConfig))
 
 
 def ppo_fields(stored: dict) -> dict:
-  """PPOConfig fields of a stored ppo section (a checkpoint's config), with the options of older
-  runs mapped to today's: cuda_graphs (split into the update's and the rollout's) and a boolean
-  compile (now auto / on / off)."""
-  ppo = {k: tuple(v) if isinstance(v, list) else v for k, v in stored.items()}
+  """PPOConfig fields of a stored ppo section (a checkpoint's config): runs made before the accel
+  section held its switches here (and, older still, cuda_graphs and a boolean compile); those are
+  left for accel_fields."""
+  return {
+    k: tuple(v) if isinstance(v, list) else v for k, v in stored.items() if k not in ACCEL_FIELDS + ("cuda_graphs",)
+  }
+
+
+def accel_fields(config: dict) -> dict:
+  """AccelConfig fields of a stored run config: its accel section, else the switches that older runs
+  kept in their ppo section (cuda_graphs split into the update's and the rollout's, a boolean
+  compile made auto / on / off)."""
+  if "accel" in config:
+    return dict(config["accel"])
+  ppo = config.get("ppo", {})
+  accel = {k: ppo[k] for k in ACCEL_FIELDS if k in ppo}
   if "cuda_graphs" in ppo:
-    legacy = ppo.pop("cuda_graphs")
-    ppo.setdefault("cuda_graph_update", legacy)
-    ppo.setdefault("cuda_graph_rollout", legacy)
-  if isinstance(ppo.get("compile"), bool):
-    ppo["compile"] = "on" if ppo["compile"] else "off"
-  return ppo
+    accel.setdefault("cuda_graph_update", ppo["cuda_graphs"])
+    accel.setdefault("cuda_graph_rollout", ppo["cuda_graphs"])
+  if isinstance(accel.get("compile"), bool):
+    accel["compile"] = "on" if accel["compile"] else "off"
+  return accel
 
 
 @dataclasses.dataclass

@@ -31,6 +31,15 @@ from catwarp.kernels import mdp
 from catwarp.kernels.constraints import Layout
 
 
+def scoped(device: str, stream) -> contextlib.ExitStack:
+  """A context with Warp's device (and stream, when not None) set, for launches in order with the env's."""
+  stack = contextlib.ExitStack()
+  stack.enter_context(wp.ScopedDevice(device))
+  if stream is not None:
+    stack.enter_context(wp.ScopedStream(stream))
+  return stack
+
+
 @dataclasses.dataclass(frozen=True)
 class Metric:
   """A per-world figure that a task writes every step into `env.metrics[:, j]`, j its place in
@@ -81,11 +90,7 @@ class TaskBuffers:
 
   def scoped(self):
     """Device and stream for a launch outside the env's own step (set_commands, say)."""
-    stack = contextlib.ExitStack()
-    stack.enter_context(wp.ScopedDevice(self.device))
-    if self.stream is not None:
-      stack.enter_context(wp.ScopedStream(self.stream))
-    return stack
+    return scoped(self.device, self.stream)
 
 
 class Task(Protocol):
@@ -210,7 +215,7 @@ class Env:
       # default stream, and sharing the stream orders our kernels and the PPO's without syncs.
       self.stream = wp.get_stream(self.device)
       torch.cuda.set_stream(wp.stream_to_torch(self.stream))
-    with wp.ScopedDevice(self.device), self._scoped_stream():
+    with self.scoped():
       self._preload_modules(cfg.compile_workers)
       self.m = mjw.put_model(self.mjm)
       # mujoco_warp prints from its kernels for every world that overflows or hits an iteration limit,
@@ -287,17 +292,33 @@ class Env:
       self._views[name] = wp.to_torch(getattr(self, name), requires_grad=False)
     return self._views[name]
 
-  def _scoped_stream(self):
-    return wp.ScopedStream(self.stream) if self.stream is not None else contextlib.nullcontext()
+  def scoped(self):
+    """Device and stream of the env's launches: `with env.scoped():` around launches of one's own, a
+    capture (capture_graph) or Warp's activity timing, so that they run in order with the env step."""
+    return scoped(self.device, self.stream)
+
+  def capture_graph(self, body):
+    """body() (launches only, no host synchronisation) captured once as a Warp graph on the env's
+    device and stream; replay it with replay_graph. Benchmarks capture parts of the step this way."""
+    with self.scoped(), wp.ScopedCapture(device=self.device, stream=self.stream) as capture:
+      body()
+    return capture.graph
+
+  def replay_graph(self, graph) -> None:
+    """Launch a graph of capture_graph (asynchronous, on the env's stream)."""
+    with self.scoped():
+      wp.capture_launch(graph)
 
   # -- stepping ------------------------------------------------------------------------------------
 
   def _launch(self, kernel, dim, inputs):
     wp.launch(kernel, dim=dim, inputs=inputs, device=self.device)
 
-  def _step_body(self, physics: bool = True) -> None:
-    """One policy step: ctrl from the actions, `decimation` physics steps (physics=False leaves them
-    out, which only the benchmark's kernels-alone stage does), then every kernel of the task and CaT."""
+  def step_launches(self, physics: bool = True) -> None:
+    """The launches of one policy step, without synchronisation (what `step` replays as one graph):
+    ctrl from the actions, `decimation` physics steps, then every kernel of the task and CaT.
+    physics=False leaves the physics out (the benchmark times the env's own kernels so). Call it
+    inside `scoped()`; step() is the way to advance the env."""
     n, t, d = self.nworld, self.task, self.d
     self._launch(
       mdp.actions_to_ctrl_kernel,
@@ -349,10 +370,10 @@ class Env:
     self._launch(mdp.tick_kernel, 1, [self.step_counter])
 
   def _capture(self) -> None:
-    with wp.ScopedDevice(self.device), self._scoped_stream():
-      self._step_body()  # compile every module before capture
+    with self.scoped():
+      self.step_launches()  # compile every module before capture
       with wp.ScopedCapture(device=self.device, stream=self.stream) as capture:
-        self._step_body()
+        self.step_launches()
       self.graph = capture.graph
       for a in (self.c_max, self.c_max_initialized, self.batch_max, self.stats, self.violated, self.step_counter):
         a.zero_()
@@ -362,15 +383,15 @@ class Env:
     """Advance every world by one policy step. `actions` (N, na) is copied into the actions buffer."""
     if actions is not None:
       self.view("actions").copy_(actions)
-    with wp.ScopedDevice(self.device), self._scoped_stream():
+    with self.scoped():
       if self.graph is not None:
         wp.capture_launch(self.graph)
       else:
-        self._step_body()
+        self.step_launches()
 
   def reset(self) -> None:
     """Reset every world; episode clocks start staggered so time-outs do not come all at once."""
-    with wp.ScopedDevice(self.device), self._scoped_stream():
+    with self.scoped():
       self._reset_masked(self.all_worlds)
       if self.cfg.stagger_episodes:
         rng = np.random.default_rng(self.cfg.seed)
@@ -387,7 +408,7 @@ class Env:
   def set_progress(self, progress: float) -> None:
     """Training progress in [0, 1] drives p_max and the task's curricula (written in place)."""
     self.progress = float(progress)
-    with wp.ScopedDevice(self.device), self._scoped_stream():
+    with self.scoped():
       self.p_max.assign(cat_host.p_max_vector(self.task.layout, self.cat, progress))
       self.task.set_progress(self.io, progress)
 
@@ -411,7 +432,7 @@ class Env:
   def state_dict(self) -> dict[str, np.ndarray]:
     """The worlds' full state at a policy-step boundary, as numpy arrays: with it, stepping on from
     load_state_dict gives the numbers stepping on from here would (same device, same actions)."""
-    with wp.ScopedDevice(self.device), self._scoped_stream():
+    with self.scoped():
       return {k: v.numpy().copy() for k, v in self._state_arrays().items()}
 
   def load_state_dict(self, state: dict[str, np.ndarray]) -> str | None:
@@ -424,7 +445,7 @@ class Env:
       want = tuple(v.shape) + tuple(getattr(v.dtype, "_shape_", ()))  # a vector dtype adds its length
       if tuple(state[k].shape) != want:
         return f"{k} has shape {tuple(state[k].shape)}, this env's {want}"
-    with wp.ScopedDevice(self.device), self._scoped_stream():
+    with self.scoped():
       for k, v in arrays.items():
         v.assign(state[k])
     return None
@@ -432,7 +453,7 @@ class Env:
   def pop_stats(self) -> tuple[np.ndarray, np.ndarray]:
     """(stats (Stat.SIZE + nmetric,), violated world-steps per constraint element (ncstr,)) since the last call:
     the per-world rows summed over worlds (in float64, one device-to-host copy), then zeroed."""
-    with wp.ScopedDevice(self.device), self._scoped_stream():
+    with self.scoped():
       # nansum: a task's own statistic of a world's non-finite step is NaN (that world is counted in
       # NAN_WORLDS and reset); it must not wipe out the other worlds' sums
       stats = self.view("stats").to(torch.float64).nansum(0)

@@ -7,7 +7,7 @@ import dataclasses
 import torch
 import torch.nn.functional as F
 
-from catwarp.config import PPOConfig
+from catwarp.config import AccelConfig, PPOConfig
 from catwarp.distributed import SINGLE, Dist
 from catwarp.gae import cat_gae
 from catwarp.modules import ActorCritic, aligned_width, gaussian_entropy, gaussian_log_prob
@@ -47,7 +47,7 @@ class PPO:
   CaT-GAE, advantage normalisation, `epochs` x minibatches of clipped-surrogate steps with gradient
   clipping, Adam and the Eq. 7 adaptive learning rate (a device tensor, so Adam is `capturable`).
 
-  On CUDA with `cfg.cuda_graph_update`, the whole update is captured once as one CUDA graph and replayed
+  On CUDA with `accel.cuda_graph_update`, the whole update is captured once as one CUDA graph and replayed
   every iteration (the first update runs eagerly: it creates Adam's state and the gradients, which
   the graph then updates in place). Eager and graph run the same code (`_body`).
 
@@ -56,11 +56,19 @@ class PPO:
   same step to the same parameters: the update of the global batch.
   """
 
-  def __init__(self, policy: ActorCritic, cfg: PPOConfig, device: torch.device, dist: Dist = SINGLE):
+  def __init__(
+    self,
+    policy: ActorCritic,
+    cfg: PPOConfig,
+    device: torch.device,
+    dist: Dist = SINGLE,
+    accel: AccelConfig | None = None,
+  ):
     self.policy, self.cfg, self.device, self.dist = policy, cfg, torch.device(device), dist
+    self.accel = accel = accel or AccelConfig()
     self.cuda = self.device.type == "cuda"
-    self.compiled = cfg.compiles(self.device)
-    self.use_graph = cfg.cuda_graph_update and self.cuda and not dist.enabled  # collectives stay out of graphs
+    self.compiled = accel.compiles(self.device)
+    self.use_graph = accel.cuda_graph_update and self.cuda and not dist.enabled  # collectives stay out of graphs
     lr = torch.tensor(float(cfg.lr), device=self.device)
     # On CUDA the step count and lr live on the device (capturable); fused_adam makes it one kernel,
     # and compiling its foreach form fuses it further (Inductor's kernels spread over the whole GPU).
@@ -85,6 +93,11 @@ class PPO:
     """Current learning rate (reads the device)."""
     return float(self._lr)
 
+  @property
+  def captured(self) -> bool:
+    """Whether the update now replays a captured CUDA graph."""
+    return self._graph is not None
+
   def set_lr(self, lr: float) -> None:
     self._lr.fill_(float(lr))  # in place: a captured graph reads this tensor
 
@@ -101,7 +114,7 @@ class PPO:
   def _adam_impl(self) -> dict:
     if not self.cuda:
       return {"fused": None, "foreach": False}
-    if self.cfg.fused_adam and not self.compiled:
+    if self.accel.fused_adam and not self.compiled:
       return {"fused": True, "foreach": None}
     return {"fused": None, "foreach": True}
 
@@ -174,7 +187,7 @@ class PPO:
         self._body(rollout, mb, n_mb)
     except RuntimeError as e:
       raise RuntimeError(
-        f"CUDA-graph capture of the PPO update failed ({e}); --ppo.no-cuda-graph-update runs it eagerly"
+        f"CUDA-graph capture of the PPO update failed ({e}); --accel.no-cuda-graph-update runs it eagerly"
       ) from e
     self._graph, self._graph_key = graph, key
 
@@ -183,13 +196,13 @@ class PPO:
   ) -> tuple[torch.Tensor, torch.Tensor]:
     """One minibatch from its rows (B, D) of the update's table: the loss to differentiate and its
     diagnostics [loss, surrogate, value loss, entropy, KL(old || new), clip fraction] (6,), detached.
-    With `cfg.compile` this is what torch.compile fuses (forward and, through autograd, backward)."""
+    With `accel.compile` this is what torch.compile fuses (forward and, through autograd, backward)."""
     c, pol = self.cfg, self.policy
     obs_mb, cobs_mb, act_mb, mu_old, rest, *_ = rows.split(widths, dim=1)
     logp_old, v_old, adv_mb, ret, w = rest.unbind(1)  # w: 1, or 0 for a sample left out
     mean = lambda x: (w * x).sum() / w.sum().clamp_min(1.0)  # noqa: E731  (the plain mean when w = 1)
     # no weight cache: casts are recorded into a captured graph, and the weights change between steps
-    with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=c.bf16, cache_enabled=False):
+    with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.accel.bf16, cache_enabled=False):
       mu, v = pol.heads_aligned(obs_mb, cobs_mb)  # the plain pass where align_inputs left them unpadded
     mu, v = mu.float(), v.float()  # no-ops in float32
     logp = gaussian_log_prob(act_mb, mu, pol.log_std)
@@ -252,7 +265,7 @@ class PPO:
       # normalisers stay fixed during the update): a minibatch is then one gather, not eight.
       # With align_inputs the two observation blocks and the whole row are zero-padded to multiples of
       # ALIGN columns, so that a minibatch's observation blocks start, and its rows run, 16-byte aligned.
-      pad = lambda x: F.pad(x, (0, aligned_width(x.shape[1]) - x.shape[1])) if c.align_inputs else x  # noqa: E731
+      pad = lambda x: F.pad(x, (0, aligned_width(x.shape[1]) - x.shape[1])) if self.accel.align_inputs else x  # noqa: E731
       obs_n, cobs_n = (pad(x) for x in pol.normalize(flat(rollout.obs), flat(rollout.critic_obs)))
       table = pad(torch.cat([obs_n, cobs_n, act, old_mu, torch.stack([old_logp, old_v, adv, returns, w], 1)], 1))
     widths = (obs_n.shape[1], cobs_n.shape[1], act.shape[1], act.shape[1], 5)

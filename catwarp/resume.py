@@ -2,7 +2,7 @@
 names taken from it.
 
 A checkpoint stores every section of the `Train` command it was made with (the task's name, env,
-cat, ppo, run, gpus and the task's own sections such as velocity and robot). Resuming rebuilds them
+cat, ppo, accel, run, gpus and the task's own sections such as velocity and robot). Resuming rebuilds them
 from there, so that a plain
 `--run.resume RUN` continues the same run, and then overrides only the fields named on the command
 line (`--ppo.lr 1e-4`, `--run.max-iterations 3000`), which it reports in one line.
@@ -14,9 +14,9 @@ import dataclasses
 import os
 import sys
 
-from catwarp.config import ppo_fields
+from catwarp.config import accel_fields, ppo_fields
 
-SECTIONS = ("env", "cat", "ppo", "run")
+SECTIONS = ("env", "cat", "ppo", "accel", "run")
 """The sections every task's `Train` has; the task adds its own (TaskEntry.sections)."""
 TOP_LEVEL = ("gpus",)
 
@@ -60,7 +60,9 @@ def resumed(args, argv: list[str]):
       f"catwarp train {args.task_name} does not fit the resumed run, a {payload['task']} run "
       f"(catwarp train --run.resume RUN takes the run's own task)"
     )
-  stored = payload.get("config", {})
+  stored = dict(payload.get("config", {}))
+  if "ppo" in stored:  # runs made before the accel section kept its switches in ppo
+    stored["accel"] = accel_fields(stored)
   named = named_options(argv)
   dropped: list[str] = []
 

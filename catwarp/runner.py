@@ -15,16 +15,17 @@ import time
 import numpy as np
 import torch
 
-from catwarp.config import PPOConfig, RunConfig, writable_file
+from catwarp.config import AccelConfig, PPOConfig, RunConfig, writable_file
 from catwarp.distributed import SINGLE, Dist
 from catwarp.env import Env
 from catwarp.kernels.mdp import Stat
 from catwarp.modules import ActorCritic
 from catwarp.ppo import PPO, Rollout
 
-CHECKPOINT_VERSION = 2
-"""2: the config holds the task's own sections only (1 held every task's: they load the same way)."""
-READS_VERSIONS = (1, 2)
+CHECKPOINT_VERSION = 3
+"""3: the config has an accel section (2 and 1 kept its switches in ppo: config.accel_fields maps
+them); 2: the config holds the task's own sections only (1 held every task's)."""
+READS_VERSIONS = (1, 2, 3)
 STATE_FILE = "state.pt"
 CHECKPOINT_KEYS = (
   "task",
@@ -211,19 +212,26 @@ def claim_run_dir(run_cfg: RunConfig, task_name: str) -> tuple[pathlib.Path, Run
 
 class Runner:
   def __init__(
-    self, env: Env, ppo_cfg: PPOConfig, run_cfg: RunConfig, config_dict: dict | None = None, dist: Dist = SINGLE
+    self,
+    env: Env,
+    ppo_cfg: PPOConfig,
+    run_cfg: RunConfig,
+    config_dict: dict | None = None,
+    dist: Dist = SINGLE,
+    accel: AccelConfig | None = None,
   ):
-    ppo_cfg.validate()
-    run_cfg.validate()
-    self.env, self.ppo_cfg, self.run_cfg, self.dist = env, ppo_cfg, run_cfg, dist
+    accel = accel or AccelConfig()
+    for part in (ppo_cfg, run_cfg, accel):
+      part.validate()
+    self.env, self.ppo_cfg, self.run_cfg, self.dist, self.accel = env, ppo_cfg, run_cfg, dist, accel
     if env.torch_device.type == "cuda":  # process-wide switches: the last runner built sets them
-      torch.backends.cuda.matmul.allow_tf32 = ppo_cfg.tf32
-      torch.backends.cudnn.allow_tf32 = ppo_cfg.tf32
+      torch.backends.cuda.matmul.allow_tf32 = accel.tf32
+      torch.backends.cudnn.allow_tf32 = accel.tf32
     self.config_dict = config_dict or {}
     torch.manual_seed(env.cfg.seed)  # the env's seed is offset by rank: sampling differs per rank,
     self.policy = make_policy(env, ppo_cfg)
     dist.broadcast_module_(self.policy)  # the initial parameters do not
-    self.ppo = PPO(self.policy, ppo_cfg, env.torch_device, dist)
+    self.ppo = PPO(self.policy, ppo_cfg, env.torch_device, dist, accel)
     self.global_batch = ppo_cfg.horizon * env.nworld * dist.world_size
     self.iteration = 0
     self.elapsed_s = 0.0  # training wall time: what max_time_s and the curricula count
@@ -250,11 +258,11 @@ class Runner:
     # within a rollout and each row was normalised with the statistics of its own step.
     self.critic_in = torch.zeros((2 * ppo_cfg.horizon + 1, env.nworld, t.num_critic_obs), device=env.torch_device)
     self.noise = torch.zeros((env.nworld, t.num_actions), device=env.torch_device)  # N(0, 1) of each policy step
-    self.use_graphs = ppo_cfg.cuda_graph_rollout and env.torch_device.type == "cuda"
-    # The policy half-step's maths and the s_terminal normalisation; with --ppo.compile (on, or auto on
+    self.use_graphs = accel.cuda_graph_rollout and env.torch_device.type == "cuda"
+    # The policy half-step's maths and the s_terminal normalisation; with --accel.compile (on, or auto on
     # CUDA) Inductor fuses each into a few kernels (the rollout's policy cost is kernel latency, not arithmetic).
     self._policy_step, self._norm_critic = self._policy_maths, self.policy.critic_obs_norm
-    if ppo_cfg.compiles(env.torch_device):
+    if accel.compiles(env.torch_device):
       self._policy_step = torch.compile(self._policy_maths, fullgraph=True, dynamic=False)
       self._norm_critic = torch.compile(self.policy.critic_obs_norm, fullgraph=True, dynamic=False)
     self.c_max_view = env.view("c_max")
@@ -430,6 +438,20 @@ class Runner:
     with torch.cuda.graph(last, pool=pool):
       self._critic_pass()
     self.rollout_graphs = (acts, records, last)
+
+  def half_steps(self):
+    """The rollout's parts as collect runs them (replays of their graphs once captured, else eager):
+    (act(t), record(t), final()), the policy half of step t, its storage half, and the critic pass
+    after the last step. For benchmarks that time them alone; training calls collect()."""
+    g = self.rollout_graphs
+    if g:
+      return (lambda t: g[0][t].replay()), (lambda t: g[1][t].replay()), g[2].replay
+    return self._act, self._record, self._critic_pass
+
+  @property
+  def captured(self) -> dict[str, bool]:
+    """Which parts run as CUDA graphs now: {"update": ..., "rollout": ...}."""
+    return {"update": self.ppo.captured, "rollout": self.rollout_graphs is not None}
 
   @torch.no_grad()
   def collect(self) -> torch.Tensor:

@@ -57,7 +57,7 @@ def test_throughput_times_the_physics_on_a_walking_policys_states(tmp_path):
 def test_recorded_walking_states_come_from_the_policy():
   import torch
 
-  from catwarp.benchmark import record_states
+  record_states = _bench_module("throughput").record_states
   from catwarp.config import EnvConfig
   from catwarp.env import Env
   from catwarp.tasks import make_task
@@ -77,7 +77,8 @@ def test_replayed_physics_steps_the_recorded_states():
   import torch
   import warp as wp
 
-  from catwarp.benchmark import _physics_graph, record_states, time_replay
+  tp = _bench_module("throughput")
+  _physics_graph, record_states, time_replay = tp._physics_graph, tp.record_states, tp.time_replay
   from catwarp.config import EnvConfig
   from catwarp.env import Env
   from catwarp.tasks import make_task
@@ -102,7 +103,9 @@ def test_kernel_times_are_split_into_ours_and_mujoco_warps():
   import warp as wp
 
   import catwarp.kernels.cat  # noqa: F401  (its kernels are among catwarp's)
-  from catwarp.benchmark import _catwarp_kernel_names, split_kernel_times
+
+  tp = _bench_module("throughput")
+  _catwarp_kernel_names, split_kernel_times = tp._catwarp_kernel_names, tp.split_kernel_times
 
   ours = _catwarp_kernel_names()
   assert {"batch_max_kernel", "delta_kernel"} <= ours and "solve_kernel" not in ours

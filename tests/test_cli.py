@@ -1,5 +1,6 @@
 """`catwarp train`, `--resume` and `catwarp eval` on the CPU, and their errors for bad input."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -8,6 +9,7 @@ import pytest
 import torch
 
 from catwarp.cli import main
+from catwarp.config import RunConfig
 
 TINY = ["--env.nworld", "4", "--env.device", "cpu", "--ppo.horizon", "4", "--ppo.minibatch-size", "8",
         "--ppo.epochs", "1", "--ppo.actor-hidden", "16", "--ppo.critic-hidden", "16", "--run.no-console"]  # fmt: skip
@@ -72,18 +74,34 @@ def test_eval_accepts_the_checkpoint(trained, tmp_path):
   assert set(result["violation_rate"]) >= {"joint_upper", "gait", "clearance", "tilt"}
 
 
-def test_checkpoint_from_before_the_graph_and_compile_flags_changed_still_loads(trained, tmp_path):
+def test_checkpoint_from_before_the_accel_section_still_loads_and_resumes(trained, tmp_path):
+  """Runs made before the accel section kept its switches in ppo (and, older still, one cuda_graphs
+  flag and a boolean compile): they evaluate, and a resume takes those switches as its accel."""
+  from catwarp.cli import TRAIN
+  from catwarp.config import AccelConfig
   from catwarp.evaluate import env_and_policy_from_checkpoint
+  from catwarp.resume import resumed
 
   ckpt = torch.load(trained / "model.pt", weights_only=False)
+  accel = ckpt["config"].pop("accel")
+  assert accel == dataclasses.asdict(AccelConfig())
   ppo = ckpt["config"]["ppo"]
-  assert ppo.pop("cuda_graph_update") is True and ppo.pop("cuda_graph_rollout") is True
-  ppo["cuda_graphs"] = False  # how runs of before the split recorded it
-  assert ppo["compile"] == "auto"
-  ppo["compile"] = True  # and compile, before it became auto / on / off
+  ppo.update(accel, fused_adam=False)
+  torch.save(ckpt, tmp_path / "split.pt")
+  del ppo["cuda_graph_update"], ppo["cuda_graph_rollout"]
+  ppo.update(cuda_graphs=False, compile=True)
   torch.save(ckpt, tmp_path / "model.pt")
   _, policy = env_and_policy_from_checkpoint(str(tmp_path / "model.pt"), nworld=1, device="cpu")
   torch.testing.assert_close(policy.state_dict()["actor.0.weight"], ckpt["policy"]["actor.0.weight"])
+  task = ckpt["task"]
+  for name, want in (
+    ("split.pt", AccelConfig(fused_adam=False)),
+    ("model.pt", AccelConfig(compile="on", cuda_graph_update=False, cuda_graph_rollout=False, fused_adam=False)),
+  ):
+    argv = ["--run.resume", str(tmp_path / name), "--run.max-iterations", "99"]
+    args = resumed(TRAIN[task](run=RunConfig(resume=str(tmp_path / name), max_iterations=99)), argv)
+    assert args.accel == want, name
+    assert "fused_adam" not in dataclasses.asdict(args.ppo)
 
 
 def test_a_cartpole_checkpoint_evaluates_with_its_own_config(tmp_path):

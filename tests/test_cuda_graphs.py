@@ -12,7 +12,7 @@ import pytest
 import torch
 import warp as wp
 
-from catwarp.config import CaTConfig, EnvConfig, PPOConfig, RunConfig
+from catwarp.config import AccelConfig, CaTConfig, EnvConfig, PPOConfig, RunConfig
 from catwarp.modules import ActorCritic
 from catwarp.ppo import PPO, Rollout
 
@@ -61,15 +61,13 @@ def test_graph_update_matches_eager(schedule, fused, compiled, bf16):
     lr=1e-3,
     lr_schedule=schedule,
     value_clip=0.2,
-    fused_adam=fused,
-    compile="on" if compiled else "off",
-    bf16=bf16,
   )
+  accel = AccelConfig(fused_adam=fused, compile="on" if compiled else "off", bf16=bf16)
   runs = {}
   for graphs in (False, True):
     torch.manual_seed(0)
     pol = ActorCritic(5, 5, 3, (32, 16), (32, 16)).cuda()
-    ppo = PPO(pol, dataclasses.replace(cfg, cuda_graph_update=graphs), torch.device("cuda"))
+    ppo = PPO(pol, cfg, torch.device("cuda"), accel=dataclasses.replace(accel, cuda_graph_update=graphs))
     r = random_rollout(0)
     infos = []
     for it in range(3):  # eager warm-up, capture + replay, replay on new data in the same buffers
@@ -91,7 +89,7 @@ def test_graph_update_matches_eager(schedule, fused, compiled, bf16):
       infos.append(ppo.update(r, torch.randn(64, device="cuda"), progress=0.1))
     runs[graphs] = (pol, infos, ppo)
   (pe, ie, _), (pg, ig, ppo_g) = runs[False], runs[True]
-  assert ppo_g._graph is not None
+  assert ppo_g.captured
   for a, b in zip(pe.parameters(), pg.parameters()):
     torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
   for a, b in zip(ie, ig):
@@ -114,8 +112,9 @@ def test_graph_rollout_stores_what_the_policy_computes(compiled):
   torch.manual_seed(0)
   runner = Runner(
     env,
-    PPOConfig(horizon=8, cuda_graph_rollout=True, compile="on" if compiled else "off", tf32=False),
+    PPOConfig(horizon=8),
     RunConfig(console=False, log_dir="/tmp/catwarp-test"),
+    accel=AccelConfig(cuda_graph_rollout=True, compile="on" if compiled else "off", tf32=False),
   )
   shadow = copy.deepcopy(runner.policy)  # same weights (no update runs here), fresh normalisers
   views, close = runner.views, functools.partial(torch.testing.assert_close, rtol=1e-4, atol=1e-4)

@@ -401,7 +401,7 @@ def test_file_problems_are_one_line_errors_before_any_work(tmp_path, capsys, mon
   import errno
   import json
 
-  import catwarp.benchmark
+  import catwarp.records
   from catwarp.cli import main
 
   a_file = tmp_path / "file"
@@ -423,7 +423,7 @@ def test_file_problems_are_one_line_errors_before_any_work(tmp_path, capsys, mon
   def full_disk(path, payload):
     raise OSError(errno.ENOSPC, "No space left on device")
 
-  monkeypatch.setattr(catwarp.benchmark, "write_json", full_disk)
+  monkeypatch.setattr(catwarp.records, "write_json", full_disk)
   out = tmp_path / "eval.json"
   assert (
     main(
@@ -472,7 +472,7 @@ def test_checkpoints_that_do_not_fit_give_one_line(tmp_path, capsys):
 
   torch.save(torch.zeros(3), tmp_path / "foreign.pt")
   cases["foreign"] = (tmp_path / "foreign.pt", "is not a catwarp checkpoint")
-  variant("version", lambda p: p.update(version=7), "is of version 7; this catwarp reads versions 1, 2")
+  variant("version", lambda p: p.update(version=7), "is of version 7; this catwarp reads versions 1, 2, 3")
   variant("missing", lambda p: p.pop("policy"), "lacks policy")
   variant(
     "shape", lambda p: p["policy"].update({"actor.0.weight": torch.zeros(3, 3)}), "size mismatch for actor.0.weight"

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from catwarp.config import PPOConfig
+from catwarp.config import AccelConfig, PPOConfig
 from catwarp.modules import (
   ALIGN,
   ActorCritic,
@@ -45,10 +45,10 @@ def rollout(T=4, N=8, obs=3, act=2, seed=0):
   return r
 
 
-def make(cfg):
+def make(cfg, accel=None):
   torch.manual_seed(0)
   pol = ActorCritic(3, 3, 2, (8,), (8,), 1.0)
-  return pol, PPO(pol, cfg, torch.device("cpu"))
+  return pol, PPO(pol, cfg, torch.device("cpu"), accel=accel)
 
 
 def fill_old(pol, r):
@@ -197,10 +197,8 @@ def test_update_matches_a_plain_reference(device, fused, compile, align):
     minibatch_size=8,
     lr=1e-2,
     value_clip=0.2,
-    fused_adam=fused,
-    compile=compile,
-    align_inputs=align,
   )
+  accel = AccelConfig(fused_adam=fused, compile=compile, align_inputs=align)
   r = rollout(seed=3)
   g = torch.Generator().manual_seed(4)
   r.dones.copy_((torch.rand(4, 8, generator=g) < 0.2).float())
@@ -216,7 +214,7 @@ def test_update_matches_a_plain_reference(device, fused, compile, align):
   ref.load_state_dict(pol.state_dict())
   start = {k: v.clone() for k, v in pol.state_dict().items()}
   pol.to(device)
-  ppo = PPO(pol, cfg, torch.device(device))
+  ppo = PPO(pol, cfg, torch.device(device), accel=accel)
   r_dev = Rollout(**{k: v.to(device) for k, v in dataclasses.asdict(r).items()})
   torch.manual_seed(7)
   ppo.update(r_dev, last_values.to(device), progress=0.0)
@@ -246,11 +244,11 @@ def test_aligned_mlp_pass_matches_the_plain_one():
 
 
 def test_compiled_update_matches_the_eager_one():
-  """--ppo.compile on: the same two updates (parameters, diagnostics, adaptive lr) as without it."""
+  """--accel.compile on: the same two updates (parameters, diagnostics, adaptive lr) as without it."""
   base = PPOConfig(horizon=4, epochs=2, minibatch_size=8, lr=1e-2, value_clip=0.2, lr_schedule="adaptive")
   runs = {}
   for compiled in (False, True):
-    pol, ppo = make(dataclasses.replace(base, compile="on" if compiled else "off"))
+    pol, ppo = make(base, AccelConfig(compile="on" if compiled else "off"))
     infos = []
     for it in range(2):
       r = rollout(seed=10 + it)
@@ -268,13 +266,13 @@ def test_compiled_update_matches_the_eager_one():
 
 @pytest.mark.parametrize("device", ["cpu", pytest.param("cuda", marks=CUDA)])
 def test_bf16_minibatch_loss_and_gradient_are_close_to_float32(device):
-  """--ppo.bf16 autocasts the network passes only: one minibatch's loss, diagnostics and gradient
+  """--accel.bf16 autocasts the network passes only: one minibatch's loss, diagnostics and gradient
   match float32's to bfloat16's precision, and are not float32 in disguise."""
   base = PPOConfig(value_clip=0.2)
   pol, _ = make(base)
   pol.to(device)
   ppo32 = PPO(pol, base, torch.device(device))
-  ppo16 = PPO(pol, dataclasses.replace(base, bf16=True), torch.device(device))
+  ppo16 = PPO(pol, base, torch.device(device), accel=AccelConfig(bf16=True))
   g = torch.Generator().manual_seed(8)
   b = 256
   obs, act = torch.randn(b, 3, generator=g), torch.randn(b, 2, generator=g)
@@ -302,12 +300,13 @@ def test_bf16_minibatch_loss_and_gradient_are_close_to_float32(device):
 def test_resumed_update_matches_the_continued_one(device, compile):
   """Adam's state through load_optimizer_state (as --run.resume does) gives the update that the
   optimiser would have made had it gone on: on CUDA also with the captured graph and the compiled step."""
-  cfg = PPOConfig(horizon=4, epochs=2, minibatch_size=8, lr=1e-2, lr_schedule="adaptive", compile=compile)
+  cfg = PPOConfig(horizon=4, epochs=2, minibatch_size=8, lr=1e-2, lr_schedule="adaptive")
+  accel = AccelConfig(compile=compile)
   dev = torch.device(device)
   to = lambda r: Rollout(**{k: v.to(dev) for k, v in dataclasses.asdict(r).items()})  # noqa: E731
   pol, _ = make(cfg)
   pol.to(dev)
-  ppo = PPO(pol, cfg, dev)
+  ppo = PPO(pol, cfg, dev, accel=accel)
   r1, r2 = to(rollout(seed=20)), to(rollout(seed=21))
   fill_old(pol, r1)
   torch.manual_seed(1)
@@ -320,7 +319,7 @@ def test_resumed_update_matches_the_continued_one(device, compile):
     if resumed:
       pol = ActorCritic(3, 3, 2, (8,), (8,), 1.0).to(dev)
       pol.load_state_dict(saved_pol)
-      ppo = PPO(pol, cfg, dev)
+      ppo = PPO(pol, cfg, dev, accel=accel)
       ppo.load_optimizer_state(copy.deepcopy(saved_opt))
     else:
       pol.load_state_dict(saved_pol)

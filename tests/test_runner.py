@@ -4,7 +4,7 @@ import copy
 
 import torch
 
-from catwarp.config import CaTConfig, EnvConfig, PPOConfig, RunConfig
+from catwarp.config import AccelConfig, CaTConfig, EnvConfig, PPOConfig, RunConfig
 from catwarp.env import Env
 from catwarp.runner import Runner
 from catwarp.tasks import make_task
@@ -48,7 +48,7 @@ def test_collect_stores_the_values_of_each_step_and_bootstraps_time_outs(tmp_pat
 
 
 def test_compiled_policy_step_collects_what_the_eager_one_does(tmp_path):
-  """--ppo.compile on also compiles the policy half-step (normaliser update, actor, sampling, log pi,
+  """--accel.compile on also compiles the policy half-step (normaliser update, actor, sampling, log pi,
   critic-input normalisation): two collects from the same seeds must store the same rollout."""
   runs = []
   for compiled in (False, True):
@@ -57,7 +57,10 @@ def test_compiled_policy_step_collects_what_the_eager_one_does(tmp_path):
     )
     torch.manual_seed(0)
     runner = Runner(
-      env, PPOConfig(horizon=6, compile="on" if compiled else "off"), RunConfig(console=False, log_dir=str(tmp_path))
+      env,
+      PPOConfig(horizon=6),
+      RunConfig(console=False, log_dir=str(tmp_path)),
+      accel=AccelConfig(compile="on" if compiled else "off"),
     )
     for _ in range(2):
       last = runner.collect()

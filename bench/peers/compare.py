@@ -86,7 +86,7 @@ def _by_n(payload: dict) -> dict[int, dict]:
 
 
 def compare(cfg: Compare) -> dict:
-  from catwarp.benchmark import write_json
+  from catwarp.records import write_json
 
   if not cfg.nworld or min(cfg.nworld) < 1:
     raise SystemExit(f"compare: --nworld needs values >= 1, got {cfg.nworld}")
