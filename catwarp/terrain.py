@@ -1,0 +1,240 @@
+"""The rough-terrain grid on the host side: its config, its heightfields and geoms in the MjSpec,
+writing and regenerating their heights (kernels/terrain.py), and the ground query over it.
+
+Tile (level, kind) is index level x len(kinds) + kind, its own heightfield `terrain_<level>_<kind>`
+on a geom of the world body; the grid is centred on the origin, levels along +y, kinds along +x,
+and flat boxes `terrain_border_*` at z = 0 surround it. Every world shares the grid (worlds do not
+see each other); a world's spawn origin picks its tile.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import mujoco
+import numpy as np
+import warp as wp
+
+from catwarp.config import require, require_finite
+from catwarp.kernels import ground as ground_k
+from catwarp.kernels import terrain as terrain_k
+
+SECTION = "terrain"
+
+
+@dataclasses.dataclass
+class TerrainConfig:
+  """A grid of heightfield tiles: rows are difficulty levels, columns are kinds. Each height, size
+  and slope grows linearly from its `*_lo` (level 0) to its `*_hi` (the last level)."""
+
+  kinds: tuple[str, ...] = terrain_k.KINDS
+  """Tile kinds, one column each: flat, perlin, checker, blocks, stairs_down, stairs_up, slope."""
+  levels: int = 10
+  """Difficulty levels, one row each."""
+  tile_size: float = 8.0
+  """Side of a square tile, m."""
+  resolution: float = 0.1
+  """Distance between heightfield vertices, m (tile_size / resolution must be a whole number)."""
+  platform: float = 2.0
+  """Side of the flat square at each tile's centre where worlds spawn, m."""
+  border: float = 10.0
+  """Width of the flat ground (z = 0) around the grid, m."""
+  base: float = 0.5
+  """Depth of each heightfield's solid below its lowest height, m."""
+  seed: int = 0
+  """Seed of the random kinds (perlin, blocks); regenerate() takes another."""
+  perlin_cell: float = 1.0
+  """Lattice spacing of the Perlin noise, m."""
+  perlin_lo: float = 0.01
+  perlin_hi: float = 0.08
+  """Perlin amplitude (|z| <= it), m."""
+  checker_cell: float = 0.5
+  """Side of a checkerboard square, m."""
+  checker_lo: float = 0.02
+  checker_hi: float = 0.12
+  """Height of the checkerboard's raised squares, m."""
+  blocks_n: int = 40
+  """Random blocks per tile."""
+  blocks_size_lo: float = 0.3
+  blocks_size_hi: float = 1.0
+  """Range of a random block's side, m (the same at every level)."""
+  blocks_lo: float = 0.02
+  blocks_hi: float = 0.15
+  """Largest height of a random block, m (each block's is uniform below it)."""
+  stairs_width: float = 0.3
+  """Tread of a step, m."""
+  stairs_lo: float = 0.02
+  stairs_hi: float = 0.15
+  """Rise of a step, m."""
+  slope_lo: float = 0.0
+  slope_hi: float = 0.3
+  """Slope of the pyramid, rise over run."""
+
+  @property
+  def nvert(self) -> int:
+    return round(self.tile_size / self.resolution) + 1
+
+  @property
+  def ramp(self) -> float:
+    """The run from a tile's edge to its platform, m."""
+    return max(0.5 * (self.tile_size - self.platform), 0.0)
+
+  def z_range(self) -> tuple[float, float]:
+    """(z_min, z_max): every height any tile of these kinds can take, m."""
+    steps = math.floor(self.ramp / self.stairs_width + 1e-9)
+    used = set(self.kinds)
+    top = [0.0]
+    bottom = [0.0]
+    if "perlin" in used:
+      top.append(self.perlin_hi)
+      bottom.append(-self.perlin_hi)
+    if "checker" in used:
+      top.append(max(self.checker_lo, self.checker_hi))
+    if "blocks" in used:
+      top.append(max(self.blocks_lo, self.blocks_hi))
+    if "stairs_down" in used:
+      top.append(steps * max(self.stairs_lo, self.stairs_hi))
+    if "stairs_up" in used:
+      bottom.append(-steps * max(self.stairs_lo, self.stairs_hi))
+    if "slope" in used:
+      top.append(self.ramp * max(self.slope_lo, self.slope_hi))
+    return min(bottom) - 0.01, max(top) + 0.01
+
+  def validate(self) -> None:
+    require_finite(self, SECTION)
+    unknown = [k for k in self.kinds if k not in terrain_k.KINDS]
+    require(
+      bool(self.kinds) and not unknown, SECTION, "kinds", f"must be some of {', '.join(terrain_k.KINDS)}", self.kinds
+    )
+    require(len(set(self.kinds)) == len(self.kinds), SECTION, "kinds", "must not repeat a kind", self.kinds)
+    require(1 <= self.levels <= 100, SECTION, "levels", "must lie in [1, 100]", self.levels)
+    require(0.5 <= self.tile_size <= 50.0, SECTION, "tile_size", "must lie in [0.5, 50] m", self.tile_size)
+    cells = self.tile_size / self.resolution if self.resolution > 0 else -1.0
+    require(
+      2 <= cells <= 1000 and abs(cells - round(cells)) < 1e-6, SECTION, "resolution",
+      "must divide --terrain.tile-size into 2 to 1000 cells", self.resolution,
+    )  # fmt: skip
+    require(0.0 <= self.platform < self.tile_size, SECTION, "platform", "must lie in [0, tile size)", self.platform)
+    for name in ("border", "base"):
+      require(getattr(self, name) > 0, SECTION, name, "must be > 0", getattr(self, name))
+    require(0 <= self.seed <= 2**31 - 1, SECTION, "seed", "must lie in [0, 2^31 - 1]", self.seed)
+    for name in ("perlin_cell", "checker_cell", "stairs_width", "blocks_size_lo"):
+      require(getattr(self, name) > 0, SECTION, name, "must be > 0", getattr(self, name))
+    require(
+      self.blocks_size_hi >= self.blocks_size_lo,
+      SECTION,
+      "blocks_size_hi",
+      "must be >= --terrain.blocks-size-lo",
+      self.blocks_size_hi,
+    )
+    require(0 <= self.blocks_n <= 1000, SECTION, "blocks_n", "must lie in [0, 1000]", self.blocks_n)
+    for name in ("perlin", "checker", "blocks", "stairs", "slope"):
+      for end in ("lo", "hi"):
+        v = getattr(self, f"{name}_{end}")
+        require(0.0 <= v <= 5.0, SECTION, f"{name}_{end}", "must lie in [0, 5]", v)
+
+
+class TerrainGrid:
+  """The tiles of a TerrainConfig: add them to a spec, fill a compiled model's heights, regenerate
+  them on the device, and answer the ground query. Shapes: ntile = levels x len(kinds)."""
+
+  def __init__(self, cfg: TerrainConfig):
+    cfg.validate()
+    self.cfg = cfg
+    self.nrow, self.ncol = cfg.levels, len(cfg.kinds)
+    self.ntile = self.nrow * self.ncol
+    self.nvert = cfg.nvert
+    self.z_min, self.z_max = cfg.z_range()
+    level = np.repeat(np.arange(self.nrow), self.ncol)
+    self.tile_kind = np.tile([terrain_k.KINDS.index(k) for k in cfg.kinds], self.nrow).astype(np.int32)
+    self.tile_difficulty = (level / max(self.nrow - 1, 1)).astype(np.float32)
+    self.origin = np.array([-0.5 * self.ncol * cfg.tile_size, -0.5 * self.nrow * cfg.tile_size], np.float32)
+    self.hfield_adr0: int | None = None  # set by fill()
+
+  def tile_centres(self) -> np.ndarray:
+    """(ntile, 2) x, y of each tile's centre, m."""
+    t = np.arange(self.ntile)
+    col, row = t % self.ncol, t // self.ncol
+    return self.origin + self.cfg.tile_size * np.stack([col + 0.5, row + 0.5], 1).astype(np.float32)
+
+  def params(self, seed: int | None = None) -> terrain_k.TerrainParams:
+    c, p = self.cfg, terrain_k.TerrainParams()
+    p.tile_size, p.nvert, p.platform = c.tile_size, self.nvert, c.platform
+    p.z_min, p.z_max, p.seed = self.z_min, self.z_max, c.seed if seed is None else seed
+    for name in terrain_k.TerrainParams.vars:  # the generator's settings, by their config names
+      if hasattr(c, name) and name not in ("tile_size", "platform", "seed"):
+        setattr(p, name, getattr(c, name))
+    return p
+
+  # -- the model ---------------------------------------------------------------------------------------
+
+  def add_to_spec(self, spec: mujoco.MjSpec) -> None:
+    """A heightfield and its geom per tile, and the border boxes, on the world body (contype 1, as
+    the floor: the ground the feet touch). The heights are zero until fill()."""
+    c, world = self.cfg, spec.worldbody
+    half = 0.5 * c.tile_size
+    for t, (x, y) in enumerate(self.tile_centres()):
+      level, kind = divmod(t, self.ncol)
+      name = f"terrain_{level}_{c.kinds[kind]}"
+      spec.add_hfield(
+        name=name, size=[half, half, self.z_max - self.z_min, c.base], nrow=self.nvert, ncol=self.nvert,
+        userdata=np.zeros(self.nvert**2, np.float32).tolist(),
+      )  # fmt: skip
+      world.add_geom(
+        name=name, type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname=name, pos=[x, y, self.z_min],
+        contype=1, conaffinity=0, rgba=[0.55, 0.52, 0.48, 1],
+      )  # fmt: skip
+    w, h = -2 * self.origin  # the grid's extent, m
+    b = c.border
+    for name, cx, cy, sx, sy in (
+      ("xneg", -0.5 * (w + b), 0.0, 0.5 * b, 0.5 * h + b), ("xpos", 0.5 * (w + b), 0.0, 0.5 * b, 0.5 * h + b),
+      ("yneg", 0.0, -0.5 * (h + b), 0.5 * w, 0.5 * b), ("ypos", 0.0, 0.5 * (h + b), 0.5 * w, 0.5 * b),
+    ):  # fmt: skip
+      world.add_geom(
+        name=f"terrain_border_{name}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[cx, cy, -c.base], size=[sx, sy, c.base],
+        contype=1, conaffinity=0, rgba=[0.5, 0.5, 0.5, 1],
+      )  # fmt: skip
+
+  def fill(self, mjm: mujoco.MjModel) -> None:
+    """Write every tile's heights into the compiled model's hfield_data (computed by the kernel on
+    Warp's CPU device). MuJoCo normalises the data given to a spec, so the values go in after."""
+    ids = [mjm.hfield(f"terrain_{t // self.ncol}_{self.cfg.kinds[t % self.ncol]}").id for t in range(self.ntile)]
+    adr = mjm.hfield_adr[ids]
+    if not np.array_equal(adr, adr[0] + self.nvert**2 * np.arange(self.ntile)):
+      raise ValueError("terrain: the tiles' heightfields are not stored one after another")
+    self.hfield_adr0 = int(adr[0])
+    data = wp.array(mjm.hfield_data.astype(np.float32), dtype=float, device="cpu")
+    self._launch(data, "cpu", self.cfg.seed)
+    mjm.hfield_data[:] = data.numpy()
+
+  def regenerate(self, hfield_data: wp.array, seed: int, device: str, stream=None) -> None:
+    """Every tile again with another seed, written in place into a device's hfield_data (the
+    Model's array: a captured graph that reads it stays valid). One launch, no recompilation."""
+    from catwarp.env import scoped
+
+    with scoped(device, stream):
+      self._launch(hfield_data, device, seed)
+
+  def _launch(self, data: wp.array, device: str, seed: int) -> None:
+    if self.hfield_adr0 is None:
+      raise RuntimeError("terrain: fill() the compiled model first")
+    arr = lambda x, dt: wp.array(x, dtype=dt, device=device)  # noqa: E731
+    adr = self.hfield_adr0 + self.nvert**2 * np.arange(self.ntile, dtype=np.int32)
+    wp.launch(
+      terrain_k.terrain_kernel,
+      dim=(self.ntile, self.nvert, self.nvert),
+      inputs=[self.params(seed), arr(self.tile_kind, int), arr(self.tile_difficulty, float), arr(adr, int)],
+      outputs=[data],
+      device=device,
+    )
+
+  def ground(self, hfield_data: wp.array) -> ground_k.Ground:
+    """The ground query over this grid, reading `hfield_data` (the Model's, on its device)."""
+    g = ground_k.Ground()
+    g.kind, g.height = ground_k.TILES, 0.0
+    g.data, g.adr0, g.nvert = hfield_data, int(self.hfield_adr0), self.nvert
+    g.tile_size, g.nrow, g.ncol = self.cfg.tile_size, self.nrow, self.ncol
+    g.origin = wp.vec2(float(self.origin[0]), float(self.origin[1]))
+    g.z_min, g.z_scale = self.z_min, self.z_max - self.z_min
+    return g

@@ -1,0 +1,280 @@
+"""The terrain kernels against a numpy twin, on Warp's CPU device: heights of every kind at known
+points, the Perlin range, the block layout, step heights, MuJoCo's reading of the heightfields
+(mj_ray from above), the bilinear ground query and regeneration in place."""
+
+import mujoco
+import numpy as np
+import pytest
+import warp as wp
+
+from catwarp.kernels import ground as ground_k
+from catwarp.kernels import terrain as terrain_k
+from catwarp.terrain import TerrainConfig, TerrainGrid
+
+SMALL = dict(levels=3, tile_size=2.0, resolution=0.1, platform=0.5, border=1.0, perlin_cell=0.5, checker_cell=0.25,
+             blocks_n=5, blocks_size_lo=0.2, blocks_size_hi=0.6, stairs_width=0.2)  # fmt: skip
+
+# -- the numpy twin of kernels/terrain.py ---------------------------------------------------------------
+
+M32 = np.uint64(0xFFFFFFFF)
+
+
+def np_hash(x):
+  x = np.asarray(x, np.uint64) & M32
+  x ^= x >> np.uint64(16)
+  x = (x * np.uint64(0x7FEB352D)) & M32
+  x ^= x >> np.uint64(15)
+  x = (x * np.uint64(0x846CA68B)) & M32
+  x ^= x >> np.uint64(16)
+  return x
+
+
+def np_uniform(seed, tile, i, j):
+  h = np_hash((np.uint64(seed) + np.uint64(0x9E3779B9)) & M32)
+  for v in (tile, i, j):
+    h = np_hash(h ^ (np.asarray(v, np.int64).astype(np.uint64) & M32))
+  return (h >> np.uint64(8)).astype(np.float64) / 16777216.0
+
+
+def np_perlin(seed, tile, u, v):
+  ix, iy = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+  fx, fy = u - ix, v - iy
+
+  def dot(cx, cy, dx, dy):
+    a = 2 * np.pi * np_uniform(seed, tile, cx, cy)
+    return np.cos(a) * dx + np.sin(a) * dy
+
+  fade = lambda t: t**3 * (t * (t * 6 - 15) + 10)  # noqa: E731
+  n00, n10 = dot(ix, iy, fx, fy), dot(ix + 1, iy, fx - 1, fy)
+  n01, n11 = dot(ix, iy + 1, fx, fy - 1), dot(ix + 1, iy + 1, fx - 1, fy - 1)
+  sx, sy = fade(fx), fade(fy)
+  lo, hi = n00 + (n10 - n00) * sx, n01 + (n11 - n01) * sx
+  return lo + (hi - lo) * sy
+
+
+def np_tile_height(c: TerrainConfig, kind: str, d: float, tile: int, x, y, seed=None):
+  seed = c.seed if seed is None else seed
+  lv = lambda name: getattr(c, f"{name}_lo") + (getattr(c, f"{name}_hi") - getattr(c, f"{name}_lo")) * d  # noqa: E731
+  half, hp = c.tile_size / 2, c.platform / 2
+  on_platform = (np.abs(x) <= hp) & (np.abs(y) <= hp)
+  edge = half - np.maximum(np.abs(x), np.abs(y))
+  run = np.minimum(edge, c.ramp)
+  z = np.zeros_like(x)
+  if kind == "perlin":
+    z = lv("perlin") * np.sqrt(2) * np_perlin(seed, tile, (x + half) / c.perlin_cell, (y + half) / c.perlin_cell)
+  elif kind == "checker":
+    odd = (np.floor((x + half) / c.checker_cell + 1e-4) + np.floor((y + half) / c.checker_cell + 1e-4)) % 2 == 1
+    z = np.where(odd, lv("checker"), 0.0)
+  elif kind == "blocks":
+    for b in range(c.blocks_n):
+      cx, cy = (np_uniform(seed, tile, b, 0) - 0.5) * c.tile_size, (np_uniform(seed, tile, b, 1) - 0.5) * c.tile_size
+      hs = 0.5 * (c.blocks_size_lo + (c.blocks_size_hi - c.blocks_size_lo) * np_uniform(seed, tile, b, 2))
+      inside = (np.abs(x - cx) <= hs) & (np.abs(y - cy) <= hs)
+      z = np.where(inside, np.maximum(z, lv("blocks") * np_uniform(seed, tile, b, 3)), z)
+  elif kind in ("stairs_down", "stairs_up"):
+    z = np.floor(run / c.stairs_width + 1e-4) * lv("stairs") * (1 if kind == "stairs_down" else -1)
+  elif kind == "slope":
+    z = lv("slope") * run
+  if kind in ("perlin", "checker", "blocks"):
+    z = np.where(on_platform, 0.0, z)
+  return z
+
+
+# -- helpers -------------------------------------------------------------------------------------------
+
+
+def heights(grid: TerrainGrid, data: np.ndarray) -> np.ndarray:
+  """(ntile, nvert, nvert) heights in m from hfield values, [tile, r (y), c (x)]."""
+  n = grid.nvert
+  v = data[grid.hfield_adr0 : grid.hfield_adr0 + grid.ntile * n * n].reshape(grid.ntile, n, n)
+  return grid.z_min + (grid.z_max - grid.z_min) * v
+
+
+def compiled(cfg: TerrainConfig):
+  grid = TerrainGrid(cfg)
+  spec = mujoco.MjSpec()
+  grid.add_to_spec(spec)
+  mjm = spec.compile()
+  grid.fill(mjm)
+  return grid, mjm
+
+
+def local_xy(grid: TerrainGrid):
+  n, L = grid.nvert, grid.cfg.tile_size
+  s = np.linspace(-L / 2, L / 2, n, dtype=np.float64)
+  return np.meshgrid(s, s)  # x varies along columns, y along rows
+
+
+# -- tests ---------------------------------------------------------------------------------------------
+
+
+def test_hash_uniform_matches_numpy_bit_for_bit():
+  n = 256
+  rng = np.random.default_rng(0)
+  args = rng.integers(0, 2**20, size=(4, n)).astype(np.int32)
+
+  @wp.kernel
+  def k(a: wp.array2d(dtype=int), out: wp.array(dtype=float)):
+    i = wp.tid()
+    out[i] = terrain_k.uniform(a[0, i], a[1, i], a[2, i], a[3, i])
+
+  out = wp.zeros(n, dtype=float, device="cpu")
+  wp.launch(k, dim=n, inputs=[wp.array(args, dtype=int, device="cpu")], outputs=[out], device="cpu")
+  ref = np_uniform(args[0].astype(np.uint64), args[1], args[2], args[3])
+  np.testing.assert_array_equal(out.numpy(), ref.astype(np.float32))
+  assert 0.0 <= ref.min() and ref.max() < 1.0 and abs(ref.mean() - 0.5) < 0.05
+
+
+def test_every_kind_matches_its_numpy_twin_at_every_vertex():
+  cfg = TerrainConfig(**SMALL)
+  grid, mjm = compiled(cfg)
+  got = heights(grid, mjm.hfield_data)
+  x, y = local_xy(grid)
+  for t in range(grid.ntile):
+    level, k = divmod(t, grid.ncol)
+    kind = cfg.kinds[k]
+    want = np_tile_height(cfg, kind, level / (cfg.levels - 1), t, x, y)
+    np.testing.assert_allclose(got[t], want, atol=2e-5, err_msg=f"tile {t}: {kind} level {level}")
+
+
+def test_heights_at_known_points():
+  cfg = TerrainConfig(**SMALL)
+  grid, mjm = compiled(cfg)
+  z = heights(grid, mjm.hfield_data)
+  n, ncol = grid.nvert, grid.ncol
+  mid = n // 2
+  tile = lambda level, kind: level * ncol + cfg.kinds.index(kind)  # noqa: E731
+  steps = int(np.floor(cfg.ramp / cfg.stairs_width + 1e-9))  # (2 - 0.5) / 2 / 0.2 -> 3 steps
+  assert steps == 3
+  for level, d in ((0, 0.0), (2, 1.0)):
+    rise = cfg.stairs_lo + (cfg.stairs_hi - cfg.stairs_lo) * d
+    np.testing.assert_allclose(z[tile(level, "flat")], 0.0, atol=2e-5)
+    # stairs: 0 at the edge, k rises k treads in, the platform `steps` rises up (or down)
+    for kind, sign in (("stairs_down", 1), ("stairs_up", -1)):
+      zz = z[tile(level, kind)]
+      assert zz[0, mid] == pytest.approx(0.0, abs=2e-5) and zz[mid, 0] == pytest.approx(0.0, abs=2e-5)
+      assert zz[mid, 3] == pytest.approx(sign * rise, abs=2e-5)  # 0.3 m in: one tread done
+      assert zz[mid, mid] == pytest.approx(sign * steps * rise, abs=2e-5)
+    slope = cfg.slope_lo + (cfg.slope_hi - cfg.slope_lo) * d
+    zs = z[tile(level, "slope")]
+    assert zs[mid, 5] == pytest.approx(slope * 0.5, abs=2e-5) and zs[mid, mid] == pytest.approx(
+      slope * cfg.ramp, abs=2e-5
+    )
+    # checker: squares of 0.25 m from the tile's corner, odd ones raised
+    h = cfg.checker_lo + (cfg.checker_hi - cfg.checker_lo) * d
+    zc = z[tile(level, "checker")]
+    assert zc[1, 1] == pytest.approx(0.0, abs=2e-5) and zc[1, 3] == pytest.approx(h, abs=2e-5)
+    assert zc[3, 1] == pytest.approx(h, abs=2e-5) and zc[3, 3] == pytest.approx(0.0, abs=2e-5)
+    for kind in ("perlin", "checker", "blocks"):  # the spawn platform is flat
+      np.testing.assert_allclose(z[tile(level, kind)][mid - 2 : mid + 3, mid - 2 : mid + 3], 0.0, atol=2e-5)
+
+
+def test_perlin_range_and_blocks_layout():
+  cfg = TerrainConfig(**{**SMALL, "kinds": ("perlin", "blocks"), "levels": 2, "platform": 0.0, "perlin_hi": 0.1})
+  grid, mjm = compiled(cfg)
+  z = heights(grid, mjm.hfield_data)
+  perlin_hard = z[2]  # level 1, amplitude 0.1
+  assert np.abs(perlin_hard).max() <= 0.1 + 1e-5 and perlin_hard.std() > 0.01  # in range, not flat
+  blocks = z[3]
+  x, y = local_xy(grid)
+  inside_any = np.zeros_like(x, bool)
+  for b in range(cfg.blocks_n):  # every raised vertex lies in some block, every block is raised
+    cx, cy = (np_uniform(0, 3, b, 0) - 0.5) * 2.0, (np_uniform(0, 3, b, 1) - 0.5) * 2.0
+    hs = 0.5 * (0.2 + 0.4 * np_uniform(0, 3, b, 2))
+    inside = (np.abs(x - cx) <= hs) & (np.abs(y - cy) <= hs)
+    inside_any |= inside
+    if inside.any():
+      assert blocks[inside].max() >= cfg.blocks_hi * np_uniform(0, 3, b, 3) - 1e-5
+  assert np.all(blocks[~inside_any] == pytest.approx(0.0, abs=2e-5))
+  assert 0 <= blocks.min() + 1e-5 and blocks.max() <= cfg.blocks_hi + 1e-5 and inside_any.any()
+
+
+def test_mujoco_reads_the_heights_where_the_ground_query_does():
+  """mj_ray from above onto the compiled model meets each tile's surface at the height the ground
+  query gives, next to random vertices (a ray exactly through a vertex runs along the triangles'
+  edges), which fixes rows to y and columns to x, the tile order and the z offset."""
+  cfg = TerrainConfig(**SMALL)
+  grid, mjm = compiled(cfg)
+  d = mujoco.MjData(mjm)
+  mujoco.mj_forward(mjm, d)
+  data = wp.array(mjm.hfield_data.astype(np.float32), dtype=float, device="cpu")
+  g = grid.ground(data)
+  rng = np.random.default_rng(1)
+  centres = grid.tile_centres()
+  pts = []
+  for t in range(grid.ntile):  # vertices, away from the tile's edges (neighbouring tiles meet there)
+    r, c = rng.integers(1, grid.nvert - 1, size=(2, 6))
+    pts += [(centres[t, 0] - 1.0 + 0.1 * ci + 1e-4, centres[t, 1] - 1.0 + 0.1 * ri + 2e-4) for ri, ci in zip(r, c)]
+  pts = np.array(pts, np.float64)
+  out = wp.zeros(len(pts), dtype=float, device="cpu")
+  wp.launch(ground_k.ground_height_kernel, dim=len(pts), inputs=[g, wp.array(pts.astype(np.float32), dtype=wp.vec2, device="cpu")],
+            outputs=[out], device="cpu")  # fmt: skip
+  geomid = np.zeros(1, np.int32)
+  for (x, y), h in zip(pts, out.numpy()):
+    dist = mujoco.mj_ray(mjm, d, np.array([x, y, 5.0]), np.array([0.0, 0.0, -1.0]), None, 1, -1, geomid)
+    assert dist > 0 and mjm.geom(int(geomid[0])).name.startswith("terrain_")
+    assert 5.0 - dist == pytest.approx(h, abs=5e-4), (x, y)  # bilinear and MuJoCo's triangles, 2e-4 m apart
+
+
+def test_ground_query_is_bilinear_and_flat_outside_the_grid():
+  cfg = TerrainConfig(**SMALL)
+  grid, mjm = compiled(cfg)
+  z = heights(grid, mjm.hfield_data.astype(np.float64))
+  rng = np.random.default_rng(2)
+  lo, hi = grid.origin - 1.5, -grid.origin + 1.5  # the grid and a margin around it
+  pts = rng.uniform(lo, hi, size=(400, 2))
+  want = np.zeros(len(pts))
+  for i, (x, y) in enumerate(pts):
+    u, v = (np.array([x, y]) - grid.origin) / cfg.tile_size
+    if not (0 <= u < grid.ncol and 0 <= v < grid.nrow):
+      continue
+    col, row = int(u), int(v)
+    m = grid.nvert - 1
+    lx, ly = (u - col) * m, (v - row) * m
+    c, r = min(int(lx), m - 1), min(int(ly), m - 1)
+    fx, fy = lx - c, ly - r
+    zz = z[row * grid.ncol + col]
+    want[i] = (1 - fy) * ((1 - fx) * zz[r, c] + fx * zz[r, c + 1]) + fy * (
+      (1 - fx) * zz[r + 1, c] + fx * zz[r + 1, c + 1]
+    )
+  out = wp.zeros(len(pts), dtype=float, device="cpu")
+  g = grid.ground(wp.array(mjm.hfield_data.astype(np.float32), dtype=float, device="cpu"))
+  wp.launch(ground_k.ground_height_kernel, dim=len(pts), inputs=[g, wp.array(pts.astype(np.float32), dtype=wp.vec2, device="cpu")],
+            outputs=[out], device="cpu")  # fmt: skip
+  np.testing.assert_allclose(out.numpy(), want, atol=1e-4)
+  assert (want == 0).sum() > 20 and (np.abs(want) > 0.01).sum() > 50  # both regions sampled
+
+
+def test_regenerating_with_another_seed_writes_in_place():
+  cfg = TerrainConfig(**SMALL)
+  grid, mjm = compiled(cfg)
+  data = wp.array(mjm.hfield_data.astype(np.float32), dtype=float, device="cpu")
+  ptr, before = data.ptr, heights(grid, data.numpy())
+  grid.regenerate(data, seed=7, device="cpu")
+  after = heights(grid, data.numpy())
+  assert data.ptr == ptr
+  x, y = local_xy(grid)
+  for t in range(grid.ntile):
+    level, k = divmod(t, grid.ncol)
+    kind = cfg.kinds[k]
+    np.testing.assert_allclose(after[t], np_tile_height(cfg, kind, level / 2, t, x, y, seed=7), atol=2e-5)
+    changed = not np.allclose(after[t], before[t], atol=1e-6)
+    assert changed == (kind in ("perlin", "blocks")), (t, kind, level)  # the random kinds only
+
+
+@pytest.mark.parametrize(
+  "field, value, says",
+  [
+    ("kinds", ("flat", "lava"), "--terrain.kinds must be some of"),
+    ("resolution", 0.3, "--terrain.resolution must divide"),
+    ("levels", 0, "--terrain.levels must lie in [1, 100]"),
+    ("platform", 2.0, "--terrain.platform must lie in [0, tile size)"),
+    ("stairs_hi", float("nan"), "--terrain.stairs-hi must be finite"),
+    ("blocks_size_hi", 0.1, "--terrain.blocks-size-hi must be >= --terrain.blocks-size-lo"),
+  ],
+)
+def test_terrain_config_refuses_nonsense(field, value, says):
+  with pytest.raises(ValueError, match=None) as e:
+    TerrainConfig(**{**SMALL, field: value}).validate()
+  assert str(e.value).startswith(says), str(e.value)
+
