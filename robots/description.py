@@ -20,6 +20,8 @@ class RobotDescription:
   build_model: Callable[[Any], mujoco.MjModel]
   """options -> the compiled model: free base, colliders, foot spheres named `*_foot_*`, PD actuators
   on every hinge and a `stand` keyframe."""
+  build_spec: Callable[[Any], mujoco.MjSpec]
+  """options -> the same model as an MjSpec, before compilation (a task adds its terrain to it)."""
   joint_limits: Callable[[], dict[str, JointLimits]]
   """Position, effort and velocity limits of every hinge, by joint name."""
   base_body: str

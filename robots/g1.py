@@ -128,6 +128,7 @@ G1 = RobotDescription(
   name="g1",
   options=G1Options,
   build_model=build_model,
+  build_spec=build_spec,
   joint_limits=joint_limits,
   base_body=PELVIS,
   policy_joints=LEG_JOINTS,

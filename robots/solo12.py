@@ -105,6 +105,7 @@ SOLO12 = RobotDescription(
   name="solo12",
   options=SimOptions,
   build_model=build_model,
+  build_spec=build_spec,
   joint_limits=lambda: dict(LIMITS),
   base_body=BASE,
   policy_joints=JOINTS,

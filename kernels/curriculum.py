@@ -1,0 +1,74 @@
+"""The terrain curriculum (paper Sec. V-A, after Rudin et al.): at each reset a world whose episode
+walked far enough moves up a level, one that covered less than half its commanded distance moves
+down; the world then spawns on the platform of its (level, kind) tile. Kinds stay with the world."""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
+
+
+@wp.kernel
+def terrain_curriculum_kernel(
+  # Model:
+  seed: int,
+  nrow: int,
+  ncol: int,
+  tile_size: float,
+  platform: float,
+  policy_dt: float,
+  promote_fraction: float,
+  demote_fraction: float,
+  tile_centre: wp.array(dtype=wp.vec2),
+  world_kind: wp.array(dtype=int),
+  # Data in:
+  qpos_in: wp.array2d(dtype=float),
+  command_in: wp.array2d(dtype=float),
+  step_counter_in: wp.array(dtype=int),
+  mask_in: wp.array(dtype=int),
+  # In/out:
+  walk_steps_inout: wp.array(dtype=int),
+  level_inout: wp.array(dtype=int),
+  spawn_origin_inout: wp.array(dtype=wp.vec2),
+):
+  """For each masked world (nworld,): if its episode ran (walk_steps > 0), the base's distance from
+  its spawn origin moves its level: up past promote_fraction x tile_size (from the last level, to a
+  random one, so that solved worlds keep sampling every level), down below demote_fraction x its
+  commanded distance |v^des_xy| x time (never below 0). Then walk_steps = 0 and a new spawn origin
+  on the (level, kind) tile's platform, uniform within 0.4 x platform of its centre."""
+  w = wp.tid()
+  if mask_in[w] == 0:
+    return
+  rng = wp.rand_init(seed + 104729 * step_counter_in[0], 2 * w + 1)
+  steps = walk_steps_inout[w]
+  level = level_inout[w]
+  if steps > 0:
+    o = spawn_origin_inout[w]
+    dist = wp.length(wp.vec2(qpos_in[w, 0] - o[0], qpos_in[w, 1] - o[1]))
+    wanted = wp.length(wp.vec2(command_in[w, 0], command_in[w, 1])) * float(steps) * policy_dt
+    if dist > promote_fraction * tile_size:
+      level = level + 1
+      if level >= nrow:
+        level = wp.min(int(wp.randf(rng) * float(nrow)), nrow - 1)
+    elif dist < demote_fraction * wanted:
+      level = wp.max(level - 1, 0)
+  level_inout[w] = level
+  walk_steps_inout[w] = 0
+  c = tile_centre[level * ncol + world_kind[w]]
+  r = 0.4 * platform
+  spawn_origin_inout[w] = wp.vec2(c[0] + r * (2.0 * wp.randf(rng) - 1.0), c[1] + r * (2.0 * wp.randf(rng) - 1.0))
+
+
+@wp.kernel
+def walk_clock_kernel(
+  # In:
+  metric_col: int,
+  level_in: wp.array(dtype=int),
+  # In/out:
+  walk_steps_inout: wp.array(dtype=int),
+  # Out:
+  metrics_out: wp.array2d(dtype=float),
+):
+  """Every policy step: one more step walked on this tile, and the world's level as a metric."""
+  w = wp.tid()
+  walk_steps_inout[w] = walk_steps_inout[w] + 1
+  metrics_out[w, metric_col] = float(level_in[w])

@@ -1,0 +1,27 @@
+"""g1-rough: velocity tracking of the Unitree G1 on the rough-terrain grid with CaT (paper Sec. V-A)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from catwarp.env import TaskEntry
+from catwarp.robots.g1 import G1, G1Options
+from catwarp.tasks.rough import RoughSections, RoughVelocityTask
+
+
+@dataclasses.dataclass
+class G1RoughConfig(RoughSections):
+  """The option sections of the g1-rough task (VelocityConfig's defaults are the G1's)."""
+
+  robot: G1Options = dataclasses.field(default_factory=G1Options)
+  """Simulation options of the G1 model (its floor plane is left out: the terrain is the ground)."""
+
+
+G1_ROUGH = TaskEntry(
+  "g1-rough",
+  G1RoughConfig,
+  lambda c: RoughVelocityTask(
+    G1, c.velocity, robot=c.robot, terrain=c.terrain, curriculum=c.curriculum, name="g1-rough"
+  ),
+  "G1 velocity tracking on rough terrain (heightfield tiles, terrain curriculum) with CaT (paper Sec. V-A).",
+)

@@ -1,0 +1,113 @@
+"""Velocity tracking on the rough-terrain grid (paper Sec. V-A) for any legged RobotDescription:
+VelocityTask's rewards and constraints, measured above the heightfield tiles of catwarp/terrain.py,
+with the terrain curriculum of kernels/curriculum.py choosing each world's tile at every reset."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import warp as wp
+
+from catwarp.config import require, require_finite
+from catwarp.env import Metric, TaskBuffers
+from catwarp.kernels import curriculum as curriculum_k
+from catwarp.robots.description import RobotDescription
+from catwarp.tasks.velocity import VelocityConfig, VelocitySections, VelocityTask
+from catwarp.terrain import TerrainConfig, TerrainGrid
+
+
+@dataclasses.dataclass
+class CurriculumConfig:
+  """How worlds move between the terrain's levels (rows) at each reset."""
+
+  max_init_level: int = 4
+  """Worlds start on a level drawn uniformly from 0 to this (capped at the last level)."""
+  promote_fraction: float = 0.5
+  """A world that ended farther than this x the tile size from its spawn point moves up a level."""
+  demote_fraction: float = 0.5
+  """A world that covered less than this x its commanded distance moves down a level."""
+
+  def validate(self) -> None:
+    require_finite(self, "curriculum")
+    require(self.max_init_level >= 0, "curriculum", "max_init_level", "must be >= 0", self.max_init_level)
+    for name in ("promote_fraction", "demote_fraction"):
+      require(0 <= getattr(self, name) <= 10, "curriculum", name, "must lie in [0, 10]", getattr(self, name))
+
+
+@dataclasses.dataclass
+class RoughSections(VelocitySections):
+  """The option sections of a rough-terrain velocity task; a robot's task adds `robot`."""
+
+  terrain: TerrainConfig = dataclasses.field(default_factory=TerrainConfig)
+  """The grid of heightfield tiles (kinds x difficulty levels)."""
+  curriculum: CurriculumConfig = dataclasses.field(default_factory=CurriculumConfig)
+  """The terrain curriculum."""
+
+
+class RoughVelocityTask(VelocityTask):
+  """VelocityTask on the terrain grid: the robot's spec without its floor plus the tiles, the
+  ground query over them, and the curriculum in reset. Adds the metric terrain_level."""
+
+  warp_modules = VelocityTask.warp_modules + ("catwarp.kernels.curriculum",)
+  metrics = VelocityTask.metrics + (Metric("terrain_level", "lvl", "mean terrain level of the worlds (0: easiest)"),)
+  nconmax = 64  # a sphere on a heightfield makes several contacts (one per prism it touches)
+  njmax = 256
+
+  def __init__(
+    self,
+    description: RobotDescription,
+    cfg: VelocityConfig | None = None,
+    robot=None,
+    terrain: TerrainConfig | None = None,
+    curriculum: CurriculumConfig | None = None,
+    name: str = "rough",
+  ):
+    super().__init__(description, cfg, robot, name)
+    self.curriculum = curriculum or CurriculumConfig()
+    self.curriculum.validate()
+    self.grid = TerrainGrid(terrain or TerrainConfig())
+
+  def build_model(self) -> mujoco.MjModel:
+    """The robot without its floor, the tiles and their border; the tiles' heights written in."""
+    spec = self.description.build_spec(dataclasses.replace(self.robot, floor=False))
+    self.grid.add_to_spec(spec)
+    mjm = spec.compile()
+    self.grid.fill(mjm)
+    return mjm
+
+  def setup(self, io: TaskBuffers) -> None:
+    super().setup(io)
+    g, n = self.grid, io.nworld
+    self.ground = g.ground(io.m.hfield_data)
+    self.tile_centre = wp.array(g.tile_centres(), dtype=wp.vec2)
+    self.world_kind = wp.array(np.arange(n, dtype=np.int32) % g.ncol, dtype=int)
+    top = min(self.curriculum.max_init_level, g.nrow - 1)
+    levels = np.random.default_rng(io.seed).integers(0, top + 1, size=n).astype(np.int32)
+    self.level = wp.array(levels, dtype=int)
+    self.walk_steps = wp.zeros(n, dtype=int)
+    self.level_metric = len(VelocityTask.metrics)  # the metrics column of terrain_level
+
+  def evaluate(self, io: TaskBuffers) -> None:
+    super().evaluate(io)
+    wp.launch(
+      curriculum_k.walk_clock_kernel, io.nworld, inputs=[self.level_metric, self.level, self.walk_steps, io.metrics]
+    )
+
+  def reset(self, io: TaskBuffers, mask: wp.array) -> None:
+    c, g = self.curriculum, self.grid
+    wp.launch(
+      curriculum_k.terrain_curriculum_kernel,
+      io.nworld,
+      inputs=[
+        io.seed, g.nrow, g.ncol, g.cfg.tile_size, g.cfg.platform, io.policy_dt, c.promote_fraction, c.demote_fraction,
+        self.tile_centre, self.world_kind, io.d.qpos, self.command, io.step_counter, mask, self.walk_steps, self.level,
+        self.spawn_origin,
+      ],
+    )  # fmt: skip
+    super().reset(io, mask)  # the robot on its new spawn origin, at the keyframe height above the tile
+
+  def level_counts(self) -> np.ndarray:
+    """(nrow,) worlds per terrain level now (host; synchronises)."""
+    return np.bincount(self.level.numpy(), minlength=self.grid.nrow)

@@ -1,0 +1,53 @@
+"""g1-rough on Warp's CPU device: the terrain curriculum in a scripted reset."""
+
+import numpy as np
+import warp as wp
+from test_terrain import SMALL
+
+from catwarp.terrain import TerrainConfig
+
+
+def test_curriculum_moves_worlds_as_specified():
+  """A scripted reset of g1-rough: one world walked far (up a level), one barely moved under a 1 m/s
+  command (down), one walked far from the last level (to a random level), one was not reset, one
+  walked a middling distance (stays). Each reset world spawns on its (level, kind) tile's platform."""
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.tasks import make_task
+  from catwarp.tasks.rough import CurriculumConfig
+
+  terrain = TerrainConfig(**{**SMALL, "kinds": ("flat", "slope"), "tile_size": 4.0, "platform": 1.0})
+  task = make_task("g1-rough", terrain=terrain, curriculum=CurriculumConfig(max_init_level=0))
+  n = 6
+  env = Env(task, EnvConfig(nworld=n, device="cpu", seed=3))
+  assert task.level.numpy().tolist() == [0] * n  # max_init_level 0
+  assert task.world_kind.numpy().tolist() == [0, 1, 0, 1, 0, 1]
+  levels = np.array([0, 1, 2, 1, 1, 2], np.int32)
+  origin = task.grid.tile_centres()[levels * 2 + task.world_kind.numpy()]
+  walked = np.array([2.5, 0.1, 2.5, 2.5, 1.5, 2.5])  # m from the spawn origin, along x
+  qpos = env.d.qpos.numpy()
+  qpos[:, 0], qpos[:, 1] = origin[:, 0] + walked, origin[:, 1]
+  env.d.qpos.assign(qpos)
+  task.level.assign(levels)
+  task.spawn_origin.assign(origin.astype(np.float32))
+  task.walk_steps.assign(np.full(n, 100, np.int32))  # 2 s at 50 Hz
+  task.command.assign(np.tile(np.array([[1.0, 0.0, 0.0]], np.float32), (n, 1)))  # 2 m wanted
+  mask = np.array([1, 1, 1, 0, 1, 1], np.int32)
+  with env.scoped():
+    task.reset(env.io, wp.array(mask, dtype=int))
+  new = task.level.numpy()
+  assert new[0] == 1  # past 0.5 x 4 m: up
+  assert new[1] == 0  # 0.1 m < 0.5 x 2 m: down
+  assert 0 <= new[2] <= 2  # past the last level: a random one
+  assert new[3] == 1  # not reset
+  assert new[4] == 1  # 1.5 m: neither
+  assert new[5] in (0, 1, 2)
+  assert task.walk_steps.numpy().tolist() == [0, 0, 0, 100, 0, 0]
+  spawn, centres = task.spawn_origin.numpy(), task.grid.tile_centres()
+  for w in np.flatnonzero(mask):
+    c = centres[new[w] * 2 + w % 2]
+    assert np.all(np.abs(spawn[w] - c) <= 0.4 * terrain.platform + 1e-6), (w, spawn[w], c)
+  np.testing.assert_allclose(spawn[3], origin[3], atol=1e-6)  # untouched
+  # the reset robots stand above their new tile: the keyframe height over the ground there
+  q = env.d.qpos.numpy()
+  assert np.all(q[mask == 1, 2] > 0.5)
