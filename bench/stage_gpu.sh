@@ -26,7 +26,9 @@ if [ "$mode" != "--mjlab-only" ]; then
   python3 -m pip download -q --no-deps "${plat[@]}" -d "$tree/wheels" \
     tyro==1.0.17 docstring-parser==0.18.0 typeguard==4.7.0 pytest==9.0.3 pluggy==1.7.0 iniconfig==2.3.1
   python3 -m pip install -q --no-index --no-deps --no-compile "${plat[@]}" --target "$tree/out/site" "$tree/wheels"/*.whl
-  cp -r "$erd/g1_description" "$tree/out/site/cmeel.prefix/share/example-robot-data/robots/"
+  for robot in g1_description solo_description; do  # the registered tasks' robots (g1-flat, solo12-flat)
+    cp -r "$erd/$robot" "$tree/out/site/cmeel.prefix/share/example-robot-data/robots/"
+  done
   rm -rf "$tree/out/site/warp/tests" "$tree/out/site/warp/examples"  # Warp's own tests and examples: unused
 fi
 if [ "$mode" = "--with-mjlab" ] || [ "$mode" = "--mjlab-only" ]; then
