@@ -5,6 +5,7 @@ with the terrain curriculum of kernels/curriculum.py choosing each world's tile 
 from __future__ import annotations
 
 import dataclasses
+from typing import Literal
 
 import mujoco
 import numpy as np
@@ -13,6 +14,7 @@ import warp as wp
 from catwarp.config import require, require_finite
 from catwarp.env import Metric, TaskBuffers
 from catwarp.kernels import curriculum as curriculum_k
+from catwarp.kernels import pushes as push_k
 from catwarp.robots.description import RobotDescription
 from catwarp.tasks.velocity import VelocityConfig, VelocitySections, VelocityTask
 from catwarp.terrain import TerrainConfig, TerrainGrid
@@ -37,6 +39,25 @@ class CurriculumConfig:
 
 
 @dataclasses.dataclass
+class PushConfig:
+  """Horizontal kicks during training (kernels/pushes.py)."""
+
+  mode: Literal["off", "schedule", "bernoulli"] = "bernoulli"
+  """'schedule' kicks every world every interval_s of its episode; 'bernoulli' kicks each world at
+  each step with probability policy_dt / interval_s (the same mean rate); 'off' never."""
+  interval_s: float = 8.0
+  """Mean seconds between two kicks of a world."""
+  strength: float = 0.5
+  """Largest kick, m/s (each is uniform in [0, strength], in a random horizontal direction)."""
+
+  def validate(self) -> None:
+    require_finite(self, "pushes")
+    require(self.mode in push_k.MODES, "pushes", "mode", f"must be one of {', '.join(push_k.MODES)}", self.mode)
+    require(self.interval_s > 0, "pushes", "interval_s", "must be > 0", self.interval_s)
+    require(0 <= self.strength <= 10, "pushes", "strength", "must lie in [0, 10] m/s", self.strength)
+
+
+@dataclasses.dataclass
 class RoughSections(VelocitySections):
   """The option sections of a rough-terrain velocity task; a robot's task adds `robot`."""
 
@@ -44,14 +65,20 @@ class RoughSections(VelocitySections):
   """The grid of heightfield tiles (kinds x difficulty levels)."""
   curriculum: CurriculumConfig = dataclasses.field(default_factory=CurriculumConfig)
   """The terrain curriculum."""
+  pushes: PushConfig = dataclasses.field(default_factory=PushConfig)
+  """Kicks during training."""
 
 
 class RoughVelocityTask(VelocityTask):
   """VelocityTask on the terrain grid: the robot's spec without its floor plus the tiles, the
-  ground query over them, and the curriculum in reset. Adds the metric terrain_level."""
+  ground query over them, the curriculum in reset and pushes after each step. Adds the metrics
+  terrain_level and push_rate."""
 
-  warp_modules = VelocityTask.warp_modules + ("catwarp.kernels.curriculum",)
-  metrics = VelocityTask.metrics + (Metric("terrain_level", "lvl", "mean terrain level of the worlds (0: easiest)"),)
+  warp_modules = VelocityTask.warp_modules + ("catwarp.kernels.curriculum", "catwarp.kernels.pushes")
+  metrics = VelocityTask.metrics + (
+    Metric("terrain_level", "lvl", "mean terrain level of the worlds (0: easiest)"),
+    Metric("push_rate", "push", "share of world-steps that got a kick"),
+  )
   nconmax = 64  # a sphere on a heightfield makes several contacts (one per prism it touches)
   njmax = 256
 
@@ -62,11 +89,14 @@ class RoughVelocityTask(VelocityTask):
     robot=None,
     terrain: TerrainConfig | None = None,
     curriculum: CurriculumConfig | None = None,
+    pushes: PushConfig | None = None,
     name: str = "rough",
   ):
     super().__init__(description, cfg, robot, name)
     self.curriculum = curriculum or CurriculumConfig()
-    self.curriculum.validate()
+    self.pushes = pushes or PushConfig()
+    for part in (self.curriculum, self.pushes):
+      part.validate()
     self.grid = TerrainGrid(terrain or TerrainConfig())
 
   def build_model(self) -> mujoco.MjModel:
@@ -87,13 +117,23 @@ class RoughVelocityTask(VelocityTask):
     levels = np.random.default_rng(io.seed).integers(0, top + 1, size=n).astype(np.int32)
     self.level = wp.array(levels, dtype=int)
     self.walk_steps = wp.zeros(n, dtype=int)
-    self.level_metric = len(VelocityTask.metrics)  # the metrics column of terrain_level
+    self.level_metric = len(VelocityTask.metrics)  # the metrics columns of terrain_level and push_rate
+    self.push_interval = max(1, round(self.pushes.interval_s / io.policy_dt))
 
   def evaluate(self, io: TaskBuffers) -> None:
     super().evaluate(io)
     wp.launch(
       curriculum_k.walk_clock_kernel, io.nworld, inputs=[self.level_metric, self.level, self.walk_steps, io.metrics]
     )
+    p = self.pushes
+    wp.launch(
+      push_k.push_kernel,
+      io.nworld,
+      inputs=[
+        push_k.MODES.index(p.mode), self.push_interval, p.strength, io.seed, self.level_metric + 1, io.step_counter,
+        io.episode_step, io.d.qvel, io.metrics,
+      ],
+    )  # fmt: skip
 
   def reset(self, io: TaskBuffers, mask: wp.array) -> None:
     c, g = self.curriculum, self.grid
