@@ -115,6 +115,9 @@ class Task(Protocol):
   njmax: int
   metrics: tuple[Metric, ...]
   """The per-step figures it writes to io.metrics[:, j] (logged, printed and evaluated by name)."""
+  batched_fields: tuple[str, ...]
+  """Optional (default none): mujoco_warp Model fields (batchable, `*` leading axis) given one row
+  per world, which the task then writes in place (domain randomisation)."""
 
   # optional: `warp_modules`, the static Warp modules (Python module names) one step of the task
   # loads, which EnvConfig.compile_workers compiles in parallel up front
@@ -217,7 +220,9 @@ class Env:
       torch.cuda.set_stream(wp.stream_to_torch(self.stream))
     with self.scoped():
       self._preload_modules(cfg.compile_workers)
-      self.m = mjw.put_model(self.mjm)
+      # Model fields the task randomises per world get a leading nworld axis (Task.batched_fields)
+      batched = {f: cfg.nworld for f in getattr(task, "batched_fields", ())}
+      self.m = mjw.put_model(self.mjm, batch_sizes=batched)
       # mujoco_warp prints from its kernels for every world that overflows or hits an iteration limit,
       # which floods the console at thousands of worlds. Its per-world flags (d.overflow) are set
       # either way: done_kernel counts them (Stat.OVERFLOW_WORLDS, Stat.SOLVER_LIMIT), the runner

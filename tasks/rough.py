@@ -15,6 +15,7 @@ from catwarp.config import require, require_finite
 from catwarp.env import Metric, TaskBuffers
 from catwarp.kernels import curriculum as curriculum_k
 from catwarp.kernels import pushes as push_k
+from catwarp.randomize import FIELDS, RandomizeConfig, randomize
 from catwarp.robots.description import RobotDescription
 from catwarp.tasks.velocity import VelocityConfig, VelocitySections, VelocityTask
 from catwarp.terrain import TerrainConfig, TerrainGrid
@@ -67,13 +68,16 @@ class RoughSections(VelocitySections):
   """The terrain curriculum."""
   pushes: PushConfig = dataclasses.field(default_factory=PushConfig)
   """Kicks during training."""
+  randomize: RandomizeConfig = dataclasses.field(default_factory=RandomizeConfig)
+  """Per-world masses, friction and actuator gains."""
 
 
 class RoughVelocityTask(VelocityTask):
   """VelocityTask on the terrain grid: the robot's spec without its floor plus the tiles, the
-  ground query over them, the curriculum in reset and pushes after each step. Adds the metrics
-  terrain_level and push_rate."""
+  ground query over them, the curriculum in reset, pushes after each step and per-world physical
+  parameters (catwarp/randomize.py). Adds the metrics terrain_level and push_rate."""
 
+  batched_fields = FIELDS
   warp_modules = VelocityTask.warp_modules + ("catwarp.kernels.curriculum", "catwarp.kernels.pushes")
   metrics = VelocityTask.metrics + (
     Metric("terrain_level", "lvl", "mean terrain level of the worlds (0: easiest)"),
@@ -90,12 +94,14 @@ class RoughVelocityTask(VelocityTask):
     terrain: TerrainConfig | None = None,
     curriculum: CurriculumConfig | None = None,
     pushes: PushConfig | None = None,
+    randomization: RandomizeConfig | None = None,
     name: str = "rough",
   ):
     super().__init__(description, cfg, robot, name)
     self.curriculum = curriculum or CurriculumConfig()
     self.pushes = pushes or PushConfig()
-    for part in (self.curriculum, self.pushes):
+    self.randomization = randomization or RandomizeConfig()
+    for part in (self.curriculum, self.pushes, self.randomization):
       part.validate()
     self.grid = TerrainGrid(terrain or TerrainConfig())
 
@@ -119,6 +125,14 @@ class RoughVelocityTask(VelocityTask):
     self.walk_steps = wp.zeros(n, dtype=int)
     self.level_metric = len(VelocityTask.metrics)  # the metrics columns of terrain_level and push_rate
     self.push_interval = max(1, round(self.pushes.interval_s / io.policy_dt))
+    self.rerandomize(io, io.seed)
+
+  def rerandomize(self, io: TaskBuffers, seed: int) -> dict:
+    """New per-world parameters, written in place (the captured step stays valid): see randomize()."""
+    base = io.mjm.body(self.description.base_body).id
+    with io.scoped():
+      self.parameters = randomize(self.randomization, io.mjm, io.m, io.d, base, seed)
+    return self.parameters
 
   def evaluate(self, io: TaskBuffers) -> None:
     super().evaluate(io)

@@ -277,4 +277,3 @@ def test_terrain_config_refuses_nonsense(field, value, says):
   with pytest.raises(ValueError, match=None) as e:
     TerrainConfig(**{**SMALL, field: value}).validate()
   assert str(e.value).startswith(says), str(e.value)
-
