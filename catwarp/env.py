@@ -106,7 +106,9 @@ class Task(Protocol):
   num_obs: int
   """The actor's observation size."""
   num_critic_obs: int
-  """The critic's; != num_obs makes an asymmetric critic, whose input observe writes to io.critic_obs."""
+  """The critic's; != num_obs makes an asymmetric critic, whose input observe writes to io.critic_obs
+  (so does an optional `separate_critic_obs = True`: a critic of the actor's size that sees other
+  values, e.g. the noise-free ones)."""
   layout: Layout
   """The constraint terms, in the order of c's last axis."""
   action_scale: float
@@ -269,7 +271,8 @@ class Env:
     self.actions = wp.zeros((n, t.num_actions), dtype=float)
     self.last_actions = wp.zeros((n, t.num_actions), dtype=float)
     self.obs = wp.zeros((n, t.num_obs), dtype=float)
-    self.critic_obs = self.obs if t.num_critic_obs == t.num_obs else wp.zeros((n, t.num_critic_obs), dtype=float)
+    shared = t.num_critic_obs == t.num_obs and not getattr(t, "separate_critic_obs", False)
+    self.critic_obs = self.obs if shared else wp.zeros((n, t.num_critic_obs), dtype=float)
     self.terminal_obs = wp.zeros((n, t.num_critic_obs), dtype=float)
     self.reward = wp.zeros(n, dtype=float)
     self.delta = wp.zeros(n, dtype=float)

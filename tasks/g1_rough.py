@@ -20,15 +20,6 @@ class G1RoughConfig(RoughSections):
 G1_ROUGH = TaskEntry(
   "g1-rough",
   G1RoughConfig,
-  lambda c: RoughVelocityTask(
-    G1,
-    c.velocity,
-    robot=c.robot,
-    terrain=c.terrain,
-    curriculum=c.curriculum,
-    pushes=c.pushes,
-    randomization=c.randomize,
-    name="g1-rough",
-  ),
+  lambda c: RoughVelocityTask(G1, c, name="g1-rough"),
   "G1 velocity tracking on rough terrain (heightfield tiles, terrain curriculum) with CaT (paper Sec. V-A).",
 )

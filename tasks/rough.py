@@ -14,10 +14,12 @@ import warp as wp
 from catwarp.config import require, require_finite
 from catwarp.env import Metric, TaskBuffers
 from catwarp.kernels import curriculum as curriculum_k
+from catwarp.kernels import locomotion as loco_k
+from catwarp.kernels import privileged as priv_k
 from catwarp.kernels import pushes as push_k
 from catwarp.randomize import FIELDS, RandomizeConfig, randomize
 from catwarp.robots.description import RobotDescription
-from catwarp.tasks.velocity import VelocityConfig, VelocitySections, VelocityTask
+from catwarp.tasks.velocity import VelocitySections, VelocityTask
 from catwarp.terrain import TerrainConfig, TerrainGrid
 
 
@@ -59,6 +61,47 @@ class PushConfig:
 
 
 @dataclasses.dataclass
+class ObservationConfig:
+  """Noise on the actor's inputs and the critic's privileged inputs (paper Sec. IV-E, Table II)."""
+
+  noise: bool = True
+  """Add uniform noise to the actor's observation (the critic's copy stays noise-free)."""
+  q_noise: float = 0.01
+  """Joint position noise, rad (uniform in +-this)."""
+  qdot_noise: float = 1.5
+  """Joint velocity noise, rad/s."""
+  ang_vel_noise: float = 0.2
+  """Base angular velocity noise, rad/s."""
+  gravity_noise: float = 0.05
+  """Projected gravity noise (unit vector components)."""
+  privileged: bool = True
+  """Give the critic the base's linear velocity and a height scan besides the actor's inputs."""
+  scan_size: tuple[float, float] = (1.6, 1.0)
+  """Extent of the height scan around the base, m: along its heading, across it."""
+  scan_resolution: float = 0.2
+  """Spacing of the scan's points, m."""
+
+  def validate(self) -> None:
+    require_finite(self, "observation")
+    for name in ("q_noise", "qdot_noise", "ang_vel_noise", "gravity_noise"):
+      require(getattr(self, name) >= 0, "observation", name, "must be >= 0", getattr(self, name))
+    require(
+      len(self.scan_size) == 2 and min(self.scan_size) >= 0,
+      "observation",
+      "scan_size",
+      "must be 2 sizes >= 0 m",
+      self.scan_size,
+    )
+    require(self.scan_resolution > 0, "observation", "scan_resolution", "must be > 0", self.scan_resolution)
+
+  def scan_points(self) -> np.ndarray:
+    """(nscan, 2) points of the scan in the base's heading frame, x forward, y left, m."""
+    axes = [np.linspace(-s / 2, s / 2, int(round(s / self.scan_resolution)) + 1) for s in self.scan_size]
+    x, y = np.meshgrid(*axes, indexing="ij")
+    return np.stack([x.ravel(), y.ravel()], 1).astype(np.float32)
+
+
+@dataclasses.dataclass
 class RoughSections(VelocitySections):
   """The option sections of a rough-terrain velocity task; a robot's task adds `robot`."""
 
@@ -70,6 +113,8 @@ class RoughSections(VelocitySections):
   """Kicks during training."""
   randomize: RandomizeConfig = dataclasses.field(default_factory=RandomizeConfig)
   """Per-world masses, friction and actuator gains."""
+  observation: ObservationConfig = dataclasses.field(default_factory=ObservationConfig)
+  """Actor noise and the critic's privileged inputs."""
 
 
 class RoughVelocityTask(VelocityTask):
@@ -78,7 +123,9 @@ class RoughVelocityTask(VelocityTask):
   parameters (catwarp/randomize.py). Adds the metrics terrain_level and push_rate."""
 
   batched_fields = FIELDS
-  warp_modules = VelocityTask.warp_modules + ("catwarp.kernels.curriculum", "catwarp.kernels.pushes")
+  warp_modules = VelocityTask.warp_modules + (
+    "catwarp.kernels.curriculum", "catwarp.kernels.pushes", "catwarp.kernels.privileged",
+  )  # fmt: skip
   metrics = VelocityTask.metrics + (
     Metric("terrain_level", "lvl", "mean terrain level of the worlds (0: easiest)"),
     Metric("push_rate", "push", "share of world-steps that got a kick"),
@@ -86,24 +133,30 @@ class RoughVelocityTask(VelocityTask):
   nconmax = 64  # a sphere on a heightfield makes several contacts (one per prism it touches)
   njmax = 256
 
-  def __init__(
-    self,
-    description: RobotDescription,
-    cfg: VelocityConfig | None = None,
-    robot=None,
-    terrain: TerrainConfig | None = None,
-    curriculum: CurriculumConfig | None = None,
-    pushes: PushConfig | None = None,
-    randomization: RandomizeConfig | None = None,
-    name: str = "rough",
-  ):
+  def __init__(self, description: RobotDescription, sections: RoughSections, name: str = "rough"):
+    """`description` the robot; `sections` every option section (a RoughSections with `robot`)."""
+    cfg, robot = sections.velocity, sections.robot
     super().__init__(description, cfg, robot, name)
-    self.curriculum = curriculum or CurriculumConfig()
-    self.pushes = pushes or PushConfig()
-    self.randomization = randomization or RandomizeConfig()
-    for part in (self.curriculum, self.pushes, self.randomization):
+    self.curriculum, self.pushes = sections.curriculum, sections.pushes
+    self.randomization, self.observation = sections.randomize, sections.observation
+    o = self.observation
+    for part in (self.curriculum, self.pushes, self.randomization, self.observation):
       part.validate()
-    self.grid = TerrainGrid(terrain or TerrainConfig())
+    # the critic: the actor's inputs noise-free, then (privileged) v_base (3) and the height scan
+    self.scan_xy = o.scan_points() if o.privileged else np.zeros((0, 2), np.float32)
+    self.num_critic_obs = self.num_obs + (3 + len(self.scan_xy) if o.privileged else 0)
+    self.separate_critic_obs = o.noise
+    scale = np.zeros(self.num_obs, np.float32)
+    if o.noise:
+      for term, value in (
+        ("q", o.q_noise),
+        ("qdot", o.qdot_noise),
+        ("ang_vel", o.ang_vel_noise),
+        ("gravity", o.gravity_noise),
+      ):
+        scale[self.obs_layout[term]] = value
+    self.noise_scale_np = scale
+    self.grid = TerrainGrid(sections.terrain)
 
   def build_model(self) -> mujoco.MjModel:
     """The robot without its floor, the tiles and their border; the tiles' heights written in."""
@@ -125,6 +178,8 @@ class RoughVelocityTask(VelocityTask):
     self.walk_steps = wp.zeros(n, dtype=int)
     self.level_metric = len(VelocityTask.metrics)  # the metrics columns of terrain_level and push_rate
     self.push_interval = max(1, round(self.pushes.interval_s / io.policy_dt))
+    self.scan_points = wp.array(self.scan_xy, dtype=wp.vec2)
+    self.noise_scale = wp.array(self.noise_scale_np, dtype=float)
     self.rerandomize(io, io.seed)
 
   def rerandomize(self, io: TaskBuffers, seed: int) -> dict:
@@ -148,6 +203,32 @@ class RoughVelocityTask(VelocityTask):
         io.episode_step, io.d.qvel, io.metrics,
       ],
     )  # fmt: skip
+
+  def observe(self, io: TaskBuffers, only_reset: bool) -> None:
+    """The actor's inputs into critic_obs[:, :nobs] (noise-free), the privileged columns after them,
+    then obs = those inputs plus noise (obs is critic_obs itself when neither is asked for)."""
+    o, n, k = self.observation, io.nworld, int(only_reset)
+    clean = io.critic_obs
+    wp.launch(
+      loco_k.observation_kernel,
+      n,
+      inputs=[
+        self.num_actions, self.nfeet, self.phase_offset, self.qadr, self.dadr, self.q0, k, io.d.qpos, io.d.qvel,
+        io.last_actions, self.phase, self.command, io.done, clean,
+      ],
+    )  # fmt: skip
+    if o.privileged:
+      wp.launch(
+        priv_k.privileged_kernel,
+        n,
+        inputs=[self.num_obs, self.ground, self.scan_points, k, io.d.qpos, io.d.qvel, io.done, clean],
+      )
+    if clean is not io.obs:
+      wp.launch(
+        priv_k.obs_noise_kernel,
+        (n, self.num_obs),
+        inputs=[io.seed, k, self.noise_scale, io.step_counter, io.done, clean, io.obs],
+      )
 
   def reset(self, io: TaskBuffers, mask: wp.array) -> None:
     c, g = self.curriculum, self.grid

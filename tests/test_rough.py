@@ -51,3 +51,59 @@ def test_curriculum_moves_worlds_as_specified():
   # the reset robots stand above their new tile: the keyframe height over the ground there
   q = env.d.qpos.numpy()
   assert np.all(q[mask == 1, 2] > 0.5)
+
+
+def test_actor_gets_noise_and_the_critic_a_clean_copy_velocity_and_height_scan():
+  """critic_obs = [the actor's inputs noise-free | base-frame linear velocity | height scan]; obs
+  differs from the first block by at most each term's noise scale, and only in the noisy terms."""
+  import torch
+
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.kernels import ground as ground_k
+  from catwarp.tasks import make_task
+  from catwarp.tasks.rough import ObservationConfig
+
+  terrain = TerrainConfig(**{**SMALL, "kinds": ("slope", "checker"), "levels": 2, "tile_size": 4.0, "platform": 0.5})
+  obs_cfg = ObservationConfig(scan_size=(0.8, 0.4), scan_resolution=0.2)
+  task = make_task("g1-rough", terrain=terrain, observation=obs_cfg)
+  n = 4
+  env = Env(task, EnvConfig(nworld=n, device="cpu", seed=2))
+  for _ in range(3):
+    env.step(torch.zeros((n, task.num_actions)))
+  nobs, scan = task.num_obs, obs_cfg.scan_points()
+  assert scan.shape == (5 * 3, 2) and task.num_critic_obs == nobs + 3 + 15
+  obs, critic = env.view("obs").numpy(), env.view("critic_obs").numpy()
+  diff = np.abs(obs - critic[:, :nobs])
+  scale = task.noise_scale_np
+  assert np.all(diff <= scale[None] + 1e-6) and np.all(diff[:, scale == 0] == 0)
+  assert np.all(diff[:, scale > 0].max(0) > 0)  # every noisy column got noise
+  q, qd = env.d.qpos.numpy(), env.d.qvel.numpy()
+  for w in range(n):
+    qw, qx, qy, qz = q[w, 3:7]
+    R = np.array([
+      [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)],
+      [2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx)],
+      [2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)],
+    ])  # fmt: skip
+    np.testing.assert_allclose(critic[w, nobs : nobs + 3], R.T @ qd[w, :3], atol=1e-4)
+    yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+    c, s = np.cos(yaw), np.sin(yaw)
+    pts = q[w, :2] + scan @ np.array([[c, s], [-s, c]], np.float32)
+    out = wp.zeros(len(pts), dtype=float, device="cpu")
+    wp.launch(ground_k.ground_height_kernel, len(pts), inputs=[task.ground, wp.array(pts, dtype=wp.vec2, device="cpu")],
+              outputs=[out], device="cpu")  # fmt: skip
+    np.testing.assert_allclose(critic[w, nobs + 3 :], q[w, 2] - out.numpy(), atol=1e-4)
+  assert np.ptp(critic[:, nobs + 3 :]) > 0.01  # the scan sees the relief
+
+
+def test_noise_and_privileged_inputs_can_be_turned_off():
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.tasks import make_task
+  from catwarp.tasks.rough import ObservationConfig
+
+  terrain = TerrainConfig(**{**SMALL, "kinds": ("flat",), "levels": 1})
+  task = make_task("g1-rough", terrain=terrain, observation=ObservationConfig(noise=False, privileged=False))
+  env = Env(task, EnvConfig(nworld=2, device="cpu", seed=0, graph=False))
+  assert task.num_critic_obs == task.num_obs and env.critic_obs is env.obs  # one buffer, as on flat ground
