@@ -346,7 +346,7 @@ BAD_INPUT = [
   (["--task", "g1-flat"], "the task is a subcommand: catwarp train g1-flat [OPTIONS]"),
   (
     ["no-such-task"],
-    "name the task: catwarp train TASK [OPTIONS], got 'no-such-task'; known tasks: g1-flat, solo12-flat, cartpole",
+    "name the task: catwarp train TASK [OPTIONS], got 'no-such-task'; known tasks: g1-flat, g1-rough, solo12-flat, cartpole",
   ),
 ]
 

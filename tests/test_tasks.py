@@ -85,7 +85,11 @@ def test_velocity_task_observation_blocks_sit_where_its_layout_says(name):
   t: VelocityTask = env.task
   env.reset()
   env.step(torch.zeros(3, t.num_actions))
-  obs, d, m = env.view("obs").numpy(), env.d, env.mjm
+  # the actor's inputs as the kernels write them: a task that adds noise to the actor's copy keeps
+  # them noise-free in the critic's first columns (tests/test_rough.py checks the noise)
+  noisy = getattr(t, "separate_critic_obs", False)
+  obs = env.view("critic_obs").numpy()[:, : t.num_obs] if noisy else env.view("obs").numpy()
+  d, m = env.d, env.mjm
   lay = t.obs_layout
   qpos, qvel = d.qpos.numpy(), d.qvel.numpy()
   qadr = [m.jnt_qposadr[m.joint(j).id] for j in t.joints]
