@@ -83,12 +83,17 @@ class SuiteConfig:
   """Target on every grid case's yaw_rate_error, rad/s."""
   max_push_falls: float = 0.02
   """Target on the share of falls after the 0.6 m/s kick."""
+  tile_trials: int = 8
+  """Rough terrain: trials per (level, kind) tile of the terrain grid, at 0.6 m/s."""
+  max_terrain_falls: float = 0.05
+  """Rough terrain: target on the share of falls at medium difficulty, in the protocol and after
+  the 0.6 m/s kick there."""
 
   def validate(self, policy_dt: float | None = None) -> None:
     """Ranges and finiteness; with policy_dt (once the env is built) also a trial of >= one step."""
     sec = "suite_config"
     require_finite(self, sec)
-    for name in ("trials", "protocol_trials"):
+    for name in ("trials", "protocol_trials", "tile_trials"):
       require(getattr(self, name) >= 1, sec, name, "must be >= 1", getattr(self, name))
     require(self.duration_s > 0, sec, "duration_s", "must be > 0", self.duration_s)
     if policy_dt is not None:
@@ -102,7 +107,7 @@ class SuiteConfig:
     require(0 <= self.settle_s < self.duration_s, sec, "settle_s", "must lie in [0, duration_s)", self.settle_s)
     require(0 < self.push_time_s < self.duration_s, sec, "push_time_s", "must lie in (0, duration_s)", self.push_time_s)
     require(self.push_window_s > 0, sec, "push_window_s", "must be > 0", self.push_window_s)
-    for name in ("max_v_xy_error", "max_yaw_rate_error", "max_push_falls"):
+    for name in ("max_v_xy_error", "max_yaw_rate_error", "max_push_falls", "max_terrain_falls"):
       require(getattr(self, name) >= 0, sec, name, "must be >= 0", getattr(self, name))
 
 
@@ -245,13 +250,10 @@ def judge(rows: list[dict], cfg: SuiteConfig) -> dict:
 
 
 @torch.no_grad()
-def run_suite(env, policy, cfg: SuiteConfig) -> dict:
-  """The suite on `env` (a VelocityTask env of exactly suite_worlds(cfg) worlds, unstaggered clocks,
-  episodes longer than duration_s) with the deterministic `policy`. Returns the JSON-ready result."""
-  t0 = time.perf_counter()
+def _rollout(env, policy, cfg: SuiteConfig, case_list: tuple[Case, ...], sizes: list[int]) -> list[dict]:
+  """Every world one trial of its case (sizes[i] worlds for case_list[i], in order): fixed
+  commands, the kicks at push_time_s, the Meter's rows."""
   cfg.validate(env.policy_dt)
-  case_list = cases()
-  sizes = [cfg.protocol_trials if c is PROTOCOL else cfg.trials for c in case_list]
   if env.nworld != sum(sizes):
     raise ValueError(f"the suite needs {sum(sizes)} worlds, the env has {env.nworld}")
   dev = env.torch_device
@@ -279,18 +281,110 @@ def run_suite(env, policy, cfg: SuiteConfig) -> dict:
     env.step(policy.mu(obs))
     meter.record(qpos, qvel, c, done, timeout)
   env.task.set_commands(env.io, None)
-  rows = meter.summary()
+  return meter.summary()
+
+
+def _result(rows: list[dict], passed: dict, cfg: SuiteConfig, t0: float, **extra) -> dict:
   return {
     "cases": rows,
     "targets": {
       "max_v_xy_error": cfg.max_v_xy_error,
       "max_yaw_rate_error": cfg.max_yaw_rate_error,
       "max_push_falls": cfg.max_push_falls,
+      "max_terrain_falls": cfg.max_terrain_falls,
     },
-    "passed": judge(rows, cfg),
+    "passed": passed,
     "config": dataclasses.asdict(cfg),
+    **extra,
     "wall_s": time.perf_counter() - t0,
   }
+
+
+def run_suite(env, policy, cfg: SuiteConfig) -> dict:
+  """The suite on `env` (a VelocityTask env of exactly suite_worlds(cfg) worlds, unstaggered clocks,
+  episodes longer than duration_s) with the deterministic `policy`. Returns the JSON-ready result."""
+  t0 = time.perf_counter()
+  case_list = cases()
+  sizes = [cfg.protocol_trials if c is PROTOCOL else cfg.trials for c in case_list]
+  rows = _rollout(env, policy, cfg, case_list, sizes)
+  return _result(rows, judge(rows, cfg), cfg, t0)
+
+
+PAPER_KINDS = ("flat", "perlin", "checker", "blocks")
+"""The paper's four terrain kinds (Sec. V-A): its protocol spreads its trials over them."""
+ROUGH_PUSH = Case("push 0.6 rough", (0.6, 0.0, 0.0), 0.6)
+
+
+def terrain_layout(cfg: SuiteConfig, kinds: tuple[str, ...], nrow: int):
+  """The rough-terrain suite's cases and where their worlds walk: (case_list, sizes, levels (N,),
+  kinds (N,) as column indices). One case per (level, kind) tile with tile_trials trials; the 0.6
+  m/s kick on every kind at medium difficulty (nrow // 2) with `trials`; the paper's protocol
+  spread over its four kinds (those present) at medium difficulty."""
+  medium = nrow // 2
+  case_list, sizes, levels, cols = [], [], [], []
+
+  def add(case, n, lv, kd):
+    case_list.append(case)
+    sizes.append(n)
+    levels.extend(lv)
+    cols.extend(kd)
+
+  for level in range(nrow):
+    for k, kind in enumerate(kinds):
+      add(Case(f"{kind} L{level}", (0.6, 0.0, 0.0)), cfg.tile_trials, [level] * cfg.tile_trials, [k] * cfg.tile_trials)
+  spread = lambda n, choice: [choice[i % len(choice)] for i in range(n)]  # noqa: E731
+  add(ROUGH_PUSH, cfg.trials, [medium] * cfg.trials, spread(cfg.trials, list(range(len(kinds)))))
+  paper = [kinds.index(k) for k in PAPER_KINDS if k in kinds] or list(range(len(kinds)))
+  add(PROTOCOL, cfg.protocol_trials, [medium] * cfg.protocol_trials, spread(cfg.protocol_trials, paper))
+  return tuple(case_list), sizes, np.array(levels, np.int32), np.array(cols, np.int32)
+
+
+def terrain_suite_worlds(cfg: SuiteConfig, nkinds: int, nrow: int) -> int:
+  return cfg.tile_trials * nkinds * nrow + cfg.trials + cfg.protocol_trials
+
+
+def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
+  """The suite on rough terrain (a RoughVelocityTask env of terrain_suite_worlds worlds): every
+  tile's falls and tracking at 0.6 m/s, a table per kind and level, the kick at medium difficulty
+  and the paper's protocol there. Targets: at most max_terrain_falls falls at medium difficulty, in
+  the protocol and after the kick, and every kind's v_xy error within max_v_xy_error there."""
+  t0 = time.perf_counter()
+  task = env.task
+  grid = task.grid
+  kinds = grid.cfg.kinds
+  case_list, sizes, levels, cols = terrain_layout(cfg, kinds, grid.nrow)
+  task.set_tiles(env.io, levels, cols)
+  try:
+    rows = _rollout(env, policy, cfg, case_list, sizes)
+  finally:
+    task.set_tiles(env.io, None)
+  medium = grid.nrow // 2
+  by_name = {r["name"]: r for r in rows}
+  table = {
+    kind: {
+      "falls": [by_name[f"{kind} L{lv}"]["falls"] for lv in range(grid.nrow)],
+      "v_xy_error": [by_name[f"{kind} L{lv}"]["v_xy_error"] for lv in range(grid.nrow)],
+    }
+    for kind in kinds
+  }
+  medium_falls = float(np.mean([table[k]["falls"][medium] for k in kinds]))
+  push = by_name[ROUGH_PUSH.name]["falls_after_push"]
+  lim = cfg.max_terrain_falls
+  ok = lambda x, bound: x == x and x <= bound  # noqa: E731  (NaN: no trial measured)
+  passed = {
+    "medium_v_xy_error": all(ok(table[k]["v_xy_error"][medium], cfg.max_v_xy_error) for k in kinds),
+    "medium_falls": medium_falls <= lim,
+    "protocol_falls": by_name[PROTOCOL.name]["falls"] <= lim,
+    "push_0.6_rough": ok(push, lim),
+  }
+  passed["walks"] = all(passed.values())
+  return _result(
+    rows,
+    passed,
+    cfg,
+    t0,
+    terrain={"levels": grid.nrow, "medium_level": medium, "medium_falls": medium_falls, "by_kind": table},
+  )
 
 
 def suite_worlds(cfg: SuiteConfig) -> int:
@@ -298,14 +392,20 @@ def suite_worlds(cfg: SuiteConfig) -> int:
 
 
 def evaluate_suite(checkpoint: str, cfg: SuiteConfig | None = None, device: str | None = None) -> dict:
-  """Rebuild the checkpoint's env with one world per trial and run the suite."""
+  """Rebuild the checkpoint's env with one world per trial and run the suite (the rough-terrain one
+  for a task with a terrain section)."""
   from catwarp.evaluate import env_and_policy_from_checkpoint
+  from catwarp.runner import load_checkpoint
+  from catwarp.terrain import TerrainConfig
 
   cfg = cfg or SuiteConfig()
-  cfg.validate()  # before the env is built; run_suite adds the policy-step check
+  cfg.validate()  # before the env is built; the rollout adds the policy-step check
+  stored = load_checkpoint(checkpoint).get("config", {}).get("terrain")
+  terrain = TerrainConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in stored.items()}) if stored else None
+  nworld = terrain_suite_worlds(cfg, len(terrain.kinds), terrain.levels) if terrain else suite_worlds(cfg)
   env, policy = env_and_policy_from_checkpoint(
     checkpoint,
-    suite_worlds(cfg),
+    nworld,
     device,
     cfg.seed,
     episode_length_s=cfg.duration_s + 1.0,
@@ -313,7 +413,8 @@ def evaluate_suite(checkpoint: str, cfg: SuiteConfig | None = None, device: str 
   )
   if not hasattr(env.task, "set_commands"):
     raise ValueError(f"the evaluation suite is for velocity-tracking tasks; {env.task.name} has no commands")
-  return {"checkpoint": str(checkpoint), "task": env.task.name, **run_suite(env, policy, cfg)}
+  run = run_terrain_suite if hasattr(env.task, "set_tiles") else run_suite
+  return {"checkpoint": str(checkpoint), "task": env.task.name, **run(env, policy, cfg)}
 
 
 def format_table(result: dict) -> str:
@@ -332,6 +433,14 @@ def format_table(result: dict) -> str:
   lines.append(
     "falls: of the trials (push cases: within the window after the kick); hard/soft %: alive steps with a constraint violated"
   )
+  if "terrain" in result:  # falls per kind and level, the medium level marked
+    t = result["terrain"]
+    levels = range(t["levels"])
+    lines.append(
+      "falls % by terrain level (" + f"medium = L{t['medium_level']}" + "): " + " ".join(f"L{i:<4}" for i in levels)
+    )
+    for kind, v in t["by_kind"].items():
+      lines.append(f"  {kind:<12} " + " ".join(f"{100 * f:5.1f}" for f in v["falls"]))
   p = result["passed"]
   lines.append("targets: " + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in p.items() if k != "walks"))
   lines.append(f"walks: {'yes' if p['walks'] else 'no'}")

@@ -18,6 +18,7 @@ def terrain_curriculum_kernel(
   policy_dt: float,
   promote_fraction: float,
   demote_fraction: float,
+  frozen_in: wp.array(dtype=int),
   tile_centre: wp.array(dtype=wp.vec2),
   world_kind: wp.array(dtype=int),
   # Data in:
@@ -30,7 +31,9 @@ def terrain_curriculum_kernel(
   level_inout: wp.array(dtype=int),
   spawn_origin_inout: wp.array(dtype=wp.vec2),
 ):
-  """For each masked world (nworld,): if its episode ran (walk_steps > 0), the base's distance from
+  """For each masked world (nworld,): unless frozen_in[0] (evaluation: each world keeps its tile; a
+  device flag, so that a captured step sees it change), if its
+  episode ran (walk_steps > 0), the base's distance from
   its spawn origin moves its level: up past promote_fraction x tile_size (from the last level, to a
   random one, so that solved worlds keep sampling every level), down below demote_fraction x its
   commanded distance |v^des_xy| x time (never below 0). Then walk_steps = 0 and a new spawn origin
@@ -41,7 +44,7 @@ def terrain_curriculum_kernel(
   rng = wp.rand_init(seed + 104729 * step_counter_in[0], 2 * w + 1)
   steps = walk_steps_inout[w]
   level = level_inout[w]
-  if steps > 0:
+  if steps > 0 and frozen_in[0] == 0:
     o = spawn_origin_inout[w]
     dist = wp.length(wp.vec2(qpos_in[w, 0] - o[0], qpos_in[w, 1] - o[1]))
     wanted = wp.length(wp.vec2(command_in[w, 0], command_in[w, 1])) * float(steps) * policy_dt

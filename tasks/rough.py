@@ -116,6 +116,12 @@ class RoughSections(VelocitySections):
   observation: ObservationConfig = dataclasses.field(default_factory=ObservationConfig)
   """Actor noise and the critic's privileged inputs."""
 
+  def with_fixed_command(self, command, resample_s):
+    """For evaluation, as VelocitySections', and without the training's random pushes (the suite
+    gives its own kicks)."""
+    out = super().with_fixed_command(command, resample_s)
+    return dataclasses.replace(out, pushes=dataclasses.replace(out.pushes, mode="off"))
+
 
 class RoughVelocityTask(VelocityTask):
   """VelocityTask on the terrain grid: the robot's spec without its floor plus the tiles, the
@@ -176,6 +182,7 @@ class RoughVelocityTask(VelocityTask):
     levels = np.random.default_rng(io.seed).integers(0, top + 1, size=n).astype(np.int32)
     self.level = wp.array(levels, dtype=int)
     self.walk_steps = wp.zeros(n, dtype=int)
+    self.frozen = wp.zeros(1, dtype=int)  # 1 while set_tiles holds every world on its tile
     self.level_metric = len(VelocityTask.metrics)  # the metrics columns of terrain_level and push_rate
     self.push_interval = max(1, round(self.pushes.interval_s / io.policy_dt))
     self.scan_points = wp.array(self.scan_xy, dtype=wp.vec2)
@@ -237,11 +244,30 @@ class RoughVelocityTask(VelocityTask):
       io.nworld,
       inputs=[
         io.seed, g.nrow, g.ncol, g.cfg.tile_size, g.cfg.platform, io.policy_dt, c.promote_fraction, c.demote_fraction,
-        self.tile_centre, self.world_kind, io.d.qpos, self.command, io.step_counter, mask, self.walk_steps, self.level,
+        self.frozen, self.tile_centre, self.world_kind, io.d.qpos, self.command, io.step_counter, mask, self.walk_steps, self.level,
         self.spawn_origin,
       ],
     )  # fmt: skip
     super().reset(io, mask)  # the robot on its new spawn origin, at the keyframe height above the tile
+
+  def set_tiles(self, io: TaskBuffers, levels: np.ndarray | None, kinds: np.ndarray | None = None) -> None:
+    """Hold world i on tile (levels[i], kinds[i]) (nworld,) from the next reset on, the curriculum
+    off (the evaluation suite's tiles); None gives the worlds back to the curriculum. `kinds` are
+    column indices of TerrainConfig.kinds (None keeps each world's)."""
+    if levels is None:
+      self.frozen.zero_()
+      return
+    g = self.grid
+    levels = np.asarray(levels, np.int32)
+    if levels.shape != (io.nworld,) or levels.min() < 0 or levels.max() >= g.nrow:
+      raise ValueError(f"set_tiles: levels must be ({io.nworld},) in [0, {g.nrow})")
+    self.level.assign(levels)
+    if kinds is not None:
+      kinds = np.asarray(kinds, np.int32)
+      if kinds.shape != (io.nworld,) or kinds.min() < 0 or kinds.max() >= g.ncol:
+        raise ValueError(f"set_tiles: kinds must be ({io.nworld},) in [0, {g.ncol})")
+      self.world_kind.assign(kinds)
+    self.frozen.fill_(1)
 
   def level_counts(self) -> np.ndarray:
     """(nrow,) worlds per terrain level now (host; synchronises)."""

@@ -165,3 +165,46 @@ def test_suite_refuses_a_duration_shorter_than_a_policy_step_and_bad_values():
     suite.SuiteConfig(max_v_xy_error=float("nan")).validate()
   with pytest.raises(ValueError, match=r"--suite-config.trials must be >= 1, got 0"):
     suite.SuiteConfig(trials=0).validate()
+
+
+def test_terrain_suite_walks_every_tile_and_gives_the_worlds_back_to_the_curriculum():
+  """The rough-terrain suite on a tiny g1-rough env with a standing (zero-action) policy: one case
+  per (level, kind) tile with its trials, the kick and the protocol at medium difficulty, each
+  world held on its tile while the suite runs, and the curriculum on again afterwards."""
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.suite import ROUGH_PUSH, SuiteConfig, run_terrain_suite, terrain_layout, terrain_suite_worlds
+  from catwarp.tasks import make_task
+  from catwarp.terrain import TerrainConfig
+
+  terrain = TerrainConfig(kinds=("flat", "perlin", "stairs_down"), levels=2, tile_size=4.0, platform=1.0)
+  cfg = SuiteConfig(trials=3, protocol_trials=4, tile_trials=2, duration_s=0.4, settle_s=0.1, push_time_s=0.2,
+                    push_window_s=0.2)  # fmt: skip
+  n = terrain_suite_worlds(cfg, 3, 2)
+  assert n == 2 * 3 * 2 + 3 + 4
+  cases, sizes, levels, kinds = terrain_layout(cfg, terrain.kinds, 2)
+  assert [c.name for c in cases[:3]] == ["flat L0", "perlin L0", "stairs_down L0"] and sizes[:6] == [2] * 6
+  assert levels[12:].tolist() == [1] * 7  # the kick and the protocol at medium difficulty (2 // 2)
+  assert kinds[15:].tolist() == [0, 1, 0, 1]  # the protocol over the paper's kinds present (flat, perlin)
+  task = make_task("g1-rough", terrain=terrain)
+  env = Env(task, EnvConfig(nworld=n, device="cpu", seed=1, stagger_episodes=False, episode_length_s=2.0))
+
+  class Standing:
+    def mu(self, obs):
+      return torch.zeros(obs.shape[0], task.num_actions)
+
+  r = run_terrain_suite(env, Standing(), cfg)
+  assert int(task.frozen.numpy()[0]) == 0  # the curriculum is back
+  np.testing.assert_array_equal(task.level.numpy(), levels)  # each world walked its tile
+  np.testing.assert_array_equal(task.world_kind.numpy(), kinds)
+  centres = task.grid.tile_centres()[levels * 3 + kinds]
+  assert np.all(np.abs(task.spawn_origin.numpy() - centres) <= 0.4 * terrain.platform + 1e-5)
+  names = [c["name"] for c in r["cases"]]
+  assert len(names) == 8 and names[-2:] == [ROUGH_PUSH.name, "paper protocol"]
+  assert all(c["trials"] == s for c, s in zip(r["cases"], sizes))
+  t = r["terrain"]
+  assert t["medium_level"] == 1 and set(t["by_kind"]) == set(terrain.kinds)
+  assert all(len(v["falls"]) == 2 and len(v["v_xy_error"]) == 2 for v in t["by_kind"].values())
+  # a robot that stands does not track 0.6 m/s: the tracking target fails, whatever the falls
+  assert not r["passed"]["medium_v_xy_error"] and not r["passed"]["walks"]
+  assert r["cases"][0]["v_xy_error"] == pytest.approx(0.6, abs=0.15)
