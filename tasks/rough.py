@@ -14,7 +14,6 @@ import warp as wp
 from catwarp.config import require, require_finite
 from catwarp.env import Metric, TaskBuffers
 from catwarp.kernels import curriculum as curriculum_k
-from catwarp.kernels import locomotion as loco_k
 from catwarp.kernels import privileged as priv_k
 from catwarp.kernels import pushes as push_k
 from catwarp.randomize import FIELDS, RandomizeConfig, randomize
@@ -216,14 +215,7 @@ class RoughVelocityTask(VelocityTask):
     then obs = those inputs plus noise (obs is critic_obs itself when neither is asked for)."""
     o, n, k = self.observation, io.nworld, int(only_reset)
     clean = io.critic_obs
-    wp.launch(
-      loco_k.observation_kernel,
-      n,
-      inputs=[
-        self.num_actions, self.nfeet, self.phase_offset, self.qadr, self.dadr, self.q0, k, io.d.qpos, io.d.qvel,
-        io.last_actions, self.phase, self.command, io.done, clean,
-      ],
-    )  # fmt: skip
+    self.write_observation(io, only_reset, clean)
     if o.privileged:
       wp.launch(
         priv_k.privileged_kernel,

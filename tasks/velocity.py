@@ -269,12 +269,16 @@ class VelocityTask:
     wp.launch(loco_k.phase_kernel, n, inputs=[io.policy_dt / c.gait_period_s, self.phase])
 
   def observe(self, io: TaskBuffers, only_reset: bool) -> None:
+    self.write_observation(io, only_reset, io.obs)
+
+  def write_observation(self, io: TaskBuffers, only_reset: bool, out: wp.array) -> None:
+    """The actor's observation into out[:, :num_obs] (obs, or a larger critic buffer's first columns)."""
     wp.launch(
       loco_k.observation_kernel,
       io.nworld,
       inputs=[
         self.num_actions, self.nfeet, self.phase_offset, self.qadr, self.dadr, self.q0, int(only_reset), io.d.qpos,
-        io.d.qvel, io.last_actions, self.phase, self.command, io.done, io.obs,
+        io.d.qvel, io.last_actions, self.phase, self.command, io.done, out,
       ],
     )  # fmt: skip
 
