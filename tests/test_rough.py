@@ -107,3 +107,27 @@ def test_noise_and_privileged_inputs_can_be_turned_off():
   task = make_task("g1-rough", terrain=terrain, observation=ObservationConfig(noise=False, privileged=False))
   env = Env(task, EnvConfig(nworld=2, device="cpu", seed=0, graph=False))
   assert task.num_critic_obs == task.num_obs and env.critic_obs is env.obs  # one buffer, as on flat ground
+
+
+def test_contact_overflow_on_terrain_is_caught():
+  """Feet on a heightfield make several contacts each: with a contact pool far too small for them,
+  every world's overflow is counted (Stat.OVERFLOW_WORLDS) and the world reset, not silently
+  truncated; with g1-rough's default pool, nothing overflows on the same ground."""
+  import torch
+
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.kernels.mdp import Stat
+  from catwarp.tasks import make_task
+
+  terrain = TerrainConfig(**{**SMALL, "kinds": ("checker",), "levels": 1, "tile_size": 4.0, "platform": 0.0})
+  counts = {}
+  for nconmax in (1, None):
+    env = Env(make_task("g1-rough", terrain=terrain), EnvConfig(nworld=3, device="cpu", seed=0, nconmax=nconmax))
+    for _ in range(4):
+      env.step(torch.zeros((3, 12)))
+    stats, _ = env.pop_stats()  # summed over the worlds
+    counts[nconmax] = stats[Stat.OVERFLOW_WORLDS]
+    steps = stats[Stat.STEPS]
+  assert counts[1] == steps == 12  # every world-step overflowed and was counted
+  assert counts[None] == 0
