@@ -2,7 +2,7 @@
 # Issue 3's GPU evidence on a machine staged as bench/README.md says (catwarp's site folder on
 # PYTHONPATH, mjlab's in $MJSITE and $MJBACK). Writes everything under OUT; runs the phases named
 # (default: all, in this order), so that a phase can start while the next one's files still travel.
-#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart] [solo] [rough]
+#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart] [solo] [rough] [speed]
 # NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
 # VARIANT_NWORLD (the compile/eager/foreach/bf16/update phases' sizes, default "4096 8192"), STEPS, TRAIN_S, MJSITE,
 # MJBACK override the defaults; PEER_JSON names the throughput JSON in OUT that the peer phase reuses
@@ -19,7 +19,9 @@
 # solo: bench/train_eval.py on solo12-flat into OUT/solo12, SOLO_S seconds of training (default 240).
 # rough: g1-rough beside g1-flat in the throughput bench at VARIANT_NWORLD, the terrain's regeneration
 # time (bench/terrain_regen.py), then ROUGH_S seconds (default 600) of g1-rough training and the rough
-# suite into OUT/g1_rough.
+# suite into OUT/g1_rough. speed: the throughput bench at VARIANT_NWORLD on the working tree, then on an
+# older commit's library (OLD_PACK, default /tmp/stage/old.tgz, made by bench/stage_old_tree.sh and
+# laid out by bench/old_site.sh), same flags, same machine: OUT/throughput_new.json, throughput_old.json.
 set -uo pipefail
 out=${1:?output folder}
 shift
@@ -28,7 +30,7 @@ mkdir -p "$out"
 : "${MJSITE:=/tmp/mjsite}" "${MJBACK:=/tmp/mjback}" "${TRAIN_S:=240}" "${STEPS:=100}"
 step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
 for phase in $phases; do  # every name checked before anything runs
-  case $phase in tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|solo|rough) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
+  case $phase in tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|solo|rough|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
 done
 run_phase() {
   case $1 in
@@ -82,6 +84,12 @@ run_phase() {
       done
       python3 bench/terrain_regen.py --out "$out/terrain_regen.json" > "$out/terrain_regen.txt" 2>&1 || return 1
       python3 bench/train_eval.py --task g1-rough --nworld 4096 --max-time-s "${ROUGH_S:-600}" --out "$out/g1_rough" > "$out/g1_rough.txt" 2>&1 ;;
+    speed)  # the working tree beside an older commit, one after the other on this machine
+      bash bench/old_site.sh "${OLD_PACK:-/tmp/stage/old.tgz}" /tmp/site_old > "$out/old_site.txt" 2>&1 || return 1
+      python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline \
+        --out "$out/throughput_new.json" > "$out/throughput_new.txt" 2>&1 || return 1
+      (cd /tmp && PYTHONPATH=/tmp/site_old python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} \
+        --steps "$STEPS" --no-baseline --out "$out/throughput_old.json") > "$out/throughput_old.txt" 2>&1 ;;
     coldstart)  # a first run on a fresh machine, with and without the parallel module compilation
       python3 bench/cold_start.py --workers 0 8 --out "$out/cold_start" > "$out/cold_start.txt" 2>&1 ;;
   esac
