@@ -50,6 +50,9 @@ class Metric:
   label: str
   doc: str
   """What it is, with its unit: for the console's legend."""
+  console: bool = True
+  """Printed in the console's iteration line (off: TensorBoard and the run's history only, for
+  figures that come in families, such as the share of worlds on each terrain level)."""
 
 
 @dataclasses.dataclass(frozen=True)

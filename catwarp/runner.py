@@ -599,7 +599,7 @@ class Runner:
     if self.run_cfg.console and self.dist.is_main:
       if len(self.history) == 1:  # once: what the short names and figures mean
         terms = [t.name for t in self.env.task.layout.terms]
-        metrics = "".join(f"{m.label} {m.doc}, " for m in self.env.task.metrics)
+        metrics = "".join(f"{m.label} {m.doc}, " for m in self.env.task.metrics if m.console)
         print(
           f"legend: r reward per step, {metrics}delta mean CaT delta, "
           "ep mean episode length (- before any episode ended); violated constraint elements per 100 "
@@ -610,7 +610,7 @@ class Runner:
           flush=True,
         )
       viol = " ".join(f"{_abbrev(k[10:])}={100 * v:.1f}" for k, v in row.items() if k.startswith("violation/"))
-      task = " ".join(f"{m.label} {row[m.name]:.3f}" for m in self.env.task.metrics)
+      task = " ".join(f"{m.label} {row[m.name]:.3f}" for m in self.env.task.metrics if m.console)
       parts = [f"it {self.iteration:5d}", f"{row['env_steps_per_s']:9.0f} steps/s", f"r {row['reward']:.3f}", task,
                f"delta {row['delta']:.3f}", f"ep {_seconds(row['episode_length_s'])}", f"viol/100 {viol}"]  # fmt: skip
       print(" | ".join(p for p in parts if p) + _mjw_flags(row), flush=True)

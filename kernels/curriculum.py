@@ -63,15 +63,23 @@ def terrain_curriculum_kernel(
 
 @wp.kernel
 def walk_clock_kernel(
-  # In:
+  # Model:
   metric_col: int,
+  share_col: int,
+  nrow: int,
+  # In:
   level_in: wp.array(dtype=int),
   # In/out:
   walk_steps_inout: wp.array(dtype=int),
   # Out:
   metrics_out: wp.array2d(dtype=float),
 ):
-  """Every policy step: one more step walked on this tile, and the world's level as a metric."""
+  """Every policy step (nworld,): one more step walked on this tile; the world's level as the
+  metric at metric_col, and as a one-hot over the levels at share_col..share_col+nrow-1 (their means
+  are the share of worlds on each level)."""
   w = wp.tid()
   walk_steps_inout[w] = walk_steps_inout[w] + 1
-  metrics_out[w, metric_col] = float(level_in[w])
+  level = level_in[w]
+  metrics_out[w, metric_col] = float(level)
+  for k in range(nrow):
+    metrics_out[w, share_col + k] = float(int(k == level))

@@ -162,6 +162,10 @@ class RoughVelocityTask(VelocityTask):
         scale[self.obs_layout[term]] = value
     self.noise_scale_np = scale
     self.grid = TerrainGrid(sections.terrain)
+    self.metrics = type(self).metrics + tuple(
+      Metric(f"terrain_share_L{k}", f"L{k}", f"share of worlds on terrain level {k}", console=False)
+      for k in range(self.grid.nrow)
+    )  # the level distribution, per iteration in TensorBoard (train/terrain_share_L*)
 
   def build_model(self) -> mujoco.MjModel:
     """The robot without its floor, the tiles and their border; the tiles' heights written in."""
@@ -198,7 +202,9 @@ class RoughVelocityTask(VelocityTask):
   def evaluate(self, io: TaskBuffers) -> None:
     super().evaluate(io)
     wp.launch(
-      curriculum_k.walk_clock_kernel, io.nworld, inputs=[self.level_metric, self.level, self.walk_steps, io.metrics]
+      curriculum_k.walk_clock_kernel,
+      io.nworld,
+      inputs=[self.level_metric, self.level_metric + 2, self.grid.nrow, self.level, self.walk_steps, io.metrics],
     )
     p = self.pushes
     wp.launch(

@@ -1,6 +1,7 @@
 """g1-rough on Warp's CPU device: the terrain curriculum in a scripted reset."""
 
 import numpy as np
+import pytest
 import warp as wp
 from test_terrain import SMALL
 
@@ -131,3 +132,31 @@ def test_contact_overflow_on_terrain_is_caught():
     steps = stats[Stat.STEPS]
   assert counts[1] == steps == 12  # every world-step overflowed and was counted
   assert counts[None] == 0
+
+
+def test_the_level_distribution_is_logged_as_metrics():
+  """terrain_share_L* (not printed in the console line) are the shares of world-steps on each
+  level: they sum to 1 and follow the levels the worlds are on; terrain_level is their mean."""
+  import torch
+
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.kernels.mdp import Stat
+  from catwarp.tasks import make_task
+  from catwarp.tasks.rough import CurriculumConfig
+
+  terrain = TerrainConfig(**{**SMALL, "kinds": ("flat",), "levels": 3, "tile_size": 4.0})
+  task = make_task("g1-rough", terrain=terrain, curriculum=CurriculumConfig(max_init_level=2))
+  env = Env(task, EnvConfig(nworld=6, device="cpu", seed=4, graph=False, stagger_episodes=False))
+  names = [m.name for m in task.metrics]
+  assert names[-3:] == ["terrain_share_L0", "terrain_share_L1", "terrain_share_L2"]
+  assert not any(m.console for m in task.metrics[-3:]) and all(m.console for m in task.metrics[:-3])
+  env.pop_stats()
+  levels = task.level.numpy().copy()
+  for _ in range(3):
+    env.step(torch.zeros((6, 12)))
+  stats, _ = env.pop_stats()
+  mean = {n: stats[Stat.SIZE + j] / stats[Stat.STEPS] for j, n in enumerate(names)}
+  shares = np.array([mean[f"terrain_share_L{k}"] for k in range(3)])
+  np.testing.assert_allclose(shares, np.bincount(levels, minlength=3) / 6, atol=1e-6)  # no reset in 3 steps
+  assert mean["terrain_level"] == pytest.approx(float(levels.mean()), abs=1e-6)
