@@ -341,6 +341,18 @@ BAD_INPUT = [
     "--velocity.single-axis-fraction must lie in [0, 1], got 1.5",
   ),
   (["g1-flat", "--robot.timestep", "0"], "--robot.timestep must be > 0, got 0.0"),
+  (
+    ["g1-rough", "--terrain.resolution", "0.3"],
+    "--terrain.resolution must divide --terrain.tile-size into 2 to 1000 cells",
+  ),
+  (
+    ["g1-rough", "--randomize.friction", "1", "0.5"],
+    "--randomize.friction must be (lo, hi) with lo <= hi, got (1.0, 0.5)",
+  ),
+  (["g1-rough", "--pushes.interval-s", "0"], "--pushes.interval-s must be > 0, got 0.0"),
+  (["g1-rough", "--curriculum.max-init-level", "-1"], "--curriculum.max-init-level must be >= 0, got -1"),
+  (["g1-rough", "--observation.scan-resolution", "0"], "--observation.scan-resolution must be > 0, got 0.0"),
+  (["g1-flat", "--terrain.levels", "3"], "--terrain.levels is an option of the g1-rough task, not of g1-flat"),
   (["--velocity.h-min", "0.3"], "--velocity.h-min is an option of the g1-flat task, not of cartpole"),
   (["g1-flat", "--cartpole.x-lim", "0.3"], "--cartpole.x-lim is an option of the cartpole task, not of g1-flat"),
   (["--task", "g1-flat"], "the task is a subcommand: catwarp train g1-flat [OPTIONS]"),
