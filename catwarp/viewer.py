@@ -1,7 +1,9 @@
 """Browser viewer of policy rollouts with viser: `catwarp view --checkpoint runs/<run>`.
 
 Each shown world's collision geoms (capsules, spheres, boxes) become viser meshes whose poses are
-updated from MuJoCo-Warp's geom_xpos / geom_xmat after every policy step.
+updated from MuJoCo-Warp's geom_xpos / geom_xmat after every policy step. The world body's geoms
+(a terrain's heightfield tiles and border boxes) are drawn once; on a terrain every shown world is
+drawn where it walks, on flat ground the worlds are set `spacing` apart.
 """
 
 from __future__ import annotations
@@ -29,6 +31,27 @@ def geom_mesh(mjm: mujoco.MjModel, g: int) -> trimesh.Trimesh | None:
   return None
 
 
+def hfield_mesh(mjm: mujoco.MjModel, g: int, stride: int = 2) -> trimesh.Trimesh:
+  """The surface of heightfield geom g in its own frame, every `stride`-th vertex of its grid (row r
+  along y, column c along x, z = value x size[2], as MuJoCo reads it); two triangles per cell."""
+  h = int(mjm.geom_dataid[g])
+  nr, nc = int(mjm.hfield_nrow[h]), int(mjm.hfield_ncol[h])
+  sx, sy, sz, _ = mjm.hfield_size[h]
+  adr = int(mjm.hfield_adr[h])
+  z = mjm.hfield_data[adr : adr + nr * nc].reshape(nr, nc)
+  rows, cols = np.arange(0, nr, stride), np.arange(0, nc, stride)
+  if rows[-1] != nr - 1:
+    rows = np.append(rows, nr - 1)
+  if cols[-1] != nc - 1:
+    cols = np.append(cols, nc - 1)
+  y, x = np.meshgrid(-sy + 2 * sy * rows / (nr - 1), -sx + 2 * sx * cols / (nc - 1), indexing="ij")
+  verts = np.stack([x.ravel(), y.ravel(), (z[np.ix_(rows, cols)] * sz).ravel()], 1)
+  m, n = len(rows), len(cols)
+  i = (np.arange(m - 1)[:, None] * n + np.arange(n - 1)[None, :]).ravel()
+  faces = np.concatenate([np.stack([i, i + 1, i + n + 1], 1), np.stack([i, i + n + 1, i + n], 1)])
+  return trimesh.Trimesh(vertices=verts, faces=faces, process=False)
+
+
 def mats_to_wxyz(mats: np.ndarray) -> np.ndarray:
   """(n, 3, 3) rotation matrices -> (n, 4) unit quaternions (w, x, y, z)."""
   out = np.empty((mats.shape[0], 4))
@@ -43,11 +66,27 @@ class RolloutViewer:
   def __init__(self, env, nshow: int = 4, spacing: float = 1.5, host: str = "0.0.0.0", port: int = 8080):
     import viser
 
-    self.env, self.nshow, self.spacing = env, min(nshow, env.nworld), spacing
-    self.server = viser.ViserServer(host=host, port=port, verbose=False)
-    self.server.scene.add_grid("/ground", width=20, height=20, cell_size=0.5)
     mjm = env.mjm
-    self.geoms = [g for g in range(mjm.ngeom) if int(mjm.geom_type[g]) in _PRIMITIVES]
+    self.terrain = mjm.nhfield > 0  # worlds walk on tiles of their own: drawn where they are
+    self.env, self.nshow, self.spacing = env, min(nshow, env.nworld), 0.0 if self.terrain else spacing
+    self.server = viser.ViserServer(host=host, port=port, verbose=False)
+    if not self.terrain:
+      self.server.scene.add_grid("/ground", width=20, height=20, cell_size=0.5)
+    static = mjm.geom_bodyid == 0
+    self.statics = []  # the world body's geoms, once: heightfield tiles, border boxes
+    for g in np.flatnonzero(static):
+      kind = int(mjm.geom_type[g])
+      mesh = hfield_mesh(mjm, g) if kind == mujoco.mjtGeom.mjGEOM_HFIELD else geom_mesh(mjm, g)
+      if mesh is None:
+        continue
+      color = tuple(int(255 * c) for c in mjm.geom_rgba[g][:3])
+      wxyz = tuple(float(q) for q in mjm.geom_quat[g])
+      self.statics.append(
+        self.server.scene.add_mesh_simple(
+          f"/static/geom{g}", mesh.vertices, mesh.faces, color=color, position=tuple(mjm.geom_pos[g]), wxyz=wxyz
+        )
+      )
+    self.geoms = [g for g in range(mjm.ngeom) if int(mjm.geom_type[g]) in _PRIMITIVES and not static[g]]
     self.handles = []
     for w in range(self.nshow):
       row = []

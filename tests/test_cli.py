@@ -230,3 +230,40 @@ def test_mats_to_wxyz_matches_a_known_rotation():
   c, s = np.cos(0.5), np.sin(0.5)
   rz = np.array([[[c, -s, 0], [s, c, 0], [0, 0, 1]]])  # 0.5 rad about z
   np.testing.assert_allclose(mats_to_wxyz(rz)[0], [np.cos(0.25), 0, 0, np.sin(0.25)], atol=1e-12)
+
+
+def test_heightfield_mesh_matches_the_tiles_and_the_viewer_draws_the_terrain_once():
+  import socket
+
+  import mujoco
+  import numpy as np
+
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.tasks import make_task
+  from catwarp.terrain import TerrainConfig
+  from catwarp.viewer import RolloutViewer, hfield_mesh
+
+  terrain = TerrainConfig(kinds=("slope", "checker"), levels=1, tile_size=2.0, resolution=0.1, platform=0.5, border=1.0)
+  env = Env(make_task("g1-rough", terrain=terrain), EnvConfig(nworld=2, device="cpu", graph=False))
+  mjm = env.mjm
+  g = mjm.geom("terrain_0_slope").id
+  mesh = hfield_mesh(mjm, g, stride=1)
+  assert len(mesh.vertices) == 21 * 21 and len(mesh.faces) == 2 * 20 * 20
+  d = mujoco.MjData(mjm)
+  mujoco.mj_forward(mjm, d)
+  geomid = np.zeros(1, np.int32)
+  for x, y, z in mesh.vertices[::37]:  # a vertex, in the world: where MuJoCo's ray meets the tile
+    px, py, pz = np.array([x, y, z]) + mjm.geom_pos[g]
+    dist = mujoco.mj_ray(mjm, d, np.array([px + 1e-4, py + 2e-4, 5.0]), np.array([0.0, 0.0, -1.0]), None, 1, -1, geomid)
+    assert 5.0 - dist == pytest.approx(pz, abs=2e-3)
+  with socket.socket() as s:
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+  viewer = RolloutViewer(env, nshow=2, host="127.0.0.1", port=port)
+  try:
+    assert viewer.terrain and viewer.spacing == 0.0
+    assert len(viewer.statics) == 2 + 4  # two tiles and the four border boxes, once
+    assert all(mjm.geom_bodyid[k] != 0 for k in viewer.geoms)  # the robots' geoms, per world
+  finally:
+    viewer.close()
