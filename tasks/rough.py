@@ -1,6 +1,8 @@
 """Velocity tracking on the rough-terrain grid (paper Sec. V-A) for any legged RobotDescription:
 VelocityTask's rewards and constraints, measured above the heightfield tiles of catwarp/terrain.py,
-with the terrain curriculum of kernels/curriculum.py choosing each world's tile at every reset."""
+with the terrain curriculum of kernels/curriculum.py choosing each world's tile at every reset, and
+the paper's learning features as option sections: pushes, domain randomisation, actor noise and a
+privileged critic (Sec. IV-E)."""
 
 from __future__ import annotations
 
@@ -125,7 +127,8 @@ class RoughSections(VelocitySections):
 class RoughVelocityTask(VelocityTask):
   """VelocityTask on the terrain grid: the robot's spec without its floor plus the tiles, the
   ground query over them, the curriculum in reset, pushes after each step and per-world physical
-  parameters (catwarp/randomize.py). Adds the metrics terrain_level and push_rate."""
+  parameters (catwarp/randomize.py), actor noise and the privileged critic (kernels/privileged.py).
+  Adds the metrics terrain_level, push_rate and terrain_share_L<k> (one per level, not printed)."""
 
   batched_fields = FIELDS
   warp_modules = VelocityTask.warp_modules + (
