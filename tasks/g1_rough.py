@@ -13,8 +13,11 @@ from catwarp.tasks.rough import RoughSections, RoughVelocityTask
 class G1RoughConfig(RoughSections):
   """The option sections of the g1-rough task (VelocityConfig's defaults are the G1's)."""
 
-  robot: G1Options = dataclasses.field(default_factory=G1Options)
-  """Simulation options of the G1 model (its floor plane is left out: the terrain is the ground)."""
+  robot: G1Options = dataclasses.field(default_factory=lambda: G1Options(iterations=8))
+  """Simulation options of the G1 model (its floor plane is left out: the terrain is the ground).
+  8 Newton iterations, not 5: feet on heightfield prisms make more contacts, and on the CPU (16
+  worlds, N(0, 0.5) actions, 40 steps) 27.2 % of world-steps reached the solver's limit with 5 and
+  0.6 % with 8 (flat ground: 9.2 % and 0 %)."""
 
 
 G1_ROUGH = TaskEntry(
