@@ -151,6 +151,7 @@ class TerrainGrid:
     self.tile_difficulty = (level / max(self.nrow - 1, 1)).astype(np.float32)
     self.origin = np.array([-0.5 * self.ncol * cfg.tile_size, -0.5 * self.nrow * cfg.tile_size], np.float32)
     self.hfield_adr0: int | None = None  # set by fill()
+    self._tiles: dict[str, list[wp.array]] = {}  # device -> (kind, difficulty, hfield address) per tile
 
   def tile_centres(self) -> np.ndarray:
     """(ntile, 2) x, y of each tile's centre, m."""
@@ -219,12 +220,14 @@ class TerrainGrid:
   def _launch(self, data: wp.array, device: str, seed: int) -> None:
     if self.hfield_adr0 is None:
       raise RuntimeError("terrain: fill() the compiled model first")
-    arr = lambda x, dt: wp.array(x, dtype=dt, device=device)  # noqa: E731
-    adr = self.hfield_adr0 + self.nvert**2 * np.arange(self.ntile, dtype=np.int32)
+    if device not in self._tiles:  # the per-tile inputs, uploaded once per device (not at every regeneration)
+      arr = lambda x, dt: wp.array(x, dtype=dt, device=device)  # noqa: E731
+      adr = self.hfield_adr0 + self.nvert**2 * np.arange(self.ntile, dtype=np.int32)
+      self._tiles[device] = [arr(self.tile_kind, int), arr(self.tile_difficulty, float), arr(adr, int)]
     wp.launch(
       terrain_k.terrain_kernel,
       dim=(self.ntile, self.nvert, self.nvert),
-      inputs=[self.params(seed), arr(self.tile_kind, int), arr(self.tile_difficulty, float), arr(adr, int)],
+      inputs=[self.params(seed), *self._tiles[device]],
       outputs=[data],
       device=device,
     )
