@@ -412,3 +412,33 @@ def test_terrain_regen_bench_times_the_whole_grid(tmp_path):
   assert r["warp_device"] == "cpu" and r["tiles"] == 7 and r["vertices"] == 7 * 21 * 21 and r["repeats"] == 2
   assert 0 < r["ms_min"] <= r["ms_median"] <= r["ms_max"]
   assert set(r["versions"]) == {"warp", "mujoco", "mujoco_warp", "torch"}
+
+
+def test_gpu_caches_pack_and_unpack_round_trip(tmp_path):
+  """bench/gpu_caches.sh: the compile caches packed into parts come back file for file on another
+  "machine" (another folder), the exports name them, and a folder without parts is a one-line error."""
+  script = str(pathlib.Path(__file__).parents[1] / "bench" / "gpu_caches.sh")
+  src, dst = tmp_path / "a" / "kcache", tmp_path / "b" / "kcache"
+  files = {"warp/wp_mod_abc/mod.sm90.cubin": b"\x7fELF" + bytes(range(256)) * 50, "inductor/fx/x.py": b"print(1)\n"}
+  for name, data in files.items():
+    (src / name).parent.mkdir(parents=True)
+    (src / name).write_bytes(data)
+
+  def sh(*args, root):
+    return subprocess.run(
+      ["bash", script, *args], capture_output=True, text=True, env={"PATH": "/usr/bin:/bin", "KCACHE_ROOT": str(root)}
+    )
+
+  env = sh("env", root=src)
+  assert (
+    env.returncode == 0
+    and f"WARP_CACHE_PATH={src}/warp" in env.stdout
+    and f"TORCHINDUCTOR_CACHE_DIR={src}/inductor" in env.stdout
+  )
+  assert sh("pack", str(tmp_path / "parts"), root=src).returncode == 0
+  assert [p.name for p in (tmp_path / "parts").iterdir()] == ["kcache.part-00"]
+  proc = sh("unpack", str(tmp_path / "parts"), root=dst)
+  assert proc.returncode == 0, proc.stderr
+  assert {str(p.relative_to(dst)): p.read_bytes() for p in dst.rglob("*") if p.is_file()} == files
+  bad = sh("unpack", str(tmp_path / "none"), root=dst)
+  assert bad.returncode == 2 and bad.stderr.strip() == f"gpu_caches: no kcache.part-* in {tmp_path / 'none'}"
