@@ -139,6 +139,8 @@ class RoughVelocityTask(VelocityTask):
     Metric("push_rate", "push", "share of world-steps that got a kick"),
   )
   nconmax = 64  # a sphere on a heightfield makes several contacts (one per prism it touches)
+  """Headroom: on the CPU, 8 G1 worlds on the default grid under N(0, 0.8) actions for 150 steps
+  (falling and reset 14 times) made at most 13 contacts in one world and 60 in all."""
   njmax = 256
 
   def __init__(self, description: RobotDescription, sections: RoughSections, name: str = "rough"):
