@@ -34,8 +34,10 @@ for phase in $phases; do  # every name checked before anything runs
 done
 run_phase() {
   case $1 in
-    tests)  # the captured update and rollout against the eager ones, capturable Adam against stock Adam (CUDA-only tests)
-      CATWARP_REQUIRE_CUDA=1 CUDA_VISIBLE_DEVICES=0 python3 -m pytest -q -rfs -p no:cacheprovider tests/test_cuda_graphs.py tests/test_ppo.py > "$out/gpu_tests.txt" 2>&1 ;;
+    tests)  # the captured update and rollout against the eager ones, capturable Adam against stock Adam, terrain
+      # regeneration and domain randomisation under a CUDA graph (the CUDA cases of these files; the CPU ones run too)
+      CATWARP_REQUIRE_CUDA=1 CUDA_VISIBLE_DEVICES=0 python3 -m pytest -q -rfs -p no:cacheprovider tests/test_cuda_graphs.py tests/test_ppo.py \
+        tests/test_randomize.py tests/test_terrain.py > "$out/gpu_tests.txt" 2>&1 ;;
     throughput)
       python3 -m catwarp.cli bench throughput --nworld ${NWORLD:-4096 8192 1024 16384} --steps "$STEPS" ${THROUGHPUT_ARGS:-} \
         --out "$out/throughput.json" > "$out/throughput.txt" 2>&1 ;;

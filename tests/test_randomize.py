@@ -1,11 +1,13 @@
 """Domain randomisation on Warp's CPU device: worlds really differ, and the captured step reads the
-parameters written after its capture."""
+parameters written after its capture (also on CUDA, where the capture is a CUDA graph: the GPU
+machine's tests phase runs this file)."""
 
 import dataclasses
 
 import numpy as np
 import pytest
 import torch
+import warp as wp
 
 from catwarp.config import EnvConfig
 from catwarp.env import Env
@@ -14,6 +16,10 @@ from catwarp.tasks import make_task
 from catwarp.tasks.rough import PushConfig
 from catwarp.terrain import TerrainConfig
 
+CUDA = pytest.param(
+  "cuda:0",
+  marks=pytest.mark.skipif(not (torch.cuda.is_available() and wp.is_cuda_available()), reason="needs a CUDA device"),
+)
 TERRAIN = TerrainConfig(kinds=("flat",), levels=1, tile_size=4.0, resolution=0.2, platform=1.0)
 
 
@@ -23,15 +29,16 @@ def total_mass_from_gravity(env: Env) -> np.ndarray:
   return env.d.qfrc_bias.numpy()[:, 2] / -env.mjm.opt.gravity[2]
 
 
-def test_worlds_differ_and_the_captured_step_reads_new_parameters():
+@pytest.mark.parametrize("device", ["cpu", CUDA])
+def test_worlds_differ_and_the_captured_step_reads_new_parameters(device):
   cfg = RandomizeConfig(base_mass_add=(0.0, 10.0))
   task = make_task("g1-rough", terrain=TERRAIN, pushes=PushConfig(mode="off"), randomize=cfg)
   n = 4
-  env = Env(task, EnvConfig(nworld=n, device="cpu", seed=5))
+  env = Env(task, EnvConfig(nworld=n, device=device, seed=5))
   assert env.graph is not None  # every step below replays the graph captured at construction
   mjm, m, p = env.mjm, env.m, task.parameters
   base = mjm.body("pelvis").id
-  mass = m.body_mass.numpy().copy()  # numpy() of a CPU array is a view
+  mass = m.body_mass.numpy().copy()  # numpy() of a CPU array is a view (of a CUDA one, a copy)
   assert mass.shape == (n, mjm.nbody)
   np.testing.assert_allclose(mass[:, base] - mjm.body_mass[base], p["base_mass_add"], atol=1e-5)
   assert np.ptp(mass.sum(1)) > 1.0  # the worlds' robots weigh differently
@@ -53,7 +60,7 @@ def test_worlds_differ_and_the_captured_step_reads_new_parameters():
   np.testing.assert_allclose(m.body_subtreemass.numpy()[:, 0], mass.sum(1), rtol=1e-5)  # set_const, per world
   assert np.ptp(m.dof_invweight0.numpy()[:, 2]) > 0  # the base's vertical inverse weight follows its mass
 
-  zeros = torch.zeros((n, task.num_actions))
+  zeros = torch.zeros((n, task.num_actions), device=env.torch_device)
   env.reset()
   env.step(zeros)
   np.testing.assert_allclose(total_mass_from_gravity(env), mass.sum(1), rtol=0.02)

@@ -11,6 +11,9 @@ from catwarp.kernels import ground as ground_k
 from catwarp.kernels import terrain as terrain_k
 from catwarp.terrain import TerrainConfig, TerrainGrid
 
+# regeneration is also tested on CUDA (the GPU machine's tests phase runs this file)
+CUDA = pytest.param("cuda:0", marks=pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device"))
+
 SMALL = dict(levels=3, tile_size=2.0, resolution=0.1, platform=0.5, border=1.0, perlin_cell=0.5, checker_cell=0.25,
              blocks_n=5, blocks_size_lo=0.2, blocks_size_hi=0.6, stairs_width=0.2)  # fmt: skip
 
@@ -245,12 +248,13 @@ def test_ground_query_is_bilinear_and_flat_outside_the_grid():
   assert (want == 0).sum() > 20 and (np.abs(want) > 0.01).sum() > 50  # both regions sampled
 
 
-def test_regenerating_with_another_seed_writes_in_place():
+@pytest.mark.parametrize("device", ["cpu", CUDA])
+def test_regenerating_with_another_seed_writes_in_place(device):
   cfg = TerrainConfig(**SMALL)
   grid, mjm = compiled(cfg)
-  data = wp.array(mjm.hfield_data.astype(np.float32), dtype=float, device="cpu")
+  data = wp.array(mjm.hfield_data.astype(np.float32), dtype=float, device=device)
   ptr, before = data.ptr, heights(grid, data.numpy())
-  grid.regenerate(data, seed=7, device="cpu")
+  grid.regenerate(data, seed=7, device=device)
   after = heights(grid, data.numpy())
   assert data.ptr == ptr
   x, y = local_xy(grid)
