@@ -2,7 +2,7 @@
 # Issue 3's GPU evidence on a machine staged as bench/README.md says (catwarp's site folder on
 # PYTHONPATH, mjlab's in $MJSITE and $MJBACK). Writes everything under OUT; runs the phases named
 # (default: all, in this order), so that a phase can start while the next one's files still travel.
-#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart] [solo] [rough] [speed]
+#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart] [solo] [rough] [roughcost] [speed]
 # NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
 # VARIANT_NWORLD (the compile/eager/foreach/bf16/update phases' sizes, default "4096 8192"), STEPS, TRAIN_S, MJSITE,
 # MJBACK override the defaults; PEER_JSON names the throughput JSON in OUT that the peer phase reuses
@@ -17,9 +17,10 @@
 # the baseline and three levers on turning and speed (confirm a winner over 3 seeds). coldstart:
 # bench/cold_start.py into OUT/cold_start: fresh caches, --env.compile-workers 0 and 8, cold then warm.
 # solo: bench/train_eval.py on solo12-flat into OUT/solo12, SOLO_S seconds of training (default 240).
-# rough: g1-rough beside g1-flat in the throughput bench at VARIANT_NWORLD, the terrain's regeneration
-# time (bench/terrain_regen.py), then ROUGH_S seconds (default 600) of g1-rough training and the rough
-# suite into OUT/g1_rough. speed: the throughput bench at VARIANT_NWORLD on the working tree, then on an
+# rough: ROUGH_S seconds (default 600) of g1-rough training that doubles as the soak (memory sampled
+# every minute), then the rough suite, into OUT/g1_rough (ROUGH_ARGS added). roughcost: g1-rough beside
+# g1-flat in the throughput bench at VARIANT_NWORLD, then the terrain's regeneration time
+# (bench/terrain_regen.py). speed: the throughput bench at VARIANT_NWORLD on the working tree, then on an
 # older commit's library (OLD_PACK, default /tmp/stage/old.tgz, made by bench/stage_old_tree.sh and
 # laid out by bench/old_site.sh), same flags, same machine: OUT/throughput_new.json, throughput_old.json.
 set -uo pipefail
@@ -30,7 +31,7 @@ mkdir -p "$out"
 : "${MJSITE:=/tmp/mjsite}" "${MJBACK:=/tmp/mjback}" "${TRAIN_S:=240}" "${STEPS:=100}"
 step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
 for phase in $phases; do  # every name checked before anything runs
-  case $phase in tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|solo|rough|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
+  case $phase in tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|solo|rough|roughcost|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
 done
 run_phase() {
   case $1 in
@@ -79,13 +80,15 @@ run_phase() {
         --variant "kl02=--ppo.desired-kl 0.02" >> "$out/levers.txt" 2>&1 ;;
     solo)  # Solo-12 (solo12-flat): train under a wall-time budget, then the suite
       python3 bench/train_eval.py --task solo12-flat --nworld 4096 --max-time-s "${SOLO_S:-240}" --out "$out/solo12" > "$out/solo12.txt" 2>&1 ;;
-    rough)  # rough terrain: its cost beside flat ground in one call, regeneration, a training run and its suite
+    rough)  # rough terrain: a training run sampled as a soak, then its suite
+      python3 bench/train_eval.py --task g1-rough --nworld 4096 --max-time-s "${ROUGH_S:-600}" --sample-memory-s 60 \
+        ${ROUGH_ARGS:-} --out "$out/g1_rough" > "$out/g1_rough.txt" 2>&1 ;;
+    roughcost)  # rough terrain's cost beside flat ground in one call, and the terrain's regeneration
       for task in g1-rough g1-flat; do
         python3 -m catwarp.cli bench throughput --task "$task" --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline \
           --out "$out/throughput_$task.json" > "$out/throughput_$task.txt" 2>&1 || return 1
       done
-      python3 bench/terrain_regen.py --out "$out/terrain_regen.json" > "$out/terrain_regen.txt" 2>&1 || return 1
-      python3 bench/train_eval.py --task g1-rough --nworld 4096 --max-time-s "${ROUGH_S:-600}" --out "$out/g1_rough" > "$out/g1_rough.txt" 2>&1 ;;
+      python3 bench/terrain_regen.py --out "$out/terrain_regen.json" > "$out/terrain_regen.txt" 2>&1 ;;
     speed)  # the working tree beside an older commit, one after the other on this machine
       bash bench/old_site.sh "${OLD_PACK:-/tmp/stage/old.tgz}" /tmp/site_old > "$out/old_site.txt" 2>&1 || return 1
       python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline \

@@ -5,14 +5,18 @@
 Writes OUT/summary.json (device, versions, nworld, env-steps/s, training and warm-up wall time, the
 evaluation suite of catwarp/suite.py with the paper's protocol as one of its cases, the learning's
 stability figures, pass/fail against the targets), OUT/curve.png and OUT/model.pt.
+With --sample-memory-s S the training doubles as a soak (bench/soak.py's figures and verdicts in
+summary.json's `soak`, OUT/soak.png): host RSS and device memory every S seconds while it trains.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import pathlib
 import shutil
 import sys
+import threading
 import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
@@ -49,13 +53,16 @@ def stability(history: list[dict]) -> dict:
 
 
 def plot_curve(history: list[dict], path: pathlib.Path) -> None:
+  """Tracking and reward, delta and falls, violations, the update; with a terrain, a fifth panel of
+  the share of worlds on each level (stacked) and their mean level over time."""
   import matplotlib
 
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
 
   t = [h["elapsed_s"] / 60 for h in history]
-  fig, axes = plt.subplots(1, 4, figsize=(18, 3.8))
+  shares = sorted((k for k in history[-1] if k.startswith("terrain_share_L")), key=lambda k: int(k[15:]))
+  fig, axes = plt.subplots(1, 4 + bool(shares), figsize=(18 + 4.5 * bool(shares), 3.8))
   axes[0].plot(t, [h["track_lin"] for h in history], label="lin. tracking term of r_vel")
   axes[0].plot(t, [h["reward"] for h in history], label="reward / step")
   axes[0].axhline(TARGETS["track_lin"], color="k", ls=":", lw=0.8)
@@ -71,6 +78,13 @@ def plot_curve(history: list[dict], path: pathlib.Path) -> None:
       axes[3].plot(t, [max(h[key], 1e-6) for h in history], label=key)
   axes[3].set_yscale("log")
   axes[3].set_title("PPO update", fontsize=9)
+  if shares:
+    axes[4].stackplot(t, *[[h[k] for h in history] for k in shares], labels=[k[14:] for k in shares], alpha=0.8)
+    level = axes[4].twinx()
+    level.plot(t, [h["terrain_level"] for h in history], color="k", lw=1.2)
+    level.set_ylabel("mean level", fontsize=8)
+    axes[4].set_ylim(0, 1)
+    axes[4].set_title("worlds per terrain level (mean: black)", fontsize=9)
   for ax in axes:
     ax.set_xlabel("training wall time (min)")
     ax.legend(fontsize=7)
@@ -106,6 +120,48 @@ def summarize_run(run_dir: pathlib.Path, process_wall_s: float) -> tuple[dict, l
   return figures, history
 
 
+class MemorySampler:
+  """Samples this process's host RSS and device memory every interval_s seconds on a thread, as
+  bench/soak.py does for a child process: .samples is a list of {t_s, rss_mib, gpu_mib}."""
+
+  def __init__(self, interval_s: float):
+    import os
+
+    from soak import gpu_mib, host_rss_mib
+
+    self.interval_s, self.samples, self._stop = interval_s, [], threading.Event()
+    self._read = lambda: (host_rss_mib(os.getpid()), gpu_mib(os.getpid()))
+    self._t0 = time.perf_counter()
+    self._thread = threading.Thread(target=self._run, daemon=True)
+
+  def _run(self) -> None:
+    while True:
+      rss, gpu = self._read()
+      self.samples.append({"t_s": time.perf_counter() - self._t0, "rss_mib": rss, "gpu_mib": gpu})
+      if self._stop.wait(self.interval_s):
+        return
+
+  def __enter__(self):
+    self._thread.start()
+    return self
+
+  def __exit__(self, *exc) -> None:
+    self._stop.set()
+    self._thread.join()
+
+
+def soak_figures(samples: list[dict], history: list[dict], task: str, nworld: int, out: pathlib.Path) -> dict:
+  """bench/soak.py's per-minute throughput and verdicts (its default thresholds) for these samples,
+  and OUT/soak.png."""
+  from soak import parse, per_minute, plot, verdicts
+
+  minutes = per_minute(history)
+  result = {"task": task, "nworld": nworld, "samples": samples, "throughput_per_minute": minutes}
+  result["verdicts"] = verdicts(samples, minutes, parse([])[0])
+  plot({**result, "device": environment_facts()["device"]}, out / "soak.png")
+  return result
+
+
 def suite_config(trials: int, protocol_trials: int, duration_s: float):
   """The suite's config with these sizes; a trial shorter than the defaults' times settles and is
   pushed halfway through (the CPU tests' short runs)."""
@@ -128,7 +184,10 @@ def main() -> int:
   p.add_argument("--suite-duration-s", type=float, default=20.0)
   p.add_argument("--out", default="bench/results/g1_flat")
   p.add_argument("--device", default=None)
+  p.add_argument("--sample-memory-s", type=float, default=0.0, help="a soak's memory samples every S s (0: none)")
   args, extra = p.parse_known_args()
+  if args.sample_memory_s < 0:
+    p.error("--sample-memory-s must be >= 0")
 
   import catwarp
   from catwarp import cli
@@ -142,11 +201,15 @@ def main() -> int:
     "--run.max-iterations", str(args.max_iterations), "--run.log-dir", str(out), "--run.run-name", "run",
     "--run.overwrite",  # a bench measures afresh into its OUT
   ] + (["--env.device", args.device] if args.device else []) + extra  # fmt: skip
-  code = cli.main(train_argv)
+  sampler = MemorySampler(args.sample_memory_s) if args.sample_memory_s else None
+  with sampler or contextlib.nullcontext():
+    code = cli.main(train_argv)
   if code != 0:
     return code
   # from catwarp's first import, as a `catwarp train` process would count its start-up (its imports included)
   figures, history = summarize_run(run_dir, time.perf_counter() - catwarp.STARTED)
+  if sampler:
+    figures["soak"] = soak_figures(sampler.samples, history, args.task, args.nworld, out)
   suite_cfg = suite_config(args.suite_trials, args.trials, args.suite_duration_s)
   result = evaluate_suite(str(run_dir / "model.pt"), suite_cfg, args.device)
   proto = next(r for r in result["cases"] if r["name"] == "paper protocol")

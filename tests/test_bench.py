@@ -160,10 +160,16 @@ def test_train_eval_script_writes_summary_and_curve(tmp_path):
   script = pathlib.Path(__file__).parents[1] / "bench/train_eval.py"
   args = ["--nworld", "4", "--max-time-s", "3", "--trials", "2", "--suite-trials", "1", "--suite-duration-s", "1",
           "--device", "cpu", "--out", str(tmp_path), "--ppo.horizon", "4", "--ppo.minibatch-size", "8", "--ppo.epochs", "1",
-          "--run.no-console"]  # fmt: skip
+          "--run.no-console", "--sample-memory-s", "0.5"]  # fmt: skip
   proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
   assert proc.returncode == 0, proc.stderr[-2000:]
   summary = json.loads((tmp_path / "summary.json").read_text())
+  # the training doubles as a soak: memory sampled while it ran, throughput per minute, the verdicts
+  soak = summary["soak"]
+  assert len(soak["samples"]) >= 4 and min(s["rss_mib"] for s in soak["samples"]) > 50
+  assert soak["throughput_per_minute"][0]["iterations"] == summary["iterations"]
+  assert set(soak["verdicts"]) >= {"gpu_flat", "rss_flat", "throughput_steady"}
+  assert (tmp_path / "soak.png").stat().st_size > 1000
   assert summary["device"] == "cpu" and summary["nworld"] == 4 and summary["iterations"] > 2
   assert summary["protocol"]["trials"] == 2 and summary["protocol"]["name"] == "paper protocol"
   assert set(summary["passed"]) >= {"track_lin", "falls", "train_time", "suite_walks"}
@@ -186,6 +192,29 @@ def test_stability_finds_the_largest_drop_after_reaching_the_threshold():
   assert s["first_reached_s"] == 2.0 and s["max_drop_after_reached"] == pytest.approx(0.2) and s["collapsed"]
   assert s["approx_kl_median"] == pytest.approx(0.055) and s["approx_kl_max"] == pytest.approx(0.07)
   assert te.stability(hist[:2])["max_drop_after_reached"] is None  # never reached 0.7
+
+
+def test_curve_draws_the_terrain_levels_when_the_history_has_them(tmp_path):
+  te = _bench_module("train_eval")
+  row = {
+    "track_lin": 0.5,
+    "reward": 1.0,
+    "delta": 0.01,
+    "fall_rate": 0.001,
+    "violation/torque": 0.01,
+    "approx_kl": 0.01,
+  }
+  flat = [{**row, "elapsed_s": 60.0 * i} for i in range(3)]
+  rough = [
+    {**r, "terrain_level": 1.0 + i, "terrain_share_L0": 0.5, "terrain_share_L1": 0.5} for i, r in enumerate(flat)
+  ]
+  te.plot_curve(flat, tmp_path / "flat.png")
+  te.plot_curve(rough, tmp_path / "rough.png")
+  from PIL import Image
+
+  # a fifth panel for the levels: the same height, a wider figure
+  (wf, hf), (wr, hr) = Image.open(tmp_path / "flat.png").size, Image.open(tmp_path / "rough.png").size
+  assert hf == hr and wr > wf * 1.2
 
 
 def test_time_to_walk_measures_resumes_and_stops_at_the_first_budget_that_walks(tmp_path, monkeypatch):
