@@ -1,57 +1,33 @@
 """Table I constraints as per-world, per-element violations: c > 0 is violated.
 
-`c` has shape (nworld, ncstr) with the element layout of `locomotion_layout`, whose offsets the
-kernel takes as arguments (`Layout.offsets`), so the layout is the one place a term is placed. The
-base is a free joint (see locomotion.py); feet come from feet.py as (nworld, nfeet) buffers.
+`c` has shape (nworld, ncstr) with the element layout of `locomotion_layout`; the kernel reads where
+each term starts from a ConstraintOffsets that `Layout.offsets` fills from that layout, so the
+layout is the one place a term is placed. A new term is a `Term` in `locomotion_layout`, a field of
+ConstraintOffsets (and of ConstraintLimits for its limit) and its lines in the kernel body
+(docs/extending.md). The base is a free joint (see locomotion.py); feet come from feet.py.
 """
-
-import dataclasses
 
 import warp as wp
 
+from catwarp.kernels.feet import FeetState
 from catwarp.kernels.ground import Ground, ground_height
-from catwarp.kernels.locomotion import base_frame
+from catwarp.kernels.layout import Layout, Term
+from catwarp.kernels.locomotion import Gait, PolicyJoints, base_frame
 
 wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
 
-
-@dataclasses.dataclass(frozen=True)
-class Term:
-  name: str
-  size: int
-  hard: bool
-  late: bool = False  # clearance/tilt: enabled from 20 % and full at 70 % of training
-
-
-@dataclasses.dataclass(frozen=True)
-class Layout:
-  """Constraint terms in the order their elements appear along the last axis of `c`."""
-
-  terms: tuple[Term, ...]
-
-  @property
-  def size(self) -> int:
-    return sum(t.size for t in self.terms)
-
-  def offset(self, name: str) -> int:
-    i = 0
-    for t in self.terms:
-      if t.name == name:
-        return i
-      i += t.size
-    raise KeyError(name)
-
-  def slices(self) -> dict[str, slice]:
-    return {t.name: slice(self.offset(t.name), self.offset(t.name) + t.size) for t in self.terms}
-
-  def offsets(self) -> list[int]:
-    """The offset of every term, in layout order: the trailing arguments of the kernel that writes c."""
-    return [self.offset(t.name) for t in self.terms]
+__all__ = [
+  "ConstraintLimits",
+  "ConstraintOffsets",
+  "Layout",
+  "Term",
+  "locomotion_constraint_kernel",
+  "locomotion_layout",
+]
 
 
 def locomotion_layout(njoint: int, nfeet: int = 2) -> Layout:
-  """The G1's Table I terms, the feet's (gait, clearance, tilt) one element per foot. The order of the
-  terms is the order of the offset arguments of locomotion_constraint_kernel."""
+  """The G1's Table I terms, the feet's (gait, clearance, tilt) one element per foot."""
   return Layout(
     (
       Term("joint_upper", njoint, hard=True),
@@ -68,26 +44,41 @@ def locomotion_layout(njoint: int, nfeet: int = 2) -> Layout:
   )
 
 
+@wp.struct
+class ConstraintOffsets:
+  """Where each term of locomotion_layout starts in c (Layout.offsets fills it)."""
+
+  joint_upper: int
+  joint_lower: int
+  torque: int
+  joint_velocity: int
+  action_rate: int
+  ori: int
+  height: int
+  gait: int
+  clearance: int
+  tilt: int
+
+
+@wp.struct
+class ConstraintLimits:
+  """The task's limits (Table I) and the policy step they are judged at."""
+
+  action_rate: float  # qdot^{des,lim} on |a_t - a_{t-1}| / dt, rad/s
+  action_clip: float  # actions are clipped to +-this before use
+  dt: float  # the policy step, s
+  ori: float  # on ||^w g_xy|| of the base
+  h_min: float  # minimum base height above the ground, m
+  tilt: float  # on ||^j g_xy|| of a swinging foot
+  h_apex_min: wp.array(dtype=float)  # (1,) the swing apex minimum, m: set in place by the curriculum
+
+
 @wp.kernel
 def locomotion_constraint_kernel(
   # Model:
-  njoint: int,
-  nfeet: int,
-  phase_offset: wp.array(dtype=float),
-  qadr: wp.array(dtype=int),
-  dadr: wp.array(dtype=int),
-  actid: wp.array(dtype=int),
-  q_lower: wp.array(dtype=float),
-  q_upper: wp.array(dtype=float),
-  tau_lim: wp.array(dtype=float),
-  qdot_lim: wp.array(dtype=float),
-  action_rate_lim: float,
-  action_clip: float,
-  dt: float,
-  ori_lim: float,
-  h_min: float,
-  tilt_lim: float,
-  h_apex_min: wp.array(dtype=float),
+  joints: PolicyJoints,
+  gait: Gait,
+  lim: ConstraintLimits,
   ground: Ground,
   # Data in:
   qpos_in: wp.array2d(dtype=float),
@@ -96,50 +87,37 @@ def locomotion_constraint_kernel(
   actions_in: wp.array2d(dtype=float),
   last_actions_in: wp.array2d(dtype=float),
   phase_in: wp.array(dtype=float),
-  foot_contact_in: wp.array2d(dtype=int),
-  foot_touchdown_in: wp.array2d(dtype=int),
-  foot_last_apex_in: wp.array2d(dtype=float),
-  foot_tilt_in: wp.array2d(dtype=float),
+  feet: FeetState,
   # Out:
+  o: ConstraintOffsets,
   c_out: wp.array2d(dtype=float),
-  # Layout (Layout.offsets of locomotion_layout):
-  o_joint_upper: int,
-  o_joint_lower: int,
-  o_torque: int,
-  o_joint_velocity: int,
-  o_action_rate: int,
-  o_ori: int,
-  o_height: int,
-  o_gait: int,
-  o_clearance: int,
-  o_tilt: int,
 ):
-  """Writes c for one world (h_apex_min is (1,), set by the curriculum). Foot f's gait clock is
-  phi + 2 pi phase_offset[f]: it should stand while its sine is above 0.1 and swing below -0.1."""
+  """Writes c for one world. Foot f's gait clock is phi + 2 pi phase_offset[f]: it should swing while
+  its sine is above 0.1 and stand while it is below -0.1."""
   worldid = wp.tid()
-  for k in range(njoint):
-    q = qpos_in[worldid, qadr[k]]
-    c_out[worldid, o_joint_upper + k] = q - q_upper[k]
-    c_out[worldid, o_joint_lower + k] = q_lower[k] - q
-    c_out[worldid, o_torque + k] = wp.abs(actuator_force_in[worldid, actid[k]]) - tau_lim[k]
-    c_out[worldid, o_joint_velocity + k] = wp.abs(qvel_in[worldid, dadr[k]]) - qdot_lim[k]
-    a = wp.clamp(actions_in[worldid, k], -action_clip, action_clip)
-    c_out[worldid, o_action_rate + k] = wp.abs((a - last_actions_in[worldid, k]) / dt) - action_rate_lim
+  for k in range(joints.n):
+    q = qpos_in[worldid, joints.qadr[k]]
+    c_out[worldid, o.joint_upper + k] = q - joints.q_upper[k]
+    c_out[worldid, o.joint_lower + k] = joints.q_lower[k] - q
+    c_out[worldid, o.torque + k] = wp.abs(actuator_force_in[worldid, joints.actid[k]]) - joints.tau_lim[k]
+    c_out[worldid, o.joint_velocity + k] = wp.abs(qvel_in[worldid, joints.dadr[k]]) - joints.qdot_lim[k]
+    a = wp.clamp(actions_in[worldid, k], -lim.action_clip, lim.action_clip)
+    c_out[worldid, o.action_rate + k] = wp.abs((a - last_actions_in[worldid, k]) / lim.dt) - lim.action_rate
   g, v = base_frame(qpos_in, qvel_in, worldid)
-  c_out[worldid, o_ori] = wp.sqrt(g[0] * g[0] + g[1] * g[1]) - ori_lim
-  c_out[worldid, o_height] = h_min - (
+  c_out[worldid, o.ori] = wp.sqrt(g[0] * g[0] + g[1] * g[1]) - lim.ori
+  c_out[worldid, o.height] = lim.h_min - (
     qpos_in[worldid, 2] - ground_height(ground, qpos_in[worldid, 0], qpos_in[worldid, 1])
   )
-  for f in range(nfeet):
-    s = wp.sin(2.0 * wp.pi * (phase_in[worldid] + phase_offset[f]))
-    contact = foot_contact_in[worldid, f] != 0
-    gait = (contact and s > 0.1) or ((not contact) and s < -0.1)
-    c_out[worldid, o_gait + f] = float(gait)
+  for f in range(gait.nfeet):
+    s = wp.sin(2.0 * wp.pi * (phase_in[worldid] + gait.phase_offset[f]))
+    contact = feet.contact[worldid, f] != 0
+    wrong = (contact and s > 0.1) or ((not contact) and s < -0.1)
+    c_out[worldid, o.gait + f] = float(wrong)
     clearance = float(0.0)
-    if foot_touchdown_in[worldid, f] != 0:
-      clearance = h_apex_min[0] - foot_last_apex_in[worldid, f]
-    c_out[worldid, o_clearance + f] = clearance
+    if feet.touchdown[worldid, f] != 0:
+      clearance = lim.h_apex_min[0] - feet.last_apex[worldid, f]
+    c_out[worldid, o.clearance + f] = clearance
     tilt = float(0.0)
     if not contact:
-      tilt = foot_tilt_in[worldid, f] - tilt_lim
-    c_out[worldid, o_tilt + f] = tilt
+      tilt = feet.tilt[worldid, f] - lim.tilt
+    c_out[worldid, o.tilt + f] = tilt

@@ -19,6 +19,29 @@ CONTACT_DIST = 0.002  # a foot geom closer than this (m) to the ground is in con
 SPAWNED = -1  # contact_prev after a reset: no lift-off seen yet
 
 
+@wp.struct
+class FeetState:
+  """The per-foot buffers, each (nworld, nfeet): what foot_contact_kernel and foot_state_kernel
+  write and the constraints, rewards and resets read."""
+
+  contact: wp.array2d(dtype=int)  # 1 while the foot touches the ground
+  contact_prev: wp.array2d(dtype=int)  # contact at the previous step: 1, 0 (swinging) or SPAWNED
+  touchdown: wp.array2d(dtype=int)  # 1 on the step a swing ends
+  apex: wp.array2d(dtype=float)  # highest foot height of the swing so far, m
+  last_apex: wp.array2d(dtype=float)  # apex of the last finished swing, m
+  swing_time: wp.array2d(dtype=float)  # s since lift-off
+  height: wp.array2d(dtype=float)  # foot frame above the ground below it, m
+  tilt: wp.array2d(dtype=float)  # ||^j g_xy|| of the foot frame
+
+
+def feet_state(nworld: int, nfeet: int, device=None) -> FeetState:
+  """Zeroed FeetState buffers for nworld worlds of nfeet feet."""
+  s = FeetState()
+  for name, var in FeetState.vars.items():
+    setattr(s, name, wp.zeros((nworld, nfeet), dtype=var.type.dtype, device=device))
+  return s
+
+
 @wp.kernel
 def foot_contact_kernel(
   # Model:
@@ -57,16 +80,8 @@ def foot_state_kernel(
   # Data in:
   xpos_in: wp.array2d(dtype=wp.vec3),
   xmat_in: wp.array2d(dtype=wp.mat33),
-  foot_contact_in: wp.array2d(dtype=int),
-  # In/out:
-  contact_prev_inout: wp.array2d(dtype=int),
-  apex_inout: wp.array2d(dtype=float),
-  swing_time_inout: wp.array2d(dtype=float),
-  # Out:
-  height_out: wp.array2d(dtype=float),
-  last_apex_out: wp.array2d(dtype=float),
-  touchdown_out: wp.array2d(dtype=int),
-  tilt_out: wp.array2d(dtype=float),
+  # In (contact), in/out (contact_prev, apex, swing_time), out (the rest):
+  feet: FeetState,
 ):
   """Height of the foot frame above the ground below it, apex of the swing, touchdown events, ||^j g_xy|| of each foot."""
   worldid, f = wp.tid()
@@ -76,21 +91,21 @@ def foot_state_kernel(
   rot = xmat_in[worldid, body]
   # gravity (0, 0, -1) in the foot frame is -R^T e_z = -(R[2, 0], R[2, 1], R[2, 2]).
   tilt = wp.sqrt(rot[2, 0] * rot[2, 0] + rot[2, 1] * rot[2, 1])
-  contact = foot_contact_in[worldid, f]
-  prev = contact_prev_inout[worldid, f]
+  contact = feet.contact[worldid, f]
+  prev = feet.contact_prev[worldid, f]
   touchdown = int(0)
   if contact != 0:
     if prev == 0:
       touchdown = 1
-      last_apex_out[worldid, f] = apex_inout[worldid, f]
-    apex_inout[worldid, f] = h
-    swing_time_inout[worldid, f] = 0.0
-    contact_prev_inout[worldid, f] = 1
+      feet.last_apex[worldid, f] = feet.apex[worldid, f]
+    feet.apex[worldid, f] = h
+    feet.swing_time[worldid, f] = 0.0
+    feet.contact_prev[worldid, f] = 1
   else:
-    apex_inout[worldid, f] = wp.max(apex_inout[worldid, f], h)
-    swing_time_inout[worldid, f] = swing_time_inout[worldid, f] + dt
+    feet.apex[worldid, f] = wp.max(feet.apex[worldid, f], h)
+    feet.swing_time[worldid, f] = feet.swing_time[worldid, f] + dt
     if prev != SPAWNED:
-      contact_prev_inout[worldid, f] = 0
-  height_out[worldid, f] = h
-  touchdown_out[worldid, f] = touchdown
-  tilt_out[worldid, f] = tilt
+      feet.contact_prev[worldid, f] = 0
+  feet.height[worldid, f] = h
+  feet.touchdown[worldid, f] = touchdown
+  feet.tilt[worldid, f] = tilt

@@ -1,44 +1,75 @@
 """Velocity-tracking kernels (paper Sec. IV-B, IV-C, Table I) on MuJoCo-Warp state.
 
 The base is a free joint: qpos[0:3] position, qpos[3:7] quaternion (w, x, y, z), qvel[0:3] world
-linear velocity, qvel[3:6] body-frame angular velocity. `qadr`/`dadr` (njoint,) address the
-policy's joints in qpos/qvel; `actid` (njoint,) their actuators.
+linear velocity, qvel[3:6] body-frame angular velocity. PolicyJoints addresses the policy's joints
+in qpos/qvel and their actuators.
 
-Observation layout (nobs = 3 * njoint + 2 * nfeet + 9), see `obs_layout`:
-  [q - q_0 (njoint), qdot (njoint), a_{t-1} (njoint), w (3), ^w g (3),
-   cos phi_f, sin phi_f per foot (2 nfeet; phi_f = phi + 2 pi phase_offset[f]), v_x^des, v_y^des, w_z^des (3)]
+Observation blocks (nobs = 3 * njoint + 2 * nfeet + 9), placed by `obs_layout` alone:
+  q - q_0 (njoint), qdot (njoint), a_{t-1} (njoint), w (3), ^w g (3),
+  cos phi_f, sin phi_f per foot (2 nfeet; phi_f = phi + 2 pi phase_offset[f]), v_x^des, v_y^des, w_z^des (3)
 """
 
 import warp as wp
 
-from catwarp.kernels.feet import SPAWNED
+from catwarp.kernels.feet import SPAWNED, FeetState
 from catwarp.kernels.ground import Ground, ground_height
+from catwarp.kernels.layout import Layout, layout_of
 from catwarp.kernels.math import quat_rotate_inv
 
 wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
 
-# columns of the velocity task's metrics (env.metrics), in the order tasks.velocity declares them
-METRIC_TRACK_LIN = wp.constant(0)
-METRIC_TRACK_ERR = wp.constant(1)
 
-
-def obs_layout(njoint: int, nfeet: int = 2) -> dict[str, slice]:
-  """Slices of the actor observation, in the order observation_kernel writes them (its offsets)."""
+def obs_layout(njoint: int, nfeet: int = 2) -> Layout:
+  """The actor observation's blocks; observation_kernel reads their offsets from ObsOffsets."""
   n = njoint
-  names = [
-    ("q", n),
-    ("qdot", n),
-    ("last_action", n),
-    ("ang_vel", 3),
-    ("gravity", 3),
-    ("phase", 2 * nfeet),
-    ("command", 3),
-  ]
-  out, i = {}, 0
-  for name, size in names:
-    out[name] = slice(i, i + size)
-    i += size
-  return out
+  return layout_of(
+    ("q", n), ("qdot", n), ("last_action", n), ("ang_vel", 3), ("gravity", 3), ("phase", 2 * nfeet), ("command", 3)
+  )
+
+
+@wp.struct
+class ObsOffsets:
+  """Where each block of obs_layout starts (Layout.offsets fills it)."""
+
+  q: int
+  qdot: int
+  last_action: int
+  ang_vel: int
+  gravity: int
+  phase: int
+  command: int
+
+
+@wp.struct
+class TrackingMetrics:
+  """The columns of the task's metrics (env.metrics) that reward_kernel writes."""
+
+  track_lin: int
+  track_err: int
+
+
+@wp.struct
+class PolicyJoints:
+  """The policy's njoint joints as the model addresses them; every array is (njoint,), in the
+  policy's action order."""
+
+  n: int
+  qadr: wp.array(dtype=int)  # address in qpos
+  dadr: wp.array(dtype=int)  # address in qvel
+  actid: wp.array(dtype=int)  # the joint's actuator
+  q0: wp.array(dtype=float)  # the keyframe's angle, rad
+  q_lower: wp.array(dtype=float)  # the URDF's limits, rad
+  q_upper: wp.array(dtype=float)
+  tau_lim: wp.array(dtype=float)  # tau^lim, N m
+  qdot_lim: wp.array(dtype=float)  # qdot^lim, rad/s
+
+
+@wp.struct
+class Gait:
+  """The robot's gait clocks: foot f runs at phi + 2 pi phase_offset[f] (nfeet,)."""
+
+  nfeet: int
+  phase_offset: wp.array(dtype=float)
 
 
 @wp.func
@@ -56,12 +87,8 @@ def base_frame(qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float), wor
 @wp.kernel
 def observation_kernel(
   # Model:
-  njoint: int,
-  nfeet: int,
-  phase_offset: wp.array(dtype=float),
-  qadr: wp.array(dtype=int),
-  dadr: wp.array(dtype=int),
-  q0: wp.array(dtype=float),
+  joints: PolicyJoints,
+  gait: Gait,
   only_reset: int,
   # Data in:
   qpos_in: wp.array2d(dtype=float),
@@ -71,35 +98,32 @@ def observation_kernel(
   command_in: wp.array2d(dtype=float),
   done_in: wp.array(dtype=int),
   # Out:
+  o: ObsOffsets,
   obs_out: wp.array2d(dtype=float),
 ):
-  """Actor observation (layout in the module docstring); with only_reset, just reset worlds."""
+  """Actor observation (the blocks of obs_layout); with only_reset, just reset worlds."""
   worldid = wp.tid()
   if only_reset != 0 and done_in[worldid] == 0:
     return
-  for k in range(njoint):
-    obs_out[worldid, k] = qpos_in[worldid, qadr[k]] - q0[k]
-    obs_out[worldid, njoint + k] = qvel_in[worldid, dadr[k]]
-    obs_out[worldid, 2 * njoint + k] = last_actions_in[worldid, k]
-  i = 3 * njoint
+  for k in range(joints.n):
+    obs_out[worldid, o.q + k] = qpos_in[worldid, joints.qadr[k]] - joints.q0[k]
+    obs_out[worldid, o.qdot + k] = qvel_in[worldid, joints.dadr[k]]
+    obs_out[worldid, o.last_action + k] = last_actions_in[worldid, k]
   g, v = base_frame(qpos_in, qvel_in, worldid)
   for j in range(3):
-    obs_out[worldid, i + j] = qvel_in[worldid, 3 + j]
-    obs_out[worldid, i + 3 + j] = g[j]
-  for f in range(nfeet):
-    phi = 2.0 * wp.pi * (phase_in[worldid] + phase_offset[f])
-    obs_out[worldid, i + 6 + 2 * f] = wp.cos(phi)
-    obs_out[worldid, i + 7 + 2 * f] = wp.sin(phi)
-  i += 6 + 2 * nfeet
-  for j in range(3):
-    obs_out[worldid, i + j] = command_in[worldid, j]
+    obs_out[worldid, o.ang_vel + j] = qvel_in[worldid, 3 + j]
+    obs_out[worldid, o.gravity + j] = g[j]
+    obs_out[worldid, o.command + j] = command_in[worldid, j]
+  for f in range(gait.nfeet):
+    phi = 2.0 * wp.pi * (phase_in[worldid] + gait.phase_offset[f])
+    obs_out[worldid, o.phase + 2 * f] = wp.cos(phi)
+    obs_out[worldid, o.phase + 2 * f + 1] = wp.sin(phi)
 
 
 @wp.kernel
 def reward_kernel(
   # Model:
-  njoint: int,
-  actid: wp.array(dtype=int),
+  joints: PolicyJoints,
   w_vel: float,
   w_tau: float,
   # Data in:
@@ -111,11 +135,11 @@ def reward_kernel(
   r_vel_out: wp.array(dtype=float),
   r_tau_out: wp.array(dtype=float),
   reward_out: wp.array(dtype=float),
+  m: TrackingMetrics,
   metrics_out: wp.array2d(dtype=float),
 ):
   """Table I: r_vel = exp(-||v^des_xy - v_xy|| / 0.25) + 0.5 exp(-|w^des_z - w_z| / 0.25), r_tau = ||tau||;
-  the task's metrics (N, 2): the linear tracking term (METRIC_TRACK_LIN) and ||v^des_xy - v_xy||
-  (METRIC_TRACK_ERR)."""
+  and the task's metrics (nworld, nmetric) at m's columns: the linear tracking term and ||v^des_xy - v_xy||."""
   worldid = wp.tid()
   g, v = base_frame(qpos_in, qvel_in, worldid)
   ex = command_in[worldid, 0] - v[0]
@@ -124,15 +148,15 @@ def reward_kernel(
   lin = wp.exp(-err / 0.25)
   ang = 0.5 * wp.exp(-wp.abs(command_in[worldid, 2] - qvel_in[worldid, 5]) / 0.25)
   tau2 = float(0.0)
-  for k in range(njoint):
-    t = actuator_force_in[worldid, actid[k]]
+  for k in range(joints.n):
+    t = actuator_force_in[worldid, joints.actid[k]]
     tau2 += t * t
   r_tau = wp.sqrt(tau2)
   r_vel_out[worldid] = lin + ang
   r_tau_out[worldid] = r_tau
   reward_out[worldid] = w_vel * (lin + ang) + w_tau * r_tau
-  metrics_out[worldid, METRIC_TRACK_LIN] = lin
-  metrics_out[worldid, METRIC_TRACK_ERR] = err
+  metrics_out[worldid, m.track_lin] = lin
+  metrics_out[worldid, m.track_err] = err
 
 
 @wp.kernel
@@ -213,9 +237,8 @@ def reset_kernel(
   seed: int,
   nq: int,
   nv: int,
-  njoint: int,
-  nfeet: int,
-  qadr: wp.array(dtype=int),
+  joints: PolicyJoints,
+  gait: Gait,
   key_qpos: wp.array(dtype=float),
   joint_noise: float,
   yaw_range: float,
@@ -228,10 +251,7 @@ def reset_kernel(
   qpos_out: wp.array2d(dtype=float),
   qvel_out: wp.array2d(dtype=float),
   phase_out: wp.array(dtype=float),
-  contact_prev_out: wp.array2d(dtype=int),
-  apex_out: wp.array2d(dtype=float),
-  last_apex_out: wp.array2d(dtype=float),
-  swing_time_out: wp.array2d(dtype=float),
+  feet: FeetState,  # contact_prev, apex, last_apex and swing_time
 ):
   """Reset masked worlds to the standing keyframe with joint noise, a random heading and gait phase,
   the base at the world's spawn origin (x, y) and the keyframe's height above the ground there."""
@@ -247,16 +267,16 @@ def reset_kernel(
   qpos_out[worldid, 2] = key_qpos[2] + ground_height(ground, o[0] + key_qpos[0], o[1] + key_qpos[1])
   for i in range(nv):
     qvel_out[worldid, i] = 0.0
-  for k in range(njoint):
-    qpos_out[worldid, qadr[k]] = key_qpos[qadr[k]] + joint_noise * (2.0 * wp.randf(rng) - 1.0)
+  for k in range(joints.n):
+    qpos_out[worldid, joints.qadr[k]] = key_qpos[joints.qadr[k]] + joint_noise * (2.0 * wp.randf(rng) - 1.0)
   half = 0.5 * yaw_range * (2.0 * wp.randf(rng) - 1.0)
   qpos_out[worldid, 3] = wp.cos(half)
   qpos_out[worldid, 4] = 0.0
   qpos_out[worldid, 5] = 0.0
   qpos_out[worldid, 6] = wp.sin(half)
   phase_out[worldid] = wp.randf(rng)
-  for f in range(nfeet):
-    contact_prev_out[worldid, f] = SPAWNED  # the first landing closes no swing (feet.py)
-    apex_out[worldid, f] = 0.0
-    last_apex_out[worldid, f] = 0.0
-    swing_time_out[worldid, f] = 0.0
+  for f in range(gait.nfeet):
+    feet.contact_prev[worldid, f] = SPAWNED  # the first landing closes no swing (feet.py)
+    feet.apex[worldid, f] = 0.0
+    feet.last_apex[worldid, f] = 0.0
+    feet.swing_time[worldid, f] = 0.0

@@ -2,7 +2,8 @@
 linear velocity in its frame and a height scan of the ground around it, both noise-free; and the
 actor's copy of the shared observation with uniform noise added (Sec. IV-E: noise on the actor only).
 
-critic_obs (N, nobs + 3 + nscan) = [actor observation, noise-free | v_base (3) | scan (nscan)]
+critic_obs (N, ncobs): the actor's blocks noise-free, base_lin_vel (3) and height_scan (nscan), as
+the task's critic layout places them (PrivilegedOffsets)
 obs (N, nobs) = critic_obs[:, :nobs] + scale (nobs,) x U(-1, 1)
 """
 
@@ -14,10 +15,17 @@ from catwarp.kernels.locomotion import base_frame
 wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
 
 
+@wp.struct
+class PrivilegedOffsets:
+  """Where the critic's own blocks start in critic_obs (Layout.offsets of the critic layout)."""
+
+  base_lin_vel: int
+  height_scan: int
+
+
 @wp.kernel
 def privileged_kernel(
   # Model:
-  nobs: int,
   ground: Ground,
   scan_points: wp.array(dtype=wp.vec2),
   only_reset: int,
@@ -26,17 +34,18 @@ def privileged_kernel(
   qvel_in: wp.array2d(dtype=float),
   done_in: wp.array(dtype=int),
   # Out:
+  o: PrivilegedOffsets,
   critic_obs_out: wp.array2d(dtype=float),
 ):
-  """Per world (nworld,): columns nobs..nobs+2 the base-frame linear velocity, then per scan point
-  k (nscan,), given in the base's heading frame (x forward, y left), the base's height above the
+  """Per world (nworld,): base_lin_vel the base-frame linear velocity, height_scan per scan point k
+  (nscan,), given in the base's heading frame (x forward, y left), the base's height above the
   ground there. With only_reset, just reset worlds."""
   w = wp.tid()
   if only_reset != 0 and done_in[w] == 0:
     return
   g, v = base_frame(qpos_in, qvel_in, w)
   for j in range(3):
-    critic_obs_out[w, nobs + j] = v[j]
+    critic_obs_out[w, o.base_lin_vel + j] = v[j]
   qw = qpos_in[w, 3]
   qx = qpos_in[w, 4]
   qy = qpos_in[w, 5]
@@ -48,7 +57,7 @@ def privileged_kernel(
     p = scan_points[k]
     x = qpos_in[w, 0] + c * p[0] - s * p[1]
     y = qpos_in[w, 1] + s * p[0] + c * p[1]
-    critic_obs_out[w, nobs + 3 + k] = qpos_in[w, 2] - ground_height(ground, x, y)
+    critic_obs_out[w, o.height_scan + k] = qpos_in[w, 2] - ground_height(ground, x, y)
 
 
 @wp.kernel

@@ -18,6 +18,7 @@ from catwarp.env import Metric, TaskBuffers
 from catwarp.kernels import curriculum as curriculum_k
 from catwarp.kernels import privileged as priv_k
 from catwarp.kernels import pushes as push_k
+from catwarp.kernels.layout import layout_of
 from catwarp.randomize import FIELDS, RandomizeConfig, randomize
 from catwarp.robots.description import RobotDescription
 from catwarp.tasks.velocity import VelocitySections, VelocityTask
@@ -154,7 +155,9 @@ class RoughVelocityTask(VelocityTask):
       part.validate()
     # the critic: the actor's inputs noise-free, then (privileged) v_base (3) and the height scan
     self.scan_xy = o.scan_points() if o.privileged else np.zeros((0, 2), np.float32)
-    self.num_critic_obs = self.num_obs + (3 + len(self.scan_xy) if o.privileged else 0)
+    privileged = layout_of(("base_lin_vel", 3), ("height_scan", len(self.scan_xy))) if o.privileged else layout_of()
+    self.critic_layout = self.obs_layout + privileged
+    self.num_critic_obs = self.critic_layout.size
     self.separate_critic_obs = o.noise
     scale = np.zeros(self.num_obs, np.float32)
     if o.noise:
@@ -191,10 +194,14 @@ class RoughVelocityTask(VelocityTask):
     self.level = wp.array(levels, dtype=int)
     self.walk_steps = wp.zeros(n, dtype=int)
     self.frozen = wp.zeros(1, dtype=int)  # 1 while set_tiles holds every world on its tile
-    self.level_metric = len(VelocityTask.metrics)  # the metrics columns of terrain_level and push_rate
+    columns = self.metrics_layout()
+    self.level_col, self.push_col = columns.offset("terrain_level"), columns.offset("push_rate")
+    self.share_col = columns.offset("terrain_share_L0")  # then one column per level
     self.push_interval = max(1, round(self.pushes.interval_s / io.policy_dt))
     self.scan_points = wp.array(self.scan_xy, dtype=wp.vec2)
     self.noise_scale = wp.array(self.noise_scale_np, dtype=float)
+    if self.observation.privileged:
+      self.privileged_offsets = self.critic_layout.offsets(priv_k.PrivilegedOffsets, partial=True)
     self.rerandomize(io, io.seed)
 
   def rerandomize(self, io: TaskBuffers, seed: int) -> dict:
@@ -209,14 +216,14 @@ class RoughVelocityTask(VelocityTask):
     wp.launch(
       curriculum_k.walk_clock_kernel,
       io.nworld,
-      inputs=[self.level_metric, self.level_metric + 2, self.grid.nrow, self.level, self.walk_steps, io.metrics],
+      inputs=[self.level_col, self.share_col, self.grid.nrow, self.level, self.walk_steps, io.metrics],
     )
     p = self.pushes
     wp.launch(
       push_k.push_kernel,
       io.nworld,
       inputs=[
-        push_k.MODES.index(p.mode), self.push_interval, p.strength, io.seed, self.level_metric + 1, io.step_counter,
+        push_k.MODES.index(p.mode), self.push_interval, p.strength, io.seed, self.push_col, io.step_counter,
         io.episode_step, io.d.qvel, io.metrics,
       ],
     )  # fmt: skip
@@ -231,7 +238,7 @@ class RoughVelocityTask(VelocityTask):
       wp.launch(
         priv_k.privileged_kernel,
         n,
-        inputs=[self.num_obs, self.ground, self.scan_points, k, io.d.qpos, io.d.qvel, io.done, clean],
+        inputs=[self.ground, self.scan_points, k, io.d.qpos, io.d.qvel, io.done, self.privileged_offsets, clean],
       )
     if clean is not io.obs:
       wp.launch(

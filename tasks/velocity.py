@@ -21,6 +21,7 @@ from catwarp.kernels import constraints as cstr_k
 from catwarp.kernels import feet as feet_k
 from catwarp.kernels import ground as ground_k
 from catwarp.kernels import locomotion as loco_k
+from catwarp.kernels.layout import Layout, layout_of, make_struct
 from catwarp.robots.description import RobotDescription
 
 # Table I for the H1 (leg / ankle / arm where three values are given).
@@ -138,7 +139,7 @@ class VelocityTask:
     "catwarp.kernels.mdp", "catwarp.kernels.locomotion", "catwarp.kernels.feet", "catwarp.kernels.constraints",
     "catwarp.kernels.cat",
   )  # fmt: skip
-  metrics = (  # in the columns kernels/locomotion.py writes (METRIC_TRACK_LIN, METRIC_TRACK_ERR)
+  metrics = (  # one column each of io.metrics, placed by metrics_layout()
     Metric("track_lin", "track", "linear tracking term of r_vel exp(-||v^des_xy - v_xy|| / 0.25)"),
     Metric("track_err", "err", "linear velocity error ||v^des_xy - v_xy|| in m/s"),
   )
@@ -158,7 +159,7 @@ class VelocityTask:
     self.nfeet = description.nfeet
     self.num_actions = len(self.joints)
     self.obs_layout = loco_k.obs_layout(self.num_actions, self.nfeet)
-    self.num_obs = max(s.stop for s in self.obs_layout.values())
+    self.num_obs = self.obs_layout.size
     self.num_critic_obs = self.num_obs
     self.layout = cstr_k.locomotion_layout(self.num_actions, self.nfeet)
     self.action_scale = self.cfg.action_scale
@@ -166,6 +167,10 @@ class VelocityTask:
 
   def build_model(self) -> mujoco.MjModel:
     return self.description.build_model(self.robot)
+
+  def metrics_layout(self) -> Layout:
+    """The columns of io.metrics: one per Metric of self.metrics, in order."""
+    return layout_of(*((m.name, 1) for m in self.metrics))
 
   def actuator_ids(self, mjm: mujoco.MjModel) -> np.ndarray:
     by_joint = {mjm.joint(int(mjm.actuator_trnid[a, 0])).name: a for a in range(mjm.nu)}
@@ -180,14 +185,18 @@ class VelocityTask:
     key = mjm.key_qpos[0]
     f32 = lambda x: wp.array(np.asarray(x, np.float32), dtype=float)  # noqa: E731
     i32 = lambda x: wp.array(np.asarray(x, np.int32), dtype=int)  # noqa: E731
-    self.qadr = i32([mjm.jnt_qposadr[j] for j in jids])
-    self.dadr = i32([mjm.jnt_dofadr[j] for j in jids])
-    self.actid = i32(self.actuator_ids(mjm))
-    self.q0 = f32([key[mjm.jnt_qposadr[j]] for j in jids])
-    self.q_lower = f32([limits[j].lower for j in self.joints])
-    self.q_upper = f32([limits[j].upper for j in self.joints])
-    self.tau_lim = f32([c.torque_fraction * limits[j].effort for j in self.joints])
-    self.qdot_lim = f32([c.joint_velocity_fraction * limits[j].velocity for j in self.joints])
+    self.joint_params = make_struct(
+      loco_k.PolicyJoints,
+      n=self.num_actions,
+      qadr=i32([mjm.jnt_qposadr[j] for j in jids]),
+      dadr=i32([mjm.jnt_dofadr[j] for j in jids]),
+      actid=i32(self.actuator_ids(mjm)),
+      q0=f32([key[mjm.jnt_qposadr[j]] for j in jids]),
+      q_lower=f32([limits[j].lower for j in self.joints]),
+      q_upper=f32([limits[j].upper for j in self.joints]),
+      tau_lim=f32([c.torque_fraction * limits[j].effort for j in self.joints]),
+      qdot_lim=f32([c.joint_velocity_fraction * limits[j].velocity for j in self.joints]),
+    )
     self.key_qpos = f32(key)
     # foot f's geoms: its body's `*_foot_*` spheres (robots/spec.py)
     foot_ids = [mjm.body(b).id for b in self.description.feet]
@@ -201,29 +210,34 @@ class VelocityTask:
     # the ground: geoms of the world body (the floor plane; terrain later), static in every world
     self.geom_ground = i32(mjm.geom_bodyid == 0)
     self.foot_body = i32(foot_ids)
-    self.phase_offset = f32(self.description.gait_phase_offsets)
+    self.gait = make_struct(loco_k.Gait, nfeet=nf, phase_offset=f32(self.description.gait_phase_offsets))
     self.ground = ground_k.flat_ground()  # what the heights above ground are measured from
     self.spawn_origin = wp.zeros(n, dtype=wp.vec2)  # (x, y) per world: all at the origin on flat ground
-    self.foot_contact = wp.zeros((n, nf), dtype=int)
-    self.contact_prev = wp.zeros((n, nf), dtype=int)
-    self.touchdown = wp.zeros((n, nf), dtype=int)
-    self.apex = wp.zeros((n, nf), dtype=float)
-    self.last_apex = wp.zeros((n, nf), dtype=float)
-    self.swing_time = wp.zeros((n, nf), dtype=float)
-    self.foot_height = wp.zeros((n, nf), dtype=float)
-    self.foot_tilt = wp.zeros((n, nf), dtype=float)
+    self.feet = feet_k.feet_state(n, nf)
     self.phase = wp.zeros(n, dtype=float)
     self.command = wp.zeros((n, 3), dtype=float)
     self.command_fixed_on = wp.zeros(1, dtype=int)  # read by the captured graph: set in place
     self.command_fixed = wp.zeros((n, 3), dtype=float)
     self.r_vel = wp.zeros(n, dtype=float)
     self.r_tau = wp.zeros(n, dtype=float)
-    self.h_apex_min = wp.zeros(1, dtype=float)
+    self.limits = make_struct(
+      cstr_k.ConstraintLimits,
+      action_rate=c.action_rate_lim,
+      action_clip=c.action_clip,
+      dt=io.policy_dt,
+      ori=c.ori_lim,
+      h_min=c.h_min,
+      tilt=c.tilt_lim,
+      h_apex_min=wp.zeros(1, dtype=float),  # set in place by set_progress (the captured step reads it)
+    )
+    self.obs_offsets = self.obs_layout.offsets(loco_k.ObsOffsets)
+    self.tracking_columns = self.metrics_layout().offsets(loco_k.TrackingMetrics, partial=True)
+    self.constraint_offsets = self.layout.offsets(cstr_k.ConstraintOffsets)
     self.resample_steps = max(1, int(round(c.resample_s / io.policy_dt)))
 
   def evaluate(self, io: TaskBuffers) -> None:
-    n, c, d = io.nworld, self.cfg, io.d
-    self.foot_contact.zero_()
+    n, c, d, feet = io.nworld, self.cfg, io.d, self.feet
+    feet.contact.zero_()
     wp.launch(
       feet_k.foot_contact_kernel,
       d.naconmax,
@@ -234,33 +248,28 @@ class VelocityTask:
         d.contact.geom,
         d.contact.dist,
         d.contact.worldid,
-        self.foot_contact,
+        feet.contact,
       ],
     )
     wp.launch(
       feet_k.foot_state_kernel,
       (n, self.nfeet),
-      inputs=[
-        self.foot_body, io.policy_dt, self.ground, d.xpos, d.xmat, self.foot_contact, self.contact_prev, self.apex,
-        self.swing_time, self.foot_height, self.last_apex, self.touchdown, self.foot_tilt,
-      ],
-    )  # fmt: skip
+      inputs=[self.foot_body, io.policy_dt, self.ground, d.xpos, d.xmat, feet],
+    )
     wp.launch(
       loco_k.reward_kernel,
       n,
       inputs=[
-        self.num_actions, self.actid, c.w_vel, c.w_tau, d.qpos, d.qvel, d.actuator_force, self.command,
-        self.r_vel, self.r_tau, io.reward, io.metrics,
+        self.joint_params, c.w_vel, c.w_tau, d.qpos, d.qvel, d.actuator_force, self.command, self.r_vel, self.r_tau,
+        io.reward, self.tracking_columns, io.metrics,
       ],
     )  # fmt: skip
     wp.launch(
       cstr_k.locomotion_constraint_kernel,
       n,
       inputs=[
-        self.num_actions, self.nfeet, self.phase_offset, self.qadr, self.dadr, self.actid, self.q_lower, self.q_upper,
-        self.tau_lim, self.qdot_lim, c.action_rate_lim, c.action_clip, io.policy_dt, c.ori_lim, c.h_min, c.tilt_lim,
-        self.h_apex_min, self.ground, d.qpos, d.qvel, d.actuator_force, io.actions, io.last_actions, self.phase,
-        self.foot_contact, self.touchdown, self.last_apex, self.foot_tilt, io.c, *self.layout.offsets(),
+        self.joint_params, self.gait, self.limits, self.ground, d.qpos, d.qvel, d.actuator_force, io.actions,
+        io.last_actions, self.phase, feet, self.constraint_offsets, io.c,
       ],
     )  # fmt: skip
     wp.launch(
@@ -277,8 +286,8 @@ class VelocityTask:
       loco_k.observation_kernel,
       io.nworld,
       inputs=[
-        self.num_actions, self.nfeet, self.phase_offset, self.qadr, self.dadr, self.q0, int(only_reset), io.d.qpos,
-        io.d.qvel, io.last_actions, self.phase, self.command, io.done, out,
+        self.joint_params, self.gait, int(only_reset), io.d.qpos, io.d.qvel, io.last_actions, self.phase, self.command,
+        io.done, self.obs_offsets, out,
       ],
     )  # fmt: skip
 
@@ -288,9 +297,8 @@ class VelocityTask:
       loco_k.reset_kernel,
       io.nworld,
       inputs=[
-        io.seed, io.mjm.nq, io.mjm.nv, self.num_actions, self.nfeet, self.qadr, self.key_qpos, c.joint_noise,
-        c.yaw_range, self.ground, self.spawn_origin, io.step_counter, mask, d.qpos, d.qvel, self.phase, self.contact_prev, self.apex,
-        self.last_apex, self.swing_time,
+        io.seed, io.mjm.nq, io.mjm.nv, self.joint_params, self.gait, self.key_qpos, c.joint_noise, c.yaw_range,
+        self.ground, self.spawn_origin, io.step_counter, mask, d.qpos, d.qvel, self.phase, self.feet,
       ],
     )  # fmt: skip
     wp.launch(
@@ -316,4 +324,4 @@ class VelocityTask:
   def set_progress(self, io: TaskBuffers, progress: float) -> None:
     c = self.cfg
     h = c.h_apex_min_start + late_ramp(io.cat, progress) * (c.h_apex_min_end - c.h_apex_min_start)
-    self.h_apex_min.assign(np.array([h], np.float32))
+    self.limits.h_apex_min.assign(np.array([h], np.float32))

@@ -31,19 +31,3 @@ def g1_model():
   from catwarp.robots import g1
 
   return g1.build_model()
-
-
-def launch(kernel, dim, inputs):
-  wp.launch(kernel, dim=dim, inputs=inputs, device=CPU)
-
-
-def f32(x, dtype=float):
-  import numpy as np
-
-  return wp.array(np.asarray(x, np.float32), dtype=dtype, device=CPU)
-
-
-def i32(x, dtype=int):
-  import numpy as np
-
-  return wp.array(np.asarray(x, np.int32), dtype=dtype, device=CPU)

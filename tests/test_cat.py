@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 import warp as wp
-from conftest import f32, launch
 
 from catwarp.cat import late_ramp, p_max_vector, soft_p_max
 from catwarp.config import CaTConfig
 from catwarp.kernels import cat as cat_k
 from catwarp.kernels.constraints import Layout, Term
+from tests.helpers import f32, launch
 
 
 def np_cmax(c_max, initialized, c, tau):

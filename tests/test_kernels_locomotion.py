@@ -6,13 +6,15 @@ Worlds have a free base and two hinge joints: nq = 9, nv = 8, actuators 0 and 1 
 import numpy as np
 import pytest
 import warp as wp
-from conftest import f32, i32, launch
 
 from catwarp.kernels import constraints as cstr_k
 from catwarp.kernels import feet as feet_k
 from catwarp.kernels import locomotion as loco_k
 from catwarp.kernels.ground import flat_ground
+from catwarp.kernels.layout import make_struct
 from catwarp.tasks.velocity import VelocityTask
+from tests.helpers import f32, feet, i32, joints, launch, reversed_layout
+from tests.helpers import gait as gait_clocks
 
 N, J = 3, 2
 
@@ -47,8 +49,9 @@ def np_base(qpos, qvel):
   return out
 
 
+@pytest.mark.parametrize("reorder", [False, True], ids=["layout", "reversed layout"])
 @pytest.mark.parametrize("offsets", [(0.0, 0.5), (0.0, 0.5, 0.5, 0.0)], ids=["biped", "trot"])
-def test_observation_layout(state, offsets):
+def test_observation_layout(state, offsets, reorder):
   qpos, qvel = state
   q0 = np.array([0.1, -0.2], np.float32)
   last = np.array([[0.5, -0.5]] * N, np.float32)
@@ -56,12 +59,14 @@ def test_observation_layout(state, offsets):
   cmd = np.arange(N * 3, dtype=np.float32).reshape(N, 3)
   nf = len(offsets)
   lay = loco_k.obs_layout(J, nf)
+  if reorder:
+    lay = reversed_layout(lay)
   nobs = 3 * J + 2 * nf + 9
   obs = wp.zeros((N, nobs), dtype=float, device="cpu")
-  head = [J, nf, f32(offsets), i32([7, 8]), i32([6, 7]), f32(q0)]
-  launch(
-    loco_k.observation_kernel, N, [*head, 0, f32(qpos), f32(qvel), f32(last), f32(phase), f32(cmd), i32([0] * N), obs]
-  )
+  head = [joints(q0), gait_clocks(offsets)]
+  data = [f32(qpos), f32(qvel), f32(last), f32(phase), f32(cmd)]
+  o_obs = lay.offsets(loco_k.ObsOffsets)
+  launch(loco_k.observation_kernel, N, [*head, 0, *data, i32([0] * N), o_obs, obs])
   o = obs.numpy()
   for w, (g, _) in enumerate(np_base(qpos, qvel)):
     np.testing.assert_allclose(o[w, lay["q"]], qpos[w, 7:] - q0, atol=1e-6)
@@ -72,7 +77,7 @@ def test_observation_layout(state, offsets):
     phi = 2 * np.pi * (phase[w] + np.array(offsets))  # foot f's clock
     np.testing.assert_allclose(o[w, lay["phase"]], np.stack([np.cos(phi), np.sin(phi)], 1).ravel(), atol=1e-5)
     np.testing.assert_allclose(o[w, lay["command"]], cmd[w])
-  assert lay["command"].stop == nobs
+  assert lay.size == nobs and (reorder or lay["command"].stop == nobs)
   if nf == 2:  # the biped's: the right leg's clock is the left's plus pi
     phi = 2 * np.pi * phase[1]
     np.testing.assert_allclose(
@@ -80,11 +85,7 @@ def test_observation_layout(state, offsets):
     )
   # only_reset leaves worlds that were not reset untouched
   obs2 = wp.zeros((N, nobs), dtype=float, device="cpu")
-  launch(
-    loco_k.observation_kernel,
-    N,
-    [*head, 1, f32(qpos), f32(qvel), f32(last), f32(phase), f32(cmd), i32([0, 1, 0]), obs2],
-  )
+  launch(loco_k.observation_kernel, N, [*head, 1, *data, i32([0, 1, 0]), o_obs, obs2])
   assert np.all(obs2.numpy()[[0, 2]] == 0) and np.allclose(obs2.numpy()[1], o[1])
 
 
@@ -95,8 +96,9 @@ def test_rewards_table1(state):
   outs = [wp.zeros(N, dtype=float, device="cpu") for _ in range(3)]
   metrics = wp.zeros((N, 2), dtype=float, device="cpu")  # the task's metrics: tracking term, error
   w_tau = -0.01
+  columns = make_struct(loco_k.TrackingMetrics, track_lin=0, track_err=1)
   launch(
-    loco_k.reward_kernel, N, [J, i32([0, 1]), 1.0, w_tau, f32(qpos), f32(qvel), f32(tau), f32(cmd), *outs, metrics]
+    loco_k.reward_kernel, N, [joints(), 1.0, w_tau, f32(qpos), f32(qvel), f32(tau), f32(cmd), *outs, columns, metrics]
   )
   r_vel, r_tau, reward = (o.numpy() for o in outs)
   track, track_err = metrics.numpy()[:, 0], metrics.numpy()[:, 1]
@@ -113,11 +115,11 @@ def test_rewards_table1(state):
 
 
 @pytest.mark.parametrize(
-  "offsets, ground_z",
-  [((0.0, 0.5), 0.0), ((0.0, 0.5, 0.5, 0.0), 0.0), ((0.0, 0.5), 0.3)],
-  ids=["biped", "trot", "raised ground"],
+  "offsets, ground_z, reorder",
+  [((0.0, 0.5), 0.0, False), ((0.0, 0.5, 0.5, 0.0), 0.0, False), ((0.0, 0.5), 0.3, False), ((0.0, 0.5), 0.0, True)],
+  ids=["biped", "trot", "raised ground", "reversed layout"],
 )
-def test_constraints_table1(state, offsets, ground_z):
+def test_constraints_table1(state, offsets, ground_z, reorder):
   qpos, qvel = state
   tau = np.array([[50.0, -10.0], [0.0, 0.0], [-80.0, 5.0]], np.float32)
   act = np.array([[1.0, -1.0], [0.0, 0.0], [9.0, 0.2]], np.float32)  # 9 is clipped to 5
@@ -131,14 +133,20 @@ def test_constraints_table1(state, offsets, ground_z):
   lo, hi, tau_lim, qd_lim = [-0.5, -0.5], [0.5, 0.5], [40.0, 40.0], [1.0, 2.0]
   ar_lim, clip, dt, ori_lim, h_min, tilt_lim, h_apex = 80.0, 5.0, 0.02, 0.07, 0.6, 0.07, 0.15
   layout = cstr_k.locomotion_layout(J, nf)
+  if reorder:
+    layout = reversed_layout(layout)
   c = wp.zeros((N, layout.size), dtype=float, device="cpu")
+  lim = make_struct(
+    cstr_k.ConstraintLimits, action_rate=ar_lim, action_clip=clip, dt=dt, ori=ori_lim, h_min=h_min, tilt=tilt_lim,
+    h_apex_min=f32([h_apex]),
+  )  # fmt: skip
+  foot = feet(N, nf, contact=contact, touchdown=touchdown, last_apex=last_apex, tilt=foot_tilt)
   launch(
     cstr_k.locomotion_constraint_kernel,
     N,
     [
-      J, nf, f32(offsets), i32([7, 8]), i32([6, 7]), i32([0, 1]), f32(lo), f32(hi), f32(tau_lim), f32(qd_lim), ar_lim,
-      clip, dt, ori_lim, h_min, tilt_lim, f32([h_apex]), flat_ground(ground_z), f32(qpos), f32(qvel), f32(tau), f32(act), f32(last),
-      f32(phase), i32(contact), i32(touchdown), f32(last_apex), f32(foot_tilt), c, *layout.offsets(),
+      joints(lo=lo, hi=hi, tau_lim=tau_lim, qd_lim=qd_lim), gait_clocks(offsets), lim, flat_ground(ground_z), f32(qpos),
+      f32(qvel), f32(tau), f32(act), f32(last), f32(phase), foot, layout.offsets(cstr_k.ConstraintOffsets), c,
     ],
   )  # fmt: skip
   c = c.numpy()
@@ -181,44 +189,31 @@ def test_foot_contact_and_swing_apex():
 
   # one world, one foot (body 1) over three steps: swing up to 0.2 m, down to 0.1 m, then touchdown.
   foot_body = i32([1])
-  prev, apex, swing = (
-    wp.ones((1, 1), dtype=int, device="cpu"),
-    wp.zeros((1, 1), dtype=float, device="cpu"),
-    wp.zeros((1, 1), dtype=float, device="cpu"),
-  )
-  height, last_apex, td, tilt = (wp.zeros((1, 1), dtype=t, device="cpu") for t in (float, float, int, float))
+  foot = feet(1, 1, contact_prev=[[1]])
   rot = np.eye(3, dtype=np.float32)
   rot[1:, 1:] = [[np.cos(0.3), -np.sin(0.3)], [np.sin(0.3), np.cos(0.3)]]  # foot rolled by 0.3 rad
   xmat = wp.array(np.stack([np.eye(3), rot])[None].astype(np.float32), dtype=wp.mat33, device="cpu")
   ground = flat_ground(0.05)  # heights are measured from the ground, here 5 cm up
   for z, contact, want_td in [(0.2, 0, 0), (0.1, 0, 0), (0.04, 1, 1), (0.04, 1, 0)]:
     xpos = wp.array(np.array([[[0, 0, 0], [0, 0, z + 0.05]]], np.float32), dtype=wp.vec3, device="cpu")
-    launch(
-      feet_k.foot_state_kernel,
-      (1, 1),
-      [foot_body, 0.02, ground, xpos, xmat, i32([[contact]]), prev, apex, swing, height, last_apex, td, tilt],
-    )
-    assert td.numpy()[0, 0] == want_td
-    assert height.numpy()[0, 0] == pytest.approx(z, abs=1e-6)
-  assert last_apex.numpy()[0, 0] == pytest.approx(0.2)  # apex of the completed swing, above the ground
-  assert swing.numpy()[0, 0] == 0.0
-  assert tilt.numpy()[0, 0] == pytest.approx(np.sin(0.3), rel=1e-5)
+    foot.contact.fill_(contact)
+    launch(feet_k.foot_state_kernel, (1, 1), [foot_body, 0.02, ground, xpos, xmat, foot])
+    assert foot.touchdown.numpy()[0, 0] == want_td
+    assert foot.height.numpy()[0, 0] == pytest.approx(z, abs=1e-6)
+  assert foot.last_apex.numpy()[0, 0] == pytest.approx(0.2)  # apex of the completed swing, above the ground
+  assert foot.swing_time.numpy()[0, 0] == 0.0
+  assert foot.tilt.numpy()[0, 0] == pytest.approx(np.sin(0.3), rel=1e-5)
 
 
-def _foot_steps(prev, apex, last_apex, steps):
+def _foot_steps(foot, steps):
   """Runs foot_state_kernel for one foot over [(height, contact)]; returns the touchdown flags."""
-  swing = wp.zeros((1, 1), dtype=float, device="cpu")
-  height, td, tilt = (wp.zeros((1, 1), dtype=t, device="cpu") for t in (float, int, float))
   xmat = wp.array(np.eye(3, dtype=np.float32)[None, None], dtype=wp.mat33, device="cpu")
   out = []
   for z, contact in steps:
     xpos = wp.array(np.array([[[0, 0, z]]], np.float32), dtype=wp.vec3, device="cpu")
-    launch(
-      feet_k.foot_state_kernel,
-      (1, 1),
-      [i32([0]), 0.02, flat_ground(), xpos, xmat, i32([[contact]]), prev, apex, swing, height, last_apex, td, tilt],
-    )
-    out.append(int(td.numpy()[0, 0]))
+    foot.contact.fill_(contact)
+    launch(feet_k.foot_state_kernel, (1, 1), [i32([0]), 0.02, flat_ground(), xpos, xmat, foot])
+    out.append(int(foot.touchdown.numpy()[0, 0]))
   return out
 
 
@@ -226,11 +221,10 @@ def test_a_foot_spawned_in_the_air_lands_without_a_touchdown():
   # reset_kernel's state: prev = SPAWNED. A foot 4 cm up at spawn that lands at step 2 closed no swing
   # (before the fix the reset claimed contact, so its landing was a touchdown with apex 0.04 m: a
   # clearance violation for a third of fresh worlds); its next lift-off starts a real swing.
-  prev = i32([[feet_k.SPAWNED]])
-  apex, last_apex = wp.zeros((1, 1), dtype=float, device="cpu"), wp.zeros((1, 1), dtype=float, device="cpu")
-  td = _foot_steps(prev, apex, last_apex, [(0.04, 0), (0.03, 1), (0.03, 1), (0.12, 0), (0.03, 1)])
+  foot = feet(1, 1, contact_prev=[[feet_k.SPAWNED]])
+  td = _foot_steps(foot, [(0.04, 0), (0.03, 1), (0.03, 1), (0.12, 0), (0.03, 1)])
   assert td == [0, 0, 0, 0, 1]
-  assert last_apex.numpy()[0, 0] == pytest.approx(0.12)
+  assert foot.last_apex.numpy()[0, 0] == pytest.approx(0.12)
   # a foot spawned on the ground: its first contact is no touchdown either
-  prev = i32([[feet_k.SPAWNED]])
-  assert _foot_steps(prev, apex, last_apex, [(0.03, 1), (0.1, 0), (0.03, 1)]) == [0, 0, 1]
+  foot.contact_prev.fill_(feet_k.SPAWNED)
+  assert _foot_steps(foot, [(0.03, 1), (0.1, 0), (0.03, 1)]) == [0, 0, 1]

@@ -2,7 +2,6 @@
 
 import numpy as np
 import warp as wp
-from conftest import f32, i32, launch
 
 from catwarp.kernels import cartpole as cp_k
 from catwarp.kernels import feet as feet_k
@@ -10,6 +9,7 @@ from catwarp.kernels import locomotion as loco_k
 from catwarp.kernels import mdp
 from catwarp.kernels.ground import flat_ground
 from catwarp.kernels.mdp import Stat
+from tests.helpers import f32, feet, gait, i32, joints, launch
 
 
 def test_actions_to_ctrl_is_eq4_with_clipping_and_holds_undriven_actuators():
@@ -170,8 +170,7 @@ def test_reset_kernel_keyframe_noise_heading_and_feet():
   key = np.array([0, 0, 0.78, 1, 0, 0, 0, 0.3, -0.2], np.float32)
   qpos, qvel = f32(np.full((n, nq), 5.0)), f32(np.full((n, nv), 5.0))
   phase = wp.zeros(n, dtype=float, device="cpu")
-  prev = wp.zeros((n, 2), dtype=int, device="cpu")
-  apex, last_apex, swing = (f32(np.full((n, 2), 3.0)) for _ in range(3))
+  foot = feet(n, 2, apex=np.full((n, 2), 3.0), last_apex=np.full((n, 2), 3.0), swing_time=np.full((n, 2), 3.0))
   mask = np.ones(n, np.int32)
   mask[0] = 0
   origin = np.zeros((n, 2), np.float32)
@@ -179,8 +178,8 @@ def test_reset_kernel_keyframe_noise_heading_and_feet():
   launch(
     loco_k.reset_kernel,
     n,
-    [0, nq, nv, 2, 2, i32([7, 8]), f32(key), 0.1, 2 * np.pi, flat_ground(0.25), wp.array(origin, dtype=wp.vec2, device="cpu"),
-     i32([0]), i32(mask), qpos, qvel, phase, prev, apex, last_apex, swing],
+    [0, nq, nv, joints(), gait((0.0, 0.5)), f32(key), 0.1, 2 * np.pi, flat_ground(0.25), wp.array(origin, dtype=wp.vec2, device="cpu"),
+     i32([0]), i32(mask), qpos, qvel, phase, foot],
   )  # fmt: skip
   q, v = qpos.numpy(), qvel.numpy()
   assert np.all(q[0] == 5.0) and np.all(v[0] == 5.0)  # unmasked world untouched
@@ -192,7 +191,8 @@ def test_reset_kernel_keyframe_noise_heading_and_feet():
   assert np.all(np.abs(q[:, 7:] - key[7:]) <= 0.1 + 1e-6) and q[:, 7:].std() > 0.02
   np.testing.assert_allclose(np.linalg.norm(q[:, 3:7], axis=1), 1.0, rtol=1e-6)
   assert np.all(q[:, 4:6] == 0)  # heading only: rotation about z
-  assert np.all(prev.numpy()[1:] == feet_k.SPAWNED) and np.all(apex.numpy()[1:] == 0) and np.all(swing.numpy()[1:] == 0)
+  prev, apex, swing = foot.contact_prev.numpy(), foot.apex.numpy(), foot.swing_time.numpy()
+  assert np.all(prev[1:] == feet_k.SPAWNED) and np.all(apex[1:] == 0) and np.all(swing[1:] == 0)
   assert np.all((phase.numpy()[1:] >= 0) & (phase.numpy()[1:] < 1))
 
 

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 import warp as wp
-from test_terrain import SMALL
 
 from catwarp.terrain import TerrainConfig
+from tests.helpers import SMALL
 
 
 def test_curriculum_moves_worlds_as_specified():

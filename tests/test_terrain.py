@@ -10,12 +10,11 @@ import warp as wp
 from catwarp.kernels import ground as ground_k
 from catwarp.kernels import terrain as terrain_k
 from catwarp.terrain import TerrainConfig, TerrainGrid
+from tests.helpers import SMALL
 
 # regeneration is also tested on CUDA (the GPU machine's tests phase runs this file)
 CUDA = pytest.param("cuda:0", marks=pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device"))
 
-SMALL = dict(levels=3, tile_size=2.0, resolution=0.1, platform=0.5, border=1.0, perlin_cell=0.5, checker_cell=0.25,
-             blocks_n=5, blocks_size_lo=0.2, blocks_size_hi=0.6, stairs_width=0.2)  # fmt: skip
 
 # -- the numpy twin of kernels/terrain.py ---------------------------------------------------------------
 
