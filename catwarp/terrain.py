@@ -10,10 +10,11 @@ see each other); a world's spawn origin picks its tile.
 from __future__ import annotations
 
 import dataclasses
-import math
+from typing import Annotated
 
 import mujoco
 import numpy as np
+import tyro
 import warp as wp
 
 from catwarp.config import require, require_finite
@@ -24,12 +25,11 @@ SECTION = "terrain"
 
 
 @dataclasses.dataclass
-class TerrainConfig:
-  """A grid of heightfield tiles: rows are difficulty levels, columns are kinds. Each height, size
-  and slope grows linearly from its `*_lo` (level 0) to its `*_hi` (the last level)."""
+class GridOptions:
+  """The grid's own options; TerrainConfig adds every kind's (kernels/terrain.py's KIND_TABLE)."""
 
   kinds: tuple[str, ...] = terrain_k.KINDS
-  """Tile kinds, one column each: flat, perlin, checker, blocks, stairs_down, stairs_up, slope."""
+  """Tile kinds, one column each (kernels/terrain.py's KIND_TABLE describes each)."""
   levels: int = 10
   """Difficulty levels, one row each."""
   tile_size: float = 8.0
@@ -44,32 +44,6 @@ class TerrainConfig:
   """Depth of each heightfield's solid below its lowest height, m."""
   seed: int = 0
   """Seed of the random kinds (perlin, blocks); regenerate() takes another."""
-  perlin_cell: float = 1.0
-  """Lattice spacing of the Perlin noise, m."""
-  perlin_lo: float = 0.01
-  perlin_hi: float = 0.08
-  """Perlin amplitude (|z| <= it), m."""
-  checker_cell: float = 0.5
-  """Side of a checkerboard square, m."""
-  checker_lo: float = 0.02
-  checker_hi: float = 0.12
-  """Height of the checkerboard's raised squares, m."""
-  blocks_n: int = 40
-  """Random blocks per tile."""
-  blocks_size_lo: float = 0.3
-  blocks_size_hi: float = 1.0
-  """Range of a random block's side, m (the same at every level)."""
-  blocks_lo: float = 0.02
-  blocks_hi: float = 0.15
-  """Largest height of a random block, m (each block's is uniform below it)."""
-  stairs_width: float = 0.3
-  """Tread of a step, m."""
-  stairs_lo: float = 0.02
-  stairs_hi: float = 0.15
-  """Rise of a step, m."""
-  slope_lo: float = 0.0
-  slope_hi: float = 0.3
-  """Slope of the pyramid, rise over run."""
 
   @property
   def nvert(self) -> int:
@@ -81,25 +55,9 @@ class TerrainConfig:
     return max(0.5 * (self.tile_size - self.platform), 0.0)
 
   def z_range(self) -> tuple[float, float]:
-    """(z_min, z_max): every height any tile of these kinds can take, m."""
-    steps = math.floor(self.ramp / self.stairs_width + 1e-9)
-    used = set(self.kinds)
-    top = [0.0]
-    bottom = [0.0]
-    if "perlin" in used:
-      top.append(self.perlin_hi)
-      bottom.append(-self.perlin_hi)
-    if "checker" in used:
-      top.append(max(self.checker_lo, self.checker_hi))
-    if "blocks" in used:
-      top.append(max(self.blocks_lo, self.blocks_hi))
-    if "stairs_down" in used:
-      top.append(steps * max(self.stairs_lo, self.stairs_hi))
-    if "stairs_up" in used:
-      bottom.append(-steps * max(self.stairs_lo, self.stairs_hi))
-    if "slope" in used:
-      top.append(self.ramp * max(self.slope_lo, self.slope_hi))
-    return min(bottom) - 0.01, max(top) + 0.01
+    """(z_min, z_max): every height any tile of these kinds can take, with 1 cm to spare, m."""
+    ranges = [(0.0, 0.0)] + [terrain_k.KIND_TABLE[terrain_k.KINDS.index(k)].z_range(self) for k in self.kinds]
+    return min(lo for lo, _ in ranges) - 0.01, max(hi for _, hi in ranges) + 0.01
 
   def validate(self) -> None:
     require_finite(self, SECTION)
@@ -119,20 +77,31 @@ class TerrainConfig:
     for name in ("border", "base"):
       require(getattr(self, name) > 0, SECTION, name, "must be > 0", getattr(self, name))
     require(0 <= self.seed <= 2**31 - 1, SECTION, "seed", "must lie in [0, 2^31 - 1]", self.seed)
-    for name in ("perlin_cell", "checker_cell", "stairs_width", "blocks_size_lo"):
-      require(getattr(self, name) > 0, SECTION, name, "must be > 0", getattr(self, name))
-    require(
-      self.blocks_size_hi >= self.blocks_size_lo,
-      SECTION,
-      "blocks_size_hi",
-      "must be >= --terrain.blocks-size-lo",
-      self.blocks_size_hi,
-    )
-    require(0 <= self.blocks_n <= 1000, SECTION, "blocks_n", "must lie in [0, 1000]", self.blocks_n)
-    for name in ("perlin", "checker", "blocks", "stairs", "slope"):
-      for end in ("lo", "hi"):
-        v = getattr(self, f"{name}_{end}")
-        require(0.0 <= v <= 5.0, SECTION, f"{name}_{end}", "must lie in [0, 5]", v)
+    for param in terrain_k.kind_params():  # every kind's options, used or not: a config is whole
+      for name, rule, value in param.problems(self):
+        require(False, SECTION, name, rule, value)
+
+
+def _kind_fields() -> list[tuple]:
+  """TerrainConfig's fields beyond GridOptions': each kind's options, with their help lines."""
+  out = []
+  for param in terrain_k.kind_params():
+    for name, default, doc in param.fields():
+      typ = int if isinstance(default, int) else float
+      out.append((name, Annotated[typ, tyro.conf.arg(help=doc)], dataclasses.field(default=default)))
+  return out
+
+
+TerrainConfig = dataclasses.make_dataclass(
+  "TerrainConfig",
+  _kind_fields(),
+  bases=(GridOptions,),
+  namespace={
+    "__module__": __name__,
+    "__doc__": "A grid of heightfield tiles: rows are difficulty levels, columns are kinds. Each kind's "
+    "options come from its KIND_TABLE entry; a `*_lo` / `*_hi` pair grows linearly from level 0 to the last.",
+  },
+)
 
 
 class TerrainGrid:

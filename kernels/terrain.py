@@ -2,17 +2,12 @@
 levels, columns = kinds, each tile its own MuJoCo heightfield (one per tile keeps float32 precise
 near every tile's centre; one very large heightfield does not).
 
-Kinds (KIND_*), all with a flat square `platform` at the tile's centre, where worlds spawn:
-  flat          z = 0
-  perlin        2D gradient (Perlin) noise of lattice `perlin_cell`, |z| <= amplitude
-  checker       blocks of height h on the odd squares of a `checker_cell` checkerboard, 0 elsewhere
-  blocks        `blocks_n` square blocks of random side and height in [0, h], spread at random; the
-                highest one covering a point sets its height
-  stairs_down   a stepped pyramid: steps of `stairs_width` rising by h from the tile's edge to the
-                central platform (a robot on the platform walks down)
-  stairs_up     the same pyramid inverted, a stepped pit (a robot on the platform walks up)
-  slope         a pyramid of slope s (rise over run) from the edge to the platform
-where h, the amplitude and s grow linearly from their `*_lo` (level 0) to `*_hi` (the last level).
+Every kind is one entry of KIND_TABLE (its name, its options, the heights it can take) and one
+device function registered with `@height_of(name)`; the kind list, the generator's parameter struct,
+catwarp.terrain.TerrainConfig's options, their validation, the grid's height range and the kernel's
+dispatch all follow from the table. Each tile has a flat square `platform` at its centre, where
+worlds spawn. A `Ranged` option `x` is the pair `x_lo` (level 0) and `x_hi` (the last level): the
+value grows linearly with the level.
 
 Heights are z (m) in the tile's frame, the tile's edge at z = 0. MuJoCo stores a heightfield as
 values in [0, 1] on an (nvert, nvert) grid, vertex (r, c) at x = -L/2 + c L / (nvert - 1),
@@ -24,51 +19,204 @@ one launch of terrain_kernel, in place, with no recompilation and no new graph. 
 checks every kind against a numpy twin of these functions.
 """
 
+import dataclasses
+import math
+from collections.abc import Callable
+
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
 
-KINDS = ("flat", "perlin", "checker", "blocks", "stairs_down", "stairs_up", "slope")
-KIND_FLAT = wp.constant(0)
-KIND_PERLIN = wp.constant(1)
-KIND_CHECKER = wp.constant(2)
-KIND_BLOCKS = wp.constant(3)
-KIND_STAIRS_DOWN = wp.constant(4)
-KIND_STAIRS_UP = wp.constant(5)
-KIND_SLOPE = wp.constant(6)
 SNAP = wp.constant(1.0e-4)
 """Added before each floor() of a step or square index: a vertex on a boundary lands on the far side
 in float32 as in float64 (0.4 / 0.2 is 1.9999999 in float32)."""
 SQRT2 = wp.constant(1.4142135)  # 2D Perlin noise lies in [-sqrt(2) / 2, sqrt(2) / 2]
 TWO_PI = wp.constant(6.2831855)
 
+# -- the table ----------------------------------------------------------------------------------------
 
-@wp.struct
-class TerrainParams:
-  """Every setting of the generator (catwarp.terrain.TerrainConfig documents each one)."""
 
-  tile_size: float
-  nvert: int
-  platform: float
-  z_min: float
-  z_max: float
-  seed: int
-  perlin_cell: float
-  perlin_lo: float
-  perlin_hi: float
-  checker_cell: float
-  checker_lo: float
-  checker_hi: float
-  blocks_n: int
-  blocks_size_lo: float
-  blocks_size_hi: float
-  blocks_lo: float
-  blocks_hi: float
-  stairs_width: float
-  stairs_lo: float
-  stairs_hi: float
-  slope_lo: float
-  slope_hi: float
+@dataclasses.dataclass(frozen=True)
+class Param:
+  """One option of a kind: --terrain.<name>, its default, its help line and its bounds (inclusive;
+  `positive` asks for > lo instead)."""
+
+  name: str
+  default: float | int
+  doc: str
+  lo: float = 0.0
+  hi: float = 5.0
+  positive: bool = False
+
+  def fields(self) -> tuple[tuple[str, float | int, str], ...]:
+    """(option name, default, help) of the config fields it makes."""
+    return ((self.name, self.default, self.doc),)
+
+  def problems(self, cfg) -> list[tuple[str, str, float]]:
+    """(option, what is wrong, value) for each of its fields that cfg sets out of bounds."""
+    out = []
+    for name, _, _ in self.fields():
+      v = getattr(cfg, name)
+      ok = (self.lo < v if self.positive else self.lo <= v) and v <= self.hi
+      if not ok:
+        rule = (
+          f"must be > {self.lo:g}"
+          if self.positive and self.hi == math.inf
+          else f"must lie in [{self.lo:g}, {self.hi:g}]"
+        )
+        out.append((name, rule, v))
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Ranged(Param):
+  """A pair of options <name>_lo and <name>_hi (hi >= lo): the value at level 0 and at the last
+  level (or, for a random size, the range it is drawn from)."""
+
+  default_hi: float = 0.0
+  levelled: bool = True  # False: a range values are drawn from, the same at every level
+
+  def fields(self):
+    ends = (" At level 0.", " At the last level.") if self.levelled else (" Lower end.", " Upper end.")
+    return (
+      (f"{self.name}_lo", self.default, self.doc + ends[0]),
+      (f"{self.name}_hi", self.default_hi, self.doc + ends[1]),
+    )
+
+  def problems(self, cfg):
+    out = super().problems(cfg)
+    lo, hi = getattr(cfg, f"{self.name}_lo"), getattr(cfg, f"{self.name}_hi")
+    if not out and hi < lo:
+      out.append((f"{self.name}_hi", f"must be >= --terrain.{self.name.replace('_', '-')}-lo", hi))
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Kind:
+  """A tile kind: its name (its id is its index in KIND_TABLE), its options, the range of heights
+  its tiles take as (lowest, highest) of a config, and whether its heights are zeroed on the
+  platform (kinds whose surface would otherwise cross it)."""
+
+  name: str
+  doc: str
+  params: tuple[Param, ...] = ()
+  z_range: Callable[[object], tuple[float, float]] = lambda cfg: (0.0, 0.0)
+  flat_platform: bool = False
+
+
+def _steps(cfg) -> int:
+  """Whole stair treads between a tile's edge and its platform."""
+  return math.floor(max(0.5 * (cfg.tile_size - cfg.platform), 0.0) / cfg.stairs_width + 1e-9)
+
+
+def _ramp(cfg) -> float:
+  return max(0.5 * (cfg.tile_size - cfg.platform), 0.0)
+
+
+STAIRS = (
+  Param("stairs_width", 0.3, "Tread of a step, m.", positive=True, hi=math.inf),
+  Ranged("stairs", 0.02, "Rise of a step, m.", default_hi=0.15),
+)
+KIND_TABLE: tuple[Kind, ...] = (
+  Kind("flat", "z = 0"),
+  Kind(
+    "perlin",
+    "2D gradient (Perlin) noise of lattice perlin_cell, |z| <= the amplitude",
+    (
+      Param("perlin_cell", 1.0, "Lattice spacing of the Perlin noise, m.", positive=True, hi=math.inf),
+      Ranged("perlin", 0.01, "Perlin amplitude (|z| <= it), m.", default_hi=0.08),
+    ),
+    lambda c: (-c.perlin_hi, c.perlin_hi),
+    flat_platform=True,
+  ),
+  Kind(
+    "checker",
+    "blocks of height h on the odd squares of a checker_cell checkerboard, 0 elsewhere",
+    (
+      Param("checker_cell", 0.5, "Side of a checkerboard square, m.", positive=True, hi=math.inf),
+      Ranged("checker", 0.02, "Height of the checkerboard's raised squares, m.", default_hi=0.12),
+    ),
+    lambda c: (0.0, c.checker_hi),
+    flat_platform=True,
+  ),
+  Kind(
+    "blocks",
+    "blocks_n square blocks of random side and height in [0, h], spread at random; the highest one covering a point sets its height",
+    (
+      Param("blocks_n", 40, "Random blocks per tile.", hi=1000),
+      Ranged(
+        "blocks_size", 0.3, "Side of a random block, m.", positive=True, hi=math.inf, default_hi=1.0, levelled=False
+      ),
+      Ranged(
+        "blocks", 0.02, "Largest height of a random block, m (each block's is uniform below it).", default_hi=0.15
+      ),
+    ),
+    lambda c: (0.0, c.blocks_hi),
+    flat_platform=True,
+  ),
+  Kind(
+    "stairs_down",
+    "a stepped pyramid: steps of stairs_width rising by h from the tile's edge to the central platform (walked down from it)",
+    STAIRS,
+    lambda c: (0.0, _steps(c) * c.stairs_hi),
+  ),
+  Kind(
+    "stairs_up",
+    "the same pyramid inverted, a stepped pit (walked up from the platform)",
+    STAIRS,
+    lambda c: (-_steps(c) * c.stairs_hi, 0.0),
+  ),
+  Kind(
+    "slope",
+    "a pyramid of slope s (rise over run) from the edge to the platform",
+    (Ranged("slope", 0.0, "Slope of the pyramid, rise over run.", default_hi=0.3),),
+    lambda c: (0.0, _ramp(c) * c.slope_hi),
+  ),
+)
+KINDS = tuple(k.name for k in KIND_TABLE)
+
+
+def kind_params() -> tuple[Param, ...]:
+  """Every kind's options once, in table order (kinds may share one: the two stairs)."""
+  out: dict[str, Param] = {}
+  for kind in KIND_TABLE:
+    for p in kind.params:
+      out.setdefault(p.name, p)
+  return tuple(out.values())
+
+
+def _params_struct():
+  """TerrainParams: the grid's shared settings, then every kind's options by their config names."""
+  ann = {"tile_size": float, "nvert": int, "platform": float, "z_min": float, "z_max": float, "seed": int}
+  for p in kind_params():
+    for name, default, _ in p.fields():
+      ann[name] = int if isinstance(default, int) else float
+  cls = type(
+    "TerrainParams", (), {"__annotations__": ann, "__module__": __name__, "__doc__": "The generator's settings."}
+  )
+  return wp.struct(cls)
+
+
+TerrainParams = _params_struct()
+
+HEIGHTS: dict[str, wp.Function] = {}
+
+
+def height_of(kind: str):
+  """Registers the decorated wp.func as the heights of `kind`: z (m) of the tile at (x, y) from its
+  centre, called as f(p: TerrainParams, difficulty in [0, 1], tile index, x, y, edge, ramp), where
+  edge is the distance to the tile's edge (max norm) and ramp the run from the edge to the platform."""
+  if kind not in KINDS:
+    raise KeyError(f"height_of: {kind!r} is not in KIND_TABLE")
+
+  def register(fn):
+    HEIGHTS[kind] = fn
+    return fn
+
+  return register
+
+
+# -- random numbers --------------------------------------------------------------------------------------
 
 
 @wp.func
@@ -124,42 +272,99 @@ def level_value(lo: float, hi: float, difficulty: float) -> float:
   return lo + (hi - lo) * difficulty
 
 
+# -- the kinds' heights ---------------------------------------------------------------------------------
+
+
+@height_of("flat")
+@wp.func
+def flat_height(p: TerrainParams, difficulty: float, tile: int, x: float, y: float, edge: float, ramp: float) -> float:
+  return 0.0
+
+
+@height_of("perlin")
+@wp.func
+def perlin_height(
+  p: TerrainParams, difficulty: float, tile: int, x: float, y: float, edge: float, ramp: float
+) -> float:
+  half = 0.5 * p.tile_size
+  amp = level_value(p.perlin_lo, p.perlin_hi, difficulty)
+  return amp * SQRT2 * perlin(p.seed, tile, (x + half) / p.perlin_cell, (y + half) / p.perlin_cell)
+
+
+@height_of("checker")
+@wp.func
+def checker_height(
+  p: TerrainParams, difficulty: float, tile: int, x: float, y: float, edge: float, ramp: float
+) -> float:
+  half = 0.5 * p.tile_size
+  i = int(wp.floor((x + half) / p.checker_cell + SNAP))
+  j = int(wp.floor((y + half) / p.checker_cell + SNAP))
+  z = float(0.0)
+  if (i + j) % 2 == 1:
+    z = level_value(p.checker_lo, p.checker_hi, difficulty)
+  return z
+
+
+@height_of("blocks")
+@wp.func
+def blocks_height(
+  p: TerrainParams, difficulty: float, tile: int, x: float, y: float, edge: float, ramp: float
+) -> float:
+  top = level_value(p.blocks_lo, p.blocks_hi, difficulty)
+  z = float(0.0)
+  for b in range(p.blocks_n):
+    cx = (uniform(p.seed, tile, b, 0) - 0.5) * p.tile_size
+    cy = (uniform(p.seed, tile, b, 1) - 0.5) * p.tile_size
+    hs = 0.5 * level_value(p.blocks_size_lo, p.blocks_size_hi, uniform(p.seed, tile, b, 2))
+    if wp.abs(x - cx) <= hs and wp.abs(y - cy) <= hs:
+      z = wp.max(z, top * uniform(p.seed, tile, b, 3))
+  return z
+
+
+@height_of("stairs_down")
+@wp.func
+def stairs_down_height(
+  p: TerrainParams, difficulty: float, tile: int, x: float, y: float, edge: float, ramp: float
+) -> float:
+  return wp.floor(wp.min(edge, ramp) / p.stairs_width + SNAP) * level_value(p.stairs_lo, p.stairs_hi, difficulty)
+
+
+@height_of("stairs_up")
+@wp.func
+def stairs_up_height(
+  p: TerrainParams, difficulty: float, tile: int, x: float, y: float, edge: float, ramp: float
+) -> float:
+  return -stairs_down_height(p, difficulty, tile, x, y, edge, ramp)
+
+
+@height_of("slope")
+@wp.func
+def slope_height(p: TerrainParams, difficulty: float, tile: int, x: float, y: float, edge: float, ramp: float) -> float:
+  return level_value(p.slope_lo, p.slope_hi, difficulty) * wp.min(edge, ramp)
+
+
+_unregistered = set(KINDS) - set(HEIGHTS)
+if _unregistered:
+  raise ImportError(f"kernels/terrain.py: no @height_of function for {sorted(_unregistered)}")
+_HEIGHT_FUNCS = tuple(HEIGHTS[k] for k in KINDS)  # in id order, for the dispatch below
+_FLAT_PLATFORM = tuple(k.flat_platform for k in KIND_TABLE)
+
+# -- the generator ------------------------------------------------------------------------------------------
+
+
 @wp.func
 def tile_height(p: TerrainParams, kind: int, difficulty: float, tile: int, x: float, y: float) -> float:
-  """z (m) of a tile of `kind` at `difficulty` in [0, 1], at (x, y) from its centre."""
+  """z (m) of a tile of kind id `kind` at `difficulty` in [0, 1], at (x, y) from its centre."""
   half = 0.5 * p.tile_size
   hp = 0.5 * p.platform
   on_platform = wp.abs(x) <= hp and wp.abs(y) <= hp
   edge = half - wp.max(wp.abs(x), wp.abs(y))  # distance to the tile's edge (max norm), >= 0 inside
   ramp = wp.max(half - hp, 0.0)  # the run from the edge to the platform
   z = float(0.0)
-  if kind == KIND_PERLIN:
-    if not on_platform:
-      amp = level_value(p.perlin_lo, p.perlin_hi, difficulty)
-      z = amp * SQRT2 * perlin(p.seed, tile, (x + half) / p.perlin_cell, (y + half) / p.perlin_cell)
-  elif kind == KIND_CHECKER:
-    if not on_platform:
-      i = int(wp.floor((x + half) / p.checker_cell + SNAP))
-      j = int(wp.floor((y + half) / p.checker_cell + SNAP))
-      if (i + j) % 2 == 1:
-        z = level_value(p.checker_lo, p.checker_hi, difficulty)
-  elif kind == KIND_BLOCKS:
-    if not on_platform:
-      top = level_value(p.blocks_lo, p.blocks_hi, difficulty)
-      for b in range(p.blocks_n):
-        cx = (uniform(p.seed, tile, b, 0) - 0.5) * p.tile_size
-        cy = (uniform(p.seed, tile, b, 1) - 0.5) * p.tile_size
-        hs = 0.5 * level_value(p.blocks_size_lo, p.blocks_size_hi, uniform(p.seed, tile, b, 2))
-        if wp.abs(x - cx) <= hs and wp.abs(y - cy) <= hs:
-          z = wp.max(z, top * uniform(p.seed, tile, b, 3))
-  elif kind == KIND_STAIRS_DOWN or kind == KIND_STAIRS_UP:
-    step = level_value(p.stairs_lo, p.stairs_hi, difficulty)
-    k = wp.floor(wp.min(edge, ramp) / p.stairs_width + SNAP)
-    z = k * step
-    if kind == KIND_STAIRS_UP:
-      z = -z
-  elif kind == KIND_SLOPE:
-    z = level_value(p.slope_lo, p.slope_hi, difficulty) * wp.min(edge, ramp)
+  for i in range(wp.static(len(_HEIGHT_FUNCS))):  # unrolled: one branch per kind of the table
+    if kind == i:
+      if not (wp.static(_FLAT_PLATFORM[i]) and on_platform):
+        z = wp.static(_HEIGHT_FUNCS[i])(p, difficulty, tile, x, y, edge, ramp)
   return z
 
 

@@ -2,6 +2,8 @@
 points, the Perlin range, the block layout, step heights, MuJoCo's reading of the heightfields
 (mj_ray from above), the bilinear ground query and regeneration in place."""
 
+import dataclasses
+
 import mujoco
 import numpy as np
 import pytest
@@ -54,32 +56,71 @@ def np_perlin(seed, tile, u, v):
   return lo + (hi - lo) * sy
 
 
-def np_tile_height(c: TerrainConfig, kind: str, d: float, tile: int, x, y, seed=None):
-  seed = c.seed if seed is None else seed
-  lv = lambda name: getattr(c, f"{name}_lo") + (getattr(c, f"{name}_hi") - getattr(c, f"{name}_lo")) * d  # noqa: E731
-  half, hp = c.tile_size / 2, c.platform / 2
-  on_platform = (np.abs(x) <= hp) & (np.abs(y) <= hp)
-  edge = half - np.maximum(np.abs(x), np.abs(y))
-  run = np.minimum(edge, c.ramp)
+def _lv(c, name, d):
+  return getattr(c, f"{name}_lo") + (getattr(c, f"{name}_hi") - getattr(c, f"{name}_lo")) * d
+
+
+def np_perlin_height(c, d, tile, x, y, seed, run):
+  half = c.tile_size / 2
+  return (
+    _lv(c, "perlin", d) * np.sqrt(2) * np_perlin(seed, tile, (x + half) / c.perlin_cell, (y + half) / c.perlin_cell)
+  )
+
+
+def np_checker_height(c, d, tile, x, y, seed, run):
+  half = c.tile_size / 2
+  odd = (np.floor((x + half) / c.checker_cell + 1e-4) + np.floor((y + half) / c.checker_cell + 1e-4)) % 2 == 1
+  return np.where(odd, _lv(c, "checker", d), 0.0)
+
+
+def np_blocks_height(c, d, tile, x, y, seed, run):
   z = np.zeros_like(x)
-  if kind == "perlin":
-    z = lv("perlin") * np.sqrt(2) * np_perlin(seed, tile, (x + half) / c.perlin_cell, (y + half) / c.perlin_cell)
-  elif kind == "checker":
-    odd = (np.floor((x + half) / c.checker_cell + 1e-4) + np.floor((y + half) / c.checker_cell + 1e-4)) % 2 == 1
-    z = np.where(odd, lv("checker"), 0.0)
-  elif kind == "blocks":
-    for b in range(c.blocks_n):
-      cx, cy = (np_uniform(seed, tile, b, 0) - 0.5) * c.tile_size, (np_uniform(seed, tile, b, 1) - 0.5) * c.tile_size
-      hs = 0.5 * (c.blocks_size_lo + (c.blocks_size_hi - c.blocks_size_lo) * np_uniform(seed, tile, b, 2))
-      inside = (np.abs(x - cx) <= hs) & (np.abs(y - cy) <= hs)
-      z = np.where(inside, np.maximum(z, lv("blocks") * np_uniform(seed, tile, b, 3)), z)
-  elif kind in ("stairs_down", "stairs_up"):
-    z = np.floor(run / c.stairs_width + 1e-4) * lv("stairs") * (1 if kind == "stairs_down" else -1)
-  elif kind == "slope":
-    z = lv("slope") * run
-  if kind in ("perlin", "checker", "blocks"):
-    z = np.where(on_platform, 0.0, z)
+  for b in range(c.blocks_n):
+    cx, cy = (np_uniform(seed, tile, b, 0) - 0.5) * c.tile_size, (np_uniform(seed, tile, b, 1) - 0.5) * c.tile_size
+    hs = 0.5 * (c.blocks_size_lo + (c.blocks_size_hi - c.blocks_size_lo) * np_uniform(seed, tile, b, 2))
+    inside = (np.abs(x - cx) <= hs) & (np.abs(y - cy) <= hs)
+    z = np.where(inside, np.maximum(z, _lv(c, "blocks", d) * np_uniform(seed, tile, b, 3)), z)
   return z
+
+
+NP_HEIGHTS = {  # kind -> its twin (c, difficulty, tile, x, y, seed, run from the edge, capped at the ramp)
+  "flat": lambda c, d, tile, x, y, seed, run: np.zeros_like(x),
+  "perlin": np_perlin_height,
+  "checker": np_checker_height,
+  "blocks": np_blocks_height,
+  "stairs_down": lambda c, d, tile, x, y, seed, run: np.floor(run / c.stairs_width + 1e-4) * _lv(c, "stairs", d),
+  "stairs_up": lambda c, d, tile, x, y, seed, run: -np.floor(run / c.stairs_width + 1e-4) * _lv(c, "stairs", d),
+  "slope": lambda c, d, tile, x, y, seed, run: _lv(c, "slope", d) * run,
+}
+
+
+def np_tile_height(c: TerrainConfig, kind: str, d: float, tile: int, x, y, seed=None):
+  """The twin of tile_height: the kind's twin, zeroed on the platform for the table's flat_platform kinds."""
+  seed = c.seed if seed is None else seed
+  hp = c.platform / 2
+  run = np.minimum(c.tile_size / 2 - np.maximum(np.abs(x), np.abs(y)), c.ramp)
+  z = NP_HEIGHTS[kind](c, d, tile, x, y, seed, run)
+  if terrain_k.KIND_TABLE[terrain_k.KINDS.index(kind)].flat_platform:
+    z = np.where((np.abs(x) <= hp) & (np.abs(y) <= hp), 0.0, z)
+  return z
+
+
+def test_the_table_gives_every_kind_a_height_function_and_a_twin():
+  assert set(terrain_k.HEIGHTS) == set(terrain_k.KINDS) == set(NP_HEIGHTS)
+  # the generator's struct and the config have every kind's options, by the same names
+  names = [n for p in terrain_k.kind_params() for n, _, _ in p.fields()]
+  assert set(names) <= set(terrain_k.TerrainParams.vars)
+  assert set(names) <= {f.name for f in dataclasses.fields(TerrainConfig)}
+  assert len(names) == len(set(names))  # the two stairs share theirs: each option once
+  with pytest.raises(KeyError, match="lava"):
+    terrain_k.height_of("lava")
+
+
+def test_the_height_range_follows_the_kinds_in_use():
+  cfg = TerrainConfig(**{**SMALL, "kinds": ("flat", "slope")})  # ramp 0.75 m, slope up to 0.3
+  assert cfg.z_range() == pytest.approx((-0.01, 0.75 * cfg.slope_hi + 0.01))
+  cfg = TerrainConfig(**{**SMALL, "kinds": ("stairs_up", "perlin")})  # 3 treads of 0.2 m in the 0.75 m ramp
+  assert cfg.z_range() == pytest.approx((-3 * cfg.stairs_hi - 0.01, cfg.perlin_hi + 0.01))
 
 
 # -- helpers -------------------------------------------------------------------------------------------
@@ -274,6 +315,12 @@ def test_regenerating_with_another_seed_writes_in_place(device):
     ("platform", 2.0, "--terrain.platform must lie in [0, tile size)"),
     ("stairs_hi", float("nan"), "--terrain.stairs-hi must be finite"),
     ("blocks_size_hi", 0.1, "--terrain.blocks-size-hi must be >= --terrain.blocks-size-lo"),
+    ("slope_hi", -0.1, "--terrain.slope-hi must lie in [0, 5]"),
+    ("perlin_cell", 0.0, "--terrain.perlin-cell must be > 0"),
+    ("blocks_n", 1001, "--terrain.blocks-n must lie in [0, 1000]"),
+    # a level range that falls: the curriculum would make the terrain easier as it goes
+    ("stairs_lo", 0.2, "--terrain.stairs-hi must be >= --terrain.stairs-lo"),
+    ("checker_hi", 0.01, "--terrain.checker-hi must be >= --terrain.checker-lo"),
   ],
 )
 def test_terrain_config_refuses_nonsense(field, value, says):
