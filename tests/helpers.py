@@ -1,6 +1,8 @@
 """What several test files build: Warp arrays and launches on the CPU device, and the kernels'
 structs for hand-made worlds (a free base and two hinges: qpos 7, 8; qvel 6, 7; actuators 0, 1)."""
 
+import pathlib
+
 import numpy as np
 import warp as wp
 
@@ -9,6 +11,10 @@ from catwarp.kernels import locomotion as loco_k
 from catwarp.kernels.layout import make_struct
 
 CPU = "cpu"
+
+DATA = pathlib.Path(__file__).parent / "data"
+WALKING_G1 = DATA / "g1_flat_walking" / "model.pt"
+"""A g1-flat policy that walks (240 s on an H200, seed 0; it passed the evaluation suite there)."""
 
 # a terrain grid small enough for the CPU: 3 levels of 2 m tiles at 10 cm
 SMALL = dict(levels=3, tile_size=2.0, resolution=0.1, platform=0.5, border=1.0, perlin_cell=0.5, checker_cell=0.25,

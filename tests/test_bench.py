@@ -9,6 +9,7 @@ import sys
 import pytest
 
 from catwarp.cli import main
+from tests.helpers import WALKING_G1
 
 
 def test_throughput_bench_writes_json_and_png(tmp_path):
@@ -43,7 +44,7 @@ def test_throughput_bench_writes_json_and_png(tmp_path):
 
 
 def test_throughput_times_the_physics_on_a_walking_policys_states(tmp_path):
-  ckpt = pathlib.Path(__file__).parents[1] / "bench/results/h200_20261216_0658/model.pt"
+  ckpt = WALKING_G1
   out = tmp_path / "tp.json"
   args = ["--nworld", "2", "--steps", "3", "--iterations", "1", "--device", "cpu", "--no-baseline", "--checkpoint", str(ckpt),
           "--walking-warmup-steps", "5", "--ppo.horizon", "4", "--ppo.minibatch-size", "8", "--out", str(out)]  # fmt: skip

@@ -10,6 +10,7 @@ from catwarp.config import EnvConfig, PPOConfig, RunConfig
 from catwarp.env import Env
 from catwarp.runner import Runner
 from catwarp.tasks import make_task
+from tests.helpers import WALKING_G1
 
 
 def test_cartpole_learns_return_and_constraint(tmp_path):
@@ -39,16 +40,15 @@ def torch_seed(s: int) -> None:
 
 
 def test_committed_g1_policy_walks_on_the_cpu():
-  """The policy trained on an H200 (bench/results/h200_20261216_0658, 240 s, passes the evaluation
+  """The kept walking policy (tests/data/g1_flat_walking: 240 s on an H200, passed the evaluation
   suite there) tracks 0.6 m/s on Warp's CPU device.
 
   Guards the observation layout, kernels and checkpoint format against silent changes.
   """
-  import pathlib
 
   from catwarp.evaluate import evaluate_checkpoint
 
-  ckpt = pathlib.Path(__file__).parents[1] / "bench/results/h200_20261216_0658/model.pt"
+  ckpt = WALKING_G1
   result = evaluate_checkpoint(str(ckpt), trials=4, duration_s=5.0, device="cpu")
   assert result.falls == 0.0
   assert result.metrics["track_lin"] > 0.7  # 0.78 here; a standing or falling robot scores < 0.25 at 0.6 m/s

@@ -2,15 +2,15 @@
 
 import json
 import math
-import pathlib
 
 import numpy as np
 import pytest
 import torch
 
 from catwarp import suite
+from tests.helpers import WALKING_G1
 
-CKPT = pathlib.Path(__file__).parents[1] / "bench/results/h200_20261216_0658/model.pt"
+CKPT = WALKING_G1
 
 
 def yaw_quat(yaw):
