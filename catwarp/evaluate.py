@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 
 import torch
 
+from catwarp.capabilities import Commanded, FixableCommands
+from catwarp.checkpoints import CheckpointError, check_fits, load_checkpoint
 from catwarp.config import CaTConfig, EnvConfig, PPOConfig, ppo_fields
 from catwarp.env import Env
-from catwarp.runner import CheckpointError, check_fits, load_checkpoint, make_policy
+from catwarp.runner import make_policy
 
 
 @dataclasses.dataclass
@@ -68,7 +71,7 @@ def evaluate_policy(env: Env, policy, steps: int) -> EvalResult:
     fell |= ended & ~timeout.bool()
     alive &= ~done.bool()
   n = max(float(alive_steps), 1.0)
-  cmd = tuple(float(x) for x in getattr(env.task.cfg, "command_lo", (0.0, 0.0, 0.0)))
+  cmd = tuple(float(x) for x in env.task.command_range()[0]) if isinstance(env.task, Commanded) else (0.0, 0.0, 0.0)
   return EvalResult(
     trials=env.nworld,
     duration_s=steps * env.policy_dt,
@@ -85,16 +88,17 @@ def evaluate_policy(env: Env, policy, steps: int) -> EvalResult:
 
 def env_and_policy_from_checkpoint(
   checkpoint: str,
-  nworld: int,
+  nworld: int | Callable[[object], int],
   device: str | None = None,
   seed: int = 1,
   command: tuple[float, float, float] | None = None,
   episode_length_s: float | None = None,
   resample_s: float | None = None,
 ):
-  """Rebuild the checkpoint's task and env (nworld worlds, unstaggered clocks) and load its policy.
+  """Rebuild the checkpoint's task and env (nworld worlds, or nworld(task) once the task is built;
+  unstaggered clocks) and load its policy.
 
-  With `command`, a task whose config has `with_fixed_command` (the velocity tasks) tracks that fixed
+  With `command`, a task whose config is FixableCommands (the velocity tasks) tracks that fixed
   (v_x, v_y, w_z) instead of sampling commands; `resample_s` overrides their resampling period.
   """
   from catwarp.tasks import task_entry
@@ -107,14 +111,15 @@ def env_and_policy_from_checkpoint(
     raise CheckpointError(f"checkpoint {checkpoint}: {e}") from None
   try:  # a config of another catwarp version: one line saying which field does not fit
     task_cfg = entry.config_from_dict(cfg)
-    if hasattr(task_cfg, "with_fixed_command"):
+    if isinstance(task_cfg, FixableCommands):  # a task without commands ignores `command`
       task_cfg = task_cfg.with_fixed_command(command, resample_s)
-    env_cfg = EnvConfig(**{**cfg.get("env", {}), "nworld": nworld, "device": device, "seed": seed})
+    env_cfg = EnvConfig(**{**cfg.get("env", {}), "nworld": 1, "device": device, "seed": seed})
     cat = CaTConfig(**cfg.get("cat", {}))
   except TypeError as e:
     raise CheckpointError(f"checkpoint {checkpoint}: its config does not fit this catwarp ({e})") from None
   entry.validate(task_cfg)
   task = entry.build(task_cfg)
+  env_cfg.nworld = nworld(task) if callable(nworld) else nworld
   env_cfg.stagger_episodes = False
   if episode_length_s is not None:
     env_cfg.episode_length_s = episode_length_s

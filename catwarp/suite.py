@@ -392,29 +392,23 @@ def suite_worlds(cfg: SuiteConfig) -> int:
 
 
 def evaluate_suite(checkpoint: str, cfg: SuiteConfig | None = None, device: str | None = None) -> dict:
-  """Rebuild the checkpoint's env with one world per trial and run the suite (the rough-terrain one
-  for a task with a terrain section)."""
+  """Rebuild the checkpoint's env with one world per trial and run its task's suite (HasSuite: the
+  velocity one, or the rough-terrain one for a task on tiles)."""
+  from catwarp.capabilities import HasSuite
   from catwarp.evaluate import env_and_policy_from_checkpoint
-  from catwarp.runner import load_checkpoint
-  from catwarp.terrain import TerrainConfig
 
   cfg = cfg or SuiteConfig()
   cfg.validate()  # before the env is built; the rollout adds the policy-step check
-  stored = load_checkpoint(checkpoint).get("config", {}).get("terrain")
-  terrain = TerrainConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in stored.items()}) if stored else None
-  nworld = terrain_suite_worlds(cfg, len(terrain.kinds), terrain.levels) if terrain else suite_worlds(cfg)
+
+  def worlds(task) -> int:
+    if not isinstance(task, HasSuite):
+      raise ValueError(f"task {task.name} has no evaluation suite (--suite): use catwarp eval without it")
+    return task.suite_worlds(cfg)
+
   env, policy = env_and_policy_from_checkpoint(
-    checkpoint,
-    nworld,
-    device,
-    cfg.seed,
-    episode_length_s=cfg.duration_s + 1.0,
-    resample_s=cfg.duration_s + 1.0,
+    checkpoint, worlds, device, cfg.seed, episode_length_s=cfg.duration_s + 1.0, resample_s=cfg.duration_s + 1.0
   )
-  if not hasattr(env.task, "set_commands"):
-    raise ValueError(f"the evaluation suite is for velocity-tracking tasks; {env.task.name} has no commands")
-  run = run_terrain_suite if hasattr(env.task, "set_tiles") else run_suite
-  return {"checkpoint": str(checkpoint), "task": env.task.name, **run(env, policy, cfg)}
+  return {"checkpoint": str(checkpoint), "task": env.task.name, **env.task.run_suite(env, policy, cfg)}
 
 
 def format_table(result: dict) -> str:

@@ -14,6 +14,8 @@ import mujoco
 import numpy as np
 import trimesh
 
+from catwarp.capabilities import TiledTerrain
+
 _PRIMITIVES = {int(mujoco.mjtGeom.mjGEOM_CAPSULE), int(mujoco.mjtGeom.mjGEOM_SPHERE), int(mujoco.mjtGeom.mjGEOM_BOX)}
 
 
@@ -67,7 +69,7 @@ class RolloutViewer:
     import viser
 
     mjm = env.mjm
-    self.terrain = mjm.nhfield > 0  # worlds walk on tiles of their own: drawn where they are
+    self.terrain = isinstance(env.task, TiledTerrain)  # worlds walk on tiles of their own: drawn where they are
     self.env, self.nshow, self.spacing = env, min(nshow, env.nworld), 0.0 if self.terrain else spacing
     self.server = viser.ViserServer(host=host, port=port, verbose=False)
     if not self.terrain:

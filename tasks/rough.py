@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 import warp as wp
 
+from catwarp.capabilities import TiledTerrain
 from catwarp.config import require, require_finite
 from catwarp.env import Metric, TaskBuffers
 from catwarp.kernels import curriculum as curriculum_k
@@ -125,7 +126,7 @@ class RoughSections(VelocitySections):
     return dataclasses.replace(out, pushes=dataclasses.replace(out.pushes, mode="off"))
 
 
-class RoughVelocityTask(VelocityTask):
+class RoughVelocityTask(VelocityTask, TiledTerrain):
   """VelocityTask on the terrain grid: the robot's spec without its floor plus the tiles, the
   ground query over them, the curriculum in reset, pushes after each step and per-world physical
   parameters (catwarp/randomize.py), actor noise and the privileged critic (kernels/privileged.py).
@@ -140,8 +141,8 @@ class RoughVelocityTask(VelocityTask):
     Metric("push_rate", "push", "share of world-steps that got a kick"),
   )
   nconmax = 64  # a sphere on a heightfield makes several contacts (one per prism it touches)
-  """Headroom: on the CPU, 8 G1 worlds on the default grid under N(0, 0.8) actions for 150 steps
-  (falling and reset 14 times) made at most 13 contacts in one world and 60 in all."""
+  """Contacts per world, with headroom over what falling robots make (bench/README.md, "Rough-terrain
+  settings"); overflow is counted and stops training past run.max_overflow_fraction."""
   njmax = 256
 
   def __init__(self, description: RobotDescription, sections: RoughSections, name: str = "rough"):
@@ -278,6 +279,16 @@ class RoughVelocityTask(VelocityTask):
         raise ValueError(f"set_tiles: kinds must be ({io.nworld},) in [0, {g.ncol})")
       self.world_kind.assign(kinds)
     self.frozen.fill_(1)
+
+  def suite_worlds(self, cfg) -> int:
+    from catwarp import suite
+
+    return suite.terrain_suite_worlds(cfg, self.grid.ncol, self.grid.nrow)
+
+  def run_suite(self, env, policy, cfg) -> dict:
+    from catwarp import suite
+
+    return suite.run_terrain_suite(env, policy, cfg)
 
   def level_counts(self) -> np.ndarray:
     """(nrow,) worlds per terrain level now (host; synchronises)."""

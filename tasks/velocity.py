@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 import warp as wp
 
+from catwarp.capabilities import Commanded, FixableCommands, HasSuite
 from catwarp.cat import late_ramp
 from catwarp.config import require, require_finite
 from catwarp.env import Metric, TaskBuffers
@@ -110,7 +111,7 @@ class VelocityConfig:
 
 
 @dataclasses.dataclass
-class VelocitySections:
+class VelocitySections(FixableCommands):
   """The option sections of a velocity-tracking task; a robot's task adds `robot`, its SimOptions."""
 
   velocity: VelocityConfig = dataclasses.field(default_factory=VelocityConfig)
@@ -127,9 +128,10 @@ class VelocitySections:
     return dataclasses.replace(self, velocity=vel)
 
 
-class VelocityTask:
+class VelocityTask(Commanded, HasSuite):
   """Task protocol of catwarp.env for a legged robot (a RobotDescription): kernels of kernels/feet,
-  locomotion and constraints, with one gait clock per foot at the robot's phase offsets."""
+  locomotion and constraints, with one gait clock per foot at the robot's phase offsets. Its
+  commands can be fixed and its suite is catwarp/suite.py's (catwarp/capabilities.py)."""
 
   # the static Warp modules one env step loads (kernel builders' modules are made at first use and
   # cannot be compiled ahead); tests/test_env.py checks this list against a step
@@ -320,6 +322,19 @@ class VelocityTask:
           raise ValueError(f"set_commands needs ({io.nworld}, 3) commands, got {commands.shape}")
         self.command_fixed.assign(commands)
       self.command_fixed_on.fill_(int(commands is not None))
+
+  def command_range(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    return tuple(self.cfg.command_lo), tuple(self.cfg.command_hi)
+
+  def suite_worlds(self, cfg) -> int:
+    from catwarp import suite
+
+    return suite.suite_worlds(cfg)
+
+  def run_suite(self, env, policy, cfg) -> dict:
+    from catwarp import suite
+
+    return suite.run_suite(env, policy, cfg)
 
   def set_progress(self, io: TaskBuffers, progress: float) -> None:
     c = self.cfg

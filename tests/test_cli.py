@@ -105,8 +105,8 @@ def test_checkpoint_from_before_the_accel_section_still_loads_and_resumes(traine
 
 
 def test_a_cartpole_checkpoint_evaluates_with_its_own_config(tmp_path):
+  from catwarp.checkpoints import CHECKPOINT_VERSION
   from catwarp.evaluate import env_and_policy_from_checkpoint
-  from catwarp.runner import CHECKPOINT_VERSION
 
   assert (
     main(
@@ -131,6 +131,27 @@ def test_a_cartpole_checkpoint_evaluates_with_its_own_config(tmp_path):
   assert "cartpole" in ckpt["config"] and "velocity" not in ckpt["config"] and "robot" not in ckpt["config"]
   env, _ = env_and_policy_from_checkpoint(str(tmp_path / "c"), nworld=2, device="cpu")
   assert env.task.name == "cartpole" and env.task.cfg.x_lim == 0.4
+  # it declares no suite (catwarp/capabilities.py): --suite says so in one line
+  proc = subprocess.run(
+    [sys.executable, "-m", "catwarp.cli", "eval", "--checkpoint", str(tmp_path / "c"), "--suite", "--device", "cpu"],
+    capture_output=True,
+    text=True,
+  )
+  assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1].endswith(
+    "task cartpole has no evaluation suite (--suite): use catwarp eval without it"
+  ), proc.stderr[-1500:]
+
+
+def test_tasks_declare_what_they_can_do():
+  from catwarp.capabilities import Commanded, FixableCommands, HasSuite, TiledTerrain
+  from catwarp.tasks import make_task, task_entry
+
+  want = {"g1-flat": {Commanded, HasSuite}, "solo12-flat": {Commanded, HasSuite},
+          "g1-rough": {Commanded, HasSuite, TiledTerrain}, "cartpole": set()}  # fmt: skip
+  for name, caps in want.items():
+    task = make_task(name)
+    assert {c for c in (Commanded, HasSuite, TiledTerrain) if isinstance(task, c)} == caps, name
+    assert isinstance(task_entry(name).config(), FixableCommands) == (Commanded in caps), name
 
 
 def test_a_version_1_checkpoint_still_evaluates(trained, tmp_path):

@@ -1,0 +1,65 @@
+"""What a task can do beyond the Task protocol (catwarp/env.py), declared by inheriting these
+classes; evaluation, the suite and the viewer ask `isinstance(task, ...)` rather than probing for
+attributes.
+
+  Commanded          its policy tracks a command per world that evaluation can fix (velocity tasks)
+  FixableCommands    its config can be turned into one that tracks a fixed command (their sections)
+  TiledTerrain       its worlds walk on the tiles of a terrain grid (rough terrain)
+  HasSuite           it brings an evaluation suite: how many worlds it needs and how to run it
+"""
+
+from __future__ import annotations
+
+import abc
+
+import numpy as np
+
+
+class Commanded(abc.ABC):
+  """A task whose policy follows a command (commands_size values per world, e.g. v_x, v_y, w_z)."""
+
+  @abc.abstractmethod
+  def set_commands(self, io, commands: np.ndarray | None) -> None:
+    """Give world i the fixed command commands[i] (nworld, commands_size) from its next reset on;
+    None goes back to sampling."""
+
+  @abc.abstractmethod
+  def command_range(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """(lowest, highest) command sampled in training, per component."""
+
+
+class FixableCommands(abc.ABC):
+  """A task config whose policy's command evaluation can fix (the sections of a Commanded task)."""
+
+  @abc.abstractmethod
+  def with_fixed_command(self, command: tuple[float, ...] | None, resample_s: float | None):
+    """The config for evaluation: track `command` in every world instead of sampling (None keeps the
+    training's sampling), resampled every `resample_s` seconds (None: as trained)."""
+
+
+class TiledTerrain(abc.ABC):
+  """A task on a catwarp.terrain.TerrainGrid (`grid`): its worlds can be held on chosen tiles."""
+
+  grid: object  # catwarp.terrain.TerrainGrid
+
+  @abc.abstractmethod
+  def set_tiles(self, io, levels: np.ndarray | None, kinds: np.ndarray | None = None) -> None:
+    """Hold world i on tile (levels[i], kinds[i]) (nworld,) from its next reset on, the curriculum
+    off; None gives the worlds back to the curriculum."""
+
+  @abc.abstractmethod
+  def level_counts(self) -> np.ndarray:
+    """(nrow,) worlds per terrain level now."""
+
+
+class HasSuite(abc.ABC):
+  """A task with an evaluation suite of its own (catwarp/suite.py's for velocity tracking)."""
+
+  @abc.abstractmethod
+  def suite_worlds(self, cfg) -> int:
+    """Worlds the suite needs under its config `cfg` (one per trial), before the env is built."""
+
+  @abc.abstractmethod
+  def run_suite(self, env, policy, cfg) -> dict:
+    """Run the suite on `env` (of suite_worlds(cfg) worlds) with `policy`: its cases, tables and
+    verdicts as JSON-ready data."""
