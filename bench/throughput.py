@@ -216,8 +216,8 @@ def _replay_physics(env: Env, graph, steps: int, chunk: int = 50, act=None, warm
 
 def _walking_policy(cfg: Throughput, env: Env):
   """act(obs) of the checkpoint's deterministic policy, for the env of the bench's task."""
+  from catwarp.checkpoints import load_checkpoint
   from catwarp.evaluate import policy_from_checkpoint
-  from catwarp.runner import load_checkpoint
 
   policy = policy_from_checkpoint(load_checkpoint(cfg.checkpoint, env.torch_device), env, cfg.checkpoint)
   return torch.no_grad()(policy.mu)
@@ -288,7 +288,7 @@ def _time_rollout_parts(runner, iterations: int) -> dict:
   storage half-steps plus the final critic pass, each replayed alone, as the runner runs them (graphs
   or eager). The rest of a rollout is the env stepping under the policy's actions."""
   horizon = runner.ppo_cfg.horizon
-  act, record, final = runner.half_steps()
+  act, record, final = runner.collector.half_steps()
   device = runner.env.device
   out = {}
   for name, half, last in (("policy", act, None), ("storage", record, final)):

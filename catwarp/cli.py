@@ -6,6 +6,7 @@ import contextlib
 import dataclasses
 import io
 import json
+import math
 import pathlib
 import re
 import sys
@@ -118,7 +119,7 @@ def run_train(args: Train) -> None:
   dist = distributed.from_env(args.env.device)  # launched by torchrun
   if dist is None and args.gpus > 1:
     if args.run.run_name is None and args.run.resume is None:  # every rank must agree on the run folder
-      from catwarp.runner import run_dir
+      from catwarp.checkpoints import run_dir
 
       args = dataclasses.replace(
         args, run=dataclasses.replace(args.run, run_name=run_dir(args.run, args.task_name).name)
@@ -132,8 +133,9 @@ def _spawned_rank(dist, args: Train) -> None:
   """A rank of `train --gpus N`: errors become the exit code the spawning process returns, with one
   line from rank 0 (and from another rank for a failure of its own: NaN, overflow and signal stops
   are decided by all ranks together)."""
+  from catwarp.checkpoints import CheckpointError, CheckpointWriteError
   from catwarp.robots.urdf import RobotPackageError
-  from catwarp.runner import CheckpointError, CheckpointWriteError, Interrupted
+  from catwarp.signals import Interrupted
 
   try:
     train_rank(dist, args)
@@ -156,9 +158,10 @@ def _spawned_rank(dist, args: Train) -> None:
 def train_rank(dist, args: Train) -> None:
   """One rank of `catwarp train` (the only one without data parallelism)."""
   import catwarp
+  from catwarp.checkpoints import claim_run_dir, config_to_dict
   from catwarp.distributed import device_for
   from catwarp.env import Env
-  from catwarp.runner import Runner, claim_run_dir, config_to_dict
+  from catwarp.runner import Runner
 
   if dist.is_main:  # before any work: refuse a folder that holds a run or that another training writes to
     folder, _lock = claim_run_dir(args.run, args.task_name)  # held until this rank returns
@@ -187,8 +190,8 @@ def train_rank(dist, args: Train) -> None:
     print(f"saved {runner.dir / 'model.pt'}")
 
 
-CPU_ENV_STEPS_PER_S = 8000
-"""About what Warp's CPU device steps of the G1 with a few worlds (DESIGN.md), for the warning below."""
+CPU_ENV_STEPS_PER_S = 2000
+"""About what Warp's CPU device steps of the G1 on 2 cores, for the warning below."""
 
 
 def _announce(args: Train, env_cfg: EnvConfig, ranks: int) -> None:
@@ -205,10 +208,31 @@ def _announce(args: Train, env_cfg: EnvConfig, ranks: int) -> None:
     per_it = env_cfg.nworld * args.ppo.horizon / CPU_ENV_STEPS_PER_S
     print(
       f"catwarp: warning: {env_cfg.nworld} worlds on the CPU take about {per_it:.0f} s per iteration "
-      f"(~{CPU_ENV_STEPS_PER_S // 1000}k env-steps/s); try --env.nworld 64 for a quick run, a GPU for training",
+      f"(~{CPU_ENV_STEPS_PER_S / 1000:g}k env-steps/s on 2 cores); try --env.nworld 64 for a quick run, a GPU for training",
       file=sys.stderr,
       flush=True,
     )
+
+
+MAX_TRIALS = 1_000_000
+"""Most worlds one evaluation steps at once (Warp indexes them with int32; memory runs out long before)."""
+
+
+def check_eval_options(args: Eval) -> None:
+  """eval's own options, each error naming its option (before anything is built)."""
+  from catwarp.config import valid_device
+
+  if not valid_device(args.device):
+    raise ValueError(f"--device must be cpu, cuda or cuda:N, got {args.device!r}")
+  if args.suite:
+    args.suite_config.validate()
+    return
+  if not 1 <= args.trials <= MAX_TRIALS:
+    raise ValueError(f"--trials must lie in [1, {MAX_TRIALS}], got {args.trials}")
+  if not (math.isfinite(args.duration_s) and args.duration_s > 0):
+    raise ValueError(f"--duration-s must be a finite number > 0, got {args.duration_s}")
+  if not all(math.isfinite(x) for x in args.command):
+    raise ValueError(f"--command must be finite, got {args.command}")
 
 
 def run_eval(args: Eval) -> None:
@@ -225,8 +249,7 @@ def run_eval(args: Eval) -> None:
     else pathlib.Path("runs/eval") / (ckpt if ckpt.is_dir() else ckpt.parent).name / name
   )
   writable_file(out, "--output")  # before the evaluation, not after it
-  if not args.suite and (args.trials < 1 or args.duration_s <= 0):
-    raise ValueError("eval needs --trials >= 1 and --duration-s > 0")
+  check_eval_options(args)
   if args.suite:
     result = evaluate_suite(args.checkpoint, args.suite_config, args.device)
     print(format_table(result))
@@ -323,7 +346,7 @@ def _train_argv(argv: list[str]) -> list[str]:
   if task is not None:
     line = f"the task is a subcommand: catwarp train {task} [OPTIONS] (known tasks: {', '.join(TRAIN)})"
   elif resume is not None:
-    from catwarp.runner import CheckpointError, load_checkpoint
+    from catwarp.checkpoints import CheckpointError, load_checkpoint
 
     try:
       task = str(load_checkpoint(resume)["task"])
@@ -360,8 +383,9 @@ def main(argv: list[str] | None = None) -> int:
   """Entry point of `catwarp`; returns the exit code (2 with a one-line error for bad input)."""
   from torch.multiprocessing import ProcessExitedException, ProcessRaisedException
 
+  from catwarp.checkpoints import CheckpointError, CheckpointWriteError
   from catwarp.robots.urdf import RobotPackageError
-  from catwarp.runner import CheckpointError, CheckpointWriteError, Interrupted
+  from catwarp.signals import Interrupted
 
   argv = list(sys.argv[1:] if argv is None else argv)
   handlers = {Train: run_train, Eval: run_eval, View: run_view}

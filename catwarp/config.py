@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from typing import Literal
 
 INT32_MAX = 2**31 - 1
@@ -75,8 +76,8 @@ class EnvConfig:
   """Warp/torch device, e.g. 'cuda:0' or 'cpu'; None picks CUDA when present."""
   compile_workers: int = 0
   """Threads that compile the task's static Warp modules (its `warp_modules`) in parallel before the
-  first step, on a cold kernel cache; 0 compiles every module at its first use, one after another.
-  Measured on the CPU only so far (G1, 2 threads: a cold env build of 29.5-30 s took 23.4-24.1 s)."""
+  first step, on a cold kernel cache; 0 compiles every module at its first use, one after another
+  (bench/cold_start.py measures the difference)."""
 
   def validate(self) -> None:
     require_finite(self, "env")
@@ -91,6 +92,12 @@ class EnvConfig:
       v = getattr(self, name)
       require(v is None or v >= 1, "env", name, "must be >= 1", v)
     require(0 <= self.compile_workers <= 256, "env", "compile_workers", "must lie in [0, 256]", self.compile_workers)
+    require(valid_device(self.device), "env", "device", "must be cpu, cuda or cuda:N", self.device)
+
+
+def valid_device(device: str | None) -> bool:
+  """None (CUDA when present), 'cpu', 'cuda' or 'cuda:N'."""
+  return device is None or bool(re.fullmatch(r"cpu|cuda(:\d+)?", device))
 
 
 @dataclasses.dataclass
@@ -121,7 +128,7 @@ class CaTConfig:
 
 @dataclasses.dataclass
 class PPOConfig:
-  """CaT-PPO hyperparameters (defaults from the CaT code, DESIGN.md)."""
+  """CaT-PPO hyperparameters (defaults from the CaT authors' code)."""
 
   horizon: int = 24
   """Policy steps per world per iteration."""
@@ -134,10 +141,9 @@ class PPOConfig:
   lr_schedule: Literal["fixed", "adaptive", "linear"] = "adaptive"
   """'adaptive' follows the KL divergence once per update (Eq. 7 on the update's mean KL: lr / 1.5
   above 2 x desired_kl, x 1.5 below half of it, within [1e-5, 1e-2]); 'fixed' keeps lr (the paper's
-  baseline); 'linear' anneals it to 0 over the run. Adaptive is the default because the learned
-  action std of g1-flat falls about 10x in a few minutes: at a fixed lr the same Adam steps then move
-  mu by more and more standard deviations (KL per update 0.009 -> 0.08, clip fraction 0.55), and
-  single updates with a KL of 1.4-45 preceded every collapse (bench/results/h200_20261216_0903)."""
+  baseline); 'linear' anneals it to 0 over the run. Adaptive is the default: as the learned action
+  std shrinks, fixed-size Adam steps move the policy ever further per update until one diverges
+  (bench/README.md, "Learning-rate schedule")."""
   desired_kl: float = 0.01
   """KL threshold of the adaptive schedule."""
   gamma: float = 0.99

@@ -63,6 +63,11 @@ def randomize(cfg: RandomizeConfig, mjm: mujoco.MjModel, m: mjw.Model, d: mjw.Da
   n = d.nworld
   if not cfg.enabled:
     return {}
+  base_mass = float(mjm.body_mass[base_body])
+  require(
+    base_mass + cfg.base_mass_add[0] > 0, "randomize", "base_mass_add",
+    f"must keep the base's mass above 0 (it is {base_mass:.2f} kg as modelled)", cfg.base_mass_add,
+  )  # fmt: skip
   rng = np.random.default_rng(seed)
   u = lambda r: rng.uniform(r[0], r[1], n)  # noqa: E731
   p = {

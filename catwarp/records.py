@@ -13,8 +13,12 @@ def write_json(path: str | pathlib.Path, payload: dict) -> pathlib.Path:
   path = pathlib.Path(path)
   path.parent.mkdir(parents=True, exist_ok=True)
   tmp = path.with_name(f".{path.name}.tmp")
-  tmp.write_text(json.dumps(payload, indent=2, default=float))
-  tmp.replace(path)
+  try:
+    tmp.write_text(json.dumps(payload, indent=2, default=float))
+    tmp.replace(path)
+  except BaseException:  # a full disk: no partial temporary file is left behind
+    tmp.unlink(missing_ok=True)
+    raise
   return path
 
 

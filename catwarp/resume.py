@@ -49,10 +49,20 @@ def _section(cls, stored: dict, current, named: set[str], prefix: str, dropped: 
   return dataclasses.replace(base, **{f: getattr(current, f) for f in fields if f"{prefix}.{f}" in named})
 
 
+def _progress(run: dict, iteration: int, elapsed_s: float) -> float | None:
+  """Training progress (Runner.progress) at `iteration` and `elapsed_s` under the limits of `run`."""
+  if not run.get("max_iterations"):
+    return None
+  p = iteration / run["max_iterations"]
+  if run.get("max_time_s"):
+    p = max(p, elapsed_s / run["max_time_s"])
+  return min(1.0, p)
+
+
 def resumed(args, argv: list[str]):
   """`args` (a cli.Train) for a resume: the checkpoint's settings, overridden where argv names an
   option. Raises ValueError when the run already reached its limits."""
-  from catwarp.runner import load_checkpoint
+  from catwarp.checkpoints import load_checkpoint
 
   payload = load_checkpoint(args.run.resume)
   if args.task_name != payload["task"]:
@@ -88,8 +98,11 @@ def resumed(args, argv: list[str]):
     )
   known = SECTIONS + TOP_LEVEL + args.entry.sections()
   overrides = sorted(n for n in named if n.split(".")[0] in known and n != "run.resume")
-  shown = ", ".join(f"{n}={_get(out, n)!r}" for n in overrides) or "none"
+  shown = ", ".join(f"--{n.replace('_', '-')} {_get(out, n)!r}" for n in overrides) or "none"
   note = f"; stored options this version does not know, left out: {', '.join(dropped)}" if dropped else ""
+  before, after = _progress(stored.get("run", {}), it, elapsed), _progress(dataclasses.asdict(run), it, elapsed)
+  if before is not None and after < before - 1e-6:  # the curricula and late constraints follow progress
+    note += f"; the new limits move training progress back from {before:.2f} to {after:.2f} (curricula follow it)"
   if os.environ.get("RANK", "0") == "0":  # once under torchrun
     print(
       f"catwarp: resuming {args.run.resume} at iteration {it} with its own settings; overridden: {shown}{note}",

@@ -96,6 +96,7 @@ class SuiteConfig:
     for name in ("trials", "protocol_trials", "tile_trials"):
       require(getattr(self, name) >= 1, sec, name, "must be >= 1", getattr(self, name))
     require(self.duration_s > 0, sec, "duration_s", "must be > 0", self.duration_s)
+    require(0 <= self.seed <= 2**31 - 1, sec, "seed", "must lie in [0, 2147483647]", self.seed)
     if policy_dt is not None:
       require(
         self.duration_s >= policy_dt,

@@ -50,6 +50,26 @@ def test_resume_continues_the_run(trained):
   assert not torch.equal(after["policy"]["actor.0.weight"], before["policy"]["actor.0.weight"])
 
 
+def test_a_resume_with_other_network_sizes_names_the_tensor_and_the_options(trained, capsys):
+  args = [
+    "train",
+    "g1-flat",
+    *TINY,
+    "--ppo.actor-hidden",
+    "32",
+    "--run.max-iterations",
+    "9",
+    "--run.resume",
+    str(trained),
+  ]
+  assert main(args) == 2
+  err = capsys.readouterr().err.strip().splitlines()  # the resume notice, then the error
+  assert len(err) == 2 and err[1].endswith(
+    "has other network sizes: actor.0.weight is (16, 49) there and (32, 49) here "
+    "(--ppo.actor-hidden, --ppo.critic-hidden must be the run's)"
+  ), err
+
+
 def test_eval_accepts_the_checkpoint(trained, tmp_path):
   out = tmp_path / "eval.json"
   code = main(
@@ -104,6 +124,7 @@ def test_checkpoint_from_before_the_accel_section_still_loads_and_resumes(traine
     assert "fused_adam" not in dataclasses.asdict(args.ppo)
 
 
+@pytest.mark.slow
 def test_a_cartpole_checkpoint_evaluates_with_its_own_config(tmp_path):
   from catwarp.checkpoints import CHECKPOINT_VERSION
   from catwarp.evaluate import env_and_policy_from_checkpoint
@@ -185,6 +206,7 @@ def test_missing_checkpoint_and_invalid_options_give_one_line_errors(tmp_path, c
   assert "cannot be read" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_unknown_option_exits_non_zero():
   proc = subprocess.run(
     [sys.executable, "-m", "catwarp.cli", "train", "g1-flat", "--no-such-option", "1"], capture_output=True, text=True

@@ -117,11 +117,11 @@ def test_graph_rollout_stores_what_the_policy_computes(compiled):
     accel=AccelConfig(cuda_graph_rollout=True, compile="on" if compiled else "off", tf32=False),
   )
   shadow = copy.deepcopy(runner.policy)  # same weights (no update runs here), fresh normalisers
-  views, close = runner.views, functools.partial(torch.testing.assert_close, rtol=1e-4, atol=1e-4)
+  views, close = runner.collector.views, functools.partial(torch.testing.assert_close, rtol=1e-4, atol=1e-4)
   previous = None
   for k in range(3):  # eager, capture + replay, replay
     last = runner.collect().clone()
-    assert (runner.rollout_graphs is not None) == (k > 0)
+    assert (runner.collector.rollout_graphs is not None) == (k > 0)
     r = runner.rollout
     for t in range(r.obs.shape[0]):
       shadow.update_normalizers(r.obs[t], r.critic_obs[t])

@@ -12,6 +12,8 @@ import time
 import pytest
 import torch
 
+from tests.helpers import WALKING_G1
+
 TRAIN = [
   sys.executable, "-m", "catwarp.cli", "train", "cartpole", "--env.device", "cpu", "--env.nworld", "8",
   "--ppo.horizon", "8", "--ppo.minibatch-size", "64", "--ppo.epochs", "1", "--run.max-iterations", "1000000",
@@ -32,7 +34,8 @@ def train_until(tmp_path, iteration: int) -> subprocess.Popen:
   raise AssertionError(f"training ended early: {proc.wait()} {proc.stderr.read()[-2000:]}")
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])  # SIGHUP: the terminal closed
 def test_a_signal_finishes_the_iteration_saves_and_exits_non_zero(tmp_path, sig):
   # the save interval is never reached: the checkpoint can only come from the signal
   proc = train_until(tmp_path, 3)
@@ -88,8 +91,43 @@ def test_non_finite_worlds_are_reset_counted_and_left_out(tmp_path):
 
 
 def test_too_many_non_finite_worlds_stop_the_run_with_one_line(tmp_path):
-  with pytest.raises(FloatingPointError, match=r"world-steps had a non-finite state in iteration 1; stopping"):
+  # it stops before any save: the line says that no checkpoint is there, not that one is kept
+  with pytest.raises(FloatingPointError, match=r"world-steps had a non-finite state in iteration 1; stopping") as e:
     nan_injecting_runner(tmp_path, max_nan_fraction=1e-4).learn()
+  assert str(e.value).endswith(f"(no checkpoint in {tmp_path / 'nan'}: the run stopped before its first save)")
+  (tmp_path / "nan" / "model.pt").write_bytes(b"a checkpoint")
+  from catwarp.checkpoints import kept_in
+
+  assert kept_in(tmp_path / "nan") == f"last good checkpoint kept in {tmp_path / 'nan'}"
+
+
+def test_a_log_folder_that_fails_mid_run_is_one_warning_and_training_goes_on(tmp_path, monkeypatch, capsys):
+  import errno
+
+  from torch.utils.tensorboard import SummaryWriter
+
+  from catwarp.cli import main
+
+  calls = [0]
+  real = SummaryWriter.add_scalar
+
+  def add_scalar(self, *a, **k):  # the disk fills up after the first iteration's figures
+    calls[0] += 1
+    if calls[0] > 40:
+      raise OSError(errno.ENOSPC, "No space left on device")
+    return real(self, *a, **k)
+
+  monkeypatch.setattr(SummaryWriter, "add_scalar", add_scalar)
+  args = CARTPOLE[:-2] + ["4", "--run.no-console", "--run.log-dir", str(tmp_path), "--run.run-name", "r"]
+  assert main(args) == 0
+  err = capsys.readouterr().err
+  assert "Traceback" not in err
+  warnings = [ln for ln in err.splitlines() if "TensorBoard logging" in ln]
+  assert warnings == [
+    f"catwarp: warning: TensorBoard logging in {tmp_path / 'r'} stopped (No space left on device); "
+    "training goes on, the checkpoint keeps every iteration's figures"
+  ]
+  assert len(torch.load(tmp_path / "r" / "model.pt", weights_only=False)["history"]) == 4
 
 
 def _nan_rank(dist, folder: str, max_nan_fraction: float) -> None:
@@ -104,6 +142,7 @@ def _nan_rank(dist, folder: str, max_nan_fraction: float) -> None:
   torch.save(out, pathlib.Path(folder) / f"rank{dist.rank}.pt")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("max_nan_fraction", [0.01, 1e-4])
 def test_non_finite_worlds_of_one_rank_are_contained_or_stop_every_rank(tmp_path, max_nan_fraction):
   from catwarp import distributed
@@ -122,6 +161,7 @@ def test_non_finite_worlds_of_one_rank_are_contained_or_stop_every_rank(tmp_path
     assert r0["error"] == r1["error"] and "non-finite state in iteration 1; stopping" in r0["error"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["Ctrl-C to the group", "SIGTERM to the spawner"])
 def test_a_signal_stops_every_rank_of_a_two_rank_run_with_one_checkpoint(tmp_path, how):
   # Before: the spawner died of the KeyboardInterrupt and its ranks were left without a checkpoint,
@@ -159,8 +199,8 @@ CARTPOLE = ["train", "cartpole", "--env.device", "cpu", "--env.nworld", "4", "--
 
 
 def test_a_run_folder_is_owned_by_its_run(tmp_path, capsys, monkeypatch):
+  from catwarp.checkpoints import RunLock, run_dir
   from catwarp.cli import main
-  from catwarp.runner import RunLock, run_dir
 
   args = CARTPOLE + ["--run.log-dir", str(tmp_path), "--run.run-name", "r"]
   assert main(args) == 0
@@ -210,7 +250,11 @@ def test_resume_takes_the_runs_own_settings_and_overrides_only_what_is_named(tmp
   # a plain resume would have trained 4096 worlds at lr 3e-4 with the default cart-pole
   assert main(["train", "--run.resume", str(run), "--run.max-iterations", "2", "--ppo.epochs", "2"]) == 0
   err = capsys.readouterr().err
-  assert f"resuming {run} at iteration 1 with its own settings; overridden: ppo.epochs=2, run.max_iterations=2" in err
+  # the notice names options as typed, and that extending the finished run moves its progress back
+  assert (
+    f"resuming {run} at iteration 1 with its own settings; overridden: --ppo.epochs 2, --run.max-iterations 2; "
+    "the new limits move training progress back from 1.00 to 0.50 (curricula follow it)"
+  ) in err
   cfg = json.loads((run / "config.json").read_text())
   assert cfg["task"] == "cartpole" and cfg["env"]["nworld"] == 4 and cfg["env"]["device"] == "cpu"
   assert cfg["ppo"]["lr"] == 1e-3 and cfg["ppo"]["epochs"] == 2 and cfg["cartpole"]["x_lim"] == 0.4
@@ -329,6 +373,7 @@ BAD_INPUT = [
   (["--cat.tau", "1.0"], "--cat.tau must lie in [0, 1), got 1.0"),
   (["--run.max-nan-fraction", "2"], "--run.max-nan-fraction must lie in [0, 1], got 2.0"),
   (["--run.max-time-s", "inf"], "--run.max-time-s must be finite, got inf"),
+  (["--env.device", "tpu"], "--env.device must be cpu, cuda or cuda:N, got 'tpu'"),
   (["--cartpole.x-lim", "-1"], "--cartpole.x-lim must be > 0, got -1.0"),
   (["--cartpole.fall-angle", "3"], "--cartpole.fall-angle must lie in (0, pi/2), got 3.0"),
   (
@@ -350,6 +395,7 @@ BAD_INPUT = [
     "--randomize.friction must be (lo, hi) with lo <= hi, got (1.0, 0.5)",
   ),
   (["g1-rough", "--pushes.interval-s", "0"], "--pushes.interval-s must be > 0, got 0.0"),
+  (["g1-rough", "--terrain.slope-lo", "0.5"], "--terrain.slope-hi must be >= --terrain.slope-lo, got 0.3"),
   (["g1-rough", "--curriculum.max-init-level", "-1"], "--curriculum.max-init-level must be >= 0, got -1"),
   (["g1-rough", "--observation.scan-resolution", "0"], "--observation.scan-resolution must be > 0, got 0.0"),
   (["g1-flat", "--terrain.levels", "3"], "--terrain.levels is an option of the g1-rough task, not of g1-flat"),
@@ -379,12 +425,32 @@ def test_bad_input_gives_one_line_naming_the_option_and_exit_2(tmp_path, capsys,
   assert not any(tmp_path.iterdir())  # refused before any work
 
 
-def test_eval_refuses_a_duration_shorter_than_one_policy_step(capsys):
-  import pathlib
+EVAL_BAD_INPUT = [
+  (["--command", "nan", "0", "0"], "--command must be finite, got (nan, 0.0, 0.0)"),
+  (["--duration-s", "nan"], "--duration-s must be a finite number > 0, got nan"),
+  (["--trials", "10000000000"], "--trials must lie in [1, 1000000], got 10000000000"),
+  (["--suite", "--suite-config.seed", "-1"], "--suite-config.seed must lie in [0, 2147483647], got -1"),
+  (["--device", "tpu"], "--device must be cpu, cuda or cuda:N, got 'tpu'"),
+]
 
+
+@pytest.mark.parametrize(
+  "args, says", EVAL_BAD_INPUT, ids=[a[0] if a[0] != "--suite" else a[1] for a, _ in EVAL_BAD_INPUT]
+)
+def test_eval_bad_input_names_its_own_option(tmp_path, capsys, args, says):
   from catwarp.cli import main
 
-  ckpt = pathlib.Path(__file__).parents[1] / "bench/results/h200_20261216_0658/model.pt"
+  t0 = time.perf_counter()
+  assert main(["eval", "--checkpoint", str(WALKING_G1), "--output", str(tmp_path / "e.json"), *args]) == 2
+  err = capsys.readouterr().err.strip().splitlines()
+  assert err == [f"catwarp: error: {says}"], err
+  assert time.perf_counter() - t0 < 10 and not any(tmp_path.iterdir())  # before any env is built
+
+
+def test_eval_refuses_a_duration_shorter_than_one_policy_step(capsys):
+  from catwarp.cli import main
+
+  ckpt = WALKING_G1
   assert (
     main(
       [
@@ -406,7 +472,7 @@ def test_eval_refuses_a_duration_shorter_than_one_policy_step(capsys):
   assert "shorter than one policy step" in capsys.readouterr().err
 
 
-CKPT = pathlib.Path(__file__).parents[1] / "bench/results/h200_20261216_0658/model.pt"
+CKPT = WALKING_G1
 
 
 def test_file_problems_are_one_line_errors_before_any_work(tmp_path, capsys, monkeypatch):
@@ -462,7 +528,7 @@ def test_file_problems_are_one_line_errors_before_any_work(tmp_path, capsys, mon
   # by default eval writes under runs/, not beside the checkpoint in the repository
   monkeypatch.chdir(tmp_path)
   assert main(["eval", "--checkpoint", str(CKPT), "--trials", "1", "--duration-s", "0.1", "--device", "cpu"]) == 0
-  assert (tmp_path / "runs/eval/h200_20261216_0658/eval.json").is_file()
+  assert (tmp_path / "runs/eval/g1_flat_walking/eval.json").is_file()
   assert not (CKPT.parent / "eval.json").exists()
 
 
@@ -497,6 +563,7 @@ def test_checkpoints_that_do_not_fit_give_one_line(tmp_path, capsys):
     assert len(err) == 1 and says in err[0], (name, err)
 
 
+@pytest.mark.slow
 def test_kill_9_loses_at_most_the_iterations_since_the_last_checkpoint(tmp_path):
   from catwarp.cli import main
 
@@ -533,4 +600,20 @@ def test_the_console_says_what_runs_and_what_its_figures_mean(tmp_path, capsys):
   train = Train()  # GPU-sized defaults on the CPU: a warning with the expected time per iteration
   _announce(train, dataclasses.replace(EnvConfig(), device="cpu"), 1)
   err = capsys.readouterr().err
-  assert "warning: 4096 worlds on the CPU take about 12 s per iteration" in err
+  assert "warning: 4096 worlds on the CPU take about 49 s per iteration (~2k env-steps/s on 2 cores)" in err
+
+
+def test_a_json_record_that_cannot_be_written_leaves_no_temporary_file(tmp_path, monkeypatch):
+  import errno
+
+  from catwarp.records import write_json
+
+  def full_disk(self, text, *args, **kwargs):
+    open(self, "w").close()  # what a full disk leaves: the file opened, nothing in it
+    raise OSError(errno.ENOSPC, "No space left on device")
+
+  monkeypatch.setattr(pathlib.Path, "write_text", full_disk)
+  with pytest.raises(OSError, match="No space left"):
+    write_json(tmp_path / "eval.json", {"trials": 1})
+  monkeypatch.undo()
+  assert list(tmp_path.iterdir()) == []

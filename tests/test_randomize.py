@@ -83,3 +83,7 @@ def test_randomization_off_keeps_the_model_and_ranges_are_checked():
     RandomizeConfig(friction=(1.0, 0.5)).validate()
   with pytest.raises(ValueError, match="--randomize.kp-scale must be > 0"):
     RandomizeConfig(kp_scale=(0.0, 1.0)).validate()
+  # a mass taken off the base beyond what it has: refused with the modelled mass, before any step
+  heavy = RandomizeConfig(base_mass_add=(-100.0, 0.0))
+  with pytest.raises(ValueError, match=r"--randomize.base-mass-add must keep the base's mass above 0 \(it is "):
+    Env(make_task("g1-rough", terrain=TERRAIN, randomize=heavy), EnvConfig(nworld=2, device="cpu", seed=0, graph=False))

@@ -22,15 +22,15 @@ def test_collect_stores_the_values_of_each_step_and_bootstraps_time_outs(tmp_pat
   # Kick the normaliser off its initial state, so that per-step and end-of-rollout statistics differ.
   runner.policy.critic_obs_norm.update(5.0 + 3.0 * torch.randn(64, env.task.num_critic_obs))
   shadow = copy.deepcopy(runner.policy)
-  views, r = runner.views, runner.rollout
+  views, r = runner.collector.views, runner.rollout
   terminal = []  # s_terminal (N, ncobs) and the timeout mask as the env left them after each step
-  original_record = runner._record
+  original_record = runner.collector._record
 
   def record(t):
     terminal.append((views["terminal_obs"].clone(), views["timeout"].clone()))
     original_record(t)
 
-  runner._record = record
+  runner.collector._record = record
   last = runner.collect()
   assert r.timeouts.sum() >= 16, "the test needs time-outs to check their bootstrap"
   for t in range(r.obs.shape[0]):
@@ -66,6 +66,7 @@ def test_compiled_policy_step_collects_what_the_eager_one_does(tmp_path):
       last = runner.collect()
     runs.append((runner, last.clone()))
   (eager, last_e), (comp, last_c) = runs
+  comp, eager = comp.collector, eager.collector  # the rollout is the collector's
   assert comp._policy_step is not comp._policy_maths and eager._policy_step == eager._policy_maths
   close = torch.testing.assert_close
   for name in ("obs", "actions", "mu", "log_probs", "values", "terminal_values", "rewards"):
