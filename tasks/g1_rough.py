@@ -15,9 +15,8 @@ class G1RoughConfig(RoughSections):
 
   robot: G1Options = dataclasses.field(default_factory=lambda: G1Options(iterations=8))
   """Simulation options of the G1 model (its floor plane is left out: the terrain is the ground).
-  8 Newton iterations, not 5: feet on heightfield prisms make more contacts, and on the CPU (16
-  worlds, N(0, 0.5) actions, 40 steps) 27.2 % of world-steps reached the solver's limit with 5 and
-  0.6 % with 8 (flat ground: 9.2 % and 0 %)."""
+  8 Newton iterations, not 5: feet on heightfield prisms make more contacts, which 5 iterations
+  often leave unconverged (bench/README.md, "Rough-terrain settings")."""
 
 
 G1_ROUGH = TaskEntry(

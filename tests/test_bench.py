@@ -12,6 +12,7 @@ from catwarp.cli import main
 from tests.helpers import WALKING_G1
 
 
+@pytest.mark.slow
 def test_throughput_bench_writes_json_and_png(tmp_path):
   out = tmp_path / "tp.json"
   args = ["--nworld", "2", "3", "--steps", "3", "--iterations", "1", "--device", "cpu",
@@ -140,6 +141,7 @@ def test_kernel_times_are_split_into_ours_and_mujoco_warps():
   assert fill["kernels"][0]["name"] == "builtin kernel wp::fill"
 
 
+@pytest.mark.slow
 def test_bench_script_and_bad_options(tmp_path):
   proc = subprocess.run(
     [
@@ -157,6 +159,7 @@ def test_bench_script_and_bad_options(tmp_path):
   assert proc.stderr.strip().endswith("bench: --nworld needs values >= 1, got (0,)")
 
 
+@pytest.mark.slow
 def test_train_eval_script_writes_summary_and_curve(tmp_path):
   script = pathlib.Path(__file__).parents[1] / "bench/train_eval.py"
   args = ["--nworld", "4", "--max-time-s", "3", "--trials", "2", "--suite-trials", "1", "--suite-duration-s", "1",
@@ -218,6 +221,7 @@ def test_curve_draws_the_terrain_levels_when_the_history_has_them(tmp_path):
   assert hf == hr and wr > wf * 1.2
 
 
+@pytest.mark.slow
 def test_time_to_walk_measures_resumes_and_stops_at_the_first_budget_that_walks(tmp_path, monkeypatch):
   ttw = _bench_module("time_to_walk")
   calls = []
@@ -286,6 +290,7 @@ pathlib.Path(a[a.index("--out") + 1]).write_text(json.dumps({"peer": "mjlab", "d
 """
 
 
+@pytest.mark.slow
 def test_peer_compare_runs_both_sides_and_writes_ratios(tmp_path):
   """The side-by-side driver with a stand-in for mjlab's script (mjlab itself is never installed here)."""
   fake = tmp_path / "fake_mjlab.py"
@@ -306,6 +311,7 @@ def test_peer_compare_runs_both_sides_and_writes_ratios(tmp_path):
   assert out.with_suffix(".png").stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_throughput_bench_measures_data_parallel_scaling(tmp_path):
   out = tmp_path / "tp.json"
   args = ["--nworld", "2", "--steps", "2", "--iterations", "1", "--device", "cpu", "--no-baseline", "--gpus", "2",
@@ -355,6 +361,7 @@ def test_update_profile_times_each_variant_on_the_cpu(tmp_path):
   assert not (tmp_path / "bad.json").exists()
 
 
+@pytest.mark.slow
 def test_soak_samples_memory_and_judges_growth_and_throughput(tmp_path):
   soak = _bench_module("soak")
   result = _run_script("soak", ["--minutes", "0.05", "--interval-s", "0.5", "--nworld", "4", "--device", "cpu",
@@ -379,6 +386,7 @@ def test_soak_samples_memory_and_judges_growth_and_throughput(tmp_path):
   assert v["throughput_min_over_median"] == pytest.approx(80 / 90) and v["throughput_steady"] is True
 
 
+@pytest.mark.slow
 def test_levers_compares_variants_at_each_seed_and_budget(tmp_path, monkeypatch):
   levers = _bench_module("levers")
   seen = []
@@ -418,6 +426,7 @@ def test_levers_compares_variants_at_each_seed_and_budget(tmp_path, monkeypatch)
     levers.parse(["--variant", "noequals"])
 
 
+@pytest.mark.slow
 def test_cold_start_measures_a_cold_and_a_warm_process(tmp_path):
   result = _run_script("cold_start", ["--task", "cartpole", "--nworld", "4", "--device", "cpu", "--workers", "0",
                                        "--iterations", "3", "--ppo.horizon", "4", "--ppo.minibatch-size", "8"], tmp_path)  # fmt: skip
@@ -431,6 +440,7 @@ def test_cold_start_measures_a_cold_and_a_warm_process(tmp_path):
   assert cold["startup_stages_s"]["env_s"] > warm["startup_stages_s"]["env_s"]  # the empty kernel cache compiled
 
 
+@pytest.mark.slow
 def test_terrain_regen_bench_times_the_whole_grid(tmp_path):
   """bench/terrain_regen.py run as a user runs it, on the CPU with a small grid: its JSON."""
   out = tmp_path / "regen.json"

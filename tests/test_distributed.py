@@ -57,6 +57,7 @@ def _update_rank(dist, out: str) -> None:
   )
 
 
+@pytest.mark.slow
 def test_two_ranks_apply_the_update_of_the_union_batch(tmp_path):
   distributed.spawn(_update_rank, 2, "cpu", str(tmp_path))
   ranks = [torch.load(tmp_path / f"rank{i}.pt") for i in range(2)]
@@ -97,6 +98,7 @@ def _train_rank(dist, log_dir: str) -> None:
   torch.save(state, pathlib.Path(log_dir) / f"state{dist.rank}.pt")
 
 
+@pytest.mark.slow
 def test_two_rank_training_stays_in_step_and_only_rank_0_writes(tmp_path):
   distributed.spawn(_train_rank, 2, "cpu", str(tmp_path))
   s0, s1 = (torch.load(tmp_path / f"state{i}.pt", weights_only=False) for i in range(2))
@@ -114,6 +116,7 @@ def test_two_rank_training_stays_in_step_and_only_rank_0_writes(tmp_path):
   torch.testing.assert_close(saved["policy"]["actor.0.weight"], s0["policy"]["actor.0.weight"])
 
 
+@pytest.mark.slow
 def test_cli_gpus_flag_validates_and_runs_two_cpu_ranks(tmp_path):
   from catwarp.cli import main
 

@@ -202,6 +202,7 @@ print(" ".join(sorted(n for n, m in user_modules.items() if n.startswith(static)
 """
 
 
+@pytest.mark.slow
 def test_the_g1_tasks_warp_modules_are_those_a_step_loads_and_preload_in_parallel(tmp_path):
   import subprocess
   import sys

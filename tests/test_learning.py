@@ -5,6 +5,7 @@ rail. Success needs the pole balanced (return) and the constraint learnt from de
 """
 
 import numpy as np
+import pytest
 
 from catwarp.config import EnvConfig, PPOConfig, RunConfig
 from catwarp.env import Env
@@ -13,6 +14,7 @@ from catwarp.tasks import make_task
 from tests.helpers import WALKING_G1
 
 
+@pytest.mark.slow
 def test_cartpole_learns_return_and_constraint(tmp_path):
   env = Env(make_task("cartpole"), EnvConfig(nworld=64, decimation=2, episode_length_s=4.0, device="cpu", seed=0))
   ppo = PPOConfig(horizon=32, minibatch_size=512, actor_hidden=(64, 64), critic_hidden=(64, 64), lr=1e-3, init_std=0.5)
