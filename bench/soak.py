@@ -124,7 +124,7 @@ def plot(result: dict, out: pathlib.Path) -> None:
     if pts:
       ax.plot(*zip(*pts), marker=".")
     ax.set_title(title, fontsize=9)
-    ax.set_xlabel("process wall time (min)")
+    ax.set_xlabel(f"{result.get('sample_clock', 'process wall time')} (min)")
   m = result["throughput_per_minute"]
   axes[2].plot([x["minute"] + 0.5 for x in m], [x["env_steps_per_s"] for x in m], marker="o")
   axes[2].set_title("env-steps/s per minute of training", fontsize=9)

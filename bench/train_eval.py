@@ -122,7 +122,8 @@ def summarize_run(run_dir: pathlib.Path, process_wall_s: float) -> tuple[dict, l
 
 class MemorySampler:
   """Samples this process's host RSS and device memory every interval_s seconds on a thread, as
-  bench/soak.py does for a child process: .samples is a list of {t_s, rss_mib, gpu_mib}."""
+  bench/soak.py does for a child process: .samples is a list of {t_s, rss_mib, gpu_mib} (t_s from
+  the sampler's start), .ended_s the time it was stopped."""
 
   def __init__(self, interval_s: float):
     import os
@@ -146,17 +147,23 @@ class MemorySampler:
     return self
 
   def __exit__(self, *exc) -> None:
+    self.ended_s = time.perf_counter() - self._t0
     self._stop.set()
     self._thread.join()
 
 
-def soak_figures(samples: list[dict], history: list[dict], task: str, nworld: int, out: pathlib.Path) -> dict:
-  """bench/soak.py's per-minute throughput and verdicts (its default thresholds) for these samples,
-  and OUT/soak.png."""
+def soak_figures(sampler: MemorySampler, history: list[dict], training_s: float, task: str, nworld: int, out) -> dict:
+  """bench/soak.py's per-minute throughput and verdicts (its default thresholds) and OUT/soak.png.
+  Each sample's t_s is made training time (negative during start-up and compilation: the training
+  ended when the sampler stopped, training_s after it began), so that the settling minutes the
+  verdicts leave out are the training's first ones, not the start-up's."""
   from soak import parse, per_minute, plot, verdicts
 
+  start = sampler.ended_s - training_s
+  samples = [{**x, "process_t_s": x["t_s"], "t_s": x["t_s"] - start} for x in sampler.samples]
   minutes = per_minute(history)
   result = {"task": task, "nworld": nworld, "samples": samples, "throughput_per_minute": minutes}
+  result["sample_clock"] = "training time (< 0: start-up)"
   result["verdicts"] = verdicts(samples, minutes, parse([])[0])
   plot({**result, "device": environment_facts()["device"]}, out / "soak.png")
   return result
@@ -209,7 +216,7 @@ def main() -> int:
   # from catwarp's first import, as a `catwarp train` process would count its start-up (its imports included)
   figures, history = summarize_run(run_dir, time.perf_counter() - catwarp.STARTED)
   if sampler:
-    figures["soak"] = soak_figures(sampler.samples, history, args.task, args.nworld, out)
+    figures["soak"] = soak_figures(sampler, history, figures["training_wall_s"], args.task, args.nworld, out)
   suite_cfg = suite_config(args.suite_trials, args.trials, args.suite_duration_s)
   result = evaluate_suite(str(run_dir / "model.pt"), suite_cfg, args.device)
   proto = next(r for r in result["cases"] if r["name"] == "paper protocol")

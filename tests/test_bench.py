@@ -171,6 +171,9 @@ def test_train_eval_script_writes_summary_and_curve(tmp_path):
   # the training doubles as a soak: memory sampled while it ran, throughput per minute, the verdicts
   soak = summary["soak"]
   assert len(soak["samples"]) >= 4 and min(s["rss_mib"] for s in soak["samples"]) > 50
+  # on the training's clock: the first sample is taken during start-up, before training began
+  assert soak["samples"][0]["t_s"] < 0 < soak["samples"][-1]["t_s"] <= summary["training_wall_s"] + 1.0
+  assert all(x["process_t_s"] >= 0 for x in soak["samples"])
   assert soak["throughput_per_minute"][0]["iterations"] == summary["iterations"]
   assert set(soak["verdicts"]) >= {"gpu_flat", "rss_flat", "throughput_steady"}
   assert (tmp_path / "soak.png").stat().st_size > 1000
