@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import io
+import functools
 import json
 import math
 import pathlib
-import re
 import sys
 import time
-from typing import Annotated, Any, ClassVar
+from typing import Annotated, Generic, TypeVar
 
 import tyro
 
@@ -20,9 +18,11 @@ from catwarp.env import TaskEntry
 from catwarp.suite import SuiteConfig
 from catwarp.tasks import TASKS
 
+TaskConfigT = TypeVar("TaskConfigT")
+
 
 @dataclasses.dataclass
-class Train:
+class Train(Generic[TaskConfigT]):
   """Train a policy with CaT-PPO: `catwarp train TASK [OPTIONS]` (`catwarp train --help` lists the
   tasks, `catwarp train TASK --help` their options); `catwarp train --run.resume RUN` continues a run."""
 
@@ -34,32 +34,31 @@ class Train:
   gpus: int = 1
   """Data-parallel processes, one per GPU (gloo processes on the CPU), each with --env.nworld worlds.
   Under torchrun this is taken from the launcher."""
-  task: Any = None
-  """The task's config (its option sections, e.g. --velocity.*); set by the task's subcommand."""
-  task_name: ClassVar[str] = ""
+  task: Annotated[TaskConfigT, tyro.conf.arg(name="", prefix_name=False)] = None
+  """The task's config: its option sections (e.g. --velocity.*) at the top level."""
 
   @property
   def entry(self) -> TaskEntry:
-    return TASKS[self.task_name]
+    return entry_of(self.task)
+
+  @property
+  def task_name(self) -> str:
+    return self.entry.name
 
 
-def _train_command(entry: TaskEntry) -> type:
-  """`catwarp train NAME`: Train with the task's sections as its top-level options."""
-  section = tyro.conf.arg(name="", prefix_name=False)
-  cls = dataclasses.make_dataclass(
-    "Train_" + entry.name.replace("-", "_"),
-    [("task", Annotated[entry.config, section], dataclasses.field(default_factory=entry.config))],
-    bases=(Train,),
-  )
-  cls.__doc__ = f"Train {entry.name} with CaT-PPO: {entry.summary}"
-  cls.task_name = entry.name
-  cls.__module__ = __name__  # picklable (train --gpus N sends it to its ranks) as a name of this module
-  globals()[cls.__name__] = cls
-  return cls
+def entry_of(task_config) -> TaskEntry:
+  """The registered task whose config `task_config` is."""
+  return next(e for e in TASKS.values() if type(task_config) is e.config)
 
 
-TRAIN = {name: _train_command(entry) for name, entry in TASKS.items()}
-"""The `catwarp train` subcommand of every registered task."""
+def train_defaults(name: str, **fields) -> Train:
+  """`catwarp train NAME` with every option at its default, `fields` (env=..., run=...) replaced."""
+  return Train(task=TASKS[name].config(), **fields)
+
+
+TRAIN = {name: functools.partial(train_defaults, name) for name in TASKS}
+"""The default `catwarp train NAME` of every registered task."""
+assert len({e.config for e in TASKS.values()}) == len(TASKS), "each task needs a config class of its own"
 
 
 @dataclasses.dataclass
@@ -286,79 +285,81 @@ def run_view(args: View) -> None:
     viewer.close()
 
 
-def _parse(argv: list[str] | None, commands: dict | None = None, prog: str = "catwarp"):
-  """tyro parse; a parse error becomes one line `catwarp: error: ...` and exit code 2 (help is untouched)."""
-  buf = io.StringIO()
-  try:
-    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
-      commands = commands or {"train": TrainTasks, "eval": Eval, "view": View, "bench": Bench}
-      return tyro.extras.subcommand_cli_from_dict(commands, args=argv, prog=prog)
-  except SystemExit as e:
-    text = buf.getvalue()
-    if not e.code:
-      sys.stdout.write(text)
-      raise
-    lines = [re.sub(r"[\u2500-\u257f]", "", ln).strip() for ln in text.splitlines()]
-    lines = [ln for ln in lines if ln.strip("-") and not ln.startswith("For full helptext")]
-    if "Argument helptext:" in lines:
-      lines = lines[: lines.index("Argument helptext:")]
-    detail = lines[1:] if len(lines) > 1 else lines  # the first line is the box title
-    print("catwarp: error: " + "; ".join(detail), file=sys.stderr)
-    raise SystemExit(2) from None
-
-
 @dataclasses.dataclass
 class TrainTasks:
   """Train a policy with CaT-PPO: `catwarp train TASK --help` (listed here for the help; main dispatches the tasks)."""
 
 
-def _option_value(argv: list[str], flag: str) -> str | None:
-  """The value given to `flag` in argv (`--flag V` or `--flag=V`), None when absent."""
-  for i, tok in enumerate(argv):
-    if tok == flag and i + 1 < len(argv):
-      return argv[i + 1]
-    if tok.startswith(flag + "="):
-      return tok.split("=", 1)[1]
-  return None
-
-
-def _refuse_other_tasks_options(task: str, argv: list[str]) -> None:
-  """A one-line error for an option of another task's sections (--velocity.h-min for cartpole)."""
+def _other_tasks_option(task: str):
+  """The unknown-options line of `catwarp train task`: an option of another task's sections
+  (--velocity.h-min for cartpole) says whose it is."""
   own = set(TASKS[task].sections())
-  for tok in argv:
-    section = tok[2:].split(".", 1)[0] if tok.startswith("--") and "." in tok else None
-    owner = next((n for n, e in TASKS.items() if section in e.sections()), None)
-    if section not in own and owner is not None:
-      print(f"catwarp: error: {tok.split('=')[0]} is an option of the {owner} task, not of {task}", file=sys.stderr)
-      raise SystemExit(2)
+
+  def line(tokens: list[str], prog: str) -> str:
+    for tok in tokens:
+      section = tok[2:].split(".", 1)[0] if tok.startswith("--") and "." in tok else None
+      owner = next((n for n, e in TASKS.items() if section in e.sections()), None)
+      if section not in own and owner is not None:
+        return f"{tok.split('=')[0]} is an option of the {owner} task, not of {task}"
+    return f"unrecognized options: {', '.join(tokens)} ({prog} --help lists them)"
+
+  return line
 
 
-def _train_argv(argv: list[str]) -> list[str]:
-  """argv after `train` with its task first: as given, or a resumed run's own task (`catwarp train
-  --run.resume RUN`). Anything else is a one-line error and exit code 2."""
-  if argv[:1] and argv[0] in ("-h", "--help"):
-    return argv
-  if argv[:1] and argv[0] in TRAIN:
-    _refuse_other_tasks_options(argv[0], argv[1:])
-    return argv
-  task = _option_value(argv, "--task")
-  resume = _option_value(argv, "--run.resume")
-  if task is not None:
-    line = f"the task is a subcommand: catwarp train {task} [OPTIONS] (known tasks: {', '.join(TRAIN)})"
-  elif resume is not None:
+def _unknown_command(commands: dict, argv: list[str]):
+  """The unknown-options line of the top-level parse of `argv`: a word that is no command says so,
+  an unknown option points at its command's --help."""
+
+  def line(tokens: list[str], prog: str) -> str:
+    if argv[:1] and argv[0] in commands:
+      return f"unrecognized options: {', '.join(tokens)} (catwarp {argv[0]} --help lists them)"
+    if tokens and not tokens[0].startswith("-"):
+      return f"unknown command {tokens[0]!r}: catwarp {{{', '.join(commands)}}} (catwarp --help)"
+    return f"unrecognized options: {', '.join(tokens)} ({prog} --help lists them)"
+
+  return line
+
+
+def parse_train(args: list[str]) -> Train:
+  """`catwarp train ARGS` in two steps: the task (the first word, or the resumed run's own with
+  --run.resume RUN), then that task's Train[config]. --help lists the tasks."""
+  from catwarp.parsing import ParseError, parse, resume_and_task
+
+  if not args or args[0] in ("-h", "--help"):
+    width = max(map(len, TASKS))
+    tasks = "\n".join(f"  {name:<{width}}  {entry.summary}" for name, entry in TASKS.items())
+    print(
+      "usage: catwarp train TASK [OPTIONS]        train TASK with CaT-PPO (catwarp train TASK --help: its options)\n"
+      "       catwarp train --run.resume RUN      continue a run with its own task and settings\n\n"
+      f"tasks:\n{tasks}"
+    )
+    raise SystemExit(0 if args else 2)
+  if args[0] not in TASKS:
+    if not args[0].startswith("-"):
+      raise ParseError(
+        f"name the task: catwarp train TASK [OPTIONS], got {args[0]!r}; known tasks: {', '.join(TASKS)} "
+        "(or --run.resume RUN)"
+      )
+    first = resume_and_task(args)
+    if first.task is not None:
+      raise ParseError(
+        f"the task is a subcommand: catwarp train {first.task} [OPTIONS] (known tasks: {', '.join(TASKS)})"
+      )
+    if first.run.resume is None:
+      raise ParseError(
+        f"name the task: catwarp train TASK [OPTIONS], known tasks: {', '.join(TASKS)} (or --run.resume RUN)"
+      )
     from catwarp.checkpoints import CheckpointError, load_checkpoint
 
     try:
-      task = str(load_checkpoint(resume)["task"])
+      args = [str(load_checkpoint(first.run.resume)["task"]), *args]
     except (CheckpointError, FileNotFoundError) as e:
-      line = f"--run.resume: {e}"
-    else:
-      return _train_argv([task, *argv])
-  else:
-    got = f"got {argv[0]!r}; " if argv and not argv[0].startswith("-") else ""
-    line = f"name the task: catwarp train TASK [OPTIONS], {got}known tasks: {', '.join(TRAIN)} (or --run.resume RUN)"
-  print(f"catwarp: error: {line}", file=sys.stderr)
-  raise SystemExit(2)
+      raise ParseError(f"--run.resume: {e}") from None
+  name, entry = args[0], TASKS[args[0]]
+  return parse(
+    Train[entry.config], args[1:], prog=f"catwarp train {name}", default=train_defaults(name),
+    description=f"Train {name} with CaT-PPO: {entry.summary}", unrecognized=_other_tasks_option(name),
+  )  # fmt: skip
 
 
 def bench_script(name: str):
@@ -384,6 +385,7 @@ def main(argv: list[str] | None = None) -> int:
   from torch.multiprocessing import ProcessExitedException, ProcessRaisedException
 
   from catwarp.checkpoints import CheckpointError, CheckpointWriteError
+  from catwarp.parsing import ParseError, parse
   from catwarp.robots.urdf import RobotPackageError
   from catwarp.signals import Interrupted
 
@@ -398,12 +400,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"catwarp: error: {e}", file=sys.stderr)
         return 2
       handlers[throughput.Throughput] = throughput.run_throughput
-      cmd = _parse(argv[1:], {"throughput": throughput.Throughput}, prog="catwarp bench")
-    elif argv[:1] == ["train"]:  # `catwarp train TASK ...`: one subcommand per registered task
-      cmd = _parse(_train_argv(argv[1:]), TRAIN, prog="catwarp train")
+      cmd = parse({"throughput": throughput.Throughput}, argv[1:], prog="catwarp bench")
+    elif argv[:1] == ["train"]:
+      cmd = parse_train(argv[1:])
     else:
-      cmd = _parse(argv)
-  except SystemExit as e:
+      commands = {"train": TrainTasks, "eval": Eval, "view": View, "bench": Bench}
+      cmd = parse(commands, argv, prog="catwarp", unrecognized=_unknown_command(commands, argv))
+  except ParseError as e:
+    print(f"catwarp: error: {e}", file=sys.stderr)
+    return 2
+  except SystemExit as e:  # --help
     return int(e.code or 0)
   try:
     if isinstance(cmd, Train) and cmd.run.resume:

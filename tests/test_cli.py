@@ -212,7 +212,9 @@ def test_unknown_option_exits_non_zero():
     [sys.executable, "-m", "catwarp.cli", "train", "g1-flat", "--no-such-option", "1"], capture_output=True, text=True
   )
   assert proc.returncode == 2
-  assert proc.stderr.strip() == "catwarp: error: Unrecognized options: --no-such-option, 1"
+  assert proc.stderr.strip() == (
+    "catwarp: error: unrecognized options: --no-such-option, 1 (catwarp train g1-flat --help lists them)"
+  )
 
 
 def test_missing_robot_package_is_a_one_line_error(monkeypatch, capsys, tmp_path):

@@ -402,6 +402,15 @@ BAD_INPUT = [
   (["--velocity.h-min", "0.3"], "--velocity.h-min is an option of the g1-flat task, not of cartpole"),
   (["g1-flat", "--cartpole.x-lim", "0.3"], "--cartpole.x-lim is an option of the cartpole task, not of g1-flat"),
   (["--task", "g1-flat"], "the task is a subcommand: catwarp train g1-flat [OPTIONS]"),
+  # what tyro rejects, worded from its parse-error events (the option first)
+  (["--env.nworld", "x"], "--env.nworld: invalid literal for int() with base 10: 'x'"),
+  (["g1-flat", "--velocity.command-lo", "1", "2"], "--velocity.command-lo needs 3 values (FLOAT FLOAT FLOAT)"),
+  (["--gpus"], "--gpus needs a value"),
+  (
+    ["g1-rough", "--pushes.mode", "sometimes"],
+    "--pushes.mode must be one of off, schedule, bernoulli, got 'sometimes'",
+  ),
+  (["--no-such-option", "1"], "unrecognized options: --no-such-option, 1 (catwarp train cartpole --help lists them)"),
   (
     ["no-such-task"],
     "name the task: catwarp train TASK [OPTIONS], got 'no-such-task'; known tasks: g1-flat, g1-rough, solo12-flat, cartpole",
@@ -587,7 +596,7 @@ def test_kill_9_loses_at_most_the_iterations_since_the_last_checkpoint(tmp_path)
 def test_the_console_says_what_runs_and_what_its_figures_mean(tmp_path, capsys):
   import dataclasses
 
-  from catwarp.cli import Train, _announce, main
+  from catwarp.cli import TRAIN, _announce, main
   from catwarp.config import EnvConfig
 
   args = [a for a in CARTPOLE if a != "--run.no-console"]
@@ -597,7 +606,7 @@ def test_the_console_says_what_runs_and_what_its_figures_mean(tmp_path, capsys):
   legend = next(ln for ln in out if ln.startswith("legend:"))
   assert "per 100 world-steps" in legend and "cp cart_position" in legend
   assert any(ln.startswith("it ") and "viol/100 cp=" in ln for ln in out)
-  train = Train()  # GPU-sized defaults on the CPU: a warning with the expected time per iteration
+  train = TRAIN["cartpole"]()  # GPU-sized defaults on the CPU: a warning with the expected time per iteration
   _announce(train, dataclasses.replace(EnvConfig(), device="cpu"), 1)
   err = capsys.readouterr().err
   assert "warning: 4096 worlds on the CPU take about 49 s per iteration (~2k env-steps/s on 2 cores)" in err
