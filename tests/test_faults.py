@@ -185,6 +185,7 @@ def test_a_signal_stops_every_rank_of_a_two_rank_run_with_one_checkpoint(tmp_pat
     os.killpg(proc.pid, signal.SIGKILL)
     raise
   assert proc.returncode == 128 + sig and "Traceback" not in err
+  assert "terminate called" not in err  # no rank aborted in its teardown (it did 1 time in 5)
   lines = [ln for ln in err.splitlines() if ln.startswith("catwarp:")]
   assert lines[0].startswith(f"catwarp: {sig.name}: stopping after this iteration") and len(lines) == 2
   payload = torch.load(tmp_path / "run" / "model.pt", weights_only=False)
