@@ -325,7 +325,10 @@ def parse_train(args: list[str]) -> Train:
   --run.resume RUN), then that task's Train[config]. --help lists the tasks."""
   from catwarp.parsing import ParseError, parse, resume_and_task
 
-  if not args or args[0] in ("-h", "--help"):
+  name_the_task = f"name the task: catwarp train TASK [OPTIONS], known tasks: {', '.join(TASKS)} (or --run.resume RUN)"
+  if not args:
+    raise ParseError(name_the_task)
+  if args[0] in ("-h", "--help"):
     width = max(map(len, TASKS))
     tasks = "\n".join(f"  {name:<{width}}  {entry.summary}" for name, entry in TASKS.items())
     print(
@@ -333,7 +336,7 @@ def parse_train(args: list[str]) -> Train:
       "       catwarp train --run.resume RUN      continue a run with its own task and settings\n\n"
       f"tasks:\n{tasks}"
     )
-    raise SystemExit(0 if args else 2)
+    raise SystemExit(0)
   if args[0] not in TASKS:
     if not args[0].startswith("-"):
       raise ParseError(
@@ -346,9 +349,7 @@ def parse_train(args: list[str]) -> Train:
         f"the task is a subcommand: catwarp train {first.task} [OPTIONS] (known tasks: {', '.join(TASKS)})"
       )
     if first.run.resume is None:
-      raise ParseError(
-        f"name the task: catwarp train TASK [OPTIONS], known tasks: {', '.join(TASKS)} (or --run.resume RUN)"
-      )
+      raise ParseError(name_the_task)
     from catwarp.checkpoints import CheckpointError, load_checkpoint
 
     try:

@@ -17,7 +17,6 @@ from catwarp.checkpoints import (
   CheckpointWriteError,
   check_fits,
   check_network,
-  kept_in,
   load_checkpoint,
   read_world_state,
   run_dir,
@@ -28,10 +27,10 @@ from catwarp.config import AccelConfig, PPOConfig, RunConfig
 from catwarp.console import TrainLog
 from catwarp.distributed import SINGLE, Dist
 from catwarp.env import Env
-from catwarp.kernels.mdp import Stat
 from catwarp.modules import ActorCritic
 from catwarp.ppo import PPO
 from catwarp.signals import Interrupted, StopOnSignals
+from catwarp.stats import iteration_figures, stop_on_faults
 
 WARMUP_ITERATIONS = 2
 """The first iterations of a process compile (Warp modules, torch.compile) and capture the CUDA
@@ -261,43 +260,13 @@ class Runner:
       both = torch.tensor(np.concatenate([stats, violated]), dtype=torch.float64, device=self.env.torch_device)
       both = self.dist.all_reduce_(both).cpu().numpy()
       stats, violated = both[: len(stats)], both[len(stats) :]
-    steps = max(stats[Stat.STEPS], 1.0)
-    if stats[Stat.NAN_WORLDS] / steps > self.run_cfg.max_nan_fraction:
-      raise FloatingPointError(
-        f"{int(stats[Stat.NAN_WORLDS])} of {int(steps)} world-steps had a non-finite state in iteration "
-        f"{self.iteration}; stopping ({kept_in(self.dir)})"
-      )
-    if stats[Stat.OVERFLOW_WORLDS] / steps > self.run_cfg.max_overflow_fraction:
-      raise OverflowError(
-        f"contact/constraint buffers overflowed in {int(stats[Stat.OVERFLOW_WORLDS])} of {int(steps)} world-steps in iteration "
-        f"{self.iteration}; raise --env.nconmax / --env.njmax ({kept_in(self.dir)})"
-      )
-    env_steps = self.global_batch
-    episodes = max(stats[Stat.EPISODES], 1.0)
+    stop_on_faults(stats, self.run_cfg, self.iteration, self.dir)
     row = {
-      "iteration": self.iteration,
-      "elapsed_s": self.elapsed_s,
-      "warmup_s": self.warmup_s,
-      "env_steps_per_s": env_steps / (t_collect + t_update),
-      "collect_s": t_collect,
-      "update_s": t_update,
-      "reward": stats[Stat.REWARD_SUM] / steps,
-      **{m.name: stats[Stat.SIZE + j] / steps for j, m in enumerate(self.env.task.metrics)},
-      "delta": stats[Stat.DELTA_SUM] / steps,
-      "episode_return": stats[Stat.RETURN_SUM] / episodes if stats[Stat.EPISODES] else float("nan"),
-      "episode_length_s": stats[Stat.LENGTH_SUM] / episodes * self.env.policy_dt
-      if stats[Stat.EPISODES]
-      else float("nan"),
-      "fall_rate": stats[Stat.FALLS] / steps,
-      "overflow_rate": stats[Stat.OVERFLOW_WORLDS] / steps,
-      "solver_limit_rate": stats[Stat.SOLVER_LIMIT] / steps,
-      "nonfinite_worlds": stats[Stat.NAN_WORLDS],
-      "progress": self.progress(),
-      **info,
-    }
-    for term, sl in self.env.task.layout.slices().items():
-      # violated elements of the constraint per world-step (its violation rate for one-element terms)
-      row[f"violation/{term}"] = float(violated[sl].sum() / steps)
+      "iteration": self.iteration, "elapsed_s": self.elapsed_s, "warmup_s": self.warmup_s,
+      "env_steps_per_s": self.global_batch / (t_collect + t_update), "collect_s": t_collect, "update_s": t_update,
+      **iteration_figures(stats, violated, self.env.task, self.env.policy_dt),
+      "progress": self.progress(), **info,
+    }  # fmt: skip
     row = {k: float(v) for k, v in row.items()}
     self.history.append(row)
     if self.log is not None:

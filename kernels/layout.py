@@ -79,9 +79,10 @@ class Layout:
     fields = set(struct_type.vars)
     names = {t.name for t in self.terms}
     if not fields <= names or (not partial and fields != names):
+      unknown = "" if partial else f", blocks the kernel does not know: {sorted(names - fields)}"
       raise ValueError(
-        f"{struct_type.key}: its fields {sorted(fields)} do not match the layout's blocks {sorted(names)} "
-        f"(missing in the layout: {sorted(fields - names)}, unknown to the kernel: {sorted(names - fields)})"
+        f"{struct_type.key} does not fit the layout {[t.name for t in self.terms]}: fields missing in the "
+        f"layout: {sorted(fields - names)}{unknown}"
       )
     out = struct_type()
     for name in fields:
