@@ -1,7 +1,10 @@
 """Unitree G1 (29 dof) from example-robot-data, built into a MuJoCo model with MjSpec at run time.
 
-The URDF's meshes are used once, to fit primitive colliders (one capsule per link); the compiled
-model has no meshes. Feet collide through four spheres each, at the contact points the URDF names.
+The URDF's meshes are used once, to fit primitive colliders; the compiled model has no meshes. The
+pelvis and legs get one capsule per link fitted to their collision meshes, the feet four spheres
+each at the contact points the URDF names, and the upper body (waist, torso with head, arms, rubber
+hands) primitives that cover its visual meshes to within UPPER_BODY_TOL, so that a held box touches
+the robot where the real one has material.
 Every joint gets a PD position actuator (Eq. 4) with the URDF effort limit as force range. `G1` is
 the description the tasks read.
 """
@@ -32,6 +35,15 @@ LEG_JOINTS = (
 )  # fmt: skip
 FEET = ("left_ankle_roll_link", "right_ankle_roll_link")
 FOOT_SPHERE_RADIUS = 0.015
+ARM_LINKS = ("shoulder_pitch_link", "shoulder_roll_link", "shoulder_yaw_link", "elbow_link",
+             "wrist_roll_link", "wrist_pitch_link", "wrist_yaw_link")  # fmt: skip
+UPPER_BODY = ("waist_yaw_link", "waist_roll_link", "torso_link") + tuple(
+  f"{side}_{link}" for side in ("left", "right") for link in ARM_LINKS
+)
+"""The links whose colliders cover their meshes (add_covering_colliders); the wrist yaw links carry the
+rubber hands, the torso its head and logo (fixed links, fused into them)."""
+UPPER_BODY_TOL = 0.01
+"""No vertex of an upper-body link's meshes lies farther than this (m) outside its colliders."""
 
 # Standing pose q_0 (rad); joints not listed are 0.
 DEFAULT_POSE = {
@@ -88,8 +100,12 @@ def build_spec(opts: G1Options = G1Options()) -> mujoco.MjSpec:
       foot_points.setdefault(with_meshes.body(with_meshes.geom_bodyid[g]).name, []).append(
         with_meshes.geom_pos[g].copy()
       )
+  visuals = mujoco.MjSpec.from_string(robot_spec.urdf_with_free_base(path, PELVIS, MESH_PREFIX, keep_visual=True))
+  visuals.compiler.fusestatic = True  # the hands and the head are fixed links: fused as in the model
+  with_visuals = visuals.compile()
   robot_spec.strip_geometry(spec)
-  robot_spec.add_capsule_colliders(spec, with_meshes, skip=FEET)
+  robot_spec.add_capsule_colliders(spec, with_meshes, skip=FEET + UPPER_BODY)
+  robot_spec.add_covering_colliders(spec, with_visuals, UPPER_BODY, UPPER_BODY_TOL)
   bodies = {b.name: b for b in spec.bodies}
   for name, pts in foot_points.items():
     # lift the larger sphere so that the sole stays where the URDF puts it

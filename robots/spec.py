@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+import re
 from collections.abc import Callable, Iterable, Mapping
 
 import mujoco
@@ -46,10 +47,13 @@ class PDGains:
   """Reflected rotor inertia, kg m^2."""
 
 
-def urdf_with_free_base(path: pathlib.Path, base_link: str, mesh_prefix: str) -> str:
+def urdf_with_free_base(path: pathlib.Path, base_link: str, mesh_prefix: str, keep_visual: bool = False) -> str:
   """The URDF's text with `package://` mesh paths made absolute and a floating joint (MuJoCo's free
-  joint) from a world link to `base_link`."""
+  joint) from a world link to `base_link`. With `keep_visual` MuJoCo's parser keeps the `<visual>`
+  meshes too (it drops them while parsing otherwise: links with no `<collision>` would have none)."""
   text = path.read_text().replace(mesh_prefix, str(path.parent.parent / "meshes") + "/")
+  if keep_visual:
+    text = re.sub(r"(<robot[^>]*>)", r'\1<mujoco><compiler discardvisual="false"/></mujoco>', text, count=1)
   free = (
     '<link name="world"/><joint name="floating_base_joint" type="floating">'
     f'<parent link="world"/><child link="{base_link}"/></joint>'
@@ -112,6 +116,107 @@ def add_capsule_colliders(spec: mujoco.MjSpec, with_meshes: mujoco.MjModel, skip
       name=f"{name}_collider", type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=np.concatenate([a, b]), size=[r, 0, 0],
       contype=0, conaffinity=1, group=1, rgba=[0.7, 0.7, 0.75, 1], mass=0, density=0,
     )  # fmt: skip
+
+
+def mesh_points_by_mesh(mjm: mujoco.MjModel, body: int) -> dict[str, np.ndarray]:
+  """Vertices (k, 3) of each distinct mesh on `body`, in the body's frame, by mesh name (a URDF's
+  visual and collision copies of one mesh count once)."""
+  out: dict[str, np.ndarray] = {}
+  for g in range(mjm.ngeom):
+    if mjm.geom_type[g] != mujoco.mjtGeom.mjGEOM_MESH or mjm.geom_bodyid[g] != body:
+      continue
+    k = mjm.geom_dataid[g]
+    v = mjm.mesh_vert[mjm.mesh_vertadr[k] : mjm.mesh_vertadr[k] + mjm.mesh_vertnum[k]]
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, mjm.geom_quat[g])
+    out.setdefault(mjm.mesh(k).name, v @ rot.reshape(3, 3).T + mjm.geom_pos[g])
+  return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Primitive:
+  """A collider in its body's frame: a capsule (fromto (6,), radius) or a box (pos, rotation (3, 3)
+  whose columns are its axes, half sizes (3,))."""
+
+  kind: str  # "capsule" or "box"
+  fromto: np.ndarray | None = None
+  radius: float = 0.0
+  pos: np.ndarray | None = None
+  rot: np.ndarray | None = None
+  half: np.ndarray | None = None
+
+  @property
+  def volume(self) -> float:
+    if self.kind == "capsule":
+      length = float(np.linalg.norm(self.fromto[3:] - self.fromto[:3]))
+      return np.pi * self.radius**2 * length + 4 / 3 * np.pi * self.radius**3
+    return float(8 * np.prod(self.half))
+
+  def distance(self, points: np.ndarray) -> np.ndarray:
+    """(k,) distance of each point (k, 3) outside the primitive, 0 inside."""
+    if self.kind == "capsule":
+      a, b = self.fromto[:3], self.fromto[3:]
+      ab = b - a
+      t = np.clip((points - a) @ ab / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+      return np.maximum(np.linalg.norm(points - (a + np.outer(t, ab)), axis=1) - self.radius, 0.0)
+    q = np.abs((points - self.pos) @ self.rot) - self.half
+    return np.linalg.norm(np.maximum(q, 0.0), axis=1)
+
+
+def _covering_capsule(verts: np.ndarray, tol: float) -> Primitive:
+  """The capsule along the points' principal axis that leaves none more than tol outside it."""
+  center = verts.mean(0)
+  x = verts - center
+  axis = np.linalg.svd(x, full_matrices=False)[2][0]
+  t = x @ axis
+  rho = np.linalg.norm(x - np.outer(t, axis), axis=1)
+  r = max(float(rho.max()) - tol, 0.005)
+  reach = np.sqrt(np.maximum((r + tol) ** 2 - rho**2, 0.0))  # how far along the axis each point is covered
+  lo, hi = float(np.min(t + reach)), float(np.max(t - reach))
+  if lo > hi:  # a sphere is enough: centre it between the two bounds
+    lo = hi = 0.5 * (lo + hi)
+  return Primitive("capsule", fromto=np.concatenate([center + lo * axis, center + hi * axis]), radius=r)
+
+
+def _covering_box(verts: np.ndarray, rot: np.ndarray) -> Primitive:
+  """The box with axes `rot` (columns) that holds every point."""
+  local = verts @ rot
+  lo, hi = local.min(0), local.max(0)
+  return Primitive("box", pos=rot @ ((lo + hi) / 2), rot=rot, half=np.maximum((hi - lo) / 2, 0.002))
+
+
+def covering_primitive(verts: np.ndarray, tol: float) -> Primitive:
+  """The smallest of a capsule and two boxes (on the points' principal axes, on the body's axes)
+  that leave no point (k, 3) more than tol outside."""
+  axes = np.linalg.svd(verts - verts.mean(0), full_matrices=False)[2].T
+  if np.linalg.det(axes) < 0:
+    axes[:, 2] = -axes[:, 2]
+  options = [_covering_capsule(verts, tol), _covering_box(verts, axes), _covering_box(verts, np.eye(3))]
+  return min(options, key=lambda p: p.volume)
+
+
+def add_covering_colliders(spec: mujoco.MjSpec, with_visuals: mujoco.MjModel, links: Iterable[str], tol: float) -> None:
+  """Colliders on each of `links` that cover its meshes (visual ones included): one primitive per
+  mesh, largest first, a mesh already within tol of the link's earlier primitives adding none. They
+  collide with the ground and with objects (contype 0, conaffinity 1), as add_capsule_colliders'."""
+  bodies = {b.name: b for b in spec.bodies}
+  for link in links:
+    meshes = mesh_points_by_mesh(with_visuals, with_visuals.body(link).id)
+    made: list[Primitive] = []
+    for verts in sorted(meshes.values(), key=lambda v: -float(np.prod(np.ptp(v, axis=0)))):
+      if made and np.min([p.distance(verts) for p in made], axis=0).max() <= tol:
+        continue
+      made.append(covering_primitive(verts, tol))
+    for i, prim in enumerate(made):
+      common = dict(name=f"{link}_collider_{i}", contype=0, conaffinity=1, group=1, rgba=[0.7, 0.7, 0.75, 1], mass=0, density=0)  # fmt: skip
+      if prim.kind == "capsule":
+        bodies[link].add_geom(
+          type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=prim.fromto, size=[prim.radius, 0, 0], **common
+        )
+      else:
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, prim.rot.flatten())
+        bodies[link].add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=prim.pos, quat=quat, size=prim.half, **common)
 
 
 FOOT_FRICTION = (1.0, 0.005, 0.0001)

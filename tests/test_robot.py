@@ -102,3 +102,70 @@ def test_solo12_model_feet_limits_and_standing_keyframe():
     mujoco.mj_step(m, d)
   touching = {m.geom(c.geom2 if c.geom1 == 0 else c.geom1).name for c in d.contact[: d.ncon]}
   assert touching == {f"{leg}_foot_0" for leg in solo12.LEGS}
+
+
+def _primitive(m, g):
+  """Geom g of the compiled model as a robots.spec.Primitive in its body's frame."""
+  from catwarp.robots.spec import Primitive
+
+  rot = np.zeros(9)
+  mujoco.mju_quat2Mat(rot, m.geom_quat[g])
+  rot = rot.reshape(3, 3)
+  if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE:  # along the geom's z, half length size[1]
+    half = rot[:, 2] * m.geom_size[g][1]
+    return Primitive(
+      "capsule", fromto=np.concatenate([m.geom_pos[g] - half, m.geom_pos[g] + half]), radius=m.geom_size[g][0]
+    )
+  assert m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX
+  return Primitive("box", pos=m.geom_pos[g], rot=rot, half=m.geom_size[g].copy())
+
+
+def test_the_upper_body_colliders_cover_its_meshes_and_the_legs_are_as_before(g1_model):
+  """Every vertex of every upper-body link's meshes (visual ones too: the waist and shoulder links
+  have no others, the hands and the head are fused fixed links) lies within UPPER_BODY_TOL of that
+  link's colliders; the hole between pelvis and torso is filled (the waist), the rubber hands are
+  there to press a box; pelvis, legs and feet keep one capsule per link and four spheres per foot."""
+  from catwarp.robots import spec as robot_spec
+
+  m = g1_model
+  text = robot_spec.urdf_with_free_base(g1.urdf_path(), g1.PELVIS, g1.MESH_PREFIX, keep_visual=True)
+  visuals = mujoco.MjSpec.from_string(text)
+  visuals.compiler.fusestatic = True
+  mv = visuals.compile()
+  worst = {}
+  for link in g1.UPPER_BODY:
+    geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body(link).id]
+    assert geoms, f"{link} has no collider"
+    meshes = robot_spec.mesh_points_by_mesh(mv, mv.body(link).id)
+    assert meshes, f"{link} has no mesh to cover"
+    for name, verts in meshes.items():
+      outside = np.min([_primitive(m, g).distance(verts) for g in geoms], axis=0)
+      worst[(link, name)] = float(outside.max())
+  assert max(worst.values()) <= g1.UPPER_BODY_TOL + 1e-6, {k: v for k, v in worst.items() if v > g1.UPPER_BODY_TOL}
+  assert ("left_wrist_yaw_link", "left_rubber_hand") in worst and ("torso_link", "head_link") in worst
+  # the hands: a face of at least 10 x 4 cm to press with
+  hand = _primitive(m, max((g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body("left_wrist_yaw_link").id),
+                           key=lambda g: np.prod(m.geom_size[g])))  # fmt: skip
+  assert hand.kind == "box" and sorted(2 * hand.half)[1:] >= [0.04, 0.1]
+  for link in ("pelvis", *(n for n in (m.body(b).name for b in range(m.nbody)) if "hip" in n or "knee" in n)):
+    geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body(link).id]
+    assert len(geoms) == 1 and m.geom_type[geoms[0]] == mujoco.mjtGeom.mjGEOM_CAPSULE, link
+
+
+def test_covering_primitives_of_hand_made_point_clouds():
+  from catwarp.robots.spec import covering_primitive
+
+  rng = np.random.default_rng(0)
+  # a slab 0.2 x 0.1 x 0.04 m, turned about z: a box of that size on its own axes, every point inside
+  c, s = np.cos(0.5), np.sin(0.5)
+  rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+  slab = rng.uniform(-1, 1, (4000, 3)) * [0.1, 0.05, 0.02] @ rot.T + [0.3, 0.0, 0.1]
+  box = covering_primitive(slab, tol=0.01)
+  assert box.kind == "box" and box.distance(slab).max() < 1e-9
+  np.testing.assert_allclose(np.sort(2 * box.half), [0.04, 0.1, 0.2], atol=0.005)
+  # a rod of radius 3 cm and 0.3 m: a capsule, no point more than tol outside, not much fatter
+  t, a = rng.uniform(-0.15, 0.15, 3000), rng.uniform(0, 2 * np.pi, 3000)
+  rod = np.stack([0.03 * np.cos(a), 0.03 * np.sin(a), t], 1)
+  cap = covering_primitive(rod, tol=0.01)
+  assert cap.kind == "capsule" and cap.distance(rod).max() <= 0.01 + 1e-9 and 0.02 <= cap.radius <= 0.03
+  assert cap.volume < 1.3 * np.pi * 0.03**2 * 0.3
