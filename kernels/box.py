@@ -1,0 +1,246 @@
+"""Box transport (paper Sec. VI, Table III) on MuJoCo-Warp state: the task's vectors in the waist
+frame, its rewards, the box-dropping constraint and the long-distance rescaling of Fig. 5.
+
+Frames and shapes, per world: positions are world-frame vec3; the waist frame is the base's
+heading frame (x forward, y left, z up: yaw only, as the policy sees the ground); hand forces are
+the contact force norms of each hand (nworld, 2), left then right. The G1's base link is its
+pelvis; its waist joints hold the keyframe, so the pelvis heading is the waist's.
+
+Table III, with the paper's names (H1 scales; BoxParams holds the G1's):
+  1_L, 1_R      0 when the hand is farther than `near` from the box; +1 while picking up and
+                carrying; -1 once the box is at the target (1_BT = 1), which pushes the hands away
+  r_L, r_R      1_L (near - |v_L->B|), 1_R (near - |v_R->B|)
+  r_T           carry_offset - |v_B->T|
+  r_BT          1_BT (exp(-(F_L + F_R) / force_scale) + exp(-|q_BT - q| / pose_scale)), q the arm joints
+  r_psi         exp(-psi_T^2 / heading_scale), psi_T the target's bearing from the waist, heading-relative
+  r_explore     (v_xy / |v_xy|) . (v_B->T,xy / |v_B->T,xy|)
+  c_BT          1_BT F_L - drop_force_lim, 1_BT F_R - drop_force_lim   (soft: let go at the target)
+"""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
+
+
+@wp.struct
+class BoxParams:
+  """The task's scales (catwarp.tasks.box documents each)."""
+
+  near: float  # hand-to-box distance under which a hand's indicator is on, m
+  at_target: float  # box-to-target distance under which 1_BT = 1, m
+  carry_offset: float  # the constant of r_T, m
+  force_scale: float  # N
+  pose_scale: float  # rad
+  heading_scale: float  # rad^2
+  drop_force_lim: float  # N
+
+
+@wp.struct
+class BoxRewardWeights:
+  hands: float
+  carry: float
+  drop: float
+  heading: float
+  explore: float
+
+
+@wp.struct
+class BoxTerms:
+  """Where box_reward_kernel writes each Table III term in its (nworld, 7) terms buffer."""
+
+  r_left: int
+  r_right: int
+  r_carry: int
+  r_drop: int
+  r_heading: int
+  r_explore: int
+  box_at_target: int
+
+
+@wp.struct
+class BoxObsOffsets:
+  """Where box_observation_kernel writes its blocks (the task's observation Layout fills it)."""
+
+  box_to_target: int
+  left_hand_to_box: int
+  right_hand_to_box: int
+  heading_to_box: int
+  heading_to_target: int
+
+
+@wp.struct
+class BoxConstraintOffsets:
+  box_drop: int  # 2 elements: left hand, right hand
+
+
+@wp.func
+def heading_frame(qw: float, qx: float, qy: float, qz: float):
+  """(yaw, cos yaw, sin yaw) of a base orientation quaternion (w, x, y, z)."""
+  yaw = wp.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+  return yaw, wp.cos(yaw), wp.sin(yaw)
+
+
+@wp.func
+def to_waist(v: wp.vec3, c: float, s: float) -> wp.vec3:
+  """A world-frame vector in the waist (heading) frame."""
+  return wp.vec3(c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2])
+
+
+@wp.func
+def wrap_angle(a: float) -> float:
+  """a in (-pi, pi]."""
+  return wp.atan2(wp.sin(a), wp.cos(a))
+
+
+@wp.func
+def scaled_distance(d: float, d0: float, trained: float, keep_near: float, keep_far: float) -> float:
+  """Fig. 5: the box-to-target distance d of a transport that started d0 away, mapped into the
+  trained range [0, trained]: unchanged when d0 <= trained; otherwise the last keep_near m (the
+  drop-off) and the first keep_far m (the pick-up) of the way are kept 1:1 and the middle is
+  compressed linearly. Monotone and continuous in d."""
+  if d0 <= trained:
+    return d
+  if d <= keep_near:
+    return d
+  if d >= d0 - keep_far:
+    return d - (d0 - trained)
+  return keep_near + (d - keep_near) * (trained - keep_far - keep_near) / (d0 - keep_far - keep_near)
+
+
+@wp.kernel
+def box_reward_kernel(
+  # Model:
+  params: BoxParams,
+  weights: BoxRewardWeights,
+  arm_qadr: wp.array(dtype=int),
+  q_drop: wp.array(dtype=float),
+  # Data in:
+  qpos_in: wp.array2d(dtype=float),
+  qvel_in: wp.array2d(dtype=float),
+  hand_pos_in: wp.array2d(dtype=wp.vec3),
+  box_pos_in: wp.array(dtype=wp.vec3),
+  target_pos_in: wp.array(dtype=wp.vec3),
+  hand_force_in: wp.array2d(dtype=float),
+  # Out:
+  reward_out: wp.array(dtype=float),
+  t: BoxTerms,
+  terms_out: wp.array2d(dtype=float),
+):
+  """Per world: every Table III reward term into terms_out at t's columns (and 1_BT), and their
+  weighted sum into reward_out. arm_qadr (narm,) addresses the arm joints in qpos, q_drop (narm,)
+  is the arms-spread pose q_B->T."""
+  w = wp.tid()
+  yaw, c, s = heading_frame(qpos_in[w, 3], qpos_in[w, 4], qpos_in[w, 5], qpos_in[w, 6])
+  box = box_pos_in[w]
+  bt = target_pos_in[w] - box
+  at_target = float(wp.length(bt) < params.at_target)
+  near = params.near
+  indicator = float(1.0)
+  if at_target > 0.0:
+    indicator = -1.0
+  r_hand = wp.vec2()
+  force = float(0.0)
+  for h in range(2):
+    d = wp.length(box - hand_pos_in[w, h])
+    on = float(d <= near)
+    r_hand[h] = on * indicator * (near - d)
+    force += hand_force_in[w, h]
+  r_carry = params.carry_offset - wp.length(bt)
+  pose = float(0.0)
+  for k in range(arm_qadr.shape[0]):
+    e = qpos_in[w, arm_qadr[k]] - q_drop[k]
+    pose += e * e
+  r_drop = at_target * (wp.exp(-force / params.force_scale) + wp.exp(-wp.sqrt(pose) / params.pose_scale))
+  to_target = target_pos_in[w] - wp.vec3(qpos_in[w, 0], qpos_in[w, 1], qpos_in[w, 2])
+  psi_t = wrap_angle(wp.atan2(to_target[1], to_target[0]) - yaw)
+  r_heading = wp.exp(-psi_t * psi_t / params.heading_scale)
+  vxy = wp.vec2(qvel_in[w, 0], qvel_in[w, 1])
+  bxy = wp.vec2(bt[0], bt[1])
+  r_explore = float(0.0)
+  if wp.length(vxy) > 1.0e-6 and wp.length(bxy) > 1.0e-6:
+    r_explore = wp.dot(vxy, bxy) / (wp.length(vxy) * wp.length(bxy))
+  terms_out[w, t.r_left] = r_hand[0]
+  terms_out[w, t.r_right] = r_hand[1]
+  terms_out[w, t.r_carry] = r_carry
+  terms_out[w, t.r_drop] = r_drop
+  terms_out[w, t.r_heading] = r_heading
+  terms_out[w, t.r_explore] = r_explore
+  terms_out[w, t.box_at_target] = at_target
+  reward_out[w] = (
+    weights.hands * (r_hand[0] + r_hand[1])
+    + weights.carry * r_carry
+    + weights.drop * r_drop
+    + weights.heading * r_heading
+    + weights.explore * r_explore
+  )
+
+
+@wp.kernel
+def box_constraint_kernel(
+  # Model:
+  params: BoxParams,
+  # Data in:
+  box_pos_in: wp.array(dtype=wp.vec3),
+  target_pos_in: wp.array(dtype=wp.vec3),
+  hand_force_in: wp.array2d(dtype=float),
+  # Out:
+  o: BoxConstraintOffsets,
+  c_out: wp.array2d(dtype=float),
+):
+  """Per world: c_BT for each hand (the box_drop block, left then right): 1_BT F - drop_force_lim
+  (with 1_BT = 0 it is -drop_force_lim: satisfied)."""
+  w = wp.tid()
+  at_target = float(wp.length(target_pos_in[w] - box_pos_in[w]) < params.at_target)
+  for h in range(2):
+    c_out[w, o.box_drop + h] = at_target * hand_force_in[w, h] - params.drop_force_lim
+
+
+@wp.kernel
+def box_observation_kernel(
+  # Model:
+  trained: float,
+  keep_near: float,
+  keep_far: float,
+  # Data in:
+  qpos_in: wp.array2d(dtype=float),
+  hand_pos_in: wp.array2d(dtype=wp.vec3),
+  box_pos_in: wp.array(dtype=wp.vec3),
+  target_pos_in: wp.array(dtype=wp.vec3),
+  start_distance_in: wp.array(dtype=float),
+  # Out:
+  o: BoxObsOffsets,
+  obs_out: wp.array2d(dtype=float),
+):
+  """Per world, in the waist frame: v_B->T (3, rescaled as in Fig. 5 for a transport that started
+  start_distance away), v_L->B (3), v_R->B (3), and the bearings of the box and of the target
+  from the waist relative to its heading, psi_B and psi_T (rad)."""
+  w = wp.tid()
+  yaw, c, s = heading_frame(qpos_in[w, 3], qpos_in[w, 4], qpos_in[w, 5], qpos_in[w, 6])
+  box = box_pos_in[w]
+  bt = target_pos_in[w] - box
+  d = wp.length(bt)
+  scale = float(1.0)
+  if d > 1.0e-6:
+    scale = scaled_distance(d, start_distance_in[w], trained, keep_near, keep_far) / d
+  v = to_waist(bt * scale, c, s)
+  left = to_waist(box - hand_pos_in[w, 0], c, s)
+  right = to_waist(box - hand_pos_in[w, 1], c, s)
+  base = wp.vec3(qpos_in[w, 0], qpos_in[w, 1], qpos_in[w, 2])
+  to_box = box - base
+  to_target = target_pos_in[w] - base
+  for j in range(3):
+    obs_out[w, o.box_to_target + j] = v[j]
+    obs_out[w, o.left_hand_to_box + j] = left[j]
+    obs_out[w, o.right_hand_to_box + j] = right[j]
+  obs_out[w, o.heading_to_box] = wrap_angle(wp.atan2(to_box[1], to_box[0]) - yaw)
+  obs_out[w, o.heading_to_target] = wrap_angle(wp.atan2(to_target[1], to_target[0]) - yaw)
+
+
+def observation_layout():
+  """The box task's own observation blocks (after the locomotion ones, in place of the command)."""
+  from catwarp.kernels.layout import layout_of
+
+  return layout_of(
+    ("box_to_target", 3), ("left_hand_to_box", 3), ("right_hand_to_box", 3), ("heading_to_box", 1),
+    ("heading_to_target", 1),
+  )  # fmt: skip

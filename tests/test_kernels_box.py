@@ -1,0 +1,170 @@
+"""Box transport kernels (Table III, Fig. 5) against numpy on hand-made worlds."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from catwarp.kernels import box as box_k
+from catwarp.kernels.layout import layout_of, make_struct
+from tests.helpers import f32, i32, launch
+
+PARAMS = dict(near=0.225, at_target=0.08, carry_offset=1.5, force_scale=100.0, pose_scale=0.01, heading_scale=0.5,
+              drop_force_lim=1.0)  # fmt: skip
+WEIGHTS = dict(hands=1.0, carry=1.0, drop=2.0, heading=0.5, explore=0.25)
+
+
+def _quat_yaw(yaw):
+  return [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+
+
+def _worlds():
+  """Four worlds: carrying (hands on the box), the box at the target with the arms spread and the
+  hands pushing, one hand away and the robot walking backwards, the box at the target and let go."""
+  yaw = np.array([0.3, -2.0, 1.0, 0.0])
+  base = np.array([[0.0, 0.0, 0.75], [1.0, 1.0, 0.75], [-0.5, 0.2, 0.75], [2.0, 0.0, 0.75]])
+  box = base + [[0.3, 0.0, 0.2], [0.2, 0.1, 0.1], [0.25, -0.1, 0.2], [0.5, 0.0, -0.1]]
+  target = np.stack(
+    [box[0] + [0.0, 1.0, 0.0], box[1] + [0.03, 0.02, 0.0], box[2] + [-1.0, 0.5, 0.0], box[3] + [0.0, 0.05, 0.0]]
+  )
+  hands = np.stack([box - [0.0, 0.12, 0.0], box + [0.0, 0.12, 0.0]], 1)  # (N, 2, 3): left, right
+  hands[2, 1] = box[2] + [0.0, 0.5, 0.0]  # the right hand 50 cm away
+  hands[3] = box[3] + [[0.0, 0.4, 0.0], [0.0, -0.4, 0.0]]  # let go
+  force = np.array([[30.0, 25.0], [10.0, 12.0], [20.0, 0.0], [0.0, 0.0]])
+  qpos = np.zeros((4, 9), np.float32)
+  qpos[:, :3] = base
+  qpos[:, 3:7] = [_quat_yaw(y) for y in yaw]
+  qpos[:, 7:] = [[0.1, 0.9], [0.5, 0.6], [0.0, 0.0], [0.5, 0.6]]  # two arm joints; q_B->T = (0.5, 0.6)
+  qvel = np.zeros((4, 8), np.float32)
+  qvel[:, :2] = [[0.3, 0.0], [0.0, 0.0], [-0.4, 0.1], [0.2, 0.2]]
+  return yaw, qpos, qvel, hands, box, target, force
+
+
+def _vec3(x):
+  return wp.array(np.asarray(x, np.float32), dtype=wp.vec3, device="cpu")
+
+
+def test_table_iii_rewards_match_numpy():
+  yaw, qpos, qvel, hands, box, target, force = _worlds()
+  q_drop = np.array([0.5, 0.6])
+  terms = wp.zeros((4, 7), dtype=float, device="cpu")
+  reward = wp.zeros(4, dtype=float, device="cpu")
+  cols = make_struct(
+    box_k.BoxTerms, r_left=0, r_right=1, r_carry=2, r_drop=3, r_heading=4, r_explore=5, box_at_target=6
+  )
+  launch(
+    box_k.box_reward_kernel,
+    4,
+    [
+      make_struct(box_k.BoxParams, **PARAMS), make_struct(box_k.BoxRewardWeights, **WEIGHTS), i32([7, 8]), f32(q_drop),
+      f32(qpos), f32(qvel), _vec3(hands), _vec3(box), _vec3(target), f32(force), reward, cols, terms,
+    ],
+  )  # fmt: skip
+  got = terms.numpy()
+  p = PARAMS
+  for w in range(4):
+    bt = target[w] - box[w]
+    at = float(np.linalg.norm(bt) < p["at_target"])
+    ind = -1.0 if at else 1.0
+    r_hand = [ind * (p["near"] - d) if d <= p["near"] else 0.0 for d in np.linalg.norm(box[w] - hands[w], axis=1)]
+    r_carry = p["carry_offset"] - np.linalg.norm(bt)
+    r_drop = at * (
+      np.exp(-force[w].sum() / p["force_scale"]) + np.exp(-np.linalg.norm(qpos[w, 7:] - q_drop) / p["pose_scale"])
+    )
+    to_target = target[w] - qpos[w, :3]
+    psi = np.angle(np.exp(1j * (np.arctan2(to_target[1], to_target[0]) - yaw[w])))
+    r_heading = np.exp(-(psi**2) / p["heading_scale"])
+    v = qvel[w, :2]
+    moving = np.linalg.norm(v) > 1e-6
+    r_explore = v @ bt[:2] / (np.linalg.norm(v) * np.linalg.norm(bt[:2])) if moving else 0.0  # standing: 0
+    want = [*r_hand, r_carry, r_drop, r_heading, r_explore, at]
+    np.testing.assert_allclose(got[w], want, rtol=1e-4, atol=1e-5, err_msg=f"world {w}")
+    total = (WEIGHTS["hands"] * sum(r_hand) + WEIGHTS["carry"] * r_carry + WEIGHTS["drop"] * r_drop
+             + WEIGHTS["heading"] * r_heading + WEIGHTS["explore"] * r_explore)  # fmt: skip
+    assert reward.numpy()[w] == pytest.approx(total, rel=1e-4, abs=1e-5)
+  # the indicators as the paper defines them: +1 carrying, 0 beyond near, -1 at the target
+  assert got[0, 0] > 0 and got[0, 1] > 0  # carrying: both hands rewarded for being close
+  assert got[1, 0] < 0 and got[1, 1] < 0 and got[1, 6] == 1  # at the target: pushed away
+  assert got[2, 1] == 0  # the far hand counts nothing
+  assert got[3, 3] == pytest.approx(2.0, abs=1e-6)  # let go, arms spread: both drop terms at 1
+  assert got[2, 5] > 0.9 and got[0, 5] == pytest.approx(0.0, abs=1e-6)  # towards the target / across its way
+
+
+def test_the_box_dropping_constraint_is_the_hand_force_at_the_target():
+  _, _, _, _, box, target, force = _worlds()
+  c = wp.zeros((4, 3), dtype=float, device="cpu")
+  o = layout_of(("other", 1), ("box_drop", 2)).offsets(box_k.BoxConstraintOffsets, partial=True)
+  launch(
+    box_k.box_constraint_kernel,
+    4,
+    [make_struct(box_k.BoxParams, **PARAMS), _vec3(box), _vec3(target), f32(force), o, c],
+  )
+  at = (np.linalg.norm(target - box, axis=1) < PARAMS["at_target"]).astype(np.float32)
+  np.testing.assert_allclose(c.numpy()[:, 1:], at[:, None] * force - PARAMS["drop_force_lim"], rtol=1e-6)
+  assert (c.numpy()[1, 1:] > 0).all() and (c.numpy()[[0, 2, 3], 1:] <= 0).all()  # only pushing at the target violates
+
+
+def _scaled(d, d0, trained, near, far):
+  """The numpy twin of scaled_distance (Fig. 5)."""
+  if d0 <= trained or d <= near:
+    return d
+  if d >= d0 - far:
+    return d - (d0 - trained)
+  return near + (d - near) * (trained - far - near) / (d0 - far - near)
+
+
+@wp.kernel
+def _scaled_kernel(
+  d: wp.array(dtype=float), d0: float, trained: float, near: float, far: float, out: wp.array(dtype=float)
+):
+  i = wp.tid()
+  out[i] = box_k.scaled_distance(d[i], d0, trained, near, far)
+
+
+@pytest.mark.parametrize(
+  "d0, trained, near, far, middle",
+  [(4.0, 1.6, 0.6, 0.4, (1.2, 0.6)), (3.0, 1.2, 0.45, 0.3, (0.9, 0.45))],
+  ids=["the paper's H1 example", "scaled for the G1 (x 0.75)"],
+)
+def test_long_distance_rescaling_of_fig_5(d0, trained, near, far, middle):
+  d = np.linspace(0.0, d0, 401)
+  out = wp.zeros(len(d), dtype=float, device="cpu")
+  launch(_scaled_kernel, len(d), [f32(d), d0, trained, near, far, out])
+  got = out.numpy()
+  np.testing.assert_allclose(got, [_scaled(x, d0, trained, near, far) for x in d], atol=1e-5)
+  # the paper's example: [0.6, 3.6] m flattened to [0.6, 1.2] m, the whole way to 1.6 m
+  top, bottom = middle
+  assert _scaled(d0 - far, d0, trained, near, far) == pytest.approx(top)
+  assert _scaled(near, d0, trained, near, far) == pytest.approx(bottom)
+  assert got[-1] == pytest.approx(trained, abs=1e-5) and np.all(np.diff(got) >= -1e-6)  # monotone, ends in range
+  assert np.allclose(got[d <= near], d[d <= near], atol=1e-6)  # the drop-off kept 1:1
+  short = wp.zeros(len(d), dtype=float, device="cpu")
+  launch(_scaled_kernel, len(d), [f32(d), 1.0, trained, near, far, short])  # a trained-range target: unchanged
+  np.testing.assert_allclose(short.numpy(), d, atol=1e-6)
+
+
+def test_box_observations_in_the_waist_frame():
+  yaw, qpos, _, hands, box, target, _ = _worlds()
+  lay = layout_of(("proprio", 4)) + box_k.observation_layout()
+  obs = wp.zeros((4, lay.size), dtype=float, device="cpu")
+  start = np.full(4, 3.0, np.float32)  # 3 m transports: v_B->T is rescaled where it is long
+  launch(
+    box_k.box_observation_kernel,
+    4,
+    [1.2, 0.45, 0.3, f32(qpos), _vec3(hands), _vec3(box), _vec3(target), f32(start),
+     lay.offsets(box_k.BoxObsOffsets, partial=True), obs],
+  )  # fmt: skip
+  o = obs.numpy()
+  for w in range(4):
+    c, s = np.cos(yaw[w]), np.sin(yaw[w])
+    to_waist = lambda v, c=c, s=s: np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]])  # noqa: E731
+    bt = target[w] - box[w]
+    d = np.linalg.norm(bt)
+    np.testing.assert_allclose(
+      o[w, lay["box_to_target"]], to_waist(bt * _scaled(d, 3.0, 1.2, 0.45, 0.3) / d), atol=1e-5
+    )
+    np.testing.assert_allclose(o[w, lay["left_hand_to_box"]], to_waist(box[w] - hands[w, 0]), atol=1e-5)
+    np.testing.assert_allclose(o[w, lay["right_hand_to_box"]], to_waist(box[w] - hands[w, 1]), atol=1e-5)
+    for block, point in (("heading_to_box", box[w]), ("heading_to_target", target[w])):
+      v = to_waist(point - qpos[w, :3])
+      assert o[w, lay[block]][0] == pytest.approx(np.arctan2(v[1], v[0]), abs=1e-5)
+  assert np.all(o[:, lay["proprio"]] == 0)  # the locomotion blocks are another kernel's
