@@ -4,9 +4,10 @@ The base is a free joint: qpos[0:3] position, qpos[3:7] quaternion (w, x, y, z),
 linear velocity, qvel[3:6] body-frame angular velocity. PolicyJoints addresses the policy's joints
 in qpos/qvel and their actuators.
 
-Observation blocks (nobs = 3 * njoint + 2 * nfeet + 9), placed by `obs_layout` alone:
+Proprioceptive observation blocks (3 * njoint + 2 * nfeet + 6), placed by `obs_layout` alone:
   q - q_0 (njoint), qdot (njoint), a_{t-1} (njoint), w (3), ^w g (3),
-  cos phi_f, sin phi_f per foot (2 nfeet; phi_f = phi + 2 pi phase_offset[f]), v_x^des, v_y^des, w_z^des (3)
+  cos phi_f, sin phi_f per foot (2 nfeet; phi_f = phi + 2 pi phase_offset[f]);
+a velocity task adds its command block (v_x^des, v_y^des, w_z^des), written by command_observation_kernel.
 """
 
 import warp as wp
@@ -20,11 +21,10 @@ wp.set_module_options({"enable_backward": False})  # forward only: no adjoint co
 
 
 def obs_layout(njoint: int, nfeet: int = 2) -> Layout:
-  """The actor observation's blocks; observation_kernel reads their offsets from ObsOffsets."""
+  """The proprioceptive blocks of the actor's observation; observation_kernel reads their offsets
+  from ObsOffsets."""
   n = njoint
-  return layout_of(
-    ("q", n), ("qdot", n), ("last_action", n), ("ang_vel", 3), ("gravity", 3), ("phase", 2 * nfeet), ("command", 3)
-  )
+  return layout_of(("q", n), ("qdot", n), ("last_action", n), ("ang_vel", 3), ("gravity", 3), ("phase", 2 * nfeet))
 
 
 @wp.struct
@@ -37,6 +37,12 @@ class ObsOffsets:
   ang_vel: int
   gravity: int
   phase: int
+
+
+@wp.struct
+class CommandOffsets:
+  """Where command_observation_kernel writes the velocity command."""
+
   command: int
 
 
@@ -95,13 +101,12 @@ def observation_kernel(
   qvel_in: wp.array2d(dtype=float),
   last_actions_in: wp.array2d(dtype=float),
   phase_in: wp.array(dtype=float),
-  command_in: wp.array2d(dtype=float),
   done_in: wp.array(dtype=int),
   # Out:
   o: ObsOffsets,
   obs_out: wp.array2d(dtype=float),
 ):
-  """Actor observation (the blocks of obs_layout); with only_reset, just reset worlds."""
+  """The proprioceptive blocks of obs_layout; with only_reset, just reset worlds."""
   worldid = wp.tid()
   if only_reset != 0 and done_in[worldid] == 0:
     return
@@ -113,11 +118,26 @@ def observation_kernel(
   for j in range(3):
     obs_out[worldid, o.ang_vel + j] = qvel_in[worldid, 3 + j]
     obs_out[worldid, o.gravity + j] = g[j]
-    obs_out[worldid, o.command + j] = command_in[worldid, j]
   for f in range(gait.nfeet):
     phi = 2.0 * wp.pi * (phase_in[worldid] + gait.phase_offset[f])
     obs_out[worldid, o.phase + 2 * f] = wp.cos(phi)
     obs_out[worldid, o.phase + 2 * f + 1] = wp.sin(phi)
+
+
+@wp.kernel
+def command_observation_kernel(
+  only_reset: int,
+  command_in: wp.array2d(dtype=float),
+  done_in: wp.array(dtype=int),
+  o: CommandOffsets,
+  obs_out: wp.array2d(dtype=float),
+):
+  """The velocity command (v_x, v_y, w_z) into its block; with only_reset, just reset worlds."""
+  worldid = wp.tid()
+  if only_reset != 0 and done_in[worldid] == 0:
+    return
+  for j in range(3):
+    obs_out[worldid, o.command + j] = command_in[worldid, j]
 
 
 @wp.kernel

@@ -158,7 +158,6 @@ class RoughVelocityTask(VelocityTask, TiledTerrain):
     self.scan_xy = o.scan_points() if o.privileged else np.zeros((0, 2), np.float32)
     privileged = layout_of(("base_lin_vel", 3), ("height_scan", len(self.scan_xy))) if o.privileged else layout_of()
     self.critic_layout = self.obs_layout + privileged
-    self.num_critic_obs = self.critic_layout.size
     self.separate_critic_obs = o.noise
     scale = np.zeros(self.num_obs, np.float32)
     if o.noise:

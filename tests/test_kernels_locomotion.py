@@ -11,7 +11,7 @@ from catwarp.kernels import constraints as cstr_k
 from catwarp.kernels import feet as feet_k
 from catwarp.kernels import locomotion as loco_k
 from catwarp.kernels.ground import flat_ground
-from catwarp.kernels.layout import make_struct
+from catwarp.kernels.layout import layout_of, make_struct
 from catwarp.tasks.velocity import VelocityTask
 from tests.helpers import f32, feet, i32, joints, launch, reversed_layout
 from tests.helpers import gait as gait_clocks
@@ -58,15 +58,21 @@ def test_observation_layout(state, offsets, reorder):
   phase = np.array([0.0, 0.25, 0.6], np.float32)
   cmd = np.arange(N * 3, dtype=np.float32).reshape(N, 3)
   nf = len(offsets)
-  lay = loco_k.obs_layout(J, nf)
+  lay = loco_k.obs_layout(J, nf) + layout_of(("command", 3))  # a velocity task's: proprioception, then its command
   if reorder:
     lay = reversed_layout(lay)
   nobs = 3 * J + 2 * nf + 9
   obs = wp.zeros((N, nobs), dtype=float, device="cpu")
   head = [joints(q0), gait_clocks(offsets)]
-  data = [f32(qpos), f32(qvel), f32(last), f32(phase), f32(cmd)]
-  o_obs = lay.offsets(loco_k.ObsOffsets)
-  launch(loco_k.observation_kernel, N, [*head, 0, *data, i32([0] * N), o_obs, obs])
+  data = [f32(qpos), f32(qvel), f32(last), f32(phase)]
+  o_obs = lay.offsets(loco_k.ObsOffsets, partial=True)
+  o_cmd = lay.offsets(loco_k.CommandOffsets, partial=True)
+
+  def observe(only_reset, done, out):
+    launch(loco_k.observation_kernel, N, [*head, only_reset, *data, done, o_obs, out])
+    launch(loco_k.command_observation_kernel, N, [only_reset, f32(cmd), done, o_cmd, out])
+
+  observe(0, i32([0] * N), obs)
   o = obs.numpy()
   for w, (g, _) in enumerate(np_base(qpos, qvel)):
     np.testing.assert_allclose(o[w, lay["q"]], qpos[w, 7:] - q0, atol=1e-6)
@@ -85,7 +91,7 @@ def test_observation_layout(state, offsets, reorder):
     )
   # only_reset leaves worlds that were not reset untouched
   obs2 = wp.zeros((N, nobs), dtype=float, device="cpu")
-  launch(loco_k.observation_kernel, N, [*head, 1, *data, i32([0, 1, 0]), o_obs, obs2])
+  observe(1, i32([0, 1, 0]), obs2)
   assert np.all(obs2.numpy()[[0, 2]] == 0) and np.allclose(obs2.numpy()[1], o[1])
 
 
