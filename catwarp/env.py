@@ -432,12 +432,18 @@ class Env:
 
   def _state_arrays(self) -> dict[str, wp.array]:
     """Every buffer whose contents the next step depends on: the Data state above, then every Warp
-    array of the env and of its task (constants among them cost little and are checked on load)."""
+    array of the env and of its task, those inside the task's kernel structs too (FeetState's,
+    ConstraintLimits'; constants among them cost little and are checked on load)."""
     out = {f"data.{k}": getattr(self.d, k) for k in self.DATA_STATE if getattr(self.d, k, None) is not None}
     for prefix, owner in (("env", self), ("task", self.task)):
       for k, v in vars(owner).items():
         if isinstance(v, wp.array) and v.size:
           out[f"{prefix}.{k}"] = v
+        elif wp.types.is_struct(v):  # a struct instance: its array fields, by name
+          for field in v._cls.vars:  # the struct type's fields (Warp keeps it on each instance)
+            a = getattr(v, field)
+            if isinstance(a, wp.array) and a.size:
+              out[f"{prefix}.{k}.{field}"] = a
     return out
 
   def state_dict(self) -> dict[str, np.ndarray]:

@@ -170,6 +170,8 @@ def test_a_restored_state_steps_on_exactly_as_the_original():
     a.step(actions_at(t, 4))
   state = a.state_dict()
   assert state["data.qpos"].shape == (4, a.mjm.nq) and "env.step_counter" in state and "task.command" in state
+  # the buffers inside the task's kernel structs are state too: the feet's swing memory, the apex minimum
+  assert {"task.feet.contact_prev", "task.feet.last_apex", "task.limits.h_apex_min"} <= set(state)
   resets = 0
   for t in range(3, 8):
     a.step(actions_at(t, 4))
@@ -178,6 +180,7 @@ def test_a_restored_state_steps_on_exactly_as_the_original():
   expect = {k: a.view(k).clone() for k in ("obs", "reward", "c", "done")}
   expect["qpos"] = wp.to_torch(a.d.qpos).clone()
   assert b.load_state_dict(state) is None  # into b's own arrays: its captured graph replays on them
+  np.testing.assert_array_equal(b.task.feet.contact_prev.numpy(), state["task.feet.contact_prev"])
   for t in range(3, 8):
     b.step(actions_at(t, 4))
   torch.testing.assert_close(wp.to_torch(b.d.qpos), expect.pop("qpos"), rtol=0, atol=0)
