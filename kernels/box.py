@@ -244,3 +244,139 @@ def observation_layout():
     ("box_to_target", 3), ("left_hand_to_box", 3), ("right_hand_to_box", 3), ("heading_to_box", 1),
     ("heading_to_target", 1),
   )  # fmt: skip
+
+
+@wp.struct
+class BoxScene:
+  """Where the scene's parts are: the box's free joint in qpos/qvel, its body, the two pillars'
+  mocap ids, the hands' sites and touch sensors."""
+
+  box_qadr: int
+  box_dadr: int
+  box_body: int
+  start_pillar: int  # mocap id
+  target_pillar: int
+  hand_site: wp.vec2i  # left, right
+  hand_touch: wp.vec2i  # sensordata addresses
+  box_half: float  # half the box's side, m
+  pillar_height: float  # m
+  hold: wp.vec3  # the box's centre in the base's heading frame at reset, m (its z: above the ground)
+  target_radius: float  # the target pillar's distance from the base at reset, m
+
+
+@wp.kernel
+def box_reset_kernel(
+  # Model:
+  seed: int,
+  scene: BoxScene,
+  # In:
+  step_counter: wp.array(dtype=int),
+  mask_in: wp.array(dtype=int),
+  # In/out (the robot already reset this step):
+  qpos_inout: wp.array2d(dtype=float),
+  qvel_inout: wp.array2d(dtype=float),
+  # Out:
+  mocap_pos_out: wp.array2d(dtype=wp.vec3),
+  target_pos_out: wp.array(dtype=wp.vec3),
+  start_distance_out: wp.array(dtype=float),
+):
+  """For each reset world: the box between the hands of the robot (at `hold` in its heading frame),
+  resting on the start pillar under it; the target pillar on the half circle behind the robot
+  (bearing uniform in [pi/2, 3pi/2] from its heading, target_radius away); the target, where the
+  box's centre rests on it; the transport's start distance (Fig. 5's d0)."""
+  w = wp.tid()
+  if mask_in[w] == 0:
+    return
+  yaw, c, s = heading_frame(qpos_inout[w, 3], qpos_inout[w, 4], qpos_inout[w, 5], qpos_inout[w, 6])
+  bx = qpos_inout[w, 0]
+  by = qpos_inout[w, 1]
+  h = scene.hold
+  box = wp.vec3(bx + c * h[0] - s * h[1], by + s * h[0] + c * h[1], scene.pillar_height + scene.box_half)
+  rng = wp.rand_init(seed + 7919 * step_counter[0], 3 * w + 3)
+  bearing = yaw + wp.pi * (0.5 + wp.randf(rng))
+  tx = bx + scene.target_radius * wp.cos(bearing)
+  ty = by + scene.target_radius * wp.sin(bearing)
+  mocap_pos_out[w, scene.start_pillar] = wp.vec3(box[0], box[1], 0.5 * scene.pillar_height)
+  mocap_pos_out[w, scene.target_pillar] = wp.vec3(tx, ty, 0.5 * scene.pillar_height)
+  target = wp.vec3(tx, ty, scene.pillar_height + scene.box_half)
+  target_pos_out[w] = target
+  start_distance_out[w] = wp.length(target - box)
+  a = scene.box_qadr
+  qpos_inout[w, a + 0] = box[0]
+  qpos_inout[w, a + 1] = box[1]
+  qpos_inout[w, a + 2] = box[2]
+  qpos_inout[w, a + 3] = wp.cos(0.5 * yaw)  # the box turned with the robot
+  qpos_inout[w, a + 4] = 0.0
+  qpos_inout[w, a + 5] = 0.0
+  qpos_inout[w, a + 6] = wp.sin(0.5 * yaw)
+  for j in range(6):
+    qvel_inout[w, scene.box_dadr + j] = 0.0
+
+
+@wp.kernel
+def box_state_kernel(
+  # Model:
+  scene: BoxScene,
+  only_reset: int,
+  # Data in:
+  qpos_in: wp.array2d(dtype=float),
+  site_xpos_in: wp.array2d(dtype=wp.vec3),
+  sensordata_in: wp.array2d(dtype=float),
+  done_in: wp.array(dtype=int),
+  # Out:
+  box_pos_out: wp.array(dtype=wp.vec3),
+  hand_pos_out: wp.array2d(dtype=wp.vec3),
+  hand_force_out: wp.array2d(dtype=float),
+):
+  """Per world: the box's centre (from its free joint), the hands' sites and their touch forces (N).
+  With only_reset, just reset worlds, their forces zero (the sensors still hold the last step's)."""
+  w = wp.tid()
+  if only_reset != 0 and done_in[w] == 0:
+    return
+  a = scene.box_qadr
+  box_pos_out[w] = wp.vec3(qpos_in[w, a], qpos_in[w, a + 1], qpos_in[w, a + 2])
+  for h in range(2):
+    hand_pos_out[w, h] = site_xpos_in[w, scene.hand_site[h]]
+    force = sensordata_in[w, scene.hand_touch[h]]
+    if only_reset != 0:
+      force = 0.0
+    hand_force_out[w, h] = force
+
+
+@wp.kernel
+def box_dropped_kernel(drop_height: float, box_pos_in: wp.array(dtype=wp.vec3), terminated_inout: wp.array(dtype=int)):
+  """A box whose centre fell below drop_height (m) ends the episode, as a fall does."""
+  w = wp.tid()
+  if box_pos_in[w][2] < drop_height:
+    terminated_inout[w] = 1
+
+
+@wp.struct
+class BoxCriticOffsets:
+  """The box task's privileged critic blocks (Table II style)."""
+
+  box_at_target: int
+  hand_force: int  # 2: left, right
+
+
+@wp.kernel
+def box_critic_kernel(
+  # Model:
+  params: BoxParams,
+  only_reset: int,
+  # Data in:
+  box_pos_in: wp.array(dtype=wp.vec3),
+  target_pos_in: wp.array(dtype=wp.vec3),
+  hand_force_in: wp.array2d(dtype=float),
+  done_in: wp.array(dtype=int),
+  # Out:
+  o: BoxCriticOffsets,
+  critic_obs_out: wp.array2d(dtype=float),
+):
+  """Per world: 1_BT and each hand's contact force norm (N) into the critic's blocks."""
+  w = wp.tid()
+  if only_reset != 0 and done_in[w] == 0:
+    return
+  critic_obs_out[w, o.box_at_target] = float(wp.length(target_pos_in[w] - box_pos_in[w]) < params.at_target)
+  for h in range(2):
+    critic_obs_out[w, o.hand_force + h] = hand_force_in[w, h]

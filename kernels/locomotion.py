@@ -180,6 +180,26 @@ def reward_kernel(
 
 
 @wp.kernel
+def torque_reward_kernel(
+  joints: PolicyJoints,
+  w_tau: float,
+  actuator_force_in: wp.array2d(dtype=float),
+  r_tau_out: wp.array(dtype=float),
+  reward_inout: wp.array(dtype=float),
+):
+  """Table I's r_tau = ||tau|| of the policy's joints, added to the reward with weight w_tau (for
+  tasks whose own kernel writes the rest of the reward first)."""
+  worldid = wp.tid()
+  tau2 = float(0.0)
+  for k in range(joints.n):
+    t = actuator_force_in[worldid, joints.actid[k]]
+    tau2 += t * t
+  r_tau = wp.sqrt(tau2)
+  r_tau_out[worldid] = r_tau
+  reward_inout[worldid] = reward_inout[worldid] + w_tau * r_tau
+
+
+@wp.kernel
 def termination_kernel(
   # Model:
   fall_height: float,

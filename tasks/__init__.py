@@ -8,10 +8,10 @@ eval, view and resume rebuild it from there.
 from __future__ import annotations
 
 from catwarp.env import Task, TaskEntry
-from catwarp.tasks import cartpole, g1_flat, g1_rough, solo12_flat
+from catwarp.tasks import cartpole, g1_box, g1_flat, g1_rough, solo12_flat
 
 TASKS: dict[str, TaskEntry] = {
-  e.name: e for e in (g1_flat.G1_FLAT, g1_rough.G1_ROUGH, solo12_flat.SOLO12_FLAT, cartpole.CARTPOLE)
+  e.name: e for e in (g1_flat.G1_FLAT, g1_rough.G1_ROUGH, solo12_flat.SOLO12_FLAT, g1_box.G1_BOX, cartpole.CARTPOLE)
 }
 
 

@@ -168,7 +168,7 @@ def test_tasks_declare_what_they_can_do():
   from catwarp.tasks import make_task, task_entry
 
   want = {"g1-flat": {Commanded, HasSuite}, "solo12-flat": {Commanded, HasSuite},
-          "g1-rough": {Commanded, HasSuite, TiledTerrain}, "cartpole": set()}  # fmt: skip
+          "g1-rough": {Commanded, HasSuite, TiledTerrain}, "g1-box": set(), "cartpole": set()}  # fmt: skip
   for name, caps in want.items():
     task = make_task(name)
     assert {c for c in (Commanded, HasSuite, TiledTerrain) if isinstance(task, c)} == caps, name

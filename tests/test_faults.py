@@ -414,7 +414,7 @@ BAD_INPUT = [
   (["--no-such-option", "1"], "unrecognized options: --no-such-option, 1 (catwarp train cartpole --help lists them)"),
   (
     ["no-such-task"],
-    "name the task: catwarp train TASK [OPTIONS], got 'no-such-task'; known tasks: g1-flat, g1-rough, solo12-flat, cartpole",
+    "name the task: catwarp train TASK [OPTIONS], got 'no-such-task'; known tasks: g1-flat, g1-rough, solo12-flat, g1-box, cartpole",
   ),
 ]
 

@@ -1,0 +1,320 @@
+"""Box transport (paper Sec. VI, Table III) for a legged robot with arms: carry a box from one pillar
+to another behind the robot with one policy. LeggedTask (tasks/legged.py) without r_vel and without
+a command: the policy sees the box-to-target and hand-to-box vectors and the bearings of the box
+and the target in its waist frame (kernels/box.py), the critic also whether the box is at the
+target and each hand's contact force.
+
+The scene is built on the robot's spec: a cubic box on a free joint, two pillars (mocap bodies, one
+pair per world, moved at each reset), a site and a touch sensor on each hand. At a reset the robot
+stands in its holding pose (hold_pose), the box between its hands on the start pillar, and the
+target pillar is placed at random on the half circle behind it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+import mujoco
+import mujoco_warp as mjw
+import numpy as np
+import warp as wp
+
+from catwarp.config import require, require_finite
+from catwarp.env import Metric, TaskBuffers
+from catwarp.kernels import box as box_k
+from catwarp.kernels import locomotion as loco_k
+from catwarp.kernels import privileged as priv_k
+from catwarp.kernels.layout import Layout, Term, layout_of, make_struct
+from catwarp.robots import spec as robot_spec
+from catwarp.robots.description import RobotDescription
+from catwarp.tasks.legged import LeggedTask, LocomotionConfig
+
+# The paper's scene for the H1 (pelvis about 1.04 m); BoxConfig's defaults are these x 0.75.
+PAPER_H1_SCENE = {
+  "box_side_m": 0.25,
+  "pillar_height_m": 0.90,
+  "target_radius_m": 1.1,
+  "hand_near_m": 0.30,
+  "box_side_sweep_m": (0.15, 0.32),
+  "long_distance_m": 4.0,
+  "trained_distance_m": 1.6,
+}
+
+
+@dataclasses.dataclass
+class BoxConfig:
+  """The box, the pillars and Table III's scales and weights (the G1's: the H1's x 0.75)."""
+
+  SECTION: ClassVar[str] = "box"
+
+  size: float = 0.19
+  """Side of the cubic box, m (the paper's 0.25 m x 0.75)."""
+  mass: float = 1.0
+  """Mass of the box, kg."""
+  friction: float = 1.0
+  """Sliding friction of the box (a contact takes the larger of its two geoms')."""
+  pillar_height: float = 0.675
+  """Height of both pillars, m (0.90 m x 0.75)."""
+  pillar_side: float = 0.2
+  """Side of the pillars' square top, m."""
+  target_radius: float = 0.83
+  """Distance of the target pillar from the robot at a reset, m (1.1 m x 0.75)."""
+  near: float = 0.225
+  """A hand farther than this from the box turns its proximity indicator off, m (0.30 m x 0.75)."""
+  at_target: float = 0.075
+  """The box is at the target (1_B->T = 1) when its centre is this close to the target's, m."""
+  carry_offset: float = 1.5
+  """The constant of r_T = carry_offset - |v_B->T| (the paper's 2.0 m x 0.75)."""
+  force_scale: float = 100.0
+  """Contact force scale of the drop reward, N."""
+  pose_scale: float = 0.01
+  """Arm pose scale of the drop reward, rad."""
+  heading_scale: float = 0.5
+  """Heading scale of r_psi, rad^2."""
+  drop_force_lim: float = 1.0
+  """c_B->T: a hand pressing on the box harder than this once the box is at the target violates, N."""
+  drop_height: float = 0.3
+  """A box whose centre falls below this height ends the episode, m."""
+  w_hands: float = 1.0
+  """Weight of the hand proximity rewards r_L, r_R."""
+  w_carry: float = 1.0
+  """Weight of the carry reward r_T."""
+  w_drop: float = 1.0
+  """Weight of the drop reward r_B->T."""
+  w_heading: float = 1.0
+  """Weight of the waist heading reward r_psi."""
+  w_explore: float = 1.0
+  """Weight of the exploration reward."""
+  trained_distance: float = 1.2
+  """Fig. 5: the box-to-target distances seen in training, m (1.6 m x 0.75); a longer transport's
+  is mapped into [0, trained_distance]."""
+  keep_near: float = 0.45
+  """Fig. 5: the last part of the way kept 1:1 (the drop-off), m (0.6 m x 0.75)."""
+  keep_far: float = 0.3
+  """Fig. 5: the first part of the way kept 1:1 (the pick-up), m (0.4 m x 0.75)."""
+
+  def validate(self) -> None:
+    sec = self.SECTION
+    require_finite(self, sec)
+    for name in ("size", "mass", "pillar_height", "pillar_side", "target_radius", "near", "at_target",
+                 "force_scale", "pose_scale", "heading_scale", "trained_distance"):  # fmt: skip
+      require(getattr(self, name) > 0, sec, name, "must be > 0", getattr(self, name))
+    for name in ("friction", "drop_force_lim", "drop_height", "keep_near", "keep_far"):
+      require(getattr(self, name) >= 0, sec, name, "must be >= 0", getattr(self, name))
+    require(
+      self.keep_near + self.keep_far < self.trained_distance, sec, "keep_near",
+      "must leave room: keep_near + keep_far < trained_distance", (self.keep_near, self.keep_far),
+    )  # fmt: skip
+    require(self.size < self.pillar_side + 0.2, sec, "size", "must fit on a pillar (< pillar_side + 0.2 m)", self.size)
+
+
+@dataclasses.dataclass(frozen=True)
+class Arms:
+  """What the box task needs of a robot's upper body: the arm joints the policy drives (left then
+  right), the holding pose at a reset and the arms-spread pose q_B->T (joint -> rad), and the hands:
+  their bodies and the colliders their touch sensors cover (left, right)."""
+
+  joints: tuple[str, ...]
+  hold_pose: tuple[tuple[str, float], ...]
+  drop_pose: tuple[tuple[str, float], ...]
+  hand_bodies: tuple[str, str]
+  hand_geoms: tuple[str, str]
+
+
+class BoxTask(LeggedTask):
+  """Table I without r_vel, plus Table III, for `description` with `arms`."""
+
+  warp_modules = LeggedTask.warp_modules + ("catwarp.kernels.box", "catwarp.kernels.privileged")
+  metrics = (
+    Metric("box_at_target", "atT", "share of world-steps with the box at the target (1_B->T)"),
+    Metric("r_carry", "carry", "carry reward r_T = offset - |v_B->T|"),
+    Metric("r_drop", "drop", "drop-at-target reward r_B->T"),
+    Metric("r_left", "rL", "left hand proximity r_L", console=False),
+    Metric("r_right", "rR", "right hand proximity r_R", console=False),
+    Metric("r_heading", "psi", "waist heading reward r_psi", console=False),
+    Metric("r_explore", "expl", "exploration reward", console=False),
+  )
+  nconmax = 48  # the feet's, the box on its pillar and in the hands
+  njmax = 192
+  separate_critic_obs = True  # the critic also sees 1_B->T and the hand forces
+
+  def __init__(self, description: RobotDescription, arms: Arms, loco: LocomotionConfig, box: BoxConfig, robot=None,
+               name: str = "box"):  # fmt: skip
+    box.validate()
+    super().__init__(description, loco, robot, name, joints=description.policy_joints + arms.joints)
+    self.arms, self.box_cfg = arms, box
+    self.obs_layout = self.proprio_layout + box_k.observation_layout()
+    self.critic_layout = (
+      self.obs_layout
+      + layout_of(("base_lin_vel", 3), ("height_scan", 0))
+      + layout_of(("box_at_target", 1), ("hand_force", 2))
+    )
+    self.layout = Layout(self.layout.terms + (Term("box_drop", 2, hard=False),))
+
+  def build_model(self) -> mujoco.MjModel:
+    """The robot's spec with the box, the two pillars and the hands' touch sensors; the `stand`
+    keyframe in the holding pose."""
+    spec = self.description.build_spec(self.robot)
+    c = self.box_cfg
+    for key in list(spec.keys):
+      spec.delete(key)
+    for name in ("start_pillar", "target_pillar"):  # moved per world at every reset
+      pillar = spec.worldbody.add_body(name=name, mocap=True, pos=[0.0, 0.0, -2.0])
+      pillar.add_geom(
+        name=f"{name}_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=[c.pillar_side / 2, c.pillar_side / 2, c.pillar_height / 2],
+        contype=1, conaffinity=0, rgba=[0.55, 0.45, 0.35, 1],
+      )  # fmt: skip
+    body = spec.worldbody.add_body(name="box", pos=[0.0, 0.0, 2.0])
+    body.add_freejoint(name="box_joint")
+    body.add_geom(
+      name="box_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=[c.size / 2] * 3, mass=c.mass,
+      friction=[c.friction, 0.005, 0.0001], contype=1, conaffinity=3, rgba=[0.85, 0.65, 0.3, 1],
+    )  # fmt: skip
+    geoms, bodies = {g.name: g for g in spec.geoms}, {b.name: b for b in spec.bodies}
+    for side, body_name, geom_name in zip(("left", "right"), self.arms.hand_bodies, self.arms.hand_geoms):
+      g = geoms[geom_name]  # the touch sensor counts the contacts within 1 cm of the hand's collider
+      site = bodies[body_name].add_site(name=f"{side}_hand", pos=g.pos, quat=g.quat, size=np.asarray(g.size) + 0.01)
+      site.type = mujoco.mjtGeom.mjGEOM_BOX
+      sensor = spec.add_sensor(name=f"{side}_hand_touch", type=mujoco.mjtSensor.mjSENS_TOUCH, objname=f"{side}_hand")
+      sensor.objtype = mujoco.mjtObj.mjOBJ_SITE
+    pose = {**dict(self.description.default_pose), **dict(self.arms.hold_pose)}
+    robot_spec.add_stand_keyframe(spec, pose)
+    return spec.compile()
+
+  # -- Task protocol --------------------------------------------------------------------------------
+
+  def setup(self, io: TaskBuffers) -> None:
+    super().setup(io)
+    mjm, n, c = io.mjm, io.nworld, self.box_cfg
+    box_joint = mjm.joint("box_joint").id
+    # the box's centre at a reset, in the base's heading frame: between the hands of the holding pose
+    d = mujoco.MjData(mjm)
+    mujoco.mj_resetDataKeyframe(mjm, d, 0)
+    mujoco.mj_kinematics(mjm, d)
+    hands = np.array([d.site_xpos[mjm.site(f"{side}_hand").id] for side in ("left", "right")])
+    hold = hands.mean(0) - d.qpos[:3]  # the keyframe's heading is 0
+    self.scene = make_struct(
+      box_k.BoxScene,
+      box_qadr=int(mjm.jnt_qposadr[box_joint]),
+      box_dadr=int(mjm.jnt_dofadr[box_joint]),
+      box_body=mjm.body("box").id,
+      start_pillar=int(mjm.body_mocapid[mjm.body("start_pillar").id]),
+      target_pillar=int(mjm.body_mocapid[mjm.body("target_pillar").id]),
+      hand_site=wp.vec2i(mjm.site("left_hand").id, mjm.site("right_hand").id),
+      hand_touch=wp.vec2i(mjm.sensor_adr[mjm.sensor("left_hand_touch").id], mjm.sensor_adr[mjm.sensor("right_hand_touch").id]),
+      box_half=c.size / 2,
+      pillar_height=c.pillar_height,
+      hold=wp.vec3(float(hold[0]), float(hold[1]), float(hold[2])),
+      target_radius=c.target_radius,
+    )  # fmt: skip
+    self.box_params = make_struct(
+      box_k.BoxParams, near=c.near, at_target=c.at_target, carry_offset=c.carry_offset, force_scale=c.force_scale,
+      pose_scale=c.pose_scale, heading_scale=c.heading_scale, drop_force_lim=c.drop_force_lim,
+    )  # fmt: skip
+    self.box_weights = make_struct(
+      box_k.BoxRewardWeights, hands=c.w_hands, carry=c.w_carry, drop=c.w_drop, heading=c.w_heading, explore=c.w_explore
+    )
+    drop = dict(self.arms.drop_pose)
+    self.arm_qadr = wp.array([mjm.jnt_qposadr[mjm.joint(j).id] for j in self.arms.joints], dtype=int)
+    self.q_drop = wp.array(np.array([drop[j] for j in self.arms.joints], np.float32), dtype=float)
+    self.box_pos = wp.zeros(n, dtype=wp.vec3)
+    self.hand_pos = wp.zeros((n, 2), dtype=wp.vec3)
+    self.hand_force = wp.zeros((n, 2), dtype=float)
+    self.target_pos = wp.zeros(n, dtype=wp.vec3)
+    self.start_distance = wp.zeros(n, dtype=float)
+    self.terms = self.metrics_layout().offsets(box_k.BoxTerms)
+    self.box_obs = self.obs_layout.offsets(box_k.BoxObsOffsets, partial=True)
+    self.box_critic = self.critic_layout.offsets(box_k.BoxCriticOffsets, partial=True)
+    self.privileged = self.critic_layout.offsets(priv_k.PrivilegedOffsets, partial=True)
+    self.box_constraint = self.layout.offsets(box_k.BoxConstraintOffsets, partial=True)
+    self.no_scan = wp.zeros(0, dtype=wp.vec2)  # the privileged kernel's base velocity, no height scan
+    self.zero_noise = wp.zeros(self.num_obs, dtype=float)  # obs = the critic's actor part, noise-free
+
+  def _box_state(self, io: TaskBuffers, only_reset: bool) -> None:
+    d = io.d
+    wp.launch(
+      box_k.box_state_kernel,
+      io.nworld,
+      inputs=[self.scene, int(only_reset), d.qpos, d.site_xpos, d.sensordata, io.done, self.box_pos, self.hand_pos,
+              self.hand_force],
+    )  # fmt: skip
+
+  def reward(self, io: TaskBuffers) -> None:
+    d = io.d
+    self._box_state(io, only_reset=False)
+    wp.launch(
+      box_k.box_reward_kernel,
+      io.nworld,
+      inputs=[
+        self.box_params, self.box_weights, self.arm_qadr, self.q_drop, d.qpos, d.qvel, self.hand_pos, self.box_pos,
+        self.target_pos, self.hand_force, io.reward, self.terms, io.metrics,
+      ],
+    )  # fmt: skip
+    wp.launch(
+      loco_k.torque_reward_kernel,
+      io.nworld,
+      inputs=[self.joint_params, self.cfg.w_tau, d.actuator_force, self.r_tau, io.reward],
+    )
+
+  def evaluate(self, io: TaskBuffers) -> None:
+    super().evaluate(io)  # feet, reward(), Table I, falls, the gait clock
+    wp.launch(
+      box_k.box_constraint_kernel,
+      io.nworld,
+      inputs=[self.box_params, self.box_pos, self.target_pos, self.hand_force, self.box_constraint, io.c],
+    )
+    wp.launch(box_k.box_dropped_kernel, io.nworld, inputs=[self.box_cfg.drop_height, self.box_pos, io.terminated])
+
+  def observe(self, io: TaskBuffers, only_reset: bool) -> None:
+    """The actor's inputs into critic_obs (noise-free), then its privileged columns; obs is a copy
+    of the actor's part."""
+    clean = io.critic_obs
+    self._box_state(io, only_reset)
+    self.write_observation(io, only_reset, clean)
+    k, d = int(only_reset), io.d
+    wp.launch(
+      priv_k.privileged_kernel,
+      io.nworld,
+      inputs=[self.ground, self.no_scan, k, d.qpos, d.qvel, io.done, self.privileged, clean],
+    )
+    wp.launch(
+      box_k.box_critic_kernel,
+      io.nworld,
+      inputs=[self.box_params, k, self.box_pos, self.target_pos, self.hand_force, io.done, self.box_critic, clean],
+    )
+    wp.launch(
+      priv_k.obs_noise_kernel,
+      (io.nworld, self.num_obs),
+      inputs=[io.seed, k, self.zero_noise, io.step_counter, io.done, clean, io.obs],
+    )
+
+  def write_observation(self, io: TaskBuffers, only_reset: bool, out: wp.array) -> None:
+    super().write_observation(io, only_reset, out)
+    c = self.box_cfg
+    wp.launch(
+      box_k.box_observation_kernel,
+      io.nworld,
+      inputs=[c.trained_distance, c.keep_near, c.keep_far, io.d.qpos, self.hand_pos, self.box_pos, self.target_pos,
+              self.start_distance, self.box_obs, out],
+    )  # fmt: skip
+
+  def reset(self, io: TaskBuffers, mask: wp.array) -> None:
+    super().reset(io, mask)
+    d = io.d
+    wp.launch(
+      box_k.box_reset_kernel,
+      io.nworld,
+      inputs=[
+        io.seed,
+        self.scene,
+        io.step_counter,
+        mask,
+        d.qpos,
+        d.qvel,
+        d.mocap_pos,
+        self.target_pos,
+        self.start_distance,
+      ],
+    )
+    mjw.kinematics(io.m, d)  # the reset worlds' hands and box where they now are, for their first observation
