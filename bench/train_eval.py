@@ -28,13 +28,18 @@ COLLAPSE_FROM = 0.7
 """Stability is judged once the training tracking term has reached this."""
 
 
+def progress_metric(history: list[dict]) -> str:
+  """The training figure a run is judged by: velocity tracking's term, or the box's being at the target."""
+  return "track_lin" if "track_lin" in history[-1] else "box_at_target"
+
+
 def stability(history: list[dict]) -> dict:
-  """Figures of a training history: the largest fall of the tracking term below its running best
-  once it has reached COLLAPSE_FROM (a collapse: more than 0.1), and the PPO update's KL and clip
-  fraction over the second half of the run (median and maximum)."""
+  """Figures of a training history: the largest fall of the tracking term (progress_metric) below
+  its running best once it has reached COLLAPSE_FROM (a collapse: more than 0.1), and the PPO
+  update's KL and clip fraction over the second half of the run (median and maximum)."""
   import numpy as np
 
-  track = np.array([h["track_lin"] for h in history])
+  track = np.array([h[progress_metric(history)] for h in history])
   reached = np.flatnonzero(track >= COLLAPSE_FROM)
   drop = None
   if reached.size:
@@ -63,7 +68,8 @@ def plot_curve(history: list[dict], path: pathlib.Path) -> None:
   t = [h["elapsed_s"] / 60 for h in history]
   shares = sorted((k for k in history[-1] if k.startswith("terrain_share_L")), key=lambda k: int(k[15:]))
   fig, axes = plt.subplots(1, 4 + bool(shares), figsize=(18 + 4.5 * bool(shares), 3.8))
-  axes[0].plot(t, [h["track_lin"] for h in history], label="lin. tracking term of r_vel")
+  key = progress_metric(history)
+  axes[0].plot(t, [h[key] for h in history], label={"track_lin": "lin. tracking term of r_vel"}.get(key, key))
   axes[0].plot(t, [h["reward"] for h in history], label="reward / step")
   axes[0].axhline(TARGETS["track_lin"], color="k", ls=":", lw=0.8)
   axes[1].plot(t, [h["delta"] for h in history], label="mean delta")
@@ -180,6 +186,33 @@ def suite_config(trials: int, protocol_trials: int, duration_s: float):
   return cfg
 
 
+def is_box_transport(task: str) -> bool:
+  from catwarp.capabilities import Targeted
+  from catwarp.tasks import make_task
+
+  return isinstance(make_task(task), Targeted)
+
+
+def finish_box(args, extra: list[str], out: pathlib.Path, run_dir: pathlib.Path, figures: dict, history: list) -> int:
+  """A box transport's summary: bench/box_eval.py's cases (the nominal one with --trials trials, the
+  others --suite-trials, each --suite-duration-s long), curves, the checkpoint."""
+  import box_eval
+
+  ckpt = str(run_dir / "model.pt")
+  argv = ["--checkpoint", ckpt, "--trials", str(args.trials), "--sweep-trials", str(args.suite_trials),
+          "--duration-s", str(args.suite_duration_s)] + (["--device", args.device] if args.device else [])  # fmt: skip
+  result = box_eval.evaluate_all(ckpt, box_eval.parser().parse_args(argv))
+  passed = {**result["passed"], "train_time": figures["training_wall_s"] <= 30 * 60}
+  summary = {**environment_facts(), "task": args.task, "nworld": args.nworld, "train_args": extra, **figures,
+             "box_eval": result, "passed": passed, "final_train_row": history[-1]}  # fmt: skip
+  write_json(out / "summary.json", summary)
+  plot_curve(history, out / "curve.png")
+  box_eval.plot(result["cases"], out / "box_paths.png")
+  shutil.copy(run_dir / "model.pt", out / "model.pt")
+  print(passed)
+  return 0
+
+
 def main() -> int:
   p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   p.add_argument("--task", default="g1-flat")
@@ -217,6 +250,8 @@ def main() -> int:
   figures, history = summarize_run(run_dir, time.perf_counter() - catwarp.STARTED)
   if sampler:
     figures["soak"] = soak_figures(sampler, history, figures["training_wall_s"], args.task, args.nworld, out)
+  if is_box_transport(args.task):  # its own evaluation: success rate, sizes, a long transport, waypoints
+    return finish_box(args, extra, out, run_dir, figures, history)
   suite_cfg = suite_config(args.suite_trials, args.trials, args.suite_duration_s)
   result = evaluate_suite(str(run_dir / "model.pt"), suite_cfg, args.device)
   proto = next(r for r in result["cases"] if r["name"] == "paper protocol")

@@ -5,6 +5,7 @@ attributes.
   Commanded          its policy tracks a command per world that evaluation can fix (velocity tasks)
   FixableCommands    its config can be turned into one that tracks a fixed command (their sections)
   TiledTerrain       its worlds walk on the tiles of a terrain grid (rough terrain)
+  Targeted           its policy brings something to a target that evaluation can place and move (the box)
   HasSuite           it brings an evaluation suite: how many worlds it needs and how to run it
 """
 
@@ -50,6 +51,19 @@ class TiledTerrain(abc.ABC):
   @abc.abstractmethod
   def level_counts(self) -> np.ndarray:
     """(nrow,) worlds per terrain level now."""
+
+
+class Targeted(abc.ABC):
+  """A task whose goal is a target place (the box transport's drop-off) evaluation can choose."""
+
+  @abc.abstractmethod
+  def set_targets(self, io, polar: np.ndarray | None) -> None:
+    """From the next reset on, world i's target at polar[i] = (distance, bearing from the robot's
+    heading) (nworld, 2); None goes back to the training's targets."""
+
+  @abc.abstractmethod
+  def move_targets(self, io, xy: np.ndarray, worlds: np.ndarray | None = None) -> None:
+    """Move the targets of `worlds` (default: all) to the world-frame points xy (k, 2) now."""
 
 
 class HasSuite(abc.ABC):

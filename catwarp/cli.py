@@ -82,6 +82,12 @@ class Eval:
   catwarp/suite.py); --trials, --duration-s and --command are then unused."""
   suite_config: SuiteConfig = dataclasses.field(default_factory=SuiteConfig)
   """Sizes, times and targets of the suite."""
+  target_distance: float | None = None
+  """Box transport (g1-box): every target this far behind the robot, m (a long transport, Fig. 5);
+  None: the training's targets."""
+  waypoints: tuple[float, ...] | None = None
+  """Box transport: targets x1 y1 x2 y2 ... (m, the robot's start frame, x forward) visited in
+  turn, the last one the drop-off (Fig. 6)."""
 
 
 @dataclasses.dataclass
@@ -232,6 +238,19 @@ def check_eval_options(args: Eval) -> None:
     raise ValueError(f"--duration-s must be a finite number > 0, got {args.duration_s}")
   if not all(math.isfinite(x) for x in args.command):
     raise ValueError(f"--command must be finite, got {args.command}")
+  if args.target_distance is not None and not (math.isfinite(args.target_distance) and args.target_distance > 0):
+    raise ValueError(f"--target-distance must be a finite distance > 0 m, got {args.target_distance}")
+  if args.waypoints is not None and (len(args.waypoints) % 2 or not all(map(math.isfinite, args.waypoints))):
+    raise ValueError(f"--waypoints must be finite x y pairs, got {args.waypoints}")
+
+
+def _is_box_transport(checkpoint: str) -> bool:
+  """Whether the checkpoint's task is Targeted (a box transport), from its task's class alone."""
+  from catwarp.capabilities import Targeted
+  from catwarp.checkpoints import load_checkpoint
+  from catwarp.tasks import make_task
+
+  return isinstance(make_task(str(load_checkpoint(checkpoint)["task"])), Targeted)
 
 
 def run_eval(args: Eval) -> None:
@@ -249,7 +268,17 @@ def run_eval(args: Eval) -> None:
   )
   writable_file(out, "--output")  # before the evaluation, not after it
   check_eval_options(args)
-  if args.suite:
+  if _is_box_transport(args.checkpoint):
+    from catwarp.tasks.box_eval import BoxCase, evaluate_box
+
+    pairs = tuple(zip(args.waypoints[::2], args.waypoints[1::2])) if args.waypoints else ()
+    name = "waypoints" if pairs else ("long distance" if args.target_distance else "nominal")
+    case = BoxCase(name, target_distance=args.target_distance, waypoints=pairs)
+    result = evaluate_box(args.checkpoint, case, args.trials, args.duration_s, args.device)
+    print(json.dumps({k: v for k, v in result.items() if k not in ("paths", "targets")}, indent=2))
+  elif args.target_distance is not None or args.waypoints:
+    raise ValueError("--target-distance and --waypoints are for a box transport checkpoint (g1-box)")
+  elif args.suite:
     result = evaluate_suite(args.checkpoint, args.suite_config, args.device)
     print(format_table(result))
   else:

@@ -94,9 +94,11 @@ def env_and_policy_from_checkpoint(
   command: tuple[float, float, float] | None = None,
   episode_length_s: float | None = None,
   resample_s: float | None = None,
+  edit: Callable[[object], object] | None = None,
 ):
   """Rebuild the checkpoint's task and env (nworld worlds, or nworld(task) once the task is built;
-  unstaggered clocks) and load its policy.
+  unstaggered clocks) and load its policy; `edit(config)` returns the task config to build instead
+  of the stored one (an evaluation's other box size, say).
 
   With `command`, a task whose config is FixableCommands (the velocity tasks) tracks that fixed
   (v_x, v_y, w_z) instead of sampling commands; `resample_s` overrides their resampling period.
@@ -113,6 +115,8 @@ def env_and_policy_from_checkpoint(
     task_cfg = entry.config_from_dict(cfg)
     if isinstance(task_cfg, FixableCommands):  # a task without commands ignores `command`
       task_cfg = task_cfg.with_fixed_command(command, resample_s)
+    if edit is not None:
+      task_cfg = edit(task_cfg)
     env_cfg = EnvConfig(**{**cfg.get("env", {}), "nworld": 1, "device": device, "seed": seed})
     cat = CaTConfig(**cfg.get("cat", {}))
   except TypeError as e:

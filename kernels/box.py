@@ -269,6 +269,8 @@ def box_reset_kernel(
   # Model:
   seed: int,
   scene: BoxScene,
+  target_fixed_on: wp.array(dtype=int),
+  target_polar: wp.array(dtype=wp.vec2),
   # In:
   step_counter: wp.array(dtype=int),
   mask_in: wp.array(dtype=int),
@@ -282,8 +284,9 @@ def box_reset_kernel(
 ):
   """For each reset world: the box between the hands of the robot (at `hold` in its heading frame),
   resting on the start pillar under it; the target pillar on the half circle behind the robot
-  (bearing uniform in [pi/2, 3pi/2] from its heading, target_radius away); the target, where the
-  box's centre rests on it; the transport's start distance (Fig. 5's d0)."""
+  (bearing uniform in [pi/2, 3pi/2] from its heading, target_radius away), or with
+  target_fixed_on[0] (evaluation) at each world's target_polar (distance, bearing from the heading);
+  the target, where the box's centre rests on it; the transport's start distance (Fig. 5's d0)."""
   w = wp.tid()
   if mask_in[w] == 0:
     return
@@ -294,8 +297,12 @@ def box_reset_kernel(
   box = wp.vec3(bx + c * h[0] - s * h[1], by + s * h[0] + c * h[1], scene.pillar_height + scene.box_half)
   rng = wp.rand_init(seed + 7919 * step_counter[0], 3 * w + 3)
   bearing = yaw + wp.pi * (0.5 + wp.randf(rng))
-  tx = bx + scene.target_radius * wp.cos(bearing)
-  ty = by + scene.target_radius * wp.sin(bearing)
+  radius = scene.target_radius
+  if target_fixed_on[0] != 0:
+    radius = target_polar[w][0]
+    bearing = yaw + target_polar[w][1]
+  tx = bx + radius * wp.cos(bearing)
+  ty = by + radius * wp.sin(bearing)
   mocap_pos_out[w, scene.start_pillar] = wp.vec3(box[0], box[1], 0.5 * scene.pillar_height)
   mocap_pos_out[w, scene.target_pillar] = wp.vec3(tx, ty, 0.5 * scene.pillar_height)
   target = wp.vec3(tx, ty, scene.pillar_height + scene.box_half)
@@ -344,10 +351,18 @@ def box_state_kernel(
 
 
 @wp.kernel
-def box_dropped_kernel(drop_height: float, box_pos_in: wp.array(dtype=wp.vec3), terminated_inout: wp.array(dtype=int)):
-  """A box whose centre fell below drop_height (m) ends the episode, as a fall does."""
+def box_dropped_kernel(
+  drop_height: float,
+  box_pos_in: wp.array(dtype=wp.vec3),
+  dropped_out: wp.array(dtype=int),
+  terminated_inout: wp.array(dtype=int),
+):
+  """A box whose centre fell below drop_height (m) ends the episode, as a fall does; dropped_out
+  says which worlds' did this step."""
   w = wp.tid()
-  if box_pos_in[w][2] < drop_height:
+  dropped = int(box_pos_in[w][2] < drop_height)
+  dropped_out[w] = dropped
+  if dropped != 0:
     terminated_inout[w] = 1
 
 

@@ -20,6 +20,7 @@ import mujoco_warp as mjw
 import numpy as np
 import warp as wp
 
+from catwarp.capabilities import Targeted
 from catwarp.config import require, require_finite
 from catwarp.env import Metric, TaskBuffers
 from catwarp.kernels import box as box_k
@@ -122,7 +123,7 @@ class Arms:
   hand_geoms: tuple[str, str]
 
 
-class BoxTask(LeggedTask):
+class BoxTask(LeggedTask, Targeted):
   """Table I without r_vel, plus Table III, for `description` with `arms`."""
 
   warp_modules = LeggedTask.warp_modules + ("catwarp.kernels.box", "catwarp.kernels.privileged")
@@ -223,6 +224,9 @@ class BoxTask(LeggedTask):
     self.hand_force = wp.zeros((n, 2), dtype=float)
     self.target_pos = wp.zeros(n, dtype=wp.vec3)
     self.start_distance = wp.zeros(n, dtype=float)
+    self.box_dropped = wp.zeros(n, dtype=int)  # 1 where the box fell this step (its episode ends)
+    self.target_fixed_on = wp.zeros(1, dtype=int)  # read by the captured graph: set in place
+    self.target_polar = wp.zeros(n, dtype=wp.vec2)
     self.terms = self.metrics_layout().offsets(box_k.BoxTerms)
     self.box_obs = self.obs_layout.offsets(box_k.BoxObsOffsets, partial=True)
     self.box_critic = self.critic_layout.offsets(box_k.BoxCriticOffsets, partial=True)
@@ -264,7 +268,11 @@ class BoxTask(LeggedTask):
       io.nworld,
       inputs=[self.box_params, self.box_pos, self.target_pos, self.hand_force, self.box_constraint, io.c],
     )
-    wp.launch(box_k.box_dropped_kernel, io.nworld, inputs=[self.box_cfg.drop_height, self.box_pos, io.terminated])
+    wp.launch(
+      box_k.box_dropped_kernel,
+      io.nworld,
+      inputs=[self.box_cfg.drop_height, self.box_pos, self.box_dropped, io.terminated],
+    )
 
   def observe(self, io: TaskBuffers, only_reset: bool) -> None:
     """The actor's inputs into critic_obs (noise-free), then its privileged columns; obs is a copy
@@ -308,6 +316,8 @@ class BoxTask(LeggedTask):
       inputs=[
         io.seed,
         self.scene,
+        self.target_fixed_on,
+        self.target_polar,
         io.step_counter,
         mask,
         d.qpos,
@@ -315,6 +325,33 @@ class BoxTask(LeggedTask):
         d.mocap_pos,
         self.target_pos,
         self.start_distance,
-      ],
+      ],  # fmt: skip
     )
     mjw.kinematics(io.m, d)  # the reset worlds' hands and box where they now are, for their first observation
+
+  # -- evaluation ---------------------------------------------------------------------------------
+
+  def set_targets(self, io: TaskBuffers, polar: np.ndarray | None) -> None:
+    """From the next reset on, put world i's target at polar[i] = (distance m, bearing rad from the
+    robot's heading) (nworld, 2) instead of on the training's half circle; None goes back to it."""
+    with io.scoped():
+      if polar is not None:
+        polar = np.asarray(polar, np.float32)
+        if polar.shape != (io.nworld, 2) or not np.all(polar[:, 0] > 0):
+          raise ValueError(f"set_targets needs ({io.nworld}, 2) targets (distance > 0, bearing), got {polar.shape}")
+        self.target_polar.assign(polar)
+      self.target_fixed_on.fill_(int(polar is not None))
+
+  def move_targets(self, io: TaskBuffers, xy: np.ndarray, worlds: np.ndarray | None = None) -> None:
+    """Move the targets of `worlds` (default: all) to the world-frame points xy (k, 2) now, with
+    their pillars: a waypoint (Fig. 6). The new distance is the transport's d0 for Fig. 5."""
+    with io.scoped():
+      worlds = np.arange(io.nworld) if worlds is None else np.asarray(worlds)
+      target, start = self.target_pos.numpy(), self.start_distance.numpy()
+      mocap = io.d.mocap_pos.numpy()
+      target[worlds, :2] = xy
+      start[worlds] = np.linalg.norm(target[worlds] - self.box_pos.numpy()[worlds], axis=1)
+      mocap[worlds, self.scene.target_pillar, :2] = xy
+      self.target_pos.assign(target)
+      self.start_distance.assign(start)
+      io.d.mocap_pos.assign(mocap)

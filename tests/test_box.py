@@ -73,13 +73,109 @@ def test_the_box_let_go_on_the_target_pillar_earns_the_drop_reward_without_viola
   assert np.all(c <= 0)  # letting go at the target violates nothing
 
 
-def test_g1_box_trains_a_few_iterations_on_the_cpu(tmp_path):
+def test_targets_can_be_placed_and_moved_and_long_ones_are_rescaled(env):
+  """set_targets: 3 m behind every robot; the first observation's v_B->T is rescaled into the
+  trained range (Fig. 5: at the start of a 3 m transport, 1.2 m). move_targets: a waypoint, with
+  its pillar, and the transport's new start distance."""
+  t, io, c = env.task, env.io, env.task.box_cfg
+  t.set_targets(io, np.tile([3.0, np.pi], (env.nworld, 1)))
+  env.reset()
+  qpos = wp.to_torch(env.d.qpos).numpy()
+  target, box = t.target_pos.numpy(), t.box_pos.numpy()
+  np.testing.assert_allclose(np.linalg.norm(target[:, :2] - qpos[:, :2], axis=1), 3.0, atol=1e-4)
+  start = t.start_distance.numpy()
+  np.testing.assert_allclose(start, np.linalg.norm(target - box, axis=1), rtol=1e-5)
+  seen = np.linalg.norm(env.view("obs").numpy()[:, t.obs_layout["box_to_target"]], axis=1)
+  np.testing.assert_allclose(seen, c.trained_distance, atol=1e-4)  # d = d0: the top of the trained range
+  t.move_targets(io, np.array([[1.0, 2.0]]), np.array([0]))
+  assert np.allclose(t.target_pos.numpy()[0, :2], [1.0, 2.0]) and np.allclose(t.target_pos.numpy()[1], target[1])
+  assert np.allclose(env.d.mocap_pos.numpy()[0, t.scene.target_pillar, :2], [1.0, 2.0])
+  assert t.start_distance.numpy()[0] == pytest.approx(np.linalg.norm(t.target_pos.numpy()[0] - box[0]), rel=1e-5)
+  t.set_targets(io, None)
+  with pytest.raises(ValueError, match="set_targets needs"):
+    t.set_targets(io, np.zeros((env.nworld, 2)))
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+  out = tmp_path_factory.mktemp("box")
   args = ["train", "g1-box", "--env.nworld", "4", "--env.device", "cpu", "--ppo.horizon", "4", "--ppo.minibatch-size", "8",
           "--ppo.epochs", "1", "--ppo.actor-hidden", "32", "--ppo.critic-hidden", "32", "--run.max-iterations", "3",
-          "--run.no-console", "--run.log-dir", str(tmp_path), "--run.run-name", "box"]  # fmt: skip
+          "--run.no-console", "--run.log-dir", str(out), "--run.run-name", "box"]  # fmt: skip
   assert main(args) == 0
-  payload = torch.load(tmp_path / "box" / "model.pt", weights_only=False)
+  return out / "box"
+
+
+def test_g1_box_trains_a_few_iterations_on_the_cpu(trained):
+  payload = torch.load(trained / "model.pt", weights_only=False)
   assert payload["task"] == "g1-box" and payload["num_actions"] == 16 and len(payload["history"]) == 3
   row = payload["history"][-1]
   assert {"box_at_target", "r_carry", "r_drop", "violation/box_drop"} <= set(row)
   assert np.isfinite([row["reward"], row["r_carry"]]).all()
+
+
+def test_eval_takes_a_target_distance_and_waypoints(trained, tmp_path, capsys):
+  import json
+
+  out = tmp_path / "wp.json"
+  args = ["eval", "--checkpoint", str(trained), "--trials", "3", "--duration-s", "0.6", "--device", "cpu",
+          "--waypoints", "0.3", "0.0", "-1.0", "0.5", "--output", str(out)]  # fmt: skip
+  assert main(args) == 0
+  result = json.loads(out.read_text())
+  assert result["name"] == "waypoints" and result["trials"] == 3 and result["waypoints"] == [[0.3, 0.0], [-1.0, 0.5]]
+  assert 0 <= result["success_rate"] <= 1 and 0 <= result["falls"] <= 1 and 0 <= result["box_drops"] <= 1
+  paths = np.asarray(result["paths"])
+  assert paths.shape == (3, 30, 2) and np.isfinite(paths).all()  # the first worlds' base xy at each step
+  # the box starts 0.26 m in front of the base, within 0.4 m of the first waypoint: the target moves
+  # on to the second at once, |(-1.0, 0.5)| = 1.118 m from where the robot started
+  reach = np.linalg.norm(np.asarray(result["targets"])[:, -1] - paths[:, 0], axis=1)
+  np.testing.assert_allclose(reach, np.hypot(-1.0, 0.5), atol=0.1)
+  capsys.readouterr()
+  assert main(["eval", "--checkpoint", str(trained), "--target-distance", "-1", "--device", "cpu"]) == 2
+  assert "--target-distance must be a finite distance > 0 m, got -1.0" in capsys.readouterr().err
+  assert main(["eval", "--checkpoint", str(trained), "--waypoints", "1", "--device", "cpu"]) == 2
+  assert "--waypoints must be finite x y pairs" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_box_evaluation_bench_writes_every_case_and_the_paths(trained, tmp_path):
+  import json
+  import pathlib
+  import subprocess
+  import sys
+
+  script = pathlib.Path(__file__).parents[1] / "bench/box_eval.py"
+  args = ["--checkpoint", str(trained), "--trials", "2", "--sweep-trials", "2", "--duration-s", "0.3", "--sizes", "0.15",
+          "0.22", "--record", "2", "--device", "cpu", "--out", str(tmp_path)]  # fmt: skip
+  proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
+  assert proc.returncode == 0, proc.stderr[-2000:]
+  result = json.loads((tmp_path / "box_eval.json").read_text())
+  names = [c["name"] for c in result["cases"]]
+  assert names == ["nominal", "size 0.15 m", "size 0.22 m", "long 3 m", "waypoints"] and result["device"] == "cpu"
+  assert [c["box_size"] for c in result["cases"][:3]] == pytest.approx([0.19, 0.15, 0.22])  # each size its own model
+  assert result["cases"][3]["target_distance"] == 3.0 and len(result["cases"][4]["waypoints"]) == 3
+  assert set(result["passed"]) == {"nominal_success"} and (tmp_path / "box_paths.png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_train_eval_trains_g1_box_and_runs_its_evaluation(tmp_path):
+  import json
+  import pathlib
+  import subprocess
+  import sys
+
+  script = pathlib.Path(__file__).parents[1] / "bench/train_eval.py"
+  args = ["--task", "g1-box", "--nworld", "4", "--max-time-s", "2", "--trials", "2", "--suite-trials", "2",
+          "--suite-duration-s", "0.3", "--device", "cpu", "--out", str(tmp_path), "--ppo.horizon", "4",
+          "--ppo.minibatch-size", "8", "--ppo.epochs", "1", "--ppo.actor-hidden", "32", "--ppo.critic-hidden", "32",
+          "--run.no-console"]  # fmt: skip
+  proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
+  assert proc.returncode == 0, proc.stderr[-2000:]
+  summary = json.loads((tmp_path / "summary.json").read_text())
+  assert summary["task"] == "g1-box" and [c["name"] for c in summary["box_eval"]["cases"]][0] == "nominal"
+  assert set(summary["passed"]) == {"nominal_success", "train_time"} and summary["stability"]["collapsed"] in (
+    True,
+    False,
+  )
+  for png in ("curve.png", "box_paths.png"):
+    assert (tmp_path / png).stat().st_size > 1000

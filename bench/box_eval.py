@@ -1,0 +1,109 @@
+"""Evaluate a box-transport checkpoint (g1-box, paper Sec. VI): the success rate at the nominal box
+size, a box-size sweep, a long transport (Fig. 5) and a waypoint run (Fig. 6); JSON and a PNG of
+top-down paths.
+
+  python bench/box_eval.py --checkpoint runs/g1-box-<stamp> --out bench/results/box_eval
+
+Writes OUT/box_eval.json (device, versions, one row per case: trials, success rate, falls, box
+drops, mean time to success; the recorded worlds' paths) and OUT/box_paths.png. The G1's sizes are
+the paper's x 0.75 (tasks/box.py, PAPER_H1_SCENE): sizes 11-24 cm for the paper's 15-32, 3 m for
+its 4 m.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+
+from common import environment_facts, write_json  # noqa: E402
+
+SIZES = (0.11, 0.15, 0.19, 0.22, 0.24)
+WAYPOINTS = ((-0.8, 0.3), (-1.8, 1.2), (-2.4, 2.4))
+TARGET_SUCCESS = 0.8
+
+
+def cases(args):
+  from catwarp.tasks.box_eval import BoxCase
+
+  out = [(BoxCase("nominal"), args.trials)]
+  out += [(BoxCase(f"size {s:.2f} m", box_size=s), args.sweep_trials) for s in args.sizes]
+  out += [(BoxCase(f"long {args.long_distance:g} m", target_distance=args.long_distance), args.sweep_trials)]
+  out += [(BoxCase("waypoints", waypoints=WAYPOINTS), args.sweep_trials)]
+  return out
+
+
+def plot(rows: list[dict], path: pathlib.Path) -> None:
+  """Top-down paths of the recorded worlds of the long and waypoint cases (each from its start,
+  turned so that it starts facing +x), the targets they walked to."""
+  import matplotlib
+
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  import numpy as np
+
+  shown = [r for r in rows if r["name"].startswith(("long", "waypoints", "nominal"))]
+  fig, axes = plt.subplots(1, len(shown), figsize=(5 * len(shown), 5))
+  for ax, row in zip(np.atleast_1d(axes), shown):
+    for walked, aimed in zip(row["paths"], row["targets"]):
+      p, t = np.asarray(walked), np.asarray(aimed)
+      ax.plot(p[:, 0] - p[0, 0], p[:, 1] - p[0, 1], lw=1)
+      ax.scatter(t[:, 0] - p[0, 0], t[:, 1] - p[0, 1], s=4, marker="x", alpha=0.3)
+    ax.set_aspect("equal")
+    ax.set_title(f"{row['name']}: success {100 * row['success_rate']:.0f} %", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("x (m, world frame from each start)")
+  fig.tight_layout()
+  fig.savefig(path, dpi=110)
+  plt.close(fig)
+
+
+def evaluate_all(checkpoint: str, args) -> dict:
+  """Every case of `args` on `checkpoint`: the JSON-ready result (written and plotted by main)."""
+  from catwarp.tasks.box_eval import evaluate_box
+
+  rows = []
+  for case, trials in cases(args):
+    row = evaluate_box(checkpoint, case, trials, args.duration_s, args.device, record=args.record)
+    rows.append(row)
+    print(f"{row['name']:<16} success {100 * row['success_rate']:5.1f} %  falls {100 * row['falls']:5.1f} %  "
+          f"drops {100 * row['box_drops']:5.1f} %  ({row['trials']} trials, {row['wall_s']:.0f} s)", flush=True)  # fmt: skip
+  nominal = rows[0]
+  return {
+    **environment_facts(), "checkpoint": str(checkpoint), "duration_s": args.duration_s, "cases": rows,
+    "target_success": TARGET_SUCCESS, "passed": {"nominal_success": nominal["success_rate"] >= TARGET_SUCCESS},
+  }  # fmt: skip
+
+
+def parser() -> argparse.ArgumentParser:
+  p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  p.add_argument("--checkpoint", required=True)
+  p.add_argument("--trials", type=int, default=250, help="trials of the nominal case")
+  p.add_argument("--sweep-trials", type=int, default=64, help="trials of every other case")
+  p.add_argument("--duration-s", type=float, default=20.0)
+  p.add_argument("--sizes", type=float, nargs="+", default=list(SIZES))
+  p.add_argument("--long-distance", type=float, default=3.0)
+  p.add_argument("--record", type=int, default=8, help="worlds whose paths are kept per case")
+  p.add_argument("--device", default=None)
+  p.add_argument("--out", default="runs/bench/box_eval")
+  return p
+
+
+def main(argv: list[str] | None = None) -> int:
+  p = parser()
+  args = p.parse_args(argv)
+  if min(args.trials, args.sweep_trials) < 1 or args.duration_s <= 0 or min(args.sizes) <= 0 or args.long_distance <= 0:
+    p.error("--trials, --sweep-trials, --duration-s, --sizes and --long-distance must be > 0")
+  out = pathlib.Path(args.out)
+  out.mkdir(parents=True, exist_ok=True)
+  result = evaluate_all(args.checkpoint, args)
+  write_json(out / "box_eval.json", result)
+  plot(result["cases"], out / "box_paths.png")
+  print(f"wrote {out / 'box_eval.json'} and {out / 'box_paths.png'}")
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())

@@ -1,0 +1,129 @@
+"""Evaluating a box-transport policy (paper Sec. VI): success rate, long transports (Fig. 5) and
+waypoints (Fig. 6), from MuJoCo-Warp's state, the deterministic policy, one rollout per case.
+
+A trial succeeds once the box rests on the target (its centre within --box.at-target of the
+target's and still: under 5 cm/s), the hands have let go (touch forces under --box.drop-force-lim)
+and the robot stands (no fall so far). A trial fails by a fall (the robot's) or a drop (the box
+below --box.drop-height), or by running out of time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+import torch
+import warp as wp
+
+from catwarp.capabilities import Targeted
+
+RESTING_SPEED = 0.05
+"""A box slower than this (m/s) rests."""
+
+
+@dataclasses.dataclass
+class BoxCase:
+  """One evaluation case: where the targets go, and which box."""
+
+  name: str
+  target_distance: float | None = None
+  """Every target this far (m) behind the robot (bearing pi); None: the training's half circle."""
+  waypoints: tuple[tuple[float, float], ...] = ()
+  """Targets (x, y) in the robot's start frame (m, x forward), visited in turn: the target moves to
+  the next once the box is within switch_radius of it (Fig. 6); the last one is the drop-off."""
+  box_size: float | None = None
+  """The box's side (m); None: as trained."""
+  switch_radius: float = 0.4
+
+
+def _start_frames(env) -> tuple[np.ndarray, np.ndarray]:
+  """(base xy (N, 2), heading (N,)) of every world after a reset."""
+  q = wp.to_torch(env.d.qpos).cpu().numpy()
+  yaw = np.arctan2(2 * (q[:, 3] * q[:, 6] + q[:, 4] * q[:, 5]), 1 - 2 * (q[:, 5] ** 2 + q[:, 6] ** 2))
+  return q[:, :2].copy(), yaw
+
+
+def _to_world(points: np.ndarray, base: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+  """Points (k, 2) of each world's start frame to world xy (N, k, 2)."""
+  c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+  x, y = points[None, :, 0], points[None, :, 1]
+  return np.stack([base[:, :1] + c * x - s * y, base[:, 1:] + s * x + c * y], -1)
+
+
+@torch.no_grad()
+def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8) -> dict:
+  """One rollout of every world of `env` (a BoxTask env, episodes longer than duration_s) under
+  `case`; returns its figures and the top-down paths of the first `record` worlds."""
+  t0 = time.perf_counter()
+  task, io, n = env.task, env.io, env.nworld
+  cfg = task.box_cfg
+  if case.waypoints:
+    first = np.asarray(case.waypoints[0], np.float32)
+    polar = np.tile([np.hypot(*first), np.arctan2(first[1], first[0])], (n, 1))
+  elif case.target_distance is not None:
+    polar = np.tile([case.target_distance, np.pi], (n, 1))
+  else:
+    polar = None  # the training's targets: on the half circle behind, at random
+  task.set_targets(io, polar)
+  env.set_progress(1.0)
+  env.reset()
+  base, yaw = _start_frames(env)
+  waypoints = _to_world(np.asarray(case.waypoints, np.float32), base, yaw) if case.waypoints else None
+  leg = np.zeros(n, int)  # each world's current waypoint
+  steps = int(round(duration_s / env.policy_dt))
+  obs, done = env.view("obs"), env.view("done")
+  qvel = wp.to_torch(env.d.qvel)
+  alive = np.ones(n, bool)
+  fell, dropped, success_s = np.zeros(n, bool), np.zeros(n, bool), np.full(n, np.nan)
+  paths = np.zeros((steps, min(record, n), 2), np.float32)
+  targets = np.zeros((steps, min(record, n), 2), np.float32)
+  dadr = task.scene.box_dadr
+  for k in range(steps):
+    env.step(policy.mu(obs))
+    box, target = task.box_pos.numpy(), task.target_pos.numpy()
+    force = task.hand_force.numpy().sum(1)
+    speed = torch.linalg.vector_norm(qvel[:, dadr : dadr + 3], dim=1).cpu().numpy()
+    ended = done.cpu().numpy().astype(bool) & alive
+    drop = ended & task.box_dropped.numpy().astype(bool)
+    dropped |= drop
+    fell |= ended & ~drop & np.isnan(success_s)
+    alive &= ~ended
+    last_leg = waypoints is None or leg == len(case.waypoints) - 1
+    rests = (np.linalg.norm(box - target, axis=1) < cfg.at_target) & (speed < RESTING_SPEED)
+    done_now = alive & last_leg & rests & (force < max(cfg.drop_force_lim, 1e-3)) & np.isnan(success_s)
+    success_s[done_now] = (k + 1) * env.policy_dt
+    if waypoints is not None:  # the next waypoint once the box is near the current one
+      near = alive & ~last_leg & (np.linalg.norm(box[:, :2] - target[:, :2], axis=1) < case.switch_radius)
+      if near.any():
+        leg[near] += 1
+        task.move_targets(io, waypoints[near, leg[near]], np.flatnonzero(near))
+    r = min(record, n)
+    paths[k] = wp.to_torch(env.d.qpos)[:r, :2].cpu().numpy()
+    targets[k] = task.target_pos.numpy()[:r, :2]
+  task.set_targets(io, None)
+  succeeded = ~np.isnan(success_s)
+  return {
+    "name": case.name, "trials": n, "duration_s": duration_s, "box_size": cfg.size,
+    "target_distance": case.target_distance, "waypoints": [list(p) for p in case.waypoints],
+    "success_rate": float(succeeded.mean()), "falls": float(fell.mean()), "box_drops": float(dropped.mean()),
+    "mean_success_s": float(np.nanmean(success_s)) if succeeded.any() else None,
+    "paths": paths.transpose(1, 0, 2).tolist(), "targets": targets.transpose(1, 0, 2).tolist(),
+    "wall_s": time.perf_counter() - t0,
+  }  # fmt: skip
+
+
+def evaluate_box(checkpoint: str, case: BoxCase, trials: int, duration_s: float, device: str | None = None,
+                 seed: int = 1, record: int = 8) -> dict:  # fmt: skip
+  """Rebuild the checkpoint's box task with `trials` worlds (the case's box size) and run the case."""
+  from catwarp.evaluate import env_and_policy_from_checkpoint
+
+  def edit(cfg):
+    return dataclasses.replace(cfg, box=dataclasses.replace(cfg.box, size=case.box_size)) if case.box_size else cfg
+
+  env, policy = env_and_policy_from_checkpoint(
+    checkpoint, trials, device, seed, episode_length_s=duration_s + 1.0, edit=edit
+  )
+  if not isinstance(env.task, Targeted):
+    raise ValueError(f"task {env.task.name} is no box transport: --target-distance and --waypoints are for g1-box")
+  return run_case(env, policy, case, duration_s, record)
