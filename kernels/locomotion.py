@@ -140,6 +140,16 @@ def command_observation_kernel(
     obs_out[worldid, o.command + j] = command_in[worldid, j]
 
 
+@wp.func
+def torque_norm(joints: PolicyJoints, actuator_force_in: wp.array2d(dtype=float), worldid: int) -> float:
+  """Table I's r_tau: ||tau||_2 over the policy's joints' actuators."""
+  tau2 = float(0.0)
+  for k in range(joints.n):
+    t = actuator_force_in[worldid, joints.actid[k]]
+    tau2 += t * t
+  return wp.sqrt(tau2)
+
+
 @wp.kernel
 def reward_kernel(
   # Model:
@@ -167,11 +177,7 @@ def reward_kernel(
   err = wp.sqrt(ex * ex + ey * ey)
   lin = wp.exp(-err / 0.25)
   ang = 0.5 * wp.exp(-wp.abs(command_in[worldid, 2] - qvel_in[worldid, 5]) / 0.25)
-  tau2 = float(0.0)
-  for k in range(joints.n):
-    t = actuator_force_in[worldid, joints.actid[k]]
-    tau2 += t * t
-  r_tau = wp.sqrt(tau2)
+  r_tau = torque_norm(joints, actuator_force_in, worldid)
   r_vel_out[worldid] = lin + ang
   r_tau_out[worldid] = r_tau
   reward_out[worldid] = w_vel * (lin + ang) + w_tau * r_tau
@@ -190,11 +196,7 @@ def torque_reward_kernel(
   """Table I's r_tau = ||tau|| of the policy's joints, added to the reward with weight w_tau (for
   tasks whose own kernel writes the rest of the reward first)."""
   worldid = wp.tid()
-  tau2 = float(0.0)
-  for k in range(joints.n):
-    t = actuator_force_in[worldid, joints.actid[k]]
-    tau2 += t * t
-  r_tau = wp.sqrt(tau2)
+  r_tau = torque_norm(joints, actuator_force_in, worldid)
   r_tau_out[worldid] = r_tau
   reward_inout[worldid] = reward_inout[worldid] + w_tau * r_tau
 

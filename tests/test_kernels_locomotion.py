@@ -118,6 +118,12 @@ def test_rewards_table1(state):
     assert r_tau[w] == pytest.approx(np.linalg.norm(tau[w, :2]), rel=1e-5)
     assert reward[w] == pytest.approx(lin + ang + w_tau * np.linalg.norm(tau[w, :2]), rel=1e-4)
     assert track_err[w] == pytest.approx(err, rel=1e-4)
+  # the torque term alone, added to a reward another kernel wrote (the box task's)
+  base = f32([1.0, 2.0, 3.0])
+  r_tau_only = wp.zeros(N, dtype=float, device="cpu")
+  launch(loco_k.torque_reward_kernel, N, [joints(), w_tau, f32(tau), r_tau_only, base])
+  np.testing.assert_allclose(r_tau_only.numpy(), r_tau, rtol=1e-6)
+  np.testing.assert_allclose(base.numpy(), [1.0, 2.0, 3.0] + w_tau * np.linalg.norm(tau[:, :2], axis=1), rtol=1e-6)
 
 
 @pytest.mark.parametrize(
