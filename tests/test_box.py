@@ -138,27 +138,9 @@ def test_eval_takes_a_target_distance_and_waypoints(trained, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_the_box_evaluation_bench_writes_every_case_and_the_paths(trained, tmp_path):
-  import json
-  import pathlib
-  import subprocess
-  import sys
-
-  script = pathlib.Path(__file__).parents[1] / "bench/box_eval.py"
-  args = ["--checkpoint", str(trained), "--trials", "2", "--sweep-trials", "2", "--duration-s", "0.3", "--sizes", "0.15",
-          "0.22", "--record", "2", "--device", "cpu", "--out", str(tmp_path)]  # fmt: skip
-  proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
-  assert proc.returncode == 0, proc.stderr[-2000:]
-  result = json.loads((tmp_path / "box_eval.json").read_text())
-  names = [c["name"] for c in result["cases"]]
-  assert names == ["nominal", "size 0.15 m", "size 0.22 m", "long 3 m", "waypoints"] and result["device"] == "cpu"
-  assert [c["box_size"] for c in result["cases"][:3]] == pytest.approx([0.19, 0.15, 0.22])  # each size its own model
-  assert result["cases"][3]["target_distance"] == 3.0 and len(result["cases"][4]["waypoints"]) == 3
-  assert set(result["passed"]) == {"nominal_success"} and (tmp_path / "box_paths.png").stat().st_size > 1000
-
-
-@pytest.mark.slow
 def test_train_eval_trains_g1_box_and_runs_its_evaluation(tmp_path):
+  """bench/train_eval.py --task g1-box: training, then bench/box_eval.py's cases (each box size a
+  model of its own), the curves and the top-down paths."""
   import json
   import pathlib
   import subprocess
@@ -172,7 +154,12 @@ def test_train_eval_trains_g1_box_and_runs_its_evaluation(tmp_path):
   proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
   assert proc.returncode == 0, proc.stderr[-2000:]
   summary = json.loads((tmp_path / "summary.json").read_text())
-  assert summary["task"] == "g1-box" and [c["name"] for c in summary["box_eval"]["cases"]][0] == "nominal"
+  cases = summary["box_eval"]["cases"]
+  assert summary["task"] == "g1-box" and summary["box_eval"]["device"] == "cpu"
+  assert [c["name"] for c in cases] == ["nominal", *(f"size {s:.2f} m" for s in (0.11, 0.15, 0.19, 0.22, 0.24)),
+                                        "long 3 m", "waypoints"]  # fmt: skip
+  assert [c["box_size"] for c in cases[:6]] == pytest.approx([0.19, 0.11, 0.15, 0.19, 0.22, 0.24])
+  assert cases[6]["target_distance"] == 3.0 and len(cases[7]["waypoints"]) == 3
   assert set(summary["passed"]) == {"nominal_success", "train_time"} and summary["stability"]["collapsed"] in (
     True,
     False,
