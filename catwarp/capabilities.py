@@ -7,6 +7,7 @@ attributes.
   TiledTerrain       its worlds walk on the tiles of a terrain grid (rough terrain)
   Targeted           its policy brings something to a target that evaluation can place and move (the box)
   HasSuite           it brings an evaluation suite: how many worlds it needs and how to run it
+  HasSignals         it adds figures of its own to the viewer's panels and the recordings
 """
 
 from __future__ import annotations
@@ -20,9 +21,13 @@ class Commanded(abc.ABC):
   """A task whose policy follows a command (commands_size values per world, e.g. v_x, v_y, w_z)."""
 
   @abc.abstractmethod
-  def set_commands(self, io, commands: np.ndarray | None) -> None:
-    """Give world i the fixed command commands[i] (nworld, commands_size) from its next reset on;
-    None goes back to sampling."""
+  def set_commands(self, io, commands: np.ndarray | None, now: bool = False) -> None:
+    """Give world i the fixed command commands[i] (nworld, commands_size) from its next reset on,
+    and with `now` from this step on; None goes back to sampling."""
+
+  @abc.abstractmethod
+  def commands(self) -> np.ndarray:
+    """(nworld, commands_size) the commands tracked now."""
 
   @abc.abstractmethod
   def command_range(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
@@ -65,6 +70,10 @@ class Targeted(abc.ABC):
   def move_targets(self, io, xy: np.ndarray, worlds: np.ndarray | None = None) -> None:
     """Move the targets of `worlds` (default: all) to the world-frame points xy (k, 2) now."""
 
+  @abc.abstractmethod
+  def targets(self, io) -> np.ndarray:
+    """(nworld, 3) the targets' world-frame positions now."""
+
 
 class HasSuite(abc.ABC):
   """A task with an evaluation suite of its own (catwarp/suite.py's for velocity tracking)."""
@@ -77,3 +86,16 @@ class HasSuite(abc.ABC):
   def run_suite(self, env, policy, cfg) -> dict:
     """Run the suite on `env` (of suite_worlds(cfg) worlds) with `policy`: its cases, tables and
     verdicts as JSON-ready data."""
+
+
+class HasSignals(abc.ABC):
+  """A task with per-step figures of its own for the viewer's panels and the recordings
+  (catwarp/readouts.py); they are read on the host, a few worlds at a time, never in training."""
+
+  @abc.abstractmethod
+  def viewer_signals(self) -> tuple:
+    """Its catwarp.readouts.Signal entries, in column order."""
+
+  @abc.abstractmethod
+  def read_signals(self, env) -> np.ndarray:
+    """(nworld, len(viewer_signals())) their values after the last step."""

@@ -88,22 +88,36 @@ class Eval:
   waypoints: tuple[float, ...] | None = None
   """Box transport: targets x1 y1 x2 y2 ... (m, the robot's start frame, x forward) visited in
   turn, the last one the drop-off (Fig. 6)."""
+  record: str | None = None
+  """Also save a rollout of the first --record-worlds trials (poses and the viewer's signals) to this
+  .npz file, for `catwarp view --replay FILE`."""
+  record_worlds: int = 4
+  """Trials kept in the --record file."""
 
 
 @dataclasses.dataclass
 class View:
-  """Watch a checkpoint's policy in the browser (viser)."""
+  """Watch a checkpoint's policy in the browser (viser), live, or play a recording back."""
 
-  checkpoint: str
-  """A checkpoint file (model.pt) or a run folder."""
+  checkpoint: str | None = None
+  """A checkpoint file (model.pt) or a run folder to step live."""
+  replay: str | None = None
+  """A recording (`catwarp eval --record FILE`) to play back instead: no simulator is built."""
   nworld: int = 4
-  """Worlds to simulate and show side by side."""
+  """Worlds to simulate and show, side by side on flat ground (where they walk on a terrain)."""
   command: tuple[float, float, float] | None = None
-  """Fixed (v_x, v_y, w_z) command; None samples commands as in training."""
+  """Fixed (v_x, v_y, w_z) command to start with; None samples commands as in training (the page's
+  sliders set one later)."""
+  spacing: float = 2.0
+  """Distance between the lanes the worlds are drawn in on flat ground, m."""
+  random_heading: bool = False
+  """Start each robot on a random heading, as in training (default: all face +x, in their lanes)."""
+  host: str = "0.0.0.0"
+  """Address the server listens on."""
   port: int = 8080
-  """Port of the viser server."""
+  """Port of the viser server (taken: the next free one, printed)."""
   seconds: float | None = None
-  """Stop after this much simulated time; None runs until interrupted."""
+  """Stop after this much simulated time (a replay: wall time); None runs until interrupted."""
   device: str | None = None
   """Device; None picks CUDA when present."""
 
@@ -234,6 +248,8 @@ def check_eval_options(args: Eval) -> None:
     return
   if not 1 <= args.trials <= MAX_TRIALS:
     raise ValueError(f"--trials must lie in [1, {MAX_TRIALS}], got {args.trials}")
+  if not 1 <= args.record_worlds <= 256:
+    raise ValueError(f"--record-worlds must lie in [1, 256], got {args.record_worlds}")
   if not (math.isfinite(args.duration_s) and args.duration_s > 0):
     raise ValueError(f"--duration-s must be a finite number > 0, got {args.duration_s}")
   if not all(math.isfinite(x) for x in args.command):
@@ -268,6 +284,10 @@ def run_eval(args: Eval) -> None:
   )
   writable_file(out, "--output")  # before the evaluation, not after it
   check_eval_options(args)
+  if args.record is not None:
+    if args.suite:
+      raise ValueError("--record keeps a rollout of the protocol's trials, not of --suite")
+    writable_file(pathlib.Path(args.record), "--record")
   if _is_box_transport(args.checkpoint):
     from catwarp.tasks.box_eval import BoxCase, evaluate_box
 
@@ -283,7 +303,15 @@ def run_eval(args: Eval) -> None:
     print(format_table(result))
   else:
     result = dataclasses.asdict(
-      evaluate_checkpoint(args.checkpoint, args.trials, args.duration_s, args.command, args.device)
+      evaluate_checkpoint(
+        args.checkpoint,
+        args.trials,
+        args.duration_s,
+        args.command,
+        args.device,
+        record=args.record,
+        record_worlds=args.record_worlds,
+      )  # fmt: skip
     )
     print(json.dumps(result, indent=2))
   try:
@@ -297,21 +325,74 @@ def run_eval(args: Eval) -> None:
   print(f"wrote {out}", file=sys.stderr)  # stdout stays the result alone
 
 
-def run_view(args: View) -> None:
-  from catwarp.evaluate import env_and_policy_from_checkpoint
-  from catwarp.viewer import RolloutViewer
+def check_view_options(args: View) -> None:
+  """view's options, each error naming its option (before the server starts)."""
+  from catwarp.config import valid_device
+  from catwarp.viewer import check_port
 
-  if args.nworld < 1:
-    raise ValueError(f"view needs --nworld >= 1, got {args.nworld}")
-  env, policy = env_and_policy_from_checkpoint(args.checkpoint, args.nworld, args.device, command=args.command)
-  viewer = RolloutViewer(env, nshow=args.nworld, port=args.port)
-  print(f"viewer on http://localhost:{args.port}", flush=True)
+  if (args.checkpoint is None) == (args.replay is None):
+    raise ValueError("view needs one of --checkpoint (live) and --replay (a recording)")
+  check_port(args.port)
+  if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds >= 0):
+    raise ValueError(f"--seconds must be a finite number >= 0, got {args.seconds}")
+  if not 1 <= args.nworld <= 256:
+    raise ValueError(f"--nworld must lie in [1, 256] for viewing, got {args.nworld}")
+  if not (math.isfinite(args.spacing) and args.spacing >= 0):
+    raise ValueError(f"--spacing must be a finite number >= 0, got {args.spacing}")
+  if args.command is not None and not all(math.isfinite(x) for x in args.command):
+    raise ValueError(f"--command must be finite, got {args.command}")
+  if not valid_device(args.device):
+    raise ValueError(f"--device must be cpu, cuda or cuda:N, got {args.device!r}")
+
+
+def facing_forward(task_cfg):
+  """The task config with every robot starting on heading 0 (the viewer's lanes)."""
+  from catwarp.tasks.legged import LocomotionConfig
+
+  parts = {
+    f.name: dataclasses.replace(v, yaw_range=0.0)
+    for f in dataclasses.fields(task_cfg)
+    if isinstance(v := getattr(task_cfg, f.name), LocomotionConfig)
+  }
+  return dataclasses.replace(task_cfg, **parts)
+
+
+def run_view(args: View) -> None:
+  from catwarp.viewer import LiveViewer, ReplayViewer, open_server, url
+
+  check_view_options(args)
+  recording = None
+  if args.replay is not None:
+    from catwarp.recording import Recording
+
+    recording = Recording.load(args.replay)  # a bad file fails before the server starts
+  else:
+    from catwarp.checkpoints import load_checkpoint
+
+    load_checkpoint(args.checkpoint)
+  server = open_server(args.host, args.port)
   try:
-    viewer.run(policy, seconds=args.seconds)
+    print(f"viewer on {url(server)}", flush=True)
+    if recording is not None:
+      viewer = ReplayViewer(server, recording)
+    else:
+      from catwarp.evaluate import env_and_policy_from_checkpoint
+
+      note = server.gui.add_markdown("**Starting**: building the worlds and compiling their kernels (about a minute "
+                                     "the first time; later starts read Warp's cache).")  # fmt: skip
+      print("viewer: building the worlds and compiling kernels (about a minute the first time)", flush=True)
+      t0 = time.perf_counter()
+      edit = None if args.random_heading else facing_forward
+      # the trained command ranges (the sliders' ranges); --command is set through the sliders
+      env, policy = env_and_policy_from_checkpoint(args.checkpoint, args.nworld, args.device, edit=edit)
+      viewer = LiveViewer(server, env, policy, spacing=args.spacing, command=args.command)
+      note.remove()
+      print(f"viewer: ready after {time.perf_counter() - t0:.1f} s", flush=True)
+    viewer.run(seconds=args.seconds)
   except KeyboardInterrupt:
     pass
   finally:
-    viewer.close()
+    server.stop()
 
 
 @dataclasses.dataclass

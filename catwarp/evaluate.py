@@ -37,8 +37,9 @@ class EvalResult:
 
 
 @torch.no_grad()
-def evaluate_policy(env: Env, policy, steps: int) -> EvalResult:
-  """Runs `steps` policy steps of every world of a freshly reset env (no staggered clocks)."""
+def evaluate_policy(env: Env, policy, steps: int, on_step: Callable[[], None] | None = None) -> EvalResult:
+  """Runs `steps` policy steps of every world of a freshly reset env (no staggered clocks);
+  on_step() after each (a recording's capture)."""
   t0 = time.perf_counter()
   dev = env.torch_device
   layout = env.task.layout
@@ -58,6 +59,8 @@ def evaluate_policy(env: Env, policy, steps: int) -> EvalResult:
   lengths = torch.zeros(env.nworld, device=dev)
   for _ in range(steps):
     env.step(policy.mu(obs))
+    if on_step is not None:
+      on_step()
     a = alive.float()
     alive_steps += a.sum()
     lengths += a
@@ -157,10 +160,23 @@ def evaluate_checkpoint(
   command: tuple[float, float, float] = (0.6, 0.0, 0.0),
   device: str | None = None,
   seed: int = 1,
+  record: str | None = None,
+  record_worlds: int = 4,
 ) -> EvalResult:
+  """The paper's protocol on `checkpoint`; with `record`, the first `record_worlds` trials are also
+  saved as a recording (catwarp/recording.py) at that path."""
   # the protocol's trials end at duration_s, not by a time-out
   env, policy = env_and_policy_from_checkpoint(checkpoint, trials, device, seed, command, duration_s + 1.0)
   steps = int(round(duration_s / env.policy_dt))
   if steps < 1:
     raise ValueError(f"--duration-s {duration_s} is shorter than one policy step ({env.policy_dt} s)")
-  return evaluate_policy(env, policy, steps)
+  recorder = None
+  if record is not None:
+    from catwarp.recording import recorder_for
+
+    recorder = recorder_for(env, record_worlds, {"checkpoint": str(checkpoint), "command": list(command)})
+    recorder.capture()  # the reset state, before the first step
+  result = evaluate_policy(env, policy, steps, recorder.capture if recorder is not None else None)
+  if recorder is not None:
+    recorder.recording().save(record)
+  return result

@@ -24,6 +24,9 @@ class RobotDescription:
   """options -> the same model as an MjSpec, before compilation (a task adds its terrain to it)."""
   joint_limits: Callable[[], dict[str, JointLimits]]
   """Position, effort and velocity limits of every hinge, by joint name."""
+  build_visuals: Callable[[], mujoco.MjModel]
+  """The robot with its package's visual meshes (geoms in no contact), bodies named and placed as in
+  build_model's: what the viewer and the recordings draw."""
   base_body: str
   """The free-floating body whose state the observations and base constraints read."""
   policy_joints: tuple[str, ...]

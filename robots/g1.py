@@ -86,6 +86,17 @@ def urdf_path() -> pathlib.Path:
   return urdf_io.robot_file(URDF)
 
 
+@functools.lru_cache(maxsize=1)
+def build_visuals() -> mujoco.MjModel:
+  """The G1 with its URDF's visual meshes (geoms that take part in no contact), its fixed links
+  (hands, head) fused as in build_model: the colliders are fitted to it and the viewer draws it."""
+  visuals = mujoco.MjSpec.from_string(
+    robot_spec.urdf_with_free_base(urdf_path(), PELVIS, MESH_PREFIX, keep_visual=True)
+  )
+  visuals.compiler.fusestatic = True
+  return visuals.compile()
+
+
 def build_spec(opts: G1Options = G1Options()) -> mujoco.MjSpec:
   """G1 as an MjSpec: free base, primitive colliders, PD actuators, IMU, `stand` keyframe."""
   path = urdf_path()
@@ -100,9 +111,7 @@ def build_spec(opts: G1Options = G1Options()) -> mujoco.MjSpec:
       foot_points.setdefault(with_meshes.body(with_meshes.geom_bodyid[g]).name, []).append(
         with_meshes.geom_pos[g].copy()
       )
-  visuals = mujoco.MjSpec.from_string(robot_spec.urdf_with_free_base(path, PELVIS, MESH_PREFIX, keep_visual=True))
-  visuals.compiler.fusestatic = True  # the hands and the head are fixed links: fused as in the model
-  with_visuals = visuals.compile()
+  with_visuals = build_visuals()
   robot_spec.strip_geometry(spec)
   robot_spec.add_capsule_colliders(spec, with_meshes, skip=FEET + UPPER_BODY)
   robot_spec.add_covering_colliders(spec, with_visuals, UPPER_BODY, UPPER_BODY_TOL)
@@ -146,6 +155,7 @@ G1 = RobotDescription(
   build_model=build_model,
   build_spec=build_spec,
   joint_limits=joint_limits,
+  build_visuals=build_visuals,
   base_body=PELVIS,
   policy_joints=LEG_JOINTS,
   feet=FEET,

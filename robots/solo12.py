@@ -101,12 +101,21 @@ def build_model(opts: SimOptions = SimOptions()) -> mujoco.MjModel:
   return build_spec(opts).compile()
 
 
+@functools.lru_cache(maxsize=1)
+def build_visuals() -> mujoco.MjModel:
+  """Solo-12 with its URDF's visual meshes, bodies as in build_model: what the viewer draws."""
+  visuals = mujoco.MjSpec.from_string(robot_spec.urdf_with_free_base(urdf_path(), BASE, MESH_PREFIX, keep_visual=True))
+  visuals.compiler.fusestatic = False
+  return visuals.compile()
+
+
 SOLO12 = RobotDescription(
   name="solo12",
   options=SimOptions,
   build_model=build_model,
   build_spec=build_spec,
   joint_limits=lambda: dict(LIMITS),
+  build_visuals=build_visuals,
   base_body=BASE,
   policy_joints=JOINTS,
   feet=FEET,

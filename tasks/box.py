@@ -355,3 +355,7 @@ class BoxTask(LeggedTask, Targeted):
       self.target_pos.assign(target)
       self.start_distance.assign(start)
       io.d.mocap_pos.assign(mocap)
+
+  def targets(self, io: TaskBuffers) -> np.ndarray:
+    with io.scoped():
+      return self.target_pos.numpy()

@@ -9,7 +9,7 @@ from typing import ClassVar
 import numpy as np
 import warp as wp
 
-from catwarp.capabilities import Commanded, FixableCommands, HasSuite
+from catwarp.capabilities import Commanded, FixableCommands, HasSignals, HasSuite
 from catwarp.config import require
 from catwarp.env import Metric, TaskBuffers
 from catwarp.kernels import locomotion as loco_k
@@ -77,9 +77,10 @@ class VelocitySections(FixableCommands):
     return dataclasses.replace(self, velocity=vel)
 
 
-class VelocityTask(LeggedTask, Commanded, HasSuite):
+class VelocityTask(LeggedTask, Commanded, HasSuite, HasSignals):
   """Velocity tracking for a legged robot: LeggedTask plus the command, r_vel and the suite. Its
-  commands can be fixed and its suite is catwarp/suite.py's (catwarp/capabilities.py)."""
+  commands can be fixed, its suite is catwarp/suite.py's and the viewer plots its command beside the
+  base's velocity (catwarp/capabilities.py)."""
 
   metrics = (  # one column each of io.metrics, placed by metrics_layout()
     Metric("track_lin", "track", "linear tracking term of r_vel exp(-||v^des_xy - v_xy|| / 0.25)"),
@@ -136,16 +137,45 @@ class VelocityTask(LeggedTask, Commanded, HasSuite):
       ],
     )  # fmt: skip
 
-  def set_commands(self, io: TaskBuffers, commands: np.ndarray | None) -> None:
+  def set_commands(self, io: TaskBuffers, commands: np.ndarray | None, now: bool = False) -> None:
     """Give world i the fixed command commands[i] (nworld, 3) from the next reset on, in place of
-    sampled ones (the evaluation suite's grid); None goes back to sampling."""
+    sampled ones (the evaluation suite's grid), and with `now` from this step on (the viewer's
+    sliders); None goes back to sampling."""
     with io.scoped():
       if commands is not None:
         commands = np.asarray(commands, np.float32)
         if commands.shape != (io.nworld, 3):
           raise ValueError(f"set_commands needs ({io.nworld}, 3) commands, got {commands.shape}")
         self.command_fixed.assign(commands)
+        if now:
+          wp.copy(self.command, self.command_fixed)
       self.command_fixed_on.fill_(int(commands is not None))
+
+  def commands(self) -> np.ndarray:
+    """(nworld, 3) the commands tracked now."""
+    return self.command.numpy()
+
+  def viewer_signals(self) -> tuple:
+    from catwarp.readouts import Signal
+
+    return tuple(
+      Signal(name, "tracking", doc)
+      for axis, unit in (("v_x", "m/s"), ("v_y", "m/s"), ("w_z", "rad/s"))
+      for name, doc in ((f"{axis} cmd", f"commanded {axis}, {unit}, base frame"), (axis, f"the base's {axis}, {unit}"))
+    ) + (
+      Signal("w_vel r_vel", "reward", "r_vel of Table I, weighted"),
+      Signal("w_tau r_tau", "reward", "r_tau, weighted"),
+    )
+
+  def read_signals(self, env) -> np.ndarray:
+    from catwarp.scene import quat_to_mat
+
+    qpos, qvel = env.d.qpos.numpy(), env.d.qvel.numpy()
+    v = np.einsum("nji,nj->ni", quat_to_mat(qpos[:, 3:7]), qvel[:, 0:3])  # R^T v: the base frame
+    cmd = self.command.numpy()
+    measured = np.stack([v[:, 0], v[:, 1], qvel[:, 5]], 1)
+    cols = [x for k in range(3) for x in (cmd[:, k], measured[:, k])]
+    return np.stack(cols + [self.cfg.w_vel * self.r_vel.numpy(), self.cfg.w_tau * self.r_tau.numpy()], 1)
 
   def command_range(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
     return tuple(self.cfg.command_lo), tuple(self.cfg.command_hi)

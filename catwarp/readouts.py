@@ -1,0 +1,73 @@
+"""The per-step figures the viewer plots and a recording keeps: how each world is rewarded and how
+close it is to each constraint, which is how one sees what CaT does.
+
+For every shown world, each policy step:
+  reward        the step's reward r_t (a task adds its weighted terms)
+  metrics       every task metric (Task.metrics: reward terms, tracking errors)
+  constraints   per constraint term of the task's layout, max over its elements of c_i / c_max,i:
+                the share of the worst violation seen that enters CaT's delta (0 when satisfied)
+  cat           delta, the probability that the step ends the episode (Eq. 2-3)
+  task groups   a task's own (tasks/velocity.py: the command beside the measured base velocity)
+
+A task adds groups by defining `viewer_signals()` -> tuple of Signal and `read_signals(env)` ->
+(nworld, len) array (catwarp.capabilities.HasSignals); the viewer needs no edit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+
+from catwarp.capabilities import HasSignals
+
+
+@dataclasses.dataclass(frozen=True)
+class Signal:
+  name: str
+  group: str
+  """The panel it is plotted in."""
+  doc: str = ""
+
+
+class SignalReader:
+  """Reads every Signal of `env` for its first `nshow` worlds: `read()` -> (nshow, len(signals))."""
+
+  def __init__(self, env, nshow: int):
+    self.env, self.nshow = env, nshow
+    task = env.task
+    self.slices = list(task.layout.slices().items())
+    own = tuple(task.viewer_signals()) if isinstance(task, HasSignals) else ()
+    self.signals = (
+      (Signal("reward", "reward", "r_t, the step's reward"),)
+      + tuple(Signal(m.name, "metrics", m.doc) for m in task.metrics)
+      + tuple(Signal(name, "constraints", f"max of c / c_max over {name}'s elements") for name, _ in self.slices)
+      + (Signal("delta", "cat", "CaT's termination probability delta of the step"),)
+      + own
+    )
+    self.names = tuple(s.name for s in self.signals)
+    self._own = len(own)
+
+  def groups(self) -> dict[str, list[int]]:
+    """Signal columns by panel, in order of first appearance."""
+    out: dict[str, list[int]] = {}
+    for i, s in enumerate(self.signals):
+      out.setdefault(s.group, []).append(i)
+    return out
+
+  @torch.no_grad()
+  def read(self) -> np.ndarray:
+    env, k = self.env, self.nshow
+    c = env.view("c")[:k]
+    c_max = env.view("c_max").clamp_min(1e-9)
+    ratio = (c / c_max).clamp(0, 1)
+    parts = [env.view("reward")[:k, None], env.view("metrics")[:k, : env.nmetric]]
+    parts += [
+      ratio[:, sl].amax(1, keepdim=True) if sl.stop > sl.start else torch.zeros_like(c[:, :1]) for _, sl in self.slices
+    ]
+    parts.append(env.view("delta")[:k, None])
+    out = torch.cat(parts, 1).float().cpu().numpy()
+    if self._own:
+      out = np.concatenate([out, np.asarray(env.task.read_signals(env), np.float32)[:k]], 1)
+    return out
