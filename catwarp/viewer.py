@@ -103,40 +103,51 @@ class SceneView:
 
 class Camera:
   """Keeps every client's camera on a moving point, smoothly (time constant `tau` s), the user's
-  own orbit and zoom kept; or frames a set of points (fit all)."""
+  own orbit and zoom kept; a client that connects is framed on the point first. frame() shows a
+  set of points (fit all)."""
 
-  def __init__(self, server, tau: float = 0.35):
-    self.server, self.tau = server, tau
+  def __init__(self, server, tau: float = 0.35, distance: float = 3.0):
+    self.server, self.tau, self.distance = server, tau, distance
     self.point: np.ndarray | None = None
     self.last = time.perf_counter()
+    self.framed: set[int] = set()  # clients whose camera was placed once
+
+  @staticmethod
+  def _place(client, centre: np.ndarray, distance: float) -> bool:
+    """Look at `centre` from `distance` m (behind and to the side); False while the client has not
+    reported its camera yet (viser cannot move it before)."""
+    try:
+      client.camera.position  # noqa: B018  (raises until the client's first camera report)
+    except AssertionError:
+      return False
+    with client.atomic():
+      client.camera.look_at = centre
+      client.camera.position = centre + np.array([-0.7, -0.55, 0.35]) * distance
+      client.camera.look_at = centre
+    return True
 
   def follow(self, target: np.ndarray) -> None:
     now = time.perf_counter()
     target = np.asarray(target, np.float64)
-    if self.point is None:
-      self.point = target.copy()
-      self.frame(target[None], distance=3.0)
-      return
-    alpha = 1.0 - np.exp(-(now - self.last) / self.tau)
+    alpha = 1.0 if self.point is None else 1.0 - np.exp(-(now - self.last) / self.tau)
     self.last = now
-    new = self.point + alpha * (target - self.point)
-    shift, self.point = new - self.point, new
-    for client in self.server.get_clients().values():
-      try:
+    new = target.copy() if self.point is None else self.point + alpha * (target - self.point)
+    shift = np.zeros(3) if self.point is None else new - self.point
+    self.point = new
+    for cid, client in self.server.get_clients().items():
+      if cid not in self.framed:
+        if self._place(client, new, self.distance):
+          self.framed.add(cid)
+      elif np.any(shift):
         client.camera.position = client.camera.position + shift  # moves look_at with it
-      except AssertionError:  # the client has not reported its camera yet
-        pass
 
-  def frame(self, points: np.ndarray, distance: float | None = None) -> None:
+  def frame(self, points: np.ndarray) -> None:
     """Look at the centre of `points` (k, 3) from far enough to see them all."""
     centre = points.mean(0)
     radius = float(np.linalg.norm(points - centre, axis=1).max()) if len(points) > 1 else 0.0
-    dist = distance or max(3.0, 2.2 * radius + 2.0)
     self.point = centre.copy()
     for client in self.server.get_clients().values():
-      with client.atomic():
-        client.camera.look_at = centre + [0.0, 0.0, 0.3]
-        client.camera.position = centre + np.array([-0.75, -0.55, 0.45]) * dist
+      self._place(client, centre, max(self.distance, 2.2 * radius + 2.0))
 
 
 class Panels:
@@ -251,9 +262,14 @@ class Viewer:
     self.fit_button.on_click(lambda _: self._later(self._fit_all))
     for layer, box in self.layer_boxes.items():
       box.on_update(lambda _, layer=layer, box=box: self._later(lambda: self.scene.show_layer(layer, bool(box.value))))
-    self.panels = Panels(server, names, groups, self.nworld, dt)
+    self._signals = (names, groups)
+    self.panels: Panels | None = None  # added by add_panels(), after a subclass's own controls
     self._wall = collections.deque(maxlen=64)  # (wall s, sim s) pairs: the real-time factor
     self._points: np.ndarray | None = None
+
+  def add_panels(self) -> None:
+    """The plots, below every control."""
+    self.panels = Panels(self.server, *self._signals, self.nworld, self.dt)
 
   # -- controls ---------------------------------------------------------------------------------------
 
@@ -380,6 +396,7 @@ class LiveViewer(Viewer):
       )
       self.target_control.on_update(lambda _: self._later(self._move_target))
       self._place_target_control()
+    self.add_panels()
 
   # -- actions (on the loop's thread) -------------------------------------------------------------------
 
@@ -486,6 +503,7 @@ class ReplayViewer(Viewer):
       self.loop_box = server.gui.add_checkbox("Loop", initial_value=True)
     self.time_slider.on_update(lambda _: self._later(lambda: self.seek(int(self.time_slider.value), from_slider=True)))
     self.k = 0
+    self.add_panels()
 
   def seek(self, k: int, from_slider: bool = False) -> None:
     """Show recorded step k (and the plots' history up to it)."""
