@@ -294,7 +294,8 @@ def run_eval(args: Eval) -> None:
     pairs = tuple(zip(args.waypoints[::2], args.waypoints[1::2])) if args.waypoints else ()
     name = "waypoints" if pairs else ("long distance" if args.target_distance else "nominal")
     case = BoxCase(name, target_distance=args.target_distance, waypoints=pairs)
-    result = evaluate_box(args.checkpoint, case, args.trials, args.duration_s, args.device)
+    result = evaluate_box(args.checkpoint, case, args.trials, args.duration_s, args.device, recording=args.record,
+                          recording_worlds=args.record_worlds)  # fmt: skip
     print(json.dumps({k: v for k, v in result.items() if k not in ("paths", "targets")}, indent=2))
   elif args.target_distance is not None or args.waypoints:
     raise ValueError("--target-distance and --waypoints are for a box transport checkpoint (g1-box)")

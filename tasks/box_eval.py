@@ -52,9 +52,10 @@ def _to_world(points: np.ndarray, base: np.ndarray, yaw: np.ndarray) -> np.ndarr
 
 
 @torch.no_grad()
-def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8) -> dict:
+def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, recorder=None) -> dict:
   """One rollout of every world of `env` (a BoxTask env, episodes longer than duration_s) under
-  `case`; returns its figures and the top-down paths of the first `record` worlds."""
+  `case`; returns its figures and the top-down paths of the first `record` worlds. A `recorder`
+  (catwarp.recording.Recorder) captures the reset state and every step."""
   t0 = time.perf_counter()
   task, io, n = env.task, env.io, env.nworld
   cfg = task.box_cfg
@@ -69,6 +70,8 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8) -> 
   env.set_progress(1.0)
   env.reset()
   base, yaw = _start_frames(env)
+  if recorder is not None:
+    recorder.capture()
   waypoints = _to_world(np.asarray(case.waypoints, np.float32), base, yaw) if case.waypoints else None
   leg = np.zeros(n, int)  # each world's current waypoint
   steps = int(round(duration_s / env.policy_dt))
@@ -98,6 +101,8 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8) -> 
       if near.any():
         leg[near] += 1
         task.move_targets(io, waypoints[near, leg[near]], np.flatnonzero(near))
+    if recorder is not None:
+      recorder.capture()
     r = min(record, n)
     paths[k] = wp.to_torch(env.d.qpos)[:r, :2].cpu().numpy()
     targets[k] = task.target_pos.numpy()[:r, :2]
@@ -114,8 +119,9 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8) -> 
 
 
 def evaluate_box(checkpoint: str, case: BoxCase, trials: int, duration_s: float, device: str | None = None,
-                 seed: int = 1, record: int = 8) -> dict:  # fmt: skip
-  """Rebuild the checkpoint's box task with `trials` worlds (the case's box size) and run the case."""
+                 seed: int = 1, record: int = 8, recording: str | None = None, recording_worlds: int = 4) -> dict:  # fmt: skip
+  """Rebuild the checkpoint's box task with `trials` worlds (the case's box size) and run the case;
+  with `recording`, its first `recording_worlds` worlds are saved there for `catwarp view --replay`."""
   from catwarp.evaluate import env_and_policy_from_checkpoint
 
   def edit(cfg):
@@ -126,4 +132,12 @@ def evaluate_box(checkpoint: str, case: BoxCase, trials: int, duration_s: float,
   )
   if not isinstance(env.task, Targeted):
     raise ValueError(f"task {env.task.name} is no box transport: --target-distance and --waypoints are for g1-box")
-  return run_case(env, policy, case, duration_s, record)
+  recorder = None
+  if recording is not None:
+    from catwarp.recording import recorder_for
+
+    recorder = recorder_for(env, recording_worlds, {"checkpoint": str(checkpoint), "case": case.name})
+  result = run_case(env, policy, case, duration_s, record, recorder)
+  if recorder is not None:
+    recorder.recording().save(recording)
+  return result

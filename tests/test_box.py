@@ -119,7 +119,8 @@ def test_eval_takes_a_target_distance_and_waypoints(trained, tmp_path, capsys):
 
   out = tmp_path / "wp.json"
   args = ["eval", "--checkpoint", str(trained), "--trials", "3", "--duration-s", "0.6", "--device", "cpu",
-          "--waypoints", "0.3", "0.0", "-1.0", "0.5", "--output", str(out)]  # fmt: skip
+          "--waypoints", "0.3", "0.0", "-1.0", "0.5", "--output", str(out), "--record", str(tmp_path / "wp.npz"),
+          "--record-worlds", "2"]  # fmt: skip
   assert main(args) == 0
   result = json.loads(out.read_text())
   assert result["name"] == "waypoints" and result["trials"] == 3 and result["waypoints"] == [[0.3, 0.0], [-1.0, 0.5]]
@@ -130,6 +131,13 @@ def test_eval_takes_a_target_distance_and_waypoints(trained, tmp_path, capsys):
   # on to the second at once, |(-1.0, 0.5)| = 1.118 m from where the robot started
   reach = np.linalg.norm(np.asarray(result["targets"])[:, -1] - paths[:, 0], axis=1)
   np.testing.assert_allclose(reach, np.hypot(-1.0, 0.5), atol=0.1)
+  # the recording (for `catwarp view --replay`) shows the target pillar where the waypoint put it
+  from catwarp.recording import Recording
+
+  rec = Recording.load(tmp_path / "wp.npz")
+  pillar = rec.geometry.body_names.index("target_pillar")
+  assert rec.nworld == 2 and rec.steps == 31  # the reset state and 30 steps
+  np.testing.assert_allclose(rec.xpos[-1, :, pillar, :2], np.asarray(result["targets"])[:2, -1], atol=1e-5)
   capsys.readouterr()
   assert main(["eval", "--checkpoint", str(trained), "--target-distance", "-1", "--device", "cpu"]) == 2
   assert "--target-distance must be a finite distance > 0 m, got -1.0" in capsys.readouterr().err
