@@ -1,0 +1,137 @@
+"""The sim-to-sim table: one exported policy in MuJoCo-Warp and in MuJoCo C (as trained, at a finer
+timestep, with less friction, with a heavier base), on the evaluation suite's command grid and push
+cases, every figure measured the same way (catwarp.sim2sim.Tracker on the base state).
+
+  python bench/sim2sim.py --checkpoint tests/data/g1_flat_walking/model.pt --out bench/results/sim2sim
+
+Exports the checkpoint (catwarp/export.py) into OUT, then runs every case for --seconds: MuJoCo-Warp
+with one world per case (every robot from the keyframe on heading 0, phase 0, as the MuJoCo C player
+starts), MuJoCo C one case after the other. Writes OUT/sim2sim.json and prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import pathlib
+import time
+
+import numpy as np
+
+
+def warp_rows(checkpoint: str, cases, seconds: float, push_at_s: float, device: str) -> list[dict]:
+  import torch
+
+  from catwarp.evaluate import env_and_policy_from_checkpoint
+  from catwarp.sim2sim import Tracker
+  from catwarp.tasks.legged import LocomotionConfig
+
+  def start_like_the_player(cfg):
+    parts = {f.name: dataclasses.replace(v, yaw_range=0.0, joint_noise=0.0) for f in dataclasses.fields(cfg)
+             if isinstance(v := getattr(cfg, f.name), LocomotionConfig)}  # fmt: skip
+    return dataclasses.replace(cfg, **parts)
+
+  env, policy = env_and_policy_from_checkpoint(checkpoint, len(cases), device, edit=start_like_the_player,
+                                               episode_length_s=seconds + 5.0)  # fmt: skip
+  task = env.task
+  commands = np.array([c.command for c in cases], np.float32)
+  task.set_commands(env.io, commands)
+  env.set_progress(1.0)
+  env.reset()
+  with env.scoped():
+    task.phase.zero_()
+    task.observe(env.io, only_reset=False)
+  loco = task.cfg
+  tracker = Tracker(commands.astype(np.float64), loco.fall_height, loco.fall_gravity_z, dt=env.policy_dt)
+  obs = env.view("obs")
+  pushes = np.array([c.push for c in cases])
+  push_step = int(round(push_at_s / env.policy_dt))
+  for k in range(int(round(seconds / env.policy_dt))):
+    if k == push_step and pushes.any():
+      with env.scoped():
+        qvel = env.d.qvel.numpy()
+        qvel[:, 1] += pushes
+        env.d.qvel.assign(qvel)
+    with torch.no_grad():
+      env.step(policy.mu(obs))
+    with env.scoped():
+      tracker.add(env.d.qpos.numpy()[:, :7].astype(np.float64), env.d.qvel.numpy()[:, :6].astype(np.float64))
+  return tracker.result()
+
+
+def mujoco_rows(model, side, variant, cases, seconds: float, push_at_s: float) -> list[dict]:
+  from catwarp.sim2sim import MujocoPlayer, OnnxPolicy, play
+
+  player = MujocoPlayer(side, OnnxPolicy(model), variant)
+  return [play(player, c.command, seconds, c.push, push_at_s if c.push else None) for c in cases]
+
+
+def summary(rows, cases) -> dict:
+  grid = [r for r, c in zip(rows, cases) if not c.push]
+  pushed = [r for r, c in zip(rows, cases) if c.push]
+  return {
+    "grid_falls": sum(r["fell"] for r in grid), "push_falls": sum(r["fell"] for r in pushed),
+    "max_v_xy_error": max(r["v_xy_error"] for r in grid), "max_w_z_error": max(r["w_z_error"] for r in grid),
+    "mean_v_xy_error": float(np.mean([r["v_xy_error"] for r in grid])),
+    "mean_w_z_error": float(np.mean([r["w_z_error"] for r in grid])),
+  }  # fmt: skip
+
+
+def main(argv=None) -> int:
+  p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+  p.add_argument("--checkpoint", required=True)
+  p.add_argument("--out", default="bench/results/sim2sim")
+  p.add_argument("--seconds", type=float, default=10.0)
+  p.add_argument("--push-at-s", type=float, default=5.0)
+  p.add_argument("--device", default="cpu", help="MuJoCo-Warp's device")
+  args = p.parse_args(argv)
+  import mujoco
+  import warp as wp
+
+  from catwarp.export import Sidecar, export
+  from catwarp.records import write_json
+  from catwarp.sim2sim import Variant
+  from catwarp.suite import GRID, PUSHES
+
+  cases = GRID + PUSHES
+  out = pathlib.Path(args.out)
+  model, side_path = export(args.checkpoint, out)
+  side = Sidecar.load(side_path)
+  period = side.raw["timing"]["control_period_s"]
+  backends = [("MuJoCo-Warp", None)] + [
+    (f"MuJoCo C, {v.label()}", v)
+    for v in (Variant(), Variant(timestep=0.001), Variant(friction_scale=0.5), Variant(base_mass_add=5.0))
+  ]
+  results = []
+  for name, variant in backends:
+    t0 = time.perf_counter()
+    if variant is None:
+      rows = warp_rows(args.checkpoint, cases, args.seconds, args.push_at_s, args.device)
+    else:
+      rows = mujoco_rows(model, side, variant, cases, args.seconds, args.push_at_s)
+    results.append({"backend": name, "variant": dataclasses.asdict(variant) if variant else None,
+                    "summary": summary(rows, cases), "wall_s": time.perf_counter() - t0,
+                    "cases": [{"name": c.name, "push": c.push, **r} for c, r in zip(cases, rows)]})  # fmt: skip
+    s = results[-1]["summary"]
+    print(f"{name}: grid falls {s['grid_falls']}, push falls {s['push_falls']}, v_xy err max {s['max_v_xy_error']:.3f} "
+          f"mean {s['mean_v_xy_error']:.3f}, w_z err max {s['max_w_z_error']:.3f} mean {s['mean_w_z_error']:.3f}", flush=True)  # fmt: skip
+  payload = {
+    "device": args.device, "date": time.strftime("%Y-%m-%d %H:%M"), "checkpoint": args.checkpoint,
+    "versions": {"mujoco": mujoco.__version__, "warp": wp.__version__}, "seconds": args.seconds,
+    "push_at_s": args.push_at_s, "control_period_s": period, "settle_s": 1.0, "results": results,
+  }  # fmt: skip
+  write_json(out / "sim2sim.json", payload)
+  print(
+    "\n| backend | grid falls | push falls (0.3 / 0.6 / 1.0 m/s) | v_xy error mean / max (m/s) | w_z error mean / max (rad/s) |"
+  )
+  print("|---|---:|---|---|---|")
+  for r in results:
+    s, pushes = r["summary"], [c for c in r["cases"] if c["push"]]
+    fell = " / ".join("fell" if c["fell"] else "ok" for c in pushes)
+    print(f"| {r['backend']} | {s['grid_falls']}/{len(GRID)} | {fell} | {s['mean_v_xy_error']:.3f} / {s['max_v_xy_error']:.3f} "
+          f"| {s['mean_w_z_error']:.3f} / {s['max_w_z_error']:.3f} |")  # fmt: skip
+  return 0
+
+
+if __name__ == "__main__":
+  raise SystemExit(main())

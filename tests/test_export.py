@@ -1,0 +1,133 @@
+"""catwarp export and the MuJoCo C player: ONNX against torch, the sidecar, the observation that
+MuJoCo C computes against MuJoCo-Warp's on the same state, and the kept walking policy in MuJoCo C."""
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from catwarp.cli import main
+from catwarp.evaluate import env_and_policy_from_checkpoint
+from catwarp.export import Sidecar, export, sidecar
+from catwarp.sim2sim import MujocoPlayer, OnnxPolicy, Variant, play
+from tests.helpers import WALKING_G1
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+  out = tmp_path_factory.mktemp("export")
+  return export(str(WALKING_G1), out)
+
+
+def test_onnx_matches_torch_with_the_normaliser_folded_in(exported):
+  model, _ = exported
+  _, policy = env_and_policy_from_checkpoint(str(WALKING_G1), 1, "cpu")
+  x = np.random.default_rng(0).normal(size=(256, policy.num_obs)).astype(np.float32) * 3.0  # past the clip too
+  x[:3] = 0.0
+  onnx_actions = np.stack([OnnxPolicy(model)(row) for row in x[:8]])
+  import onnxruntime as ort
+
+  batched = ort.InferenceSession(str(model)).run(["actions"], {"obs": x})[0]
+  with torch.no_grad():
+    want = policy.mu(torch.from_numpy(x)).numpy()
+  np.testing.assert_allclose(batched, want, atol=1e-5)
+  np.testing.assert_allclose(onnx_actions, want[:8], atol=1e-5)
+
+
+def test_the_sidecar_holds_the_layout_and_round_trips(exported):
+  model, side_path = exported
+  side = Sidecar.load(side_path)
+  raw = json.loads(side_path.read_text())
+  assert side.raw == raw and raw["task"] == "g1-flat" and raw["robot"] == "g1"
+  env, _ = env_and_policy_from_checkpoint(str(WALKING_G1), 1, "cpu")
+  task, mjm = env.task, env.mjm
+  blocks = raw["observation"]["blocks"]
+  assert [b["name"] for b in blocks] == [t.name for t in task.obs_layout.terms]
+  assert [b["offset"] for b in blocks] == [task.obs_layout.offset(t.name) for t in task.obs_layout.terms]
+  assert raw["observation"]["size"] == task.num_obs == 49
+  assert raw["actions"]["joints"] == list(task.joints) and raw["actions"]["scale"] == task.action_scale
+  for j, q0 in raw["actions"]["default_pose"].items():
+    assert q0 == pytest.approx(mjm.key_qpos[0, mjm.jnt_qposadr[mjm.joint(j).id]])
+  assert set(raw["robot_joints"]) >= set(raw["actions"]["joints"]) and len(raw["robot_joints"]) == 29
+  driven = [a for a in raw["actuators"] if a["action_index"] is not None]
+  assert sorted(a["action_index"] for a in driven) == list(range(12)) and all(
+    a["kp"] > 0 and a["kd"] > 0 for a in driven
+  )
+  assert raw["timing"] == {"timestep_s": 0.005, "decimation": 4, "control_period_s": 0.02, "episode_length_s": 20.0}
+  assert raw["gait"]["phase_offsets"] == [0.0, 0.5] and raw["commands"]["lo"] == [-0.5, -0.3, -0.5]
+  assert raw["onnx"]["file"] == model.name
+
+
+def test_a_bad_sidecar_or_another_policy_is_refused(exported, tmp_path):
+  model, side_path = exported
+  raw = json.loads(side_path.read_text())
+  (tmp_path / "broken.json").write_text("{")
+  with pytest.raises(ValueError, match="--sidecar .*not a readable sidecar"):
+    Sidecar.load(tmp_path / "broken.json")
+  raw["observation"]["size"] = 50
+  (tmp_path / "sizes.json").write_text(json.dumps(raw))
+  with pytest.raises(ValueError, match="do not add up"):
+    Sidecar.load(tmp_path / "sizes.json")
+  other = tmp_path / "other.onnx"
+  other.write_bytes(model.read_bytes() + b"\0")
+  with pytest.raises(ValueError, match="is not the policy its sidecar describes"):
+    Sidecar.load(side_path).check_policy(other)
+
+
+def _same_state(env, player, w=0):
+  """Put MuJoCo-Warp world w's state into the player's MjData and clock."""
+  d = player.data
+  d.qpos[:] = env.d.qpos.numpy()[w]
+  d.qvel[:] = env.d.qvel.numpy()[w]
+  mujoco.mj_forward(player.mjm, d)
+  player.phase = float(env.task.phase.numpy()[w])
+  player.last_action = env.last_actions.numpy()[w].astype(np.float64)
+  player.command = env.task.command.numpy()[w].astype(np.float64)
+
+
+@pytest.mark.parametrize("task_name", ["g1-flat", "solo12-flat"])
+def test_the_observation_in_mujoco_c_is_mujoco_warps(task_name, tmp_path):
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.tasks import make_task
+
+  env = Env(make_task(task_name), EnvConfig(nworld=2, device="cpu"))
+  side = Sidecar(sidecar(env, {"task": task_name, "config": {}}, "none"))
+  player = MujocoPlayer(side, policy=None)
+  rng = np.random.default_rng(1)
+  for _ in range(6):  # a moving state: random actions
+    env.step(torch.from_numpy(rng.normal(0, 0.5, (2, env.task.num_actions)).astype(np.float32)))
+  for w in range(2):
+    _same_state(env, player, w)
+    np.testing.assert_allclose(player.observe(), env.obs.numpy()[w], atol=1e-5)
+
+
+def test_the_walking_policy_walks_in_mujoco_c(exported):
+  model, side_path = exported
+  player = MujocoPlayer(Sidecar.load(side_path), OnnxPolicy(model))
+  r = play(player, (0.5, 0.0, 0.0), 4.0)
+  assert not r["fell"] and abs(r["mean_velocity"][0] - 0.5) < 0.1 and abs(r["mean_velocity"][1]) < 0.1
+  fine = MujocoPlayer(Sidecar.load(side_path), OnnxPolicy(model), Variant(timestep=0.001))
+  assert fine.decimation == 20 and fine.mjm.opt.timestep == 0.001
+  r = play(fine, (0.5, 0.0, 0.0), 4.0)
+  assert not r["fell"] and abs(r["mean_velocity"][0] - 0.5) < 0.1
+
+
+def test_export_and_play_on_the_command_line(tmp_path, capsys):
+  assert main(["export", "--checkpoint", str(WALKING_G1), "--out", str(tmp_path)]) == 0
+  capsys.readouterr()
+  assert main(["play", "--policy", str(tmp_path / "policy.onnx"), "--seconds", "1", "--command", "0.3", "0", "0"]) == 0
+  out = json.loads(capsys.readouterr().out)
+  assert out["backend"] == "mujoco" and out["decimation"] == 4 and out["fell"] is False
+  for args, message in [
+    (["--policy", str(tmp_path / "none.onnx")], "--policy"),
+    (["--policy", str(tmp_path / "policy.onnx"), "--timestep", "0.003"], "--timestep 0.003 does not divide"),
+    (["--policy", str(tmp_path / "policy.onnx"), "--seconds", "-1"], "--seconds must be a finite number > 0"),
+    (["--policy", str(tmp_path / "policy.onnx"), "--friction-scale", "0"], "--friction-scale must be"),
+    (["--policy", str(tmp_path / "policy.onnx"), "--backend", "isaac"], "--backend must be mujoco"),
+  ]:
+    assert main(["play", *args]) == 2
+    assert message in capsys.readouterr().err
+  assert main(["export", "--checkpoint", str(tmp_path / "none.pt")]) == 2
