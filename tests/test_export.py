@@ -87,21 +87,32 @@ def _same_state(env, player, w=0):
   player.command = env.task.command.numpy()[w].astype(np.float64)
 
 
-@pytest.mark.parametrize("task_name", ["g1-flat", "solo12-flat"])
+@pytest.mark.parametrize("task_name", ["g1-flat", "solo12-flat", "g1-rough"])
 def test_the_observation_in_mujoco_c_is_mujoco_warps(task_name, tmp_path):
+  """On the same state, the observation MuJoCo C's player computes is the one MuJoCo-Warp's
+  kernels wrote (g1-rough's actor is blind, its height scan the critic's: compared noise-free)."""
+  import dataclasses
+
   from catwarp.config import EnvConfig
   from catwarp.env import Env
   from catwarp.tasks import make_task
+  from catwarp.terrain import TerrainConfig
+  from tests.helpers import SMALL
 
-  env = Env(make_task(task_name), EnvConfig(nworld=2, device="cpu"))
-  side = Sidecar(sidecar(env, {"task": task_name, "config": {}}, "none"))
+  sections = {"terrain": TerrainConfig(kinds=("slope", "stairs_up"), **SMALL)} if task_name == "g1-rough" else {}
+  env = Env(make_task(task_name, **sections), EnvConfig(nworld=2, device="cpu"))
+  stored = {name: dataclasses.asdict(v) for name, v in sections.items()}
+  side = Sidecar(sidecar(env, {"task": task_name, "config": stored}, "none"))
   player = MujocoPlayer(side, policy=None)
+  assert player.mjm.ngeom == env.mjm.ngeom
+  np.testing.assert_array_equal(player.mjm.hfield_data, env.mjm.hfield_data)  # the same terrain
   rng = np.random.default_rng(1)
   for _ in range(6):  # a moving state: random actions
     env.step(torch.from_numpy(rng.normal(0, 0.5, (2, env.task.num_actions)).astype(np.float32)))
+  clean = env.critic_obs.numpy()[:, : env.task.num_obs]  # the actor's inputs before any noise
   for w in range(2):
     _same_state(env, player, w)
-    np.testing.assert_allclose(player.observe(), env.obs.numpy()[w], atol=1e-5)
+    np.testing.assert_allclose(player.observe(), clean[w], atol=1e-5)
 
 
 def test_the_walking_policy_walks_in_mujoco_c(exported):
