@@ -6,6 +6,8 @@ For every shown world, each policy step:
   metrics       every task metric (Task.metrics: reward terms, tracking errors)
   constraints   per constraint term of the task's layout, max over its elements of c_i / c_max,i:
                 the share of the worst violation seen that enters CaT's delta (0 when satisfied)
+  c_max         per constraint term, the largest c_max,i of its elements (the moving average of
+                each batch's largest violation that delta is scaled by; the same in every world)
   cat           delta, the probability that the step ends the episode (Eq. 2-3)
   task groups   a task's own (tasks/velocity.py: the command beside the measured base velocity)
 
@@ -43,6 +45,7 @@ class SignalReader:
       (Signal("reward", "reward", "r_t, the step's reward"),)
       + tuple(Signal(m.name, "metrics", m.doc) for m in task.metrics)
       + tuple(Signal(name, "constraints", f"max of c / c_max over {name}'s elements") for name, _ in self.slices)
+      + tuple(Signal(f"c_max {name}", "c_max", f"largest c_max of {name}'s elements") for name, _ in self.slices)
       + (Signal("delta", "cat", "CaT's termination probability delta of the step"),)
       + own
     )
@@ -65,6 +68,10 @@ class SignalReader:
     parts = [env.view("reward")[:k, None], env.view("metrics")[:k, : env.nmetric]]
     parts += [
       ratio[:, sl].amax(1, keepdim=True) if sl.stop > sl.start else torch.zeros_like(c[:, :1]) for _, sl in self.slices
+    ]
+    raw_max = env.view("c_max")
+    parts += [
+      (raw_max[sl].amax() if sl.stop > sl.start else raw_max.new_zeros(())).expand(k, 1) for _, sl in self.slices
     ]
     parts.append(env.view("delta")[:k, None])
     out = torch.cat(parts, 1).float().cpu().numpy()

@@ -178,7 +178,8 @@ class Panels:
             uplot.Series(label=names[c], stroke=PALETTE[k % len(PALETTE)], width=1.5) for k, c in enumerate(cols)
           )
           title = {"reward": "reward and its weighted terms", "metrics": "task metrics", "tracking": "command and base velocity",
-                   "constraints": "constraints: c / c_max (what enters delta)"}.get(g, g)  # fmt: skip
+                   "constraints": "constraints: c / c_max (what enters delta)",
+                   "c_max": "c_max per constraint (what delta scales c by)"}.get(g, g)  # fmt: skip
         empty = (np.zeros(2),) + tuple(np.zeros(2) for _ in series)
         self.plots[g] = server.gui.add_uplot(
           data=empty, series=(uplot.Series(label="t (s)"),) + series, title=title, aspect=1.6,

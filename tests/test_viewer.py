@@ -156,6 +156,8 @@ def test_the_signals_are_the_envs_buffers(walking):
   for name, sl in env.task.layout.slices().items():
     want = np.clip(c[:, sl] / c_max[sl], 0, 1).max(1) if sl.stop > sl.start else np.zeros(2)
     np.testing.assert_allclose(values[:, col[name]], want, rtol=1e-5, atol=1e-7)
+    raw_max = env.c_max.numpy()[sl].max() if sl.stop > sl.start else 0.0
+    np.testing.assert_allclose(values[:, col[f"c_max {name}"]], raw_max, rtol=1e-6)
   # the task's own: the command beside the base velocity, whose error is the kernel's track_err
   err = np.hypot(values[:, col["v_x cmd"]] - values[:, col["v_x"]], values[:, col["v_y cmd"]] - values[:, col["v_y"]])
   np.testing.assert_allclose(err, values[:, col["track_err"]], rtol=1e-4, atol=1e-5)
