@@ -11,6 +11,7 @@ figures the report compares with MuJoCo-Warp's.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import pathlib
@@ -56,7 +57,7 @@ def build_model(side: Sidecar, variant: Variant = Variant()) -> tuple[mujoco.MjM
   raw = side.raw
   entry = task_entry(raw["task"])
   task = entry.build(entry.config_from_dict(raw["task_config"]))
-  mjm = task.build_model()
+  mjm = copy.deepcopy(task.build_model())  # robots cache their models: a variant edits its own copy
   period = float(raw["timing"]["control_period_s"])
   decimation = int(raw["timing"]["decimation"])
   if variant.timestep is not None:

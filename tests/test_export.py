@@ -122,6 +122,9 @@ def test_the_walking_policy_walks_in_mujoco_c(exported):
   assert not r["fell"] and abs(r["mean_velocity"][0] - 0.5) < 0.1 and abs(r["mean_velocity"][1]) < 0.1
   fine = MujocoPlayer(Sidecar.load(side_path), OnnxPolicy(model), Variant(timestep=0.001))
   assert fine.decimation == 20 and fine.mjm.opt.timestep == 0.001
+  from catwarp.robots.g1 import G1
+
+  assert G1.build_model(G1.options()).opt.timestep == 0.005  # the robot's cached model is left as it was
   r = play(fine, (0.5, 0.0, 0.0), 4.0)
   assert not r["fell"] and abs(r["mean_velocity"][0] - 0.5) < 0.1
 
