@@ -49,7 +49,8 @@ class Recording:
     return int(self.xpos.shape[1])
 
   def save(self, path: str | pathlib.Path) -> pathlib.Path:
-    """Written atomically (a temporary file, then a rename)."""
+    """Written atomically (a temporary file, then a rename); an OSError (a full disk) becomes a
+    ValueError naming --record, with no partial file left."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp.npz")
@@ -69,6 +70,9 @@ class Recording:
       with open(tmp, "wb") as f:
         np.savez_compressed(f, **arrays)
       tmp.replace(path)
+    except OSError as e:  # a full disk: no partial file is left, and the error names the option
+      tmp.unlink(missing_ok=True)
+      raise ValueError(f"--record {path}: the recording could not be written ({e.strerror or e})") from None
     except BaseException:
       tmp.unlink(missing_ok=True)
       raise

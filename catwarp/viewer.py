@@ -361,7 +361,6 @@ class LiveViewer(Viewer):
                      env.policy_dt)  # fmt: skip
     self.reset_button.on_click(lambda _: self._later(self.reset))
     self.t = 0.0
-    self.recorder = None
     gui = server.gui
     if isinstance(task, Commanded):
       lo, hi = task.command_range()
@@ -480,8 +479,6 @@ class LiveViewer(Viewer):
       simulated += self.env.policy_dt
       values = self.reader.read()
       self.panels.push(self.t, values)
-      if self.recorder is not None:
-        self.recorder.capture(values)
       self.frame()
       if self.target_control is not None and bool(done[min(self.ctl.world, self.env.nworld - 1)]):
         self._place_target_control()  # a reset placed a new target

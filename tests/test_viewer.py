@@ -194,6 +194,12 @@ def test_a_recording_round_trips_and_a_bad_one_names_the_option(walking, tmp_pat
     Recording.load(tmp_path / "bad.npz")
   with pytest.raises(RecordingError, match="--replay .*no such file"):
     Recording.load(tmp_path / "missing.npz")
+  import unittest.mock
+
+  with unittest.mock.patch("numpy.savez_compressed", side_effect=OSError(28, "No space left on device")):
+    with pytest.raises(ValueError, match="--record .*could not be written .No space left on device"):
+      rec.recording().save(tmp_path / "full.npz")
+  assert not list(tmp_path.glob(".full*"))  # no partial file
 
 
 def test_eval_record_writes_a_recording_the_replay_reads(tmp_path, capsys):
