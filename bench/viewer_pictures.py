@@ -91,7 +91,7 @@ def main(argv=None) -> int:
       page.get_by_role("button", name="Play").wait_for(timeout=60_000)
       close = page.locator(".mantine-Notification-closeButton")  # software rendering's notice
       if close.count():
-        close.first.click()
+        close.first.dispatch_event("click")
       viewer._later(lambda: viewer.seek(rec.steps - 1))
       _wait_settled(page, 4.0)
       viewer._later(lambda: viewer.seek(rec.steps - 1))
