@@ -158,6 +158,9 @@ class Play:
   """Horizontal velocity kick along +y at --push-at-s, m/s (0: none)."""
   push_at_s: float = 5.0
   """When the push comes, s."""
+  video: str | None = None
+  """Also render the rollout to this .gif (or .mp4, with imageio-ffmpeg) with a follow camera,
+  offscreen (MUJOCO_GL, default egl)."""
 
 
 @dataclasses.dataclass
@@ -466,11 +469,22 @@ def run_play(args: Play) -> None:
   side_path = args.sidecar or str(pathlib.Path(args.policy).with_suffix(".json"))
   side = Sidecar.load(side_path)
   side.check_policy(args.policy)
+  if args.video is not None:
+    if pathlib.Path(args.video).suffix not in (".gif", ".mp4"):
+      raise ValueError(f"--video {args.video}: name a .gif or an .mp4 file")
+    writable_file(pathlib.Path(args.video), "--video")
   player = MujocoPlayer(side, policy, variant)
-  result = play(player, args.command, args.seconds, args.push, args.push_at_s if args.push else None)
+  states: list = []
+  on_step = (lambda p: states.append(p.data.qpos.copy())) if args.video else None
+  result = play(player, args.command, args.seconds, args.push, args.push_at_s if args.push else None, on_step)
   print(
     json.dumps({"backend": "mujoco", "variant": variant.label(), "decimation": player.decimation, **result}, indent=2)
   )
+  if args.video is not None:
+    from catwarp.sim2sim import render_video
+
+    frames = render_video(player, states, args.video)
+    print(f"wrote {args.video} ({frames} frames)", file=sys.stderr)
 
 
 @dataclasses.dataclass

@@ -145,3 +145,23 @@ def test_export_and_play_on_the_command_line(tmp_path, capsys):
     assert main(["play", *args]) == 2
     assert message in capsys.readouterr().err
   assert main(["export", "--checkpoint", str(tmp_path / "none.pt")]) == 2
+  assert main(["play", "--policy", str(tmp_path / "policy.onnx"), "--video", str(tmp_path / "v.avi")]) == 2
+  assert "--video" in capsys.readouterr().err and not (tmp_path / "v.avi").exists()
+
+
+def test_play_renders_a_video_offscreen(tmp_path, capsys):
+  import ctypes.util
+
+  from PIL import Image
+
+  assert main(["export", "--checkpoint", str(WALKING_G1), "--out", str(tmp_path)]) == 0
+  video = tmp_path / "walk.gif"
+  code = main(["play", "--policy", str(tmp_path / "policy.onnx"), "--seconds", "0.4", "--video", str(video)])
+  err = capsys.readouterr().err
+  if code != 0 and "offscreen rendering failed" in err and ctypes.util.find_library("EGL") is None:
+    pytest.skip("no EGL library for MuJoCo's offscreen renderer (Debian: libegl1, which chromium pulls in)")
+  assert code == 0, err
+  im = Image.open(video)
+  assert im.size == (480, 360) and im.n_frames == 10  # 0.4 s at 25 frames per second
+  frame = np.asarray(im.convert("RGB"), np.int16)
+  assert frame.std() > 5  # a scene, not a blank image
