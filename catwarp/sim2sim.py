@@ -1,5 +1,6 @@
 """Sim-to-sim: an exported policy (catwarp/export.py's ONNX file and sidecar) run in MuJoCo C, on
-the CPU, one world, with onnxruntime: no Warp launch and no torch.
+the CPU, one world, with onnxruntime: no Warp launch, and the policy never in torch (the task
+registry imports torch; only the tracker's base-velocity helper, shared with the suite, runs it).
 
 `MujocoPlayer` rebuilds the task's robot model from the sidecar (the task and its stored config,
 through the robot package), optionally as a variant (another physics timestep with the decimation
@@ -168,14 +169,6 @@ class MujocoPlayer:
     return self.data.qpos[:7].copy(), self.data.qvel[:6].copy()
 
 
-def base_velocity(qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
-  """(..., 3): the base's (v_x, v_y) in its own frame and w_z, as the reward reads them."""
-  from catwarp.scene import quat_to_mat
-
-  v = np.einsum("...ji,...j->...i", quat_to_mat(qpos[..., 3:7]), qvel[..., 0:3])
-  return np.concatenate([v[..., :2], qvel[..., 5:6]], -1)
-
-
 @dataclasses.dataclass
 class Tracker:
   """Tracking figures of one or more worlds (k,) over a rollout: feed it each step's base state
@@ -203,8 +196,13 @@ class Tracker:
     self.fell |= (qpos[:, 2] < self.fall_height) | (gz > self.fall_gravity_z)
     if self.t <= self.settle_s:
       return
+    import torch
+
+    from catwarp.suite import base_velocity
+
     alive = ~self.fell
-    v = base_velocity(qpos, qvel)
+    lin, w_z = base_velocity(torch.from_numpy(qpos), torch.from_numpy(qvel))  # the suite's, on the host
+    v = np.concatenate([lin.numpy()[:, :2], w_z.numpy()[:, None]], 1)
     self.err_lin += alive * np.linalg.norm(v[:, :2] - self.command[:, :2], axis=1)
     self.err_ang += alive * np.abs(v[:, 2] - self.command[:, 2])
     self.vel += alive[:, None] * v

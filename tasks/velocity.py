@@ -7,6 +7,7 @@ import dataclasses
 from typing import ClassVar
 
 import numpy as np
+import torch
 import warp as wp
 
 from catwarp.capabilities import Commanded, FixableCommands, HasSignals, HasSuite
@@ -168,14 +169,13 @@ class VelocityTask(LeggedTask, Commanded, HasSuite, HasSignals):
     )
 
   def read_signals(self, env) -> np.ndarray:
-    from catwarp.scene import quat_to_mat
+    from catwarp.suite import base_velocity
 
-    qpos, qvel = env.d.qpos.numpy(), env.d.qvel.numpy()
-    v = np.einsum("nji,nj->ni", quat_to_mat(qpos[:, 3:7]), qvel[:, 0:3])  # R^T v: the base frame
-    cmd = self.command.numpy()
-    measured = np.stack([v[:, 0], v[:, 1], qvel[:, 5]], 1)
-    cols = [x for k in range(3) for x in (cmd[:, k], measured[:, k])]
-    return np.stack(cols + [self.cfg.w_vel * self.r_vel.numpy(), self.cfg.w_tau * self.r_tau.numpy()], 1)
+    v, w_z = base_velocity(wp.to_torch(env.d.qpos), wp.to_torch(env.d.qvel))
+    cmd = wp.to_torch(self.command)
+    cols = [x for k, m in enumerate((v[:, 0], v[:, 1], w_z)) for x in (cmd[:, k], m)]
+    cols += [self.cfg.w_vel * wp.to_torch(self.r_vel), self.cfg.w_tau * wp.to_torch(self.r_tau)]
+    return torch.stack(cols, 1).cpu().numpy()
 
   def command_range(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
     return tuple(self.cfg.command_lo), tuple(self.cfg.command_hi)
