@@ -1,6 +1,8 @@
 """The sim-to-sim table: one exported policy in MuJoCo-Warp and in MuJoCo C (as trained, at a finer
-timestep, with less friction, with a heavier base), on the evaluation suite's command grid and push
-cases, every figure measured the same way (catwarp.sim2sim.Tracker on the base state).
+timestep, with the robot package's collision meshes at both timesteps, with less friction, with a
+heavier base), on the evaluation suite's command grid and push cases, every figure measured the same
+way (catwarp.sim2sim.Tracker on the base state); MuJoCo C also reports how long a collider other than
+the feet touched anything (`body_contact_s`), the one contact a collider variant can change.
 
   python bench/sim2sim.py --checkpoint tests/data/g1_flat_walking/model.pt --out bench/results/sim2sim
 
@@ -74,6 +76,7 @@ def summary(rows, cases) -> dict:
     "max_v_xy_error": max(r["v_xy_error"] for r in grid), "max_w_z_error": max(r["w_z_error"] for r in grid),
     "mean_v_xy_error": float(np.mean([r["v_xy_error"] for r in grid])),
     "mean_w_z_error": float(np.mean([r["w_z_error"] for r in grid])),
+    "body_contact_s": sum(r["body_contact_s"] for r in rows) if "body_contact_s" in rows[0] else None,
   }  # fmt: skip
 
 
@@ -100,7 +103,14 @@ def main(argv=None) -> int:
   period = side.raw["timing"]["control_period_s"]
   backends = [("MuJoCo-Warp", None)] + [
     (f"MuJoCo C, {v.label()}", v)
-    for v in (Variant(), Variant(timestep=0.001), Variant(friction_scale=0.5), Variant(base_mass_add=5.0))
+    for v in (
+      Variant(),
+      Variant(timestep=0.001),
+      Variant(collision="meshes"),
+      Variant(timestep=0.001, collision="meshes"),
+      Variant(friction_scale=0.5),
+      Variant(base_mass_add=5.0),
+    )  # fmt: skip
   ]
   results = []
   for name, variant in backends:
@@ -122,14 +132,16 @@ def main(argv=None) -> int:
   }  # fmt: skip
   write_json(out / "sim2sim.json", payload)
   print(
-    "\n| backend | grid falls | push falls (0.3 / 0.6 / 1.0 m/s) | v_xy error mean / max (m/s) | w_z error mean / max (rad/s) |"
+    "\n| backend | grid falls | push falls (0.3 / 0.6 / 1.0 m/s) | v_xy error mean / max (m/s) | w_z error mean / max (rad/s) "
+    "| body contact (s, all cases) |"
   )
-  print("|---|---:|---|---|---|")
+  print("|---|---:|---|---|---|---:|")
   for r in results:
     s, pushes = r["summary"], [c for c in r["cases"] if c["push"]]
     fell = " / ".join("fell" if c["fell"] else "ok" for c in pushes)
+    contact = "-" if s["body_contact_s"] is None else f"{s['body_contact_s']:.2f}"
     print(f"| {r['backend']} | {s['grid_falls']}/{len(GRID)} | {fell} | {s['mean_v_xy_error']:.3f} / {s['max_v_xy_error']:.3f} "
-          f"| {s['mean_w_z_error']:.3f} / {s['max_w_z_error']:.3f} |")  # fmt: skip
+          f"| {s['mean_w_z_error']:.3f} / {s['max_w_z_error']:.3f} | {contact} |")  # fmt: skip
   return 0
 
 

@@ -154,6 +154,9 @@ class Play:
   """Every geom's sliding friction times this."""
   base_mass_add: float = 0.0
   """kg added to the robot's base."""
+  collision: str = "primitives"
+  """The robot's colliders: primitives (the fitted capsules and boxes it was trained with) or meshes
+  (its package's collision meshes, as convex hulls; the feet keep their spheres)."""
   push: float = 0.0
   """Horizontal velocity kick along +y at --push-at-s, m/s (0: none)."""
   push_at_s: float = 5.0
@@ -463,7 +466,7 @@ def run_play(args: Play) -> None:
       raise ValueError(f"--{name.replace('_', '-')} must be a finite number > 0, got {v}")
   if not (math.isfinite(args.push) and all(map(math.isfinite, args.command))):
     raise ValueError("--push and --command must be finite")
-  variant = Variant(args.timestep, args.friction_scale, args.base_mass_add)
+  variant = Variant(args.timestep, args.friction_scale, args.base_mass_add, args.collision)
   variant.validate()
   policy = OnnxPolicy(args.policy)
   side_path = args.sidecar or str(pathlib.Path(args.policy).with_suffix(".json"))

@@ -4,7 +4,8 @@ registry imports torch; only the tracker's base-velocity helper, shared with the
 
 `MujocoPlayer` rebuilds the task's robot model from the sidecar (the task and its stored config,
 through the robot package), optionally as a variant (another physics timestep with the decimation
-that keeps the control period, a friction scale, a heavier base), computes the observation itself
+that keeps the control period, the robot package's collision meshes instead of the fitted
+primitives, a friction scale, a heavier base), computes the observation itself
 block by block from MjData as the sidecar lays it out, and applies the actions as the sidecar says
 (PD targets q_0 + scale * clip(a)). `Tracker` turns a rollout's base states into the tracking
 figures the report compares with MuJoCo-Warp's.
@@ -33,8 +34,15 @@ class Variant:
   """Every geom's sliding friction times this."""
   base_mass_add: float = 0.0
   """kg added to the base body."""
+  collision: str = "primitives"
+  """The robot's colliders (robots/spec.py's SimOptions.collision): `primitives` as trained, or
+  `meshes`, the robot package's collision geometry."""
 
   def validate(self) -> None:
+    from catwarp.robots.spec import COLLISIONS
+
+    if self.collision not in COLLISIONS:
+      raise ValueError(f"--collision must be one of {', '.join(COLLISIONS)}, got {self.collision!r}")
     if self.timestep is not None and not (math.isfinite(self.timestep) and self.timestep > 0):
       raise ValueError(f"--timestep must be a finite number > 0 s, got {self.timestep}")
     if not (math.isfinite(self.friction_scale) and self.friction_scale > 0):
@@ -44,6 +52,8 @@ class Variant:
 
   def label(self) -> str:
     parts = [f"dt {1e3 * self.timestep:g} ms" if self.timestep else "as trained"]
+    if self.collision != "primitives":
+      parts.append(f"{self.collision} colliders")
     if self.friction_scale != 1.0:
       parts.append(f"friction x{self.friction_scale:g}")
     if self.base_mass_add:
@@ -57,7 +67,8 @@ def build_model(side: Sidecar, variant: Variant = Variant()) -> tuple[mujoco.MjM
 
   raw = side.raw
   entry = task_entry(raw["task"])
-  task = entry.build(entry.config_from_dict(raw["task_config"]))
+  robot = {"robot": {"collision": variant.collision}} if variant.collision != "primitives" else {}
+  task = entry.build(entry.config_from_dict(raw["task_config"], **robot))
   mjm = copy.deepcopy(task.build_model())  # robots cache their models: a variant edits its own copy
   period = float(raw["timing"]["control_period_s"])
   decimation = int(raw["timing"]["decimation"])
@@ -121,6 +132,12 @@ class MujocoPlayer:
     self.phase_offsets = np.asarray(gait["phase_offsets"], np.float64)
     self.blocks = [(b["name"], b["offset"], b["size"], b["scale"]) for b in raw["observation"]["blocks"]]
     self.nobs = int(raw["observation"]["size"])
+    from catwarp.robots.spec import ROBOT_GROUP
+
+    self.body_geoms = np.array(
+      [m.geom_group[g] == ROBOT_GROUP and "_foot_" not in m.geom(g).name for g in range(m.ngeom)]
+    )
+    """(ngeom,) the robot's colliders other than its feet: what a collider variant changes."""
     self.command = np.zeros(3)
     self.reset()
 
@@ -134,6 +151,7 @@ class MujocoPlayer:
     mujoco.mj_forward(self.mjm, self.data)
     self.phase = float(phase)
     self.last_action = np.zeros(len(self.joints))
+    self.body_contact_s = 0.0
     self.command = np.asarray(command, np.float64)
 
   def observe(self) -> np.ndarray:
@@ -159,8 +177,11 @@ class MujocoPlayer:
     ctrl = self.default_ctrl.copy()
     ctrl[self.act_ids] += self.scale * a[self.act_index]
     self.data.ctrl[:] = ctrl
+    d = self.data
     for _ in range(self.decimation):
-      mujoco.mj_step(self.mjm, self.data)
+      mujoco.mj_step(self.mjm, d)
+      if d.ncon and self.body_geoms[d.contact.geom[: d.ncon]].any():
+        self.body_contact_s += self.mjm.opt.timestep
     self.phase = (self.phase + self.phase_step) % 1.0
     self.last_action = a
     return a
@@ -225,7 +246,8 @@ class Tracker:
 def play(player: MujocoPlayer, command, seconds: float, push: float = 0.0, push_at_s: float | None = None,
          on_step=None) -> dict:  # fmt: skip
   """One rollout of `seconds` at `command`, with a horizontal push of `push` m/s along +y at push_at_s;
-  its Tracker figures. on_step(player) after every control period (a video's frame)."""
+  its Tracker figures and `body_contact_s`, the time (until a fall) during which a collider of the robot
+  other than its feet touched anything. on_step(player) after every control period (a video's frame)."""
   cfg = player.side.raw.get("task_config", {})
   loco = next((v for v in cfg.values() if isinstance(v, dict) and "fall_height" in v), {})
   tracker = Tracker(np.asarray([command], np.float64), loco.get("fall_height", 0.35), loco.get("fall_gravity_z", -0.5),
@@ -233,15 +255,18 @@ def play(player: MujocoPlayer, command, seconds: float, push: float = 0.0, push_
   player.reset(command)
   steps = int(round(seconds / player.control_period))
   push_step = None if push_at_s is None else int(round(push_at_s / player.control_period))
+  contact = 0.0
   for k in range(steps):
     if k == push_step:
       player.data.qvel[1] += push
     player.step()
     qpos, qvel = player.base_state()
     tracker.add(qpos[None], qvel[None])
+    if not tracker.fell[0]:
+      contact = player.body_contact_s
     if on_step is not None:
       on_step(player)
-  return tracker.result()[0]
+  return {**tracker.result()[0], "body_contact_s": contact}
 
 
 RENDER_SCRIPT = """

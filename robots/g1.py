@@ -98,7 +98,8 @@ def build_visuals() -> mujoco.MjModel:
 
 
 def build_spec(opts: G1Options = G1Options()) -> mujoco.MjSpec:
-  """G1 as an MjSpec: free base, primitive colliders, PD actuators, IMU, `stand` keyframe."""
+  """G1 as an MjSpec: free base, colliders (fitted primitives, or with `opts.collision` "meshes"
+  the URDF's collision geometry), foot spheres, PD actuators, IMU, `stand` keyframe."""
   path = urdf_path()
   spec = mujoco.MjSpec.from_string(robot_spec.urdf_with_free_base(path, PELVIS, MESH_PREFIX))
   spec.compiler.discardvisual = False  # visual meshes carry the shape we fit capsules to
@@ -111,10 +112,12 @@ def build_spec(opts: G1Options = G1Options()) -> mujoco.MjSpec:
       foot_points.setdefault(with_meshes.body(with_meshes.geom_bodyid[g]).name, []).append(
         with_meshes.geom_pos[g].copy()
       )
-  with_visuals = build_visuals()
-  robot_spec.strip_geometry(spec)
-  robot_spec.add_capsule_colliders(spec, with_meshes, skip=FEET + UPPER_BODY)
-  robot_spec.add_covering_colliders(spec, with_visuals, UPPER_BODY, UPPER_BODY_TOL)
+  if opts.collision == "meshes":  # the URDF's collision meshes, and its shoulder cylinders
+    robot_spec.keep_package_colliders(spec, skip=FEET)
+  else:
+    robot_spec.strip_geometry(spec)
+    robot_spec.add_capsule_colliders(spec, with_meshes, skip=FEET + UPPER_BODY)
+    robot_spec.add_covering_colliders(spec, build_visuals(), UPPER_BODY, UPPER_BODY_TOL)
   bodies = {b.name: b for b in spec.bodies}
   for name, pts in foot_points.items():
     # lift the larger sphere so that the sole stays where the URDF puts it

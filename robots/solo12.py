@@ -59,22 +59,14 @@ def _foot_ball(verts: np.ndarray) -> tuple[np.ndarray, float]:
   return (lo + hi) / 2, float((hi - lo).max() / 2)
 
 
-def build_spec(opts: SimOptions = SimOptions()) -> mujoco.MjSpec:
-  """Solo-12 as an MjSpec: free base, primitive colliders, one sphere per foot, PD actuators, `stand`."""
-  path = urdf_path()
-  spec = mujoco.MjSpec.from_string(robot_spec.urdf_with_free_base(path, BASE, MESH_PREFIX))
-  spec.compiler.discardvisual = False
-  spec.compiler.fusestatic = False  # the FOOT links are fixed children: keep them as bodies
-  with_meshes = spec.compile()
-  points = robot_spec.mesh_points_by_body(with_meshes)
-  by_name = {with_meshes.body(b).name: v for b, v in points.items()}
-  robot_spec.strip_geometry(spec)
+def _add_primitive_colliders(spec: mujoco.MjSpec, with_meshes: mujoco.MjModel, by_name: dict[str, np.ndarray]) -> None:
+  """The `primitives` collider set: a box on the base, capsules fitted to the shoulders and upper
+  legs, shins that stop short of the feet, one sphere per foot fitted to its ball."""
   bodies = {b.name: b for b in spec.bodies}
-
   lo, hi = by_name[BASE].min(0), by_name[BASE].max(0)
   bodies[BASE].add_geom(
     name=f"{BASE}_collider", type=mujoco.mjtGeom.mjGEOM_BOX, pos=(lo + hi) / 2, size=(hi - lo) / 2,
-    contype=0, conaffinity=1, group=1, rgba=[0.7, 0.7, 0.75, 1], mass=0, density=0,
+    **robot_spec.COLLIDER,
   )  # fmt: skip
   robot_spec.add_capsule_colliders(spec, with_meshes, skip=(BASE, *FEET, *(f"{leg}_LOWER_LEG" for leg in LEGS)))
   for leg in LEGS:
@@ -89,8 +81,29 @@ def build_spec(opts: SimOptions = SimOptions()) -> mujoco.MjSpec:
     end = ball + axis * (radius + r + 0.005)
     bodies[f"{leg}_LOWER_LEG"].add_geom(
       name=f"{leg}_LOWER_LEG_collider", type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=np.concatenate([end, other]),
-      size=[r, 0, 0], contype=0, conaffinity=1, group=1, rgba=[0.7, 0.7, 0.75, 1], mass=0, density=0,
+      size=[r, 0, 0], **robot_spec.COLLIDER,
     )  # fmt: skip
+
+
+def build_spec(opts: SimOptions = SimOptions()) -> mujoco.MjSpec:
+  """Solo-12 as an MjSpec: free base, colliders (fitted primitives, or with `opts.collision` "meshes"
+  the URDF's collision meshes), one sphere per foot, PD actuators, `stand`."""
+  path = urdf_path()
+  spec = mujoco.MjSpec.from_string(robot_spec.urdf_with_free_base(path, BASE, MESH_PREFIX))
+  spec.compiler.discardvisual = False
+  spec.compiler.fusestatic = False  # the FOOT links are fixed children: keep them as bodies
+  with_meshes = spec.compile()
+  points = robot_spec.mesh_points_by_body(with_meshes)
+  by_name = {with_meshes.body(b).name: v for b, v in points.items()}
+  bodies = {b.name: b for b in spec.bodies}
+  if opts.collision == "meshes":  # the URDF's collision meshes; the feet keep their spheres
+    robot_spec.keep_package_colliders(spec, skip=FEET)
+    for leg in LEGS:
+      center, radius = _foot_ball(by_name[f"{leg}_FOOT"])
+      robot_spec.add_foot_spheres(bodies[f"{leg}_FOOT"], leg, [center], radius)
+  else:
+    robot_spec.strip_geometry(spec)
+    _add_primitive_colliders(spec, with_meshes, by_name)
   robot_spec.add_pd_actuators(spec, LIMITS, lambda j: GAINS, lambda j: j)
   robot_spec.finish(spec, opts, DEFAULT_POSE)
   return spec

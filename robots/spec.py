@@ -14,6 +14,14 @@ import numpy as np
 
 from catwarp.robots.urdf import JointLimits
 
+COLLISIONS = ("primitives", "meshes")
+"""The collider sets a robot can be built with (SimOptions.collision)."""
+ROBOT_GROUP = 1
+"""The geom group of every robot collider (the viewer's `Show collision` draws this group)."""
+COLLIDER = dict(contype=0, conaffinity=1, group=ROBOT_GROUP, rgba=[0.7, 0.7, 0.75, 1], mass=0, density=0)
+"""What every collider of a robot's body but its feet is: it touches the ground (contype 1) and
+props, never the robot itself, and adds no mass (the URDF's inertials hold it)."""
+
 
 @dataclasses.dataclass(frozen=True)
 class SimOptions:
@@ -27,11 +35,18 @@ class SimOptions:
   """Line-search iterations per solver iteration."""
   floor: bool = True
   """Add a flat ground plane."""
+  collision: str = "primitives"
+  """The robot's colliders: `primitives` (capsules and boxes fitted to its meshes: what the tasks
+  train with) or `meshes` (the robot package's own collision geometry, meshes colliding as their
+  convex hulls; the feet keep their spheres): a sim-to-sim variant."""
 
   def validate(self) -> None:
     from catwarp.config import require, require_finite
 
     require_finite(self, "robot")
+    require(
+      self.collision in COLLISIONS, "robot", "collision", f"must be one of {', '.join(COLLISIONS)}", self.collision
+    )
     require(self.timestep > 0, "robot", "timestep", "must be > 0", self.timestep)
     for name in ("iterations", "ls_iterations"):
       require(getattr(self, name) >= 1, "robot", name, "must be >= 1", getattr(self, name))
@@ -114,7 +129,7 @@ def add_capsule_colliders(spec: mujoco.MjSpec, with_meshes: mujoco.MjModel, skip
     body = spec.worldbody if bid == 0 else bodies[name]
     body.add_geom(
       name=f"{name}_collider", type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=np.concatenate([a, b]), size=[r, 0, 0],
-      contype=0, conaffinity=1, group=1, rgba=[0.7, 0.7, 0.75, 1], mass=0, density=0,
+      **COLLIDER,
     )  # fmt: skip
 
 
@@ -208,7 +223,7 @@ def add_covering_colliders(spec: mujoco.MjSpec, with_visuals: mujoco.MjModel, li
         continue
       made.append(covering_primitive(verts, tol))
     for i, prim in enumerate(made):
-      common = dict(name=f"{link}_collider_{i}", contype=0, conaffinity=1, group=1, rgba=[0.7, 0.7, 0.75, 1], mass=0, density=0)  # fmt: skip
+      common = dict(name=f"{link}_collider_{i}", **COLLIDER)
       if prim.kind == "capsule":
         bodies[link].add_geom(
           type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=prim.fromto, size=[prim.radius, 0, 0], **common
@@ -217,6 +232,23 @@ def add_covering_colliders(spec: mujoco.MjSpec, with_visuals: mujoco.MjModel, li
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, prim.rot.flatten())
         bodies[link].add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=prim.pos, quat=quat, size=prim.half, **common)
+
+
+def keep_package_colliders(spec: mujoco.MjSpec, skip: Iterable[str] = ()) -> None:
+  """The `meshes` collider set: the geoms the URDF's `<collision>` elements gave (meshes, which
+  MuJoCo collides as their convex hulls, and its primitives), each made a COLLIDER named
+  `{body}_collider_{i}`; those of the bodies in `skip` (the feet: the builder adds their spheres)
+  are deleted. Call it where the primitive set strips the geometry (strip_geometry)."""
+  skip, count = set(skip), {}
+  for geom in list(spec.geoms):
+    body = geom.parent.name
+    if body in skip:
+      spec.delete(geom)
+      continue
+    i = count[body] = count.get(body, -1) + 1
+    geom.name = f"{body}_collider_{i}"
+    for key, value in COLLIDER.items():
+      setattr(geom, key, value)
 
 
 FOOT_FRICTION = (1.0, 0.005, 0.0001)
@@ -228,7 +260,7 @@ def add_foot_spheres(body: mujoco.MjsBody, name: str, centers: Iterable[np.ndarr
   for i, p in enumerate(centers):
     body.add_geom(
       name=f"{name}_foot_{i}", type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=np.asarray(p), size=[radius, 0, 0],
-      contype=2, conaffinity=3, friction=list(FOOT_FRICTION), group=1, rgba=[0.2, 0.6, 0.9, 1], density=0,
+      contype=2, conaffinity=3, friction=list(FOOT_FRICTION), group=ROBOT_GROUP, rgba=[0.2, 0.6, 0.9, 1], density=0,
     )  # fmt: skip
 
 

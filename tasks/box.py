@@ -144,6 +144,8 @@ class BoxTask(LeggedTask, Targeted):
                name: str = "box"):  # fmt: skip
     box.validate()
     super().__init__(description, loco, robot, name, joints=description.policy_joints + arms.joints)
+    require(self.robot.collision == "primitives", "robot", "collision",
+            "must be primitives for a box task (its hand sensors sit on the fitted rubber hands)", self.robot.collision)  # fmt: skip
     self.arms, self.box_cfg = arms, box
     self.obs_layout = self.proprio_layout + box_k.observation_layout()
     self.critic_layout = (

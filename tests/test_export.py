@@ -127,6 +127,33 @@ def test_the_walking_policy_walks_in_mujoco_c(exported):
   assert G1.build_model(G1.options()).opt.timestep == 0.005  # the robot's cached model is left as it was
   r = play(fine, (0.5, 0.0, 0.0), 4.0)
   assert not r["fell"] and abs(r["mean_velocity"][0] - 0.5) < 0.1
+  meshes = MujocoPlayer(Sidecar.load(side_path), OnnxPolicy(model), Variant(collision="meshes"))
+  assert mujoco.mjtGeom.mjGEOM_MESH in meshes.mjm.geom_type and meshes.body_geoms.sum() == 28
+  r = play(meshes, (0.5, 0.0, 0.0), 4.0)
+  assert not r["fell"] and abs(r["mean_velocity"][0] - 0.5) < 0.1 and r["body_contact_s"] == 0.0
+  for player in (meshes, fine):  # sunk 0.3 m: shins and knees in the floor count, the feet alone did not
+    player.reset()
+    player.data.qpos[2] -= 0.3
+    player.step()
+    assert player.body_contact_s == pytest.approx(player.control_period)
+
+
+def test_mujoco_warp_steps_the_mesh_collider_model_and_a_box_task_refuses_it():
+  import dataclasses
+
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.robots.g1 import G1Options
+  from catwarp.tasks import make_task
+
+  env = Env(make_task("g1-flat", robot=G1Options(collision="meshes")), EnvConfig(nworld=2, device="cpu"))
+  assert mujoco.mjtGeom.mjGEOM_MESH in env.mjm.geom_type
+  rng = np.random.default_rng(0)
+  for _ in range(10):
+    env.step(torch.from_numpy(rng.normal(0, 0.5, (2, env.task.num_actions)).astype(np.float32)))
+  assert np.isfinite(env.d.qpos.numpy()).all() and (env.d.qpos.numpy()[:, 2] > 0.5).all()
+  with pytest.raises(ValueError, match="--robot.collision must be primitives for a box task"):
+    make_task("g1-box", robot=dataclasses.replace(G1Options(), collision="meshes"))
 
 
 def test_export_and_play_on_the_command_line(tmp_path, capsys):
@@ -141,6 +168,7 @@ def test_export_and_play_on_the_command_line(tmp_path, capsys):
     (["--policy", str(tmp_path / "policy.onnx"), "--seconds", "-1"], "--seconds must be a finite number > 0"),
     (["--policy", str(tmp_path / "policy.onnx"), "--friction-scale", "0"], "--friction-scale must be"),
     (["--policy", str(tmp_path / "policy.onnx"), "--backend", "isaac"], "--backend must be mujoco"),
+    (["--policy", str(tmp_path / "policy.onnx"), "--collision", "hulls"], "--collision must be one of primitives"),
   ]:
     assert main(["play", *args]) == 2
     assert message in capsys.readouterr().err

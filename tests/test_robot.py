@@ -1,7 +1,10 @@
-"""The G1 built with MjSpec against its URDF."""
+"""The G1 and Solo-12 built with MjSpec against their URDFs."""
+
+import pathlib
 
 import mujoco
 import numpy as np
+import pytest
 
 from catwarp.robots import g1
 from catwarp.robots import urdf as urdf_io
@@ -169,3 +172,50 @@ def test_covering_primitives_of_hand_made_point_clouds():
   cap = covering_primitive(rod, tol=0.01)
   assert cap.kind == "capsule" and cap.distance(rod).max() <= 0.01 + 1e-9 and 0.02 <= cap.radius <= 0.03
   assert cap.volume < 1.3 * np.pi * 0.03**2 * 0.3
+
+
+@pytest.mark.parametrize("robot", ["g1", "solo12"])
+def test_the_mesh_collider_set_is_the_urdfs_collision_geometry(robot):
+  """--robot.collision meshes: outside the feet, one collider per `<collision>` element of the URDF
+  (its meshes by file, its cylinders), each a robot collider like the fitted ones; the feet's
+  spheres, the masses, the keyframe and the actuators are the primitive model's."""
+  import dataclasses
+  import re
+
+  from catwarp.robots import solo12
+  from catwarp.robots import spec as robot_spec
+  from catwarp.robots.g1 import G1
+  from catwarp.robots.solo12 import SOLO12
+
+  desc = {"g1": G1, "solo12": SOLO12}[robot]
+  path = {"g1": g1.urdf_path, "solo12": solo12.urdf_path}[robot]()
+  prim = desc.build_model(desc.options())
+  m = desc.build_model(dataclasses.replace(desc.options(), collision="meshes"))
+  want = []  # the URDF's collision elements outside the feet: ("mesh", file stem) or (kind, "")
+  for link, body in re.findall(r'<link name="([^"]+)">(.*?)</link>', path.read_text(), re.S):
+    if link in desc.feet:
+      continue
+    for col in re.findall(r"<collision>(.*?)</collision>", body, re.S):
+      kind, attrs = re.search(r"<(mesh|box|cylinder|sphere)\b([^>]*)>", col).groups()
+      stem = pathlib.Path(re.search(r'filename="([^"]+)"', attrs).group(1)).stem if kind == "mesh" else ""
+      want.append((kind, stem))
+  kinds = {int(mujoco.mjtGeom.mjGEOM_MESH): "mesh", int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinder",
+           int(mujoco.mjtGeom.mjGEOM_BOX): "box", int(mujoco.mjtGeom.mjGEOM_SPHERE): "sphere"}  # fmt: skip
+  body_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] != 0 and "_foot_" not in m.geom(g).name]
+  got = [(kinds[int(m.geom_type[g])], m.mesh(m.geom_dataid[g]).name if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH else "")
+         for g in body_geoms]  # fmt: skip
+  assert sorted(got) == sorted(want) and any(k == "mesh" for k, _ in got)
+  for g in body_geoms:
+    assert (m.geom_contype[g], m.geom_conaffinity[g], m.geom_group[g]) == (0, 1, robot_spec.ROBOT_GROUP)
+  feet = lambda model: [(model.geom(g).name, *model.geom_pos[g], model.geom_size[g][0], model.geom_bodyid[g])  # noqa: E731
+                        for g in range(model.ngeom) if "_foot_" in model.geom(g).name]  # fmt: skip
+  assert feet(m) == feet(prim)
+  for name in ("body_mass", "body_inertia", "body_ipos", "key_qpos", "key_ctrl", "actuator_gainprm", "actuator_biasprm",
+               "actuator_forcerange", "dof_armature", "jnt_range"):  # fmt: skip
+    np.testing.assert_array_equal(getattr(m, name), getattr(prim, name), err_msg=name)
+  d = mujoco.MjData(m)
+  mujoco.mj_resetDataKeyframe(m, d, 0)
+  mujoco.mj_forward(m, d)
+  assert d.ncon == 0  # standing 2 mm above the floor on its foot spheres, as the primitive model
+  with pytest.raises(ValueError, match="--robot.collision must be one of primitives, meshes"):
+    dataclasses.replace(desc.options(), collision="hulls").validate()
