@@ -5,10 +5,14 @@ way (catwarp.sim2sim.Tracker on the base state); MuJoCo C also reports how long 
 the feet touched anything (`body_contact_s`), the one contact a collider variant can change.
 
   python bench/sim2sim.py --checkpoint tests/data/g1_flat_walking/model.pt --out bench/results/sim2sim
+  python bench/sim2sim.py --checkpoint runs/g1-rough-<stamp> --tile stairs_up:3 --out bench/results/sim2sim_rough
 
 Exports the checkpoint (catwarp/export.py) into OUT, then runs every case for --seconds: MuJoCo-Warp
 with one world per case (every robot from the keyframe on heading 0, phase 0, as the MuJoCo C player
-starts), MuJoCo C one case after the other. Writes OUT/sim2sim.json and prints a markdown table.
+starts), MuJoCo C one case after the other. With --tile KIND:LEVEL (a terrain task's policy) every
+case runs from that tile's centre, in MuJoCo-Warp on the nominal robot (no training pushes, no
+randomisation, no actor noise) and in MuJoCo C on the same tiles, falls judged above the ground.
+Writes OUT/sim2sim.json and prints a markdown table.
 """
 
 from __future__ import annotations
@@ -21,17 +25,23 @@ import time
 import numpy as np
 
 
-def warp_rows(checkpoint: str, cases, seconds: float, push_at_s: float, device: str) -> list[dict]:
+def warp_rows(
+  checkpoint: str, cases, seconds: float, push_at_s: float, device: str, tile: str | None = None
+) -> list[dict]:
   import torch
 
   from catwarp.evaluate import env_and_policy_from_checkpoint
-  from catwarp.sim2sim import Tracker
+  from catwarp.sim2sim import GroundProbe, Tracker
   from catwarp.tasks.legged import LocomotionConfig
 
   def start_like_the_player(cfg):
     parts = {f.name: dataclasses.replace(v, yaw_range=0.0, joint_noise=0.0) for f in dataclasses.fields(cfg)
              if isinstance(v := getattr(cfg, f.name), LocomotionConfig)}  # fmt: skip
-    return dataclasses.replace(cfg, **parts)
+    nominal = {}  # a terrain task's robot as the player's: no training pushes, randomisation or actor noise
+    if hasattr(cfg, "randomize"):
+      nominal = dict(pushes=dataclasses.replace(cfg.pushes, mode="off"), randomize=dataclasses.replace(cfg.randomize, enabled=False),
+                     observation=dataclasses.replace(cfg.observation, noise=False))  # fmt: skip
+    return dataclasses.replace(cfg, **parts, **nominal)
 
   env, policy = env_and_policy_from_checkpoint(checkpoint, len(cases), device, edit=start_like_the_player,
                                                episode_length_s=seconds + 5.0)  # fmt: skip
@@ -39,13 +49,26 @@ def warp_rows(checkpoint: str, cases, seconds: float, push_at_s: float, device: 
   commands = np.array([c.command for c in cases], np.float32)
   task.set_commands(env.io, commands)
   env.set_progress(1.0)
+  probe = GroundProbe(env.mjm) if tile else None
+  if tile:  # every world on the tile, moved to its centre as the player spawns
+    from catwarp.sim2sim import tile_index
+
+    t = tile_index(task.grid, tile)
+    task.set_tiles(env.io, np.full(len(cases), t // task.grid.ncol), np.full(len(cases), t % task.grid.ncol))
   env.reset()
   with env.scoped():
+    if tile:
+      centre = task.grid.tile_centres()[t].astype(np.float64)
+      qpos, key = env.d.qpos.numpy(), env.mjm.key_qpos[0]
+      qpos[:, :2] = centre + key[:2]
+      qpos[:, 2] = key[2] + probe.height(*(centre + key[:2]))
+      env.d.qpos.assign(qpos)
+      task.spawn_origin.assign(np.tile(centre.astype(np.float32), (len(cases), 1)))
     task.phase.zero_()
     task.observe(env.io, only_reset=False)
   loco = task.cfg
   tracker = Tracker(commands.astype(np.float64), loco.fall_height, loco.fall_gravity_z, dt=env.policy_dt)
-  obs = env.view("obs")
+  obs, done, timeout = env.view("obs"), env.view("done"), env.view("timeout")
   pushes = np.array([c.push for c in cases])
   push_step = int(round(push_at_s / env.policy_dt))
   for k in range(int(round(seconds / env.policy_dt))):
@@ -57,14 +80,19 @@ def warp_rows(checkpoint: str, cases, seconds: float, push_at_s: float, device: 
     with torch.no_grad():
       env.step(policy.mu(obs))
     with env.scoped():
-      tracker.add(env.d.qpos.numpy()[:, :7].astype(np.float64), env.d.qvel.numpy()[:, :6].astype(np.float64))
+      qpos = env.d.qpos.numpy()[:, :7].astype(np.float64)
+      ground = np.array([probe.height(*q[:2]) for q in qpos]) if tile else 0.0
+      fell = (done.cpu().numpy() > 0) & (timeout.cpu().numpy() == 0)  # a fall: its state is already the reset's
+      tracker.add(qpos, env.d.qvel.numpy()[:, :6].astype(np.float64), ground, ended=fell)
   return tracker.result()
 
 
-def mujoco_rows(model, side, variant, cases, seconds: float, push_at_s: float) -> list[dict]:
+def mujoco_rows(model, side, variant, cases, seconds: float, push_at_s: float, tile: str | None = None) -> list[dict]:
   from catwarp.sim2sim import MujocoPlayer, OnnxPolicy, play
 
   player = MujocoPlayer(side, OnnxPolicy(model), variant)
+  if tile:
+    player.set_tile(tile)
   return [play(player, c.command, seconds, c.push, push_at_s if c.push else None) for c in cases]
 
 
@@ -87,6 +115,7 @@ def main(argv=None) -> int:
   p.add_argument("--seconds", type=float, default=10.0)
   p.add_argument("--push-at-s", type=float, default=5.0)
   p.add_argument("--device", default="cpu", help="MuJoCo-Warp's device")
+  p.add_argument("--tile", default=None, help="KIND:LEVEL: run every case from this tile (a terrain task's policy)")
   args = p.parse_args(argv)
   import mujoco
   import warp as wp
@@ -116,9 +145,9 @@ def main(argv=None) -> int:
   for name, variant in backends:
     t0 = time.perf_counter()
     if variant is None:
-      rows = warp_rows(args.checkpoint, cases, args.seconds, args.push_at_s, args.device)
+      rows = warp_rows(args.checkpoint, cases, args.seconds, args.push_at_s, args.device, args.tile)
     else:
-      rows = mujoco_rows(model, side, variant, cases, args.seconds, args.push_at_s)
+      rows = mujoco_rows(model, side, variant, cases, args.seconds, args.push_at_s, args.tile)
     results.append({"backend": name, "variant": dataclasses.asdict(variant) if variant else None,
                     "summary": summary(rows, cases), "wall_s": time.perf_counter() - t0,
                     "cases": [{"name": c.name, "push": c.push, **r} for c, r in zip(cases, rows)]})  # fmt: skip
@@ -128,7 +157,7 @@ def main(argv=None) -> int:
   payload = {
     "device": args.device, "date": time.strftime("%Y-%m-%d %H:%M"), "checkpoint": args.checkpoint,
     "versions": {"mujoco": mujoco.__version__, "warp": wp.__version__}, "seconds": args.seconds,
-    "push_at_s": args.push_at_s, "control_period_s": period, "settle_s": 1.0, "results": results,
+    "push_at_s": args.push_at_s, "control_period_s": period, "settle_s": 1.0, "tile": args.tile, "results": results,
   }  # fmt: skip
   write_json(out / "sim2sim.json", payload)
   print(

@@ -157,6 +157,9 @@ class Play:
   collision: str = "primitives"
   """The robot's colliders: primitives (the fitted capsules and boxes it was trained with) or meshes
   (its package's collision meshes, as convex hulls; the feet keep their spheres)."""
+  tile: str | None = None
+  """KIND:LEVEL (e.g. stairs_up:3): start on this tile of a terrain task's grid (g1-rough), falls
+  judged by the height above the ground; None: the task's own start (flat ground: the origin)."""
   push: float = 0.0
   """Horizontal velocity kick along +y at --push-at-s, m/s (0: none)."""
   push_at_s: float = 5.0
@@ -477,11 +480,16 @@ def run_play(args: Play) -> None:
       raise ValueError(f"--video {args.video}: name a .gif or an .mp4 file")
     writable_file(pathlib.Path(args.video), "--video")
   player = MujocoPlayer(side, policy, variant)
+  if args.tile is not None:
+    player.set_tile(args.tile)
   states: list = []
   on_step = (lambda p: states.append(p.data.qpos.copy())) if args.video else None
   result = play(player, args.command, args.seconds, args.push, args.push_at_s if args.push else None, on_step)
   print(
-    json.dumps({"backend": "mujoco", "variant": variant.label(), "decimation": player.decimation, **result}, indent=2)
+    json.dumps(
+      {"backend": "mujoco", "variant": variant.label(), "tile": args.tile, "decimation": player.decimation, **result},
+      indent=2,
+    )  # fmt: skip
   )
   if args.video is not None:
     from catwarp.sim2sim import render_video

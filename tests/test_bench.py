@@ -485,3 +485,44 @@ def test_gpu_caches_pack_and_unpack_round_trip(tmp_path):
   assert {str(p.relative_to(dst)): p.read_bytes() for p in dst.rglob("*") if p.is_file()} == files
   bad = sh("unpack", str(tmp_path / "none"), root=dst)
   assert bad.returncode == 2 and bad.stderr.strip() == f"gpu_caches: no kcache.part-* in {tmp_path / 'none'}"
+
+
+@pytest.mark.slow
+def test_sim2sim_bench_on_flat_ground_and_on_a_tile(tmp_path):
+  """bench/sim2sim.py's table: every backend and case in the JSON; on a terrain task's tile an
+  untrained policy falls in MuJoCo-Warp as in MuJoCo C (its falls come from the env's done flags:
+  a fallen world's state is already its reset's)."""
+  s2s = _bench_module("sim2sim")
+  assert (
+    s2s.main(["--checkpoint", str(WALKING_G1), "--seconds", "1.5", "--push-at-s", "1", "--out", str(tmp_path / "flat")])
+    == 0
+  )
+  flat = json.loads((tmp_path / "flat" / "sim2sim.json").read_text())
+  names = [r["backend"] for r in flat["results"]]
+  assert names[0] == "MuJoCo-Warp" and "MuJoCo C, as trained, mesh colliders" in names and len(names) == 7
+  for r in flat["results"]:
+    assert len(r["cases"]) == 13 and r["summary"]["grid_falls"] == 0
+    assert (r["summary"]["body_contact_s"] is None) == (r["backend"] == "MuJoCo-Warp")
+  tiny = ["--env.nworld", "4", "--env.device", "cpu", "--ppo.horizon", "4", "--ppo.minibatch-size", "8", "--ppo.epochs", "1",
+          "--ppo.actor-hidden", "16", "--ppo.critic-hidden", "16", "--run.no-console", "--run.max-iterations", "1",
+          "--run.log-dir", str(tmp_path / "runs"), "--terrain.kinds", "slope", "stairs_up", "--terrain.levels", "3",
+          "--terrain.tile-size", "2.0", "--terrain.platform", "0.5", "--terrain.border", "1.0"]  # fmt: skip
+  assert main(["train", "g1-rough", *tiny]) == 0
+  (run,) = (tmp_path / "runs").iterdir()
+  args = [
+    "--checkpoint",
+    str(run),
+    "--seconds",
+    "2",
+    "--push-at-s",
+    "1",
+    "--tile",
+    "stairs_up:2",
+    "--out",
+    str(tmp_path / "rough"),
+  ]
+  assert s2s.main(args) == 0
+  rough = json.loads((tmp_path / "rough" / "sim2sim.json").read_text())
+  assert rough["tile"] == "stairs_up:2"
+  warp, c = rough["results"][0]["summary"], rough["results"][1]["summary"]
+  assert warp["grid_falls"] == c["grid_falls"] == 10  # an untrained policy: every case falls in both

@@ -1,6 +1,7 @@
 """catwarp export and the MuJoCo C player: ONNX against torch, the sidecar, the observation that
 MuJoCo C computes against MuJoCo-Warp's on the same state, and the kept walking policy in MuJoCo C."""
 
+import dataclasses
 import json
 
 import mujoco
@@ -91,8 +92,6 @@ def _same_state(env, player, w=0):
 def test_the_observation_in_mujoco_c_is_mujoco_warps(task_name, tmp_path):
   """On the same state, the observation MuJoCo C's player computes is the one MuJoCo-Warp's
   kernels wrote (g1-rough's actor is blind, its height scan the critic's: compared noise-free)."""
-  import dataclasses
-
   from catwarp.config import EnvConfig
   from catwarp.env import Env
   from catwarp.tasks import make_task
@@ -139,8 +138,6 @@ def test_the_walking_policy_walks_in_mujoco_c(exported):
 
 
 def test_mujoco_warp_steps_the_mesh_collider_model_and_a_box_task_refuses_it():
-  import dataclasses
-
   from catwarp.config import EnvConfig
   from catwarp.env import Env
   from catwarp.robots.g1 import G1Options
@@ -169,6 +166,10 @@ def test_export_and_play_on_the_command_line(tmp_path, capsys):
     (["--policy", str(tmp_path / "policy.onnx"), "--friction-scale", "0"], "--friction-scale must be"),
     (["--policy", str(tmp_path / "policy.onnx"), "--backend", "isaac"], "--backend must be mujoco"),
     (["--policy", str(tmp_path / "policy.onnx"), "--collision", "hulls"], "--collision must be one of primitives"),
+    (
+      ["--policy", str(tmp_path / "policy.onnx"), "--tile", "slope:1"],
+      "--tile slope:1: the policy's task (g1-flat) has no terrain",
+    ),
   ]:
     assert main(["play", *args]) == 2
     assert message in capsys.readouterr().err
@@ -193,3 +194,59 @@ def test_play_renders_a_video_offscreen(tmp_path, capsys):
   assert im.size == (480, 360) and im.n_frames == 10  # 0.4 s at 25 frames per second
   frame = np.asarray(im.convert("RGB"), np.int16)
   assert frame.std() > 5  # a scene, not a blank image
+
+
+def test_terrain_in_mujoco_c_the_ground_by_rays_and_the_spawn_as_in_mujoco_warp():
+  """On g1-rough's tiles the player's ray casts meet MuJoCo-Warp's ground query at the heightfield
+  vertices (where MuJoCo's triangles and the query's bilinear patches agree), a world spawned by
+  MuJoCo-Warp's reset stands where the player's reset puts it, and --tile names a tile."""
+  import warp as wp
+
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.kernels.ground import ground_height_kernel
+  from catwarp.tasks import make_task
+  from catwarp.terrain import TerrainConfig
+  from tests.helpers import SMALL
+
+  terrain = TerrainConfig(kinds=("slope", "stairs_up", "perlin"), **SMALL)
+  env = Env(make_task("g1-rough", terrain=terrain), EnvConfig(nworld=3, device="cpu"))
+  side = Sidecar(sidecar(env, {"task": "g1-rough", "config": {"terrain": dataclasses.asdict(terrain)}}, "none"))
+  player = MujocoPlayer(side, policy=None)
+  grid = player.grid
+  rng = np.random.default_rng(0)
+  tiles = rng.integers(0, grid.ntile, 40)
+  cells = rng.integers(1, grid.nvert - 1, (40, 2))  # interior vertices: no tile edge
+  xy = (
+    grid.origin
+    + grid.cfg.tile_size * np.stack([tiles % grid.ncol, tiles // grid.ncol], 1)
+    + cells * grid.cfg.resolution
+  )
+  heights = wp.zeros(40, dtype=float, device="cpu")
+  wp.launch(ground_height_kernel, 40, inputs=[env.task.ground, wp.array(xy.astype(np.float32), dtype=wp.vec2)],
+            outputs=[heights], device="cpu")  # fmt: skip
+  rays = np.array([player.ground_below(p) for p in xy])
+  assert np.ptp(rays) > 0.05  # the terrain is not flat there
+  np.testing.assert_allclose(rays, heights.numpy(), atol=1e-4)
+  origins, qpos = env.task.spawn_origin.numpy(), env.d.qpos.numpy()
+  for w in range(3):
+    player.spawn = origins[w].astype(np.float64)
+    player.reset()
+    np.testing.assert_allclose(player.data.qpos[:3], qpos[w, :3], atol=1e-4)
+  player.set_tile("stairs_up:2")
+  np.testing.assert_allclose(player.spawn, grid.tile_centres()[2 * grid.ncol + 1])
+  for bad in ("stairs_up:3", "ice:0", "slope"):
+    with pytest.raises(ValueError, match=f"--tile {bad}: name KIND:LEVEL"):
+      player.set_tile(bad)
+
+
+def test_the_tracker_judges_a_fall_by_the_height_above_the_ground():
+  from catwarp.sim2sim import Tracker
+
+  up = np.array([[0.0, 0.0, 0.6, 1.0, 0.0, 0.0, 0.0]] * 2)  # upright, base 0.6 m up
+  t = Tracker(np.zeros((2, 3)), fall_height=0.35)
+  t.add(up, np.zeros((2, 6)), ground=np.array([0.0, 0.3]))  # world 1 stands on a 0.3 m step: 0.3 m above it
+  assert t.fell.tolist() == [False, True]
+  t = Tracker(np.zeros((1, 3)), fall_height=0.35)
+  t.add(up[:1] - [0, 0, 0.7, 0, 0, 0, 0], np.zeros((1, 6)), ground=-0.5)  # 0.4 m above a ground below z = 0
+  assert not t.fell[0]
