@@ -167,6 +167,9 @@ class Play:
   video: str | None = None
   """Also render the rollout to this .gif (or .mp4, with imageio-ffmpeg) with a follow camera,
   offscreen (MUJOCO_GL, default egl)."""
+  viewer: bool = False
+  """Watch the rollout in MuJoCo's native viewer, in real time (needs a display); closing the
+  window ends it."""
 
 
 @dataclasses.dataclass
@@ -459,7 +462,7 @@ def run_export(args: Export) -> None:
 
 def run_play(args: Play) -> None:
   from catwarp.export import Sidecar
-  from catwarp.sim2sim import MujocoPlayer, OnnxPolicy, Variant, play
+  from catwarp.sim2sim import MujocoPlayer, OnnxPolicy, Variant, play, require_display, watch
 
   if args.backend != "mujoco":
     raise ValueError(f"--backend must be mujoco (MuJoCo C), got {args.backend!r}")
@@ -479,12 +482,20 @@ def run_play(args: Play) -> None:
     if pathlib.Path(args.video).suffix not in (".gif", ".mp4"):
       raise ValueError(f"--video {args.video}: name a .gif or an .mp4 file")
     writable_file(pathlib.Path(args.video), "--video")
+  if args.viewer:
+    if args.video is not None:
+      raise ValueError("--viewer and --video: choose one (the video renders a rollout after it ran)")
+    require_display()
   player = MujocoPlayer(side, policy, variant)
   if args.tile is not None:
     player.set_tile(args.tile)
   states: list = []
   on_step = (lambda p: states.append(p.data.qpos.copy())) if args.video else None
-  result = play(player, args.command, args.seconds, args.push, args.push_at_s if args.push else None, on_step)
+  push_at = args.push_at_s if args.push else None
+  if args.viewer:
+    result = watch(player, args.command, args.seconds, args.push, push_at)
+  else:
+    result = play(player, args.command, args.seconds, args.push, push_at, on_step)
   print(
     json.dumps(
       {"backend": "mujoco", "variant": variant.label(), "tile": args.tile, "decimation": player.decimation, **result},

@@ -310,7 +310,8 @@ def play(player: MujocoPlayer, command, seconds: float, push: float = 0.0, push_
          on_step=None) -> dict:  # fmt: skip
   """One rollout of `seconds` at `command`, with a horizontal push of `push` m/s along +y at push_at_s;
   its Tracker figures and `body_contact_s`, the time (until a fall) during which a collider of the robot
-  other than its feet touched anything. on_step(player) after every control period (a video's frame)."""
+  other than its feet touched anything, and `simulated_s`. on_step(player) after every control period
+  (a video's frame, a viewer's sync); a True return ends the rollout there."""
   cfg = player.side.raw.get("task_config", {})
   loco = next((v for v in cfg.values() if isinstance(v, dict) and "fall_height" in v), {})
   tracker = Tracker(np.asarray([command], np.float64), loco.get("fall_height", 0.35), loco.get("fall_gravity_z", -0.5),
@@ -327,9 +328,53 @@ def play(player: MujocoPlayer, command, seconds: float, push: float = 0.0, push_
     tracker.add(qpos[None], qvel[None], player.ground_below(qpos[:2]))
     if not tracker.fell[0]:
       contact = player.body_contact_s
-    if on_step is not None:
-      on_step(player)
-  return {**tracker.result()[0], "body_contact_s": contact}
+    if on_step is not None and on_step(player):
+      break
+  return {**tracker.result()[0], "body_contact_s": contact, "simulated_s": tracker.t}
+
+
+def require_display() -> None:
+  """A ValueError naming --viewer where no window can open (Linux without DISPLAY or WAYLAND_DISPLAY)."""
+  import os
+  import sys
+
+  if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    raise ValueError("--viewer needs a display (DISPLAY is not set); --video FILE renders offscreen instead")
+
+
+def watch(player: MujocoPlayer, command, seconds: float, push: float = 0.0, push_at_s: float | None = None) -> dict:
+  """play() in MuJoCo's native viewer (its passive window), in real time; closing the window ends
+  the rollout. Needs a display: without one a ValueError names --viewer."""
+  import threading
+  import time
+
+  require_display()
+  import mujoco.viewer
+
+  before = set(threading.enumerate())
+  try:
+    handle = mujoco.viewer.launch_passive(player.mjm, player.data)
+  except Exception as e:  # GLFW's own errors: no usable display or OpenGL
+    raise ValueError(f"--viewer: MuJoCo's viewer could not open a window ({type(e).__name__}: {e})") from None
+  start = time.perf_counter()
+
+  def sync(p: MujocoPlayer) -> bool:
+    if not handle.is_running():
+      return True
+    lag = p.data.time - (time.perf_counter() - start)  # sleep to real time
+    if lag > 0:
+      time.sleep(lag)
+    handle.sync()
+    return False
+
+  try:
+    return play(player, command, seconds, push, push_at_s, on_step=sync)
+  finally:
+    handle.close()
+    # the window's thread is a daemon: one still running when the interpreter exits crashes it (seen
+    # under Xvfb, 3 of 3 runs), so wait until it has closed its window
+    for t in set(threading.enumerate()) - before:
+      t.join(timeout=10.0)
 
 
 RENDER_SCRIPT = """

@@ -250,3 +250,31 @@ def test_the_tracker_judges_a_fall_by_the_height_above_the_ground():
   t = Tracker(np.zeros((1, 3)), fall_height=0.35)
   t.add(up[:1] - [0, 0, 0.7, 0, 0, 0, 0], np.zeros((1, 6)), ground=-0.5)  # 0.4 m above a ground below z = 0
   assert not t.fell[0]
+
+
+@pytest.mark.slow
+def test_play_in_mujocos_viewer_under_xvfb_and_a_clear_error_without_a_display(tmp_path, monkeypatch, capsys):
+  """--viewer: MuJoCo's native window, paced to real time, and the process exits cleanly (its window
+  thread is waited for: left running it crashed the interpreter's exit under Xvfb); without a
+  display, one line naming --viewer."""
+  import shutil
+  import subprocess
+  import sys
+  import time
+
+  assert main(["export", "--checkpoint", str(WALKING_G1), "--out", str(tmp_path)]) == 0
+  capsys.readouterr()
+  monkeypatch.delenv("DISPLAY", raising=False)
+  monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+  assert main(["play", "--policy", str(tmp_path / "policy.onnx"), "--viewer"]) == 2
+  assert "--viewer needs a display" in capsys.readouterr().err
+  if shutil.which("xvfb-run") is None:
+    pytest.skip("no xvfb-run for a virtual display (Debian: xvfb, which .ci/run installs)")
+  t0 = time.perf_counter()
+  cmd = ["xvfb-run", "-a", sys.executable, "-m", "catwarp.cli", "play", "--policy", str(tmp_path / "policy.onnx"),
+         "--seconds", "1.5", "--viewer"]  # fmt: skip
+  proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+  assert proc.returncode == 0, proc.stderr[-2000:]
+  out = json.loads(proc.stdout[proc.stdout.index("{") :])
+  assert out["simulated_s"] == pytest.approx(1.5) and out["fell"] is False
+  assert time.perf_counter() - t0 >= 1.5  # paced to real time, not run flat out
