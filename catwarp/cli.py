@@ -167,6 +167,10 @@ class Play:
   video: str | None = None
   """Also render the rollout to this .gif (or .mp4, with imageio-ffmpeg) with a follow camera,
   offscreen (MUJOCO_GL, default egl)."""
+  video_size: tuple[int, int] = (480, 360)
+  """The video's width and height, pixels."""
+  video_colliders: bool = False
+  """Draw the colliders (what MuJoCo simulates) over the robot's meshes in the video."""
   viewer: bool = False
   """Watch the rollout in MuJoCo's native viewer, in real time (needs a display); closing the
   window ends it."""
@@ -481,6 +485,8 @@ def run_play(args: Play) -> None:
   if args.video is not None:
     if pathlib.Path(args.video).suffix not in (".gif", ".mp4"):
       raise ValueError(f"--video {args.video}: name a .gif or an .mp4 file")
+    if not all(16 <= v <= 4096 for v in args.video_size):
+      raise ValueError(f"--video-size must be two numbers of pixels in [16, 4096], got {args.video_size}")
     writable_file(pathlib.Path(args.video), "--video")
   if args.viewer:
     if args.video is not None:
@@ -505,7 +511,7 @@ def run_play(args: Play) -> None:
   if args.video is not None:
     from catwarp.sim2sim import render_video
 
-    frames = render_video(player, states, args.video)
+    frames = render_video(player, states, args.video, *args.video_size, colliders=args.video_colliders)
     print(f"wrote {args.video} ({frames} frames)", file=sys.stderr)
 
 

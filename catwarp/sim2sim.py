@@ -152,6 +152,8 @@ class MujocoPlayer:
         f"the MuJoCo player computes {', '.join(self.BLOCKS)}; this policy also reads {', '.join(unknown)}"
       )
     self.mjm, self.decimation, task = build_model(side, variant)
+    self.description = getattr(task, "description", None)
+    """The task's robot (robots/description.py), None for a task without one."""
     self.grid = getattr(task, "grid", None)
     """The task's terrain tiles (catwarp.terrain.TerrainGrid), None on flat ground."""
     self.ground = GroundProbe(self.mjm)
@@ -377,49 +379,19 @@ def watch(player: MujocoPlayer, command, seconds: float, push: float = 0.0, push
       t.join(timeout=10.0)
 
 
-RENDER_SCRIPT = """
-import sys, numpy as np, mujoco
-from PIL import Image
-model, traj, out, width, height, fps = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5]), float(sys.argv[6])
-m = mujoco.MjModel.from_binary_path(model)
-d = mujoco.MjData(m)
-qpos = np.load(traj)
-cam = mujoco.MjvCamera()
-cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-cam.trackbodyid = 1
-cam.distance, cam.elevation, cam.azimuth = 2.8, -15.0, 135.0
-frames = []
-with mujoco.Renderer(m, height, width) as r:
-  for q in qpos:
-    d.qpos[:] = q
-    mujoco.mj_forward(m, d)
-    r.update_scene(d, camera=cam)
-    frames.append(r.render().copy())
-if out.endswith(".gif"):
-  ims = [Image.fromarray(f).quantize(colors=128) for f in frames]
-  ims[0].save(out, save_all=True, append_images=ims[1:], duration=int(round(1000 / fps)), loop=0)
-else:
-  import imageio_ffmpeg
-  w = imageio_ffmpeg.write_frames(out, (width, height), fps=fps)
-  w.send(None)
-  for f in frames:
-    w.send(np.ascontiguousarray(f))
-  w.close()
-print(len(frames))
-"""
-
-
 def render_video(player: MujocoPlayer, qpos: np.ndarray, path: str | pathlib.Path, width: int = 480,
-                 height: int = 360, fps: float = 25.0) -> int:  # fmt: skip
+                 height: int = 360, fps: float = 25.0, colliders: bool = False) -> int:  # fmt: skip
   """Render the rollout's states qpos (T, nq) of `player`'s model to `path` (.gif, or .mp4 with
-  imageio-ffmpeg installed) at about `fps` frames per simulated second (every k-th policy step),
-  with a camera that follows the base; offscreen through MuJoCo's
-  renderer in a child process, whose GL backend (MUJOCO_GL, default egl) is chosen before MuJoCo
-  loads. Returns the frame count."""
+  imageio-ffmpeg installed) at about `fps` frames per simulated second (every k-th policy step): the
+  robot as its package's meshes (catwarp/render.py; `colliders` adds what MuJoCo simulates) from a
+  camera that follows the base, offscreen through MuJoCo's renderer in a child process, whose GL
+  backend (MUJOCO_GL, default egl) is chosen before MuJoCo loads. Returns the frame count."""
   import os
   import subprocess
   import sys
   import tempfile
+
+  from catwarp.render import RENDER_SCRIPT, body_poses, follow_camera, render_model
 
   path = pathlib.Path(path)
   if path.suffix not in (".gif", ".mp4"):
@@ -432,14 +404,20 @@ def render_video(player: MujocoPlayer, qpos: np.ndarray, path: str | pathlib.Pat
         f"--video {path}: an .mp4 needs imageio-ffmpeg (pip install imageio-ffmpeg); a .gif does not"
       ) from None
   path.parent.mkdir(parents=True, exist_ok=True)
+  stride = max(1, int(round(1.0 / (player.control_period * fps))))  # one frame per policy step at most
+  poses = body_poses(player.mjm, np.asarray(qpos))
+  base = player.mjm.body(description.base_body).id if (description := player.description) is not None else 1
+  lookat = follow_camera(poses[:, base - 1, :3], player.control_period)[::stride]
+  model = render_model(player.mjm, description.build_visuals() if description is not None else None, colliders,
+                       (width, height))  # fmt: skip
   with tempfile.TemporaryDirectory() as tmp:
-    model, traj = pathlib.Path(tmp) / "model.mjb", pathlib.Path(tmp) / "qpos.npy"
-    mujoco.mj_saveModel(player.mjm, str(model), None)
-    stride = max(1, int(round(1.0 / (player.control_period * fps))))  # one frame per policy step at most
-    np.save(traj, np.asarray(qpos)[::stride])
+    files = [pathlib.Path(tmp) / name for name in ("model.mjb", "poses.npy", "lookat.npy")]
+    mujoco.mj_saveModel(model, str(files[0]), None)
+    np.save(files[1], poses[::stride])
+    np.save(files[2], lookat)
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     fps = 1.0 / (player.control_period * stride)
-    proc = subprocess.run([sys.executable, "-c", RENDER_SCRIPT, str(model), str(traj), str(path), str(width), str(height),
+    proc = subprocess.run([sys.executable, "-c", RENDER_SCRIPT, *map(str, files), str(path), str(width), str(height),
                            str(fps)], capture_output=True, text=True, env=env)  # fmt: skip
   if proc.returncode != 0:
     last = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()][-1:] or ["no message"]

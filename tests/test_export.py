@@ -176,6 +176,13 @@ def test_export_and_play_on_the_command_line(tmp_path, capsys):
   assert main(["export", "--checkpoint", str(tmp_path / "none.pt")]) == 2
   assert main(["play", "--policy", str(tmp_path / "policy.onnx"), "--video", str(tmp_path / "v.avi")]) == 2
   assert "--video" in capsys.readouterr().err and not (tmp_path / "v.avi").exists()
+  assert (
+    main(
+      ["play", "--policy", str(tmp_path / "policy.onnx"), "--video", str(tmp_path / "v.gif"), "--video-size", "8", "8"]
+    )
+    == 2
+  )
+  assert "--video-size must be" in capsys.readouterr().err
 
 
 def test_play_renders_a_video_offscreen(tmp_path, capsys):
@@ -185,7 +192,9 @@ def test_play_renders_a_video_offscreen(tmp_path, capsys):
 
   assert main(["export", "--checkpoint", str(WALKING_G1), "--out", str(tmp_path)]) == 0
   video = tmp_path / "walk.gif"
-  code = main(["play", "--policy", str(tmp_path / "policy.onnx"), "--seconds", "0.4", "--video", str(video)])
+  code = main(
+    ["play", "--policy", str(tmp_path / "policy.onnx"), "--seconds", "0.4", "--video", str(video), "--video-colliders"]
+  )
   err = capsys.readouterr().err
   if code != 0 and "offscreen rendering failed" in err and ctypes.util.find_library("EGL") is None:
     pytest.skip("no EGL library for MuJoCo's offscreen renderer (Debian: libegl1, which chromium pulls in)")
