@@ -25,6 +25,20 @@ import time
 import numpy as np
 
 
+def _variants() -> dict:
+  from catwarp.sim2sim import Variant
+
+  return {
+    "as-trained": Variant(), "1ms": Variant(timestep=0.001), "meshes": Variant(collision="meshes"),
+    "meshes-1ms": Variant(timestep=0.001, collision="meshes"), "friction-0.5": Variant(friction_scale=0.5),
+    "mass+5": Variant(base_mass_add=5.0),
+  }  # fmt: skip
+
+
+VARIANTS = _variants()
+"""MuJoCo C's rows by name (--variants), in the table's order."""
+
+
 def warp_rows(
   checkpoint: str, cases, seconds: float, push_at_s: float, device: str, tile: str | None = None
 ) -> list[dict]:
@@ -115,6 +129,7 @@ def main(argv=None) -> int:
   p.add_argument("--seconds", type=float, default=10.0)
   p.add_argument("--push-at-s", type=float, default=5.0)
   p.add_argument("--device", default="cpu", help="MuJoCo-Warp's device")
+  p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS), help="MuJoCo C's rows")
   p.add_argument("--tile", default=None, help="KIND:LEVEL: run every case from this tile (a terrain task's policy)")
   args = p.parse_args(argv)
   import mujoco
@@ -122,7 +137,6 @@ def main(argv=None) -> int:
 
   from catwarp.export import Sidecar, export
   from catwarp.records import write_json
-  from catwarp.sim2sim import Variant
   from catwarp.suite import GRID, PUSHES
 
   cases = GRID + PUSHES
@@ -131,15 +145,7 @@ def main(argv=None) -> int:
   side = Sidecar.load(side_path)
   period = side.raw["timing"]["control_period_s"]
   backends = [("MuJoCo-Warp", None)] + [
-    (f"MuJoCo C, {v.label()}", v)
-    for v in (
-      Variant(),
-      Variant(timestep=0.001),
-      Variant(collision="meshes"),
-      Variant(timestep=0.001, collision="meshes"),
-      Variant(friction_scale=0.5),
-      Variant(base_mass_add=5.0),
-    )  # fmt: skip
+    (f"MuJoCo C, {VARIANTS[name].label()}", VARIANTS[name]) for name in args.variants
   ]
   results = []
   for name, variant in backends:

@@ -493,10 +493,8 @@ def test_sim2sim_bench_on_flat_ground_and_on_a_tile(tmp_path):
   untrained policy falls in MuJoCo-Warp as in MuJoCo C (its falls come from the env's done flags:
   a fallen world's state is already its reset's)."""
   s2s = _bench_module("sim2sim")
-  assert (
-    s2s.main(["--checkpoint", str(WALKING_G1), "--seconds", "1.5", "--push-at-s", "1", "--out", str(tmp_path / "flat")])
-    == 0
-  )
+  flat_args = ["--checkpoint", str(WALKING_G1), "--seconds", "1.2", "--push-at-s", "1", "--out", str(tmp_path / "flat")]
+  assert s2s.main(flat_args) == 0
   flat = json.loads((tmp_path / "flat" / "sim2sim.json").read_text())
   names = [r["backend"] for r in flat["results"]]
   assert names[0] == "MuJoCo-Warp" and "MuJoCo C, as trained, mesh colliders" in names and len(names) == 7
@@ -509,20 +507,11 @@ def test_sim2sim_bench_on_flat_ground_and_on_a_tile(tmp_path):
           "--terrain.tile-size", "2.0", "--terrain.platform", "0.5", "--terrain.border", "1.0"]  # fmt: skip
   assert main(["train", "g1-rough", *tiny]) == 0
   (run,) = (tmp_path / "runs").iterdir()
-  args = [
-    "--checkpoint",
-    str(run),
-    "--seconds",
-    "2",
-    "--push-at-s",
-    "1",
-    "--tile",
-    "stairs_up:2",
-    "--out",
-    str(tmp_path / "rough"),
-  ]
+  args = ["--checkpoint", str(run), "--seconds", "2", "--push-at-s", "1", "--tile", "stairs_up:2", "--variants", "as-trained",
+          "--out", str(tmp_path / "rough")]  # fmt: skip
   assert s2s.main(args) == 0
   rough = json.loads((tmp_path / "rough" / "sim2sim.json").read_text())
   assert rough["tile"] == "stairs_up:2"
+  assert [r["backend"] for r in rough["results"]] == ["MuJoCo-Warp", "MuJoCo C, as trained"]
   warp, c = rough["results"][0]["summary"], rough["results"][1]["summary"]
   assert warp["grid_falls"] == c["grid_falls"] == 10  # an untrained policy: every case falls in both
