@@ -10,7 +10,8 @@ input is the raw concatenation, the scales are 1 today), the joints in the polic
 in the robot package's, the default pose q_0, the action scale alpha (PD target q_0 + alpha *
 clip(a, +-clip), Eq. 4) and clip, every actuator's PD gains and effort limit, the physics timestep,
 the decimation and the control period, the gait clock (period, per-foot phase offsets), the command
-ranges, the task with its stored config, and the catwarp, MuJoCo and checkpoint identities.
+ranges, the task with its stored config, and the catwarp, MuJoCo, robot package (example-robot-data) and
+checkpoint identities.
 """
 
 from __future__ import annotations
@@ -153,9 +154,23 @@ def sidecar(env, payload: dict, checkpoint: str) -> dict:
       if isinstance(task, Commanded)
       else None
     ),  # fmt: skip
-    "versions": {"catwarp": catwarp.__version__, "mujoco": mujoco.__version__},
+    "versions": {
+      "catwarp": catwarp.__version__,
+      "mujoco": mujoco.__version__,
+      "example_robot_data": _version("example-robot-data"),
+    },
     "checkpoint": {"path": str(checkpoint), "iteration": payload.get("iteration")},
   }
+
+
+def _version(package: str) -> str | None:
+  """An installed distribution's version (the robot package the model was built from), None if absent."""
+  import importlib.metadata
+
+  try:
+    return importlib.metadata.version(package)
+  except importlib.metadata.PackageNotFoundError:
+    return None
 
 
 def _sections(payload: dict) -> tuple[str, ...]:

@@ -59,6 +59,7 @@ def test_the_sidecar_holds_the_layout_and_round_trips(exported):
   assert raw["timing"] == {"timestep_s": 0.005, "decimation": 4, "control_period_s": 0.02, "episode_length_s": 20.0}
   assert raw["gait"]["phase_offsets"] == [0.0, 0.5] and raw["commands"]["lo"] == [-0.5, -0.3, -0.5]
   assert raw["onnx"]["file"] == model.name
+  assert raw["versions"]["mujoco"] == mujoco.__version__ and raw["versions"]["example_robot_data"]
 
 
 def test_a_bad_sidecar_or_another_policy_is_refused(exported, tmp_path):
