@@ -492,6 +492,8 @@ def run_play(args: Play) -> None:
     if args.video is not None:
       raise ValueError("--viewer and --video: choose one (the video renders a rollout after it ran)")
     require_display()
+  if args.tile is not None and "terrain" not in side.raw.get("task_config", {}):  # before the model is built
+    raise ValueError(f"--tile {args.tile}: the policy's task ({side.raw['task']}) has no terrain")
   player = MujocoPlayer(side, policy, variant)
   if args.tile is not None:
     player.set_tile(args.tile)

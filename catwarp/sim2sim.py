@@ -97,9 +97,10 @@ def tile_index(grid, tile: str) -> int:
 
 
 class GroundProbe:
-  """The ground's height below points (x, y), by a ray cast straight down onto the world body's
-  static geoms of group 0 (the floor, the terrain tiles and their border): MuJoCo C's counterpart of
-  kernels/ground.py's query, which interpolates the same heightfield vertices bilinearly."""
+  """The ground's height below points (x, y), by a ray cast straight down onto the geoms of group 0
+  (the floor, the terrain tiles and their border; the robot's colliders are robots/spec.py's
+  ROBOT_GROUP, left out): MuJoCo C's counterpart of kernels/ground.py's query, which interpolates
+  the same heightfield vertices bilinearly."""
 
   def __init__(self, mjm: mujoco.MjModel):
     self.mjm, self.data = mjm, mujoco.MjData(mjm)
