@@ -136,7 +136,8 @@ class Export:
 @dataclasses.dataclass
 class Play:
   """Run an exported policy in plain MuJoCo (MuJoCo C on the CPU, one world, onnxruntime): the
-  sim-to-sim check. Prints the tracking figures of one rollout as JSON."""
+  sim-to-sim check. Prints one rollout's figures as JSON: the tracking of a velocity policy, the
+  trial of a box-transport one (success, fall, drop)."""
 
   policy: str
   """The exported ONNX file (catwarp export)."""
@@ -157,6 +158,11 @@ class Play:
   collision: str = "primitives"
   """The robot's colliders: primitives (the fitted capsules and boxes it was trained with) or meshes
   (its package's collision meshes, as convex hulls; the feet keep their spheres)."""
+  target_distance: float | None = None
+  """A box-transport policy (g1-box): the target pillar this far from the robot, m (None: the trained
+  half circle's radius); past the trained distance the policy sees it rescaled as in Fig. 5."""
+  target_bearing: float = math.pi
+  """A box-transport policy: the target's bearing from the robot's heading, rad (pi: straight behind)."""
   tile: str | None = None
   """KIND:LEVEL (e.g. stairs_up:3): start on this tile of a terrain task's grid (g1-rough), falls
   judged by the height above the ground; None: the task's own start (flat ground: the origin)."""
@@ -467,6 +473,7 @@ def run_export(args: Export) -> None:
 def run_play(args: Play) -> None:
   from catwarp.export import Sidecar
   from catwarp.sim2sim import MujocoPlayer, OnnxPolicy, Variant, play, require_display, watch
+  from catwarp.sim2sim_box import BOX_BLOCKS, BoxPlayer, transport
 
   if args.backend != "mujoco":
     raise ValueError(f"--backend must be mujoco (MuJoCo C), got {args.backend!r}")
@@ -494,16 +501,24 @@ def run_play(args: Play) -> None:
     require_display()
   if args.tile is not None and "terrain" not in side.raw.get("task_config", {}):  # before the model is built
     raise ValueError(f"--tile {args.tile}: the policy's task ({side.raw['task']}) has no terrain")
-  player = MujocoPlayer(side, policy, variant)
+  box = any(b["name"] in BOX_BLOCKS for b in side.raw["observation"]["blocks"])
+  if box and args.push:
+    raise ValueError("--push is for velocity-tracking policies; this one carries a box")
+  if not box and (args.target_distance is not None or args.target_bearing != math.pi):
+    raise ValueError("--target-distance and --target-bearing are for box-transport policies (g1-box)")
+  player = (BoxPlayer if box else MujocoPlayer)(side, policy, variant)
   if args.tile is not None:
     player.set_tile(args.tile)
+  push_at = args.push_at_s if args.push else None
+  if box:
+    player.set_target(args.target_distance, args.target_bearing)
+    rollout = functools.partial(transport, player, args.seconds)
+  else:
+    rollout = functools.partial(play, player, args.command, args.seconds, args.push, push_at)
   states: list = []
   on_step = (lambda p: states.append(p.data.qpos.copy())) if args.video else None
-  push_at = args.push_at_s if args.push else None
-  if args.viewer:
-    result = watch(player, args.command, args.seconds, args.push, push_at)
-  else:
-    result = play(player, args.command, args.seconds, args.push, push_at, on_step)
+  result = watch(player, rollout) if args.viewer else rollout(on_step=on_step)
+  result.pop("path", None)  # a box trial's base path: for plots, not the console
   print(
     json.dumps(
       {"backend": "mujoco", "variant": variant.label(), "tile": args.tile, "decimation": player.decimation, **result},

@@ -153,6 +153,8 @@ class MujocoPlayer:
         f"the MuJoCo player computes {', '.join(self.BLOCKS)}; this policy also reads {', '.join(unknown)}"
       )
     self.mjm, self.decimation, task = build_model(side, variant)
+    self.task = task
+    """The task as the sidecar's config builds it (its model is not stepped: the player has its own)."""
     self.description = getattr(task, "description", None)
     """The task's robot (robots/description.py), None for a task without one."""
     self.grid = getattr(task, "grid", None)
@@ -209,18 +211,22 @@ class MujocoPlayer:
     self.body_contact_s = 0.0
     self.command = np.asarray(command, np.float64)
 
-  def observe(self) -> np.ndarray:
-    """The policy's input, computed from MjData block by block as the sidecar lays it out."""
+  def block_values(self) -> dict[str, np.ndarray]:
+    """Every block this player computes (BLOCKS), by name, from MjData now."""
     d = self.data
     quat = d.qpos[3:7]
     gravity = np.zeros(3)
     mujoco.mju_rotVecQuat(gravity, np.array([0.0, 0.0, -1.0]), np.array([quat[0], -quat[1], -quat[2], -quat[3]]))
     phi = 2 * np.pi * (self.phase + self.phase_offsets)
-    values = {
+    return {
       "q": d.qpos[self.qadr] - self.q0, "qdot": d.qvel[self.dadr], "last_action": self.last_action,
       "ang_vel": d.qvel[3:6], "gravity": gravity, "phase": np.stack([np.cos(phi), np.sin(phi)], 1).ravel(),
       "command": self.command,
     }  # fmt: skip
+
+  def observe(self) -> np.ndarray:
+    """The policy's input, computed from MjData block by block as the sidecar lays it out."""
+    values = self.block_values()
     obs = np.zeros(self.nobs, np.float32)
     for name, off, size, scale in self.blocks:
       obs[off : off + size] = scale * np.asarray(values[name])[:size]
@@ -345,9 +351,10 @@ def require_display() -> None:
     raise ValueError("--viewer needs a display (DISPLAY is not set); --video FILE renders offscreen instead")
 
 
-def watch(player: MujocoPlayer, command, seconds: float, push: float = 0.0, push_at_s: float | None = None) -> dict:
-  """play() in MuJoCo's native viewer (its passive window), in real time; closing the window ends
-  the rollout. Needs a display: without one a ValueError names --viewer."""
+def watch(player: MujocoPlayer, rollout) -> dict:
+  """rollout(on_step) (play() or a box transport() of `player`, given its per-step hook) in MuJoCo's
+  native viewer (its passive window), in real time; closing the window ends the rollout. Needs a
+  display: without one a ValueError names --viewer."""
   import threading
   import time
 
@@ -371,7 +378,7 @@ def watch(player: MujocoPlayer, command, seconds: float, push: float = 0.0, push
     return False
 
   try:
-    return play(player, command, seconds, push, push_at_s, on_step=sync)
+    return rollout(sync)
   finally:
     handle.close()
     # the window's thread is a daemon: one still running when the interpreter exits crashes it (seen

@@ -145,6 +145,29 @@ def test_eval_takes_a_target_distance_and_waypoints(trained, tmp_path, capsys):
   assert "--waypoints must be finite x y pairs" in capsys.readouterr().err
 
 
+def test_a_box_policy_exports_and_plays_a_trial_in_mujoco_c(trained, tmp_path, capsys):
+  """catwarp export of a g1-box run, then catwarp play: a box trial in MuJoCo C, judged (success,
+  fall, drop), with its own options checked."""
+  import json
+
+  assert main(["export", "--checkpoint", str(trained), "--out", str(tmp_path)]) == 0
+  capsys.readouterr()
+  side = json.loads((tmp_path / "policy.json").read_text())
+  assert side["task"] == "g1-box" and side["commands"] is None and side["actions"]["size"] == 16
+  assert [b["name"] for b in side["observation"]["blocks"]][-5:] == ["box_to_target", "left_hand_to_box",
+                                                                     "right_hand_to_box", "heading_to_box", "heading_to_target"]  # fmt: skip
+  play = ["play", "--policy", str(tmp_path / "policy.onnx"), "--seconds", "0.6"]
+  assert main([*play, "--target-distance", "3.0", "--target-bearing", "2.5"]) == 0
+  out = json.loads(capsys.readouterr().out)
+  x, y = out["target"][:2]  # the robot starts at the origin facing +x
+  assert np.hypot(x, y) == pytest.approx(3.0) and np.arctan2(y, x) == pytest.approx(2.5)
+  assert {"success", "fell", "dropped", "final_box_to_target"} <= set(out) and out["simulated_s"] <= 0.6 + 1e-9
+  assert main([*play, "--target-distance", "0"]) == 2
+  assert "--target-distance must be a finite number > 0 m" in capsys.readouterr().err
+  assert main([*play, "--push", "0.5"]) == 2
+  assert "--push is for velocity-tracking policies" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_train_eval_trains_g1_box_and_runs_its_evaluation(tmp_path):
   """bench/train_eval.py --task g1-box: training, then bench/box_eval.py's cases (each box size a
