@@ -8,6 +8,7 @@ attributes.
   Targeted           its policy brings something to a target that evaluation can place and move (the box)
   HasSuite           it brings an evaluation suite: how many worlds it needs and how to run it
   HasSignals         it adds figures of its own to the viewer's panels and the recordings
+  Mirrored           its observation and action mirror about the robot's sagittal plane (symmetry loss)
 """
 
 from __future__ import annotations
@@ -99,3 +100,13 @@ class HasSignals(abc.ABC):
   @abc.abstractmethod
   def read_signals(self, env) -> np.ndarray:
     """(nworld, len(viewer_signals())) their values after the last step."""
+
+
+class Mirrored(abc.ABC):
+  """A task whose state and action have sagittal mirror images (paper Eq. 5: M_s, M_a), for the
+  symmetry loss (catwarp/symmetry.py, --ppo.symmetry-coef)."""
+
+  @abc.abstractmethod
+  def mirror(self, mjm):
+    """The task's catwarp.symmetry.Mirror for its compiled model `mjm` (ValueError when this
+    task's robot declares no mirror)."""

@@ -170,6 +170,9 @@ class PPOConfig:
   """Running mean/std normalisation of observations (actor and critic)."""
   reward_clip_min: float | None = 0.0
   """Clip rewards from below (the CaT code keeps r >= 0); None disables it."""
+  symmetry_coef: float = 0.0
+  """beta of the symmetry loss (paper Eq. 5-6): L = L_PPO + beta E||mu(s) - M_a(mu(M_s(s)))||, s and
+  a mirrored about the robot's sagittal plane (catwarp/symmetry.py); 0 leaves it out."""
 
   def validate(self) -> None:
     require_finite(self, "ppo")
@@ -180,6 +183,7 @@ class PPOConfig:
     for name in ("lr", "desired_kl", "clip", "value_coef", "init_std"):
       require(getattr(self, name) > 0, "ppo", name, "must be > 0", getattr(self, name))
     require(self.entropy_coef >= 0, "ppo", "entropy_coef", "must be >= 0", self.entropy_coef)
+    require(self.symmetry_coef >= 0, "ppo", "symmetry_coef", "must be >= 0", self.symmetry_coef)
     for name in ("value_clip", "max_grad_norm"):
       v = getattr(self, name)
       require(v is None or v > 0, "ppo", name, "must be > 0 (or None)", v)

@@ -10,11 +10,16 @@ import torch.nn.functional as F
 from catwarp.config import AccelConfig, PPOConfig
 from catwarp.distributed import SINGLE, Dist
 from catwarp.gae import cat_gae
-from catwarp.modules import ActorCritic, aligned_width, gaussian_entropy, gaussian_log_prob
+from catwarp.modules import ActorCritic, aligned_width, gaussian_entropy, gaussian_log_prob, mlp_aligned
+from catwarp.symmetry import TorchMirror, symmetry_loss
 
 
 class NonFiniteLossError(RuntimeError):
   pass
+
+
+STAT_KEYS = ("loss", "surrogate", "value_loss", "entropy", "approx_kl", "clipfrac", "symmetry")
+"""The update's diagnostics, means over its minibatch steps (`symmetry`: L_sym of Eq. 5, 0 when off)."""
 
 
 @dataclasses.dataclass
@@ -54,6 +59,10 @@ class PPO:
   With several ranks (catwarp.distributed), gradients are averaged every step, advantages are
   normalised with global moments and the adaptive lr follows the mean KL, so every rank applies the
   same step to the same parameters: the update of the global batch.
+
+  With cfg.symmetry_coef beta > 0, `mirror` (the task's M_s and M_a on the device) adds Eq. 6's
+  beta L_sym to every minibatch's loss: the mirrored observations are normalised into the update's
+  table beside the others, and the actor runs on both.
   """
 
   def __init__(
@@ -63,8 +72,12 @@ class PPO:
     device: torch.device,
     dist: Dist = SINGLE,
     accel: AccelConfig | None = None,
+    mirror: TorchMirror | None = None,
   ):
     self.policy, self.cfg, self.device, self.dist = policy, cfg, torch.device(device), dist
+    if cfg.symmetry_coef > 0 and mirror is None:
+      raise ValueError("--ppo.symmetry-coef needs the task's mirror (M_s, M_a): this task's robot declares none")
+    self.mirror = mirror if cfg.symmetry_coef > 0 else None
     self.accel = accel = accel or AccelConfig()
     self.cuda = self.device.type == "cuda"
     self.compiled = accel.compiles(self.device)
@@ -131,7 +144,7 @@ class PPO:
       self._static = {
         "perms": torch.zeros((c.epochs, total), dtype=torch.long, device=self.device),
         "last_values": torch.zeros(n, device=self.device),
-        "sums": torch.zeros(6, device=self.device),
+        "sums": torch.zeros(len(STAT_KEYS), device=self.device),
         "explained": torch.zeros((), device=self.device),
       }
     return total, mb, n_mb
@@ -158,11 +171,11 @@ class PPO:
       self._adapt_lr(st["sums"][4] / (c.epochs * n_mb))
     std = self.policy.log_std.detach().exp().mean().view(1)
     host = torch.cat([st["sums"] / (c.epochs * n_mb), st["explained"].view(1), self._lr.view(1), std]).tolist()
-    means, explained, lr, action_std = host[:6], host[6], host[7], host[8]
+    k = len(STAT_KEYS)
+    means, explained, lr, action_std = host[:k], host[k], host[k + 1], host[k + 2]
     if not all(map(lambda x: x == x and abs(x) != float("inf"), means)):
       raise NonFiniteLossError(f"non-finite PPO loss {means}; aborting so no checkpoint is written from it")
-    keys = ("loss", "surrogate", "value_loss", "entropy", "approx_kl", "clipfrac")
-    return {**dict(zip(keys, means)), "explained_variance": explained, "lr": lr, "action_std": action_std}
+    return {**dict(zip(STAT_KEYS, means)), "explained_variance": explained, "lr": lr, "action_std": action_std}
 
   @torch.no_grad()
   def _adapt_lr(self, kl: torch.Tensor) -> None:
@@ -195,10 +208,14 @@ class PPO:
     self, rows: torch.Tensor, widths: tuple[int, ...], old_log_std: torch.Tensor
   ) -> tuple[torch.Tensor, torch.Tensor]:
     """One minibatch from its rows (B, D) of the update's table: the loss to differentiate and its
-    diagnostics [loss, surrogate, value loss, entropy, KL(old || new), clip fraction] (6,), detached.
-    With `accel.compile` this is what torch.compile fuses (forward and, through autograd, backward)."""
+    diagnostics [loss, surrogate, value loss, entropy, KL(old || new), clip fraction, L_sym]
+    (STAT_KEYS), detached. With `accel.compile` this is what torch.compile fuses (forward and,
+    through autograd, backward)."""
     c, pol = self.cfg, self.policy
-    obs_mb, cobs_mb, act_mb, mu_old, rest, *_ = rows.split(widths, dim=1)
+    parts = rows.split(widths, dim=1)
+    obs_mb, cobs_mb = parts[0], parts[1]
+    obs_m_mb = parts[2] if self.mirror is not None else None  # the mirrored observations, normalised
+    act_mb, mu_old, rest = parts[2 + (obs_m_mb is not None) : 5 + (obs_m_mb is not None)]
     logp_old, v_old, adv_mb, ret, w = rest.unbind(1)  # w: 1, or 0 for a sample left out
     mean = lambda x: (w * x).sum() / w.sum().clamp_min(1.0)  # noqa: E731  (the plain mean when w = 1)
     # no weight cache: casts are recorded into a captured graph, and the weights change between steps
@@ -215,6 +232,12 @@ class PPO:
     v_loss = mean(v_loss)
     entropy = gaussian_entropy(pol.log_std)
     loss = surrogate + 0.5 * c.value_coef * v_loss - c.entropy_coef * entropy
+    sym = torch.zeros((), device=mu.device)
+    if obs_m_mb is not None:  # Eq. 6: + beta L_sym, the gradient through both passes of the actor
+      with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.accel.bf16, cache_enabled=False):
+        mu_m = mlp_aligned(pol.actor, obs_m_mb)
+      sym = symmetry_loss(mu, mu_m.float(), self.mirror, w)
+      loss = loss + c.symmetry_coef * sym
     # KL(old || new) of diagonal Gaussians per sample, summed over actions; "new" is the policy of
     # this forward pass, before the optimiser steps.
     log_std, mu = pol.log_std.detach(), mu.detach()
@@ -226,7 +249,8 @@ class PPO:
       ).sum(-1)
     )
     clipfrac = mean(((ratio.detach() - 1).abs() > c.clip).float())
-    return loss, torch.stack([loss.detach(), surrogate.detach(), v_loss.detach(), entropy.detach(), kl, clipfrac])
+    stats = [loss.detach(), surrogate.detach(), v_loss.detach(), entropy.detach(), kl, clipfrac, sym.detach()]
+    return loss, torch.stack(stats)
 
   def _body(self, rollout: Rollout, mb: int, n_mb: int) -> None:
     """The whole update on the device; results in self._static["sums"/"explained"] and the policy."""
@@ -267,8 +291,11 @@ class PPO:
       # ALIGN columns, so that a minibatch's observation blocks start, and its rows run, 16-byte aligned.
       pad = lambda x: F.pad(x, (0, aligned_width(x.shape[1]) - x.shape[1])) if self.accel.align_inputs else x  # noqa: E731
       obs_n, cobs_n = (pad(x) for x in pol.normalize(flat(rollout.obs), flat(rollout.critic_obs)))
-      table = pad(torch.cat([obs_n, cobs_n, act, old_mu, torch.stack([old_logp, old_v, adv, returns, w], 1)], 1))
-    widths = (obs_n.shape[1], cobs_n.shape[1], act.shape[1], act.shape[1], 5)
+      mirrored = [pad(pol.obs_norm(self.mirror.obs(flat(rollout.obs))))] if self.mirror is not None else []
+      table = pad(
+        torch.cat([obs_n, cobs_n, *mirrored, act, old_mu, torch.stack([old_logp, old_v, adv, returns, w], 1)], 1)
+      )
+    widths = (obs_n.shape[1], cobs_n.shape[1], *(m.shape[1] for m in mirrored), act.shape[1], act.shape[1], 5)
     widths += (table.shape[1] - sum(widths),)  # the row's padding (0 columns without align_inputs)
     st["sums"].zero_()
     params = list(pol.parameters())

@@ -31,6 +31,7 @@ from catwarp.modules import ActorCritic
 from catwarp.ppo import PPO
 from catwarp.signals import Interrupted, StopOnSignals
 from catwarp.stats import iteration_figures, stop_on_faults
+from catwarp.symmetry import task_mirror
 
 WARMUP_ITERATIONS = 2
 """The first iterations of a process compile (Warp modules, torch.compile) and capture the CUDA
@@ -67,7 +68,8 @@ class Runner:
     torch.manual_seed(env.cfg.seed)  # the env's seed is offset by rank: sampling differs per rank,
     self.policy = make_policy(env, ppo_cfg)
     dist.broadcast_module_(self.policy)  # the initial parameters do not
-    self.ppo = PPO(self.policy, ppo_cfg, env.torch_device, dist, accel)
+    mirror = task_mirror(env.task, env.mjm, env.torch_device) if ppo_cfg.symmetry_coef > 0 else None
+    self.ppo = PPO(self.policy, ppo_cfg, env.torch_device, dist, accel, mirror)
     self.global_batch = ppo_cfg.horizon * env.nworld * dist.world_size
     self.iteration = 0
     self.elapsed_s = 0.0  # training wall time: what max_time_s and the curricula count

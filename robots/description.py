@@ -40,6 +40,9 @@ class RobotDescription:
   """Standing joint positions (rad) of the keyframe; joints not listed are at 0."""
   actuator_groups: tuple[tuple[str, tuple[str, ...]], ...]
   """Named groups of joints (Table I's leg / ankle / arm classes, a quadruped's HAA / HFE / KFE)."""
+  mirror_name: Callable[[str], str] | None = None
+  """The name of a joint's or body's mirror image about the sagittal plane (the one on the other
+  side; a name on the midline maps to itself), for the symmetry loss; None: the robot has none."""
 
   def __post_init__(self):
     if len(self.gait_phase_offsets) != len(self.feet):

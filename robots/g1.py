@@ -82,6 +82,11 @@ class G1Options(SimOptions):
   """Add an accelerometer to the pelvis IMU (costs one post-constraint RNE pass per step)."""
 
 
+def mirror_name(name: str) -> str:
+  """The G1's left and right links and joints swapped (the waist's map to themselves)."""
+  return name.replace("left_", "\0").replace("right_", "left_").replace("\0", "right_")
+
+
 def urdf_path() -> pathlib.Path:
   return urdf_io.robot_file(URDF)
 
@@ -168,5 +173,6 @@ G1 = RobotDescription(
     ("leg", tuple(j for j in LEG_JOINTS if "ankle" not in j)),
     ("ankle", tuple(j for j in LEG_JOINTS if "ankle" in j)),
   ),
+  mirror_name=mirror_name,
 )
 """The Unitree G1 (29 dof) for the tasks: its 12 leg joints are the policy's; waist and arms hold the keyframe."""

@@ -49,6 +49,16 @@ LIMITS = {
 GAINS = PDGains(kp=4.0, kd=0.2, armature=0.00036207)
 
 
+def mirror_name(name: str) -> str:
+  """Solo-12's left and right legs swapped: FL with FR, HL with HR."""
+  for a, b in (("FL", "FR"), ("HL", "HR")):
+    if name.startswith(a):
+      return b + name[2:]
+    if name.startswith(b):
+      return a + name[2:]
+  return name
+
+
 def urdf_path() -> pathlib.Path:
   return urdf_io.robot_file(URDF)
 
@@ -135,5 +145,6 @@ SOLO12 = RobotDescription(
   gait_phase_offsets=(0.0, 0.5, 0.5, 0.0),  # a trot: FL with HR, FR with HL, half a stride apart
   default_pose=tuple(DEFAULT_POSE.items()),
   actuator_groups=tuple((j, tuple(f"{leg}_{j}" for leg in LEGS)) for j in ("HAA", "HFE", "KFE")),
+  mirror_name=mirror_name,
 )
 """Solo-12 for the tasks: all 12 joints are the policy's."""

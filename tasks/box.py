@@ -155,6 +155,18 @@ class BoxTask(LeggedTask, Targeted):
     )
     self.layout = Layout(self.layout.terms + (Term("box_drop", 2, hard=False),))
 
+  def mirror_blocks(self, mjm) -> dict:
+    """The locomotion blocks' mirrors and the box's: its waist-frame vectors (polar), the two hands'
+    vectors swapped, the bearings negated."""
+    from catwarp.symmetry import VECTOR, BlockMirror, same
+
+    return {
+      **super().mirror_blocks(mjm), "box_to_target": same("box_to_target", VECTOR),
+      "left_hand_to_box": BlockMirror("right_hand_to_box", (0, 1, 2), VECTOR),
+      "right_hand_to_box": BlockMirror("left_hand_to_box", (0, 1, 2), VECTOR),
+      "heading_to_box": same("heading_to_box", (-1.0,)), "heading_to_target": same("heading_to_target", (-1.0,)),
+    }  # fmt: skip
+
   def build_model(self) -> mujoco.MjModel:
     """The robot's spec with the box, the two pillars and the hands' touch sensors; the `stand`
     keyframe in the holding pose."""

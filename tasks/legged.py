@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 import warp as wp
 
+from catwarp.capabilities import Mirrored
 from catwarp.cat import late_ramp
 from catwarp.config import require, require_finite
 from catwarp.env import Metric, TaskBuffers
@@ -92,7 +93,7 @@ class LocomotionConfig:
     require(-1 <= self.fall_gravity_z <= 1, sec, "fall_gravity_z", "must lie in [-1, 1]", self.fall_gravity_z)
 
 
-class LeggedTask:
+class LeggedTask(Mirrored):
   """The Task protocol's shared half for a legged robot (a RobotDescription): kernels of
   kernels/feet, locomotion and constraints, one gait clock per foot at the robot's phase offsets.
   A subclass gives `reward(io)` (io.reward, its metrics), its observation blocks after the
@@ -150,6 +151,32 @@ class LeggedTask:
   def metrics_layout(self) -> Layout:
     """The columns of io.metrics: one per Metric of self.metrics, in order."""
     return layout_of(*((m.name, 1) for m in self.metrics))
+
+  def mirror_blocks(self, mjm: mujoco.MjModel) -> dict:
+    """Each proprioceptive block's mirror image (catwarp.symmetry.BlockMirror): the joints' from the
+    robot's other side with their signs, the base's angular velocity (axial) and gravity (polar) in
+    the base frame, the feet's clocks swapped. A subclass adds its own blocks'."""
+    from catwarp import symmetry
+
+    mirror_name = self.description.mirror_name
+    if mirror_name is None:
+      raise ValueError(f"robot {self.description.name} declares no mirror (RobotDescription.mirror_name)")
+    perm, sign = symmetry.joint_mirror(mjm, self.joints, mirror_name)
+    joints = symmetry.BlockMirror("", tuple(int(k) for k in perm), tuple(float(x) for x in sign))
+    feet = [self.description.feet.index(mirror_name(f)) for f in self.description.feet]
+    clocks = tuple(i for f in feet for i in (2 * f, 2 * f + 1))
+    blocks = {name: dataclasses.replace(joints, source=name) for name in ("q", "qdot", "last_action")}
+    return {
+      **blocks, "ang_vel": symmetry.same("ang_vel", symmetry.AXIAL), "gravity": symmetry.same("gravity", symmetry.VECTOR),
+      "phase": symmetry.BlockMirror("phase", clocks, (1.0,) * len(clocks)),
+    }  # fmt: skip
+
+  def mirror(self, mjm: mujoco.MjModel):
+    from catwarp import symmetry
+
+    obs_perm, obs_sign = symmetry.layout_mirror(self.obs_layout, self.mirror_blocks(mjm))
+    act_perm, act_sign = symmetry.joint_mirror(mjm, self.joints, self.description.mirror_name)
+    return symmetry.Mirror(obs_perm, obs_sign, act_perm, act_sign)
 
   def actuator_ids(self, mjm: mujoco.MjModel) -> np.ndarray:
     by_joint = {mjm.joint(int(mjm.actuator_trnid[a, 0])).name: a for a in range(mjm.nu)}

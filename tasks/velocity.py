@@ -95,6 +95,11 @@ class VelocityTask(LeggedTask, Commanded, HasSuite, HasSignals):
     super().__init__(description, cfg or VelocityConfig(), robot, name)
     self.obs_layout = self.proprio_layout + layout_of(("command", 3))
 
+  def mirror_blocks(self, mjm) -> dict:
+    from catwarp.symmetry import same
+
+    return {**super().mirror_blocks(mjm), "command": same("command", (1.0, -1.0, -1.0))}  # v_x, v_y, w_z
+
   def setup(self, io: TaskBuffers) -> None:
     super().setup(io)
     n = io.nworld
