@@ -45,29 +45,38 @@ def random_rollout(seed, T=6, N=64, obs=5, act=3, dev="cuda"):
 
 
 @pytest.mark.parametrize(
-  "schedule, fused, compiled, bf16",
+  "schedule, fused, compiled, bf16, symmetry",
   [
-    ("fixed", False, False, False),
-    ("adaptive", False, False, False),
-    ("adaptive", True, False, False),
-    ("adaptive", True, True, False),
-    ("adaptive", True, True, True),
+    ("fixed", False, False, False, 0.0),
+    ("adaptive", False, False, False, 0.0),
+    ("adaptive", True, False, False, 0.0),
+    ("adaptive", True, True, False, 0.0),
+    ("adaptive", True, True, True, 0.0),
+    ("adaptive", True, True, False, 1.0),  # the symmetry loss in the captured, compiled update
   ],
 )
-def test_graph_update_matches_eager(schedule, fused, compiled, bf16):
+def test_graph_update_matches_eager(schedule, fused, compiled, bf16, symmetry):
+  import numpy as np
+
+  from catwarp.symmetry import Mirror
+
   cfg = PPOConfig(
     epochs=3,
     minibatch_size=96,
     lr=1e-3,
     lr_schedule=schedule,
     value_clip=0.2,
+    symmetry_coef=symmetry,
   )
+  # a mirror of 5 observations and 3 actions: two pairs swapped, the rest negated
+  mirror = Mirror(np.array([1, 0, 2, 4, 3]), np.array([1.0, 1.0, -1.0, 1.0, 1.0]), np.array([1, 0, 2]),
+                  np.array([1.0, 1.0, -1.0])).on("cuda") if symmetry else None  # fmt: skip
   accel = AccelConfig(fused_adam=fused, compile="on" if compiled else "off", bf16=bf16)
   runs = {}
   for graphs in (False, True):
     torch.manual_seed(0)
     pol = ActorCritic(5, 5, 3, (32, 16), (32, 16)).cuda()
-    ppo = PPO(pol, cfg, torch.device("cuda"), accel=dataclasses.replace(accel, cuda_graph_update=graphs))
+    ppo = PPO(pol, cfg, torch.device("cuda"), accel=dataclasses.replace(accel, cuda_graph_update=graphs), mirror=mirror)
     r = random_rollout(0)
     infos = []
     for it in range(3):  # eager warm-up, capture + replay, replay on new data in the same buffers
