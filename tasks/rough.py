@@ -10,6 +10,7 @@ import dataclasses
 from typing import Literal
 
 import mujoco
+import mujoco_warp as mjw
 import numpy as np
 import warp as wp
 
@@ -78,7 +79,9 @@ class ObservationConfig:
   gravity_noise: float = 0.05
   """Projected gravity noise (unit vector components)."""
   privileged: bool = True
-  """Give the critic the base's linear velocity and a height scan besides the actor's inputs."""
+  """Give the critic the paper's privileged observations (Table II: the base's linear velocity, the
+  ground's friction, the base's height, each foot's contact force, swing time, height and last
+  swing apex) and a height scan of the ground around the base, besides the actor's inputs."""
   scan_size: tuple[float, float] = (1.6, 1.0)
   """Extent of the height scan around the base, m: along its heading, across it."""
   scan_resolution: float = 0.2
@@ -154,9 +157,14 @@ class RoughVelocityTask(VelocityTask, TiledTerrain):
     o = self.observation
     for part in (self.curriculum, self.pushes, self.randomization, self.observation):
       part.validate()
-    # the critic: the actor's inputs noise-free, then (privileged) v_base (3) and the height scan
+    # the critic: the actor's inputs noise-free, then (privileged) v_base (3), the height scan and
+    # the rest of Table II: friction, base height, per foot its contact force, swing time, height, last apex
     self.scan_xy = o.scan_points() if o.privileged else np.zeros((0, 2), np.float32)
-    privileged = layout_of(("base_lin_vel", 3), ("height_scan", len(self.scan_xy))) if o.privileged else layout_of()
+    nf = self.nfeet
+    privileged = layout_of(
+      ("base_lin_vel", 3), ("height_scan", len(self.scan_xy)), ("friction", 1), ("base_height", 1),
+      ("foot_force", 3 * nf), ("foot_swing_time", nf), ("foot_height", nf), ("foot_last_apex", nf),
+    ) if o.privileged else layout_of()  # fmt: skip
     self.critic_layout = self.obs_layout + privileged
     self.separate_critic_obs = o.noise
     scale = np.zeros(self.num_obs, np.float32)
@@ -202,6 +210,12 @@ class RoughVelocityTask(VelocityTask, TiledTerrain):
     self.noise_scale = wp.array(self.noise_scale_np, dtype=float)
     if self.observation.privileged:
       self.privileged_offsets = self.critic_layout.offsets(priv_k.PrivilegedOffsets, partial=True)
+      self.feet_privileged_offsets = self.critic_layout.offsets(priv_k.FeetPrivilegedOffsets, partial=True)
+      pool = io.d.naconmax
+      self.contact_ids = wp.array(np.arange(pool, dtype=np.int32), dtype=int)
+      self.contact_force = wp.zeros(pool, dtype=wp.spatial_vector)  # every pool contact's, world frame
+      self.foot_force = wp.zeros((n, self.nfeet), dtype=wp.vec3)
+      self.ground_geom = int(np.flatnonzero(io.mjm.geom_bodyid == 0)[0])  # a tile: its friction is the world's
     self.rerandomize(io, io.seed)
 
   def rerandomize(self, io: TaskBuffers, seed: int) -> dict:
@@ -235,11 +249,26 @@ class RoughVelocityTask(VelocityTask, TiledTerrain):
     clean = io.critic_obs
     self.write_observation(io, only_reset, clean)
     if o.privileged:
+      d = io.d
       wp.launch(
         priv_k.privileged_kernel,
         n,
-        inputs=[self.ground, self.scan_points, k, io.d.qpos, io.d.qvel, io.done, self.privileged_offsets, clean],
+        inputs=[self.ground, self.scan_points, k, d.qpos, d.qvel, io.done, self.privileged_offsets, clean],
       )
+      mjw.contact_force(io.m, d, self.contact_ids, True, self.contact_force)
+      self.foot_force.zero_()
+      wp.launch(
+        priv_k.foot_force_kernel,
+        d.naconmax,
+        inputs=[self.geom_foot, self.geom_ground, d.nacon, d.contact.geom, d.contact.worldid, self.contact_force,
+                self.foot_force],
+      )  # fmt: skip
+      wp.launch(
+        priv_k.feet_privileged_kernel,
+        n,
+        inputs=[self.ground, self.ground_geom, io.m.geom_friction, k, d.qpos, io.done, self.foot_force, self.feet,
+                self.feet_privileged_offsets, clean],
+      )  # fmt: skip
     if clean is not io.obs:
       wp.launch(
         priv_k.obs_noise_kernel,

@@ -73,7 +73,7 @@ def test_actor_gets_noise_and_the_critic_a_clean_copy_velocity_and_height_scan()
   for _ in range(3):
     env.step(torch.zeros((n, task.num_actions)))
   nobs, scan = task.num_obs, obs_cfg.scan_points()
-  assert scan.shape == (5 * 3, 2) and task.num_critic_obs == nobs + 3 + 15
+  assert scan.shape == (5 * 3, 2) and task.num_critic_obs == nobs + 3 + 15 + 14  # + Table II's other 14 (G1)
   obs, critic = env.view("obs").numpy(), env.view("critic_obs").numpy()
   diff = np.abs(obs - critic[:, :nobs])
   scale = task.noise_scale_np
@@ -94,8 +94,8 @@ def test_actor_gets_noise_and_the_critic_a_clean_copy_velocity_and_height_scan()
     out = wp.zeros(len(pts), dtype=float, device="cpu")
     wp.launch(ground_k.ground_height_kernel, len(pts), inputs=[task.ground, wp.array(pts, dtype=wp.vec2, device="cpu")],
               outputs=[out], device="cpu")  # fmt: skip
-    np.testing.assert_allclose(critic[w, nobs + 3 :], q[w, 2] - out.numpy(), atol=1e-4)
-  assert np.ptp(critic[:, nobs + 3 :]) > 0.01  # the scan sees the relief
+    np.testing.assert_allclose(critic[w, task.critic_layout["height_scan"]], q[w, 2] - out.numpy(), atol=1e-4)
+  assert np.ptp(critic[:, task.critic_layout["height_scan"]]) > 0.01  # the scan sees the relief
 
 
 def test_noise_and_privileged_inputs_can_be_turned_off():
