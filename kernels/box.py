@@ -19,6 +19,8 @@ Table III, with the paper's names (H1 scales; BoxParams holds the G1's):
 
 import warp as wp
 
+from catwarp.kernels.locomotion import heading_frame
+
 wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
 
 
@@ -71,13 +73,6 @@ class BoxObsOffsets:
 @wp.struct
 class BoxConstraintOffsets:
   box_drop: int  # 2 elements: left hand, right hand
-
-
-@wp.func
-def heading_frame(qw: float, qx: float, qy: float, qz: float):
-  """(yaw, cos yaw, sin yaw) of a base orientation quaternion (w, x, y, z)."""
-  yaw = wp.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-  return yaw, wp.cos(yaw), wp.sin(yaw)
 
 
 @wp.func

@@ -79,6 +79,13 @@ class Gait:
 
 
 @wp.func
+def heading_frame(qw: float, qx: float, qy: float, qz: float):
+  """(yaw, cos yaw, sin yaw) of a base orientation quaternion (w, x, y, z): its heading frame's."""
+  yaw = wp.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+  return yaw, wp.cos(yaw), wp.sin(yaw)
+
+
+@wp.func
 def base_frame(qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float), worldid: int):
   """(projected gravity ^w g, body-frame linear velocity) of the free base."""
   qw = qpos[worldid, 3]

@@ -15,7 +15,7 @@ import warp as wp
 
 from catwarp.kernels.feet import FeetState
 from catwarp.kernels.ground import Ground, ground_height
-from catwarp.kernels.locomotion import base_frame
+from catwarp.kernels.locomotion import base_frame, heading_frame
 
 wp.set_module_options({"enable_backward": False})  # forward only: no adjoint code to compile
 
@@ -51,13 +51,7 @@ def privileged_kernel(
   g, v = base_frame(qpos_in, qvel_in, w)
   for j in range(3):
     critic_obs_out[w, o.base_lin_vel + j] = v[j]
-  qw = qpos_in[w, 3]
-  qx = qpos_in[w, 4]
-  qy = qpos_in[w, 5]
-  qz = qpos_in[w, 6]
-  yaw = wp.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-  c = wp.cos(yaw)
-  s = wp.sin(yaw)
+  yaw, c, s = heading_frame(qpos_in[w, 3], qpos_in[w, 4], qpos_in[w, 5], qpos_in[w, 6])
   for k in range(scan_points.shape[0]):
     p = scan_points[k]
     x = qpos_in[w, 0] + c * p[0] - s * p[1]
@@ -135,13 +129,7 @@ def feet_privileged_kernel(
     return
   critic_obs_out[w, o.friction] = geom_friction[w % geom_friction.shape[0], ground_geom][0]
   critic_obs_out[w, o.base_height] = qpos_in[w, 2] - ground_height(ground, qpos_in[w, 0], qpos_in[w, 1])
-  qw = qpos_in[w, 3]
-  qx = qpos_in[w, 4]
-  qy = qpos_in[w, 5]
-  qz = qpos_in[w, 6]
-  yaw = wp.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-  c = wp.cos(yaw)
-  s = wp.sin(yaw)
+  yaw, c, s = heading_frame(qpos_in[w, 3], qpos_in[w, 4], qpos_in[w, 5], qpos_in[w, 6])
   for f in range(foot_force_in.shape[1]):
     F = foot_force_in[w, f]
     critic_obs_out[w, o.foot_force + 3 * f + 0] = c * F[0] + s * F[1]
