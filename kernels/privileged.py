@@ -123,7 +123,7 @@ def feet_privileged_kernel(
   model: randomisation draws one per world), the base's height above the ground below it, and per
   foot f its contact force (foot_force_kernel's, x and y turned into the base's heading frame), its
   swing time (s, 0 in contact), its height above the ground and the apex of its last swing (m).
-  With only_reset, just reset worlds."""
+  With only_reset, just reset worlds, their contact forces 0 (no step has solved their contacts yet)."""
   w = wp.tid()
   if only_reset != 0 and done_in[w] == 0:
     return
@@ -132,6 +132,8 @@ def feet_privileged_kernel(
   yaw, c, s = heading_frame(qpos_in[w, 3], qpos_in[w, 4], qpos_in[w, 5], qpos_in[w, 6])
   for f in range(foot_force_in.shape[1]):
     F = foot_force_in[w, f]
+    if only_reset != 0:
+      F = wp.vec3(0.0)
     critic_obs_out[w, o.foot_force + 3 * f + 0] = c * F[0] + s * F[1]
     critic_obs_out[w, o.foot_force + 3 * f + 1] = -s * F[0] + c * F[1]
     critic_obs_out[w, o.foot_force + 3 * f + 2] = F[2]

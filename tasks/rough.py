@@ -255,14 +255,15 @@ class RoughVelocityTask(VelocityTask, TiledTerrain):
         n,
         inputs=[self.ground, self.scan_points, k, d.qpos, d.qvel, io.done, self.privileged_offsets, clean],
       )
-      mjw.contact_force(io.m, d, self.contact_ids, True, self.contact_force)
-      self.foot_force.zero_()
-      wp.launch(
-        priv_k.foot_force_kernel,
-        d.naconmax,
-        inputs=[self.geom_foot, self.geom_ground, d.nacon, d.contact.geom, d.contact.worldid, self.contact_force,
-                self.foot_force],
-      )  # fmt: skip
+      if not only_reset:  # the solver's forces of this step; a world reset since has none yet (the kernel writes 0)
+        mjw.contact_force(io.m, d, self.contact_ids, True, self.contact_force)
+        self.foot_force.zero_()
+        wp.launch(
+          priv_k.foot_force_kernel,
+          d.naconmax,
+          inputs=[self.geom_foot, self.geom_ground, d.nacon, d.contact.geom, d.contact.worldid, self.contact_force,
+                  self.foot_force],
+        )  # fmt: skip
       wp.launch(
         priv_k.feet_privileged_kernel,
         n,

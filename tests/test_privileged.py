@@ -65,6 +65,13 @@ def test_the_feet_blocks_friction_and_base_height_against_numpy():
     np.testing.assert_allclose(got[w, layout["foot_force"]].reshape(nf, 3), force[w] @ heading.T, rtol=1e-5, atol=1e-4)
   for block, name in (("foot_swing_time", "swing_time"), ("foot_height", "height"), ("foot_last_apex", "last_apex")):
     np.testing.assert_allclose(got[:, layout[block]], getattr(feet, name).numpy())
+  # the reset pass: only world 1 (reset), its forces 0; world 0 keeps what the full pass wrote
+  launch(priv_k.feet_privileged_kernel, n, [ground_k.flat_ground(0.1), 2, wp.array(friction, dtype=wp.vec3), 1,
+                                            wp.array(qpos, dtype=float), wp.array(np.array([0, 1], np.int32), dtype=int),
+                                            wp.array(force, dtype=wp.vec3), feet, offsets, out])  # fmt: skip
+  again = out.numpy()
+  np.testing.assert_array_equal(again[0], got[0])
+  assert np.all(again[1, layout["foot_force"]] == 0) and again[1, layout["friction"]][0] == np.float32(1.1)
 
 
 def test_a_standing_g1_on_the_terrain_stands_on_its_feet_in_the_critics_eyes():
