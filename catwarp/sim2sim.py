@@ -184,7 +184,11 @@ class MujocoPlayer:
     )
     """(ngeom,) the robot's colliders other than its feet: what a collider variant changes."""
     self.command = np.zeros(3)
+    self.setup_scene()
     self.reset()
+
+  def setup_scene(self) -> None:
+    """What a task's player reads of its model before the first reset (nothing for a legged task)."""
 
   @property
   def control_period(self) -> float:

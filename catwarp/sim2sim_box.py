@@ -18,7 +18,7 @@ import math
 import mujoco
 import numpy as np
 
-from catwarp.sim2sim import MujocoPlayer, Tracker, Variant
+from catwarp.sim2sim import MujocoPlayer, Tracker
 
 RESTING_SPEED = 0.05
 """A box slower than this (m/s) rests (tasks/box_eval.py's)."""
@@ -53,10 +53,10 @@ class BoxPlayer(MujocoPlayer):
 
   BLOCKS = MujocoPlayer.BLOCKS + BOX_BLOCKS
 
-  def __init__(self, side, policy, variant: Variant = Variant()):
-    super().__init__(side, policy, variant)
+  def setup_scene(self) -> None:
+    """The box's joint, the hands' sites and sensors, the pillars, and where the box sits at a reset."""
     if not hasattr(self.task, "box_cfg"):
-      raise ValueError(f"the box player needs a box-transport policy; this one is {side.raw['task']}")
+      raise ValueError(f"the box player needs a box-transport policy; this one is {self.side.raw['task']}")
     m, self.cfg = self.mjm, self.task.box_cfg
     box_joint = m.joint("box_joint").id
     self.box_qadr, self.box_dadr = int(m.jnt_qposadr[box_joint]), int(m.jnt_dofadr[box_joint])
@@ -68,7 +68,6 @@ class BoxPlayer(MujocoPlayer):
     mujoco.mj_kinematics(m, d)
     self.hold = np.mean([d.site_xpos[s] for s in self.hand_sites], 0) - d.qpos[:3]
     self.target_distance, self.target_bearing = self.cfg.target_radius, math.pi
-    self.reset()
 
   def set_target(self, distance: float | None = None, bearing: float = math.pi) -> None:
     """From the next reset on, the target `distance` m (None: the trained radius) away at `bearing`
@@ -84,8 +83,6 @@ class BoxPlayer(MujocoPlayer):
     """The robot as MujocoPlayer.reset puts it, then the box on the start pillar between its hands
     (turned with the robot) and the target pillar where set_target says."""
     super().reset(command, phase)
-    if not hasattr(self, "hold"):  # the base class's first reset, before the scene is known
-      return
     d, c = self.data, self.cfg
     yaw = _yaw(d.qpos[3:7])
     cy, sy = math.cos(yaw), math.sin(yaw)
