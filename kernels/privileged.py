@@ -148,20 +148,26 @@ def obs_noise_kernel(
   seed: int,
   only_reset: int,
   scale: wp.array(dtype=float),
+  critic_noise: int,
   # Data in:
   step_counter_in: wp.array(dtype=int),
   done_in: wp.array(dtype=int),
-  critic_obs_in: wp.array2d(dtype=float),
+  # In and out:
+  critic_obs: wp.array2d(dtype=float),
   # Out:
   obs_out: wp.array2d(dtype=float),
 ):
   """Launched over (nworld, nobs): obs = the critic's first nobs columns + scale x U(-1, 1); the
-  only_reset pass draws other numbers than the full one of the same step."""
+  only_reset pass draws other numbers than the full one of the same step. critic_noise != 0 writes
+  the noisy value back into the critic's column too (the paper's baseline critic, which sees the
+  actor's noisy inputs; Sec. IV-E)."""
   w, j = wp.tid()
   if only_reset != 0 and done_in[w] == 0:
     return
-  x = critic_obs_in[w, j]
+  x = critic_obs[w, j]
   if scale[j] > 0.0:
     rng = wp.rand_init(seed + 49979687 * step_counter_in[0] + only_reset, w * obs_out.shape[1] + j)
     x = x + scale[j] * (2.0 * wp.randf(rng) - 1.0)
+    if critic_noise != 0:
+      critic_obs[w, j] = x
   obs_out[w, j] = x

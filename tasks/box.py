@@ -308,7 +308,7 @@ class BoxTask(LeggedTask, Targeted):
     wp.launch(
       priv_k.obs_noise_kernel,
       (io.nworld, self.num_obs),
-      inputs=[io.seed, k, self.zero_noise, io.step_counter, io.done, clean, io.obs],
+      inputs=[io.seed, k, self.zero_noise, 0, io.step_counter, io.done, clean, io.obs],
     )
 
   def write_observation(self, io: TaskBuffers, only_reset: bool, out: wp.array) -> None:

@@ -69,7 +69,11 @@ class ObservationConfig:
   """Noise on the actor's inputs and the critic's privileged inputs (paper Sec. IV-E, Table II)."""
 
   noise: bool = True
-  """Add uniform noise to the actor's observation (the critic's copy stays noise-free)."""
+  """Add uniform noise to the actor's observation (the critic's copy stays noise-free unless
+  critic_noise)."""
+  critic_noise: bool = False
+  """Give the critic the actor's noisy inputs instead of a clean copy: the paper's baseline
+  without its 'unnoisy observations for the critic' feature (Sec. IV-E; bench/ablation.py)."""
   q_noise: float = 0.01
   """Joint position noise, rad (uniform in +-this)."""
   qdot_noise: float = 1.5
@@ -99,6 +103,7 @@ class ObservationConfig:
       self.scan_size,
     )
     require(self.scan_resolution > 0, "observation", "scan_resolution", "must be > 0", self.scan_resolution)
+    require(not self.critic_noise or self.noise, "observation", "critic_noise", "needs noise on", self.critic_noise)
 
   def scan_points(self) -> np.ndarray:
     """(nscan, 2) points of the scan in the base's heading frame, x forward, y left, m."""
@@ -274,7 +279,7 @@ class RoughVelocityTask(VelocityTask, TiledTerrain):
       wp.launch(
         priv_k.obs_noise_kernel,
         (n, self.num_obs),
-        inputs=[io.seed, k, self.noise_scale, io.step_counter, io.done, clean, io.obs],
+        inputs=[io.seed, k, self.noise_scale, int(o.critic_noise), io.step_counter, io.done, clean, io.obs],
       )
 
   def reset(self, io: TaskBuffers, mask: wp.array) -> None:

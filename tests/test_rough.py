@@ -98,6 +98,34 @@ def test_actor_gets_noise_and_the_critic_a_clean_copy_velocity_and_height_scan()
   assert np.ptp(critic[:, task.critic_layout["height_scan"]]) > 0.01  # the scan sees the relief
 
 
+def test_critic_noise_gives_the_critic_the_actors_noisy_inputs():
+  """--observation.critic-noise (the paper's baseline critic): the critic's first block is the
+  actor's noisy observation itself, drawn as without the option; its privileged columns are kept."""
+  import torch
+
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.tasks import make_task
+  from catwarp.tasks.rough import ObservationConfig
+
+  terrain = TerrainConfig(**{**SMALL, "kinds": ("checker",), "levels": 1, "tile_size": 4.0})
+  views = {}
+  for noisy in (False, True):
+    task = make_task("g1-rough", terrain=terrain, observation=ObservationConfig(critic_noise=noisy))
+    env = Env(task, EnvConfig(nworld=3, device="cpu", seed=5))
+    for _ in range(3):
+      env.step(torch.zeros((3, task.num_actions)))
+    views[noisy] = env.view("obs").numpy().copy(), env.view("critic_obs").numpy().copy()
+  nobs, scale = task.num_obs, task.noise_scale_np
+  (obs0, critic0), (obs1, critic1) = views[False], views[True]
+  np.testing.assert_allclose(obs1, obs0, atol=1e-5)  # the same draws on the same states
+  np.testing.assert_array_equal(critic1[:, :nobs], obs1)
+  assert np.all(np.abs(critic0[:, :nobs] - obs0)[:, scale > 0].max(0) > 0)  # the default critic's copy is clean
+  np.testing.assert_allclose(critic1[:, nobs:], critic0[:, nobs:], atol=1e-5)
+  with pytest.raises(ValueError, match="--observation.critic-noise needs noise on"):
+    ObservationConfig(noise=False, critic_noise=True).validate()
+
+
 def test_noise_and_privileged_inputs_can_be_turned_off():
   from catwarp.config import EnvConfig
   from catwarp.env import Env
