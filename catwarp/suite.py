@@ -9,6 +9,9 @@ trial from a fresh reset and ends at its first fall. Per case, from the base's s
   v_x_mae, v_y_mae, yaw_rate_mae   the same per step, | v_t - v^des | averaged over alive steps
   track_lin       the paper's linear tracking term exp(-||v^des_xy - v_xy|| / 0.25) per alive step
   falls           share of trials that fell
+  episode_return  mean over trials of sum_t r_t (1 - delta_t) from the reset to the trial's end (a fall
+                  or the end of the rollout): the env's reward down-scaled by CaT's termination
+                  probability, the total of the paper's Fig. 3 (its ablation study)
 The targets are on the trial means: a walking pelvis sways by about +-0.1 m/s within each stride,
 which the per-step errors measure along with the tracking (they are reported beside). Push cases
 walk at 0.6 m/s and get a horizontal velocity kick in a random direction at push_time_s; their
@@ -144,15 +147,20 @@ class Meter:
     self.fell_at = torch.full((n,), -1, dtype=torch.long, device=dev)
     self.steps_all, self.state_steps_all, self.track_all = z(), z(), z()
     self.steps, self.v_sum, self.abs_err, self.track = z(), z(3), z(3), z()
+    self.ret = z()
     self.violated = z(len(self.term_slices) + 2)  # per term, then any hard, any soft
     self.t = 0
 
-  def record(self, qpos, qvel, c: torch.Tensor | None, done: torch.Tensor, timeout: torch.Tensor) -> None:
-    """One policy step: the state after it, the constraints c (N, ncstr) and the env's done and
-    time-out flags (N,). Worlds that ended earlier are not counted; a world that ends at this step
-    counts with its constraints (computed before its reset) but not with its state, which is
-    already the reset's."""
+  def record(self, qpos, qvel, c: torch.Tensor | None, done: torch.Tensor, timeout: torch.Tensor,
+             reward: torch.Tensor | None = None, delta: torch.Tensor | None = None) -> None:  # fmt: skip
+    """One policy step: the state after it, the constraints c (N, ncstr), the env's done and
+    time-out flags (N,) and its reward and CaT delta (N,). Worlds that ended earlier are not
+    counted; a world that ends at this step counts with its constraints and reward (computed before
+    its reset) but not with its state, which is already the reset's."""
     a = self.alive
+    if reward is not None:
+      scaled = reward.double() * (1.0 - delta.double()) if delta is not None else reward.double()
+      self.ret += scaled * a.double()
     v, wz = base_velocity(qpos, qvel)
     meas = torch.stack([v[:, 0], v[:, 1], wz], 1).double()
     err = meas - self.commands
@@ -185,6 +193,7 @@ class Meter:
         "state_steps_all",
         "track_all",
         "steps",
+        "ret",
         "v_sum",
         "abs_err",
         "track",
@@ -214,6 +223,7 @@ class Meter:
         v_y_mae=float(h["abs_err"][w][:, 1].sum() / nsteps),
         yaw_rate_mae=float(h["abs_err"][w][:, 2].sum() / nsteps),
         track_lin=float(h["track"][w].sum() / nsteps),
+        episode_return=float(h["ret"][w].mean()) if w.any() else math.nan,
         measured_trials=int(measured.sum()),
       )
       if case.push:
@@ -276,11 +286,12 @@ def _rollout(env, policy, cfg: SuiteConfig, case_list: tuple[Case, ...], sizes: 
                 int(round(cfg.push_window_s / env.policy_dt)), layout.slices(), hard)  # fmt: skip
   qpos, qvel = wp.to_torch(env.d.qpos), wp.to_torch(env.d.qvel)
   obs, c, done, timeout = env.view("obs"), env.view("c"), env.view("done"), env.view("timeout")
+  reward, delta = env.view("reward"), env.view("delta")
   for t in range(steps):
     if t == push_step:  # the kick, written into MuJoCo-Warp's state between two policy steps
       qvel[:, 0:2] += kick_xy * meter.alive[:, None]
     env.step(policy.mu(obs))
-    meter.record(qpos, qvel, c, done, timeout)
+    meter.record(qpos, qvel, c, done, timeout, reward, delta)
   env.task.set_commands(env.io, None)
   return meter.summary()
 

@@ -111,6 +111,25 @@ def test_meter_counts_falls_and_falls_after_a_push():
   assert row["soft_violation_rate"] == pytest.approx(0.2) and row["hard_violation_rate"] == 0.0
 
 
+def test_meter_sums_the_cat_scaled_reward_until_each_trial_ends():
+  """episode_return = sum_t r_t (1 - delta_t) over a trial's steps, its last (the fall) included:
+  world 0 falls at step 2, world 1 lives through the 4 steps; a world that ended adds nothing."""
+  cases = (suite.Case("fwd", (0.6, 0.0, 0.0)),)
+  meter = scripted_meter(cases, [[0.6, 0, 0]] * 2, [0, 0])
+  qpos = torch.tensor([[0, 0, 0.7, 1.0, 0, 0, 0]] * 2, dtype=torch.float64)
+  qvel = torch.zeros((2, 6), dtype=torch.float64)
+  rewards = [[1.0, 0.5], [0.8, 0.5], [0.6, 0.5], [9.0, 0.5]]
+  deltas = [[0.0, 0.5], [0.25, 0.0], [1.0, 0.1], [0.0, 0.0]]
+  for t in range(4):
+    done = torch.tensor([int(t == 2), 0])
+    meter.record(qpos, qvel, None, done, torch.zeros(2, dtype=torch.int32), torch.tensor(rewards[t]),
+                 torch.tensor(deltas[t]))  # fmt: skip
+  (row,) = meter.summary()
+  w0 = 1.0 + 0.8 * 0.75 + 0.6 * 0.0  # step 3's reward belongs to the reset world: not counted
+  w1 = 0.5 * 0.5 + 0.5 + 0.5 * 0.9 + 0.5
+  assert row["episode_return"] == pytest.approx((w0 + w1) / 2)
+
+
 def test_judge_applies_every_target():
   cfg = suite.SuiteConfig()
   good = [{"name": c.name, "v_xy_error": 0.01, "yaw_rate_error": 0.02, "falls": 0.0} for c in suite.GRID]
