@@ -515,3 +515,73 @@ def test_sim2sim_bench_on_flat_ground_and_on_a_tile(tmp_path):
   assert [r["backend"] for r in rough["results"]] == ["MuJoCo-Warp", "MuJoCo C, as trained"]
   warp, c = rough["results"][0]["summary"], rough["results"][1]["summary"]
   assert warp["grid_falls"] == c["grid_falls"] == 10  # an untrained policy: every case falls in both
+
+
+def _leaves(obj, prefix=""):
+  import dataclasses
+
+  if dataclasses.is_dataclass(obj):
+    out = {}
+    for f in dataclasses.fields(obj):
+      out.update(_leaves(getattr(obj, f.name), f"{prefix}{f.name}."))
+    return out
+  return {prefix[:-1]: obj}
+
+
+def test_ablation_features_change_only_their_own_options_from_the_papers_baseline():
+  """Each case parses as `catwarp train g1-rough` would: the baseline has none of the six features,
+  and every feature differs from it in exactly its own options."""
+  from catwarp.cli import parse_train
+
+  ab = _bench_module("ablation")
+  base = parse_train(["g1-rough", *ab.options("baseline", [])])
+  assert base.ppo.lr_schedule == "fixed" and base.ppo.max_grad_norm is None and base.ppo.value_clip is None
+  t = base.task
+  assert t.pushes.mode == "schedule" and t.observation.critic_noise and not t.observation.privileged
+  assert t.observation.noise  # the actor's noise stays: only the critic's copy is in question
+  expected = {
+    "bernoulli_pushes": {"task.pushes.mode": "bernoulli"},
+    "privileged_critic": {"task.observation.privileged": True},
+    "clean_critic": {"task.observation.critic_noise": False},
+    "adaptive_lr": {"ppo.lr_schedule": "adaptive"},
+    "linear_lr": {"ppo.lr_schedule": "linear"},
+    "grad_clip_1.0": {"ppo.max_grad_norm": 1.0},
+    "grad_clip_0.5": {"ppo.max_grad_norm": 0.5},
+    "value_clip_0.2": {"ppo.value_clip": 0.2},
+    "value_clip_0.1": {"ppo.value_clip": 0.1},
+  }
+  assert set(expected) | {"baseline"} == set(ab.FEATURES)
+  b = _leaves(base)
+  for feature, diff in expected.items():
+    leaves = _leaves(parse_train(["g1-rough", *ab.options(feature, ["--env.nworld", "8"])]))
+    changed = {k: v for k, v in leaves.items() if v != b[k]}
+    assert changed == {**diff, "env.nworld": 8}, feature  # the user's extra options come last
+
+
+def test_ablation_tables_resumes_and_draws_figures_3_and_4(tmp_path, monkeypatch):
+  ab = _bench_module("ablation")
+  calls = []
+
+  def fake_measure(args, train_args, feature, seed, runs):  # the privileged critic returns twice the baseline's
+    calls.append((feature, seed))
+    ret = {"baseline": 100.0, "privileged_critic": 200.0}[feature] + seed
+    return {"feature": feature, "seed": seed, "episode_return": ret, "track_lin": ret / 1000, "falls": 0.1,
+            "medium_falls": 0.05 * seed, "walks": feature != "baseline", "iterations": 3, "late_ramp": [0.2, 0.7],
+            "curve": {"progress": [0.0, 0.5, 1.0], "track_lin": [0.0, 0.3, ret / 1000]}}  # fmt: skip
+
+  monkeypatch.setattr(ab, "measure", fake_measure)
+  argv = ["--features", "baseline", "privileged_critic", "--seeds", "0", "2", "--out", str(tmp_path), "--device", "cpu"]
+  assert ab.main(argv) == 0
+  assert calls == [("baseline", 0), ("privileged_critic", 0), ("baseline", 2), ("privileged_critic", 2)]
+  table = json.loads((tmp_path / "ablation.json").read_text())
+  priv = table["features"]["privileged_critic"]
+  assert priv["episode_return"] == {"mean": pytest.approx(201.0), "std": pytest.approx(1.0)}
+  assert priv["episode_return_vs_baseline"]["mean"] == pytest.approx(201.0 / 101.0)
+  assert table["features"]["baseline"]["walks"] == 0 and priv["walks"] == 2
+  assert "| privileged_critic | 2 | 201.0 ± 1.0 | 1.99 ± 0.01 |" in (tmp_path / "ablation.md").read_text()
+  assert (tmp_path / "fig3.png").stat().st_size > 1000 and (tmp_path / "fig4.png").stat().st_size > 1000
+  calls.clear()  # a second call measures only what is missing
+  assert ab.main(argv[:5] + ["1"] + argv[5:]) == 0
+  assert calls == [("baseline", 1), ("privileged_critic", 1)]
+  with pytest.raises(SystemExit, match="other settings"):  # another budget is another study
+    ab.main(argv + ["--budget-s", "60"])
