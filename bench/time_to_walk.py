@@ -34,6 +34,7 @@ from train_eval import summarize_run  # noqa: E402
 from catwarp import suite  # noqa: E402
 
 TARGET_KEYS = ("v_xy_error", "yaw_rate_error", "no_falls", "push_0.6")
+"""The flat suite's targets; a terrain task's suite has its own (every key of its `passed` but `walks`)."""
 
 
 def parse(argv: list[str] | None):
@@ -88,11 +89,21 @@ def smallest_budgets(table: dict, seeds: list[int]) -> list[dict]:
   return out
 
 
-def worst_grid_errors(row: dict) -> tuple[float, float]:
-  """The largest trial-mean v_xy and yaw-rate errors over the command grid (what the targets bound)."""
+def worst_grid_errors(row: dict) -> tuple[float, float | None]:
+  """The largest trial-mean v_xy and yaw-rate errors over the command grid (what the targets bound).
+  On rough terrain (a row with `terrain`): the largest v_xy error over the kinds at medium difficulty
+  and None for the yaw rate, which the terrain suite does not command."""
+  terrain = row.get("terrain")
+  if terrain:
+    medium = terrain["medium_level"]
+    return max(k["v_xy_error"][medium] for k in terrain["by_kind"].values()), None
   grid = {c.name for c in suite.GRID}
   cases = [c for c in row["cases"] if c["name"] in grid]
   return max(c["v_xy_error"] for c in cases), max(c["yaw_rate_error"] for c in cases)
+
+
+def targets_total(row: dict) -> int:
+  return row.get("targets_total", len(TARGET_KEYS))  # rows measured before terrain tasks had 4
 
 
 def plot(table: dict, out: pathlib.Path) -> None:
@@ -112,11 +123,13 @@ def plot(table: dict, out: pathlib.Path) -> None:
     off = 0.06 * (i - (len(seeds) - 1) / 2)
     ax.plot(b, [r["targets_met"] + off for r in mine], marker="o", label=f"seed {s}")
     v_xy, yaw = zip(*(worst_grid_errors(r) for r in mine))
-    line = ax_err.plot(b, yaw, marker="o", label=f"seed {s} yaw rate (rad/s)")[0]
-    ax_err.plot(b, v_xy, marker="s", ls="--", color=line.get_color(), label=f"seed {s} v_xy (m/s)")
-  ax.axhline(len(TARGET_KEYS), color="k", ls=":", lw=0.8)
-  ax.set_ylabel(f"suite targets met (of {len(TARGET_KEYS)})")
-  ax.set_ylim(-0.2, len(TARGET_KEYS) + 0.3)
+    line = ax_err.plot(b, v_xy, marker="s", ls="--", label=f"seed {s} v_xy (m/s)")[0]
+    if all(y is not None for y in yaw):
+      ax_err.plot(b, yaw, marker="o", color=line.get_color(), label=f"seed {s} yaw rate (rad/s)")
+  total = max(targets_total(r) for r in rows)
+  ax.axhline(total, color="k", ls=":", lw=0.8)
+  ax.set_ylabel(f"suite targets met (of {total})")
+  ax.set_ylim(-0.2, total + 0.3)
   ax.set_title(f"time to walk, {table['task']} on {table['device']}", fontsize=9)
   lim = table["suite"]
   ax_err.axhline(lim["max_yaw_rate_error"], color="k", ls=":", lw=0.8)
@@ -181,14 +194,17 @@ def measure(args, train_args: list[str], seed: int, budget: float, runs: pathlib
   cfg = suite_config(args)
   result = evaluate_suite(str(runs / name / "model.pt"), cfg, args.device)
   passed = result["passed"]
+  targets = [k for k in passed if k != "walks"]  # the flat suite's TARGET_KEYS, or a terrain suite's own
   row = {
     "seed": seed,
     "budget_s": budget,
     **figures,
     "walks": passed["walks"],
-    "targets_met": sum(bool(passed[k]) for k in TARGET_KEYS),
+    "targets_met": sum(bool(passed[k]) for k in targets),
+    "targets_total": len(targets),
     "passed": passed,
     "cases": result["cases"],
+    "terrain": result.get("terrain"),
     "suite_wall_s": result["wall_s"],
     "curve": {k: [h.get(k) for h in history] for k in CURVE_KEYS},
   }
@@ -232,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
             (runs / k / name).unlink(missing_ok=True)
         s = row["stability"]
         print(
-          f"seed {seed} budget {budget:g} s: walks={row['walks']} targets {row['targets_met']}/{len(TARGET_KEYS)} | "
+          f"seed {seed} budget {budget:g} s: walks={row['walks']} targets {row['targets_met']}/{targets_total(row)} | "
           f"train {row['training_wall_s']:.0f} s, warm-up {row['warmup_s']:.0f} s, start-up {row['startup_s']:.0f} s | "
           f"{row['env_steps_per_s_mean']:.0f} env-steps/s | max drop {s['max_drop_after_reached']} kl {s['approx_kl_median']:.4f}",
           flush=True,

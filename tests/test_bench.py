@@ -390,6 +390,30 @@ def test_soak_samples_memory_and_judges_growth_and_throughput(tmp_path):
 
 
 @pytest.mark.slow
+def test_time_to_walk_tables_a_terrain_task_by_its_own_targets(tmp_path, monkeypatch):
+  """g1-rough's suite has other targets than the flat grid's (medium-level errors and falls, the
+  protocol, the kick) and no turning: its rows count those, and the worst error is the medium one."""
+  ttw = _bench_module("time_to_walk")
+  medium = 5
+  by_kind = {k: {"falls": [0.0] * 10, "v_xy_error": [0.01 * (i + 1)] * 10} for i, k in enumerate(("flat", "slope"))}
+
+  def fake_measure(args, train_args, seed, budget, runs):
+    return {"seed": seed, "budget_s": budget, "walks": budget >= 60, "targets_met": 4 if budget >= 60 else 3,
+            "targets_total": 4, "training_wall_s": budget, "warmup_s": 1.0, "startup_s": 5.0,
+            "env_steps_per_s_mean": 1.0, "stability": {"max_drop_after_reached": None, "approx_kl_median": 0.01},
+            "cases": [{"name": "push 0.6 rough", "push": 0.6, "falls_after_push": 0.0}],
+            "terrain": {"levels": 10, "medium_level": medium, "by_kind": by_kind},
+            "curve": {k: [0.0, 1.0] for k in ttw.CURVE_KEYS}}  # fmt: skip
+
+  monkeypatch.setattr(ttw, "measure", fake_measure)
+  argv = ["--task", "g1-rough", "--seeds", "0", "--budgets", "30", "60", "--out", str(tmp_path), "--device", "cpu"]
+  assert ttw.main(argv) == 0
+  table = json.loads((tmp_path / "time_to_walk.json").read_text())
+  assert table["seeds"][0]["smallest_budget_s"] == 60
+  assert ttw.worst_grid_errors(table["rows"]["seed0_budget30"]) == (pytest.approx(0.02), None)
+  assert (tmp_path / "time_to_walk.png").stat().st_size > 1000
+
+
 def test_levers_compares_variants_at_each_seed_and_budget(tmp_path, monkeypatch):
   levers = _bench_module("levers")
   seen = []
