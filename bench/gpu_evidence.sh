@@ -2,7 +2,7 @@
 # Issue 3's GPU evidence on a machine staged as bench/README.md says (catwarp's site folder on
 # PYTHONPATH, mjlab's in $MJSITE and $MJBACK). Writes everything under OUT; runs the phases named
 # (default: all, in this order), so that a phase can start while the next one's files still travel.
-#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart] [solo] [rough] [roughcost] [box] [ablation] [speed]
+#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart] [solo] [rough] [ttwrough] [roughcost] [box] [ablation] [speed]
 # NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
 # VARIANT_NWORLD (the compile/eager/foreach/bf16/update phases' sizes, default "4096 8192"), STEPS, TRAIN_S, MJSITE,
 # MJBACK override the defaults; PEER_JSON names the throughput JSON in OUT that the peer phase reuses
@@ -21,9 +21,12 @@
 # every minute), then the rough suite, into OUT/g1_rough (ROUGH_ARGS added). roughcost: g1-rough beside
 # g1-flat in the throughput bench at VARIANT_NWORLD, then the terrain's regeneration time
 # (bench/terrain_regen.py). box: BOX_S seconds (default 1200) of g1-box training, then bench/box_eval.py's
-# cases (success rate, sizes, a long transport, waypoints) into OUT/g1_box (BOX_ARGS added). ablation:
-# bench/ablation.py into OUT/ablation, ABLATION_SEEDS (default "0") x every feature, ABLATION_S (default 600) s each; it
-# resumes the study in OUT/ablation (carry ablation.json there from the last session). speed: the throughput bench at VARIANT_NWORLD on the working tree, then on an
+# cases (success rate, sizes, a long transport, waypoints) into OUT/g1_box (BOX_ARGS added).
+# ttwrough: bench/time_to_walk.py on g1-rough into OUT/ttw_rough, RTTW_SEEDS (default "0") x RTTW_BUDGETS
+# (default "150 300 600": the goal of 2.5 min and the target of 10). ablation: bench/ablation.py into
+# OUT/ablation, ABLATION_SEEDS (default "0") x every feature, ABLATION_S (default 600) s each; it resumes
+# the study in OUT/ablation (carry ablation.json there from the last session). speed: the throughput
+# bench at VARIANT_NWORLD on the working tree, then on an
 # older commit's library (OLD_PACK, default /tmp/stage/old.tgz, made by bench/stage_old_tree.sh and
 # laid out by bench/old_site.sh), same flags, same machine: OUT/throughput_new.json, throughput_old.json.
 set -uo pipefail
@@ -34,7 +37,7 @@ mkdir -p "$out"
 : "${MJSITE:=/tmp/mjsite}" "${MJBACK:=/tmp/mjback}" "${TRAIN_S:=240}" "${STEPS:=100}"
 step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
 for phase in $phases; do  # every name checked before anything runs
-  case $phase in tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|solo|rough|roughcost|box|ablation|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
+  case $phase in tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|solo|rough|ttwrough|roughcost|box|ablation|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
 done
 run_phase() {
   case $1 in
@@ -89,6 +92,9 @@ run_phase() {
     box)  # box transport: a training run, then its evaluation (250 nominal trials, 64 per other case)
       python3 bench/train_eval.py --task g1-box --nworld 4096 --max-time-s "${BOX_S:-1200}" --suite-trials 64 \
         ${BOX_ARGS:-} --out "$out/g1_box" > "$out/g1_box.txt" 2>&1 ;;
+    ttwrough)  # time to walk on rough terrain: fresh g1-rough processes per budget, the terrain suite on each
+      python3 bench/time_to_walk.py --task g1-rough --seeds ${RTTW_SEEDS:-0} --budgets ${RTTW_BUDGETS:-150 300 600} \
+        --out "$out/ttw_rough" >> "$out/ttw_rough.txt" 2>&1 ;;
     ablation)  # the paper's six learning features, each alone against the baseline (Sec. IV-E, V)
       python3 bench/ablation.py --seeds ${ABLATION_SEEDS:-0} --budget-s "${ABLATION_S:-600}" --out "$out/ablation" \
         >> "$out/ablation.txt" 2>&1 ;;
