@@ -137,12 +137,13 @@ def main(argv=None) -> int:
 
   from catwarp.export import Sidecar, export
   from catwarp.records import write_json
-  from catwarp.suite import GRID, PUSHES
+  from catwarp.suite import PUSHES, grid
 
-  cases = GRID + PUSHES
   out = pathlib.Path(args.out)
   model, side_path = export(args.checkpoint, out)
   side = Sidecar.load(side_path)
+  commands = side.raw["commands"]
+  cases = grid(commands["lo"], commands["hi"]) + PUSHES  # the suite's grid over the policy's command range
   period = side.raw["timing"]["control_period_s"]
   backends = [("MuJoCo-Warp", None)] + [
     (f"MuJoCo C, {VARIANTS[name].label()}", VARIANTS[name]) for name in args.variants
@@ -175,7 +176,7 @@ def main(argv=None) -> int:
     s, pushes = r["summary"], [c for c in r["cases"] if c["push"]]
     fell = " / ".join("fell" if c["fell"] else "ok" for c in pushes)
     contact = "-" if s["body_contact_s"] is None else f"{s['body_contact_s']:.2f}"
-    print(f"| {r['backend']} | {s['grid_falls']}/{len(GRID)} | {fell} | {s['mean_v_xy_error']:.3f} / {s['max_v_xy_error']:.3f} "
+    print(f"| {r['backend']} | {s['grid_falls']}/{sum(1 for c in cases if c.grid)} | {fell} | {s['mean_v_xy_error']:.3f} / {s['max_v_xy_error']:.3f} "
           f"| {s['mean_w_z_error']:.3f} / {s['max_w_z_error']:.3f} | {contact} |")  # fmt: skip
   return 0
 

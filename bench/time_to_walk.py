@@ -97,8 +97,8 @@ def worst_grid_errors(row: dict) -> tuple[float, float | None]:
   if terrain:
     medium = terrain["medium_level"]
     return max(k["v_xy_error"][medium] for k in terrain["by_kind"].values()), None
-  grid = {c.name for c in suite.GRID}
-  cases = [c for c in row["cases"] if c["name"] in grid]
+  names = {c.name for c in suite.GRID}  # rows written before the suite marked its grid cases
+  cases = [c for c in row["cases"] if c.get("grid", c["name"] in names)]
   return max(c["v_xy_error"] for c in cases), max(c["yaw_rate_error"] for c in cases)
 
 

@@ -40,20 +40,42 @@ class Case:
   """(v_x, v_y, w_z) in the base frame, m/s and rad/s."""
   push: float = 0.0
   """Horizontal velocity kick (m/s) at push_time_s; 0 for none."""
+  grid: bool = False
+  """One of the command grid's cases (what the targets judge)."""
 
 
-GRID = (
-  Case("forward 0.3", (0.3, 0.0, 0.0)),
-  Case("forward 0.6", (0.6, 0.0, 0.0)),
-  Case("forward 1.0", (1.0, 0.0, 0.0)),
-  Case("backward 0.5", (-0.5, 0.0, 0.0)),
-  Case("left 0.3", (0.0, 0.3, 0.0)),
-  Case("right 0.3", (0.0, -0.3, 0.0)),
-  Case("turn left 0.5", (0.0, 0.0, 0.5)),
-  Case("turn right 0.5", (0.0, 0.0, -0.5)),
-  Case("walk and turn", (0.6, 0.0, 0.3)),
-  Case("stand", (0.0, 0.0, 0.0)),
-)
+def _speed(x: float) -> str:
+  return f"{x:.1f}" if round(x, 1) == x else f"{x:g}"
+
+
+def grid(lo=(-0.5, -0.3, -0.5), hi=(1.0, 0.3, 0.5)) -> tuple[Case, ...]:
+  """The command grid over a task's command range, lo and hi (v_x, v_y, w_z) each: forward at 0.3,
+  0.6 and 1.0 of the largest v_x, backward at the most negative v_x, sideways and turning at each
+  end of their ranges, walking at 0.6 of the largest v_x while turning at 0.6 of the largest w_z,
+  and standing. The G1's range (the default) gives GRID. A direction the range does not reach (an
+  end of the wrong sign) has no case."""
+  (bx, ry, rw), (fx, ly, lw) = (tuple(round(float(x), 3) for x in v) for v in (lo, hi))
+  out = []
+  if fx > 0:
+    out += [
+      Case(f"forward {_speed(round(f * fx, 3))}", (round(f * fx, 3), 0.0, 0.0), grid=True) for f in (0.3, 0.6, 1.0)
+    ]
+  for ok, name, cmd in (
+    (bx < 0, f"backward {_speed(-bx)}", (bx, 0.0, 0.0)),
+    (ly > 0, f"left {_speed(ly)}", (0.0, ly, 0.0)),
+    (ry < 0, f"right {_speed(-ry)}", (0.0, ry, 0.0)),
+    (lw > 0, f"turn left {_speed(lw)}", (0.0, 0.0, lw)),
+    (rw < 0, f"turn right {_speed(-rw)}", (0.0, 0.0, rw)),
+    (fx > 0 and lw > 0, "walk and turn", (round(0.6 * fx, 3), 0.0, round(0.6 * lw, 3))),
+  ):
+    if ok:
+      out.append(Case(name, cmd, grid=True))
+  return (*out, Case("stand", (0.0, 0.0, 0.0), grid=True))
+
+
+GRID = grid()
+"""The G1's grid: forward 0.3 / 0.6 / 1.0, backward 0.5, left and right 0.3, turns of 0.5 rad/s
+each way, walking at 0.6 while turning at 0.3, standing."""
 PUSHES = (
   Case("push 0.3", (0.6, 0.0, 0.0), 0.3),
   Case("push 0.6", (0.6, 0.0, 0.0), 0.6),
@@ -115,8 +137,10 @@ class SuiteConfig:
       require(getattr(self, name) >= 0, sec, name, "must be >= 0", getattr(self, name))
 
 
-def cases() -> tuple[Case, ...]:
-  return GRID + PUSHES + (PROTOCOL,)
+def cases(lo=None, hi=None) -> tuple[Case, ...]:
+  """The flat suite's cases: the grid over the command range lo, hi (GRID without one), the pushes
+  and the protocol."""
+  return (GRID if lo is None else grid(lo, hi)) + PUSHES + (PROTOCOL,)
 
 
 def base_velocity(qpos: torch.Tensor, qvel: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -210,6 +234,7 @@ class Meter:
         "name": case.name,
         "command": list(case.command),
         "trials": int(w.sum()),
+        "grid": case.grid,
         "falls": float(np.mean(fell_at >= 0)),
       }
       steps, measured = h["steps"][w], h["steps"][w] > 0
@@ -247,14 +272,16 @@ class Meter:
 
 def judge(rows: list[dict], cfg: SuiteConfig) -> dict:
   """The walk targets: every grid case within both error bounds and without falls, and at most
-  max_push_falls after the 0.6 m/s kick. Returns {target: bool} and 'walks' (all of them)."""
-  grid = [r for r in rows if r["name"] in {c.name for c in GRID}]
+  max_push_falls after the 0.6 m/s kick (a target with no case measured is not met). Returns
+  {target: bool} and 'walks' (all of them)."""
+  names = {c.name for c in GRID}  # rows written before they said whether they were grid cases
+  grid = [r for r in rows if r.get("grid", r["name"] in names)]
   push = [r for r in rows if r.get("push") == 0.6]
   ok = lambda x, lim: x == x and x <= lim  # noqa: E731  (NaN: no trial measured)
   passed = {
-    "v_xy_error": all(ok(r["v_xy_error"], cfg.max_v_xy_error) for r in grid),
-    "yaw_rate_error": all(ok(r["yaw_rate_error"], cfg.max_yaw_rate_error) for r in grid),
-    "no_falls": all(r["falls"] == 0 for r in grid),
+    "v_xy_error": all(ok(r["v_xy_error"], cfg.max_v_xy_error) for r in grid) and bool(grid),
+    "yaw_rate_error": all(ok(r["yaw_rate_error"], cfg.max_yaw_rate_error) for r in grid) and bool(grid),
+    "no_falls": all(r["falls"] == 0 for r in grid) and bool(grid),
     "push_0.6": all(ok(r["falls_after_push"], cfg.max_push_falls) for r in push) and bool(push),
   }
   return {**passed, "walks": all(passed.values())}
@@ -316,7 +343,7 @@ def run_suite(env, policy, cfg: SuiteConfig) -> dict:
   """The suite on `env` (a VelocityTask env of exactly suite_worlds(cfg) worlds, unstaggered clocks,
   episodes longer than duration_s) with the deterministic `policy`. Returns the JSON-ready result."""
   t0 = time.perf_counter()
-  case_list = cases()
+  case_list = cases(*env.task.command_range())  # the grid spans the task's own command range
   sizes = [cfg.protocol_trials if c is PROTOCOL else cfg.trials for c in case_list]
   rows = _rollout(env, policy, cfg, case_list, sizes)
   return _result(rows, judge(rows, cfg), cfg, t0)
@@ -399,8 +426,10 @@ def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
   )
 
 
-def suite_worlds(cfg: SuiteConfig) -> int:
-  return cfg.trials * (len(GRID) + len(PUSHES)) + cfg.protocol_trials
+def suite_worlds(cfg: SuiteConfig, lo=None, hi=None) -> int:
+  """Worlds of the flat suite over the command range lo, hi (GRID's without one)."""
+  ngrid = len(GRID if lo is None else grid(lo, hi))
+  return cfg.trials * (ngrid + len(PUSHES)) + cfg.protocol_trials
 
 
 def evaluate_suite(checkpoint: str, cfg: SuiteConfig | None = None, device: str | None = None) -> dict:

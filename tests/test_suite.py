@@ -130,6 +130,38 @@ def test_meter_sums_the_cat_scaled_reward_until_each_trial_ends():
   assert row["episode_return"] == pytest.approx((w0 + w1) / 2)
 
 
+def test_the_grid_spans_each_tasks_own_command_range():
+  """The G1's range gives the grid its results were measured on; Solo-12's (CaT's: v_x -0.3..1.0,
+  v_y +-0.7, w_z +-0.78) gives a grid inside its range that reaches every end of it; a range that
+  never goes backward or sideways has no such case; the suite's world count follows the grid."""
+  g1 = [(c.name, c.command) for c in suite.GRID]
+  assert g1 == [
+    ("forward 0.3", (0.3, 0.0, 0.0)), ("forward 0.6", (0.6, 0.0, 0.0)), ("forward 1.0", (1.0, 0.0, 0.0)),
+    ("backward 0.5", (-0.5, 0.0, 0.0)), ("left 0.3", (0.0, 0.3, 0.0)), ("right 0.3", (0.0, -0.3, 0.0)),
+    ("turn left 0.5", (0.0, 0.0, 0.5)), ("turn right 0.5", (0.0, 0.0, -0.5)), ("walk and turn", (0.6, 0.0, 0.3)),
+    ("stand", (0.0, 0.0, 0.0)),
+  ]  # fmt: skip
+  assert all(c.grid for c in suite.GRID) and not any(c.grid for c in suite.PUSHES + (suite.PROTOCOL,))
+  lo, hi = (-0.3, -0.7, -0.78), (1.0, 0.7, 0.78)
+  solo = suite.grid(lo, hi)
+  cmds = np.array([c.command for c in solo])
+  assert np.all(cmds >= np.array(lo) - 1e-9) and np.all(cmds <= np.array(hi) + 1e-9)
+  np.testing.assert_allclose(cmds.min(0), lo) and np.testing.assert_allclose(cmds.max(0), hi)
+  assert [c.name for c in solo][3:8] == ["backward 0.3", "left 0.7", "right 0.7", "turn left 0.78", "turn right 0.78"]
+  assert solo[8].command == (0.6, 0.0, 0.468)
+  forward_only = [c.name for c in suite.grid((0.0, 0.0, -0.5), (1.0, 0.0, 0.5))]
+  assert forward_only == ["forward 0.3", "forward 0.6", "forward 1.0", "turn left 0.5", "turn right 0.5",
+                          "walk and turn", "stand"]  # fmt: skip
+  cfg = suite.SuiteConfig(trials=2, protocol_trials=3)
+  assert (
+    suite.suite_worlds(cfg) == 2 * 13 + 3 and suite.suite_worlds(cfg, (0.0, 0.0, -0.5), (1.0, 0.0, 0.5)) == 2 * 10 + 3
+  )
+  from catwarp.tasks import make_task
+
+  task = make_task("solo12-flat")
+  assert task.command_range() == (lo, hi) and task.suite_worlds(cfg) == 2 * 13 + 3
+
+
 def test_judge_applies_every_target():
   cfg = suite.SuiteConfig()
   good = [{"name": c.name, "v_xy_error": 0.01, "yaw_rate_error": 0.02, "falls": 0.0} for c in suite.GRID]
@@ -142,6 +174,11 @@ def test_judge_applies_every_target():
     assert not verdict["walks"]
   assert not suite.judge(good + [{**push[0], "falls_after_push": 0.03}], cfg)["push_0.6"]
   assert not suite.judge(good, cfg)["push_0.6"]  # no push case measured: not met
+  # rows that say whether they are grid cases are judged by that, not by their names
+  other = [{**r, "grid": True, "name": f"solo {r['name']}"} for r in good]
+  assert suite.judge(other + push, cfg)["walks"]
+  assert not suite.judge([{**other[0], "falls": 0.5}] + other[1:] + push, cfg)["no_falls"]
+  assert not suite.judge([{**r, "grid": False} for r in good] + push, cfg)["walks"]  # no grid case: not met
 
 
 def test_suite_runs_end_to_end_on_the_cpu(tmp_path):
