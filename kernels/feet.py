@@ -42,6 +42,18 @@ def feet_state(nworld: int, nfeet: int, device=None) -> FeetState:
   return s
 
 
+@wp.func
+def ground_contact_foot(geom_foot: wp.array(dtype=int), geom_ground: wp.array(dtype=int), g: wp.vec2i) -> wp.vec2i:
+  """(foot, side) of the contact pair g: the foot (geom_foot[geom] >= 0) that touches the ground
+  (geom_ground[geom] != 0) and which geom of the pair it is (0 or 1); foot -1 when the pair is not
+  a foot on the ground (a foot on the other foot or a leg, say)."""
+  if geom_ground[g[1]] != 0:
+    return wp.vec2i(geom_foot[g[0]], 0)
+  if geom_ground[g[0]] != 0:
+    return wp.vec2i(geom_foot[g[1]], 1)
+  return wp.vec2i(-1, 0)
+
+
 @wp.kernel
 def foot_contact_kernel(
   # Model:
@@ -60,12 +72,7 @@ def foot_contact_kernel(
   cid = wp.tid()
   if cid >= nacon_in[0] or contact_dist_in[cid] > CONTACT_DIST:
     return
-  g = contact_geom_in[cid]
-  f = int(-1)
-  if geom_ground[g[1]] != 0:
-    f = geom_foot[g[0]]
-  elif geom_ground[g[0]] != 0:
-    f = geom_foot[g[1]]
+  f = ground_contact_foot(geom_foot, geom_ground, contact_geom_in[cid])[0]
   if f < 0:
     return
   foot_contact_out[contact_worldid_in[cid], f] = 1

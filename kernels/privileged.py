@@ -13,7 +13,7 @@ obs (N, nobs) = critic_obs[:, :nobs] + scale (nobs,) x U(-1, 1)
 
 import warp as wp
 
-from catwarp.kernels.feet import FeetState
+from catwarp.kernels.feet import FeetState, ground_contact_foot
 from catwarp.kernels.ground import Ground, ground_height
 from catwarp.kernels.locomotion import base_frame, heading_frame
 
@@ -90,17 +90,13 @@ def foot_force_kernel(
   cid = wp.tid()
   if cid >= nacon_in[0]:
     return
-  g = contact_geom_in[cid]
-  f = int(-1)
-  sign = float(1.0)
-  if geom_ground[g[0]] != 0:
-    f = geom_foot[g[1]]
-  elif geom_ground[g[1]] != 0:
-    f = geom_foot[g[0]]
-    sign = -1.0
-  if f < 0:
+  fs = ground_contact_foot(geom_foot, geom_ground, contact_geom_in[cid])
+  if fs[0] < 0:
     return
-  wp.atomic_add(foot_force_out, contact_worldid_in[cid], f, sign * wp.spatial_top(contact_force_in[cid]))
+  sign = float(1.0)
+  if fs[1] == 0:
+    sign = -1.0
+  wp.atomic_add(foot_force_out, contact_worldid_in[cid], fs[0], sign * wp.spatial_top(contact_force_in[cid]))
 
 
 @wp.kernel
