@@ -26,12 +26,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import pathlib
 import shutil
 import subprocess
 import sys
 import time
+
+import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
@@ -128,8 +129,7 @@ def measure(args, train_args: list[str], feature: str, seed: int, runs: pathlib.
 
 
 def mean_std(xs: list[float]) -> tuple[float, float]:
-  m = sum(xs) / len(xs)
-  return m, math.sqrt(sum((x - m) ** 2 for x in xs) / len(xs))
+  return float(np.mean(xs)), float(np.std(xs))
 
 
 def summarize(table: dict) -> dict:
@@ -175,7 +175,6 @@ def plot(table: dict, out: pathlib.Path) -> None:
 
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
-  import numpy as np
 
   feats = table["features"]
   base = feats.get("baseline", {}).get("episode_return", {}).get("mean") or 1.0
