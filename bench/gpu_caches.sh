@@ -7,10 +7,13 @@
 #   bench/gpu_caches.sh env                  prints the exports that point the caches at /tmp/kcache
 #   bench/gpu_caches.sh pack OUT_DIR         on the machine after a run: OUT_DIR/kcache.part-NN (<= 15 MB each)
 #   bench/gpu_caches.sh unpack DIR           on a fresh machine, before the first run: DIR/kcache.part-*
+#   bench/gpu_caches.sh prebuild OUT_DIR TASK...   here, without a GPU: `catwarp prebuild` of each task
+#                                            for sm_90, its CUDA binaries packed as OUT_DIR/kcache.part-*
+#                                            (unpack them there as above)
 # Here, keep the parts under .whl/kcache (git-ignored) and carry that folder beside a staging chunk.
 set -euo pipefail
 root=${KCACHE_ROOT:-/tmp/kcache}  # the tests point it elsewhere
-case ${1:?env, pack or unpack} in
+case ${1:?env, pack, unpack or prebuild} in
   env)
     echo "export WARP_CACHE_PATH=$root/warp TORCHINDUCTOR_CACHE_DIR=$root/inductor" ;;
   pack)
@@ -25,5 +28,19 @@ case ${1:?env, pack or unpack} in
     mkdir -p "$(dirname "$root")"
     cat "$dir"/kcache.part-* | xz -d | tar -x -C "$(dirname "$root")"
     du -sh "$root" ;;
-  *) echo "gpu_caches: unknown verb $1 (env, pack or unpack)" >&2; exit 2 ;;
+  prebuild)
+    out=${2:?output folder}
+    shift 2
+    [ $# -gt 0 ] || { echo "gpu_caches: prebuild needs at least one task" >&2; exit 2; }
+    work=$(mktemp -d)
+    name=$(basename "$root")  # laid out as pack lays it, so that unpack puts it under $root
+    for task in "$@"; do
+      python3 -m catwarp.cli prebuild --arch 90 --out "$work/$name/warp" "$task" || exit 1
+    done
+    mkdir -p "$out"
+    rm -f "$out"/kcache.part-*
+    tar -C "$work" -c "$name" | xz -T0 -6 | split -b 15M -d - "$out/kcache.part-"
+    rm -rf "$work"
+    ls -l "$out"/kcache.part-* ;;
+  *) echo "gpu_caches: unknown verb $1 (env, pack, unpack or prebuild)" >&2; exit 2 ;;
 esac

@@ -187,6 +187,21 @@ class Bench:
   """Benchmarks: `catwarp bench throughput --help` (listed here for the help; main dispatches them)."""
 
 
+@dataclasses.dataclass
+class PrebuildTasks:
+  """Compile a task's CUDA kernels on a machine without a GPU, into Warp's kernel cache:
+  `catwarp prebuild [--arch 90 ...] TASK [OPTIONS of catwarp train TASK]` (listed here for the help)."""
+
+
+@dataclasses.dataclass
+class Prebuild:
+  """`catwarp prebuild`: what `catwarp train` would build, and the CUDA architectures to build it for."""
+
+  train: Train
+  arch: tuple[int, ...]
+  out: str | None = None
+
+
 def run_train(args: Train) -> None:
   from catwarp import distributed
 
@@ -456,6 +471,20 @@ def run_view(args: View) -> None:
     server.stop()
 
 
+def run_prebuild(args: Prebuild) -> None:
+  from catwarp.prebuild import prebuild
+
+  for part in (args.train.env, args.train.cat):
+    part.validate()
+  args.train.entry.validate(args.train.task)
+  built = prebuild(args.train, args.arch, args.out)
+  archs = ", ".join(f"sm_{a}" for a in args.arch)
+  print(
+    f"prebuild: {built.modules} kernel modules of {args.train.task_name} for {archs} in {built.cache_dir} "
+    f"({built.compiled} compiled now, {built.modules * len(args.arch) - built.compiled} found there) in {built.seconds:.0f} s"
+  )
+
+
 def run_export(args: Export) -> None:
   from catwarp.checkpoints import load_checkpoint
   from catwarp.export import export
@@ -610,6 +639,45 @@ def parse_train(args: list[str]) -> Train:
   )  # fmt: skip
 
 
+PREBUILD_USAGE = (
+  "usage: catwarp prebuild [--arch CC ...] [--out DIR] TASK [OPTIONS of catwarp train TASK]\n\n"
+  "Compile TASK's CUDA kernels, as `catwarp train TASK [OPTIONS]` would build them, on this machine (no GPU\n"
+  "needed) into Warp's kernel cache; a GPU run sharing the cache then starts without compiling them.\n\n"
+  "  --arch CC ...   CUDA compute capabilities to build for (default 90: H100, H200; 80: A100; 89: L40, RTX 4090)\n"
+  "  --out DIR       build into the cache of a GPU run with WARP_CACHE_PATH=DIR instead of this machine's"
+)
+
+
+def parse_prebuild(args: list[str]) -> Prebuild:
+  """`catwarp prebuild ARGS`: --arch and its values (anywhere), the rest as `catwarp train` takes them."""
+  from catwarp.parsing import ParseError
+  from catwarp.prebuild import DEFAULT_ARCH
+
+  if not args or args[0] in ("-h", "--help"):
+    print(PREBUILD_USAGE)
+    raise SystemExit(0)
+  arch, rest = [], list(args)
+  if "--arch" in rest:
+    i = rest.index("--arch")
+    j = i + 1
+    while j < len(rest) and not rest[j].startswith("-") and rest[j] not in TASKS:
+      j += 1
+    values = rest[i + 1 : j]
+    if not values or not all(v.isdigit() and int(v) >= 50 for v in values):
+      raise ParseError(f"--arch takes CUDA compute capabilities such as 90 (H100, H200), got {values}")
+    arch, rest = [int(v) for v in values], rest[:i] + rest[j:]
+  out = None
+  if "--out" in rest:
+    i = rest.index("--out")
+    if i + 1 >= len(rest) or rest[i + 1].startswith("-"):
+      raise ParseError("--out takes a folder: the WARP_CACHE_PATH of the GPU runs")
+    out, rest = rest[i + 1], rest[:i] + rest[i + 2 :]
+  train = parse_train(rest)
+  if train.run.resume:
+    raise ParseError("catwarp prebuild takes a task and its options, not --run.resume")
+  return Prebuild(train=train, arch=tuple(arch) or DEFAULT_ARCH, out=out)
+
+
 def bench_script(name: str):
   """bench/NAME.py as the module NAME. The benchmarks are scripts of the source checkout, not
   installed with the library: bench/ is looked for beside the catwarp package (an editable install),
@@ -638,7 +706,9 @@ def main(argv: list[str] | None = None) -> int:
   from catwarp.signals import Interrupted
 
   argv = list(sys.argv[1:] if argv is None else argv)
-  handlers = {Train: run_train, Eval: run_eval, View: run_view, Export: run_export, Play: run_play}
+  handlers = {
+    Train: run_train, Eval: run_eval, View: run_view, Export: run_export, Play: run_play, Prebuild: run_prebuild,
+  }  # fmt: skip
   try:
     if argv[:1] == ["bench"] and argv[1:2] not in (["-h"], ["--help"]):
       # `catwarp bench <name> ...`: one subcommand per benchmark, each a script of bench/
@@ -651,8 +721,13 @@ def main(argv: list[str] | None = None) -> int:
       cmd = parse({"throughput": throughput.Throughput}, argv[1:], prog="catwarp bench")
     elif argv[:1] == ["train"]:
       cmd = parse_train(argv[1:])
+    elif argv[:1] == ["prebuild"]:
+      cmd = parse_prebuild(argv[1:])
     else:
-      commands = {"train": TrainTasks, "eval": Eval, "view": View, "export": Export, "play": Play, "bench": Bench}
+      commands = {
+        "train": TrainTasks, "eval": Eval, "view": View, "export": Export, "play": Play, "bench": Bench,
+        "prebuild": PrebuildTasks,
+      }  # fmt: skip
       cmd = parse(commands, argv, prog="catwarp", unrecognized=_unknown_command(commands, argv))
   except ParseError as e:
     print(f"catwarp: error: {e}", file=sys.stderr)

@@ -509,6 +509,8 @@ def test_gpu_caches_pack_and_unpack_round_trip(tmp_path):
   assert {str(p.relative_to(dst)): p.read_bytes() for p in dst.rglob("*") if p.is_file()} == files
   bad = sh("unpack", str(tmp_path / "none"), root=dst)
   assert bad.returncode == 2 and bad.stderr.strip() == f"gpu_caches: no kcache.part-* in {tmp_path / 'none'}"
+  bad = sh("prebuild", str(tmp_path / "parts"), root=dst)
+  assert bad.returncode == 2 and bad.stderr.strip() == "gpu_caches: prebuild needs at least one task"
 
 
 @pytest.mark.slow

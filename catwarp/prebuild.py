@@ -1,0 +1,152 @@
+"""`catwarp prebuild`: compile a task's CUDA kernels on a machine without a GPU.
+
+A first `catwarp train` on a fresh GPU machine spends minutes compiling Warp modules (MuJoCo-Warp's
+and ours) before its first step. Warp compiles CUDA code with NVRTC, which its wheel carries, so
+the binaries need no GPU to build, only the modules as the task defines them. `prebuild`
+
+  1. builds the task's env exactly as `catwarp train TASK [OPTIONS]` would, on Warp's CPU device with
+     a few worlds, and runs what a training run launches: construction, the curricula at the start
+     and the end of training, the step (captured), resets and the statistics;
+  2. records every kernel module that was launched and the CUDA block size each launch asks for;
+  3. compiles each (module, block size) for every `--arch` into Warp's kernel cache (or `--out DIR`:
+     the cache of a GPU run with `WARP_CACHE_PATH=DIR`), under the name a GPU run looks for.
+
+A GPU of that architecture sharing the cache (a shared file system, or the folder copied over)
+then loads those modules instead of compiling them. Not covered: the few kernels MuJoCo-Warp
+launches only on a GPU (the solver's conditional graph loop, block sizes it picks per device);
+they compile at the GPU's first step as before. `prebuild.json` in the cache lists, per task, what
+was built.
+
+Shapes: none cross this boundary; it writes files only.
+"""
+
+from __future__ import annotations
+
+import collections
+import concurrent.futures
+import contextlib
+import dataclasses
+import json
+import os
+import pathlib
+import time
+
+import warp as wp
+
+DEFAULT_ARCH = (90,)
+"""sm_90: the H100 and H200."""
+CUDA_DEFAULT_BLOCK_DIM = 256
+"""What wp.launch uses on a GPU when a launch names no block size."""
+NWORLD = 4
+"""Worlds of the CPU env: the kernels do not depend on the count, only the time to step does."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Built:
+  modules: int
+  """(module, block size) variants recorded."""
+  compiled: int
+  """Of those x archs, the binaries compiled now (the rest were in the cache already)."""
+  cache_dir: str
+  seconds: float
+
+
+@contextlib.contextmanager
+def record_launches():
+  """Within the block, every wp.launch / wp.launch_tiled adds its kernel's module and the block size
+  a CUDA launch of it would use to the yielded {Module: set[int]}."""
+  launched: dict = collections.defaultdict(set)
+  launch, launch_tiled = wp.launch, wp.launch_tiled
+
+  def cuda_block_dim(block_dim) -> int:
+    return CUDA_DEFAULT_BLOCK_DIM if block_dim is None or block_dim <= 0 else int(block_dim)
+
+  def recorded(original):
+    def call(kernel, *args, **kwargs):
+      launched[kernel.module].add(cuda_block_dim(kwargs.get("block_dim")))
+      return original(kernel, *args, **kwargs)
+
+    return call
+
+  wp.launch, wp.launch_tiled = recorded(launch), recorded(launch_tiled)
+  try:
+    yield launched
+  finally:
+    wp.launch, wp.launch_tiled = launch, launch_tiled
+
+
+def exercise(env) -> None:
+  """What a training run launches on its env, outside the PPO update (which is torch)."""
+  for progress in (0.0, 1.0):  # the curricula's two ends (terrain levels, push strengths, ramps)
+    env.set_progress(progress)
+    for _ in range(3):
+      env.step()
+    env.pop_stats()
+  env.reset()
+  wp.synchronize()
+
+
+def compile_for(module, block_dims: set[int], archs: tuple[int, ...], cache_dir: pathlib.Path) -> int:
+  """module's CUBINs for every block size and arch into cache_dir/<its identifier>/, the folder a
+  GPU run whose Warp kernel cache is cache_dir looks in; returns how many were compiled (Warp skips
+  those already there)."""
+  compiled, default = 0, module.options["block_dim"]
+  try:
+    for block_dim in sorted(block_dims):
+      module.options["block_dim"] = block_dim  # the variant a launch with this block size loads
+      folder = cache_dir / module.get_module_identifier(block_dim)
+      for arch in archs:
+        before = set(folder.glob("*.cubin"))
+        wp.compile_aot_module(module, arch=arch, module_dir=folder, use_ptx=False)
+        compiled += len(set(folder.glob("*.cubin")) - before)
+  finally:
+    module.options["block_dim"] = default
+  return compiled
+
+
+def launched_modules(train_args) -> dict:
+  """{Module: CUDA block sizes} that `exercise` launches on the CPU env of `train_args` (a cli.Train)."""
+  from catwarp.env import Env
+
+  task = train_args.entry.build(train_args.task)
+  env_cfg = dataclasses.replace(train_args.env, device="cpu", nworld=NWORLD)
+  with record_launches() as launched:
+    exercise(Env(task, env_cfg, train_args.cat))
+  return dict(launched)
+
+
+def build(launched: dict, archs: tuple[int, ...], cache_dir: pathlib.Path, workers: int | None = None) -> int:
+  """compile_for every module of `launched` on `workers` threads (NVRTC releases the GIL)."""
+  with concurrent.futures.ThreadPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
+    return sum(pool.map(lambda item: compile_for(item[0], item[1], archs, cache_dir), launched.items()))
+
+
+def cache_dir_for(out: str | None) -> pathlib.Path:
+  """Where a GPU run finds the binaries: Warp's own kernel cache, or for `out` the folder that Warp
+  uses when WARP_CACHE_PATH=out (a subfolder per Warp version)."""
+  if out is None:
+    return pathlib.Path(wp.config.kernel_cache_dir)
+  return pathlib.Path(out).resolve() / wp.config.version
+
+
+def prebuild(
+  train_args, archs: tuple[int, ...] = DEFAULT_ARCH, out: str | None = None, workers: int | None = None
+) -> Built:
+  """The CUDA binaries of `train_args`' task (a cli.Train) for `archs`, as described above, into
+  cache_dir_for(out). The CPU env itself uses Warp's own cache as always."""
+  if not archs or any(a < 50 for a in archs):
+    raise ValueError(f"--arch takes CUDA compute capabilities such as 90 (H100, H200), got {list(archs)}")
+  t0 = time.perf_counter()
+  wp.init()
+  cache = cache_dir_for(out)
+  cache.mkdir(parents=True, exist_ok=True)
+  launched = launched_modules(train_args)
+  compiled = build(launched, archs, cache, workers)
+  identifiers = sorted(m.get_module_identifier(bd) for m, dims in launched.items() for bd in dims)
+  path = cache / "prebuild.json"  # one entry per task built into this cache, the latest build of each
+  manifest = json.loads(path.read_text()) if path.is_file() else {}
+  manifest[train_args.task_name] = {"archs": list(archs), "warp": wp.__version__, "modules": identifiers}
+  tmp = path.with_suffix(".tmp")
+  tmp.write_text(json.dumps(manifest, indent=1))
+  tmp.replace(path)
+  return Built(len(identifiers), compiled, str(cache), time.perf_counter() - t0)
