@@ -6,9 +6,13 @@ parallel compilation of the task's Warp modules (--env.compile-workers).
 Each variant is a fresh process with empty Warp kernel and torch Inductor caches (temporary
 folders through WARP_CACHE_PATH and TORCHINDUCTOR_CACHE_DIR) training --iterations iterations;
 then the same variant once more on the caches it filled (the warm start a second run sees).
-OUT/cold_start.json: per variant and cache state, the process wall time, the start-up stages the
-checkpoint records (imports, env construction with its Warp compilation, runner) and the warm-up
-iterations (torch.compile and graph capture). Options this script does not know go to `catwarp train`.
+--prebuilt adds a third state per variant: empty caches but for the Warp binaries that `catwarp
+prebuild` compiled (on the CPU, no GPU used; its time is `prebuild_s`), what a fresh machine sees
+when the binaries were built elsewhere. OUT/cold_start.json: per variant and cache state, the
+process wall time, the start-up stages the checkpoint records (imports, env construction with its
+Warp compilation, runner), the warm-up iterations (torch.compile and graph capture) and the Warp
+modules the process compiled itself (`modules_compiled`, from Warp's load lines). Options this
+script does not know go to `catwarp train`.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ def parse(argv: list[str] | None):
   p.add_argument("--workers", type=int, nargs="+", default=[0, 8], help="--env.compile-workers values")
   p.add_argument("--iterations", type=int, default=3, help="training iterations per process (2 are warm-up)")
   p.add_argument("--device", default=None)
+  p.add_argument("--prebuilt", action="store_true", help="also a fresh process on `catwarp prebuild`'s binaries")
   p.add_argument("--out", default="runs/bench/cold_start")
   args, train_args = p.parse_known_args(argv)
   if min(args.workers) < 0 or args.iterations < 1 or args.nworld < 1:
@@ -48,7 +53,12 @@ def one_run(args, train_args: list[str], workers: int, caches: pathlib.Path, run
     "--env.compile-workers", str(workers), "--run.max-iterations", str(args.iterations), "--run.log-dir",
     str(run.parent), "--run.run-name", run.name, "--run.overwrite", "--run.no-console",
   ] + (["--env.device", args.device] if args.device else []) + train_args  # fmt: skip
-  env = {**os.environ, "WARP_CACHE_PATH": str(caches / "warp"), "TORCHINDUCTOR_CACHE_DIR": str(caches / "inductor")}
+  env = {
+    **os.environ,
+    "WARP_CACHE_PATH": str(caches / "warp"),
+    "TORCHINDUCTOR_CACHE_DIR": str(caches / "inductor"),
+    "CATWARP_VERBOSE": "1",
+  }  # fmt: skip  (Warp's module-load lines, counted below)
   t0 = time.perf_counter()
   proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
   wall = time.perf_counter() - t0
@@ -56,7 +66,29 @@ def one_run(args, train_args: list[str], workers: int, caches: pathlib.Path, run
     raise SystemExit(f"cold_start: training failed ({proc.returncode}): {proc.stderr.strip().splitlines()[-1:]}")
   payload = torch.load(run / "model.pt", map_location="cpu", weights_only=False)
   return {"process_wall_s": wall, "startup_stages_s": payload.get("startup", {}), "warmup_s": payload["warmup_s"],
-          "training_s": payload["elapsed_s"], "iterations": payload["iteration"]}  # fmt: skip
+          "training_s": payload["elapsed_s"], "iterations": payload["iteration"],
+          "modules_compiled": modules_compiled(proc.stdout + proc.stderr)}  # fmt: skip
+
+
+def modules_compiled(log: str) -> int:
+  """Warp modules a process compiled, from Warp's load lines ("Module NAME HASH load on device
+  'cuda:0' took 812.34 ms  (compiled)"); those found in the cache say "(cached)"."""
+  return sum(1 for ln in log.splitlines() if ln.startswith("Module ") and ln.rstrip().endswith("(compiled)"))
+
+
+def prebuild_into(args, train_args: list[str], caches: pathlib.Path) -> float:
+  """`catwarp prebuild` of the task for this machine's GPU (sm_90 without one) into the Warp cache
+  at caches/warp; returns its wall time."""
+  import torch
+
+  arch = "".join(map(str, torch.cuda.get_device_capability())) if torch.cuda.is_available() else "90"
+  cmd = [sys.executable, "-m", "catwarp.cli", "prebuild", "--arch", arch, "--out", str(caches / "warp"), args.task,
+         "--env.nworld", str(args.nworld)] + train_args  # fmt: skip
+  t0 = time.perf_counter()
+  proc = subprocess.run(cmd, capture_output=True, text=True)
+  if proc.returncode != 0:
+    raise SystemExit(f"cold_start: prebuild failed ({proc.returncode}): {proc.stderr.strip().splitlines()[-1:]}")
+  return time.perf_counter() - t0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -64,20 +96,26 @@ def main(argv: list[str] | None = None) -> int:
   out = pathlib.Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
   rows = []
+
+  def measured(row: dict) -> None:
+    rows.append(row)
+    s = row["startup_stages_s"]
+    print(f"workers {row['compile_workers']}, {row['caches']} caches: process {row['process_wall_s']:.1f} s, "
+          f"env {s.get('env_s', 0):.1f} s, warm-up {row['warmup_s']:.1f} s, {row['modules_compiled']} Warp modules "
+          "compiled", flush=True)  # fmt: skip
+    write_json(out / "cold_start.json", {**environment_facts(), "task": args.task, "nworld": args.nworld,
+                                         "train_args": train_args, "rows": rows})  # fmt: skip
+
   for workers in args.workers:
     with tempfile.TemporaryDirectory(prefix="catwarp-caches-") as tmp:
       for cache in ("cold", "warm"):  # the second process finds the caches the first one filled
-        row = {
-          "compile_workers": workers,
-          "caches": cache,
-          **one_run(args, train_args, workers, pathlib.Path(tmp), out / "run"),
-        }
-        rows.append(row)
-        s = row["startup_stages_s"]
-        print(f"workers {workers}, {cache} caches: process {row['process_wall_s']:.1f} s, env {s.get('env_s', 0):.1f} s, "
-              f"warm-up {row['warmup_s']:.1f} s", flush=True)  # fmt: skip
-        write_json(out / "cold_start.json", {**environment_facts(), "task": args.task, "nworld": args.nworld,
-                                             "train_args": train_args, "rows": rows})  # fmt: skip
+        measured({"compile_workers": workers, "caches": cache,
+                  **one_run(args, train_args, workers, pathlib.Path(tmp), out / "run")})  # fmt: skip
+    if args.prebuilt:
+      with tempfile.TemporaryDirectory(prefix="catwarp-caches-") as tmp:
+        took = prebuild_into(args, train_args, pathlib.Path(tmp))
+        measured({"compile_workers": workers, "caches": "prebuilt", "prebuild_s": took,
+                  **one_run(args, train_args, workers, pathlib.Path(tmp), out / "run")})  # fmt: skip
   return 0
 
 

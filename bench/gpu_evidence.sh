@@ -15,7 +15,8 @@
 # SOAK_MIN minutes (default 25) of g1-flat at 4096 worlds, memory sampled every minute. levers:
 # bench/levers.py into OUT/levers at LEVER_BUDGETS (default 120) x LEVER_SEEDS (default 0): a screen of
 # the baseline and three levers on turning and speed (confirm a winner over 3 seeds). coldstart:
-# bench/cold_start.py into OUT/cold_start: fresh caches, --env.compile-workers 0 and 8, cold then warm.
+# bench/cold_start.py into OUT/cold_start: fresh caches, --env.compile-workers 0 and 8, cold then warm,
+# then on `catwarp prebuild`'s binaries (COLD_TASK, default g1-flat).
 # solo: bench/train_eval.py on solo12-flat into OUT/solo12, SOLO_S seconds of training (default 240).
 # rough: ROUGH_S seconds (default 600) of g1-rough training that doubles as the soak (memory sampled
 # every minute), then the rough suite, into OUT/g1_rough (ROUGH_ARGS added). roughcost: g1-rough beside
@@ -110,8 +111,10 @@ run_phase() {
         --out "$out/throughput_new.json" > "$out/throughput_new.txt" 2>&1 || return 1
       (cd /tmp && PYTHONPATH=/tmp/site_old python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} \
         --steps "$STEPS" --no-baseline --out "$out/throughput_old.json") > "$out/throughput_old.txt" 2>&1 ;;
-    coldstart)  # a first run on a fresh machine, with and without the parallel module compilation
-      python3 bench/cold_start.py --workers 0 8 --out "$out/cold_start" > "$out/cold_start.txt" 2>&1 ;;
+    coldstart)  # a first run on a fresh machine, with and without the parallel module compilation, and on
+      # the Warp binaries `catwarp prebuild` compiled on this machine's CPU (COLD_TASK, default g1-flat)
+      python3 bench/cold_start.py --task "${COLD_TASK:-g1-flat}" --workers 0 8 --prebuilt --out "$out/cold_start" \
+        > "$out/cold_start.txt" 2>&1 ;;
   esac
 }
 failed=()
