@@ -14,8 +14,9 @@ the binaries need no GPU to build, only the modules as the task defines them. `p
 A GPU of that architecture sharing the cache (a shared file system, or the folder copied over)
 then loads those modules instead of compiling them. Not covered: the few kernels MuJoCo-Warp
 launches only on a GPU (the solver's conditional graph loop, block sizes it picks per device);
-they compile at the GPU's first step as before. `prebuild.json` in the cache lists, per task, what
-was built.
+they compile at the GPU's first step as before. It builds CUBINs, what Warp loads when the driver
+is older than Warp's CUDA toolkit; with a newer driver Warp looks for PTX instead and compiles.
+`prebuild.json` in the cache lists, per task, what was built.
 
 Shapes: none cross this boundary; it writes files only.
 """
