@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# The one background job of a GPU lease, on a machine staged as bench/README.md says ("A lease, step
+# by step"): lays down the Warp binaries that `bench/gpu_caches.sh prebuild` built without a GPU (when
+# they came in /tmp/stage/pc), runs bench/gpu_evidence.sh's PHASES (default: rough solo roughcost
+# tests) into /tmp/gout, then packs the compile caches. Start it from /tmp/repo under setsid:
+#   PHASES="rough" ROUGH_S=600 setsid nohup bash bench/lease_job.sh > /tmp/job.log 2>&1 &
+cd /tmp/repo && export PYTHONPATH=/tmp/site
+eval "$(bash bench/gpu_caches.sh env)"
+mkdir -p /tmp/gout
+if compgen -G "/tmp/stage/pc/kcache.part-*" > /dev/null; then
+  bash bench/gpu_caches.sh unpack /tmp/stage/pc > /tmp/gout/prebuilt.txt 2>&1
+  echo "CUBINs laid down: $(find /tmp/kcache/warp -name '*.cubin' | wc -l)" >> /tmp/gout/prebuilt.txt
+fi
+mkdir -p /tmp/kcache && touch /tmp/kcache/.marker  # lease_poll.sh lists the binaries compiled after it
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > /tmp/gout/gpu.txt 2>&1
+bash bench/gpu_evidence.sh /tmp/gout ${PHASES:-rough solo roughcost tests}
+bash bench/gpu_caches.sh pack /tmp/kc > /tmp/gout/kcache.txt 2>&1
+echo JOBDONE >> /tmp/gout/steps.txt

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# One poll of bench/lease_job.sh: wait SECONDS (default 240), print the phases and the tail of every
+# log, and bring back to $OUT the output folder (gout.tgz, without checkpoints and event files), the
+# rough and Solo-12 checkpoints, the g1-box one (box.pt, to resume next lease) and, once the job is
+# done, the packed compile caches. compiled_here.txt lists the Warp binaries this machine compiled
+# itself: on a prebuilt cache, what `catwarp prebuild` did not cover.
+sleep "${1:-240}"
+cat /tmp/gout/steps.txt 2>/dev/null
+for f in /tmp/gout/*.txt; do echo "--- $f"; tail -n 3 "$f"; done
+find /tmp/kcache/warp -name '*.cubin' -newer /tmp/kcache/.marker -printf '%f\n' > /tmp/gout/compiled_here.txt 2>/dev/null
+echo "Warp binaries compiled here: $(wc -l < /tmp/gout/compiled_here.txt)"
+tar -C /tmp --exclude='*.pt' --exclude='events.out*' -czf "$OUT/gout.tgz" gout
+for pair in g1_rough:rough solo12:solo g1_box:box; do
+  ckpt=/tmp/gout/${pair%%:*}/run/model.pt
+  [ -f "$ckpt" ] && cp "$ckpt" "$OUT/${pair##*:}.pt"
+done
+grep -q JOBDONE /tmp/gout/steps.txt 2>/dev/null && cp /tmp/kc/kcache.part-* "$OUT/" 2>/dev/null
+ls -la "$OUT"
