@@ -200,6 +200,7 @@ class Prebuild:
   train: Train
   arch: tuple[int, ...]
   out: str | None = None
+  ptx: bool = False
 
 
 def run_train(args: Train) -> None:
@@ -477,11 +478,12 @@ def run_prebuild(args: Prebuild) -> None:
   for part in (args.train.env, args.train.cat):
     part.validate()
   args.train.entry.validate(args.train.task)
-  built = prebuild(args.train, args.arch, args.out)
-  archs = ", ".join(f"sm_{a}" for a in args.arch)
+  built = prebuild(args.train, args.arch, args.out, args.ptx)
+  archs = ", ".join(f"sm_{a}" for a in args.arch) + (" (CUBIN and PTX)" if args.ptx else "")
+  files = built.modules * len(args.arch) * (2 if args.ptx else 1)
   print(
     f"prebuild: {built.modules} kernel modules of {args.train.task_name} for {archs} in {built.cache_dir} "
-    f"({built.compiled} compiled now, {built.modules * len(args.arch) - built.compiled} found there) in {built.seconds:.0f} s"
+    f"({built.compiled} files compiled now, {files - built.compiled} found there) in {built.seconds:.0f} s"
   )
 
 
@@ -640,11 +642,13 @@ def parse_train(args: list[str]) -> Train:
 
 
 PREBUILD_USAGE = (
-  "usage: catwarp prebuild [--arch CC ...] [--out DIR] TASK [OPTIONS of catwarp train TASK]\n\n"
+  "usage: catwarp prebuild [--arch CC ...] [--out DIR] [--ptx] TASK [OPTIONS of catwarp train TASK]\n\n"
   "Compile TASK's CUDA kernels, as `catwarp train TASK [OPTIONS]` would build them, on this machine (no GPU\n"
   "needed) into Warp's kernel cache; a GPU run sharing the cache then starts without compiling them.\n\n"
   "  --arch CC ...   CUDA compute capabilities to build for (default 90: H100, H200; 80: A100; 89: L40, RTX 4090)\n"
-  "  --out DIR       build into the cache of a GPU run with WARP_CACHE_PATH=DIR instead of this machine's"
+  "  --out DIR       build into the cache of a GPU run with WARP_CACHE_PATH=DIR instead of this machine's\n"
+  "  --ptx           PTX as well as CUBIN: what Warp loads when the GPU's driver is at least as new as the\n"
+  "                  CUDA toolkit Warp was built with (CUBIN when it is older)"
 )
 
 
@@ -672,10 +676,12 @@ def parse_prebuild(args: list[str]) -> Prebuild:
     if i + 1 >= len(rest) or rest[i + 1].startswith("-"):
       raise ParseError("--out takes a folder: the WARP_CACHE_PATH of the GPU runs")
     out, rest = rest[i + 1], rest[:i] + rest[i + 2 :]
+  ptx = "--ptx" in rest
+  rest = [a for a in rest if a != "--ptx"]
   train = parse_train(rest)
   if train.run.resume:
     raise ParseError("catwarp prebuild takes a task and its options, not --run.resume")
-  return Prebuild(train=train, arch=tuple(arch) or DEFAULT_ARCH, out=out)
+  return Prebuild(train=train, arch=tuple(arch) or DEFAULT_ARCH, out=out, ptx=ptx)
 
 
 def bench_script(name: str):

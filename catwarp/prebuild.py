@@ -15,8 +15,9 @@ A GPU of that architecture sharing the cache (a shared file system, or the folde
 then loads those modules instead of compiling them. Not covered: the few kernels MuJoCo-Warp
 launches only on a GPU (the solver's conditional graph loop, block sizes it picks per device);
 they compile at the GPU's first step as before. It builds CUBINs, what Warp loads when the driver
-is older than Warp's CUDA toolkit; with a newer driver Warp looks for PTX instead and compiles.
-`prebuild.json` in the cache lists, per task, what was built.
+is older than Warp's CUDA toolkit; with a driver at least that new Warp loads PTX of the card's
+arch instead, which `--ptx` builds as well. `prebuild.json` in the cache lists, per task, what was
+built.
 
 Shapes: none cross this boundary; it writes files only.
 """
@@ -47,7 +48,7 @@ class Built:
   modules: int
   """(module, block size) variants recorded."""
   compiled: int
-  """Of those x archs, the binaries compiled now (the rest were in the cache already)."""
+  """Of those x archs x formats, the files compiled now (the rest were in the cache already)."""
   cache_dir: str
   seconds: float
 
@@ -87,22 +88,29 @@ def exercise(env) -> None:
   wp.synchronize()
 
 
-def compile_for(module, block_dims: set[int], archs: tuple[int, ...], cache_dir: pathlib.Path) -> int:
-  """module's CUBINs for every block size and arch into cache_dir/<its identifier>/, the folder a
-  GPU run whose Warp kernel cache is cache_dir looks in; returns how many were compiled (Warp skips
-  those already there)."""
+def compile_for(
+  module, block_dims: set[int], archs: tuple[int, ...], cache_dir: pathlib.Path, ptx: bool = False
+) -> int:
+  """module's CUBINs (and with `ptx` its PTX) for every block size and arch into
+  cache_dir/<its identifier>/, the folder a GPU run whose Warp kernel cache is cache_dir looks in;
+  returns how many files were compiled (Warp skips those already there)."""
   compiled, default = 0, module.options["block_dim"]
   try:
     for block_dim in sorted(block_dims):
       module.options["block_dim"] = block_dim  # the variant a launch with this block size loads
       folder = cache_dir / module.get_module_identifier(block_dim)
       for arch in archs:
-        before = set(folder.glob("*.cubin"))
-        wp.compile_aot_module(module, arch=arch, module_dir=folder, use_ptx=False)
-        compiled += len(set(folder.glob("*.cubin")) - before)
+        for use_ptx in (False, True) if ptx else (False,):
+          before = _binaries(folder)
+          wp.compile_aot_module(module, arch=arch, module_dir=folder, use_ptx=use_ptx)
+          compiled += len(_binaries(folder) - before)
   finally:
     module.options["block_dim"] = default
   return compiled
+
+
+def _binaries(folder: pathlib.Path) -> set[pathlib.Path]:
+  return set(folder.glob("*.cubin")) | set(folder.glob("*.ptx"))
 
 
 def launched_modules(train_args) -> dict:
@@ -116,10 +124,12 @@ def launched_modules(train_args) -> dict:
   return dict(launched)
 
 
-def build(launched: dict, archs: tuple[int, ...], cache_dir: pathlib.Path, workers: int | None = None) -> int:
+def build(
+  launched: dict, archs: tuple[int, ...], cache_dir: pathlib.Path, ptx: bool = False, workers: int | None = None
+) -> int:
   """compile_for every module of `launched` on `workers` threads (NVRTC releases the GIL)."""
   with concurrent.futures.ThreadPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
-    return sum(pool.map(lambda item: compile_for(item[0], item[1], archs, cache_dir), launched.items()))
+    return sum(pool.map(lambda item: compile_for(item[0], item[1], archs, cache_dir, ptx), launched.items()))
 
 
 def cache_dir_for(out: str | None) -> pathlib.Path:
@@ -131,7 +141,11 @@ def cache_dir_for(out: str | None) -> pathlib.Path:
 
 
 def prebuild(
-  train_args, archs: tuple[int, ...] = DEFAULT_ARCH, out: str | None = None, workers: int | None = None
+  train_args,
+  archs: tuple[int, ...] = DEFAULT_ARCH,
+  out: str | None = None,
+  ptx: bool = False,
+  workers: int | None = None,
 ) -> Built:
   """The CUDA binaries of `train_args`' task (a cli.Train) for `archs`, as described above, into
   cache_dir_for(out). The CPU env itself uses Warp's own cache as always."""
@@ -142,11 +156,14 @@ def prebuild(
   cache = cache_dir_for(out)
   cache.mkdir(parents=True, exist_ok=True)
   launched = launched_modules(train_args)
-  compiled = build(launched, archs, cache, workers)
+  compiled = build(launched, archs, cache, ptx, workers)
   identifiers = sorted(m.get_module_identifier(bd) for m, dims in launched.items() for bd in dims)
   path = cache / "prebuild.json"  # one entry per task built into this cache, the latest build of each
   manifest = json.loads(path.read_text()) if path.is_file() else {}
-  manifest[train_args.task_name] = {"archs": list(archs), "warp": wp.__version__, "modules": identifiers}
+  manifest[train_args.task_name] = {
+    "archs": list(archs), "formats": ["cubin", "ptx"] if ptx else ["cubin"], "warp": wp.__version__,
+    "modules": identifiers,
+  }  # fmt: skip
   tmp = path.with_suffix(".tmp")
   tmp.write_text(json.dumps(manifest, indent=1))
   tmp.replace(path)

@@ -50,6 +50,8 @@ def test_compile_for_writes_each_variant_where_a_gpu_run_looks(tmp_path):
     assert (tmp_path / name / f"{name}.sm90.cubin").stat().st_size > 0
     assert (tmp_path / name / f"{name}.meta").is_file()
   assert prebuild.compile_for(module, {256, 64}, (90,), tmp_path) == 0  # already there: skipped
+  assert prebuild.compile_for(module, {256}, (90,), tmp_path, ptx=True) == 1  # the PTX a newer driver loads
+  assert (tmp_path / names[256] / f"{names[256]}.sm90.ptx").read_text().lstrip().startswith("//")
 
 
 def test_out_is_the_cache_of_a_run_with_that_warp_cache_path(tmp_path):
@@ -70,7 +72,7 @@ def test_the_cartpole_env_launches_ours_and_mujoco_warps_modules():
 
 def test_prebuild_writes_its_manifest(tmp_path, monkeypatch):
   calls = []
-  monkeypatch.setattr(prebuild, "build", lambda launched, archs, cache, workers=None: calls.append(cache) or 7)
+  monkeypatch.setattr(prebuild, "build", lambda launched, archs, cache, ptx, workers=None: calls.append(cache) or 7)
   built = prebuild.prebuild(parse_prebuild(["cartpole"]).train, (90,), out=str(tmp_path))
   assert calls == [tmp_path / wp.config.version] and built.compiled == 7 and built.modules >= 10
   manifest = json.loads((tmp_path / wp.config.version / "prebuild.json").read_text())
@@ -81,8 +83,9 @@ def test_prebuild_writes_its_manifest(tmp_path, monkeypatch):
 
 
 def test_parse_takes_arch_and_out_anywhere():
-  cmd = parse_prebuild(["--arch", "80", "90", "g1-flat", "--env.nworld", "8", "--out", "/x"])
+  cmd = parse_prebuild(["--arch", "80", "90", "g1-flat", "--env.nworld", "8", "--out", "/x", "--ptx"])
   assert cmd.arch == (80, 90) and cmd.out == "/x" and cmd.train.task_name == "g1-flat" and cmd.train.env.nworld == 8
+  assert cmd.ptx and not parse_prebuild(["cartpole"]).ptx
   assert parse_prebuild(["cartpole"]).arch == prebuild.DEFAULT_ARCH
 
 
