@@ -12,9 +12,9 @@ the binaries need no GPU to build, only the modules as the task defines them. `p
      the cache of a GPU run with `WARP_CACHE_PATH=DIR`), under the name a GPU run looks for.
 
 A GPU of that architecture sharing the cache (a shared file system, or the folder copied over)
-then loads those modules instead of compiling them. Not covered: the few kernels MuJoCo-Warp
-launches only on a GPU (the solver's conditional graph loop, block sizes it picks per device);
-they compile at the GPU's first step as before. It builds CUBINs, what Warp loads when the driver
+then loads those modules instead of compiling them. Not covered: the kernels and block sizes
+MuJoCo-Warp picks only on a GPU (a few of its code paths branch on the device); they compile at the
+GPU's first step as before. It builds CUBINs, what Warp loads when the driver
 is older than Warp's CUDA toolkit; with a driver at least that new Warp loads PTX of the card's
 arch instead, which `--ptx` builds as well. `prebuild.json` in the cache lists, per task, what was
 built.
