@@ -296,7 +296,7 @@ def _announce(args: Train, env_cfg: EnvConfig, ranks: int) -> None:
   device = resolve_device(env_cfg.device)
   print(
     f"catwarp: training {args.task_name} with {env_cfg.nworld} worlds x {ranks} rank(s) on {device}; compiling "
-    "kernels, about a minute on the first run (cached afterwards)",
+    "kernels, 1-3 minutes on a machine's first run (cached afterwards; `catwarp prebuild` builds them ahead)",
     flush=True,
   )
   if device == "cpu" and env_cfg.nworld >= 1024:
