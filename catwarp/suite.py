@@ -76,6 +76,13 @@ def grid(lo=(-0.5, -0.3, -0.5), hi=(1.0, 0.3, 0.5)) -> tuple[Case, ...]:
 GRID = grid()
 """The G1's grid: forward 0.3 / 0.6 / 1.0, backward 0.5, left and right 0.3, turns of 0.5 rad/s
 each way, walking at 0.6 while turning at 0.3, standing."""
+
+
+def _grid(lo, hi) -> tuple[Case, ...]:
+  """grid(lo, hi), or GRID without a range."""
+  return GRID if lo is None else grid(lo, hi)
+
+
 PUSHES = (
   Case("push 0.3", (0.6, 0.0, 0.0), 0.3),
   Case("push 0.6", (0.6, 0.0, 0.0), 0.6),
@@ -140,7 +147,7 @@ class SuiteConfig:
 def cases(lo=None, hi=None) -> tuple[Case, ...]:
   """The flat suite's cases: the grid over the command range lo, hi (GRID without one), the pushes
   and the protocol."""
-  return (GRID if lo is None else grid(lo, hi)) + PUSHES + (PROTOCOL,)
+  return _grid(lo, hi) + PUSHES + (PROTOCOL,)
 
 
 def base_velocity(qpos: torch.Tensor, qvel: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -275,13 +282,13 @@ def judge(rows: list[dict], cfg: SuiteConfig) -> dict:
   max_push_falls after the 0.6 m/s kick (a target with no case measured is not met). Returns
   {target: bool} and 'walks' (all of them)."""
   names = {c.name for c in GRID}  # rows written before they said whether they were grid cases
-  grid = [r for r in rows if r.get("grid", r["name"] in names)]
+  on_grid = [r for r in rows if r.get("grid", r["name"] in names)]
   push = [r for r in rows if r.get("push") == 0.6]
   ok = lambda x, lim: x == x and x <= lim  # noqa: E731  (NaN: no trial measured)
   passed = {
-    "v_xy_error": all(ok(r["v_xy_error"], cfg.max_v_xy_error) for r in grid) and bool(grid),
-    "yaw_rate_error": all(ok(r["yaw_rate_error"], cfg.max_yaw_rate_error) for r in grid) and bool(grid),
-    "no_falls": all(r["falls"] == 0 for r in grid) and bool(grid),
+    "v_xy_error": all(ok(r["v_xy_error"], cfg.max_v_xy_error) for r in on_grid) and bool(on_grid),
+    "yaw_rate_error": all(ok(r["yaw_rate_error"], cfg.max_yaw_rate_error) for r in on_grid) and bool(on_grid),
+    "no_falls": all(r["falls"] == 0 for r in on_grid) and bool(on_grid),
     "push_0.6": all(ok(r["falls_after_push"], cfg.max_push_falls) for r in push) and bool(push),
   }
   return {**passed, "walks": all(passed.values())}
@@ -428,8 +435,7 @@ def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
 
 def suite_worlds(cfg: SuiteConfig, lo=None, hi=None) -> int:
   """Worlds of the flat suite over the command range lo, hi (GRID's without one)."""
-  ngrid = len(GRID if lo is None else grid(lo, hi))
-  return cfg.trials * (ngrid + len(PUSHES)) + cfg.protocol_trials
+  return cfg.trials * (len(_grid(lo, hi)) + len(PUSHES)) + cfg.protocol_trials
 
 
 def evaluate_suite(checkpoint: str, cfg: SuiteConfig | None = None, device: str | None = None) -> dict:
