@@ -3,6 +3,11 @@
 import os
 
 os.environ.setdefault("CUDA_VISIBLE_DEVICES", "")
+# Under pytest-xdist (the README's `-n auto`) the workers share the cores: each worker, and each process
+# a test starts, gets one OpenMP thread, so that two workers on two cores do not run four spinning threads.
+WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+if WORKERS > 1:
+  os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import pytest  # noqa: E402
 import torch  # noqa: E402
@@ -11,7 +16,7 @@ import warp as wp  # noqa: E402
 import catwarp  # noqa: E402, F401  (quiets Warp's module-load log)
 
 wp.init()
-torch.set_num_threads(2)
+torch.set_num_threads(max(1, 2 // WORKERS))
 
 CPU = "cpu"
 
@@ -24,6 +29,11 @@ def pytest_collection_modifyitems(config, items):
       "CATWARP_REQUIRE_CUDA=1 but no CUDA device is visible: this conftest hides the GPU unless "
       "CUDA_VISIBLE_DEVICES is set (e.g. CUDA_VISIBLE_DEVICES=0)"
     )
+
+
+def pytest_xdist_auto_num_workers(config):
+  """`-n auto`: a worker per core, at most 4 (each worker builds its own robots and loads its own kernels)."""
+  return max(1, min(4, len(os.sched_getaffinity(0))))
 
 
 @pytest.fixture(scope="session")
