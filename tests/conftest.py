@@ -31,6 +31,7 @@ def pytest_collection_modifyitems(config, items):
     )
 
 
+@pytest.hookimpl(optionalhook=True)  # pytest-xdist's hook: without the plugin (`-p no:xdist`, a bare GPU image) unused
 def pytest_xdist_auto_num_workers(config):
   """`-n auto`: a worker per core, at most 4 (each worker builds its own robots and loads its own kernels)."""
   return max(1, min(4, len(os.sched_getaffinity(0))))

@@ -612,3 +612,14 @@ def test_ablation_tables_resumes_and_draws_figures_3_and_4(tmp_path, monkeypatch
   assert calls == [("baseline", 1), ("privileged_critic", 1)]
   with pytest.raises(SystemExit, match="other settings"):  # another budget is another study
     ab.main(argv + ["--budget-s", "60"])
+
+
+@pytest.mark.slow
+def test_the_gpu_phases_pytest_runs_without_xdist():
+  """bench/gpu_evidence.sh's `tests` phase runs pytest on a staged image without pytest-xdist: the
+  conftest's xdist hook must not stop it (pytest refuses a conftest hook that no plugin declares)."""
+  root = pathlib.Path(__file__).parents[1]
+  cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:xdist", "-p", "no:cacheprovider", "tests/test_gae.py"]
+  env = {k: v for k, v in __import__("os").environ.items() if not k.startswith("PYTEST_XDIST")}
+  proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True, env=env)
+  assert proc.returncode == 0 and " passed" in proc.stdout, proc.stdout[-2000:] + proc.stderr[-2000:]
