@@ -8,7 +8,10 @@ folders through WARP_CACHE_PATH and TORCHINDUCTOR_CACHE_DIR) training --iteratio
 then the same variant once more on the caches it filled (the warm start a second run sees).
 --prebuilt adds a third state per variant: empty caches but for the Warp binaries that `catwarp
 prebuild` compiled (on the CPU, no GPU used; its time is `prebuild_s`), what a fresh machine sees
-when the binaries were built elsewhere. OUT/cold_start.json: per variant and cache state, the
+when the binaries were built elsewhere. --caches DIR replaces all of these by one process per variant on
+a copy of the caches in DIR (its `warp` and `inductor` folders, as `bench/gpu_caches.sh` lays them
+under /tmp/kcache): a GPU lease's start-up on the binaries prebuilt on another machine, with DIR left
+as it was. OUT/cold_start.json: per variant and cache state, the
 process wall time, the start-up stages the checkpoint records (imports, env construction with its
 Warp compilation, runner), the warm-up iterations (torch.compile and graph capture) and the Warp
 modules the process compiled itself (`modules_compiled`, from Warp's load lines). Options this
@@ -20,6 +23,7 @@ from __future__ import annotations
 import argparse
 import os
 import pathlib
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -38,11 +42,26 @@ def parse(argv: list[str] | None):
   p.add_argument("--iterations", type=int, default=3, help="training iterations per process (2 are warm-up)")
   p.add_argument("--device", default=None)
   p.add_argument("--prebuilt", action="store_true", help="also a fresh process on `catwarp prebuild`'s binaries")
+  p.add_argument("--caches", type=pathlib.Path, default=None,
+                 help="only a process per variant on a copy of the caches in this folder (warp/, inductor/)")  # fmt: skip
   p.add_argument("--out", default="runs/bench/cold_start")
   args, train_args = p.parse_known_args(argv)
   if min(args.workers) < 0 or args.iterations < 1 or args.nworld < 1:
     p.error("--workers must be >= 0, --iterations and --nworld >= 1")
+  if args.caches is not None and not (args.caches / "warp").is_dir():
+    p.error(f"--caches {args.caches} has no warp/ folder (bench/gpu_caches.sh unpack lays one down)")
+  if args.caches is not None and args.prebuilt:
+    p.error("--caches and --prebuilt are two ways to seed the caches: give one")
   return args, train_args
+
+
+def copy_caches(src: pathlib.Path, dst: pathlib.Path) -> int:
+  """The warp/ and inductor/ folders of src (inductor's may be absent) copied under dst; returns
+  the number of Warp CUDA binaries (CUBIN or PTX) that came."""
+  for name in ("warp", "inductor"):
+    if (src / name).is_dir():
+      shutil.copytree(src / name, dst / name)
+  return sum(1 for f in (dst / "warp").rglob("*") if f.suffix in (".cubin", ".ptx"))
 
 
 def one_run(args, train_args: list[str], workers: int, caches: pathlib.Path, run: pathlib.Path) -> dict:
@@ -107,6 +126,12 @@ def main(argv: list[str] | None = None) -> int:
                                          "train_args": train_args, "rows": rows})  # fmt: skip
 
   for workers in args.workers:
+    if args.caches is not None:
+      with tempfile.TemporaryDirectory(prefix="catwarp-caches-") as tmp:
+        given = {"given": str(args.caches), "cuda_binaries_given": copy_caches(args.caches, pathlib.Path(tmp))}
+        measured({"compile_workers": workers, "caches": "given", **given,
+                  **one_run(args, train_args, workers, pathlib.Path(tmp), out / "run")})  # fmt: skip
+      continue
     with tempfile.TemporaryDirectory(prefix="catwarp-caches-") as tmp:
       for cache in ("cold", "warm"):  # the second process finds the caches the first one filled
         measured({"compile_workers": workers, "caches": cache,

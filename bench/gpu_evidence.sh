@@ -2,7 +2,7 @@
 # Issue 3's GPU evidence on a machine staged as bench/README.md says (catwarp's site folder on
 # PYTHONPATH, mjlab's in $MJSITE and $MJBACK). Writes everything under OUT; runs the phases named
 # (default: all, in this order), so that a phase can start while the next one's files still travel.
-#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart] [solo] [rough] [ttwrough] [roughcost] [box] [ablation] [speed]
+#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart] [startup] [solo] [rough] [ttwrough] [roughcost] [box] [ablation] [speed]
 # NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
 # VARIANT_NWORLD (the compile/eager/foreach/bf16/update phases' sizes, default "4096 8192"), STEPS, TRAIN_S, MJSITE,
 # MJBACK override the defaults; PEER_JSON names the throughput JSON in OUT that the peer phase reuses
@@ -16,7 +16,10 @@
 # bench/levers.py into OUT/levers at LEVER_BUDGETS (default 120) x LEVER_SEEDS (default 0): a screen of
 # the baseline and three levers on turning and speed (confirm a winner over 3 seeds). coldstart:
 # bench/cold_start.py into OUT/cold_start: fresh caches, --env.compile-workers 0 and 8, cold then warm,
-# then on `catwarp prebuild`'s binaries (COLD_TASK, default g1-flat).
+# then on `catwarp prebuild`'s binaries (COLD_TASK, default g1-flat). startup: the same bench, one
+# process of STARTUP_TASK (default g1-rough) on a copy of the lease's caches (/tmp/kcache: the binaries
+# prebuilt on the CPU machine, before any phase filled them), into OUT/startup: a fresh GPU machine's
+# start-up with prebuild's binaries, and the Warp modules they missed.
 # solo: bench/train_eval.py on solo12-flat into OUT/solo12, SOLO_S seconds of training (default 240).
 # rough: ROUGH_S seconds (default 600) of g1-rough training that doubles as the soak (memory sampled
 # every minute), then the rough suite, into OUT/g1_rough (ROUGH_ARGS added). roughcost: g1-rough beside
@@ -38,7 +41,7 @@ mkdir -p "$out"
 : "${MJSITE:=/tmp/mjsite}" "${MJBACK:=/tmp/mjback}" "${TRAIN_S:=240}" "${STEPS:=100}"
 step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
 for phase in $phases; do  # every name checked before anything runs
-  case $phase in tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|solo|rough|ttwrough|roughcost|box|ablation|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
+  case $phase in tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|startup|solo|rough|ttwrough|roughcost|box|ablation|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
 done
 run_phase() {
   case $1 in
@@ -115,6 +118,9 @@ run_phase() {
       # the Warp binaries `catwarp prebuild` compiled on this machine's CPU (COLD_TASK, default g1-flat)
       python3 bench/cold_start.py --task "${COLD_TASK:-g1-flat}" --workers 0 8 --prebuilt --out "$out/cold_start" \
         > "$out/cold_start.txt" 2>&1 ;;
+    startup)  # a fresh machine's start-up on the binaries prebuilt elsewhere (STARTUP_TASK, default g1-rough)
+      python3 bench/cold_start.py --task "${STARTUP_TASK:-g1-rough}" --workers 8 --caches "${KCACHE_ROOT:-/tmp/kcache}" \
+        --out "$out/startup" > "$out/startup.txt" 2>&1 ;;
   esac
 }
 failed=()

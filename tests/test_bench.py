@@ -623,3 +623,34 @@ def test_the_gpu_phases_pytest_runs_without_xdist():
   env = {k: v for k, v in __import__("os").environ.items() if not k.startswith("PYTEST_XDIST")}
   proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True, env=env)
   assert proc.returncode == 0 and " passed" in proc.stdout, proc.stdout[-2000:] + proc.stderr[-2000:]
+
+
+def test_cold_start_on_given_caches_runs_on_a_copy_and_leaves_them(tmp_path, monkeypatch):
+  """--caches DIR (a lease's prebuilt binaries): one process per --workers value on a copy of DIR's
+  warp/ and inductor/ folders, counted, with DIR untouched; a DIR without warp/ is refused."""
+  cold_start = _bench_module("cold_start")
+  given = tmp_path / "kcache"
+  for rel in ("warp/1.19.0/a/a.sm90.cubin", "warp/1.19.0/b/b.sm90.ptx", "warp/1.19.0/b/b.meta", "inductor/fx/x"):
+    (given / rel).parent.mkdir(parents=True, exist_ok=True)
+    (given / rel).write_text(rel)
+  seen = []
+
+  def one_run(args, train_args, workers, caches, run):
+    seen.append((workers, sorted(str(f.relative_to(caches)) for f in caches.rglob("*") if f.is_file())))
+    (caches / "warp" / "1.19.0" / "c.sm90.cubin").write_text("compiled by the run")  # a run fills its caches
+    return {"process_wall_s": 1.0, "startup_stages_s": {"env_s": 0.5}, "warmup_s": 0.1, "modules_compiled": 1}
+
+  monkeypatch.setattr(cold_start, "one_run", one_run)
+  assert cold_start.main(["--workers", "0", "8", "--caches", str(given), "--out", str(tmp_path / "out")]) == 0
+  files = ["inductor/fx/x", "warp/1.19.0/a/a.sm90.cubin", "warp/1.19.0/b/b.meta", "warp/1.19.0/b/b.sm90.ptx"]
+  assert seen == [(0, files), (8, files)]  # each process on a fresh copy, not on what the last one filled
+  rows = json.loads((tmp_path / "out" / "cold_start.json").read_text())["rows"]
+  assert [(r["compile_workers"], r["caches"], r["cuda_binaries_given"]) for r in rows] == [
+    (0, "given", 2),
+    (8, "given", 2),
+  ]
+  assert sorted(str(f.relative_to(given)) for f in given.rglob("*") if f.is_file()) == files  # DIR as it was
+  (tmp_path / "bare").mkdir()
+  for bad in (["--caches", str(tmp_path / "bare")], ["--caches", str(given), "--prebuilt"]):
+    with pytest.raises(SystemExit):
+      cold_start.parse(bad)
