@@ -27,11 +27,14 @@ def require(ok: bool, section: str, field: str, rule: str, value) -> None:
 
 def writable_file(path, flag: str):
   """`path` (a pathlib.Path) checked before any work: it names a file, not a folder, in a folder
-  that can be made and written; else a ValueError naming the CLI option `flag`."""
+  that can be made and written; else a ValueError naming the CLI option `flag`. The folders the check
+  makes are removed again, so that a command refused later leaves nothing behind; whoever writes the
+  file makes them (write_json, the checkpoint and recording writers, export)."""
   import os
 
   if path.is_dir():
     raise ValueError(f"{flag} {path} is a folder; name a file")
+  made = [p for p in (path.parent, *path.parent.parents) if not p.exists()]  # deepest first
   try:
     path.parent.mkdir(parents=True, exist_ok=True)
     probe = path.parent / f".{path.name}.probe{os.getpid()}"
@@ -39,6 +42,12 @@ def writable_file(path, flag: str):
     probe.unlink()
   except OSError as e:
     raise ValueError(f"{flag} {path}: cannot write there ({e.strerror or e})") from None
+  finally:
+    for folder in made:
+      try:
+        folder.rmdir()
+      except OSError:  # another process wrote into it meanwhile: it stays
+        break
   return path
 
 

@@ -506,6 +506,16 @@ def test_file_problems_are_one_line_errors_before_any_work(tmp_path, capsys, mon
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and says in err[0], (argv, err)
     assert time.perf_counter() - t0 < 10  # refused before building an env
+  # an evaluation refused after its output was checked (a duration shorter than a policy step) leaves
+  # no folder where the result would have gone
+  monkeypatch.chdir(tmp_path)
+  assert main(["eval", "--checkpoint", str(CKPT), "--duration-s", "0.001", "--device", "cpu"]) == 2
+  assert "--duration-s" in capsys.readouterr().err and not (tmp_path / "runs").exists()
+  deep = tmp_path / "a" / "b" / "eval.json"
+  assert (
+    main(["eval", "--checkpoint", str(CKPT), "--output", str(deep), "--duration-s", "0.001", "--device", "cpu"]) == 2
+  )
+  assert not (tmp_path / "a").exists()
 
   # a finished evaluation whose file cannot be written prints its result instead of losing it
   def full_disk(path, payload):
