@@ -9,7 +9,7 @@ eval "$(bash bench/gpu_caches.sh env)"
 mkdir -p /tmp/gout
 if compgen -G "/tmp/stage/pc/kcache.part-*" > /dev/null; then
   bash bench/gpu_caches.sh unpack /tmp/stage/pc > /tmp/gout/prebuilt.txt 2>&1
-  echo "CUBINs laid down: $(find /tmp/kcache/warp -name '*.cubin' | wc -l)" >> /tmp/gout/prebuilt.txt
+  echo "CUDA binaries laid down: $(find /tmp/kcache/warp \( -name '*.cubin' -o -name '*.ptx' \) | wc -l)" >> /tmp/gout/prebuilt.txt
 fi
 mkdir -p /tmp/kcache && touch /tmp/kcache/.marker  # lease_poll.sh lists the binaries compiled after it
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > /tmp/gout/gpu.txt 2>&1

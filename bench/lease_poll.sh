@@ -7,7 +7,7 @@
 sleep "${1:-240}"
 cat /tmp/gout/steps.txt 2>/dev/null
 for f in /tmp/gout/*.txt; do echo "--- $f"; tail -n 3 "$f"; done
-find /tmp/kcache/warp -name '*.cubin' -newer /tmp/kcache/.marker -printf '%f\n' > /tmp/gout/compiled_here.txt 2>/dev/null
+find /tmp/kcache/warp \( -name '*.cubin' -o -name '*.ptx' \) -newer /tmp/kcache/.marker -printf '%f\n' > /tmp/gout/compiled_here.txt 2>/dev/null
 echo "Warp binaries compiled here: $(wc -l < /tmp/gout/compiled_here.txt)"
 tar -C /tmp --exclude='*.pt' --exclude='events.out*' -czf "$OUT/gout.tgz" gout
 for pair in g1_rough:rough solo12:solo g1_box:box; do
