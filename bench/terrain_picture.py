@@ -16,8 +16,7 @@ import numpy as np
 def heights(grid, mjm) -> np.ndarray:
   """(nrow x nvert, ncol x nvert) heights of the whole grid, m (rows along y, columns along x)."""
   n = grid.nvert
-  v = mjm.hfield_data[grid.hfield_adr0 : grid.hfield_adr0 + grid.ntile * n * n].reshape(grid.nrow, grid.ncol, n, n)
-  z = grid.z_min + (grid.z_max - grid.z_min) * v
+  z = grid.heights(mjm.hfield_data).reshape(grid.nrow, grid.ncol, n, n)
   return z.transpose(0, 2, 1, 3).reshape(grid.nrow * n, grid.ncol * n)
 
 

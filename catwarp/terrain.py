@@ -59,6 +59,19 @@ class GridOptions:
     ranges = [(0.0, 0.0)] + [terrain_k.KIND_TABLE[terrain_k.KINDS.index(k)].z_range(self) for k in self.kinds]
     return min(lo for lo, _ in ranges) - 0.01, max(hi for _, hi in ranges) + 0.01
 
+  def tile_z_range(self, kind: str, difficulty: float) -> tuple[float, float]:
+    """(z_min, z_max): every height a tile of `kind` at `difficulty` in [0, 1] can take, whatever
+    the seed, with 1 cm to spare, m. The kind's range at the last level, with each of its levelled
+    options at this level's value instead."""
+    k = terrain_k.KIND_TABLE[terrain_k.KINDS.index(kind)]
+    at_level = {
+      f"{p.name}_hi": getattr(self, f"{p.name}_lo") + (getattr(self, f"{p.name}_hi") - getattr(self, f"{p.name}_lo")) * difficulty
+      for p in k.params
+      if isinstance(p, terrain_k.Ranged) and p.levelled
+    }  # fmt: skip
+    lo, hi = k.z_range(dataclasses.replace(self, **at_level))
+    return min(lo, 0.0) - 0.01, max(hi, 0.0) + 0.01
+
   def validate(self) -> None:
     require_finite(self, SECTION)
     unknown = [k for k in self.kinds if k not in terrain_k.KINDS]
@@ -118,6 +131,12 @@ class TerrainGrid:
     level = np.repeat(np.arange(self.nrow), self.ncol)
     self.tile_kind = np.tile([terrain_k.KINDS.index(k) for k in cfg.kinds], self.nrow).astype(np.int32)
     self.tile_difficulty = (level / max(self.nrow - 1, 1)).astype(np.float32)
+    self.tile_z = np.array(
+      [cfg.tile_z_range(terrain_k.KINDS[k], float(d)) for k, d in zip(self.tile_kind, self.tile_difficulty)],
+      np.float32,
+    ).reshape(self.ntile, 2)
+    """(ntile, 2) each tile's (z_min, z_max), m: its heightfield spans just that (its geom at z_min),
+    so MuJoCo-Warp's broadphase drops the body parts above a tile's relief before the narrowphase."""
     self.origin = np.array([-0.5 * self.ncol * cfg.tile_size, -0.5 * self.nrow * cfg.tile_size], np.float32)
     self.hfield_adr0: int | None = None  # set by fill()
     self._tiles: dict[str, list[wp.array]] = {}  # device -> (kind, difficulty, hfield address) per tile
@@ -131,7 +150,7 @@ class TerrainGrid:
   def params(self, seed: int | None = None) -> terrain_k.TerrainParams:
     c, p = self.cfg, terrain_k.TerrainParams()
     p.tile_size, p.nvert, p.platform = c.tile_size, self.nvert, c.platform
-    p.z_min, p.z_max, p.seed = self.z_min, self.z_max, c.seed if seed is None else seed
+    p.seed = c.seed if seed is None else seed
     for name in terrain_k.TerrainParams.vars:  # the generator's settings, by their config names
       if hasattr(c, name) and name not in ("tile_size", "platform", "seed"):
         setattr(p, name, getattr(c, name))
@@ -147,12 +166,13 @@ class TerrainGrid:
     for t, (x, y) in enumerate(self.tile_centres()):
       level, kind = divmod(t, self.ncol)
       name = f"terrain_{level}_{c.kinds[kind]}"
+      z_lo, z_hi = (float(z) for z in self.tile_z[t])
       spec.add_hfield(
-        name=name, size=[half, half, self.z_max - self.z_min, c.base], nrow=self.nvert, ncol=self.nvert,
+        name=name, size=[half, half, z_hi - z_lo, c.base], nrow=self.nvert, ncol=self.nvert,
         userdata=np.zeros(self.nvert**2, np.float32).tolist(),
       )  # fmt: skip
       world.add_geom(
-        name=name, type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname=name, pos=[x, y, self.z_min],
+        name=name, type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname=name, pos=[x, y, z_lo],
         contype=1, conaffinity=0, rgba=[0.55, 0.52, 0.48, 1],
       )  # fmt: skip
     w, h = -2 * self.origin  # the grid's extent, m
@@ -192,7 +212,9 @@ class TerrainGrid:
     if device not in self._tiles:  # the per-tile inputs, uploaded once per device (not at every regeneration)
       arr = lambda x, dt: wp.array(x, dtype=dt, device=device)  # noqa: E731
       adr = self.hfield_adr0 + self.nvert**2 * np.arange(self.ntile, dtype=np.int32)
-      self._tiles[device] = [arr(self.tile_kind, int), arr(self.tile_difficulty, float), arr(adr, int)]
+      self._tiles[device] = [
+        arr(self.tile_kind, int), arr(self.tile_difficulty, float), arr(adr, int), arr(self.tile_z, wp.vec2)
+      ]  # fmt: skip
     wp.launch(
       terrain_k.terrain_kernel,
       dim=(self.ntile, self.nvert, self.nvert),
@@ -208,5 +230,12 @@ class TerrainGrid:
     g.data, g.adr0, g.nvert = hfield_data, int(self.hfield_adr0), self.nvert
     g.tile_size, g.nrow, g.ncol = self.cfg.tile_size, self.nrow, self.ncol
     g.origin = wp.vec2(float(self.origin[0]), float(self.origin[1]))
-    g.z_min, g.z_scale = self.z_min, self.z_max - self.z_min
+    g.tile_z = wp.array(self.tile_z, dtype=wp.vec2, device=hfield_data.device)
     return g
+
+  def heights(self, hfield_data: np.ndarray) -> np.ndarray:
+    """(ntile, nvert, nvert) heights in m of a model's hfield_data (MuJoCo's values), [tile, r (y), c (x)]."""
+    n = self.nvert
+    v = np.asarray(hfield_data)[self.hfield_adr0 : self.hfield_adr0 + self.ntile * n * n].reshape(self.ntile, n, n)
+    lo, hi = self.tile_z[:, 0, None, None].astype(v.dtype), self.tile_z[:, 1, None, None].astype(v.dtype)
+    return lo + (hi - lo) * v

@@ -34,10 +34,8 @@ class Ground:
   """TILES: columns of tiles (along x)."""
   origin: wp.vec2
   """TILES: the grid's lower-left corner (x, y), m."""
-  z_min: float
-  """TILES: the height of value 0, m."""
-  z_scale: float
-  """TILES: metres per unit of value (z_max - z_min)."""
+  tile_z: wp.array(dtype=wp.vec2)
+  """TILES: (ntile,) each tile's heights of value 0 and value 1, m."""
 
 
 def flat_ground(height: float = 0.0) -> Ground:
@@ -65,7 +63,8 @@ def tiles_height(g: Ground, x: float, y: float) -> float:
   a = g.adr0 + (row * g.ncol + col) * g.nvert * g.nvert + r * g.nvert + c
   lo = wp.lerp(g.data[a], g.data[a + 1], fx)
   hi = wp.lerp(g.data[a + g.nvert], g.data[a + g.nvert + 1], fx)
-  return g.z_min + g.z_scale * wp.lerp(lo, hi, fy)
+  zr = g.tile_z[row * g.ncol + col]
+  return zr[0] + (zr[1] - zr[0]) * wp.lerp(lo, hi, fy)
 
 
 @wp.func

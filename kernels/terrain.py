@@ -12,7 +12,10 @@ value grows linearly with the level.
 Heights are z (m) in the tile's frame, the tile's edge at z = 0. MuJoCo stores a heightfield as
 values in [0, 1] on an (nvert, nvert) grid, vertex (r, c) at x = -L/2 + c L / (nvert - 1),
 y = -L/2 + r L / (nvert - 1), value index r nvert + c, surface z = value x size[2] in the geom's
-frame; the tile's geom sits at z = z_min, so value = (z - z_min) / (z_max - z_min).
+frame; each tile's geom sits at its own z_min, so value = (z - z_min) / (z_max - z_min), with
+(z_min, z_max) the heights its kind can take at its level (TerrainGrid.tile_z). A heightfield as
+tall as its own tile's relief, not the grid's tallest, lets MuJoCo-Warp's broadphase drop the body
+parts above that relief before its (costly) heightfield narrowphase.
 
 Random numbers come from an integer hash of (seed, tile, index): regenerating with another seed is
 one launch of terrain_kernel, in place, with no recompilation and no new graph. tests/test_terrain.py
@@ -95,7 +98,9 @@ class Ranged(Param):
 class Kind:
   """A tile kind: its name (its id is its index in KIND_TABLE), its options, the range of heights
   its tiles take as (lowest, highest) of a config, and whether its heights are zeroed on the
-  platform (kinds whose surface would otherwise cross it)."""
+  platform (kinds whose surface would otherwise cross it). `z_range` reads each levelled option's
+  `_hi` end; given a config whose `_hi` ends hold one level's values, it must bound the heights of
+  that level's tiles for every seed (each tile's heightfield spans just that range)."""
 
   name: str
   doc: str
@@ -187,7 +192,7 @@ def kind_params() -> tuple[Param, ...]:
 
 def _params_struct():
   """TerrainParams: the grid's shared settings, then every kind's options by their config names."""
-  ann = {"tile_size": float, "nvert": int, "platform": float, "z_min": float, "z_max": float, "seed": int}
+  ann = {"tile_size": float, "nvert": int, "platform": float, "seed": int}
   for p in kind_params():
     for name, default, _ in p.fields():
       ann[name] = int if isinstance(default, int) else float
@@ -381,15 +386,17 @@ def terrain_kernel(
   tile_kind_in: wp.array(dtype=int),
   tile_difficulty_in: wp.array(dtype=float),
   tile_adr_in: wp.array(dtype=int),
+  tile_z_in: wp.array(dtype=wp.vec2),
   # Out:
   hfield_data_out: wp.array(dtype=float),
 ):
   """Launched over (ntile, nvert, nvert): every vertex of every tile's heightfield, as MuJoCo's
-  values in [0, 1] (heights beyond [z_min, z_max] are clamped)."""
+  values in [0, 1] of the tile's (z_min, z_max) `tile_z_in` (heights beyond it are clamped)."""
   tile, r, c = wp.tid()
   d = grid_spacing(params)
   x = float(c) * d - 0.5 * params.tile_size
   y = float(r) * d - 0.5 * params.tile_size
   z = tile_height(params, tile_kind_in[tile], tile_difficulty_in[tile], tile, x, y)
-  v = (z - params.z_min) / (params.z_max - params.z_min)
+  zr = tile_z_in[tile]
+  v = (z - zr[0]) / (zr[1] - zr[0])
   hfield_data_out[tile_adr_in[tile] + r * params.nvert + c] = wp.clamp(v, 0.0, 1.0)

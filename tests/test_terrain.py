@@ -123,14 +123,79 @@ def test_the_height_range_follows_the_kinds_in_use():
   assert cfg.z_range() == pytest.approx((-3 * cfg.stairs_hi - 0.01, cfg.perlin_hi + 0.01))
 
 
+def test_each_tile_spans_the_heights_of_its_kind_at_its_level_and_no_more():
+  cfg = TerrainConfig(**SMALL)  # 3 levels: difficulty 0, 0.5, 1; 3 treads of 0.2 m in the 0.75 m ramp
+  grid = TerrainGrid(cfg)
+  at = lambda name, d: getattr(cfg, f"{name}_lo") + (getattr(cfg, f"{name}_hi") - getattr(cfg, f"{name}_lo")) * d  # noqa: E731
+  want = {
+    "flat": lambda d: (0.0, 0.0),
+    "perlin": lambda d: (-at("perlin", d), at("perlin", d)),
+    "checker": lambda d: (0.0, at("checker", d)),
+    "blocks": lambda d: (0.0, at("blocks", d)),
+    "stairs_down": lambda d: (0.0, 3 * at("stairs", d)),
+    "stairs_up": lambda d: (-3 * at("stairs", d), 0.0),
+    "slope": lambda d: (0.0, cfg.ramp * at("slope", d)),
+  }
+  assert set(want) == set(cfg.kinds)
+  x, y = local_xy(grid)
+  for t in range(grid.ntile):
+    level, k = divmod(t, grid.ncol)
+    kind, d = cfg.kinds[k], level / (cfg.levels - 1)
+    lo, hi = want[kind](d)
+    np.testing.assert_allclose(grid.tile_z[t], (lo - 0.01, hi + 0.01), atol=1e-6, err_msg=f"{kind} level {level}")
+    for seed in range(4):  # whatever the seed, no height of the tile is clamped
+      z = np_tile_height(cfg, kind, d, t, x, y, seed=seed)
+      assert grid.tile_z[t, 0] <= z.min() and z.max() <= grid.tile_z[t, 1], (kind, level, seed)
+  assert grid.tile_z[:, 0].min() >= grid.z_min - 1e-6 and grid.tile_z[:, 1].max() <= grid.z_max + 1e-6
+
+
+def test_a_body_part_above_a_tiles_relief_is_not_paired_with_it():
+  """MuJoCo-Warp's broadphase bounds a heightfield by its elevation size: a capsule 30 cm above a
+  flat tile (or a low tile of blocks) is left out of the narrowphase, one 5 mm above is not, though
+  the grid's stairs rise 45 cm."""
+  import mujoco_warp as mjw
+
+  cfg = TerrainConfig(**{**SMALL, "kinds": ("flat", "blocks", "stairs_down")})
+  grid = TerrainGrid(cfg)
+  spec = mujoco.MjSpec()
+  grid.add_to_spec(spec)
+  body = spec.worldbody.add_body(name="shin", pos=[0, 0, 1])
+  body.add_freejoint()
+  body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.04, 0.1, 0], quat=[0.7071068, 0, 0.7071068, 0],
+                contype=0, conaffinity=1)  # fmt: skip
+  mjm = spec.compile()
+  grid.fill(mjm)
+  centres = grid.tile_centres()
+  pairs = {}
+  for tile in (0, 1):  # level 0: flat (relief 0), blocks (at most blocks_lo = 2 cm; 0 on the platform)
+    for gap in (0.3, 0.005):
+      d = mujoco.MjData(mjm)
+      d.qpos[:3] = [*centres[tile], 0.04 + gap]  # above the tile's centre, lying: its lowest point gap m up
+      mujoco.mj_forward(mjm, d)
+      m, dw = mjw.put_model(mjm), mjw.put_data(mjm, d, nconmax=16, njmax=64)
+      mjw.collision(m, dw)
+      pairs[tile, gap] = int(dw.ncollision.numpy()[0])
+  assert pairs[0, 0.3] == pairs[1, 0.3] == 0, pairs
+  assert pairs[0, 0.005] >= 1 and pairs[1, 0.005] >= 1, pairs
+
+
+def test_the_grid_reads_heights_as_mujoco_does():
+  cfg = TerrainConfig(**SMALL)
+  grid, mjm = compiled(cfg)
+  np.testing.assert_allclose(grid.heights(mjm.hfield_data), heights(grid, mjm.hfield_data, mjm), atol=1e-6)
+
+
 # -- helpers -------------------------------------------------------------------------------------------
 
 
-def heights(grid: TerrainGrid, data: np.ndarray) -> np.ndarray:
-  """(ntile, nvert, nvert) heights in m from hfield values, [tile, r (y), c (x)]."""
+def heights(grid: TerrainGrid, data: np.ndarray, mjm: mujoco.MjModel) -> np.ndarray:
+  """(ntile, nvert, nvert) heights in m from hfield values, [tile, r (y), c (x)], as MuJoCo reads
+  them: each tile's geom height plus its value times its heightfield's elevation size."""
   n = grid.nvert
   v = data[grid.hfield_adr0 : grid.hfield_adr0 + grid.ntile * n * n].reshape(grid.ntile, n, n)
-  return grid.z_min + (grid.z_max - grid.z_min) * v
+  geom = [mjm.geom(f"terrain_{t // grid.ncol}_{grid.cfg.kinds[t % grid.ncol]}").id for t in range(grid.ntile)]
+  z0 = mjm.geom_pos[geom, 2][:, None, None]
+  return z0 + mjm.hfield_size[mjm.geom_dataid[geom], 2][:, None, None] * v
 
 
 def compiled(cfg: TerrainConfig):
@@ -171,7 +236,7 @@ def test_hash_uniform_matches_numpy_bit_for_bit():
 def test_every_kind_matches_its_numpy_twin_at_every_vertex():
   cfg = TerrainConfig(**SMALL)
   grid, mjm = compiled(cfg)
-  got = heights(grid, mjm.hfield_data)
+  got = heights(grid, mjm.hfield_data, mjm)
   x, y = local_xy(grid)
   for t in range(grid.ntile):
     level, k = divmod(t, grid.ncol)
@@ -183,7 +248,7 @@ def test_every_kind_matches_its_numpy_twin_at_every_vertex():
 def test_heights_at_known_points():
   cfg = TerrainConfig(**SMALL)
   grid, mjm = compiled(cfg)
-  z = heights(grid, mjm.hfield_data)
+  z = heights(grid, mjm.hfield_data, mjm)
   n, ncol = grid.nvert, grid.ncol
   mid = n // 2
   tile = lambda level, kind: level * ncol + cfg.kinds.index(kind)  # noqa: E731
@@ -215,7 +280,7 @@ def test_heights_at_known_points():
 def test_perlin_range_and_blocks_layout():
   cfg = TerrainConfig(**{**SMALL, "kinds": ("perlin", "blocks"), "levels": 2, "platform": 0.0, "perlin_hi": 0.1})
   grid, mjm = compiled(cfg)
-  z = heights(grid, mjm.hfield_data)
+  z = heights(grid, mjm.hfield_data, mjm)
   perlin_hard = z[2]  # level 1, amplitude 0.1
   assert np.abs(perlin_hard).max() <= 0.1 + 1e-5 and perlin_hard.std() > 0.01  # in range, not flat
   blocks = z[3]
@@ -262,7 +327,7 @@ def test_mujoco_reads_the_heights_where_the_ground_query_does():
 def test_ground_query_is_bilinear_and_flat_outside_the_grid():
   cfg = TerrainConfig(**SMALL)
   grid, mjm = compiled(cfg)
-  z = heights(grid, mjm.hfield_data.astype(np.float64))
+  z = heights(grid, mjm.hfield_data.astype(np.float64), mjm)
   rng = np.random.default_rng(2)
   lo, hi = grid.origin - 1.5, -grid.origin + 1.5  # the grid and a margin around it
   pts = rng.uniform(lo, hi, size=(400, 2))
@@ -293,9 +358,9 @@ def test_regenerating_with_another_seed_writes_in_place(device):
   cfg = TerrainConfig(**SMALL)
   grid, mjm = compiled(cfg)
   data = wp.array(mjm.hfield_data.astype(np.float32), dtype=float, device=device)
-  ptr, before = data.ptr, heights(grid, data.numpy())
+  ptr, before = data.ptr, heights(grid, data.numpy(), mjm)
   grid.regenerate(data, seed=7, device=device)
-  after = heights(grid, data.numpy())
+  after = heights(grid, data.numpy(), mjm)
   assert data.ptr == ptr
   x, y = local_xy(grid)
   for t in range(grid.ntile):
