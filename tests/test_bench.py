@@ -5,6 +5,7 @@ import json
 import pathlib
 import subprocess
 import sys
+import tempfile
 
 import pytest
 
@@ -302,8 +303,11 @@ def test_peer_compare_runs_both_sides_and_writes_ratios(tmp_path):
   script = pathlib.Path(__file__).parents[1] / "bench/peers/compare.py"
   args = ["--nworld", "2", "--device", "cpu", "--mjlab-script", str(fake), "--iterations", "1", "--out", str(out),
           "--catwarp-args=--steps 2 --ppo.horizon 4 --ppo.minibatch-size 8"]  # fmt: skip
+  scratch = lambda: set(pathlib.Path(tempfile.gettempdir()).glob("catwarp-peer-*"))  # noqa: E731
+  before = scratch()
   proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
   assert proc.returncode == 0, proc.stderr[-2000:]
+  assert scratch() <= before  # its scratch folder is gone
   payload = json.loads(out.read_text())
   (row,) = payload["rows"]
   assert row["nworld"] == 2 and row["mjlab_training"] == 50.0

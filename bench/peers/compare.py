@@ -90,20 +90,21 @@ def compare(cfg: Compare) -> dict:
 
   if not cfg.nworld or min(cfg.nworld) < 1:
     raise SystemExit(f"compare: --nworld needs values >= 1, got {cfg.nworld}")
-  tmp = pathlib.Path(tempfile.mkdtemp(prefix="catwarp-peer-"))
-  mjlab = run_mjlab(cfg, tmp / "mjlab.json")
-  if cfg.catwarp_json:
-    ours = json.loads(pathlib.Path(cfg.catwarp_json).read_text())
-    missing = set(cfg.nworld) - set(_by_n(ours))
-    if missing:
-      raise SystemExit(f"compare: {cfg.catwarp_json} has no rows for nworld {sorted(missing)}")
-  else:
-    ours = run_catwarp(cfg, tmp / "catwarp.json", [])
-  matched = None
-  if cfg.matched_solver:
-    sim = mjlab["results"][0]["sim"]
-    extra = ["--robot.iterations", str(sim["iterations"]), "--robot.ls-iterations", str(sim["ls_iterations"])]
-    matched = run_catwarp(cfg, tmp / "catwarp_matched.json", extra)
+  with tempfile.TemporaryDirectory(prefix="catwarp-peer-") as scratch:  # the two sides' JSON, read back
+    tmp = pathlib.Path(scratch)
+    mjlab = run_mjlab(cfg, tmp / "mjlab.json")
+    if cfg.catwarp_json:
+      ours = json.loads(pathlib.Path(cfg.catwarp_json).read_text())
+      missing = set(cfg.nworld) - set(_by_n(ours))
+      if missing:
+        raise SystemExit(f"compare: {cfg.catwarp_json} has no rows for nworld {sorted(missing)}")
+    else:
+      ours = run_catwarp(cfg, tmp / "catwarp.json", [])
+    matched = None
+    if cfg.matched_solver:
+      sim = mjlab["results"][0]["sim"]
+      extra = ["--robot.iterations", str(sim["iterations"]), "--robot.ls-iterations", str(sim["ls_iterations"])]
+      matched = run_catwarp(cfg, tmp / "catwarp_matched.json", extra)
   if ours["device"] != mjlab["device"]:
     raise SystemExit(f"compare: the two sides ran on different devices ({ours['device']} vs {mjlab['device']})")
   rows = []
