@@ -305,6 +305,9 @@ def test_the_page_shows_the_robots_and_its_controls_drive_the_env():
     with sync_playwright() as p:
       browser = p.chromium.launch(executable_path=CHROMIUM, args=BROWSER_ARGS)
       page = browser.new_page(viewport={"width": 960, "height": 600})
+      # software rendering beside another test worker on 2 cores has held a key press past Playwright's
+      # default 30 s (the slider's 4th of 8 presses, once in 6 runs): wait longer before calling it a failure
+      page.set_default_timeout(120_000)
       page.goto(url(server))
       page.get_by_role("button", name="Play").wait_for(timeout=60_000)
       _wait(lambda: len(server.get_clients()) > 0, what="the page to connect")
