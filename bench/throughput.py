@@ -8,8 +8,8 @@ For each nworld, in one process on one device:
   rollout   env step + policy inference + storage (Runner.collect)    -> env-steps/s
   training  one PPO iteration (rollout + update)                      -> env-steps/s, update share
 plus the ms of our kernels alone (the env step's graph without its physics), compile/first-step
-time, peak device memory per stage and contact-buffer use, and (on CUDA) the GPU time of every
-kernel of one env step, ours against MuJoCo-Warp's.
+time, peak device memory per stage, contact-buffer use and the geom pairs sent to the narrowphase,
+and (on CUDA) the GPU time of every kernel of one env step, ours against MuJoCo-Warp's.
 """
 
 from __future__ import annotations
@@ -376,7 +376,7 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   row["env"] = cfg.steps * nworld / secs
   row["memory_bytes"]["env"] = mem.read()
   used, size = env.contact_usage()
-  row["contacts"] = {"used": used, "pool": size, "share": used / max(size, 1)}
+  row["contacts"] = {"used": used, "pool": size, "share": used / max(size, 1), "pairs": env.narrowphase_pairs()}
 
   # The env step again under N(0, 1) actions, as an untrained policy sends: robots that flail and
   # fall make more contacts and resets than standing ones. Set beside `rollout`, it tells the
@@ -386,6 +386,7 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   row["env_random_actions"] = cfg.steps * nworld / secs
   used, _ = env.contact_usage()
   row["contacts"]["used_random_actions"] = used
+  row["contacts"]["pairs_random_actions"] = env.narrowphase_pairs()
   row["physics_random_actions"] = cfg.steps * nworld / _replay_physics(env, graph, cfg.steps)
   if cfg.checkpoint is not None:
     walk = _walking_policy(cfg, env)

@@ -484,3 +484,8 @@ class Env:
   def contact_usage(self) -> tuple[int, int]:
     """(contacts in the pool after the last step, pool size)."""
     return int(self.d.nacon.numpy()[0]), int(self.d.naconmax)
+
+  def narrowphase_pairs(self) -> int:
+    """Geom pairs that MuJoCo-Warp's broadphase passed to its narrowphase in the last collision
+    pass, all worlds together (the narrowphase's work: each pair is one thread of its kernels)."""
+    return int(self.d.ncollision.numpy()[0])

@@ -40,6 +40,8 @@ def test_throughput_bench_writes_json_and_png(tmp_path):
     assert row["env_vs_physics"] == row["env"] / row["physics"]
     assert 0 <= row["contacts"]["used"] <= row["contacts"]["pool"]
     assert 0 <= row["contacts"]["used_random_actions"] <= row["contacts"]["pool"]
+    assert row["contacts"]["pairs"] >= 2 * row["nworld"]  # standing: a foot sphere of each foot, at least
+    assert row["contacts"]["pairs_random_actions"] > 0
     assert row["compile_s"] > 0 and row["first_step_s"] > 0
     assert row["kernel_profile"] is None  # Warp's activity timing is CUDA-only
   assert out.with_suffix(".png").stat().st_size > 1000
