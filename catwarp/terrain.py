@@ -139,7 +139,7 @@ class TerrainGrid:
     so MuJoCo-Warp's broadphase drops the body parts above a tile's relief before the narrowphase."""
     self.origin = np.array([-0.5 * self.ncol * cfg.tile_size, -0.5 * self.nrow * cfg.tile_size], np.float32)
     self.hfield_adr0: int | None = None  # set by fill()
-    self._tiles: dict[str, list[wp.array]] = {}  # device -> (kind, difficulty, hfield address) per tile
+    self._tiles: dict[str, list[wp.array]] = {}  # device -> (kind, difficulty, hfield address, z range) per tile
 
   def tile_centres(self) -> np.ndarray:
     """(ntile, 2) x, y of each tile's centre, m."""
@@ -235,6 +235,8 @@ class TerrainGrid:
 
   def heights(self, hfield_data: np.ndarray) -> np.ndarray:
     """(ntile, nvert, nvert) heights in m of a model's hfield_data (MuJoCo's values), [tile, r (y), c (x)]."""
+    if self.hfield_adr0 is None:
+      raise RuntimeError("terrain: fill() the compiled model first")
     n = self.nvert
     v = np.asarray(hfield_data)[self.hfield_adr0 : self.hfield_adr0 + self.ntile * n * n].reshape(self.ntile, n, n)
     lo, hi = self.tile_z[:, 0, None, None].astype(v.dtype), self.tile_z[:, 1, None, None].astype(v.dtype)
