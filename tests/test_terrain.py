@@ -1,6 +1,7 @@
 """The terrain kernels against a numpy twin, on Warp's CPU device: heights of every kind at known
-points, the Perlin range, the block layout, step heights, MuJoCo's reading of the heightfields
-(mj_ray from above), the bilinear ground query and regeneration in place."""
+points, the Perlin range, the block layout, step heights, each tile's height range (and the
+broadphase pairs it spares), MuJoCo's reading of the heightfields (mj_ray from above), the bilinear
+ground query and regeneration in place."""
 
 import dataclasses
 
