@@ -139,7 +139,7 @@ class TerrainGrid:
     so MuJoCo-Warp's broadphase drops the body parts above a tile's relief before the narrowphase."""
     self.origin = np.array([-0.5 * self.ncol * cfg.tile_size, -0.5 * self.nrow * cfg.tile_size], np.float32)
     self.hfield_adr0: int | None = None  # set by fill()
-    self._tiles: dict[str, list[wp.array]] = {}  # device -> (kind, difficulty, hfield address, z range) per tile
+    self._tiles: dict[str, list[wp.array]] = {}  # device -> _tile_inputs()
 
   def tile_centres(self) -> np.ndarray:
     """(ntile, 2) x, y of each tile's centre, m."""
@@ -206,19 +206,25 @@ class TerrainGrid:
     with scoped(device, stream):
       self._launch(hfield_data, device, seed)
 
-  def _launch(self, data: wp.array, device: str, seed: int) -> None:
+  def _tile_inputs(self, device: str) -> list[wp.array]:
+    """The per-tile arrays (kind, difficulty, hfield address, z range) on `device`, uploaded once
+    per device (not at every regeneration) and shared by the generator and the ground query."""
     if self.hfield_adr0 is None:
       raise RuntimeError("terrain: fill() the compiled model first")
-    if device not in self._tiles:  # the per-tile inputs, uploaded once per device (not at every regeneration)
+    device = str(device)
+    if device not in self._tiles:
       arr = lambda x, dt: wp.array(x, dtype=dt, device=device)  # noqa: E731
       adr = self.hfield_adr0 + self.nvert**2 * np.arange(self.ntile, dtype=np.int32)
       self._tiles[device] = [
         arr(self.tile_kind, int), arr(self.tile_difficulty, float), arr(adr, int), arr(self.tile_z, wp.vec2)
       ]  # fmt: skip
+    return self._tiles[device]
+
+  def _launch(self, data: wp.array, device: str, seed: int) -> None:
     wp.launch(
       terrain_k.terrain_kernel,
       dim=(self.ntile, self.nvert, self.nvert),
-      inputs=[self.params(seed), *self._tiles[device]],
+      inputs=[self.params(seed), *self._tile_inputs(device)],
       outputs=[data],
       device=device,
     )
@@ -230,7 +236,7 @@ class TerrainGrid:
     g.data, g.adr0, g.nvert = hfield_data, int(self.hfield_adr0), self.nvert
     g.tile_size, g.nrow, g.ncol = self.cfg.tile_size, self.nrow, self.ncol
     g.origin = wp.vec2(float(self.origin[0]), float(self.origin[1]))
-    g.tile_z = wp.array(self.tile_z, dtype=wp.vec2, device=hfield_data.device)
+    g.tile_z = self._tile_inputs(hfield_data.device)[3]
     return g
 
   def heights(self, hfield_data: np.ndarray) -> np.ndarray:
