@@ -9,11 +9,15 @@
 #   bench/gpu_caches.sh unpack DIR           on a fresh machine, before the first run: DIR/kcache.part-*
 #   bench/gpu_caches.sh prebuild OUT_DIR TASK...   here, without a GPU: `catwarp prebuild` of each task
 #                                            for sm_90, its CUDA binaries packed as OUT_DIR/kcache.part-*
-#                                            (unpack them there as above)
+#                                            (unpack them there as above); the parts already in OUT_DIR
+#                                            seed it, so only changed modules compile, and modules no
+#                                            task of the list uses are dropped
+#   bench/gpu_caches.sh check DIR TASK...    here, before a lease: exit 1, naming them, when the parts in
+#                                            DIR lack a binary of a task (built before a kernel changed)
 # Here, keep the parts under .whl/kcache (git-ignored) and carry that folder beside a staging chunk.
 set -euo pipefail
 root=${KCACHE_ROOT:-/tmp/kcache}  # the tests point it elsewhere
-case ${1:?env, pack, unpack or prebuild} in
+case ${1:?env, pack, unpack, prebuild or check} in
   env)
     echo "export WARP_CACHE_PATH=$root/warp TORCHINDUCTOR_CACHE_DIR=$root/inductor" ;;
   pack)
@@ -34,13 +38,44 @@ case ${1:?env, pack, unpack or prebuild} in
     [ $# -gt 0 ] || { echo "gpu_caches: prebuild needs at least one task" >&2; exit 2; }
     work=$(mktemp -d)
     name=$(basename "$root")  # laid out as pack lays it, so that unpack puts it under $root
+    if compgen -G "$out/kcache.part-*" > /dev/null; then  # the last build: its unchanged modules are kept
+      mkdir -p "$work/$name" && cat "$out"/kcache.part-* | xz -d | tar -x -C "$work"
+    fi
     for task in "$@"; do
       python3 -m catwarp.cli prebuild --arch 90 --out "$work/$name/warp" "$task" || exit 1
     done
+    python3 - "$work/$name/warp" "$@" <<'PY'
+import json, pathlib, shutil, sys  # keep the modules (and manifest entries) of the tasks just built
+for cache in pathlib.Path(sys.argv[1]).iterdir():
+  manifest = json.loads((cache / "prebuild.json").read_text()) if (cache / "prebuild.json").is_file() else {}
+  manifest = {t: e for t, e in manifest.items() if t in sys.argv[2:]}
+  keep = {m for e in manifest.values() for m in e["modules"]}
+  dropped = [d for d in cache.iterdir() if d.is_dir() and d.name not in keep]
+  for d in dropped:
+    shutil.rmtree(d)
+  if manifest:
+    (cache / "prebuild.json").write_text(json.dumps(manifest, indent=1))
+  else:
+    shutil.rmtree(cache)  # another Warp version's binaries
+  print(f"gpu_caches: {cache.name}: {len(keep)} modules kept, {len(dropped)} dropped")
+PY
     mkdir -p "$out"
     rm -f "$out"/kcache.part-*
     tar -C "$work" -c "$name" | xz -T0 -6 | split -b 15M -d - "$out/kcache.part-"
     rm -rf "$work"
     ls -l "$out"/kcache.part-* ;;
-  *) echo "gpu_caches: unknown verb $1 (env, pack, unpack or prebuild)" >&2; exit 2 ;;
+  check)
+    dir=${2:?folder of kcache.part-*}
+    shift 2
+    [ $# -gt 0 ] || { echo "gpu_caches: check needs at least one task" >&2; exit 2; }
+    compgen -G "$dir/kcache.part-*" > /dev/null || { echo "gpu_caches: no kcache.part-* in $dir" >&2; exit 2; }
+    work=$(mktemp -d)
+    cat "$dir"/kcache.part-* | xz -d | tar -x -C "$work"
+    rc=0
+    for task in "$@"; do
+      python3 -m catwarp.cli prebuild --arch 90 --check --out "$work/$(ls "$work")/warp" "$task" | tail -n 1 || rc=1
+    done
+    rm -rf "$work"
+    exit $rc ;;
+  *) echo "gpu_caches: unknown verb $1 (env, pack, unpack, prebuild or check)" >&2; exit 2 ;;
 esac

@@ -201,6 +201,7 @@ class Prebuild:
   arch: tuple[int, ...]
   out: str | None = None
   ptx: bool = False
+  check: bool = False
 
 
 def run_train(args: Train) -> None:
@@ -472,19 +473,30 @@ def run_view(args: View) -> None:
     server.stop()
 
 
-def run_prebuild(args: Prebuild) -> None:
-  from catwarp.prebuild import prebuild
+def run_prebuild(args: Prebuild) -> int:
+  from catwarp.prebuild import check, prebuild
 
   for part in (args.train.env, args.train.cat):
     part.validate()
   args.train.entry.validate(args.train.task)
-  built = prebuild(args.train, args.arch, args.out, args.ptx)
   archs = ", ".join(f"sm_{a}" for a in args.arch) + (" (CUBIN and PTX)" if args.ptx else "")
+  if args.check:  # exit 1 when the cache lacks a file: a GPU run would compile that module at its start
+    got = check(args.train, args.arch, args.out, args.ptx)
+    if not got.missing:
+      print(f"prebuild --check: all {got.files} files of {args.train.task_name} for {archs} are in {got.cache_dir}")
+      return 0
+    print(
+      f"prebuild --check: {len(got.missing)} kernel modules of {args.train.task_name} lack files for {archs} "
+      f"in {got.cache_dir}: {', '.join(got.missing)}"
+    )
+    return 1
+  built = prebuild(args.train, args.arch, args.out, args.ptx)
   files = built.modules * len(args.arch) * (2 if args.ptx else 1)
   print(
     f"prebuild: {built.modules} kernel modules of {args.train.task_name} for {archs} in {built.cache_dir} "
     f"({built.compiled} files compiled now, {files - built.compiled} found there) in {built.seconds:.0f} s"
   )
+  return 0
 
 
 def run_export(args: Export) -> None:
@@ -642,13 +654,14 @@ def parse_train(args: list[str]) -> Train:
 
 
 PREBUILD_USAGE = (
-  "usage: catwarp prebuild [--arch CC ...] [--out DIR] [--ptx] TASK [OPTIONS of catwarp train TASK]\n\n"
+  "usage: catwarp prebuild [--arch CC ...] [--out DIR] [--ptx] [--check] TASK [OPTIONS of catwarp train TASK]\n\n"
   "Compile TASK's CUDA kernels, as `catwarp train TASK [OPTIONS]` would build them, on this machine (no GPU\n"
   "needed) into Warp's kernel cache; a GPU run sharing the cache then starts without compiling them.\n\n"
   "  --arch CC ...   CUDA compute capabilities to build for (default 90: H100, H200; 80: A100; 89: L40, RTX 4090)\n"
   "  --out DIR       build into the cache of a GPU run with WARP_CACHE_PATH=DIR instead of this machine's\n"
   "  --ptx           PTX as well as CUBIN: what Warp loads when the GPU's driver is at least as new as the\n"
-  "                  CUDA toolkit Warp was built with (CUBIN when it is older)"
+  "                  CUDA toolkit Warp was built with (CUBIN when it is older)\n"
+  "  --check         compile nothing: list the modules whose files the cache lacks (exit 1 if any)"
 )
 
 
@@ -676,12 +689,12 @@ def parse_prebuild(args: list[str]) -> Prebuild:
     if i + 1 >= len(rest) or rest[i + 1].startswith("-"):
       raise ParseError("--out takes a folder: the WARP_CACHE_PATH of the GPU runs")
     out, rest = rest[i + 1], rest[:i] + rest[i + 2 :]
-  ptx = "--ptx" in rest
-  rest = [a for a in rest if a != "--ptx"]
+  ptx, check = "--ptx" in rest, "--check" in rest
+  rest = [a for a in rest if a not in ("--ptx", "--check")]
   train = parse_train(rest)
   if train.run.resume:
     raise ParseError("catwarp prebuild takes a task and its options, not --run.resume")
-  return Prebuild(train=train, arch=tuple(arch) or DEFAULT_ARCH, out=out, ptx=ptx)
+  return Prebuild(train=train, arch=tuple(arch) or DEFAULT_ARCH, out=out, ptx=ptx, check=check)
 
 
 def bench_script(name: str):
@@ -745,7 +758,7 @@ def main(argv: list[str] | None = None) -> int:
       from catwarp.resume import resumed
 
       cmd = resumed(cmd, argv)  # the run's own settings; the command line overrides what it names
-    handlers[next(t for t in handlers if isinstance(cmd, t))](cmd)
+    code = handlers[next(t for t in handlers if isinstance(cmd, t))](cmd)
   except Interrupted as e:  # the iteration finished and its checkpoint is written
     print(f"catwarp: {e}", file=sys.stderr)
     return e.exit_code
@@ -766,7 +779,7 @@ def main(argv: list[str] | None = None) -> int:
     last = [ln for ln in str(e).strip().splitlines() if ln.strip()][-1]
     print(f"catwarp: error: a training rank failed: {last}", file=sys.stderr)
     return 2
-  return 0
+  return int(code or 0)
 
 
 if __name__ == "__main__":

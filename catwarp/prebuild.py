@@ -17,7 +17,8 @@ MuJoCo-Warp picks only on a GPU (a few of its code paths branch on the device); 
 GPU's first step as before. It builds CUBINs, what Warp loads when the driver
 is older than Warp's CUDA toolkit; with a driver at least that new Warp loads PTX of the card's
 arch instead, which `--ptx` builds as well. `prebuild.json` in the cache lists, per task, what was
-built.
+built. `--check` compiles nothing: it runs steps 1-2 and lists the modules whose files of step 3
+the cache lacks (a cache built before a kernel changed lacks that kernel's module).
 
 Shapes: none cross this boundary; it writes files only.
 """
@@ -113,6 +114,20 @@ def _binaries(folder: pathlib.Path) -> set[pathlib.Path]:
   return set(folder.glob("*.cubin")) | set(folder.glob("*.ptx"))
 
 
+def cache_files(module, block_dims: set[int], archs: tuple[int, ...], cache_dir: pathlib.Path, ptx: bool = False):
+  """What compile_for writes for module and a GPU run needs to skip compiling it, as (module name,
+  path): per block size its metadata and, per arch and format, its binary (Warp's names:
+  <identifier>.meta, <identifier>.sm<arch>.cubin / .ptx)."""
+  out = []
+  for block_dim in sorted(block_dims):
+    ident = module.get_module_identifier(block_dim)
+    out.append((module.name, cache_dir / ident / f"{ident}.meta"))
+    for arch in archs:
+      for ext in ("cubin", "ptx") if ptx else ("cubin",):
+        out.append((module.name, cache_dir / ident / f"{ident}.sm{arch}.{ext}"))
+  return out
+
+
 def launched_modules(train_args) -> dict:
   """{Module: CUDA block sizes} that `exercise` launches on the CPU env of `train_args` (a cli.Train)."""
   from catwarp.env import Env
@@ -140,6 +155,31 @@ def cache_dir_for(out: str | None) -> pathlib.Path:
   return pathlib.Path(out).resolve() / wp.config.version
 
 
+def _require_archs(archs: tuple[int, ...]) -> None:
+  if not archs or any(a < 50 for a in archs):
+    raise ValueError(f"--arch takes CUDA compute capabilities such as 90 (H100, H200), got {list(archs)}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Checked:
+  files: int
+  """Files (binaries and metadata) a prebuild of these archs and formats writes."""
+  missing: tuple[str, ...]
+  """Names of the modules with one of them absent from the cache, sorted."""
+  cache_dir: str
+
+
+def check(train_args, archs: tuple[int, ...] = DEFAULT_ARCH, out: str | None = None, ptx: bool = False) -> Checked:
+  """What prebuild(train_args, archs, out, ptx) would compile, without compiling it: the modules of
+  the task whose files cache_dir_for(out) lacks."""
+  _require_archs(archs)
+  wp.init()
+  cache = cache_dir_for(out)
+  paths = [mp for m, dims in launched_modules(train_args).items() for mp in cache_files(m, dims, archs, cache, ptx)]
+  missing = sorted({name for name, path in paths if not path.is_file()})
+  return Checked(len(paths), tuple(missing), str(cache))
+
+
 def prebuild(
   train_args,
   archs: tuple[int, ...] = DEFAULT_ARCH,
@@ -149,8 +189,7 @@ def prebuild(
 ) -> Built:
   """The CUDA binaries of `train_args`' task (a cli.Train) for `archs`, as described above, into
   cache_dir_for(out). The CPU env itself uses Warp's own cache as always."""
-  if not archs or any(a < 50 for a in archs):
-    raise ValueError(f"--arch takes CUDA compute capabilities such as 90 (H100, H200), got {list(archs)}")
+  _require_archs(archs)
   t0 = time.perf_counter()
   wp.init()
   cache = cache_dir_for(out)

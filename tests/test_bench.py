@@ -521,6 +521,50 @@ def test_gpu_caches_pack_and_unpack_round_trip(tmp_path):
 
 
 @pytest.mark.slow
+def test_gpu_caches_prebuild_keeps_what_it_had_and_check_finds_what_is_missing(tmp_path):
+  """bench/gpu_caches.sh prebuild on parts that hold every file of cartpole (stand-ins: Warp skips a
+  module whose files are there) and a module of a task no longer built compiles nothing, keeps
+  cartpole's and drops the other; check then passes for cartpole and names g1-flat's missing modules."""
+  import warp as wp
+
+  from catwarp import prebuild
+  from catwarp.cli import parse_prebuild
+
+  script = str(pathlib.Path(__file__).parents[1] / "bench" / "gpu_caches.sh")
+  root = tmp_path / "src" / "kcache"
+  cache = root / "warp" / wp.config.version
+  launched = prebuild.launched_modules(parse_prebuild(["cartpole"]).train)
+  files = [path for m, dims in launched.items() for _, path in prebuild.cache_files(m, dims, (90,), cache)]
+  for path in [*files, cache / "wp_gone_0000000" / "wp_gone_0000000.sm90.cubin"]:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(b"\x7fELF")
+  (cache / "prebuild.json").write_text(json.dumps({"gone": {"archs": [90], "modules": ["wp_gone_0000000"]}}))
+
+  def sh(*args):
+    env = {"PATH": f"{pathlib.Path(sys.executable).parent}:/usr/bin:/bin", "KCACHE_ROOT": str(root)}
+    return subprocess.run(["bash", script, *args], capture_output=True, text=True, env=env)
+
+  parts = tmp_path / "parts"
+  assert sh("pack", str(parts)).returncode == 0
+  built = sh("prebuild", str(parts), "cartpole")
+  assert built.returncode == 0, built.stderr
+  idents = {path.parent.name for path in files}
+  assert f"(0 files compiled now, {len(idents)} found there)" in built.stdout
+  assert f"gpu_caches: {wp.config.version}: {len(idents)} modules kept, 1 dropped" in built.stdout
+  out = tmp_path / "out"
+  out.mkdir()
+  subprocess.run(f"cat {parts}/kcache.part-* | xz -d | tar -x -C {out}", shell=True, check=True)
+  got = out / "kcache" / "warp" / wp.config.version
+  assert {d.name for d in got.iterdir() if d.is_dir()} == idents
+  assert list(json.loads((got / "prebuild.json").read_text())) == ["cartpole"]
+  ok = sh("check", str(parts), "cartpole")
+  assert ok.returncode == 0 and ok.stdout.strip().startswith("prebuild --check: all "), ok.stdout + ok.stderr
+  lacking = sh("check", str(parts), "cartpole", "g1-flat")
+  assert lacking.returncode == 1 and "kernel modules of g1-flat lack files for sm_90" in lacking.stdout
+  assert sh("check", str(parts)).returncode == 2
+
+
+@pytest.mark.slow
 def test_sim2sim_bench_on_flat_ground_and_on_a_tile(tmp_path):
   """bench/sim2sim.py's table: every backend and case in the JSON; on a terrain task's tile an
   untrained policy falls in MuJoCo-Warp as in MuJoCo C (its falls come from the env's done flags:

@@ -52,6 +52,11 @@ def test_compile_for_writes_each_variant_where_a_gpu_run_looks(tmp_path):
   assert prebuild.compile_for(module, {256, 64}, (90,), tmp_path) == 0  # already there: skipped
   assert prebuild.compile_for(module, {256}, (90,), tmp_path, ptx=True) == 1  # the PTX a newer driver loads
   assert (tmp_path / names[256] / f"{names[256]}.sm90.ptx").read_text().lstrip().startswith("//")
+  written = {p for p in tmp_path.rglob("*") if p.suffix in (".cubin", ".ptx", ".meta")}
+  listed = prebuild.cache_files(module, {256, 64}, (90,), tmp_path) + prebuild.cache_files(
+    module, {256}, (90,), tmp_path, ptx=True
+  )
+  assert {path for _, path in listed} == written and {name for name, _ in listed} == {module.name}
 
 
 def test_out_is_the_cache_of_a_run_with_that_warp_cache_path(tmp_path):
@@ -82,10 +87,50 @@ def test_prebuild_writes_its_manifest(tmp_path, monkeypatch):
   assert list(manifest) == ["cartpole"] and manifest["cartpole"]["archs"] == [80]
 
 
+def test_check_lists_the_modules_whose_files_the_cache_lacks(tmp_path, capsys):
+  """--check compiles nothing: on an empty cache every module is missing, exit 1; with every file
+  compile_for would write but one module's, that module alone; with all of them, exit 0; without a
+  module's metadata (which Warp needs to load its binary), that module."""
+  train = parse_prebuild(["cartpole"]).train
+  cache = prebuild.cache_dir_for(str(tmp_path))
+  paths = [
+    mp for m, dims in prebuild.launched_modules(train).items() for mp in prebuild.cache_files(m, dims, (90,), cache)
+  ]
+  modules = sorted({name for name, _ in paths})
+  assert len(modules) >= 10 and {path.suffix for _, path in paths} == {".cubin", ".meta"}
+  assert all(path.name.endswith(".sm90.cubin") for _, path in paths if path.suffix == ".cubin")
+  empty = prebuild.check(train, (90,), out=str(tmp_path))
+  assert empty.files == len(paths) and list(empty.missing) == modules and empty.cache_dir == str(cache)
+  assert not any(tmp_path.rglob("*.cubin"))  # nothing compiled
+  assert main(["prebuild", "--check", "--out", str(tmp_path), "cartpole"]) == 1
+  line = capsys.readouterr().out.strip().splitlines()[-1]
+  assert line.startswith(
+    f"prebuild --check: {len(modules)} kernel modules of cartpole lack files for sm_90 in {cache}: "
+  )
+  stale = "catwarp.kernels.cartpole"  # as after an edit of that kernel: its files are under another hash
+  for name, path in paths:
+    if name != stale:
+      path.parent.mkdir(parents=True, exist_ok=True)
+      path.write_bytes(b"\x7fELF")
+  assert prebuild.check(train, (90,), out=str(tmp_path)).missing == (stale,)
+  assert prebuild.check(train, (80,), out=str(tmp_path)).missing == tuple(modules)  # another arch: none there
+  for _, path in paths:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(b"\x7fELF")
+  assert main(["prebuild", "--out", str(tmp_path), "--check", "cartpole"]) == 0
+  assert capsys.readouterr().out.strip().splitlines()[-1] == (
+    f"prebuild --check: all {len(paths)} files of cartpole for sm_90 are in {cache}"
+  )
+  meta = next(path for name, path in paths if name == stale and path.suffix == ".meta")
+  meta.unlink()  # a binary without its metadata: Warp compiles the module again
+  assert prebuild.check(train, (90,), out=str(tmp_path)).missing == (stale,)
+
+
 def test_parse_takes_arch_and_out_anywhere():
   cmd = parse_prebuild(["--arch", "80", "90", "g1-flat", "--env.nworld", "8", "--out", "/x", "--ptx"])
   assert cmd.arch == (80, 90) and cmd.out == "/x" and cmd.train.task_name == "g1-flat" and cmd.train.env.nworld == 8
-  assert cmd.ptx and not parse_prebuild(["cartpole"]).ptx
+  assert cmd.ptx and not parse_prebuild(["cartpole"]).ptx and not cmd.check
+  assert parse_prebuild(["cartpole", "--check"]).check
   assert parse_prebuild(["cartpole"]).arch == prebuild.DEFAULT_ARCH
 
 
