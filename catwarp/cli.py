@@ -779,7 +779,7 @@ def main(argv: list[str] | None = None) -> int:
     last = [ln for ln in str(e).strip().splitlines() if ln.strip()][-1]
     print(f"catwarp: error: a training rank failed: {last}", file=sys.stderr)
     return 2
-  return int(code or 0)
+  return code if isinstance(code, int) else 0  # a handler may return its exit code
 
 
 if __name__ == "__main__":

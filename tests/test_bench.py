@@ -279,10 +279,14 @@ def _run_script(name: str, args: list[str], out: pathlib.Path) -> dict:
 
 
 def _bench_module(name: str):
+  """bench/NAME.py as the module NAME, registered in sys.modules before it runs: its dataclasses
+  resolve their string annotations there (a worker that had not imported it otherwise fails)."""
   path = pathlib.Path(__file__).parents[1] / "bench" / f"{name}.py"
-  sys.path.insert(0, str(path.parent))
+  if str(path.parent) not in sys.path:
+    sys.path.insert(0, str(path.parent))
   spec = importlib.util.spec_from_file_location(name, path)
   mod = importlib.util.module_from_spec(spec)
+  sys.modules[name] = mod
   spec.loader.exec_module(mod)
   return mod
 
@@ -334,11 +338,7 @@ def test_throughput_bench_measures_data_parallel_scaling(tmp_path):
 
 def test_update_profile_times_each_variant_on_the_cpu(tmp_path):
   """bench/update_profile.py end to end on synthetic rollouts of 4 worlds (no timing checks)."""
-  spec = importlib.util.spec_from_file_location(
-    "update_profile", pathlib.Path(__file__).parents[1] / "bench" / "update_profile.py"
-  )
-  mod = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(mod)
+  mod = _bench_module("update_profile")
   out = tmp_path / "up.json"
   assert (
     mod.main(
