@@ -76,7 +76,8 @@ class Eval:
   device: str | None = None
   """Device; None picks CUDA when present."""
   output: str | None = None
-  """JSON output path; None writes runs/eval/<run folder>/eval.json (suite.json with --suite)."""
+  """JSON output path; None writes runs/eval/<run folder>/eval.json (suite.json with --suite;
+  eval_<task>.json, suite_<task>.json with --task)."""
   suite: bool = False
   """Run the evaluation suite instead (command grid, push recovery, the paper's protocol: see
   catwarp/suite.py); --trials, --duration-s and --command are then unused."""
@@ -93,6 +94,10 @@ class Eval:
   .npz file, for `catwarp view --replay FILE`."""
   record_worlds: int = 4
   """Trials kept in the --record file."""
+  task: str | None = None
+  """Evaluate on this task (with its default options) instead of the checkpoint's, when the policy
+  fits it (the same observation blocks, joints, action scale, gait and control period): a g1-flat
+  policy on g1-rough's terrain suite, say. None: the checkpoint's task."""
 
 
 @dataclasses.dataclass
@@ -320,6 +325,8 @@ def check_eval_options(args: Eval) -> None:
 
   if not valid_device(args.device):
     raise ValueError(f"--device must be cpu, cuda or cuda:N, got {args.device!r}")
+  if args.task is not None and args.task not in TASKS:
+    raise ValueError(f"--task must be one of {', '.join(TASKS)}, got {args.task!r}")
   if args.suite:
     args.suite_config.validate()
     return
@@ -352,7 +359,7 @@ def run_eval(args: Eval) -> None:
   from catwarp.suite import evaluate_suite, format_table
 
   ckpt = pathlib.Path(args.checkpoint)
-  name = "suite.json" if args.suite else "eval.json"
+  name = ("suite" if args.suite else "eval") + (f"_{args.task}" if args.task else "") + ".json"
   # by default under runs/, never beside a checkpoint that may lie in the repository's tracked files
   out = (
     pathlib.Path(args.output)
@@ -368,6 +375,8 @@ def run_eval(args: Eval) -> None:
   if _is_box_transport(args.checkpoint):
     from catwarp.tasks.box_eval import BoxCase, evaluate_box
 
+    if args.task is not None:
+      raise ValueError("--task evaluates a velocity policy on another task, not a box transport checkpoint")
     pairs = tuple(zip(args.waypoints[::2], args.waypoints[1::2])) if args.waypoints else ()
     name = "waypoints" if pairs else ("long distance" if args.target_distance else "nominal")
     case = BoxCase(name, target_distance=args.target_distance, waypoints=pairs)
@@ -377,7 +386,7 @@ def run_eval(args: Eval) -> None:
   elif args.target_distance is not None or args.waypoints:
     raise ValueError("--target-distance and --waypoints are for a box transport checkpoint (g1-box)")
   elif args.suite:
-    result = evaluate_suite(args.checkpoint, args.suite_config, args.device)
+    result = evaluate_suite(args.checkpoint, args.suite_config, args.device, args.task)
     print(format_table(result))
   else:
     result = dataclasses.asdict(
@@ -389,6 +398,7 @@ def run_eval(args: Eval) -> None:
         args.device,
         record=args.record,
         record_worlds=args.record_worlds,
+        task=args.task,
       )  # fmt: skip
     )
     print(json.dumps(result, indent=2))

@@ -98,6 +98,7 @@ def env_and_policy_from_checkpoint(
   episode_length_s: float | None = None,
   resample_s: float | None = None,
   edit: Callable[[object], object] | None = None,
+  task: str | None = None,
 ):
   """Rebuild the checkpoint's task and env (nworld worlds, or nworld(task) once the task is built;
   unstaggered clocks) and load its policy; `edit(config)` returns the task config to build instead
@@ -105,6 +106,9 @@ def env_and_policy_from_checkpoint(
 
   With `command`, a task whose config is FixableCommands (the velocity tasks) tracks that fixed
   (v_x, v_y, w_z) instead of sampling commands; `resample_s` overrides their resampling period.
+  With `task` (another registered task's name), that task with its default options is built
+  instead and gets the checkpoint's actor, when policy_interface says the policy fits it (a g1-flat
+  policy on g1-rough's terrain, say); the critic, which an evaluation does not use, is left out.
   """
   from catwarp.tasks import task_entry
 
@@ -114,8 +118,12 @@ def env_and_policy_from_checkpoint(
     entry = task_entry(payload["task"])
   except ValueError as e:
     raise CheckpointError(f"checkpoint {checkpoint}: {e}") from None
+  other = task is not None and task != payload["task"]
   try:  # a config of another catwarp version: one line saying which field does not fit
     task_cfg = entry.config_from_dict(cfg)
+    if other:
+      own, entry = entry.build(task_cfg), task_entry(task)
+      task_cfg = entry.config()
     if isinstance(task_cfg, FixableCommands):  # a task without commands ignores `command`
       task_cfg = task_cfg.with_fixed_command(command, resample_s)
     if edit is not None:
@@ -125,18 +133,54 @@ def env_and_policy_from_checkpoint(
   except TypeError as e:
     raise CheckpointError(f"checkpoint {checkpoint}: its config does not fit this catwarp ({e})") from None
   entry.validate(task_cfg)
-  task = entry.build(task_cfg)
-  env_cfg.nworld = nworld(task) if callable(nworld) else nworld
+  built = entry.build(task_cfg)
+  if other:
+    theirs, ours = (policy_interface(t, env_cfg.decimation) for t in (own, built))
+    for key, value in theirs.items():
+      if ours[key] != value:
+        raise CheckpointError(
+          f"--task {built.name}: a {own.name} policy does not fit it: its {key} differ ({value} in "
+          f"{checkpoint}, {ours[key]} in {built.name})"
+        )
+  env_cfg.nworld = nworld(built) if callable(nworld) else nworld
   env_cfg.stagger_episodes = False
   if episode_length_s is not None:
     env_cfg.episode_length_s = episode_length_s
-  env = Env(task, env_cfg, cat)
-  return env, policy_from_checkpoint(payload, env, checkpoint)
+  env = Env(built, env_cfg, cat)
+  return env, policy_from_checkpoint(payload, env, checkpoint, actor_only=other)
 
 
-def policy_from_checkpoint(payload: dict, env: Env, source: str):
+def policy_interface(task, decimation: int) -> dict:
+  """What a policy's weights assume of the task it acts in: its observation blocks (name, size) in
+  order, its joints in action order, the action scale and clip, the gait clock and the control
+  period (s). Two tasks with equal interfaces can run each other's actors."""
+  description = getattr(task, "description", None)
+  return {
+    "observation blocks": [(t.name, t.size) for t in task.obs_layout.terms],
+    "action joints": list(getattr(task, "joints", ())),
+    "action scale and clip": (getattr(task, "action_scale", None), getattr(task, "action_clip", None)),
+    "gait period and phase offsets": (
+      getattr(task.cfg, "gait_period_s", None),
+      tuple(description.gait_phase_offsets) if description is not None else None,
+    ),
+    "control period": round(float(task.build_model().opt.timestep) * decimation, 9),
+  }
+
+
+ACTOR_KEYS = ("actor.", "log_std", "obs_norm.")
+"""State-dict entries of an ActorCritic that the actor uses (the critic and its normaliser do not)."""
+
+
+def policy_from_checkpoint(payload: dict, env: Env, source: str, actor_only: bool = False):
   """The policy of a loaded checkpoint `payload` in eval mode, for `env` (checked to fit),
-  with the PPO settings of runs made under older option names mapped to today's."""
+  with the PPO settings of runs made under older option names mapped to today's. `actor_only`:
+  the checkpoint is of another task whose actor fits env's (policy_interface); only the actor's
+  weights and normaliser are loaded."""
+  if actor_only:
+    payload = {
+      **payload, "task": env.task.name, "num_critic_obs": env.task.num_critic_obs,
+      "policy": {k: v for k, v in payload["policy"].items() if k.startswith(ACTOR_KEYS)},
+    }  # fmt: skip
   check_fits(payload, env, source)
   try:
     ppo_cfg = PPOConfig(**ppo_fields(payload.get("config", {}).get("ppo", {})))
@@ -145,7 +189,10 @@ def policy_from_checkpoint(payload: dict, env: Env, source: str):
   ppo_cfg.validate()
   policy = make_policy(env, ppo_cfg)
   try:
-    policy.load_state_dict(payload["policy"])
+    loaded = policy.load_state_dict(payload["policy"], strict=not actor_only)
+    lacking = [k for k in loaded.missing_keys if k.startswith(ACTOR_KEYS)] + list(loaded.unexpected_keys)
+    if lacking:  # actor_only: every actor entry must come from the checkpoint
+      raise RuntimeError(f"Error(s) in loading state_dict: missing or unexpected {', '.join(lacking)}")
   except (RuntimeError, KeyError) as e:  # missing, unexpected or misshapen tensors
     lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()][:2]  # the heading and the first misfit
     raise CheckpointError(f"checkpoint {source}: its policy does not fit the network ({' '.join(lines)})") from None
@@ -162,11 +209,13 @@ def evaluate_checkpoint(
   seed: int = 1,
   record: str | None = None,
   record_worlds: int = 4,
+  task: str | None = None,
 ) -> EvalResult:
-  """The paper's protocol on `checkpoint`; with `record`, the first `record_worlds` trials are also
-  saved as a recording (catwarp/recording.py) at that path."""
+  """The paper's protocol on `checkpoint` (on `task` instead of its own: env_and_policy_from_checkpoint);
+  with `record`, the first `record_worlds` trials are also saved as a recording (catwarp/recording.py)
+  at that path."""
   # the protocol's trials end at duration_s, not by a time-out
-  env, policy = env_and_policy_from_checkpoint(checkpoint, trials, device, seed, command, duration_s + 1.0)
+  env, policy = env_and_policy_from_checkpoint(checkpoint, trials, device, seed, command, duration_s + 1.0, task=task)
   steps = int(round(duration_s / env.policy_dt))
   if steps < 1:
     raise ValueError(f"--duration-s {duration_s} is shorter than one policy step ({env.policy_dt} s)")

@@ -438,10 +438,14 @@ def suite_worlds(cfg: SuiteConfig, lo=None, hi=None) -> int:
   return cfg.trials * (len(_grid(lo, hi)) + len(PUSHES)) + cfg.protocol_trials
 
 
-def evaluate_suite(checkpoint: str, cfg: SuiteConfig | None = None, device: str | None = None) -> dict:
+def evaluate_suite(
+  checkpoint: str, cfg: SuiteConfig | None = None, device: str | None = None, task: str | None = None
+) -> dict:
   """Rebuild the checkpoint's env with one world per trial and run its task's suite (HasSuite: the
-  velocity one, or the rough-terrain one for a task on tiles)."""
+  velocity one, or the rough-terrain one for a task on tiles); with `task`, that task's env and
+  suite instead, with the checkpoint's actor (env_and_policy_from_checkpoint)."""
   from catwarp.capabilities import HasSuite
+  from catwarp.checkpoints import load_checkpoint
   from catwarp.evaluate import env_and_policy_from_checkpoint
 
   cfg = cfg or SuiteConfig()
@@ -453,9 +457,11 @@ def evaluate_suite(checkpoint: str, cfg: SuiteConfig | None = None, device: str 
     return task.suite_worlds(cfg)
 
   env, policy = env_and_policy_from_checkpoint(
-    checkpoint, worlds, device, cfg.seed, episode_length_s=cfg.duration_s + 1.0, resample_s=cfg.duration_s + 1.0
-  )
-  return {"checkpoint": str(checkpoint), "task": env.task.name, **env.task.run_suite(env, policy, cfg)}
+    checkpoint, worlds, device, cfg.seed, episode_length_s=cfg.duration_s + 1.0, resample_s=cfg.duration_s + 1.0,
+    task=task,
+  )  # fmt: skip
+  trained_on = {"trained_on": load_checkpoint(checkpoint)["task"]} if task is not None else {}
+  return {"checkpoint": str(checkpoint), "task": env.task.name, **trained_on, **env.task.run_suite(env, policy, cfg)}
 
 
 def format_table(result: dict) -> str:

@@ -264,3 +264,40 @@ def test_terrain_suite_walks_every_tile_and_gives_the_worlds_back_to_the_curricu
   # a robot that stands does not track 0.6 m/s: the tracking target fails, whatever the falls
   assert not r["passed"]["medium_v_xy_error"] and not r["passed"]["walks"]
   assert r["cases"][0]["v_xy_error"] == pytest.approx(0.6, abs=0.15)
+
+
+def test_a_flat_policy_evaluates_on_the_rough_task(tmp_path, monkeypatch):
+  """--task: the g1-flat walker's actor (weights, normaliser, std) on g1-rough, whose critic has
+  other inputs (left out); its suite file is named after the task; it walks forward there."""
+  from catwarp.checkpoints import load_checkpoint
+  from catwarp.cli import main
+  from catwarp.evaluate import ACTOR_KEYS, env_and_policy_from_checkpoint, evaluate_policy
+
+  env, policy = env_and_policy_from_checkpoint(str(CKPT), 2, "cpu", command=(0.6, 0.0, 0.0), task="g1-rough")
+  assert env.task.name == "g1-rough" and env.task.num_critic_obs > env.task.num_obs == 49
+  theirs, ours = load_checkpoint(str(CKPT))["policy"], policy.state_dict()
+  actor = [k for k in ours if k.startswith(ACTOR_KEYS)]
+  assert len(actor) >= 8 and all(torch.equal(ours[k], theirs[k]) for k in actor)
+  assert ours["critic.0.weight"].shape != theirs["critic.0.weight"].shape
+  r = evaluate_policy(env, policy, steps=150)  # 3 s from the platform of each world's tile
+  assert r.falls == 0.0 and r.metrics["track_err"] < 0.3, r  # standing still: 0.6
+  monkeypatch.chdir(tmp_path)
+  assert main(["eval", "--checkpoint", str(CKPT), "--task", "g1-rough", "--trials", "2", "--duration-s", "0.5",
+               "--device", "cpu"]) == 0  # fmt: skip
+  assert (tmp_path / "runs" / "eval" / CKPT.parent.name / "eval_g1-rough.json").is_file()
+
+
+@pytest.mark.parametrize(
+  "task, line",
+  [
+    ("nope", "--task must be one of "),
+    ("solo12-flat", "--task solo12-flat: a g1-flat policy does not fit it: its observation blocks differ ("),
+  ],
+)
+def test_eval_refuses_a_task_the_policy_does_not_fit(task, line, tmp_path, capsys):
+  from catwarp.cli import main
+
+  args = ["eval", "--checkpoint", str(CKPT), "--task", task, "--device", "cpu", "--output", str(tmp_path / "e.json")]
+  assert main(args) == 2
+  err = capsys.readouterr().err.strip().splitlines()
+  assert len(err) == 1 and err[0].startswith(f"catwarp: error: {line}"), err
