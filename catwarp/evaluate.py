@@ -139,8 +139,8 @@ def env_and_policy_from_checkpoint(
     for key, value in theirs.items():
       if ours[key] != value:
         raise CheckpointError(
-          f"--task {built.name}: a {own.name} policy does not fit it: its {key} differ ({value} in "
-          f"{checkpoint}, {ours[key]} in {built.name})"
+          f"--task {built.name}: a {own.name} policy does not fit it ({key}: {value} in {checkpoint}, "
+          f"{ours[key]} in {built.name})"
         )
   env_cfg.nworld = nworld(built) if callable(nworld) else nworld
   env_cfg.stagger_episodes = False
@@ -154,13 +154,13 @@ def policy_interface(task, decimation: int) -> dict:
   """What a policy's weights assume of the task it acts in: its observation blocks (name, size) in
   order, its joints in action order, the action scale and clip, the gait clock and the control
   period (s). Two tasks with equal interfaces can run each other's actors."""
-  description = getattr(task, "description", None)
+  description, layout = getattr(task, "description", None), getattr(task, "obs_layout", None)
   return {
-    "observation blocks": [(t.name, t.size) for t in task.obs_layout.terms],
-    "action joints": list(getattr(task, "joints", ())),
+    "observation blocks": [(t.name, t.size) for t in layout.terms] if layout is not None else task.num_obs,
+    "action joints": list(getattr(task, "joints", ())) or task.num_actions,
     "action scale and clip": (getattr(task, "action_scale", None), getattr(task, "action_clip", None)),
     "gait period and phase offsets": (
-      getattr(task.cfg, "gait_period_s", None),
+      getattr(getattr(task, "cfg", None), "gait_period_s", None),
       tuple(description.gait_phase_offsets) if description is not None else None,
     ),
     "control period": round(float(task.build_model().opt.timestep) * decimation, 9),

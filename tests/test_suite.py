@@ -291,7 +291,8 @@ def test_a_flat_policy_evaluates_on_the_rough_task(tmp_path, monkeypatch):
   "task, line",
   [
     ("nope", "--task must be one of "),
-    ("solo12-flat", "--task solo12-flat: a g1-flat policy does not fit it: its observation blocks differ ("),
+    ("solo12-flat", "--task solo12-flat: a g1-flat policy does not fit it (observation blocks: [('q', 12), "),
+    ("cartpole", "--task cartpole: a g1-flat policy does not fit it (observation blocks: [('q', 12), "),
   ],
 )
 def test_eval_refuses_a_task_the_policy_does_not_fit(task, line, tmp_path, capsys):
