@@ -73,7 +73,7 @@ PY
     cat "$dir"/kcache.part-* | xz -d | tar -x -C "$work"
     rc=0
     for task in "$@"; do
-      python3 -m catwarp.cli prebuild --arch 90 --check --out "$work/$(ls "$work")/warp" "$task" | tail -n 1 || rc=1
+      python3 -m catwarp.cli prebuild --arch 90 --check --out "$(echo "$work"/*/warp)" "$task" | tail -n 1 || rc=1
     done
     rm -rf "$work"
     exit $rc ;;

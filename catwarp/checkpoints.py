@@ -73,10 +73,13 @@ def load_checkpoint(path: str | os.PathLike, device="cpu") -> dict:
   return payload
 
 
-def check_fits(payload: dict, env, source: str) -> None:
-  """Refuses a checkpoint whose task or sizes are not env's (a catwarp.env.Env)."""
+def check_fits(payload: dict, env, source: str, actor_only: bool = False) -> None:
+  """Refuses a checkpoint whose task or sizes are not env's (a catwarp.env.Env); `actor_only`: only
+  the actor's sizes (a policy of another task, catwarp.evaluate.policy_interface)."""
   t = env.task
   want = {"task": t.name, "num_obs": t.num_obs, "num_critic_obs": t.num_critic_obs, "num_actions": t.num_actions}
+  if actor_only:
+    want = {k: want[k] for k in ("num_obs", "num_actions")}
   got = {k: payload.get(k) for k in want}
   if got != want:
     raise CheckpointError(f"checkpoint {source} does not fit task {t.name}: it has {got}, the task needs {want}")

@@ -177,11 +177,8 @@ def policy_from_checkpoint(payload: dict, env: Env, source: str, actor_only: boo
   the checkpoint is of another task whose actor fits env's (policy_interface); only the actor's
   weights and normaliser are loaded."""
   if actor_only:
-    payload = {
-      **payload, "task": env.task.name, "num_critic_obs": env.task.num_critic_obs,
-      "policy": {k: v for k, v in payload["policy"].items() if k.startswith(ACTOR_KEYS)},
-    }  # fmt: skip
-  check_fits(payload, env, source)
+    payload = {**payload, "policy": {k: v for k, v in payload["policy"].items() if k.startswith(ACTOR_KEYS)}}
+  check_fits(payload, env, source, actor_only)
   try:
     ppo_cfg = PPOConfig(**ppo_fields(payload.get("config", {}).get("ppo", {})))
   except TypeError as e:
