@@ -174,7 +174,8 @@ def claim_run_dir(run_cfg: RunConfig, task_name: str) -> tuple[pathlib.Path, Run
     )
   lock = RunLock(folder)
   if run_cfg.overwrite and not run_cfg.resume:  # the old run's files go, its TensorBoard curves too
-    for f in [folder / "model.pt", folder / "config.json", *folder.glob("events.out.tfevents.*")]:
+    old = [folder / n for n in ("model.pt", STATE_FILE, "config.json", "run.json")]
+    for f in [*old, *folder.glob("events.out.tfevents.*")]:
       f.unlink(missing_ok=True)
   return folder, lock
 

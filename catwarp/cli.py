@@ -353,6 +353,18 @@ def _is_box_transport(checkpoint: str) -> bool:
   return isinstance(make_task(str(load_checkpoint(checkpoint)["task"])), Targeted)
 
 
+def eval_provenance(checkpoint: str) -> dict:
+  """What an evaluation's JSON says besides its figures: where it was measured (device, versions) and
+  where the policy came from (the checkpoint's provenance records, None for an older checkpoint)."""
+  from catwarp.checkpoints import load_checkpoint
+  from catwarp.provenance import describe
+  from catwarp.records import environment_facts
+
+  trained = load_checkpoint(checkpoint).get("provenance")
+  print(f"policy: {describe(trained)}", file=sys.stderr)
+  return {"measured": environment_facts(), "trained": trained}
+
+
 def run_eval(args: Eval) -> None:
   from catwarp.evaluate import evaluate_checkpoint
   from catwarp.records import write_json
@@ -402,8 +414,9 @@ def run_eval(args: Eval) -> None:
       )  # fmt: skip
     )
     print(json.dumps(result, indent=2))
+  record = {**result, **eval_provenance(args.checkpoint)}
   try:
-    write_json(out, result)
+    write_json(out, record)
   except OSError as e:  # the result is printed above: a full disk loses the file, not the numbers
     if args.suite:
       print(json.dumps(result, indent=2, default=float))
@@ -729,12 +742,14 @@ def main(argv: list[str] | None = None) -> int:
   """Entry point of `catwarp`; returns the exit code (2 with a one-line error for bad input)."""
   from torch.multiprocessing import ProcessExitedException, ProcessRaisedException
 
+  from catwarp import provenance
   from catwarp.checkpoints import CheckpointError, CheckpointWriteError
   from catwarp.parsing import ParseError, parse
   from catwarp.robots.urdf import RobotPackageError
   from catwarp.signals import Interrupted
 
   argv = list(sys.argv[1:] if argv is None else argv)
+  provenance.COMMAND = ["catwarp", *argv]  # what a training's provenance records (catwarp/provenance.py)
   handlers = {
     Train: run_train, Eval: run_eval, View: run_view, Export: run_export, Play: run_play, Prebuild: run_prebuild,
   }  # fmt: skip

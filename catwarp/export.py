@@ -86,6 +86,7 @@ def sidecar(env, payload: dict, checkpoint: str) -> dict:
 
   import catwarp
   from catwarp.capabilities import Commanded
+  from catwarp.provenance import package_version
 
   task, mjm = env.task, env.mjm
   description = getattr(task, "description", None)
@@ -157,20 +158,14 @@ def sidecar(env, payload: dict, checkpoint: str) -> dict:
     "versions": {
       "catwarp": catwarp.__version__,
       "mujoco": mujoco.__version__,
-      "example_robot_data": _version("example-robot-data"),
+      "example_robot_data": package_version("example-robot-data"),
     },
-    "checkpoint": {"path": str(checkpoint), "iteration": payload.get("iteration")},
+    "checkpoint": {
+      "path": str(checkpoint),
+      "iteration": payload.get("iteration"),
+      "provenance": payload.get("provenance"),  # the run's training processes (catwarp/provenance.py)
+    },
   }
-
-
-def _version(package: str) -> str | None:
-  """An installed distribution's version (the robot package the model was built from), None if absent."""
-  import importlib.metadata
-
-  try:
-    return importlib.metadata.version(package)
-  except importlib.metadata.PackageNotFoundError:
-    return None
 
 
 def _sections(payload: dict) -> tuple[str, ...]:

@@ -29,10 +29,14 @@ from catwarp.distributed import SINGLE, Dist
 from catwarp.env import Env
 from catwarp.modules import ActorCritic
 from catwarp.ppo import PPO
+from catwarp.provenance import session
+from catwarp.records import write_json
 from catwarp.signals import Interrupted, StopOnSignals
 from catwarp.stats import iteration_figures, stop_on_faults
 from catwarp.symmetry import task_mirror
 
+RUN_FILE = "run.json"
+"""Beside model.pt: the run's provenance records (catwarp/provenance.py), rewritten at every save."""
 WARMUP_ITERATIONS = 2
 """The first iterations of a process compile (Warp modules, torch.compile) and capture the CUDA
 graphs: tens of seconds on a fresh machine, 1-2 s once cached. They count as iterations but not as training
@@ -77,6 +81,7 @@ class Runner:
     self._process_iterations = 0
     self.startup: dict[str, float] = {}  # this process's start-up in s by stage, set by the CLI
     self.history: list[dict] = []
+    self.provenance: list[dict] = []  # one record per training process of this run (catwarp/provenance.py)
     self.dir = run_dir(run_cfg, env.task.name)
     self._rng_to_restore: dict | None = None  # state.pt's generators, set in learn() (resume)
     self.saved_iteration = 0  # the iteration of the last checkpoint written (rank 0)
@@ -106,7 +111,22 @@ class Runner:
       "c_max": self.env.c_max.numpy(),
       "config": self.config_dict,
       "history": self.history,
+      "provenance": self._provenance(),
     }
+
+  def _provenance(self) -> list[dict]:
+    """The run's records, this process's last (opened by learn()) with the iterations trained so far."""
+    if self.provenance:
+      self.provenance[-1]["to_iteration"] = self.iteration
+    return self.provenance
+
+  def _write_run_file(self) -> None:
+    """run.json in the run folder: the task and every process's record, for a reader without torch
+    (the checkpoint holds the same list); a failed write is said in one line and costs nothing else."""
+    try:
+      write_json(self.dir / RUN_FILE, {"task": self.env.task.name, "provenance": self._provenance()})
+    except OSError as e:
+      print(f"catwarp: warning: could not write {self.dir / RUN_FILE} ({e.strerror or e})", file=sys.stderr, flush=True)
 
   def save(self, name: str = "model.pt") -> pathlib.Path:
     """model.pt (the policy, its optimiser and the run's config and history) and, beside it,
@@ -119,6 +139,7 @@ class Runner:
         save_checkpoint(path.with_name(STATE_FILE), self.training_state())
       save_checkpoint(path, self.payload())
       self.saved_iteration = self.iteration
+      self._write_run_file()
     return path
 
   def _save_or_warn(self, final: bool) -> pathlib.Path:
@@ -172,6 +193,7 @@ class Runner:
     self.elapsed_s = float(payload.get("elapsed_s", 0.0))
     self.warmup_s = float(payload.get("warmup_s", 0.0))
     self.history = list(payload.get("history", []))
+    self.provenance = [dict(r) for r in payload.get("provenance", [])]  # absent in older checkpoints
     self.env.c_max.assign(np.asarray(payload["c_max"], np.float32))
     self.env.c_max_initialized.fill_(1)
     self._resume_state(source, self.iteration)
@@ -197,6 +219,9 @@ class Runner:
     if self.dist.is_main:
       self.dir.mkdir(parents=True, exist_ok=True)
       (self.dir / "config.json").write_text(json.dumps(self.config_dict, indent=2, default=str))
+      env = self.env
+      self.provenance.append(session(str(env.torch_device), env.nworld, self.dist.world_size, self.iteration))
+      self._write_run_file()
       self.log = TrainLog(self.dir, self.env.task, self.run_cfg.console, tensorboard=True)
     self.env.pop_stats()
     if self._rng_to_restore is not None:  # last: nothing between here and the first step draws

@@ -60,6 +60,11 @@ def test_the_sidecar_holds_the_layout_and_round_trips(exported):
   assert raw["gait"]["phase_offsets"] == [0.0, 0.5] and raw["commands"]["lo"] == [-0.5, -0.3, -0.5]
   assert raw["onnx"]["file"] == model.name
   assert raw["versions"]["mujoco"] == mujoco.__version__ and raw["versions"]["example_robot_data"]
+  payload = torch.load(WALKING_G1, map_location="cpu", weights_only=False)
+  assert raw["checkpoint"]["iteration"] == payload["iteration"]
+  assert raw["checkpoint"]["provenance"] is None  # the kept policy predates the records
+  records = [{"from_iteration": 0, "to_iteration": 9, "device": "cpu", "ranks": 1, "source": None}]
+  assert sidecar(env, {**payload, "provenance": records}, "x")["checkpoint"]["provenance"] == records
 
 
 def test_a_bad_sidecar_or_another_policy_is_refused(exported, tmp_path):

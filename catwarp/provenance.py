@@ -1,0 +1,93 @@
+"""Where a policy came from: one record per training process of a run (the source tree's commit, the
+versions, the device, the command line, the iterations it trained), kept in the checkpoint under
+`provenance` and in the run folder's run.json, and copied into the JSON of every evaluation."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import pathlib
+import socket
+import subprocess
+import sys
+import time
+
+COMMAND: list[str] | None = None
+"""The command line `catwarp.cli.main` was given (set there); None: sys.argv (a spawned rank's, say)."""
+SOURCE_ROOT = pathlib.Path(__file__).resolve().parents[1]
+"""The folder above the catwarp package: a git checkout when catwarp is installed from one (-e)."""
+
+
+def source_tree(root: pathlib.Path = SOURCE_ROOT) -> dict | None:
+  """{"commit": 40 hex digits, "dirty": whether tracked files differ from it} of the checkout at
+  `root`, or None when catwarp does not run from a git checkout (a wheel) or git cannot tell."""
+  if not (root / ".git").exists():
+    return None
+
+  def git(*args: str) -> str | None:
+    try:
+      proc = subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+      return None
+    return proc.stdout if proc.returncode == 0 else None
+
+  commit = git("rev-parse", "HEAD")
+  status = git("status", "--porcelain", "--untracked-files=no")
+  if commit is None or status is None:
+    return None
+  return {"commit": commit.strip(), "dirty": bool(status.strip())}
+
+
+def package_version(package: str) -> str | None:
+  """An installed distribution's version (the robot package a model was built from, say), None if absent."""
+  try:
+    return importlib.metadata.version(package)
+  except importlib.metadata.PackageNotFoundError:
+    return None
+
+
+def session(device: str, nworld: int, ranks: int, iteration: int) -> dict:
+  """The record of one training process that starts (or resumes) at `iteration`: `device` the torch
+  device it trains on ('cpu', 'cuda:0'), `nworld` worlds per rank, `ranks` processes in all."""
+  import mujoco
+  import mujoco_warp as mjw
+  import torch
+  import warp as wp
+
+  import catwarp
+
+  if device.startswith("cuda") and torch.cuda.is_available():
+    name = torch.cuda.get_device_name(torch.device(device))
+  else:
+    name = "cpu"
+  return {
+    "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    "host": socket.gethostname(),
+    "argv": list(sys.argv if COMMAND is None else COMMAND),
+    "source": source_tree(),
+    "versions": {
+      "catwarp": catwarp.__version__,
+      "python": sys.version.split()[0],
+      "warp": wp.__version__,
+      "mujoco": mujoco.__version__,
+      "mujoco_warp": mjw.__version__,
+      "torch": torch.__version__,
+      "example_robot_data": package_version("example-robot-data"),
+    },
+    "device": name,
+    "nworld": int(nworld),
+    "ranks": int(ranks),
+    "from_iteration": int(iteration),
+    "to_iteration": int(iteration),
+  }
+
+
+def describe(records: list[dict] | None) -> str:
+  """One line for a run's records: each process's iterations, device and commit."""
+  if not records:
+    return "no provenance (a checkpoint from before catwarp kept it)"
+  parts = []
+  for r in records:
+    src = r.get("source")
+    commit = "no checkout" if src is None else src["commit"][:10] + (" (modified)" if src["dirty"] else "")
+    parts.append(f"it. {r['from_iteration']}-{r['to_iteration']} on {r['device']} x{r['ranks']}, {commit}")
+  return "; ".join(parts)

@@ -1,0 +1,86 @@
+"""Provenance: the source tree's commit and state, the records a run keeps per training process (in
+the checkpoint and run.json, carried over a resume), and what an evaluation's JSON says of both."""
+
+import json
+import subprocess
+
+import pytest
+import torch
+
+from catwarp import provenance
+from catwarp.cli import main
+
+CARTPOLE = ["train", "cartpole", "--env.device", "cpu", "--env.nworld", "4", "--ppo.horizon", "4",
+            "--ppo.minibatch-size", "8", "--ppo.epochs", "1", "--run.no-console"]  # fmt: skip
+
+
+def _git(root, *args):
+  subprocess.run(["git", "-C", str(root), *args], check=True, capture_output=True)
+
+
+def test_the_source_tree_is_its_commit_and_whether_tracked_files_changed(tmp_path):
+  assert provenance.source_tree(tmp_path) is None  # not a checkout (an installed wheel)
+  _git(tmp_path, "init", "-q")
+  assert provenance.source_tree(tmp_path) is None  # a checkout without a commit: git cannot tell
+  (tmp_path / "a.py").write_text("x = 1\n")
+  _git(tmp_path, "add", "a.py")
+  _git(tmp_path, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "one")
+  head = subprocess.run(["git", "-C", str(tmp_path), "rev-parse", "HEAD"], capture_output=True, text=True).stdout
+  assert provenance.source_tree(tmp_path) == {"commit": head.strip(), "dirty": False}
+  (tmp_path / "b.py").write_text("untracked files do not count\n")
+  assert provenance.source_tree(tmp_path)["dirty"] is False
+  (tmp_path / "a.py").write_text("x = 2\n")
+  assert provenance.source_tree(tmp_path) == {"commit": head.strip(), "dirty": True}
+
+
+def test_describe_names_each_process_its_device_and_commit():
+  records = [
+    {"from_iteration": 0, "to_iteration": 5, "device": "NVIDIA H100", "ranks": 1,
+     "source": {"commit": "0123456789abcdef", "dirty": False}},
+    {"from_iteration": 5, "to_iteration": 9, "device": "cpu", "ranks": 2, "source": None},
+  ]  # fmt: skip
+  assert provenance.describe(records) == "it. 0-5 on NVIDIA H100 x1, 0123456789; it. 5-9 on cpu x2, no checkout"
+  records[0]["source"]["dirty"] = True
+  assert "0123456789 (modified)" in provenance.describe(records)
+  assert provenance.describe(None).startswith("no provenance")
+
+
+@pytest.mark.slow
+def test_a_run_records_each_training_process_and_its_evaluation_says_so(tmp_path, capsys):
+  run = tmp_path / "r"
+  assert main(CARTPOLE + ["--run.max-iterations", "2", "--run.log-dir", str(tmp_path), "--run.run-name", "r"]) == 0
+  assert main(["train", "--run.resume", str(run), "--run.max-iterations", "3"]) == 0
+  records = json.loads((run / "run.json").read_text())
+  assert records["task"] == "cartpole"
+  first, second = records["provenance"]
+  assert (first["from_iteration"], first["to_iteration"]) == (0, 2)
+  assert (second["from_iteration"], second["to_iteration"]) == (2, 3)
+  assert first["argv"][:3] == ["catwarp", "train", "cartpole"] and second["argv"][:2] == ["catwarp", "train"]
+  for r in (first, second):
+    assert r["device"] == "cpu" and r["nworld"] == 4 and r["ranks"] == 1
+    assert r["versions"]["catwarp"] == __import__("catwarp").__version__
+    assert r["versions"]["warp"] == __import__("warp").__version__
+    assert r["source"] == provenance.source_tree()  # this checkout's commit (None from a wheel)
+  assert torch.load(run / "model.pt", weights_only=False)["provenance"] == records["provenance"]
+
+  capsys.readouterr()
+  out = tmp_path / "eval.json"
+  args = ["eval", "--checkpoint", str(run), "--trials", "2", "--duration-s", "0.2", "--device", "cpu"]
+  assert main(args + ["--output", str(out)]) == 0
+  result = json.loads(out.read_text())
+  assert result["trained"] == records["provenance"] and result["measured"]["device"] == "cpu"
+  assert set(result["measured"]["versions"]) == {"warp", "mujoco", "mujoco_warp", "torch"}
+  assert "policy: it. 0-2 on cpu x1" in capsys.readouterr().err
+
+  # an older checkpoint without records still evaluates, and says it has none
+  payload = torch.load(run / "model.pt", weights_only=False)
+  del payload["provenance"]
+  torch.save(payload, tmp_path / "old.pt")
+  out = tmp_path / "old.json"
+  assert main(["eval", "--checkpoint", str(tmp_path / "old.pt"), *args[3:], "--output", str(out)]) == 0
+  assert json.loads(out.read_text())["trained"] is None
+  # a run that overwrites the folder starts its own records
+  assert main(CARTPOLE + ["--run.max-iterations", "1", "--run.log-dir", str(tmp_path), "--run.run-name", "r",
+                          "--run.overwrite"]) == 0  # fmt: skip
+  (only,) = json.loads((run / "run.json").read_text())["provenance"]
+  assert (only["from_iteration"], only["to_iteration"]) == (0, 1)
