@@ -13,7 +13,8 @@
 #                                            seed it, so only changed modules compile, and modules no
 #                                            task of the list uses are dropped
 #   bench/gpu_caches.sh check DIR TASK...    here, before a lease: exit 1, naming them, when the parts in
-#                                            DIR lack a binary of a task (built before a kernel changed)
+#                                            DIR lack a binary of a task (built before a kernel changed);
+#                                            writes DIR/source, the commit of this tree (+dirty)
 # Here, keep the parts under .whl/kcache (git-ignored) and carry that folder beside a staging chunk.
 set -euo pipefail
 root=${KCACHE_ROOT:-/tmp/kcache}  # the tests point it elsewhere
@@ -76,6 +77,13 @@ PY
       python3 -m catwarp.cli prebuild --arch 90 --check --out "$(echo "$work"/*/warp)" "$task" | tail -n 1 || rc=1
     done
     rm -rf "$work"
+    # the commit this tree is (catwarp/provenance.py): the GPU machine's copy has no .git, and
+    # bench/lease_job.sh exports it from the parts' folder as CATWARP_SOURCE
+    here="$(dirname "$0")/.."
+    if commit=$(git -C "$here" rev-parse HEAD 2>/dev/null); then
+      git -C "$here" diff --quiet HEAD 2>/dev/null || commit="$commit+dirty"
+      echo "$commit" > "$dir/source"
+    fi
     exit $rc ;;
   *) echo "gpu_caches: unknown verb $1 (env, pack, unpack, prebuild or check)" >&2; exit 2 ;;
 esac

@@ -5,6 +5,9 @@
 # tests) into /tmp/gout, then packs the compile caches. Start it from /tmp/repo under setsid:
 #   PHASES="rough" ROUGH_S=600 setsid nohup bash bench/lease_job.sh > /tmp/job.log 2>&1 &
 cd /tmp/repo && export PYTHONPATH=/tmp/site
+# the commit this copy was made from (bench/gpu_caches.sh check wrote it beside the parts): every
+# JSON and checkpoint of the job records it (catwarp/provenance.py)
+[ -f /tmp/stage/pc/source ] && export CATWARP_SOURCE="$(cat /tmp/stage/pc/source)"
 eval "$(bash bench/gpu_caches.sh env)"
 mkdir -p /tmp/gout
 if compgen -G "/tmp/stage/pc/kcache.part-*" > /dev/null; then

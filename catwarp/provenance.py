@@ -5,7 +5,9 @@ versions, the device, the command line, the iterations it trained), kept in the 
 from __future__ import annotations
 
 import importlib.metadata
+import os
 import pathlib
+import re
 import socket
 import subprocess
 import sys
@@ -17,10 +19,19 @@ SOURCE_ROOT = pathlib.Path(__file__).resolve().parents[1]
 """The folder above the catwarp package: a git checkout when catwarp is installed from one (-e)."""
 
 
+SOURCE_ENV = "CATWARP_SOURCE"
+"""For a copy of a checkout without its .git (a GPU machine's, bench/lease_job.sh): the commit it was
+copied from, with "+dirty" after it when its tracked files differed (bench/gpu_caches.sh check writes it)."""
+
+
 def source_tree(root: pathlib.Path = SOURCE_ROOT) -> dict | None:
   """{"commit": 40 hex digits, "dirty": whether tracked files differ from it} of the checkout at
-  `root`, or None when catwarp does not run from a git checkout (a wheel) or git cannot tell."""
+  `root`, else what $CATWARP_SOURCE says of the copy, else None (a wheel, or git cannot tell)."""
   if not (root / ".git").exists():
+    given = os.environ.get(SOURCE_ENV, "").strip()
+    commit, _, flag = given.partition("+")
+    if re.fullmatch(r"[0-9a-f]{40}", commit) and flag in ("", "dirty"):
+      return {"commit": commit, "dirty": flag == "dirty"}
     return None
 
   def git(*args: str) -> str | None:

@@ -23,7 +23,7 @@ def write_json(path: str | pathlib.Path, payload: dict) -> pathlib.Path:
 
 
 def environment_facts() -> dict:
-  """Device name, date and versions: the header of every JSON a benchmark writes."""
+  """Device name, date, source commit and versions: the header of every JSON a benchmark writes."""
   import platform
 
   import mujoco
@@ -31,10 +31,13 @@ def environment_facts() -> dict:
   import torch
   import warp as wp
 
+  from catwarp.provenance import source_tree
+
   dev = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu"
   return {
     "device": dev,
     "date": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    "source": source_tree(),  # the commit measured (catwarp/provenance.py), None off a checkout
     "python": platform.python_version(),
     "versions": {
       "warp": wp.__version__,

@@ -559,6 +559,13 @@ def test_gpu_caches_prebuild_keeps_what_it_had_and_check_finds_what_is_missing(t
   assert list(json.loads((got / "prebuild.json").read_text())) == ["cartpole"]
   ok = sh("check", str(parts), "cartpole")
   assert ok.returncode == 0 and ok.stdout.strip().startswith("prebuild --check: all "), ok.stdout + ok.stderr
+  from catwarp.provenance import source_tree
+
+  src = source_tree()  # the tree's commit travels beside the parts (a GPU machine's copy has no .git)
+  if src is None:
+    assert not (parts / "source").exists()
+  else:
+    assert (parts / "source").read_text().strip() == src["commit"] + ("+dirty" if src["dirty"] else "")
   lacking = sh("check", str(parts), "cartpole", "g1-flat")
   assert lacking.returncode == 1 and "kernel modules of g1-flat lack files for sm_90" in lacking.stdout
   assert sh("check", str(parts)).returncode == 2

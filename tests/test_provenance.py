@@ -18,8 +18,16 @@ def _git(root, *args):
   subprocess.run(["git", "-C", str(root), *args], check=True, capture_output=True)
 
 
-def test_the_source_tree_is_its_commit_and_whether_tracked_files_changed(tmp_path):
+def test_the_source_tree_is_its_commit_and_whether_tracked_files_changed(tmp_path, monkeypatch):
   assert provenance.source_tree(tmp_path) is None  # not a checkout (an installed wheel)
+  commit = "0123456789abcdef0123456789abcdef01234567"
+  for given, want in [(commit, False), (commit + "+dirty", True)]:  # a copy that says where it came from
+    monkeypatch.setenv(provenance.SOURCE_ENV, given)
+    assert provenance.source_tree(tmp_path) == {"commit": commit, "dirty": want}
+  for bad in ("", "abc", commit + "+other", commit.upper()):
+    monkeypatch.setenv(provenance.SOURCE_ENV, bad)
+    assert provenance.source_tree(tmp_path) is None
+  monkeypatch.setenv(provenance.SOURCE_ENV, commit)  # a checkout's own git wins over the variable
   _git(tmp_path, "init", "-q")
   assert provenance.source_tree(tmp_path) is None  # a checkout without a commit: git cannot tell
   (tmp_path / "a.py").write_text("x = 1\n")
