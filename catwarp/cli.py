@@ -139,6 +139,17 @@ class Export:
 
 
 @dataclasses.dataclass
+class Runs:
+  """List the training runs under a log folder: task, iterations, training time, the last
+  iteration's figures, where each was trained (device, commit) and its evaluations' verdicts."""
+
+  log_dir: str = "runs"
+  """The folder of run folders (catwarp train's --run.log-dir); evaluations are read from its eval/."""
+  json: bool = False
+  """Print the runs as JSON instead of the listing."""
+
+
+@dataclasses.dataclass
 class Play:
   """Run an exported policy in plain MuJoCo (MuJoCo C on the CPU, one world, onnxruntime): the
   sim-to-sim check. Prints one rollout's figures as JSON: the tracking of a velocity policy, the
@@ -536,6 +547,13 @@ def run_export(args: Export) -> None:
   print(f"wrote {model} and {side}")
 
 
+def run_runs(args: Runs) -> None:
+  from catwarp.runs import format_runs, list_runs
+
+  rows = list_runs(args.log_dir)
+  print(json.dumps(rows, indent=2, default=float) if args.json else format_runs(rows))
+
+
 def run_play(args: Play) -> None:
   from catwarp.export import Sidecar
   from catwarp.sim2sim import MujocoPlayer, OnnxPolicy, Variant, play, require_display, watch
@@ -752,6 +770,7 @@ def main(argv: list[str] | None = None) -> int:
   provenance.COMMAND = ["catwarp", *argv]  # what a training's provenance records (catwarp/provenance.py)
   handlers = {
     Train: run_train, Eval: run_eval, View: run_view, Export: run_export, Play: run_play, Prebuild: run_prebuild,
+    Runs: run_runs,
   }  # fmt: skip
   try:
     if argv[:1] == ["bench"] and argv[1:2] not in (["-h"], ["--help"]):
@@ -769,7 +788,7 @@ def main(argv: list[str] | None = None) -> int:
       cmd = parse_prebuild(argv[1:])
     else:
       commands = {
-        "train": TrainTasks, "eval": Eval, "view": View, "export": Export, "play": Play, "bench": Bench,
+        "train": TrainTasks, "eval": Eval, "view": View, "export": Export, "play": Play, "runs": Runs, "bench": Bench,
         "prebuild": PrebuildTasks,
       }  # fmt: skip
       cmd = parse(commands, argv, prog="catwarp", unrecognized=_unknown_command(commands, argv))

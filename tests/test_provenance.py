@@ -92,3 +92,39 @@ def test_a_run_records_each_training_process_and_its_evaluation_says_so(tmp_path
                           "--run.overwrite"]) == 0  # fmt: skip
   (only,) = json.loads((run / "run.json").read_text())["provenance"]
   assert (only["from_iteration"], only["to_iteration"]) == (0, 1)
+
+
+@pytest.mark.slow
+def test_runs_lists_each_run_its_records_and_its_evaluations(tmp_path, capsys):
+  from catwarp.runs import list_runs
+
+  for name, iterations in (("a", 2), ("b", 1)):
+    args = CARTPOLE + ["--run.max-iterations", str(iterations), "--run.log-dir", str(tmp_path), "--run.run-name", name]
+    assert main(args) == 0
+  evaluate = ["eval", "--checkpoint", str(tmp_path / "a"), "--trials", "2", "--duration-s", "0.2", "--device", "cpu"]
+  assert main(evaluate + ["--output", str(tmp_path / "eval" / "a" / "eval.json")]) == 0
+  (tmp_path / "eval" / "a" / "suite.json").write_text(json.dumps({"passed": {"walks": False}}))
+  (tmp_path / "eval" / "a" / "broken.json").write_text("{")
+  (tmp_path / "c").mkdir()  # a run whose checkpoint is damaged, and a folder that is no run
+  (tmp_path / "c" / "model.pt").write_bytes(b"not a checkpoint")
+  (tmp_path / "notes").mkdir()
+  capsys.readouterr()
+
+  assert main(["runs", "--log-dir", str(tmp_path)]) == 0
+  out = capsys.readouterr().out
+  rows = {line.split()[0]: line for line in out.splitlines() if not line.startswith(" ")}
+  assert set(rows) == {"a", "b", "c"}  # eval/ and notes/ hold no run
+  assert "cartpole" in rows["a"] and "it.      2" in rows["a"] and "it.      1" in rows["b"]
+  assert "model.pt cannot be read" in rows["c"]
+  assert "trained: it. 0-2 on cpu x1" in out and "eval.json: falls" in out
+  assert "suite.json: does not walk" in out and "broken.json: unreadable" in out
+
+  assert main(["runs", "--log-dir", str(tmp_path), "--json"]) == 0
+  listed = {r["run"]: r for r in json.loads(capsys.readouterr().out)}
+  assert listed["a"]["iteration"] == 2 and listed["a"]["task"] == "cartpole"
+  assert listed["a"]["provenance"] == json.loads((tmp_path / "a" / "run.json").read_text())["provenance"]
+  assert listed["b"]["evaluations"] == {} and "error" in listed["c"]
+  assert [r["run"] for r in list_runs(tmp_path)][-1] == "c"  # oldest first: c was written last
+
+  assert main(["runs", "--log-dir", str(tmp_path / "none")]) == 2
+  assert capsys.readouterr().err.strip() == f"catwarp: error: --log-dir {tmp_path / 'none'} is not a folder"

@@ -1,0 +1,104 @@
+"""`catwarp runs`: the training runs under a log folder side by side, read from their files alone
+(model.pt, run.json, and the evaluations `catwarp eval` wrote under LOG_DIR/eval/<run>/)."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+from catwarp.checkpoints import holds_run
+from catwarp.provenance import describe
+
+FIGURES = ("env_steps_per_s", "reward", "track_lin")
+"""The last iteration's figures a row shows (a task without one of them leaves it out)."""
+
+
+def _evaluations(folder: pathlib.Path) -> dict[str, str]:
+  """{file name: verdict} of every evaluation JSON in `folder`: a suite's 'walks'/'does not walk',
+  the protocol's falls and tracking, a box evaluation's success; 'unreadable' for a damaged file."""
+  out = {}
+  for path in sorted(folder.glob("*.json")):
+    try:
+      r = json.loads(path.read_text())
+    except (OSError, ValueError):
+      out[path.name] = "unreadable"
+      continue
+    if isinstance(r.get("passed"), dict) and "walks" in r["passed"]:
+      out[path.name] = "walks" if r["passed"]["walks"] else "does not walk"
+    elif "success_rate" in r:
+      out[path.name] = f"success {100 * r['success_rate']:.1f} %, falls {100 * r.get('falls', float('nan')):.1f} %"
+    elif "falls" in r:
+      track = r.get("metrics", {}).get("track_lin")
+      out[path.name] = f"falls {100 * r['falls']:.1f} %" + (f", track {track:.3f}" if track is not None else "")
+    else:
+      out[path.name] = "?"
+  return out
+
+
+def run_row(folder: pathlib.Path, evals: pathlib.Path) -> dict:
+  """What `catwarp runs` says of one run folder: its task and progress from model.pt (its records
+  from run.json when the checkpoint has none yet), and its evaluations from evals/<folder name>."""
+  import torch
+
+  row: dict = {"run": folder.name, "path": str(folder)}
+  ckpt = folder / "model.pt"
+  try:
+    payload = torch.load(ckpt, map_location="cpu", weights_only=False) if ckpt.is_file() else None
+  except Exception as e:  # noqa: BLE001 - any damaged file is one row saying so, never the listing's end
+    payload, row["error"] = None, f"model.pt cannot be read ({str(e).splitlines()[0][:60]})"
+  records = None
+  if payload is not None:
+    last = (payload.get("history") or [{}])[-1]
+    row.update(
+      task=payload.get("task"),
+      iteration=payload.get("iteration"),
+      elapsed_s=payload.get("elapsed_s"),
+      **{k: last[k] for k in FIGURES if k in last},
+    )
+    records = payload.get("provenance")
+  elif "error" not in row:
+    row["error"] = "no checkpoint yet"
+  if not records and (folder / "run.json").is_file():
+    try:
+      records = json.loads((folder / "run.json").read_text()).get("provenance")
+    except (OSError, ValueError):
+      records = None
+  row["provenance"] = records
+  row["evaluations"] = _evaluations(evals / folder.name)
+  row["mtime"] = max((p.stat().st_mtime for p in folder.iterdir() if p.is_file()), default=folder.stat().st_mtime)
+  return row
+
+
+def list_runs(log_dir: str | pathlib.Path) -> list[dict]:
+  """Every run folder directly under `log_dir` (one that holds a config or a checkpoint), oldest
+  first by its last file's time."""
+  root = pathlib.Path(log_dir)
+  if not root.is_dir():
+    raise ValueError(f"--log-dir {root} is not a folder")
+  folders = [d for d in root.iterdir() if d.is_dir() and holds_run(d)]
+  return sorted((run_row(d, root / "eval") for d in folders), key=lambda r: r["mtime"])
+
+
+def format_runs(rows: list[dict]) -> str:
+  """The listing: a line per run (its figures, or why there are none), then its provenance and
+  evaluations indented below it."""
+  if not rows:
+    return "no runs"
+  width = max(len(r["run"]) for r in rows)
+  lines = []
+  for r in rows:
+    if "task" not in r:
+      lines.append(f"{r['run']:<{width}}  {r['error']}")
+    else:
+      head = f"{r['run']:<{width}}  {r['task']:<12} it. {r['iteration']:>6}  {r['elapsed_s'] or 0:8.1f} s"
+      if "env_steps_per_s" in r:
+        head += f"  {r['env_steps_per_s'] / 1e3:7.1f}k steps/s"
+      if "track_lin" in r:
+        head += f"  track {r['track_lin']:.3f}"
+      elif "reward" in r:
+        head += f"  reward {r['reward']:.3f}"
+      lines.append(head)
+    lines.append(f"{'':<{width}}  trained: {describe(r['provenance'])}")
+    for name, verdict in r["evaluations"].items():
+      lines.append(f"{'':<{width}}  {name}: {verdict}")
+  return "\n".join(lines)
