@@ -4,6 +4,7 @@ training goes on and the checkpoint keeps the history."""
 
 from __future__ import annotations
 
+import json
 import math
 import pathlib
 import sys
@@ -42,6 +43,14 @@ class TrainLog:
     for k, val in row.items():
       if k != "iteration":
         self.writer.add_scalar(k if "/" in k else f"train/{k}", val, iteration)
+
+  def describe(self, config: dict, record: dict, iteration: int) -> None:
+    """The run's settings and this process's provenance record (catwarp/provenance.py) as
+    TensorBoard text ('run/config', 'run/provenance'), at the iteration this process starts from."""
+    if self.writer is not None:
+      for tag, value in (("run/config", config), ("run/provenance", record)):
+        text = "```\n" + json.dumps(value, indent=2, default=str) + "\n```"
+        self._guard(self.writer.add_text, tag, text, iteration)
 
   def write(self, row: dict, iteration: int) -> None:
     """One iteration's figures (a Runner history row)."""

@@ -223,6 +223,7 @@ class Runner:
       self.provenance.append(session(str(env.torch_device), env.nworld, self.dist.world_size, self.iteration))
       self._write_run_file()
       self.log = TrainLog(self.dir, self.env.task, self.run_cfg.console, tensorboard=True)
+      self.log.describe(self.config_dict, self.provenance[-1], self.iteration)
     self.env.pop_stats()
     if self._rng_to_restore is not None:  # last: nothing between here and the first step draws
       torch.set_rng_state(self._rng_to_restore["cpu"])

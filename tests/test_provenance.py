@@ -70,6 +70,17 @@ def test_a_run_records_each_training_process_and_its_evaluation_says_so(tmp_path
     assert r["versions"]["warp"] == __import__("warp").__version__
     assert r["source"] == provenance.source_tree()  # this checkout's commit (None from a wheel)
   assert torch.load(run / "model.pt", weights_only=False)["provenance"] == records["provenance"]
+  from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+  events = EventAccumulator(str(run), size_guidance={"tensors": 0})
+  events.Reload()  # each process wrote its settings and its record as text, at its first iteration
+  texts = {tag: [(e.step, e.tensor_proto.string_val[0].decode()) for e in events.Tensors(tag)]
+           for tag in events.Tags()["tensors"] if tag.startswith("run/")}  # fmt: skip
+  assert sorted(texts) == ["run/config/text_summary", "run/provenance/text_summary"]
+  assert [step for step, _ in texts["run/provenance/text_summary"]] == [0, 2]
+  shown = texts["run/provenance/text_summary"][1][1]
+  assert json.loads(shown.strip("`\n"))["from_iteration"] == 2
+  assert '"task": "cartpole"' in texts["run/config/text_summary"][0][1]
 
   capsys.readouterr()
   out = tmp_path / "eval.json"
