@@ -139,3 +139,22 @@ def test_runs_lists_each_run_its_records_and_its_evaluations(tmp_path, capsys):
 
   assert main(["runs", "--log-dir", str(tmp_path / "none")]) == 2
   assert capsys.readouterr().err.strip() == f"catwarp: error: --log-dir {tmp_path / 'none'} is not a folder"
+
+
+def test_a_run_file_that_cannot_be_written_is_one_warning_and_training_goes_on(tmp_path, monkeypatch, capsys):
+  import catwarp.runner
+
+  def full_disk(path, payload):
+    raise OSError(28, "No space left on device")
+
+  monkeypatch.setattr(catwarp.runner, "write_json", full_disk)
+  args = CARTPOLE + ["--run.max-iterations", "2", "--run.log-dir", str(tmp_path), "--run.run-name", "r"]
+  assert main(args) == 0
+  warnings = [line for line in capsys.readouterr().err.splitlines() if "run.json" in line]
+  assert warnings and all(
+    line == f"catwarp: warning: could not write {tmp_path / 'r' / 'run.json'} (No space left on device)"
+    for line in warnings
+  )
+  payload = torch.load(tmp_path / "r" / "model.pt", weights_only=False)  # the checkpoint keeps the records
+  assert payload["iteration"] == 2 and payload["provenance"][0]["to_iteration"] == 2
+  assert not (tmp_path / "r" / "run.json").exists()
