@@ -365,7 +365,7 @@ def _is_box_transport(checkpoint: str) -> bool:
 
 
 def eval_provenance(checkpoint: str) -> dict:
-  """What an evaluation's JSON says besides its figures: where it was measured (device, versions) and
+  """What an evaluation's JSON says besides its figures: where it was measured (device, commit, versions) and
   where the policy came from (the checkpoint's provenance records, None for an older checkpoint)."""
   from catwarp.checkpoints import load_checkpoint
   from catwarp.provenance import describe
