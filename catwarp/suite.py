@@ -389,6 +389,21 @@ def terrain_suite_worlds(cfg: SuiteConfig, nkinds: int, nrow: int) -> int:
   return cfg.tile_trials * nkinds * nrow + cfg.trials + cfg.protocol_trials
 
 
+def falls_up_to(by_kind: dict, level: int, limit: float) -> dict:
+  """The falls of every kind on the levels 0..level of a terrain table (by_kind[kind]["falls"] per
+  level): the worst share and its tile, and the kinds above `limit` on any of those levels (the
+  issue-29 target: <= 5 % on every kind up to the medium level). NaN (no trial) counts as over."""
+  worst, at, over = -1.0, None, []
+  for kind, v in by_kind.items():
+    falls = v["falls"][: level + 1]
+    if any(not (f <= limit) for f in falls):  # NaN too
+      over.append(kind)
+    for lv, f in enumerate(falls):
+      if f == f and f > worst:
+        worst, at = float(f), f"{kind} L{lv}"
+  return {"level": level, "limit": limit, "worst": worst if at else math.nan, "worst_at": at, "over_limit": over}
+
+
 def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
   """The suite on rough terrain (a RoughVelocityTask env of terrain_suite_worlds worlds): every
   tile's falls and tracking at 0.6 m/s, a table per kind and level, the kick at medium difficulty
@@ -429,7 +444,13 @@ def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
     passed,
     cfg,
     t0,
-    terrain={"levels": grid.nrow, "medium_level": medium, "medium_falls": medium_falls, "by_kind": table},
+    terrain={
+      "levels": grid.nrow,
+      "medium_level": medium,
+      "medium_falls": medium_falls,
+      "by_kind": table,
+      "up_to_medium": falls_up_to(table, medium, lim),
+    },  # fmt: skip
   )
 
 
@@ -488,6 +509,13 @@ def format_table(result: dict) -> str:
     )
     for kind, v in t["by_kind"].items():
       lines.append(f"  {kind:<12} " + " ".join(f"{100 * f:5.1f}" for f in v["falls"]))
+    if "up_to_medium" in t:  # results written before it lack it
+      u = t["up_to_medium"]
+      over = ", ".join(u["over_limit"]) or "none"
+      lines.append(
+        f"up to L{u['level']}: worst falls {100 * u['worst']:.1f} % ({u['worst_at']}); "
+        f"kinds over {100 * u['limit']:.0f} %: {over}"
+      )
   p = result["passed"]
   lines.append("targets: " + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in p.items() if k != "walks"))
   lines.append(f"walks: {'yes' if p['walks'] else 'no'}")

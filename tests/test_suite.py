@@ -229,7 +229,15 @@ def test_terrain_suite_walks_every_tile_and_gives_the_worlds_back_to_the_curricu
   world held on its tile while the suite runs, and the curriculum on again afterwards."""
   from catwarp.config import EnvConfig
   from catwarp.env import Env
-  from catwarp.suite import ROUGH_PUSH, SuiteConfig, run_terrain_suite, terrain_layout, terrain_suite_worlds
+  from catwarp.suite import (
+    ROUGH_PUSH,
+    SuiteConfig,
+    falls_up_to,
+    format_table,
+    run_terrain_suite,
+    terrain_layout,
+    terrain_suite_worlds,
+  )
   from catwarp.tasks import make_task
   from catwarp.terrain import TerrainConfig
 
@@ -261,6 +269,8 @@ def test_terrain_suite_walks_every_tile_and_gives_the_worlds_back_to_the_curricu
   t = r["terrain"]
   assert t["medium_level"] == 1 and set(t["by_kind"]) == set(terrain.kinds)
   assert all(len(v["falls"]) == 2 and len(v["v_xy_error"]) == 2 for v in t["by_kind"].values())
+  assert t["up_to_medium"] == falls_up_to(t["by_kind"], 1, cfg.max_terrain_falls)
+  assert "up to L1: worst falls" in format_table(r)
   # a robot that stands does not track 0.6 m/s: the tracking target fails, whatever the falls
   assert not r["passed"]["medium_v_xy_error"] and not r["passed"]["walks"]
   assert r["cases"][0]["v_xy_error"] == pytest.approx(0.6, abs=0.15)
@@ -302,3 +312,23 @@ def test_eval_refuses_a_task_the_policy_does_not_fit(task, line, tmp_path, capsy
   assert main(args) == 2
   err = capsys.readouterr().err.strip().splitlines()
   assert len(err) == 1 and err[0].startswith(f"catwarp: error: {line}"), err
+
+
+def test_falls_up_to_a_level_names_the_worst_tile_and_every_kind_over_the_limit():
+  from catwarp.suite import falls_up_to
+
+  nan = float("nan")
+  table = {
+    "flat": {"falls": [0.0, 0.0, 0.0, 0.5]},  # over the limit only above the level asked
+    "stairs_up": {"falls": [0.0, 0.125, 0.25, 0.0]},
+    "slope": {"falls": [0.0, 0.05, nan, 0.0]},  # at the limit is within it; no trial is not
+  }
+  got = falls_up_to(table, 2, 0.05)
+  assert got == {"level": 2, "limit": 0.05, "worst": 0.25, "worst_at": "stairs_up L2",
+                 "over_limit": ["stairs_up", "slope"]}  # fmt: skip
+  assert falls_up_to(table, 1, 0.05)["over_limit"] == ["stairs_up"]
+  assert falls_up_to({"flat": {"falls": [0.0]}}, 0, 0.05) == {
+    "level": 0, "limit": 0.05, "worst": 0.0, "worst_at": "flat L0", "over_limit": []
+  }  # fmt: skip
+  empty = falls_up_to({"flat": {"falls": [nan]}}, 0, 0.05)
+  assert empty["worst_at"] is None and empty["over_limit"] == ["flat"] and empty["worst"] != empty["worst"]
