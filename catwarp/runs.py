@@ -14,7 +14,7 @@ FIGURES = ("env_steps_per_s", "reward", "track_lin")
 
 
 def _evaluations(folder: pathlib.Path) -> dict[str, str]:
-  """{file name: verdict} of every evaluation JSON in `folder`: a suite's 'walks'/'does not walk',
+  """{file name: verdict} of every evaluation JSON in `folder`: a suite's 'walks' or the targets it missed,
   the protocol's falls and tracking, a box evaluation's success; 'unreadable' for a damaged file."""
   out = {}
   for path in sorted(folder.glob("*.json")):
@@ -24,7 +24,8 @@ def _evaluations(folder: pathlib.Path) -> dict[str, str]:
       out[path.name] = "unreadable"
       continue
     if isinstance(r.get("passed"), dict) and "walks" in r["passed"]:
-      out[path.name] = "walks" if r["passed"]["walks"] else "does not walk"
+      missed = [k for k, v in r["passed"].items() if k != "walks" and not v]
+      out[path.name] = "walks" if r["passed"]["walks"] else f"does not walk ({', '.join(missed) or '?'} not met)"
     elif "success_rate" in r:
       out[path.name] = f"success {100 * r['success_rate']:.1f} %, falls {100 * r.get('falls', float('nan')):.1f} %"
     elif "falls" in r:

@@ -114,7 +114,8 @@ def test_runs_lists_each_run_its_records_and_its_evaluations(tmp_path, capsys):
     assert main(args) == 0
   evaluate = ["eval", "--checkpoint", str(tmp_path / "a"), "--trials", "2", "--duration-s", "0.2", "--device", "cpu"]
   assert main(evaluate + ["--output", str(tmp_path / "eval" / "a" / "eval.json")]) == 0
-  (tmp_path / "eval" / "a" / "suite.json").write_text(json.dumps({"passed": {"walks": False}}))
+  suite = {"passed": {"v_xy_error": True, "yaw_rate_error": False, "push_0.6": False, "walks": False}}
+  (tmp_path / "eval" / "a" / "suite.json").write_text(json.dumps(suite))
   (tmp_path / "eval" / "a" / "broken.json").write_text("{")
   (tmp_path / "c").mkdir()  # a run whose checkpoint is damaged, and a folder that is no run
   (tmp_path / "c" / "model.pt").write_bytes(b"not a checkpoint")
@@ -128,7 +129,7 @@ def test_runs_lists_each_run_its_records_and_its_evaluations(tmp_path, capsys):
   assert "cartpole" in rows["a"] and "it.      2" in rows["a"] and "it.      1" in rows["b"]
   assert "model.pt cannot be read" in rows["c"]
   assert "trained: it. 0-2 on cpu x1" in out and "eval.json: falls" in out
-  assert "suite.json: does not walk" in out and "broken.json: unreadable" in out
+  assert "suite.json: does not walk (yaw_rate_error, push_0.6 not met)" in out and "broken.json: unreadable" in out
 
   assert main(["runs", "--log-dir", str(tmp_path), "--json"]) == 0
   listed = {r["run"]: r for r in json.loads(capsys.readouterr().out)}
