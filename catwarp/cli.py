@@ -147,6 +147,9 @@ class Runs:
   """The folder of run folders (catwarp train's --run.log-dir); evaluations are read from its eval/."""
   json: bool = False
   """Print the runs as JSON instead of the listing."""
+  seeds: bool = False
+  """Group the runs whose settings differ only in their seed (and where they write): each group's
+  seeds, the spread of their last tracking figure and how many of them walk in each suite file."""
 
 
 @dataclasses.dataclass
@@ -548,10 +551,14 @@ def run_export(args: Export) -> None:
 
 
 def run_runs(args: Runs) -> None:
-  from catwarp.runs import format_runs, list_runs
+  from catwarp.runs import format_groups, format_runs, group_seeds, list_runs
 
   rows = list_runs(args.log_dir)
-  print(json.dumps(rows, indent=2, default=float) if args.json else format_runs(rows))
+  if args.seeds:
+    groups = group_seeds(rows)
+    print(json.dumps(groups, indent=2, default=float) if args.json else format_groups(groups))
+  else:
+    print(json.dumps(rows, indent=2, default=float) if args.json else format_runs(rows))
 
 
 def run_play(args: Play) -> None:

@@ -3,8 +3,11 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import pathlib
+
+import numpy as np
 
 from catwarp.checkpoints import holds_run
 from catwarp.provenance import describe
@@ -23,7 +26,7 @@ def _evaluations(folder: pathlib.Path) -> dict[str, str]:
     except (OSError, ValueError):
       out[path.name] = "unreadable"
       continue
-    if isinstance(r.get("passed"), dict) and "walks" in r["passed"]:
+    if isinstance(r.get("passed"), dict) and "walks" in r["passed"]:  # a suite
       missed = [k for k, v in r["passed"].items() if k != "walks" and not v]
       out[path.name] = "walks" if r["passed"]["walks"] else f"does not walk ({', '.join(missed) or '?'} not met)"
     elif "success_rate" in r:
@@ -66,8 +69,73 @@ def run_row(folder: pathlib.Path, evals: pathlib.Path) -> dict:
       records = None
   row["provenance"] = records
   row["evaluations"] = _evaluations(evals / folder.name)
+  if payload is not None:
+    row["seed"] = payload.get("config", {}).get("env", {}).get("seed")
+    row["settings"] = settings_key(payload.get("config", {}))
   row["mtime"] = max((p.stat().st_mtime for p in folder.iterdir() if p.is_file()), default=folder.stat().st_mtime)
   return row
+
+
+NOT_SETTINGS = {"env": ("seed",), "run": ("log_dir", "run_name", "resume", "overwrite", "console", "save_interval")}
+"""What two seeds of one experiment may differ in: the seed, and where and how often the run writes."""
+
+
+def settings_key(config: dict) -> str:
+  """A short hash of a run's settings (its checkpoint's config) less NOT_SETTINGS: runs with the same
+  key are seeds of one experiment."""
+  kept = {k: dict(v) if isinstance(v, dict) else v for k, v in config.items()}
+  for section, names in NOT_SETTINGS.items():
+    for name in names:
+      kept.get(section, {}).pop(name, None)
+  return hashlib.sha1(json.dumps(kept, sort_keys=True, default=str).encode()).hexdigest()[:10]
+
+
+def _spread(values: list[float]) -> dict:
+  v = np.asarray(values, float)
+  return {"mean": float(v.mean()), "std": float(v.std()), "min": float(v.min()), "max": float(v.max())}
+
+
+def group_seeds(rows: list[dict]) -> list[dict]:
+  """The runs of `list_runs` grouped by settings_key (runs without a checkpoint left out), each group
+  with its seeds, the spread of the last iteration's tracking (the reward for a task without it) and,
+  per suite file, how many of its runs walk: what a claim over seeds reports."""
+  groups: dict[str, list[dict]] = {}
+  for r in rows:
+    if "settings" in r:
+      groups.setdefault(r["settings"], []).append(r)
+  out = []
+  for key, runs in groups.items():
+    figure = "track_lin" if all("track_lin" in r for r in runs) else "reward"
+    values = [r[figure] for r in runs if figure in r]
+    suites: dict[str, list[bool]] = {}
+    for r in runs:
+      for name, verdict in r["evaluations"].items():
+        if verdict == "walks" or verdict.startswith("does not walk"):
+          suites.setdefault(name, []).append(verdict == "walks")
+    out.append({
+      "settings": key, "task": runs[0]["task"], "runs": [r["run"] for r in runs], "seeds": [r["seed"] for r in runs],
+      "iterations": [r["iteration"] for r in runs], "figure": figure, "spread": _spread(values) if values else None,
+      "suites": {name: {"walk": sum(w), "of": len(w)} for name, w in suites.items()},
+    })  # fmt: skip
+  return out
+
+
+def format_groups(groups: list[dict]) -> str:
+  """A line per group of seeds, then its suites' counts indented below it."""
+  if not groups:
+    return "no runs"
+  lines = []
+  for g in groups:
+    seeds = ", ".join(str(s) for s in g["seeds"])
+    line = f"settings {g['settings']}  {g['task']:<12} {len(g['runs'])} run(s), seeds {seeds}"
+    if g["spread"] is not None:
+      sp = g["spread"]
+      line += f"  {g['figure']} {sp['mean']:.3f} +- {sp['std']:.3f} ({sp['min']:.3f}-{sp['max']:.3f})"
+    lines.append(line)
+    lines.append(f"  runs: {', '.join(g['runs'])}")
+    for name, n in g["suites"].items():
+      lines.append(f"  {name}: {n['walk']} of {n['of']} walk")
+  return "\n".join(lines)
 
 
 def list_runs(log_dir: str | pathlib.Path) -> list[dict]:

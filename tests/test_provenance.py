@@ -159,3 +159,37 @@ def test_a_run_file_that_cannot_be_written_is_one_warning_and_training_goes_on(t
   payload = torch.load(tmp_path / "r" / "model.pt", weights_only=False)  # the checkpoint keeps the records
   assert payload["iteration"] == 2 and payload["provenance"][0]["to_iteration"] == 2
   assert not (tmp_path / "r" / "run.json").exists()
+
+
+@pytest.mark.slow
+def test_runs_groups_the_seeds_of_one_experiment(tmp_path, capsys):
+  from catwarp.runs import settings_key
+
+  for name, extra in (("a", ["--env.seed", "0"]), ("b", ["--env.seed", "1", "--run.save-interval", "7"]),
+                      ("c", ["--env.seed", "0", "--ppo.lr", "1e-3"])):  # fmt: skip
+    assert (
+      main(CARTPOLE + ["--run.max-iterations", "1", "--run.log-dir", str(tmp_path), "--run.run-name", name, *extra])
+      == 0
+    )
+  for name, walks in (("a", True), ("b", False)):
+    (tmp_path / "eval" / name).mkdir(parents=True)
+    passed = {"v_xy_error": walks, "walks": walks}
+    (tmp_path / "eval" / name / "suite.json").write_text(json.dumps({"passed": passed}))
+  configs = {n: torch.load(tmp_path / n / "model.pt", weights_only=False)["config"] for n in "abc"}
+  assert settings_key(configs["a"]) == settings_key(configs["b"]) != settings_key(configs["c"])
+  assert configs["a"]["env"]["seed"] == 0  # the key leaves the config itself as it was
+  capsys.readouterr()
+
+  assert main(["runs", "--log-dir", str(tmp_path), "--seeds", "--json"]) == 0
+  first, second = json.loads(capsys.readouterr().out)
+  assert first["runs"] == ["a", "b"] and first["seeds"] == [0, 1] and first["iterations"] == [1, 1]
+  assert first["suites"] == {"suite.json": {"walk": 1, "of": 2}} and first["figure"] == "reward"
+  rewards = [torch.load(tmp_path / n / "model.pt", weights_only=False)["history"][-1]["reward"] for n in "ab"]
+  assert first["spread"]["mean"] == pytest.approx(sum(rewards) / 2)
+  assert first["spread"]["min"] == pytest.approx(min(rewards)) and first["spread"]["max"] == pytest.approx(max(rewards))
+  assert second["runs"] == ["c"] and second["suites"] == {} and second["spread"]["std"] == 0.0
+
+  assert main(["runs", "--log-dir", str(tmp_path), "--seeds"]) == 0
+  out = capsys.readouterr().out
+  assert f"settings {first['settings']}  cartpole     2 run(s), seeds 0, 1  reward" in out
+  assert "  suite.json: 1 of 2 walk" in out and "  runs: a, b" in out
