@@ -59,13 +59,12 @@ def package_version(package: str) -> str | None:
 def session(device: str, nworld: int, ranks: int, iteration: int) -> dict:
   """The record of one training process that starts (or resumes) at `iteration`: `device` the torch
   device it trains on ('cpu', 'cuda:0'), `nworld` worlds per rank, `ranks` processes in all."""
-  import mujoco
-  import mujoco_warp as mjw
   import torch
-  import warp as wp
 
   import catwarp
+  from catwarp.records import environment_facts
 
+  facts = environment_facts()  # source, Python and the simulator and torch versions, as benchmarks record them
   if device.startswith("cuda") and torch.cuda.is_available():
     name = torch.cuda.get_device_name(torch.device(device))
   else:
@@ -74,14 +73,11 @@ def session(device: str, nworld: int, ranks: int, iteration: int) -> dict:
     "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     "host": socket.gethostname(),
     "argv": list(sys.argv if COMMAND is None else COMMAND),
-    "source": source_tree(),
+    "source": facts["source"],
     "versions": {
       "catwarp": catwarp.__version__,
-      "python": sys.version.split()[0],
-      "warp": wp.__version__,
-      "mujoco": mujoco.__version__,
-      "mujoco_warp": mjw.__version__,
-      "torch": torch.__version__,
+      "python": facts["python"],
+      **facts["versions"],
       "example_robot_data": package_version("example-robot-data"),
     },
     "device": name,

@@ -450,7 +450,7 @@ def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
       "medium_falls": medium_falls,
       "by_kind": table,
       "up_to_medium": falls_up_to(table, medium, lim),
-    },  # fmt: skip
+    },
   )
 
 
