@@ -59,7 +59,8 @@ def stability(history: list[dict]) -> dict:
 
 def plot_curve(history: list[dict], path: pathlib.Path) -> None:
   """Tracking and reward, delta and falls, violations, the update; with a terrain, a fifth panel of
-  the share of worlds on each level (stacked) and their mean level over time."""
+  the share of worlds on each level (stacked) and their mean level over time, and a sixth of each
+  kind's mean level where the history has them."""
   import matplotlib
 
   matplotlib.use("Agg")
@@ -67,7 +68,9 @@ def plot_curve(history: list[dict], path: pathlib.Path) -> None:
 
   t = [h["elapsed_s"] / 60 for h in history]
   shares = sorted((k for k in history[-1] if k.startswith("terrain_share_L")), key=lambda k: int(k[15:]))
-  fig, axes = plt.subplots(1, 4 + bool(shares), figsize=(18 + 4.5 * bool(shares), 3.8))
+  kinds = [k for k in history[-1] if k.startswith("terrain_level_")]  # each kind's mean level
+  panels = 4 + bool(shares) + bool(kinds)
+  fig, axes = plt.subplots(1, panels, figsize=(18 + 4.5 * (panels - 4), 3.8))
   key = progress_metric(history)
   axes[0].plot(t, [h[key] for h in history], label={"track_lin": "lin. tracking term of r_vel"}.get(key, key))
   axes[0].plot(t, [h["reward"] for h in history], label="reward / step")
@@ -91,6 +94,11 @@ def plot_curve(history: list[dict], path: pathlib.Path) -> None:
     level.set_ylabel("mean level", fontsize=8)
     axes[4].set_ylim(0, 1)
     axes[4].set_title("worlds per terrain level (mean: black)", fontsize=9)
+  if kinds:
+    axes[5].plot(t, [h["terrain_level"] for h in history], color="k", lw=1.2, label="all")
+    for k in kinds:
+      axes[5].plot(t, [h[k] for h in history], lw=1.0, label=k[14:])
+    axes[5].set_title("mean terrain level per kind", fontsize=9)
   for ax in axes:
     ax.set_xlabel("training wall time (min)")
     ax.legend(fontsize=7)

@@ -66,7 +66,11 @@ def walk_clock_kernel(
   # Model:
   metric_col: int,
   share_col: int,
+  kind_col: int,
   nrow: int,
+  ncol: int,
+  world_kind: wp.array(dtype=int),
+  kind_weight: wp.array(dtype=float),
   # In:
   level_in: wp.array(dtype=int),
   # In/out:
@@ -75,11 +79,16 @@ def walk_clock_kernel(
   metrics_out: wp.array2d(dtype=float),
 ):
   """Every policy step (nworld,): one more step walked on this tile; the world's level as the
-  metric at metric_col, and as a one-hot over the levels at share_col..share_col+nrow-1 (their means
-  are the share of worlds on each level)."""
+  metric at metric_col, as a one-hot over the levels at share_col..share_col+nrow-1 (their means
+  are the share of worlds on each level), and at kind_col + its kind, level x kind_weight[kind]
+  (nworld over the worlds of that kind; 0 in the other kinds' columns): the mean of column
+  kind_col + k over all worlds is then the mean level of kind k's worlds."""
   w = wp.tid()
   walk_steps_inout[w] = walk_steps_inout[w] + 1
   level = level_in[w]
   metrics_out[w, metric_col] = float(level)
   for k in range(nrow):
     metrics_out[w, share_col + k] = float(int(k == level))
+  kind = world_kind[w]
+  for k in range(ncol):
+    metrics_out[w, kind_col + k] = float(int(k == kind)) * float(level) * kind_weight[k]

@@ -138,7 +138,8 @@ class RoughVelocityTask(VelocityTask, TiledTerrain):
   """VelocityTask on the terrain grid: the robot's spec without its floor plus the tiles, the
   ground query over them, the curriculum in reset, pushes after each step and per-world physical
   parameters (catwarp/randomize.py), actor noise and the privileged critic (kernels/privileged.py).
-  Adds the metrics terrain_level, push_rate and terrain_share_L<k> (one per level, not printed)."""
+  Adds the metrics terrain_level, push_rate, terrain_share_L<k> (one per level) and
+  terrain_level_<kind> (one per kind), the last two families not printed."""
 
   batched_fields = FIELDS
   warp_modules = VelocityTask.warp_modules + (
@@ -183,10 +184,15 @@ class RoughVelocityTask(VelocityTask, TiledTerrain):
         scale[self.obs_layout[term]] = value
     self.noise_scale_np = scale
     self.grid = TerrainGrid(sections.terrain)
-    self.metrics = type(self).metrics + tuple(
+    shares = tuple(
       Metric(f"terrain_share_L{k}", f"L{k}", f"share of worlds on terrain level {k}", console=False)
       for k in range(self.grid.nrow)
-    )  # the level distribution, per iteration in TensorBoard (train/terrain_share_L*)
+    )
+    kind_levels = tuple(
+      Metric(f"terrain_level_{kind}", kind, f"mean terrain level of the worlds on {kind} tiles", console=False)
+      for kind in self.grid.cfg.kinds
+    )
+    self.metrics = type(self).metrics + shares + kind_levels  # per iteration in TensorBoard (train/NAME)
 
   def build_model(self) -> mujoco.MjModel:
     """The robot without its floor, the tiles and their border; the tiles' heights written in."""
@@ -201,7 +207,8 @@ class RoughVelocityTask(VelocityTask, TiledTerrain):
     g, n = self.grid, io.nworld
     self.ground = g.ground(io.m.hfield_data)
     self.tile_centre = wp.array(g.tile_centres(), dtype=wp.vec2)
-    self.world_kind = wp.array(np.arange(n, dtype=np.int32) % g.ncol, dtype=int)
+    self.world_kind, self.kind_weight = wp.zeros(n, dtype=int), wp.zeros(g.ncol, dtype=float)
+    self.assign_kinds(np.arange(n, dtype=np.int32) % g.ncol)
     top = min(self.curriculum.max_init_level, g.nrow - 1)
     levels = np.random.default_rng(io.seed).integers(0, top + 1, size=n).astype(np.int32)
     self.level = wp.array(levels, dtype=int)
@@ -210,6 +217,7 @@ class RoughVelocityTask(VelocityTask, TiledTerrain):
     columns = self.metrics_layout()
     self.level_col, self.push_col = columns.offset("terrain_level"), columns.offset("push_rate")
     self.share_col = columns.offset("terrain_share_L0")  # then one column per level
+    self.kind_col = columns.offset(f"terrain_level_{g.cfg.kinds[0]}")  # then one column per kind
     self.push_interval = max(1, round(self.pushes.interval_s / io.policy_dt))
     self.scan_points = wp.array(self.scan_xy, dtype=wp.vec2)
     self.noise_scale = wp.array(self.noise_scale_np, dtype=float)
@@ -235,8 +243,11 @@ class RoughVelocityTask(VelocityTask, TiledTerrain):
     wp.launch(
       curriculum_k.walk_clock_kernel,
       io.nworld,
-      inputs=[self.level_col, self.share_col, self.grid.nrow, self.level, self.walk_steps, io.metrics],
-    )
+      inputs=[
+        self.level_col, self.share_col, self.kind_col, self.grid.nrow, self.grid.ncol, self.world_kind,
+        self.kind_weight, self.level, self.walk_steps, io.metrics,
+      ],
+    )  # fmt: skip
     p = self.pushes
     wp.launch(
       push_k.push_kernel,
@@ -311,8 +322,16 @@ class RoughVelocityTask(VelocityTask, TiledTerrain):
       kinds = np.asarray(kinds, np.int32)
       if kinds.shape != (io.nworld,) or kinds.min() < 0 or kinds.max() >= g.ncol:
         raise ValueError(f"set_tiles: kinds must be ({io.nworld},) in [0, {g.ncol})")
-      self.world_kind.assign(kinds)
+      self.assign_kinds(kinds)
     self.frozen.fill_(1)
+
+  def assign_kinds(self, kinds: np.ndarray) -> None:
+    """World i on kind column kinds[i] (nworld,) int32; kind_weight[k] = nworld / (worlds of kind
+    k), 0 for a kind with none, so that the mean of metric terrain_level_<kind> over all worlds is
+    that kind's mean level."""
+    count = np.bincount(kinds, minlength=self.grid.ncol)
+    self.world_kind.assign(kinds)
+    self.kind_weight.assign(np.where(count > 0, len(kinds) / np.maximum(count, 1), 0.0).astype(np.float32))
 
   def suite_worlds(self, cfg) -> int:
     from catwarp import suite

@@ -216,8 +216,9 @@ def test_curve_draws_the_terrain_levels_when_the_history_has_them(tmp_path):
   }
   flat = [{**row, "elapsed_s": 60.0 * i} for i in range(3)]
   rough = [
-    {**r, "terrain_level": 1.0 + i, "terrain_share_L0": 0.5, "terrain_share_L1": 0.5} for i, r in enumerate(flat)
-  ]
+    {**r, "terrain_level": 1.0 + i, "terrain_share_L0": 0.5, "terrain_share_L1": 0.5, "terrain_level_flat": 2.0 + i,
+     "terrain_level_stairs_up": 0.5 * i} for i, r in enumerate(flat)
+  ]  # fmt: skip
   te.plot_curve(flat, tmp_path / "flat.png")
   te.plot_curve(rough, tmp_path / "rough.png")
   from PIL import Image

@@ -173,18 +173,32 @@ def test_the_level_distribution_is_logged_as_metrics():
   from catwarp.tasks import make_task
   from catwarp.tasks.rough import CurriculumConfig
 
-  terrain = TerrainConfig(**{**SMALL, "kinds": ("flat",), "levels": 3, "tile_size": 4.0})
+  terrain = TerrainConfig(**{**SMALL, "kinds": ("flat", "checker"), "levels": 3, "tile_size": 4.0})
   task = make_task("g1-rough", terrain=terrain, curriculum=CurriculumConfig(max_init_level=2))
-  env = Env(task, EnvConfig(nworld=6, device="cpu", seed=4, graph=False, stagger_episodes=False))
+  env = Env(task, EnvConfig(nworld=7, device="cpu", seed=4, graph=False, stagger_episodes=False))
   names = [m.name for m in task.metrics]
-  assert names[-3:] == ["terrain_share_L0", "terrain_share_L1", "terrain_share_L2"]
-  assert not any(m.console for m in task.metrics[-3:]) and all(m.console for m in task.metrics[:-3])
-  env.pop_stats()
-  levels = task.level.numpy().copy()
-  for _ in range(3):
-    env.step(torch.zeros((6, 12)))
-  stats, _ = env.pop_stats()
-  mean = {n: stats[Stat.SIZE + j] / stats[Stat.STEPS] for j, n in enumerate(names)}
+  family = ["terrain_share_L0", "terrain_share_L1", "terrain_share_L2", "terrain_level_flat", "terrain_level_checker"]
+  assert names[-5:] == family
+  assert not any(m.console for m in task.metrics[-5:]) and all(m.console for m in task.metrics[:-5])
+
+  def measure():
+    env.pop_stats()
+    levels, kinds = task.level.numpy().copy(), task.world_kind.numpy().copy()
+    for _ in range(3):
+      env.step(torch.zeros((7, 12)))
+    stats, _ = env.pop_stats()
+    return levels, kinds, {n: stats[Stat.SIZE + j] / stats[Stat.STEPS] for j, n in enumerate(names)}
+
+  levels, kinds, mean = measure()
+  assert kinds.tolist() == [0, 1, 0, 1, 0, 1, 0]  # 4 flat worlds, 3 checker ones: the weights differ
   shares = np.array([mean[f"terrain_share_L{k}"] for k in range(3)])
-  np.testing.assert_allclose(shares, np.bincount(levels, minlength=3) / 6, atol=1e-6)  # no reset in 3 steps
+  np.testing.assert_allclose(shares, np.bincount(levels, minlength=3) / 7, atol=1e-6)  # no reset in 3 steps
   assert mean["terrain_level"] == pytest.approx(float(levels.mean()), abs=1e-6)
+  for k, kind in enumerate(("flat", "checker")):
+    assert mean[f"terrain_level_{kind}"] == pytest.approx(float(levels[kinds == k].mean()), abs=1e-5)
+  # the suite's tiles: all on checker but one; a kind with no world reads 0, not a division by 0
+  task.set_tiles(env.io, np.array([2, 1, 0, 2, 1, 0, 2]), np.array([1, 1, 1, 1, 1, 1, 1]))
+  env.reset()
+  levels, kinds, mean = measure()
+  assert kinds.tolist() == [1] * 7 and mean["terrain_level_flat"] == 0.0
+  assert mean["terrain_level_checker"] == pytest.approx(float(levels.mean()), abs=1e-5) == pytest.approx(8 / 7)
