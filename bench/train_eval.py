@@ -57,6 +57,33 @@ def stability(history: list[dict]) -> dict:
   }  # fmt: skip
 
 
+def curriculum_figures(history: list[dict]) -> dict | None:
+  """A terrain run's curriculum per minute of training time (elapsed_s): the mean level of all
+  worlds and of each kind (means over the minute's iterations), `rising` (each minute's mean level
+  above the one before, from the second minute on: in the first, falling worlds are demoted),
+  `largest_fall` (the largest drop from one minute to the next, from the second on) and each kind's
+  mean level at the last iteration, lowest first. None for a history without a terrain."""
+  if "terrain_level" not in history[-1]:
+    return None
+  kinds = [k for k in history[-1] if k.startswith("terrain_level_")]
+  by_minute: dict[int, list[dict]] = {}
+  for h in history:
+    by_minute.setdefault(int(h["elapsed_s"] // 60), []).append(h)
+  rows = [
+    {"minute": m, "iterations": len(hs), **{k: sum(h[k] for h in hs) / len(hs) for k in ["terrain_level", *kinds]}}
+    for m, hs in sorted(by_minute.items())
+  ]
+  levels = [r["terrain_level"] for r in rows[1:]]
+  steps = [b - a for a, b in zip(levels, levels[1:])]
+  final = sorted(((k[len("terrain_level_") :], history[-1][k]) for k in kinds), key=lambda kv: kv[1])
+  return {
+    "per_minute": rows,
+    "rising": bool(steps) and min(steps) > 0,
+    "largest_fall": max([0.0] + [-s for s in steps]),
+    "final_by_kind": dict(final),
+  }
+
+
 def plot_curve(history: list[dict], path: pathlib.Path) -> None:
   """Tracking and reward, delta and falls, violations, the update; with a terrain, a fifth panel of
   the share of worlds on each level (stacked) and their mean level over time, and a sixth of each
@@ -258,6 +285,9 @@ def main() -> int:
   figures, history = summarize_run(run_dir, time.perf_counter() - catwarp.STARTED)
   if sampler:
     figures["soak"] = soak_figures(sampler, history, figures["training_wall_s"], args.task, args.nworld, out)
+  curriculum = curriculum_figures(history)
+  if curriculum:
+    figures["curriculum"] = curriculum
   if is_box_transport(args.task):  # its own evaluation: success rate, sizes, a long transport, waypoints
     return finish_box(args, extra, out, run_dir, figures, history)
   suite_cfg = suite_config(args.suite_trials, args.trials, args.suite_duration_s)
@@ -288,6 +318,11 @@ def main() -> int:
   shutil.copy(run_dir / "model.pt", out / "model.pt")
   print({k: summary[k] for k in ("device", "iterations", "training_wall_s", "startup_s", "env_steps_per_s_mean")})
   print(format_table(result))
+  if curriculum:
+    levels = ", ".join(f"{r['terrain_level']:.2f}" for r in curriculum["per_minute"])
+    kinds = ", ".join(f"{k} {v:.2f}" for k, v in curriculum["final_by_kind"].items())
+    print(f"curriculum: mean level per minute {levels} ({'rising' if curriculum['rising'] else 'not rising'}); "
+          f"at the end, per kind: {kinds}")  # fmt: skip
   print(passed)
   return 0
 

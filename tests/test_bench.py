@@ -204,6 +204,34 @@ def test_stability_finds_the_largest_drop_after_reaching_the_threshold():
   assert te.stability(hist[:2])["max_drop_after_reached"] is None  # never reached 0.7
 
 
+def test_curriculum_figures_per_minute_rising_and_each_kinds_last_level():
+  te = _bench_module("train_eval")
+  # minute 0 demotes (1.2 -> 0.6), then the mean level rises every minute; stairs lag behind flat
+  level = {0: [1.2, 0.6], 1: [1.0, 1.4], 2: [2.0, 2.2], 3: [3.0]}
+  hist = [
+    {
+      "elapsed_s": 60.0 * m + 20.0 * i,
+      "terrain_level": x,
+      "terrain_level_flat": x + 1.0,
+      "terrain_level_stairs": x - 0.5,
+    }
+    for m, xs in level.items()
+    for i, x in enumerate(xs)
+  ]
+  c = te.curriculum_figures(hist)
+  rows = c["per_minute"]
+  assert [r["minute"] for r in rows] == [0, 1, 2, 3] and [r["iterations"] for r in rows] == [2, 2, 2, 1]
+  assert [r["terrain_level"] for r in rows] == pytest.approx([0.9, 1.2, 2.1, 3.0])
+  assert c["per_minute"][2]["terrain_level_stairs"] == pytest.approx(1.6)
+  assert c["rising"] and c["largest_fall"] == 0.0
+  assert list(c["final_by_kind"]) == ["stairs", "flat"] and c["final_by_kind"]["stairs"] == pytest.approx(2.5)
+  hist[-1]["terrain_level"] = 1.9  # minute 3 below minute 2 (2.1)
+  c = te.curriculum_figures(hist)
+  assert not c["rising"] and c["largest_fall"] == pytest.approx(0.2)
+  assert not te.curriculum_figures(hist[:1] + hist[:1])["rising"]  # one minute: nothing to rise over
+  assert te.curriculum_figures([{"elapsed_s": 1.0, "track_lin": 0.5}]) is None  # flat ground
+
+
 def test_curve_draws_the_terrain_levels_when_the_history_has_them(tmp_path):
   te = _bench_module("train_eval")
   row = {
