@@ -53,6 +53,9 @@ class Metric:
   console: bool = True
   """Printed in the console's iteration line (off: TensorBoard and the run's history only, for
   figures that come in families, such as the share of worlds on each terrain level)."""
+  per_world: bool = True
+  """Meaningful in one world (off: only its mean over the worlds is, as for a one-hot share or a
+  kind's mean level weighted by nworld / the kind's worlds; the viewer and recordings leave it out)."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -3,7 +3,8 @@ close it is to each constraint, which is how one sees what CaT does.
 
 For every shown world, each policy step:
   reward        the step's reward r_t (a task adds its weighted terms)
-  metrics       every task metric (Task.metrics: reward terms, tracking errors)
+  metrics       every task metric meaningful in one world (Task.metrics with per_world: reward
+                terms, tracking errors)
   constraints   per constraint term of the task's layout, max over its elements of c_i / c_max,i:
                 the share of the worst violation seen that enters CaT's delta (0 when satisfied)
   c_max         per constraint term, the largest c_max,i of its elements (the moving average of
@@ -40,10 +41,11 @@ class SignalReader:
     self.env, self.nshow = env, nshow
     task = env.task
     self.slices = list(task.layout.slices().items())
+    self.metric_cols = [j for j, m in enumerate(task.metrics) if m.per_world]  # not a family's weighted columns
     own = tuple(task.viewer_signals()) if isinstance(task, HasSignals) else ()
     self.signals = (
       (Signal("reward", "reward", "r_t, the step's reward"),)
-      + tuple(Signal(m.name, "metrics", m.doc) for m in task.metrics)
+      + tuple(Signal(task.metrics[j].name, "metrics", task.metrics[j].doc) for j in self.metric_cols)
       + tuple(Signal(name, "constraints", f"max of c / c_max over {name}'s elements") for name, _ in self.slices)
       + tuple(Signal(f"c_max {name}", "c_max", f"largest c_max of {name}'s elements") for name, _ in self.slices)
       + (Signal("delta", "cat", "CaT's termination probability delta of the step"),)
@@ -65,7 +67,7 @@ class SignalReader:
     c = env.view("c")[:k]
     c_max = env.view("c_max").clamp_min(1e-9)
     ratio = (c / c_max).clamp(0, 1)
-    parts = [env.view("reward")[:k, None], env.view("metrics")[:k, : env.nmetric]]
+    parts = [env.view("reward")[:k, None], env.view("metrics")[:k, self.metric_cols]]
     parts += [
       ratio[:, sl].amax(1, keepdim=True) if sl.stop > sl.start else torch.zeros_like(c[:, :1]) for _, sl in self.slices
     ]

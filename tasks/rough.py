@@ -185,11 +185,11 @@ class RoughVelocityTask(VelocityTask, TiledTerrain):
     self.noise_scale_np = scale
     self.grid = TerrainGrid(sections.terrain)
     shares = tuple(
-      Metric(f"terrain_share_L{k}", f"L{k}", f"share of worlds on terrain level {k}", console=False)
+      Metric(f"terrain_share_L{k}", f"L{k}", f"share of worlds on terrain level {k}", console=False, per_world=False)
       for k in range(self.grid.nrow)
     )
     kind_levels = tuple(
-      Metric(f"terrain_level_{kind}", kind, f"mean terrain level of the worlds on {kind} tiles", console=False)
+      Metric(f"terrain_level_{kind}", kind, f"mean level of the worlds on {kind} tiles", console=False, per_world=False)
       for kind in self.grid.cfg.kinds
     )
     self.metrics = type(self).metrics + shares + kind_levels  # per iteration in TensorBoard (train/NAME)

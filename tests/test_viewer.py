@@ -10,6 +10,7 @@ import time
 import mujoco
 import numpy as np
 import pytest
+import torch
 
 from catwarp.cli import facing_forward, main
 from catwarp.evaluate import env_and_policy_from_checkpoint
@@ -128,6 +129,16 @@ def test_heightfield_mesh_matches_the_tiles_and_the_viewer_draws_the_terrain_onc
     assert 5.0 - dist == pytest.approx(pz, abs=2e-3)
   geo = task_geometry(env)
   assert len(geo.statics) == 2 + 4  # two tiles and the four border boxes, once
+  # its signals: each world's level, not the families whose per-world value means nothing alone
+  reader = SignalReader(env, 2)
+  assert "terrain_level" in reader.names and not [
+    n for n in reader.names if n.startswith(("terrain_share_L", "terrain_level_"))
+  ]
+  env.step(torch.zeros((2, 12)))
+  values, metric_names = reader.read(), [m.name for m in env.task.metrics]
+  for name in ("terrain_level", "push_rate", "track_err"):
+    got = values[:, reader.names.index(name)]
+    np.testing.assert_allclose(got, env.view("metrics")[:2, metric_names.index(name)].numpy(), rtol=1e-6)
   assert all(s.body != 0 for s in geo.shapes)  # the robots' shapes, per world
   np.testing.assert_array_equal(display_offsets(env, 2), 0.0)  # drawn where they walk
 
