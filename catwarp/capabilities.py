@@ -9,6 +9,7 @@ attributes.
   HasSuite           it brings an evaluation suite: how many worlds it needs and how to run it
   HasSignals         it adds figures of its own to the viewer's panels and the recordings
   Mirrored           its observation and action mirror about the robot's sagittal plane (symmetry loss)
+  HasCurriculumState it keeps per-world curriculum state in each checkpoint, for a resume on fresh worlds
 """
 
 from __future__ import annotations
@@ -110,3 +111,19 @@ class Mirrored(abc.ABC):
   def mirror(self, mjm):
     """The task's catwarp.symmetry.Mirror for its compiled model `mjm` (ValueError when this
     task's robot declares no mirror)."""
+
+
+class HasCurriculumState(abc.ABC):
+  """A task whose worlds earn curriculum state during training (the terrain levels) that a resume
+  should not lose when it starts from fresh worlds: no state.pt beside the checkpoint (a lease that
+  brought back only model.pt), several ranks, another world count. The runner writes
+  curriculum_state() into every checkpoint and hands it back to restore_curriculum_state()."""
+
+  @abc.abstractmethod
+  def curriculum_state(self, io) -> dict[str, np.ndarray]:
+    """Small per-world arrays (a few bytes a world), host copies."""
+
+  @abc.abstractmethod
+  def restore_curriculum_state(self, io, state: dict[str, np.ndarray]) -> str:
+    """Take `state` (curriculum_state() of another run of this task, of any world count) into these
+    fresh worlds before their first reset; returns what was restored, in a few words."""

@@ -10,6 +10,7 @@ import time
 import numpy as np
 import torch
 
+from catwarp.capabilities import HasCurriculumState
 from catwarp.checkpoints import (
   CHECKPOINT_VERSION,
   STATE_FILE,
@@ -95,6 +96,10 @@ class Runner:
 
   def payload(self) -> dict:
     t = self.env.task
+    curriculum = None  # this rank's, for a resume on fresh worlds (HasCurriculumState): the terrain levels
+    if isinstance(t, HasCurriculumState):
+      with self.env.scoped():
+        curriculum = t.curriculum_state(self.env.io)
     return {
       "version": CHECKPOINT_VERSION,
       "task": t.name,
@@ -112,6 +117,7 @@ class Runner:
       "config": self.config_dict,
       "history": self.history,
       "provenance": self._provenance(),
+      "curriculum": curriculum,
     }
 
   def _provenance(self) -> list[dict]:
@@ -165,9 +171,10 @@ class Runner:
       rng["cuda"] = torch.cuda.get_rng_state(self.env.torch_device)
     return {"version": CHECKPOINT_VERSION, "iteration": self.iteration, "env": self.env.state_dict(), "rng": rng}
 
-  def _resume_state(self, source: str, iteration: int) -> None:
+  def _resume_state(self, source: str, iteration: int, curriculum: dict | None) -> None:
     """The worlds and generators of state.pt beside the checkpoint, when they are of its iteration
-    and fit this env; otherwise the worlds start from fresh resets, which is said in one line."""
+    and fit this env; otherwise the worlds start from fresh resets, which is said in one line, on
+    the checkpoint's curriculum state where the task keeps one (HasCurriculumState)."""
     state, why = read_world_state(source, iteration, several_ranks=self.dist.enabled)
     if state is not None:
       why = self.env.load_state_dict(state["env"])
@@ -175,6 +182,11 @@ class Runner:
         self._rng_to_restore = state["rng"]
         return
       why = f"its {STATE_FILE} does not fit this env: {why}"
+    task = self.env.task
+    if curriculum and isinstance(task, HasCurriculumState):
+      with self.env.scoped():
+        why += "; " + task.restore_curriculum_state(self.env.io, curriculum)
+      self.env.reset()  # every world spawns on its restored tile
     if self.dist.is_main:  # even without the console: the run will not repeat the uninterrupted one
       print(f"catwarp: resuming with fresh worlds: {why}", file=sys.stderr, flush=True)
 
@@ -196,7 +208,7 @@ class Runner:
     self.provenance = [dict(r) for r in payload.get("provenance", [])]  # absent in older checkpoints
     self.env.c_max.assign(np.asarray(payload["c_max"], np.float32))
     self.env.c_max_initialized.fill_(1)
-    self._resume_state(source, self.iteration)
+    self._resume_state(source, self.iteration, payload.get("curriculum"))
 
   # -- training -----------------------------------------------------------------------------------------
 

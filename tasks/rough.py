@@ -14,7 +14,7 @@ import mujoco_warp as mjw
 import numpy as np
 import warp as wp
 
-from catwarp.capabilities import TiledTerrain
+from catwarp.capabilities import HasCurriculumState, TiledTerrain
 from catwarp.config import require, require_finite
 from catwarp.env import Metric, TaskBuffers
 from catwarp.kernels import curriculum as curriculum_k
@@ -134,7 +134,7 @@ class RoughSections(VelocitySections):
     return dataclasses.replace(out, pushes=dataclasses.replace(out.pushes, mode="off"))
 
 
-class RoughVelocityTask(VelocityTask, TiledTerrain):
+class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
   """VelocityTask on the terrain grid: the robot's spec without its floor plus the tiles, the
   ground query over them, the curriculum in reset, pushes after each step and per-world physical
   parameters (catwarp/randomize.py), actor noise and the privileged critic (kernels/privileged.py).
@@ -332,6 +332,30 @@ class RoughVelocityTask(VelocityTask, TiledTerrain):
     count = np.bincount(kinds, minlength=self.grid.ncol)
     self.world_kind.assign(kinds)
     self.kind_weight.assign(np.where(count > 0, len(kinds) / np.maximum(count, 1), 0.0).astype(np.float32))
+
+  def curriculum_state(self, io: TaskBuffers) -> dict[str, np.ndarray]:
+    """{"level", "kind"}: each world's terrain level and kind column (nworld,) int32."""
+    return {"level": self.level.numpy().copy(), "kind": self.world_kind.numpy().copy()}
+
+  def restore_curriculum_state(self, io: TaskBuffers, state: dict[str, np.ndarray]) -> str:
+    """The saved levels, world for world where the worlds and their kinds are the same; otherwise
+    each world draws its level from the saved worlds of its kind (levels past this grid's last
+    clipped to it). A kind that no saved world had keeps its fresh levels."""
+    level, kind = np.asarray(state["level"], np.int32), np.asarray(state["kind"], np.int32)
+    mine = self.world_kind.numpy()
+    if level.shape == mine.shape and np.array_equal(kind, mine):
+      new, how = level.copy(), "world for world"
+    else:
+      rng = np.random.default_rng(io.seed)
+      new = self.level.numpy().copy()
+      for k in np.unique(mine):
+        pool = level[kind == k]
+        if pool.size:
+          new[mine == k] = rng.choice(pool, size=int((mine == k).sum()))
+      how = f"drawn per kind from the checkpoint's {level.size} worlds"
+    new = np.minimum(new, self.grid.nrow - 1).astype(np.int32)
+    self.level.assign(new)
+    return f"terrain levels restored {how} (mean {float(new.mean()):.2f})"
 
   def suite_worlds(self, cfg) -> int:
     from catwarp import suite

@@ -202,3 +202,75 @@ def test_the_level_distribution_is_logged_as_metrics():
   levels, kinds, mean = measure()
   assert kinds.tolist() == [1] * 7 and mean["terrain_level_flat"] == 0.0
   assert mean["terrain_level_checker"] == pytest.approx(float(levels.mean()), abs=1e-5) == pytest.approx(8 / 7)
+
+
+def test_curriculum_state_restores_world_for_world_or_per_kind():
+  """restore_curriculum_state: the same worlds take the saved levels one for one; another world
+  count draws each world's level from the saved worlds of its kind; levels past the grid clip."""
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.tasks import make_task
+  from catwarp.tasks.rough import CurriculumConfig
+
+  def env_of(n, levels=3):
+    terrain = TerrainConfig(**{**SMALL, "kinds": ("flat", "checker"), "levels": levels})
+    task = make_task("g1-rough", terrain=terrain, curriculum=CurriculumConfig(max_init_level=0))
+    return Env(task, EnvConfig(nworld=n, device="cpu", seed=1, graph=False)), task
+
+  env, task = env_of(6)
+  task.level.assign(np.array([2, 0, 1, 0, 2, 0], np.int32))  # kind 0 (flat) on 2, 1, 2; checker on 0
+  state = task.curriculum_state(env.io)
+  assert state["level"].tolist() == [2, 0, 1, 0, 2, 0] and state["kind"].tolist() == [0, 1, 0, 1, 0, 1]
+  env2, task2 = env_of(6)
+  assert "world for world" in task2.restore_curriculum_state(env2.io, state)
+  assert task2.level.numpy().tolist() == [2, 0, 1, 0, 2, 0]
+  env3, task3 = env_of(9)
+  assert "drawn per kind from the checkpoint's 6 worlds" in task3.restore_curriculum_state(env3.io, state)
+  level, kind = task3.level.numpy(), task3.world_kind.numpy()
+  assert set(level[kind == 0]) <= {1, 2} and set(level[kind == 1]) == {0}
+  env4, task4 = env_of(9, levels=2)  # a grid of two levels: level 2 is clipped to 1
+  task4.restore_curriculum_state(env4.io, state)
+  assert task4.level.numpy()[task4.world_kind.numpy() == 0].tolist() == [1] * 5
+
+
+def test_a_resume_without_its_state_file_keeps_the_terrain_levels(tmp_path, capsys, monkeypatch):
+  """A run resumed from model.pt alone (what a GPU lease brings back) starts fresh worlds on the
+  checkpoint's terrain levels, each world spawned on its level's tile, and says so."""
+  import torch
+
+  from catwarp.cli import main
+
+  tiny = ["--env.nworld", "4", "--env.device", "cpu", "--ppo.horizon", "4", "--ppo.minibatch-size", "8", "--ppo.epochs", "1",
+          "--ppo.actor-hidden", "16", "--ppo.critic-hidden", "16", "--run.no-console", "--terrain.kinds", "flat", "slope",
+          "--terrain.levels", "3", "--terrain.tile-size", "2.0", "--terrain.platform", "0.5", "--terrain.border", "1.0",
+          "--curriculum.max-init-level", "0"]  # fmt: skip
+  run = tmp_path / "run"
+  assert (
+    main(
+      ["train", "g1-rough", *tiny, "--run.max-iterations", "1", "--run.log-dir", str(tmp_path), "--run.run-name", "run"]
+    )
+    == 0
+  )
+  payload = torch.load(run / "model.pt", weights_only=False)
+  assert payload["curriculum"]["kind"].tolist() == [0, 1, 0, 1]
+  payload["curriculum"]["level"] = np.array([2, 1, 2, 1], np.int32)  # as if the run had climbed
+  torch.save(payload, run / "model.pt")
+  (run / "state.pt").unlink()
+
+  from catwarp.runner import Runner
+
+  seen = {}
+  original = Runner._resume_state
+
+  def spy(self, source, iteration, curriculum):
+    original(self, source, iteration, curriculum)
+    t = self.env.task
+    seen["level"] = t.level.numpy().tolist()
+    centre = t.grid.tile_centres()[t.level.numpy() * t.grid.ncol + t.world_kind.numpy()]
+    seen["offset"] = np.abs(self.env.d.qpos.numpy()[:, :2] - centre).max()
+
+  monkeypatch.setattr(Runner, "_resume_state", spy)
+  assert main(["train", "--run.resume", str(run), "--run.max-iterations", "2"]) == 0
+  err = capsys.readouterr().err
+  assert "resuming with fresh worlds: no state.pt beside the checkpoint; terrain levels restored world for world" in err
+  assert seen["level"] == [2, 1, 2, 1] and seen["offset"] <= 0.4 * 0.5 + 1e-4  # on its tile's platform
