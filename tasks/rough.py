@@ -334,14 +334,24 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
     self.kind_weight.assign(np.where(count > 0, len(kinds) / np.maximum(count, 1), 0.0).astype(np.float32))
 
   def curriculum_state(self, io: TaskBuffers) -> dict[str, np.ndarray]:
-    """{"level", "kind"}: each world's terrain level and kind column (nworld,) int32."""
-    return {"level": self.level.numpy().copy(), "kind": self.world_kind.numpy().copy()}
+    """{"level", "kind"}: each world's terrain level and kind column (nworld,) int32, and
+    "kind_names" (ncol,) str: what each column is."""
+    return {
+      "level": self.level.numpy().copy(),
+      "kind": self.world_kind.numpy().copy(),
+      "kind_names": np.array(self.grid.cfg.kinds),
+    }
 
   def restore_curriculum_state(self, io: TaskBuffers, state: dict[str, np.ndarray]) -> str:
     """The saved levels, world for world where the worlds and their kinds are the same; otherwise
-    each world draws its level from the saved worlds of its kind (levels past this grid's last
-    clipped to it). A kind that no saved world had keeps its fresh levels."""
-    level, kind = np.asarray(state["level"], np.int32), np.asarray(state["kind"], np.int32)
+    each world draws its level from the saved worlds of its kind, matched by name (levels past
+    this grid's last clipped to it). A kind that no saved world had keeps its fresh levels."""
+    level = np.asarray(state["level"], np.int32)
+    names = list(self.grid.cfg.kinds)
+    saved = [str(k) for k in state.get("kind_names", names)]  # this grid's columns by name (-1: none)
+    kind = np.array([names.index(k) if k in names else -1 for k in saved], np.int32)[
+      np.asarray(state["kind"], np.int32)
+    ]
     mine = self.world_kind.numpy()
     if level.shape == mine.shape and np.array_equal(kind, mine):
       new, how = level.copy(), "world for world"

@@ -221,6 +221,7 @@ def test_curriculum_state_restores_world_for_world_or_per_kind():
   task.level.assign(np.array([2, 0, 1, 0, 2, 0], np.int32))  # kind 0 (flat) on 2, 1, 2; checker on 0
   state = task.curriculum_state(env.io)
   assert state["level"].tolist() == [2, 0, 1, 0, 2, 0] and state["kind"].tolist() == [0, 1, 0, 1, 0, 1]
+  assert state["kind_names"].tolist() == ["flat", "checker"]
   env2, task2 = env_of(6)
   assert "world for world" in task2.restore_curriculum_state(env2.io, state)
   assert task2.level.numpy().tolist() == [2, 0, 1, 0, 2, 0]
@@ -231,6 +232,16 @@ def test_curriculum_state_restores_world_for_world_or_per_kind():
   env4, task4 = env_of(9, levels=2)  # a grid of two levels: level 2 is clipped to 1
   task4.restore_curriculum_state(env4.io, state)
   assert task4.level.numpy()[task4.world_kind.numpy() == 0].tolist() == [1] * 5
+  # kinds are matched by name: a grid of (checker, slope) takes checker's saved levels in its
+  # column 0 and leaves slope, which no saved world walked, on its fresh level 0
+  terrain = TerrainConfig(**{**SMALL, "kinds": ("checker", "slope"), "levels": 3})
+  task5 = make_task("g1-rough", terrain=terrain, curriculum=CurriculumConfig(max_init_level=0))
+  env5 = Env(task5, EnvConfig(nworld=6, device="cpu", seed=1, graph=False))
+  assert "drawn per kind" in task5.restore_curriculum_state(env5.io, state)
+  assert task5.level.numpy().tolist() == [0] * 6
+  state["level"] = np.array([0, 2, 0, 2, 0, 2], np.int32)  # checker's worlds on 2
+  task5.restore_curriculum_state(env5.io, state)
+  assert task5.level.numpy().tolist() == [2, 0, 2, 0, 2, 0]
 
 
 def test_a_resume_without_its_state_file_keeps_the_terrain_levels(tmp_path, capsys, monkeypatch):
