@@ -12,7 +12,7 @@ import numpy as np
 from catwarp.checkpoints import holds_run
 from catwarp.provenance import describe
 
-FIGURES = ("env_steps_per_s", "reward", "track_lin")
+FIGURES = ("env_steps_per_s", "reward", "track_lin", "terrain_level")
 """The last iteration's figures a row shows (a task without one of them leaves it out)."""
 
 
@@ -166,6 +166,8 @@ def format_runs(rows: list[dict]) -> str:
         head += f"  track {r['track_lin']:.3f}"
       elif "reward" in r:
         head += f"  reward {r['reward']:.3f}"
+      if "terrain_level" in r:  # a terrain run: where its curriculum stands
+        head += f"  level {r['terrain_level']:.2f}"
       lines.append(head)
     lines.append(f"{'':<{width}}  trained: {describe(r['provenance'])}")
     for name, verdict in r["evaluations"].items():

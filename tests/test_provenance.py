@@ -142,6 +142,17 @@ def test_runs_lists_each_run_its_records_and_its_evaluations(tmp_path, capsys):
   assert capsys.readouterr().err.strip() == f"catwarp: error: --log-dir {tmp_path / 'none'} is not a folder"
 
 
+def test_runs_shows_a_terrain_runs_mean_level():
+  from catwarp.runs import format_runs
+
+  row = {"run": "r", "task": "g1-rough", "iteration": 689, "elapsed_s": 200.0, "env_steps_per_s": 338e3,
+         "track_lin": 0.547, "terrain_level": 4.873, "provenance": None, "evaluations": {}}  # fmt: skip
+  head = format_runs([row]).splitlines()[0]
+  assert head.endswith("338.0k steps/s  track 0.547  level 4.87")
+  flat = {k: v for k, v in row.items() if k != "terrain_level"}
+  assert "level" not in format_runs([flat])
+
+
 def test_a_run_file_that_cannot_be_written_is_one_warning_and_training_goes_on(tmp_path, monkeypatch, capsys):
   import catwarp.runner
 
