@@ -22,7 +22,8 @@
 # start-up with prebuild's binaries, and the Warp modules they missed.
 # solo: bench/train_eval.py on solo12-flat into OUT/solo12, SOLO_S seconds of training (default 240).
 # rough: ROUGH_S seconds (default 600) of g1-rough training that doubles as the soak (memory sampled
-# every minute), then the rough suite, into OUT/g1_rough (ROUGH_ARGS added). roughcost: g1-rough beside
+# every minute), then the rough suite, into OUT/g1_rough (ROUGH_ARGS added); it resumes the checkpoint
+# ROUGH_RESUME (default /tmp/stage/rough.pt) where one is, a run that a last lease began. roughcost: g1-rough beside
 # g1-flat in the throughput bench at VARIANT_NWORLD, then the terrain's regeneration time
 # (bench/terrain_regen.py). box: BOX_S seconds (default 1200) of g1-box training, then bench/box_eval.py's
 # cases (success rate, sizes, a long transport, waypoints) into OUT/g1_box (BOX_ARGS added).
@@ -90,9 +91,12 @@ run_phase() {
         --variant "kl02=--ppo.desired-kl 0.02" --variant "sym=--ppo.symmetry-coef 1.0" >> "$out/levers.txt" 2>&1 ;;
     solo)  # Solo-12 (solo12-flat): train under a wall-time budget, then the suite
       python3 bench/train_eval.py --task solo12-flat --nworld 4096 --max-time-s "${SOLO_S:-240}" --out "$out/solo12" > "$out/solo12.txt" 2>&1 ;;
-    rough)  # rough terrain: a training run sampled as a soak, then its suite
+    rough)  # rough terrain: a training run sampled as a soak, then its suite; a checkpoint every 25
+      # iterations (lease_poll.sh brings it back as rough.pt), resumed from ROUGH_RESUME when a last lease left one
+      local resume=() from=${ROUGH_RESUME:-/tmp/stage/rough.pt}
+      [ -f "$from" ] && resume=(--run.resume "$from")
       python3 bench/train_eval.py --task g1-rough --nworld 4096 --max-time-s "${ROUGH_S:-600}" --sample-memory-s 60 \
-        ${ROUGH_ARGS:-} --out "$out/g1_rough" > "$out/g1_rough.txt" 2>&1 ;;
+        --run.save-interval 25 "${resume[@]}" ${ROUGH_ARGS:-} --out "$out/g1_rough" > "$out/g1_rough.txt" 2>&1 ;;
     box)  # box transport: a training run, then its evaluation (250 nominal trials, 64 per other case)
       python3 bench/train_eval.py --task g1-box --nworld 4096 --max-time-s "${BOX_S:-1200}" --suite-trials 64 \
         ${BOX_ARGS:-} --out "$out/g1_box" > "$out/g1_box.txt" 2>&1 ;;

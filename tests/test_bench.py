@@ -700,6 +700,31 @@ def test_ablation_tables_resumes_and_draws_figures_3_and_4(tmp_path, monkeypatch
     ab.main(argv + ["--budget-s", "60"])
 
 
+def test_the_rough_phase_saves_often_and_resumes_what_a_last_lease_left(tmp_path):
+  """bench/gpu_evidence.sh rough: train_eval.py with a checkpoint every 25 iterations, and with
+  --run.resume ROUGH_RESUME only when that file is there (python3 is a stub that logs its argv)."""
+  root = pathlib.Path(__file__).parents[1]
+  stub = tmp_path / "bin" / "python3"
+  stub.parent.mkdir()
+  stub.write_text('#!/bin/sh\necho "$@" >> "$ARGV_LOG"\n')
+  stub.chmod(0o755)
+  env = {**__import__("os").environ, "PATH": f"{stub.parent}:/usr/bin:/bin", "ARGV_LOG": str(tmp_path / "argv")}
+  ckpt = tmp_path / "rough.pt"
+  for present in (False, True):
+    if present:
+      ckpt.write_bytes(b"x")
+    out = tmp_path / f"out{int(present)}"
+    run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(out), "rough"], cwd=root, capture_output=True,
+                         text=True, env={**env, "ROUGH_RESUME": str(ckpt), "ROUGH_S": "60"})  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    assert "rough rc=0" in (out / "steps.txt").read_text()
+  first, second = (tmp_path / "argv").read_text().splitlines()
+  for line in (first, second):
+    assert line.startswith("bench/train_eval.py --task g1-rough") and "--max-time-s 60" in line
+    assert "--run.save-interval 25" in line
+  assert "--run.resume" not in first and f"--run.resume {ckpt}" in second
+
+
 @pytest.mark.slow
 def test_the_gpu_phases_pytest_runs_without_xdist():
   """bench/gpu_evidence.sh's `tests` phase runs pytest on a staged image without pytest-xdist: the
