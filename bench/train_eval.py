@@ -57,6 +57,25 @@ def stability(history: list[dict]) -> dict:
   }  # fmt: skip
 
 
+def fault_figures(history: list[dict]) -> dict:
+  """MuJoCo-Warp's faults over a whole run, from each iteration's rates: the iterations with any
+  world-step whose contact or constraint buffers overflowed and the largest such share, the
+  non-finite worlds reset in all, and the share of world-steps whose solver hit its iteration limit
+  (mean over iterations and largest). A history from before a counter existed reads None there."""
+
+  def values(key):
+    return [h[key] for h in history if key in h]
+
+  overflow, nonfinite, limit = values("overflow_rate"), values("nonfinite_worlds"), values("solver_limit_rate")
+  return {
+    "overflow_iterations": sum(1 for x in overflow if x > 0) if overflow else None,
+    "overflow_rate_max": max(overflow) if overflow else None,
+    "nonfinite_worlds": int(sum(nonfinite)) if nonfinite else None,
+    "solver_limit_rate_mean": sum(limit) / len(limit) if limit else None,
+    "solver_limit_rate_max": max(limit) if limit else None,
+  }
+
+
 def curriculum_figures(history: list[dict]) -> dict | None:
   """A terrain run's curriculum per minute of training time (elapsed_s): the mean level of all
   worlds and of each kind (means over the minute's iterations), `rising` (each minute's mean level
@@ -157,6 +176,7 @@ def summarize_run(run_dir: pathlib.Path, process_wall_s: float) -> tuple[dict, l
     "env_steps_per_s_mean": sum(sps) / len(sps),
     "update_share": sum(h["update_s"] for h in history) / sum(h["update_s"] + h["collect_s"] for h in history),
     "stability": stability(history),
+    "faults": fault_figures(history),
   }
   return figures, history
 

@@ -204,6 +204,20 @@ def test_stability_finds_the_largest_drop_after_reaching_the_threshold():
   assert te.stability(hist[:2])["max_drop_after_reached"] is None  # never reached 0.7
 
 
+def test_fault_figures_count_overflow_nonfinite_worlds_and_the_solver_limit():
+  te = _bench_module("train_eval")
+  hist = [
+    {"overflow_rate": 0.0, "nonfinite_worlds": 0.0, "solver_limit_rate": 0.001},
+    {"overflow_rate": 2e-5, "nonfinite_worlds": 3.0, "solver_limit_rate": 0.003},
+    {"overflow_rate": 0.0, "nonfinite_worlds": 1.0, "solver_limit_rate": 0.002},
+  ]
+  f = te.fault_figures(hist)
+  assert f["overflow_iterations"] == 1 and f["overflow_rate_max"] == pytest.approx(2e-5)
+  assert f["nonfinite_worlds"] == 4
+  assert f["solver_limit_rate_mean"] == pytest.approx(0.002) and f["solver_limit_rate_max"] == pytest.approx(0.003)
+  assert te.fault_figures([{"reward": 1.0}]) == dict.fromkeys(f)  # an older history: nothing to count
+
+
 def test_curriculum_figures_per_minute_rising_and_each_kinds_last_level():
   te = _bench_module("train_eval")
   # minute 0 demotes (1.2 -> 0.6), then the mean level rises every minute; stairs lag behind flat
