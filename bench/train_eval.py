@@ -268,6 +268,23 @@ def finish_box(args, extra: list[str], out: pathlib.Path, run_dir: pathlib.Path,
   return 0
 
 
+def finished_resume(extra: list[str], max_time_s: float, max_iterations: int) -> pathlib.Path | None:
+  """The checkpoint that `--run.resume PATH` among the training options names, when it has trained
+  max_time_s or max_iterations already (a lease taken back during the suite left it): it is then
+  evaluated without training, which `catwarp train` would refuse. None otherwise."""
+  import torch
+
+  if "--run.resume" not in extra[:-1]:
+    return None
+  path = pathlib.Path(extra[extra.index("--run.resume") + 1])
+  ckpt = path / "model.pt" if path.is_dir() else path
+  if not ckpt.is_file():
+    return None  # the training names the error
+  payload = torch.load(ckpt, map_location="cpu", weights_only=False)
+  done = int(payload["iteration"]) >= max_iterations or float(payload.get("elapsed_s", 0.0)) >= max_time_s
+  return ckpt if done else None
+
+
 def main() -> int:
   p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   p.add_argument("--task", default="g1-flat")
@@ -296,13 +313,21 @@ def main() -> int:
     "--run.max-iterations", str(args.max_iterations), "--run.log-dir", str(out), "--run.run-name", "run",
     "--run.overwrite",  # a bench measures afresh into its OUT
   ] + (["--env.device", args.device] if args.device else []) + extra  # fmt: skip
-  sampler = MemorySampler(args.sample_memory_s) if args.sample_memory_s else None
-  with sampler or contextlib.nullcontext():
-    code = cli.main(train_argv)
-  if code != 0:
-    return code
+  done = finished_resume(extra, args.max_time_s, args.max_iterations)
+  sampler = MemorySampler(args.sample_memory_s) if args.sample_memory_s and not done else None
+  if done:
+    print(f"train_eval: {done} has trained its budget already; evaluating it without training", flush=True)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    shutil.copy(done, run_dir / "model.pt")
+  else:
+    with sampler or contextlib.nullcontext():
+      code = cli.main(train_argv)
+    if code != 0:
+      return code
   # from catwarp's first import, as a `catwarp train` process would count its start-up (its imports included)
   figures, history = summarize_run(run_dir, time.perf_counter() - catwarp.STARTED)
+  if done:  # this process trained nothing: no start-up of its own to report
+    figures.update(startup_s=None, evaluated_only=str(done))
   if sampler:
     figures["soak"] = soak_figures(sampler, history, figures["training_wall_s"], args.task, args.nworld, out)
   curriculum = curriculum_figures(history)

@@ -204,6 +204,21 @@ def test_stability_finds_the_largest_drop_after_reaching_the_threshold():
   assert te.stability(hist[:2])["max_drop_after_reached"] is None  # never reached 0.7
 
 
+def test_a_resumed_checkpoint_past_its_budget_is_evaluated_not_trained(tmp_path):
+  import torch
+
+  te = _bench_module("train_eval")
+  (tmp_path / "run").mkdir()
+  ckpt = tmp_path / "run" / "model.pt"
+  torch.save({"iteration": 2000, "elapsed_s": 601.0}, ckpt)
+  assert te.finished_resume(["--run.resume", str(ckpt)], 600.0, 100000) == ckpt
+  assert te.finished_resume(["--x", "1", "--run.resume", str(tmp_path / "run")], 600.0, 100000) == ckpt  # its folder
+  assert te.finished_resume(["--run.resume", str(ckpt)], 900.0, 100000) is None  # time left: trained on
+  assert te.finished_resume(["--run.resume", str(ckpt)], 900.0, 2000) == ckpt  # at its iteration limit
+  assert te.finished_resume(["--run.resume", str(tmp_path / "none.pt")], 600.0, 100000) is None
+  assert te.finished_resume(["--ppo.epochs", "2"], 600.0, 100000) is None
+
+
 def test_fault_figures_count_overflow_nonfinite_worlds_and_the_solver_limit():
   te = _bench_module("train_eval")
   hist = [
