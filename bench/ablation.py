@@ -20,6 +20,11 @@ over its seeds, the return also over the baseline's mean. The table is written a
 rows already in it are not measured again (an interrupted study resumes; other settings are
 refused). OUT/ablation.md is the table, OUT/fig3.png the returns (Fig. 3), OUT/fig4.png the
 training tracking term against training progress with the clearance and tilt ramp (Fig. 4).
+
+--gpus N (or all) spreads the runs over the host's GPUs, one run per GPU at a time, each run its
+own process of this script on one case (OUT/parts/CASE, its log in OUT/logs/CASE.log), merged into
+the table as it ends: the study of 10 cases x 5 seeds at 600 s is 8.3 GPU-hours, about an hour on
+8 GPUs. A failed run is reported at the end and the others go on.
 """
 
 from __future__ import annotations
@@ -36,7 +41,7 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-from common import environment_facts, write_json  # noqa: E402
+from common import environment_facts, fan_out, gpu_slots, last_line, remove_part, write_json  # noqa: E402
 from train_eval import suite_config, summarize_run  # noqa: E402
 
 TASK = "g1-rough"
@@ -75,6 +80,7 @@ def parse(argv: list[str] | None):
   p.add_argument("--plot-only", action="store_true", help="only redraw OUT's table and PNGs (any machine)")
   p.add_argument("--out", default="bench/results/ablation")
   p.add_argument("--device", default=None)
+  p.add_argument("--gpus", default="1", help="GPUs to spread the runs over, one run each at a time: N or all")
   args, train_args = p.parse_known_args(argv)
   if args.budget_s <= 0 or args.nworld < 1 or not args.seeds:
     p.error("--budget-s must be > 0, --nworld >= 1 and --seeds non-empty")
@@ -227,6 +233,51 @@ def write(table: dict, path: pathlib.Path) -> None:
   plot(table, path.parent)
 
 
+def report(k: str, row: dict) -> None:
+  print(f"{k}: return {row['episode_return']:.1f}, tracking {row['track_lin']:.3f}, falls {row['falls']:.1%}, "
+        f"medium falls {row['medium_falls']:.1%}, walks={row['walks']}, {row['iterations']} iterations", flush=True)  # fmt: skip
+
+
+def drop_checkpoints(run: pathlib.Path) -> None:
+  for name in ("model.pt", "state.pt"):
+    (run / name).unlink(missing_ok=True)
+
+
+def case_argv(args, train_args: list[str], feature: str, seed: int, out: pathlib.Path) -> list[str]:
+  """This script on one case into `out`, with this study's settings (a --gpus run's job)."""
+  return [
+    sys.executable, str(pathlib.Path(__file__).resolve()), "--features", feature, "--seeds", str(seed),
+    "--budget-s", repr(args.budget_s), "--nworld", str(args.nworld), "--suite-trials", str(args.suite_trials),
+    "--protocol-trials", str(args.protocol_trials), "--suite-duration-s", repr(args.suite_duration_s),
+    "--out", str(out), "--gpus", "1",
+  ] + (["--keep-checkpoints"] if args.keep_checkpoints else []) + (["--device", args.device] if args.device else []) + train_args  # fmt: skip
+
+
+def measure_spread(args, train_args, pending, table, path, runs, gpus) -> list[str]:
+  """Every pending (feature, seed) as its own process on one of `gpus`, each row merged into the
+  table (and its run folder moved to runs/) as it ends. Returns the failures, one line each."""
+  out, failed = path.parent, []
+  jobs = {row_key(f, s): case_argv(args, train_args, f, s, out / "parts" / row_key(f, s)) for f, s in pending}
+
+  def merge(k: str, rc: int) -> None:
+    part = out / "parts" / k
+    if rc != 0:
+      failed.append(f"{k} (exit {rc}: {last_line(out / 'logs' / f'{k}.log')})")
+      return
+    row = json.loads((part / "ablation.json").read_text())["rows"][k]
+    table["rows"][k] = row
+    shutil.rmtree(runs / k, ignore_errors=True)
+    runs.mkdir(parents=True, exist_ok=True)
+    shutil.move(str(part / "runs" / k), str(runs / k))
+    remove_part(part)
+    write(table, path)
+    report(k, row)
+
+  print(f"ablation: {len(jobs)} runs over GPUs {','.join(gpus)}", flush=True)
+  fan_out(jobs, gpus, out / "logs", merge)
+  return failed
+
+
 def main(argv: list[str] | None = None) -> int:
   args, train_args = parse(argv)
   out = pathlib.Path(args.out)
@@ -247,21 +298,25 @@ def main(argv: list[str] | None = None) -> int:
     if any(old.get(k) != header[k] for k in same):
       raise SystemExit(f"ablation: {path} holds a study of other settings or of another device; pass another --out")
     table = old
-  for seed in args.seeds:  # seed by seed, so that a study cut short has every feature at its first seeds
-    for feature in args.features:
+  # seed by seed, so that a study cut short has every feature at its first seeds
+  pending = [(f, s) for s in args.seeds for f in args.features if row_key(f, s) not in table["rows"]]
+  gpus = gpu_slots(args.gpus)
+  failed = []
+  if len(gpus) > 1 and len(pending) > 1:
+    failed = measure_spread(args, train_args, pending, table, path, runs, gpus)
+  else:
+    for feature, seed in pending:
       k = row_key(feature, seed)
-      if k in table["rows"]:
-        continue
       row = measure(args, train_args, feature, seed, runs)
       table["rows"][k] = row
       write(table, path)
       if not args.keep_checkpoints:
-        for name in ("model.pt", "state.pt"):
-          (runs / k / name).unlink(missing_ok=True)
-      print(f"{k}: return {row['episode_return']:.1f}, tracking {row['track_lin']:.3f}, falls {row['falls']:.1%}, "
-            f"medium falls {row['medium_falls']:.1%}, walks={row['walks']}, {row['iterations']} iterations", flush=True)  # fmt: skip
+        drop_checkpoints(runs / k)
+      report(k, row)
   write(table, path)
   print(markdown(table), end="")
+  if failed:
+    raise SystemExit(f"ablation: {len(failed)} run(s) failed, the others are in the table: " + "; ".join(failed))
   return 0
 
 

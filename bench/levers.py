@@ -9,6 +9,8 @@ and row by row. OUT/levers.json and OUT/levers.md then compare the variants at e
 walks, targets met, the worst grid errors (v_xy, yaw rate), falls after the 0.6 m/s kick, when the
 training tracking term first reached 0.7, its largest fall afterwards, iterations and env-steps/s.
 Measure the baseline in the same sweep, on the same machine: the rows compare only there.
+--gpus N (or all) runs every (variant, seed) side by side, one per GPU at a time (time_to_walk.py's
+--gpus, over all the variants at once; logs in OUT/logs).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import sys
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 import time_to_walk  # noqa: E402
-from common import write_json  # noqa: E402
+from common import fan_out, gpu_slots, write_json  # noqa: E402
 
 
 def parse(argv: list[str] | None):
@@ -33,6 +35,7 @@ def parse(argv: list[str] | None):
   p.add_argument("--nworld", type=int, default=4096)
   p.add_argument("--device", default=None)
   p.add_argument("--out", default="runs/bench/levers")
+  p.add_argument("--gpus", default="1", help="GPUs to spread the (variant, seed) runs over: N or all")
   args = p.parse_args(argv)
   variants = {}
   for v in args.variant:
@@ -77,15 +80,42 @@ def markdown(rows: list[dict]) -> str:
   return "\n".join(lines) + "\n"
 
 
+def spread(variants: dict[str, list[str]], argv_of, out: pathlib.Path, gpus: list[str]) -> None:
+  """Every (variant, seed) with budgets left as one job on one of `gpus`, merged into its variant's
+  table as it ends; raises SystemExit naming the failures once the others are done."""
+  jobs, owner, failed = {}, {}, []
+  for name, opts in variants.items():
+    targs, ttrain = time_to_walk.parse(argv_of(name) + opts)
+    for seed_name, job in time_to_walk.seed_parts(targs, ttrain, out / name).items():
+      jobs[f"{name}_{seed_name}"] = job
+      owner[f"{name}_{seed_name}"] = (name, targs, seed_name)
+
+  def merge(job: str, rc: int) -> None:
+    name, targs, seed_name = owner[job]
+    time_to_walk.merge_part(targs, out / name, seed_name, rc, failed, out / "logs" / f"{job}.log")
+
+  if jobs:
+    print(f"levers: {len(jobs)} runs over GPUs {','.join(gpus)}", flush=True)
+    fan_out(jobs, gpus, out / "logs", merge)
+  if failed:
+    raise SystemExit(f"levers: {len(failed)} run(s) failed, the rest is in the tables: " + "; ".join(failed))
+
+
 def main(argv: list[str] | None = None) -> int:
   args, variants = parse(argv)
   out = pathlib.Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
+
+  def argv_of(name: str) -> list[str]:
+    return ["--seeds", *map(str, args.seeds), "--budgets", *(f"{b:g}" for b in args.budgets), "--all-budgets",
+            "--nworld", str(args.nworld), "--out", str(out / name)] + (["--device", args.device] if args.device else [])  # fmt: skip
+
+  gpus = gpu_slots(args.gpus)
+  if len(gpus) > 1:
+    spread(variants, argv_of, out, gpus)
   rows = []
   for name, opts in variants.items():
-    common = ["--seeds", *map(str, args.seeds), "--budgets", *(f"{b:g}" for b in args.budgets), "--all-budgets",
-              "--nworld", str(args.nworld), "--out", str(out / name)] + (["--device", args.device] if args.device else [])  # fmt: skip
-    time_to_walk.main(common + opts)
+    time_to_walk.main(argv_of(name) + opts)  # after spread(): only tables the rows measured
     table = json.loads((out / name / "time_to_walk.json").read_text())
     for seed in args.seeds:
       for budget in sorted(args.budgets):

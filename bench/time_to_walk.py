@@ -13,6 +13,10 @@ training time, its warm-up (compilation, apart from the budget), its start-up (p
 minus training), the suite's figures and the stability figures, and `seeds`: per seed its
 `smallest_budget_s` (null when no measured budget walked). OUT/time_to_walk.png: the targets met
 against the budget, one line per seed; OUT/curves.png: the training curves of the measured runs.
+
+--gpus N (or all) measures the seeds side by side, one seed per GPU at a time: each seed is its own
+process of this script (OUT/parts/seedS, its log in OUT/logs/seedS.log) that walks its budgets as
+above, merged into the table as it ends. A failed seed is reported at the end; the others go on.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-from common import environment_facts, write_json  # noqa: E402
+from common import environment_facts, fan_out, gpu_slots, last_line, remove_part, write_json  # noqa: E402
 from train_eval import suite_config as train_eval_suite_config  # noqa: E402
 from train_eval import summarize_run  # noqa: E402
 
@@ -51,6 +55,7 @@ def parse(argv: list[str] | None):
   p.add_argument("--keep-checkpoints", action="store_true", help="keep every run's model.pt (else only the rows)")
   p.add_argument("--out", default="bench/results/time_to_walk")
   p.add_argument("--device", default=None)
+  p.add_argument("--gpus", default="1", help="GPUs to spread the seeds over, one seed each at a time: N or all")
   args, train_args = p.parse_known_args(argv)
   if not args.seeds or not args.budgets or min(args.budgets) <= 0 or args.nworld < 1:
     p.error("--seeds and --budgets need values, budgets > 0, --nworld >= 1")
@@ -215,44 +220,118 @@ def suite_config(args):
   return train_eval_suite_config(args.suite_trials, args.protocol_trials, args.suite_duration_s)
 
 
-def main(argv: list[str] | None = None) -> int:
+def header_of(args, train_args: list[str]) -> dict:
   import dataclasses
 
+  return {**environment_facts(), "task": args.task, "nworld": args.nworld, "train_args": train_args,
+          "suite": dataclasses.asdict(suite_config(args))}  # fmt: skip
+
+
+def to_measure(table: dict, seed: int, budgets: list[float], all_budgets: bool) -> list[float]:
+  """The budgets of `seed` that a run of this script would still measure: from the smallest up,
+  those not in the table, up to the first that walked (every one with all_budgets)."""
+  todo = []
+  for budget in sorted(budgets):
+    row = table["rows"].get(key(seed, budget))
+    if row is None:
+      todo.append(budget)
+    elif row["walks"] and not all_budgets:
+      break
+  return todo
+
+
+def seed_parts(args, train_args: list[str], out: pathlib.Path) -> dict[str, list[str]]:
+  """For --gpus: each seed with budgets still to measure as a job (name seedS -> argv), this script
+  on that seed alone into OUT/parts/seedS, which starts from the seed's rows of OUT's table (so it
+  stops where a serial run would). Validates and writes OUT's table first."""
+  path = out / "time_to_walk.json"
+  table = load(path, header_of(args, train_args))
+  write_json(path, table)
+  jobs = {}
+  for seed in args.seeds:
+    if not to_measure(table, seed, args.budgets, args.all_budgets):
+      continue
+    part = out / "parts" / f"seed{seed}"
+    shutil.rmtree(part, ignore_errors=True)
+    part.mkdir(parents=True)
+    mine = {k: r for k, r in table["rows"].items() if r["seed"] == seed}
+    write_json(part / "time_to_walk.json", {**table, "rows": mine, "seeds": smallest_budgets({"rows": mine}, [seed])})
+    jobs[f"seed{seed}"] = [
+      sys.executable, str(pathlib.Path(__file__).resolve()), "--task", args.task, "--seeds", str(seed),
+      "--budgets", *(repr(b) for b in args.budgets), "--nworld", str(args.nworld),
+      "--suite-trials", str(args.suite_trials), "--protocol-trials", str(args.protocol_trials),
+      "--suite-duration-s", repr(args.suite_duration_s), "--out", str(part), "--gpus", "1",
+    ] + (["--all-budgets"] if args.all_budgets else []) + (["--keep-checkpoints"] if args.keep_checkpoints else []) \
+      + (["--device", args.device] if args.device else []) + train_args  # fmt: skip
+  return jobs
+
+
+def merge_part(args, out: pathlib.Path, name: str, rc: int, failed: list[str], log: pathlib.Path) -> None:
+  """A --gpus job's end: its rows into OUT's table (measured rows also when it failed later), its
+  run folders into OUT/runs, the figures redrawn; a failure goes to `failed` with its last line."""
+  part, path = out / "parts" / name, out / "time_to_walk.json"
+  table = json.loads(path.read_text())
+  if (part / "time_to_walk.json").is_file():
+    table["rows"].update(json.loads((part / "time_to_walk.json").read_text())["rows"])
+  for run in sorted((part / "runs").glob("*")):
+    shutil.rmtree(out / "runs" / run.name, ignore_errors=True)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    shutil.move(str(run), str(out / "runs" / run.name))
+  table["seeds"] = smallest_budgets(table, args.seeds)
+  write_json(path, table)
+  plot(table, out / "time_to_walk.png")
+  plot_curves(table, out / "curves.png")
+  if rc == 0:
+    remove_part(part)
+    print(f"time_to_walk: {name} done on its GPU", flush=True)
+  else:
+    failed.append(f"{name} (exit {rc}: {last_line(log)})")
+
+
+def main(argv: list[str] | None = None) -> int:
   args, train_args = parse(argv)
   out = pathlib.Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
   runs = out / "runs"
-  header = {**environment_facts(), "task": args.task, "nworld": args.nworld, "train_args": train_args,
-            "suite": dataclasses.asdict(suite_config(args))}  # fmt: skip
+  header = header_of(args, train_args)
   path = out / "time_to_walk.json"
   if args.plot_only:
     table = json.loads(path.read_text())
     plot(table, out / "time_to_walk.png")
     plot_curves(table, out / "curves.png")
     return 0
+  gpus = gpu_slots(args.gpus)
+  if len(gpus) > 1:
+    jobs, failed = seed_parts(args, train_args, out), []
+    if len(jobs) > 1:
+      print(f"time_to_walk: seeds {', '.join(jobs)} over GPUs {','.join(gpus)}", flush=True)
+      logs = out / "logs"
+      fan_out(jobs, gpus, logs, lambda name, rc: merge_part(args, out, name, rc, failed, logs / f"{name}.log"))
+      if failed:
+        raise SystemExit(f"time_to_walk: {len(failed)} seed(s) failed, the rest is in the table: " + "; ".join(failed))
+    for name in jobs if len(jobs) == 1 else ():  # one seed left: measured here, as without --gpus
+      remove_part(out / "parts" / name)
   table = load(path, header)
   table.update(date=header["date"])
   for seed in args.seeds:
-    for budget in sorted(args.budgets):
+    for budget in to_measure(table, seed, args.budgets, args.all_budgets):
       k = key(seed, budget)
-      row = table["rows"].get(k)
-      if row is None:
-        row = measure(args, train_args, seed, budget, runs)
-        table["rows"][k] = row
-        table["seeds"] = smallest_budgets(table, args.seeds)
-        write_json(path, table)
-        plot(table, out / "time_to_walk.png")
-        plot_curves(table, out / "curves.png")
-        if not args.keep_checkpoints:
-          for name in ("model.pt", "state.pt"):  # the policy, and the worlds kept for an exact resume
-            (runs / k / name).unlink(missing_ok=True)
-        s = row["stability"]
-        print(
-          f"seed {seed} budget {budget:g} s: walks={row['walks']} targets {row['targets_met']}/{targets_total(row)} | "
-          f"train {row['training_wall_s']:.0f} s, warm-up {row['warmup_s']:.0f} s, start-up {row['startup_s']:.0f} s | "
-          f"{row['env_steps_per_s_mean']:.0f} env-steps/s | max drop {s['max_drop_after_reached']} kl {s['approx_kl_median']:.4f}",
-          flush=True,
-        )
+      row = measure(args, train_args, seed, budget, runs)
+      table["rows"][k] = row
+      table["seeds"] = smallest_budgets(table, args.seeds)
+      write_json(path, table)
+      plot(table, out / "time_to_walk.png")
+      plot_curves(table, out / "curves.png")
+      if not args.keep_checkpoints:
+        for name in ("model.pt", "state.pt"):  # the policy, and the worlds kept for an exact resume
+          (runs / k / name).unlink(missing_ok=True)
+      s = row["stability"]
+      print(
+        f"seed {seed} budget {budget:g} s: walks={row['walks']} targets {row['targets_met']}/{targets_total(row)} | "
+        f"train {row['training_wall_s']:.0f} s, warm-up {row['warmup_s']:.0f} s, start-up {row['startup_s']:.0f} s | "
+        f"{row['env_steps_per_s_mean']:.0f} env-steps/s | max drop {s['max_drop_after_reached']} kl {s['approx_kl_median']:.4f}",
+        flush=True,
+      )
       if row["walks"] and not args.all_budgets:
         break
   table["seeds"] = smallest_budgets(table, args.seeds)

@@ -794,3 +794,185 @@ def test_cold_start_on_given_caches_runs_on_a_copy_and_leaves_them(tmp_path, mon
   for bad in (["--caches", str(tmp_path / "bare")], ["--caches", str(given), "--prebuilt"]):
     with pytest.raises(SystemExit):
       cold_start.parse(bad)
+
+
+def test_fan_out_runs_one_job_per_gpu_at_a_time_and_reports_each_end(tmp_path):
+  common = _bench_module("common")
+  script = (
+    "import os, sys, time; f = open(sys.argv[1], 'w'); f.write(os.environ['CUDA_VISIBLE_DEVICES'] + ' ' + "
+    "repr(time.time())); f.flush(); time.sleep(float(sys.argv[3])); f.write(' ' + repr(time.time())); "
+    "print('last words'); sys.exit(int(sys.argv[2]))"
+  )
+  jobs = {f"j{i}": [sys.executable, "-c", script, str(tmp_path / f"j{i}.txt"), "3" if i == 2 else "0", "0.3"]
+          for i in range(5)}  # fmt: skip
+  done = []
+  codes = common.fan_out(jobs, ["7", "9"], tmp_path / "logs", lambda n, rc: done.append((n, rc)), poll_s=0.02)
+  assert codes == {"j0": 0, "j1": 0, "j2": 3, "j3": 0, "j4": 0} and sorted(done) == sorted(codes.items())
+  spans = {}
+  for name in jobs:
+    gpu, start, end = (tmp_path / f"{name}.txt").read_text().split()
+    spans[name] = (gpu, float(start), float(end))
+  assert {g for g, _, _ in spans.values()} == {"7", "9"}
+  for a in spans.values():  # never two jobs on one GPU, nor more jobs than GPUs, at once
+    assert sum(1 for b in spans.values() if b[1] <= a[1] < b[2]) <= 2
+    assert all(not (b[1] < a[1] < b[2]) for b in spans.values() if b is not a and b[0] == a[0])
+  first = sorted(spans, key=lambda n: spans[n][1])
+  assert set(first[:2]) == {"j0", "j1"} and first[-1] == "j4"  # in the order given
+  assert common.last_line(tmp_path / "logs" / "j2.log") == "last words"
+
+  def stop(name, rc):  # a sweep that fails while merging a row: the job still running does not outlive it
+    raise RuntimeError("merge failed")
+
+  slow = {"quick": [sys.executable, "-c", script, str(tmp_path / "q.txt"), "0", "0"],
+          "slow": [sys.executable, "-c", script, str(tmp_path / "s.txt"), "0", "60"]}  # fmt: skip
+  with pytest.raises(RuntimeError, match="merge failed"):
+    common.fan_out(slow, ["0", "1"], tmp_path / "logs", stop, poll_s=0.02)
+  assert len((tmp_path / "s.txt").read_text().split()) == 2  # started, never finished
+
+
+def test_gpu_slots_read_the_visible_devices(monkeypatch):
+  common = _bench_module("common")
+  monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "2,5")
+  assert (
+    common.gpu_slots("all") == ["2", "5"] and common.gpu_slots("1") == ["2"] and common.gpu_slots("2") == ["2", "5"]
+  )
+  with pytest.raises(SystemExit, match="--gpus 3: only 2 GPU"):
+    common.gpu_slots("3")
+  with pytest.raises(SystemExit, match="--gpus: expected"):
+    common.gpu_slots("0")
+
+
+def _in_process_fan_out(main, fail=()):
+  """fan_out's stand-in for a sweep's --gpus: each job (the bench script on one part, on one GPU) runs
+  here through `main`, one after the other; a job named in `fail` exits 1 with a last log line."""
+  started = []
+
+  def fake(jobs, gpus, logs, on_done=None, poll_s=0.5):
+    logs.mkdir(parents=True, exist_ok=True)
+    assert len(gpus) > 1
+    for name, argv in jobs.items():
+      started.append((name, argv))
+      assert argv[0] == sys.executable and argv[argv.index("--gpus") + 1] == "1"
+      if name in fail:
+        (logs / f"{name}.log").write_text("Traceback\nRuntimeError: CUDA error: out of memory\n")
+        rc = 1
+      else:
+        rc = main(argv[2:])
+      on_done(name, rc)
+
+  return fake, started
+
+
+def test_ablation_spreads_its_runs_over_the_gpus_and_merges_each(tmp_path, monkeypatch):
+  ab = _bench_module("ablation")
+  monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "0,1")
+  calls = []
+
+  def fake_measure(args, train_args, feature, seed, runs):
+    calls.append((feature, seed, tuple(train_args)))
+    (runs / ab.row_key(feature, seed)).mkdir(parents=True)
+    (runs / ab.row_key(feature, seed) / "model.pt").write_bytes(b"policy")
+    ret = {"baseline": 100.0, "privileged_critic": 200.0}[feature] + seed
+    return {"feature": feature, "seed": seed, "episode_return": ret, "track_lin": ret / 1000, "falls": 0.1,
+            "medium_falls": 0.0, "walks": True, "iterations": 3, "late_ramp": [0.2, 0.7],
+            "curve": {"progress": [0.0, 1.0], "track_lin": [0.0, ret / 1000]}}  # fmt: skip
+
+  monkeypatch.setattr(ab, "measure", fake_measure)
+  fake, started = _in_process_fan_out(ab.main, fail={"privileged_critic_seed1"})
+  monkeypatch.setattr(ab, "fan_out", fake)
+  argv = ["--features", "baseline", "privileged_critic", "--seeds", "0", "1", "--budget-s", "30", "--out",
+          str(tmp_path), "--device", "cpu", "--gpus", "all", "--ppo.lr", "1e-3"]  # fmt: skip
+  with pytest.raises(SystemExit, match=r"1 run\(s\) failed.*privileged_critic_seed1 \(exit 1: RuntimeError: CUDA"):
+    ab.main(argv)
+  names = ["baseline_seed0", "privileged_critic_seed0", "baseline_seed1", "privileged_critic_seed1"]
+  assert [n for n, _ in started] == names  # seed by seed
+  job = dict(started)["baseline_seed1"]  # each job: one case, the study's settings, the user's train options
+  assert job[job.index("--features") + 1 : job.index("--features") + 4] == ["baseline", "--seeds", "1"]
+  assert float(job[job.index("--budget-s") + 1]) == 30.0 and job[-2:] == ["--ppo.lr", "1e-3"]
+  assert calls == [
+    (f, s, ("--ppo.lr", "1e-3")) for f, s in [("baseline", 0), ("privileged_critic", 0), ("baseline", 1)]
+  ]
+  table = json.loads((tmp_path / "ablation.json").read_text())
+  assert sorted(table["rows"]) == sorted(names[:3]) and table["train_args"] == ["--ppo.lr", "1e-3"]
+  assert table["features"]["privileged_critic"]["episode_return"]["mean"] == 200.0
+  for k in names[:3]:  # each run's folder is where a serial study leaves it, its checkpoint dropped
+    assert (tmp_path / "runs" / k).is_dir() and not (tmp_path / "runs" / k / "model.pt").exists()
+    assert not (tmp_path / "parts" / k).exists()
+  calls.clear()  # again: only the failed case is left, run here (one case needs no spreading)
+  started.clear()
+  assert ab.main(argv) == 0 and calls == [("privileged_critic", 1, ("--ppo.lr", "1e-3"))] and started == []
+  assert not (tmp_path / "parts").exists()
+
+
+def test_time_to_walk_spreads_its_seeds_over_the_gpus(tmp_path, monkeypatch):
+  ttw = _bench_module("time_to_walk")
+  monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "3,4,5")
+  calls = []
+
+  def fake_measure(args, train_args, seed, budget, runs):  # seed s walks from 30 (s + 1) s of training
+    calls.append((seed, budget))
+    (runs / ttw.key(seed, budget)).mkdir(parents=True)
+    walks = budget >= 30 * (seed + 1)
+    return {"seed": seed, "budget_s": budget, "walks": walks, "targets_met": 4 if walks else 2,
+            "training_wall_s": budget, "warmup_s": 1.0, "startup_s": 5.0, "env_steps_per_s_mean": 1.0,
+            "stability": {"max_drop_after_reached": None, "approx_kl_median": 0.01},
+            "cases": [{"name": c.name, "v_xy_error": 0.02, "yaw_rate_error": 0.1} for c in ttw.suite.GRID],
+            "curve": {k: [0.0, 1.0] for k in ttw.CURVE_KEYS}}  # fmt: skip
+
+  monkeypatch.setattr(ttw, "measure", fake_measure)
+  fake, started = _in_process_fan_out(ttw.main)
+  monkeypatch.setattr(ttw, "fan_out", fake)
+  base = ["--budgets", "90", "30", "60", "--out", str(tmp_path), "--device", "cpu"]
+  assert ttw.main(["--seeds", "1", "--budgets", "30", "--out", str(tmp_path), "--device", "cpu"]) == 0  # a row before
+  calls.clear()
+  assert ttw.main(["--seeds", "0", "1", "2", "--gpus", "all", *base]) == 0
+  assert [n for n, _ in started] == ["seed0", "seed1", "seed2"]
+  assert calls == [(0, 30), (1, 60), (2, 30), (2, 60), (2, 90)]  # seed 1's part resumed from its row
+  table = json.loads((tmp_path / "time_to_walk.json").read_text())
+  assert table["seeds"] == [
+    {"seed": 0, "smallest_budget_s": 30, "measured_budgets_s": [30]},
+    {"seed": 1, "smallest_budget_s": 60, "measured_budgets_s": [30, 60]},
+    {"seed": 2, "smallest_budget_s": 90, "measured_budgets_s": [30, 60, 90]},
+  ]
+  assert (tmp_path / "runs" / "seed2_budget90").is_dir() and not (tmp_path / "parts").exists()
+  assert (tmp_path / "time_to_walk.png").is_file()
+  calls.clear()
+  started.clear()  # everything measured: nothing is spread nor measured again
+  assert ttw.main(["--seeds", "0", "1", "2", "--gpus", "all", *base]) == 0 and calls == [] and started == []
+  assert ttw.main(["--seeds", "0", "1", "2", "3", "--gpus", "all", *base]) == 0  # one seed left: no spreading
+  assert calls == [(3, 30), (3, 60), (3, 90)] and started == [] and not (tmp_path / "parts" / "seed3").exists()
+
+
+def test_levers_spread_every_variant_and_seed_over_the_gpus(tmp_path, monkeypatch):
+  levers = _bench_module("levers")
+  ttw = levers.time_to_walk
+  monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "0,1,2,3")
+  seen = []
+
+  def fake_measure(args, train_args, seed, budget, runs):
+    seen.append((tuple(train_args), seed))
+    (runs / ttw.key(seed, budget)).mkdir(parents=True)
+    cases = [
+      {"name": c.name, "v_xy_error": 0.04, "yaw_rate_error": 0.3 if not train_args else 0.15} for c in ttw.suite.GRID
+    ]
+    return {"seed": seed, "budget_s": budget, "walks": False, "targets_met": 3, "iterations": 500,
+            "env_steps_per_s_mean": 5.7e5, "training_wall_s": budget, "warmup_s": 1.0, "startup_s": 5.0,
+            "stability": {"first_reached_s": 60.0, "max_drop_after_reached": 0.01, "approx_kl_median": 0.01},
+            "cases": cases, "curve": {k: [0.0, 1.0] for k in ttw.CURVE_KEYS}}  # fmt: skip
+
+  monkeypatch.setattr(ttw, "measure", fake_measure)
+  fake, started = _in_process_fan_out(ttw.main)
+  monkeypatch.setattr(levers, "fan_out", fake)
+  argv = ["--variant", "base=", "--variant", "turns=--velocity.single-axis-fraction 0.3", "--seeds", "0", "1",
+          "--budgets", "90", "--device", "cpu", "--gpus", "all", "--out", str(tmp_path)]  # fmt: skip
+  assert levers.main(argv) == 0
+  assert [n for n, _ in started] == ["base_seed0", "base_seed1", "turns_seed0", "turns_seed1"]
+  assert sorted(seen) == sorted([((), 0), ((), 1), (("--velocity.single-axis-fraction", "0.3"), 0),
+                                 (("--velocity.single-axis-fraction", "0.3"), 1)])  # fmt: skip
+  result = json.loads((tmp_path / "levers.json").read_text())
+  assert [(r["variant"], r["seed"], r["worst_yaw_rate_error"]) for r in result["rows"]] == [
+    ("base", 0, 0.3), ("base", 1, 0.3), ("turns", 0, 0.15), ("turns", 1, 0.15)
+  ]  # fmt: skip
+  assert (tmp_path / "turns" / "runs" / "seed1_budget90").is_dir() and not (
+    tmp_path / "turns" / "parts" / "seed1"
+  ).exists()
