@@ -34,11 +34,16 @@
 # bench at VARIANT_NWORLD on the working tree, then on an
 # older commit's library (OLD_PACK, default /tmp/stage/old.tgz, made by bench/stage_old_tree.sh and
 # laid out by bench/old_site.sh), same flags, same machine: OUT/throughput_new.json, throughput_old.json.
+# GPUS (default all): the ttw, levers, ttwrough and ablation phases spread their fresh training
+# processes over that many of the host's GPUs, one each at a time (their --gpus); on one GPU they
+# run one after another. Solo-12 over 3 seeds side by side: ttw with TTW_ARGS="--task solo12-flat"
+# and TTW_BUDGETS=240.
 set -uo pipefail
 out=${1:?output folder}
 shift
 phases=${*:-tests throughput compile eager foreach bf16 update peer train}
 mkdir -p "$out"
+gpus=${GPUS:-all}
 : "${MJSITE:=/tmp/mjsite}" "${MJBACK:=/tmp/mjback}" "${TRAIN_S:=240}" "${STEPS:=100}"
 step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
 for phase in $phases; do  # every name checked before anything runs
@@ -79,14 +84,14 @@ run_phase() {
       python3 bench/train_eval.py --nworld 4096 --max-time-s "$TRAIN_S" ${TRAIN_ARGS:-} --out "$out/train" > "$out/train.txt" 2>&1 ;;
     ttw)  # time to walk: fresh training processes per (seed, budget), the suite on each
       python3 bench/time_to_walk.py --seeds ${TTW_SEEDS:-0 1 2} --budgets ${TTW_BUDGETS:-30 60 90 120 180 240} ${TTW_ARGS:-} \
-        --out "$out/ttw" >> "$out/ttw.txt" 2>&1 ;;
+        --gpus "$gpus" --out "$out/ttw" >> "$out/ttw.txt" 2>&1 ;;
     walking)  # the physics limit on a walking policy's states, beside the other stages
       python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline ${THROUGHPUT_ARGS:-} \
         --checkpoint "${WALK_CKPT:-$out/ttw/runs/seed0_budget240/model.pt}" --out "$out/throughput_walking.json" > "$out/throughput_walking.txt" 2>&1 ;;
     soak)  # one long run: device memory and host RSS every minute, throughput per minute
       python3 bench/soak.py --minutes "${SOAK_MIN:-25}" --nworld 4096 --out "$out/soak" > "$out/soak.txt" 2>&1 ;;
     levers)  # time to walk under the baseline and four levers, side by side
-      python3 bench/levers.py --budgets ${LEVER_BUDGETS:-120} --seeds ${LEVER_SEEDS:-0} --out "$out/levers" \
+      python3 bench/levers.py --budgets ${LEVER_BUDGETS:-120} --seeds ${LEVER_SEEDS:-0} --gpus "$gpus" --out "$out/levers" \
         --variant base= --variant "turns=--velocity.single-axis-fraction 0.3" --variant "noimu=--robot.no-imu" \
         --variant "kl02=--ppo.desired-kl 0.02" --variant "sym=--ppo.symmetry-coef 1.0" >> "$out/levers.txt" 2>&1 ;;
     solo)  # Solo-12 (solo12-flat): train under a wall-time budget, then the suite
@@ -102,10 +107,10 @@ run_phase() {
         ${BOX_ARGS:-} --out "$out/g1_box" > "$out/g1_box.txt" 2>&1 ;;
     ttwrough)  # time to walk on rough terrain: fresh g1-rough processes per budget, the terrain suite on each
       python3 bench/time_to_walk.py --task g1-rough --seeds ${RTTW_SEEDS:-0} --budgets ${RTTW_BUDGETS:-150 300 600} \
-        --out "$out/ttw_rough" >> "$out/ttw_rough.txt" 2>&1 ;;
+        --gpus "$gpus" --out "$out/ttw_rough" >> "$out/ttw_rough.txt" 2>&1 ;;
     ablation)  # the paper's six learning features, each alone against the baseline (Sec. IV-E, V)
-      python3 bench/ablation.py --seeds ${ABLATION_SEEDS:-0} --budget-s "${ABLATION_S:-600}" --out "$out/ablation" \
-        >> "$out/ablation.txt" 2>&1 ;;
+      python3 bench/ablation.py --seeds ${ABLATION_SEEDS:-0} --budget-s "${ABLATION_S:-600}" --gpus "$gpus" \
+        --out "$out/ablation" >> "$out/ablation.txt" 2>&1 ;;
     roughcost)  # rough terrain's cost beside flat ground in one call, and the terrain's regeneration
       for task in g1-rough g1-flat; do
         python3 -m catwarp.cli bench throughput --task "$task" --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline \
