@@ -38,6 +38,9 @@
 # processes over that many of the host's GPUs, one each at a time (their --gpus); on one GPU they
 # run one after another. Solo-12 over 3 seeds side by side: ttw with TTW_ARGS="--task solo12-flat"
 # and TTW_BUDGETS=240.
+# Lanes: phases separated by " / " run as lanes side by side, lane i on the i-th visible GPU
+# (CUDA_VISIBLE_DEVICES's entries, else every card nvidia-smi lists), each lane's phases one after
+# another, e.g. `gpu_evidence.sh OUT rough / solo / roughcost tests`: a lane's sweeps stay on its card.
 set -uo pipefail
 out=${1:?output folder}
 shift
@@ -46,14 +49,15 @@ mkdir -p "$out"
 gpus=${GPUS:-all}
 : "${MJSITE:=/tmp/mjsite}" "${MJBACK:=/tmp/mjback}" "${TRAIN_S:=240}" "${STEPS:=100}"
 step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
+first_card() { local v=${CUDA_VISIBLE_DEVICES:-0}; echo "${v%%,*}"; }  # the tests phase's one card
 for phase in $phases; do  # every name checked before anything runs
-  case $phase in tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|startup|solo|rough|ttwrough|roughcost|box|ablation|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
+  case $phase in /|tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|startup|solo|rough|ttwrough|roughcost|box|ablation|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
 done
 run_phase() {
   case $1 in
     tests)  # the captured update and rollout against the eager ones, capturable Adam against stock Adam, terrain
       # regeneration and domain randomisation under a CUDA graph (the CUDA cases of these files; the CPU ones run too)
-      CATWARP_REQUIRE_CUDA=1 CUDA_VISIBLE_DEVICES=0 python3 -m pytest -q -rfs -p no:cacheprovider tests/test_cuda_graphs.py tests/test_ppo.py \
+      CATWARP_REQUIRE_CUDA=1 CUDA_VISIBLE_DEVICES=$(first_card) python3 -m pytest -q -rfs -p no:cacheprovider tests/test_cuda_graphs.py tests/test_ppo.py \
         tests/test_randomize.py tests/test_terrain.py > "$out/gpu_tests.txt" 2>&1 ;;
     throughput)
       python3 -m catwarp.cli bench throughput --nworld ${NWORLD:-4096 8192 1024 16384} --steps "$STEPS" ${THROUGHPUT_ARGS:-} \
@@ -132,13 +136,39 @@ run_phase() {
         --out "$out/startup" > "$out/startup.txt" 2>&1 ;;
   esac
 }
-failed=()
-for phase in $phases; do
-  step "$phase"
-  run_phase "$phase"
-  rc=$?
-  step "$phase rc=$rc"
-  [ "$rc" -eq 0 ] || failed+=("$phase")
-done
-step "done: $phases; failed: ${failed[*]:-none}"
-[ ${#failed[@]} -eq 0 ]
+run_lane() {  # the phases given, one after another; the failed ones appended to $out/failed.txt
+  local phase rc tag=${lane_tag:-}
+  for phase in "$@"; do
+    step "$phase$tag"
+    run_phase "$phase"
+    rc=$?
+    step "$phase rc=$rc$tag"
+    [ "$rc" -eq 0 ] || echo "$phase" >> "$out/failed.txt"
+  done
+}
+rm -f "$out/failed.txt"
+if [[ " $phases " == *" / "* ]]; then
+  if [ -n "${CUDA_VISIBLE_DEVICES:-}" ]; then
+    IFS=, read -r -a cards <<< "$CUDA_VISIBLE_DEVICES"
+  else
+    mapfile -t cards < <(nvidia-smi --query-gpu=index --format=csv,noheader 2>/dev/null)
+  fi
+  IFS=/ read -r -a lanes <<< "$phases"
+  if [ ${#lanes[@]} -gt ${#cards[@]} ]; then
+    echo "gpu_evidence: ${#lanes[@]} lanes but ${#cards[@]} GPU(s) visible (${cards[*]:-none})" >&2
+    exit 2
+  fi
+  pids=()
+  for i in "${!lanes[@]}"; do
+    # shellcheck disable=SC2086  # a lane's phases are words
+    (export CUDA_VISIBLE_DEVICES=${cards[$i]// /}; lane_tag=" [lane $i, GPU ${cards[$i]// /}]"; run_lane ${lanes[$i]}) &
+    pids+=($!)
+  done
+  wait "${pids[@]}"
+else
+  # shellcheck disable=SC2086
+  run_lane $phases
+fi
+failed=$(paste -sd' ' "$out/failed.txt" 2>/dev/null)
+step "done: $phases; failed: ${failed:-none}"
+[ -z "$failed" ]

@@ -976,3 +976,37 @@ def test_levers_spread_every_variant_and_seed_over_the_gpus(tmp_path, monkeypatc
   assert (tmp_path / "turns" / "runs" / "seed1_budget90").is_dir() and not (
     tmp_path / "turns" / "parts" / "seed1"
   ).exists()
+
+
+def test_gpu_evidence_runs_lanes_side_by_side_one_gpu_each(tmp_path):
+  """bench/gpu_evidence.sh OUT solo train / tests: two lanes at once, lane i on the i-th visible card,
+  each lane's phases in order; a failed phase is named in the last step and the exit code."""
+  root = pathlib.Path(__file__).parents[1]
+  stub = tmp_path / "bin" / "python3"  # logs its card, its first arguments, and when it ran
+  stub.parent.mkdir()
+  stub.write_text('#!/bin/sh\nt0=$(date +%s.%N); sleep 0.5\n'
+                  'echo "$CUDA_VISIBLE_DEVICES $t0 $(date +%s.%N) $1 $2 $3 $4" >> "$ARGV_LOG"\n'
+                  'case "$*" in *solo12-flat*) [ -n "$FAIL_SOLO" ] && exit 3;; esac; exit 0\n')  # fmt: skip
+  stub.chmod(0o755)
+  env = {**__import__("os").environ, "PATH": f"{stub.parent}:/usr/bin:/bin", "ARGV_LOG": str(tmp_path / "argv"),
+         "CUDA_VISIBLE_DEVICES": "4,6", "FAIL_SOLO": ""}  # fmt: skip
+  out = tmp_path / "out"
+  run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(out), "solo", "train", "/", "tests"], cwd=root,
+                       capture_output=True, text=True, env=env)  # fmt: skip
+  assert run.returncode == 0, run.stderr
+  rows = [line.split() for line in (tmp_path / "argv").read_text().splitlines()]
+  by = {("solo" if "solo12-flat" in r else "tests" if "pytest" in r else "train"): r for r in rows}
+  assert (by["solo"][0], by["train"][0], by["tests"][0]) == ("4", "4", "6")
+  assert float(by["solo"][2]) <= float(by["train"][1])  # one lane: in order
+  assert float(by["tests"][1]) < float(by["solo"][2])  # two lanes: at once
+  steps = (out / "steps.txt").read_text()
+  assert "solo rc=0 [lane 0, GPU 4]" in steps and "tests rc=0 [lane 1, GPU 6]" in steps
+  assert steps.strip().endswith("failed: none")
+  (tmp_path / "argv").unlink()
+  run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(out), "solo", "train", "/", "tests"], cwd=root,
+                       capture_output=True, text=True, env={**env, "FAIL_SOLO": "1"})  # fmt: skip
+  assert run.returncode != 0 and (out / "steps.txt").read_text().strip().endswith("failed: solo")
+  assert len((tmp_path / "argv").read_text().splitlines()) == 3  # the lane goes on after a failed phase
+  run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(out), "solo", "/", "train", "/", "tests"], cwd=root,
+                       capture_output=True, text=True, env=env)  # fmt: skip
+  assert run.returncode == 2 and "3 lanes but 2 GPU(s) visible" in run.stderr
