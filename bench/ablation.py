@@ -23,8 +23,8 @@ training tracking term against training progress with the clearance and tilt ram
 
 --gpus N (or all) spreads the runs over the host's GPUs, one run per GPU at a time, each run its
 own process of this script on one case (OUT/parts/CASE, its log in OUT/logs/CASE.log), merged into
-the table as it ends: the study of 10 cases x 5 seeds at 600 s is 8.3 GPU-hours, about an hour on
-8 GPUs. A failed run is reported at the end and the others go on.
+the table as it ends: the study of 10 cases x 5 seeds at 600 s is 50 runs of about 11 minutes,
+16 of them in a 25-minute lease of 8 GPUs. A failed run is reported at the end and the others go on.
 """
 
 from __future__ import annotations
