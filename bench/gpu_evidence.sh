@@ -2,7 +2,7 @@
 # Issue 3's GPU evidence on a machine staged as bench/README.md says (catwarp's site folder on
 # PYTHONPATH, mjlab's in $MJSITE and $MJBACK). Writes everything under OUT; runs the phases named
 # (default: all, in this order), so that a phase can start while the next one's files still travel.
-#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart] [startup] [solo] [rough] [ttwrough] [roughcost] [box] [ablation] [speed]
+#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart] [startup] [solo] [solos] [rough] [ttwrough] [roughcost] [box] [ablation] [speed]
 # NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
 # VARIANT_NWORLD (the compile/eager/foreach/bf16/update phases' sizes, default "4096 8192"), STEPS, TRAIN_S, MJSITE,
 # MJBACK override the defaults; PEER_JSON names the throughput JSON in OUT that the peer phase reuses
@@ -34,10 +34,10 @@
 # bench at VARIANT_NWORLD on the working tree, then on an
 # older commit's library (OLD_PACK, default /tmp/stage/old.tgz, made by bench/stage_old_tree.sh and
 # laid out by bench/old_site.sh), same flags, same machine: OUT/throughput_new.json, throughput_old.json.
-# GPUS (default all): the ttw, levers, ttwrough and ablation phases spread their fresh training
+# GPUS (default all): the ttw, solos, levers, ttwrough and ablation phases spread their fresh training
 # processes over that many of the host's GPUs, one each at a time (their --gpus); on one GPU they
-# run one after another. Solo-12 over 3 seeds side by side: ttw with TTW_ARGS="--task solo12-flat"
-# and TTW_BUDGETS=240.
+# run one after another. solos: Solo-12 over SOLO_SEEDS (default "0 1 2") at SOLO_S seconds each,
+# with the suite (bench/time_to_walk.py --task solo12-flat, spread over GPUS) into OUT/solo12_seeds.
 # Lanes: phases separated by " / " run as lanes side by side, lane i on the i-th visible GPU
 # (CUDA_VISIBLE_DEVICES's entries, else every card nvidia-smi lists), each lane's phases one after
 # another, e.g. `gpu_evidence.sh OUT rough / solo / roughcost tests`: a lane's sweeps stay on its card.
@@ -51,7 +51,7 @@ gpus=${GPUS:-all}
 step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
 first_card() { local v=${CUDA_VISIBLE_DEVICES:-0}; echo "${v%%,*}"; }  # the tests phase's one card
 for phase in $phases; do  # every name checked before anything runs
-  case $phase in /|tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|startup|solo|rough|ttwrough|roughcost|box|ablation|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
+  case $phase in /|tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|startup|solo|solos|rough|ttwrough|roughcost|box|ablation|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
 done
 run_phase() {
   case $1 in
@@ -100,6 +100,9 @@ run_phase() {
         --variant "kl02=--ppo.desired-kl 0.02" --variant "sym=--ppo.symmetry-coef 1.0" >> "$out/levers.txt" 2>&1 ;;
     solo)  # Solo-12 (solo12-flat): train under a wall-time budget, then the suite
       python3 bench/train_eval.py --task solo12-flat --nworld 4096 --max-time-s "${SOLO_S:-240}" --out "$out/solo12" > "$out/solo12.txt" 2>&1 ;;
+    solos)  # Solo-12 over seeds, side by side where there are several GPUs: each seed's suite at SOLO_S
+      python3 bench/time_to_walk.py --task solo12-flat --seeds ${SOLO_SEEDS:-0 1 2} --budgets "${SOLO_S:-240}" \
+        --all-budgets --keep-checkpoints --gpus "$gpus" --out "$out/solo12_seeds" >> "$out/solo12_seeds.txt" 2>&1 ;;
     rough)  # rough terrain: a training run sampled as a soak, then its suite; a checkpoint every 25
       # iterations (lease_poll.sh brings it back as rough.pt), resumed from ROUGH_RESUME when a last lease left one
       local resume=() from=${ROUGH_RESUME:-/tmp/stage/rough.pt}

@@ -5,7 +5,7 @@
 # tests) into /tmp/gout, then packs the compile caches. Start it from /tmp/repo under setsid:
 #   PHASES="rough" ROUGH_S=600 setsid nohup bash bench/lease_job.sh > /tmp/job.log 2>&1 &
 # On several GPUs, " / " in PHASES separates lanes that run side by side, one card each
-# (bench/gpu_evidence.sh), e.g. PHASES="rough / ttw / solo ttwrough / roughcost tests".
+# (bench/gpu_evidence.sh), e.g. PHASES="rough / solos / ttwrough / roughcost tests".
 cd /tmp/repo && export PYTHONPATH=/tmp/site
 # the commit this copy was made from (bench/gpu_caches.sh check wrote it beside the parts): every
 # JSON and checkpoint of the job records it (catwarp/provenance.py)

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # One poll of bench/lease_job.sh: wait SECONDS (default 240), print the phases and the tail of every
 # log, and bring back to $OUT the output folder (gout.tgz, without checkpoints and event files), the
-# rough and Solo-12 checkpoints, the g1-box one (box.pt, to resume next lease) and, once the job is
-# done, the packed compile caches. compiled_here.txt lists the Warp binaries this machine compiled
-# itself: on a prebuilt cache, what `catwarp prebuild` did not cover.
+# rough and Solo-12 checkpoints (solos.tgz: the solos phase's, one per seed), the g1-box one (box.pt,
+# to resume next lease) and, once the job is done, the packed compile caches. compiled_here.txt lists
+# the Warp binaries this machine compiled itself: on a prebuilt cache, what `catwarp prebuild` did
+# not cover.
 sleep "${1:-240}"
 cat /tmp/gout/steps.txt 2>/dev/null
 for f in /tmp/gout/*.txt; do echo "--- $f"; tail -n 3 "$f"; done
@@ -14,5 +15,8 @@ for pair in g1_rough:rough solo12:solo g1_box:box; do
   ckpt=/tmp/gout/${pair%%:*}/run/model.pt
   [ -f "$ckpt" ] && cp "$ckpt" "$OUT/${pair##*:}.pt"
 done
+# the solos phase's checkpoints, one per seed, in one file (a poll brings back 8 files at most)
+ckpts=$(cd /tmp/gout 2>/dev/null && compgen -G "solo12_seeds/runs/*/model.pt")
+[ -n "$ckpts" ] && (cd /tmp/gout && tar -czf "$OUT/solos.tgz" $ckpts)
 grep -q JOBDONE /tmp/gout/steps.txt 2>/dev/null && cp /tmp/kc/kcache.part-* "$OUT/" 2>/dev/null
 ls -la "$OUT"

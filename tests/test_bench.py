@@ -1010,3 +1010,21 @@ def test_gpu_evidence_runs_lanes_side_by_side_one_gpu_each(tmp_path):
   run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(out), "solo", "/", "train", "/", "tests"], cwd=root,
                        capture_output=True, text=True, env=env)  # fmt: skip
   assert run.returncode == 2 and "3 lanes but 2 GPU(s) visible" in run.stderr
+
+
+def test_the_solos_phase_tables_solo12_over_seeds_and_keeps_their_policies(tmp_path):
+  """bench/gpu_evidence.sh solos: time_to_walk.py on solo12-flat, every seed at SOLO_S with its suite,
+  spread over GPUS, checkpoints kept (the sim-to-sim row needs one); python3 is a stub logging argv."""
+  root = pathlib.Path(__file__).parents[1]
+  stub = tmp_path / "bin" / "python3"
+  stub.parent.mkdir()
+  stub.write_text('#!/bin/sh\necho "$@" >> "$ARGV_LOG"\n')
+  stub.chmod(0o755)
+  env = {**__import__("os").environ, "PATH": f"{stub.parent}:/usr/bin:/bin", "ARGV_LOG": str(tmp_path / "argv"),
+         "SOLO_S": "180", "GPUS": "2"}  # fmt: skip
+  run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(tmp_path / "out"), "solos"], cwd=root,
+                       capture_output=True, text=True, env=env)  # fmt: skip
+  assert run.returncode == 0, run.stderr
+  (line,) = (tmp_path / "argv").read_text().splitlines()
+  assert line.startswith("bench/time_to_walk.py --task solo12-flat --seeds 0 1 2 --budgets 180 --all-budgets")
+  assert "--keep-checkpoints" in line and "--gpus 2" in line and line.endswith(f"--out {tmp_path}/out/solo12_seeds")
