@@ -41,7 +41,7 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-from common import environment_facts, fan_out, gpu_slots, last_line, remove_part, write_json  # noqa: E402
+from common import environment_facts, fan_out, gpu_slots, last_line, move_runs, remove_part, write_json  # noqa: E402
 from train_eval import suite_config, summarize_run  # noqa: E402
 
 TASK = "g1-rough"
@@ -266,9 +266,7 @@ def measure_spread(args, train_args, pending, table, path, runs, gpus) -> list[s
       return
     row = json.loads((part / "ablation.json").read_text())["rows"][k]
     table["rows"][k] = row
-    shutil.rmtree(runs / k, ignore_errors=True)
-    runs.mkdir(parents=True, exist_ok=True)
-    shutil.move(str(part / "runs" / k), str(runs / k))
+    move_runs(part, runs)
     remove_part(part)
     write(table, path)
     report(k, row)

@@ -90,6 +90,14 @@ def last_line(log: pathlib.Path) -> str:
   return lines[-1] if lines else ""
 
 
+def move_runs(part: pathlib.Path, runs: pathlib.Path) -> None:
+  """A merged unit's run folders (part/runs/*) into the sweep's runs/, replacing any of one name."""
+  for run in sorted((part / "runs").glob("*")):
+    shutil.rmtree(runs / run.name, ignore_errors=True)
+    runs.mkdir(parents=True, exist_ok=True)
+    shutil.move(str(run), str(runs / run.name))
+
+
 def remove_part(part: pathlib.Path) -> None:
   """A merged unit's folder, and the parts folder once it holds no other."""
   shutil.rmtree(part)

@@ -31,7 +31,7 @@ import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-from common import environment_facts, fan_out, gpu_slots, last_line, remove_part, write_json  # noqa: E402
+from common import environment_facts, fan_out, gpu_slots, last_line, move_runs, remove_part, write_json  # noqa: E402
 from train_eval import suite_config as train_eval_suite_config  # noqa: E402
 from train_eval import summarize_run  # noqa: E402
 
@@ -273,10 +273,7 @@ def merge_part(args, out: pathlib.Path, name: str, rc: int, failed: list[str], l
   table = json.loads(path.read_text())
   if (part / "time_to_walk.json").is_file():
     table["rows"].update(json.loads((part / "time_to_walk.json").read_text())["rows"])
-  for run in sorted((part / "runs").glob("*")):
-    shutil.rmtree(out / "runs" / run.name, ignore_errors=True)
-    (out / "runs").mkdir(parents=True, exist_ok=True)
-    shutil.move(str(run), str(out / "runs" / run.name))
+  move_runs(part, out / "runs")
   table["seeds"] = smallest_budgets(table, args.seeds)
   write_json(path, table)
   plot(table, out / "time_to_walk.png")
@@ -302,15 +299,14 @@ def main(argv: list[str] | None = None) -> int:
     return 0
   gpus = gpu_slots(args.gpus)
   if len(gpus) > 1:
-    jobs, failed = seed_parts(args, train_args, out), []
-    if len(jobs) > 1:
+    jobs, failed, logs = seed_parts(args, train_args, out), [], out / "logs"
+    if len(jobs) == 1:  # one seed left: measured below, as without --gpus
+      remove_part(out / "parts" / next(iter(jobs)))
+    elif jobs:
       print(f"time_to_walk: seeds {', '.join(jobs)} over GPUs {','.join(gpus)}", flush=True)
-      logs = out / "logs"
       fan_out(jobs, gpus, logs, lambda name, rc: merge_part(args, out, name, rc, failed, logs / f"{name}.log"))
       if failed:
         raise SystemExit(f"time_to_walk: {len(failed)} seed(s) failed, the rest is in the table: " + "; ".join(failed))
-    for name in jobs if len(jobs) == 1 else ():  # one seed left: measured here, as without --gpus
-      remove_part(out / "parts" / name)
   table = load(path, header)
   table.update(date=header["date"])
   for seed in args.seeds:
