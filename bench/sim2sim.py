@@ -6,12 +6,15 @@ the feet touched anything (`body_contact_s`), the one contact a collider variant
 
   python bench/sim2sim.py --checkpoint tests/data/g1_flat_walking/model.pt --out bench/results/sim2sim
   python bench/sim2sim.py --checkpoint runs/g1-rough-<stamp> --tile stairs_up:3 --out bench/results/sim2sim_rough
+  python bench/sim2sim.py --checkpoint tests/data/g1_flat_walking/model.pt --task g1-rough --tile perlin:2 --out ...
 
 Exports the checkpoint (catwarp/export.py) into OUT, then runs every case for --seconds: MuJoCo-Warp
 with one world per case (every robot from the keyframe on heading 0, phase 0, as the MuJoCo C player
 starts), MuJoCo C one case after the other. With --tile KIND:LEVEL (a terrain task's policy) every
 case runs from that tile's centre, in MuJoCo-Warp on the nominal robot (no training pushes, no
 randomisation, no actor noise) and in MuJoCo C on the same tiles, falls judged above the ground.
+--task runs the checkpoint's actor on another task where it fits (`catwarp eval --task`): a g1-flat
+policy on g1-rough's tiles.
 Writes OUT/sim2sim.json and prints a markdown table.
 """
 
@@ -40,7 +43,13 @@ VARIANTS = _variants()
 
 
 def warp_rows(
-  checkpoint: str, cases, seconds: float, push_at_s: float, device: str, tile: str | None = None
+  checkpoint: str,
+  cases,
+  seconds: float,
+  push_at_s: float,
+  device: str,
+  tile: str | None = None,
+  task: str | None = None,
 ) -> list[dict]:
   import torch
 
@@ -58,7 +67,7 @@ def warp_rows(
     return dataclasses.replace(cfg, **parts, **nominal)
 
   env, policy = env_and_policy_from_checkpoint(checkpoint, len(cases), device, edit=start_like_the_player,
-                                               episode_length_s=seconds + 5.0)  # fmt: skip
+                                               episode_length_s=seconds + 5.0, task=task)  # fmt: skip
   task = env.task
   commands = np.array([c.command for c in cases], np.float32)
   task.set_commands(env.io, commands)
@@ -131,6 +140,8 @@ def main(argv=None) -> int:
   p.add_argument("--device", default="cpu", help="MuJoCo-Warp's device")
   p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS), help="MuJoCo C's rows")
   p.add_argument("--tile", default=None, help="KIND:LEVEL: run every case from this tile (a terrain task's policy)")
+  p.add_argument("--task", default=None, help="run the policy on this task (its default options) where it fits: "
+                 "a g1-flat policy on g1-rough's tiles, say")  # fmt: skip
   args = p.parse_args(argv)
   import mujoco
   import warp as wp
@@ -140,7 +151,7 @@ def main(argv=None) -> int:
   from catwarp.suite import PUSHES, grid
 
   out = pathlib.Path(args.out)
-  model, side_path = export(args.checkpoint, out)
+  model, side_path = export(args.checkpoint, out, args.task)
   side = Sidecar.load(side_path)
   commands = side.raw["commands"]
   cases = grid(commands["lo"], commands["hi"]) + PUSHES  # the suite's grid over the policy's command range
@@ -152,7 +163,7 @@ def main(argv=None) -> int:
   for name, variant in backends:
     t0 = time.perf_counter()
     if variant is None:
-      rows = warp_rows(args.checkpoint, cases, args.seconds, args.push_at_s, args.device, args.tile)
+      rows = warp_rows(args.checkpoint, cases, args.seconds, args.push_at_s, args.device, args.tile, args.task)
     else:
       rows = mujoco_rows(model, side, variant, cases, args.seconds, args.push_at_s, args.tile)
     results.append({"backend": name, "variant": dataclasses.asdict(variant) if variant else None,
@@ -164,7 +175,8 @@ def main(argv=None) -> int:
   payload = {
     "device": args.device, "date": time.strftime("%Y-%m-%d %H:%M"), "checkpoint": args.checkpoint,
     "versions": {"mujoco": mujoco.__version__, "warp": wp.__version__}, "seconds": args.seconds,
-    "push_at_s": args.push_at_s, "control_period_s": period, "settle_s": 1.0, "tile": args.tile, "results": results,
+    "push_at_s": args.push_at_s, "control_period_s": period, "settle_s": 1.0, "tile": args.tile, "task": side.raw["task"],
+    "trained_on": side.raw["checkpoint"]["task"], "results": results,
   }  # fmt: skip
   write_json(out / "sim2sim.json", payload)
   print(

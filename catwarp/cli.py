@@ -136,6 +136,10 @@ class Export:
   """A checkpoint file (model.pt) or a run folder."""
   out: str | None = None
   """Folder for policy.onnx and policy.json; None: runs/export/<run folder>."""
+  task: str | None = None
+  """Describe this task (with its default options) instead of the checkpoint's, when the policy fits
+  it, as `catwarp eval --task` runs it: a g1-flat policy played on g1-rough's tiles, say. None: the
+  checkpoint's task."""
 
 
 @dataclasses.dataclass
@@ -541,12 +545,14 @@ def run_export(args: Export) -> None:
   from catwarp.export import export
 
   load_checkpoint(args.checkpoint)  # a missing or bad file: one line, before anything is built
+  if args.task is not None and args.task not in TASKS:
+    raise ValueError(f"--task must be one of {', '.join(TASKS)}, got {args.task!r}")
   ckpt = pathlib.Path(args.checkpoint)
   out = (
     pathlib.Path(args.out) if args.out else pathlib.Path("runs/export") / (ckpt if ckpt.is_dir() else ckpt.parent).name
   )
   writable_file(out / "policy.json", "--out")
-  model, side = export(args.checkpoint, out)
+  model, side = export(args.checkpoint, out, args.task)
   print(f"wrote {model} and {side}")
 
 

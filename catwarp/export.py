@@ -80,8 +80,9 @@ def actor_onnx(policy, opset: int = 17):
   return model
 
 
-def sidecar(env, payload: dict, checkpoint: str) -> dict:
-  """The deployment facts of `env`'s task (built from the checkpoint `payload`)."""
+def sidecar(env, payload: dict, checkpoint: str, task_config: dict | None = None) -> dict:
+  """The deployment facts of `env`'s task (built from the checkpoint `payload`; with `task_config`,
+  {section: dict}, another task's, whose default options the env was built with)."""
   import mujoco
 
   import catwarp
@@ -114,7 +115,7 @@ def sidecar(env, payload: dict, checkpoint: str) -> dict:
     "format": SIDECAR_FORMAT,
     "task": task.name,
     "robot": description.name if description is not None else None,
-    "task_config": {name: cfg.get(name, {}) for name in _sections(payload)},
+    "task_config": task_config if task_config is not None else {name: cfg.get(name, {}) for name in _sections(payload)},
     "observation": {
       "size": task.num_obs,
       "blocks": blocks,
@@ -163,6 +164,7 @@ def sidecar(env, payload: dict, checkpoint: str) -> dict:
     "checkpoint": {
       "path": str(checkpoint),
       "iteration": payload.get("iteration"),
+      "task": payload.get("task"),  # the task it was trained on (another than "task" with export's task)
       "provenance": payload.get("provenance"),  # the run's training processes (catwarp/provenance.py)
     },
   }
@@ -174,22 +176,32 @@ def _sections(payload: dict) -> tuple[str, ...]:
   return task_entry(payload["task"]).sections()
 
 
-def export(checkpoint: str, out: str | pathlib.Path) -> tuple[pathlib.Path, pathlib.Path]:
-  """Write OUT/policy.onnx and OUT/policy.json for `checkpoint` (a model.pt or a run folder)."""
+def export(checkpoint: str, out: str | pathlib.Path, task: str | None = None) -> tuple[pathlib.Path, pathlib.Path]:
+  """Write OUT/policy.onnx and OUT/policy.json for `checkpoint` (a model.pt or a run folder). With
+  `task` (another registered task's name), the sidecar describes that task with its default options
+  and the checkpoint's actor, where the actor fits it (evaluate.policy_interface): a g1-flat policy
+  on g1-rough's terrain, say."""
   import onnx
 
-  from catwarp.checkpoints import load_checkpoint
+  from catwarp.checkpoints import config_to_dict, load_checkpoint
   from catwarp.evaluate import env_and_policy_from_checkpoint
+  from catwarp.tasks import task_entry
 
   out = pathlib.Path(out)
   out.mkdir(parents=True, exist_ok=True)
   payload = load_checkpoint(checkpoint)
-  env, policy = env_and_policy_from_checkpoint(checkpoint, 1, "cpu")
+  other = task is not None and task != payload["task"]
+  env, policy = env_and_policy_from_checkpoint(checkpoint, 1, "cpu", task=task if other else None)
+  task_config = None
+  if other:  # the options env_and_policy_from_checkpoint built the other task with: its defaults
+    entry = task_entry(task)
+    defaults = entry.config()
+    task_config = config_to_dict(**{name: getattr(defaults, name) for name in entry.sections()})
   model_path, side_path = out / "policy.onnx", out / "policy.json"
   tmp = out / ".policy.onnx.tmp"
   onnx.save(actor_onnx(policy), str(tmp))
   tmp.replace(model_path)
-  facts = sidecar(env, payload, checkpoint)
+  facts = sidecar(env, payload, checkpoint, task_config)
   facts["onnx"] = {"file": model_path.name, "sha256": _sha256(model_path), "input": "obs", "output": "actions"}
   from catwarp.records import write_json
 

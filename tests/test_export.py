@@ -83,6 +83,29 @@ def test_a_bad_sidecar_or_another_policy_is_refused(exported, tmp_path):
     Sidecar.load(side_path).check_policy(other)
 
 
+def test_export_for_another_task_describes_that_task_with_the_same_actor(exported, tmp_path, capsys):
+  """--task g1-rough: the g1-flat walker's actor, unchanged, with g1-rough's sidecar (its default
+  terrain, which the MuJoCo player builds its tiles from); a task the actor does not fit, or none
+  known, is refused with one line naming --task."""
+  from catwarp.terrain import TerrainConfig
+
+  flat_model, flat_side = exported
+  model, side_path = export(str(WALKING_G1), tmp_path / "rough", task="g1-rough")
+  raw, flat = json.loads(side_path.read_text()), json.loads(flat_side.read_text())
+  assert raw["task"] == "g1-rough" and raw["checkpoint"]["task"] == flat["checkpoint"]["task"] == "g1-flat"
+  assert raw["task_config"]["terrain"] == json.loads(json.dumps(dataclasses.asdict(TerrainConfig())))
+  assert raw["observation"] == flat["observation"] and raw["actions"] == flat["actions"]
+  assert raw["onnx"]["sha256"] == flat["onnx"]["sha256"]  # the same actor, byte for byte
+  player = MujocoPlayer(Sidecar.load(side_path), OnnxPolicy(model))
+  assert player.grid is not None and player.grid.ntile == 70
+  player.set_tile("perlin:1")
+  assert main(["export", "--checkpoint", str(WALKING_G1), "--out", str(tmp_path / "x"), "--task", "h1-flat"]) == 2
+  assert "--task must be one of" in capsys.readouterr().err
+  assert main(["export", "--checkpoint", str(WALKING_G1), "--out", str(tmp_path / "y"), "--task", "solo12-flat"]) == 2
+  assert "--task solo12-flat: a g1-flat policy does not fit it" in capsys.readouterr().err
+  assert not (tmp_path / "x" / "policy.json").exists() and not (tmp_path / "y" / "policy.json").exists()
+
+
 def _same_state(env, player, w=0):
   """Put MuJoCo-Warp world w's state into the player's MjData and clock."""
   d = player.data
