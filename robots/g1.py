@@ -109,7 +109,7 @@ def build_spec(opts: G1Options = G1Options()) -> mujoco.MjSpec:
   spec = mujoco.MjSpec.from_string(robot_spec.urdf_with_free_base(path, PELVIS, MESH_PREFIX))
   spec.compiler.discardvisual = False  # visual meshes carry the shape we fit capsules to
   spec.compiler.fusestatic = True
-  with_meshes = spec.compile()
+  with_meshes = spec.copy().compile()  # a compiled spec deletes geoms 50x slower: strip this one uncompiled
   # the URDF's contact points of each foot: its collision spheres (radius 0.005)
   foot_points: dict[str, list[np.ndarray]] = {}
   for g in range(with_meshes.ngeom):

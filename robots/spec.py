@@ -109,7 +109,9 @@ def fit_capsule(verts: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
 
 
 def strip_geometry(spec: mujoco.MjSpec) -> None:
-  """Delete every geom and mesh (after their points were read): colliders are added back as primitives."""
+  """Delete every geom and mesh (after their points were read from a compiled copy of the spec):
+  colliders are added back as primitives. On a spec that was never compiled this takes ~6 ms for
+  the G1; on a compiled one, 0.4 s."""
   for geom in list(spec.geoms):
     spec.delete(geom)
   for mesh in list(spec.meshes):
@@ -237,8 +239,10 @@ def add_covering_colliders(spec: mujoco.MjSpec, with_visuals: mujoco.MjModel, li
 def keep_package_colliders(spec: mujoco.MjSpec, skip: Iterable[str] = ()) -> None:
   """The `meshes` collider set: the geoms the URDF's `<collision>` elements gave (meshes, which
   MuJoCo collides as their convex hulls, and its primitives), each made a COLLIDER named
-  `{body}_collider_{i}`; those of the bodies in `skip` (the feet: the builder adds their spheres)
-  are deleted. Call it where the primitive set strips the geometry (strip_geometry)."""
+  `{link}_collider_{i}` after the URDF link that holds it (the spec is not compiled yet: a link that
+  fusestatic merges into its parent keeps its name here); those of the bodies in `skip` (the feet:
+  the builder adds their spheres) are deleted. Call it where the primitive set strips the geometry
+  (strip_geometry), on a spec that has not been compiled: deleting from a compiled one is ~50x slower."""
   skip, count = set(skip), {}
   for geom in list(spec.geoms):
     body = geom.parent.name
