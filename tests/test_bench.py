@@ -659,6 +659,39 @@ def test_sim2sim_bench_on_flat_ground_and_on_a_tile(tmp_path):
   assert warp["grid_falls"] == c["grid_falls"] == 10  # an untrained policy: every case falls in both
 
 
+def test_sim2sim_contacts_matches_contact_sets_and_counts_repeated_points():
+  """Two contact lists are the same set when each contact has its own partner of the same geom
+  pair within 2 mm; a point of one pair counted twice is a repeat."""
+  sc = _bench_module("sim2sim_contacts")
+  a = [{"geoms": (0, 5), "pos": [0.0, 0.0, 0.0]}, {"geoms": (0, 6), "pos": [0.1, 0.0, 0.0]}]
+  moved = [{"geoms": (0, 6), "pos": [0.1, 0.0015, 0.0]}, {"geoms": (0, 5), "pos": [0.0, 0.0, 0.001]}]
+  assert sc.same_set(a, moved) and sc.same_set(moved, a)
+  assert not sc.same_set(a, [a[0], {"geoms": (0, 6), "pos": [0.1, 0.003, 0.0]}])  # 3 mm away
+  assert not sc.same_set(a, [a[0], {"geoms": (0, 7), "pos": [0.1, 0.0, 0.0]}])  # another pair
+  twice = [a[0], {"geoms": (0, 5), "pos": [0.0005, 0.0, 0.0]}]
+  assert not sc.same_set(a, twice) and not sc.same_set([a[0], a[0]], twice[:1])
+  assert sc.same_set([a[0], a[0]], twice)  # each matched to its own partner
+  assert sc.repeated(twice) == 1 and sc.repeated(a) == 0 and sc.repeated(twice + [a[1], a[0]]) == 2
+
+
+@pytest.mark.slow
+def test_sim2sim_contacts_where_contacts_agree_the_accelerations_do(tmp_path):
+  """The walker on g1-rough's level-0 tiles for a few steps: every world's row is written, and where
+  MuJoCo C and MuJoCo-Warp find the same contacts their accelerations agree to the solver's
+  tolerance (0.5 rad/s^2 of joint accelerations of tens to hundreds)."""
+  sc = _bench_module("sim2sim_contacts")
+  assert sc.main(["--levels", "0", "--worlds-per-kind", "1", "--steps", "5", "--out", str(tmp_path)]) == 0
+  (level,) = json.loads((tmp_path / "sim2sim_contacts.json").read_text())["levels"]
+  s, rows = level["summary"], level["worlds"]
+  assert level["level"] == 0 and s["worlds"] == len(rows) == 7 and [r["kind"] for r in rows][:2] == ["flat", "perlin"]
+  same = [r for r in rows if r["same_contacts"]]
+  assert same and s["same_contacts"] == len(same)
+  assert all(r["joint_qacc_diff"] < 0.5 and r["base_qacc_diff"] < 0.5 for r in same)
+  assert all("c" in r and "warp" in r for r in rows if not r["same_contacts"])
+  with pytest.raises(SystemExit, match="--levels: 10 is not a level"):
+    sc.main(["--levels", "10", "--worlds-per-kind", "1", "--steps", "1", "--out", str(tmp_path)])
+
+
 def _leaves(obj, prefix=""):
   import dataclasses
 
