@@ -15,7 +15,10 @@ case runs from that tile's centre, in MuJoCo-Warp on the nominal robot (no train
 randomisation, no actor noise) and in MuJoCo C on the same tiles, falls judged above the ground.
 --task runs the checkpoint's actor on another task where it fits (`catwarp eval --task`): a g1-flat
 policy on g1-rough's tiles.
-Writes OUT/sim2sim.json and prints a markdown table.
+Writes OUT/sim2sim.json and prints a markdown table. With several tiles (--tile perlin:1 stairs_up:4
+...), each tile's table goes to OUT/tiles/KIND_LLEVEL.json as it ends, and OUT/sim2sim.json holds
+and prints MuJoCo-Warp against MuJoCo C's first --variants row over the tiles: the falls of each,
+the mean errors, and the cases that fall in one simulator only.
 """
 
 from __future__ import annotations
@@ -131,6 +134,55 @@ def summary(rows, cases) -> dict:
   }  # fmt: skip
 
 
+def run_tile(args, model, side, cases, tile: str | None) -> list[dict]:
+  """Every backend's rows on one tile (None: the task's own ground): [{backend, variant, summary,
+  wall_s, cases}], printed as they come."""
+  backends = [("MuJoCo-Warp", None)] + [
+    (f"MuJoCo C, {VARIANTS[name].label()}", VARIANTS[name]) for name in args.variants
+  ]
+  results = []
+  for name, variant in backends:
+    t0 = time.perf_counter()
+    if variant is None:
+      rows = warp_rows(args.checkpoint, cases, args.seconds, args.push_at_s, args.device, tile, args.task)
+    else:
+      rows = mujoco_rows(model, side, variant, cases, args.seconds, args.push_at_s, tile)
+    results.append({"backend": name, "variant": dataclasses.asdict(variant) if variant else None,
+                    "summary": summary(rows, cases), "wall_s": time.perf_counter() - t0,
+                    "cases": [{"name": c.name, "push": c.push, **r} for c, r in zip(cases, rows)]})  # fmt: skip
+    s = results[-1]["summary"]
+    print(f"{tile or ''} {name}: grid falls {s['grid_falls']}, push falls {s['push_falls']}, v_xy err max {s['max_v_xy_error']:.3f} "
+          f"mean {s['mean_v_xy_error']:.3f}, w_z err max {s['max_w_z_error']:.3f} mean {s['mean_w_z_error']:.3f}", flush=True)  # fmt: skip
+  return results
+
+
+def print_table(results: list[dict], cases) -> None:
+  print(
+    "\n| backend | grid falls | push falls (0.3 / 0.6 / 1.0 m/s) | v_xy error mean / max (m/s) | w_z error mean / max (rad/s) "
+    "| body contact (s, all cases) |"
+  )
+  print("|---|---:|---|---|---|---:|")
+  for r in results:
+    s, pushes = r["summary"], [c for c in r["cases"] if c["push"]]
+    fell = " / ".join("fell" if c["fell"] else "ok" for c in pushes)
+    contact = "-" if s["body_contact_s"] is None else f"{s['body_contact_s']:.2f}"
+    print(f"| {r['backend']} | {s['grid_falls']}/{sum(1 for c in cases if c.grid)} | {fell} | {s['mean_v_xy_error']:.3f} / {s['max_v_xy_error']:.3f} "
+          f"| {s['mean_w_z_error']:.3f} / {s['max_w_z_error']:.3f} | {contact} |")  # fmt: skip
+
+
+def compare(results: list[dict]) -> dict:
+  """MuJoCo-Warp (results[0]) against the first MuJoCo C row (results[1]) on one tile: the falls of
+  each over every case, the mean errors over the grid, and the cases that fall in one only."""
+  warp, c = results[0], results[1]
+  return {
+    "falls_warp": sum(x["fell"] for x in warp["cases"]), "falls_c": sum(x["fell"] for x in c["cases"]),
+    "cases": len(warp["cases"]), "c_backend": c["backend"],
+    "mean_v_xy_error": [warp["summary"]["mean_v_xy_error"], c["summary"]["mean_v_xy_error"]],
+    "mean_w_z_error": [warp["summary"]["mean_w_z_error"], c["summary"]["mean_w_z_error"]],
+    "fall_in_one_only": [a["name"] for a, b in zip(warp["cases"], c["cases"]) if a["fell"] != b["fell"]],
+  }  # fmt: skip
+
+
 def main(argv=None) -> int:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   p.add_argument("--checkpoint", required=True)
@@ -139,7 +191,9 @@ def main(argv=None) -> int:
   p.add_argument("--push-at-s", type=float, default=5.0)
   p.add_argument("--device", default="cpu", help="MuJoCo-Warp's device")
   p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS), help="MuJoCo C's rows")
-  p.add_argument("--tile", default=None, help="KIND:LEVEL: run every case from this tile (a terrain task's policy)")
+  p.add_argument("--tile", nargs="+", default=None, metavar="KIND:LEVEL",
+                 help="run every case from this tile (a terrain task's policy); several: one table each and "
+                      "MuJoCo-Warp against MuJoCo C's first row over them")  # fmt: skip
   p.add_argument("--task", default=None, help="run the policy on this task (its default options) where it fits: "
                  "a g1-flat policy on g1-rough's tiles, say")  # fmt: skip
   args = p.parse_args(argv)
@@ -153,43 +207,35 @@ def main(argv=None) -> int:
   out = pathlib.Path(args.out)
   model, side_path = export(args.checkpoint, out, args.task)
   side = Sidecar.load(side_path)
+  tiles = args.tile or [None]
   commands = side.raw["commands"]
   cases = grid(commands["lo"], commands["hi"]) + PUSHES  # the suite's grid over the policy's command range
   period = side.raw["timing"]["control_period_s"]
-  backends = [("MuJoCo-Warp", None)] + [
-    (f"MuJoCo C, {VARIANTS[name].label()}", VARIANTS[name]) for name in args.variants
-  ]
-  results = []
-  for name, variant in backends:
-    t0 = time.perf_counter()
-    if variant is None:
-      rows = warp_rows(args.checkpoint, cases, args.seconds, args.push_at_s, args.device, args.tile, args.task)
-    else:
-      rows = mujoco_rows(model, side, variant, cases, args.seconds, args.push_at_s, args.tile)
-    results.append({"backend": name, "variant": dataclasses.asdict(variant) if variant else None,
-                    "summary": summary(rows, cases), "wall_s": time.perf_counter() - t0,
-                    "cases": [{"name": c.name, "push": c.push, **r} for c, r in zip(cases, rows)]})  # fmt: skip
-    s = results[-1]["summary"]
-    print(f"{name}: grid falls {s['grid_falls']}, push falls {s['push_falls']}, v_xy err max {s['max_v_xy_error']:.3f} "
-          f"mean {s['mean_v_xy_error']:.3f}, w_z err max {s['max_w_z_error']:.3f} mean {s['mean_w_z_error']:.3f}", flush=True)  # fmt: skip
-  payload = {
-    "device": args.device, "date": time.strftime("%Y-%m-%d %H:%M"), "checkpoint": args.checkpoint,
+  header = {
+    "device": args.device, "checkpoint": args.checkpoint,
     "versions": {"mujoco": mujoco.__version__, "warp": wp.__version__}, "seconds": args.seconds,
-    "push_at_s": args.push_at_s, "control_period_s": period, "settle_s": 1.0, "tile": args.tile, "task": side.raw["task"],
-    "trained_on": side.raw["checkpoint"]["task"], "results": results,
+    "push_at_s": args.push_at_s, "control_period_s": period, "settle_s": 1.0, "task": side.raw["task"],
+    "trained_on": side.raw["checkpoint"]["task"],
   }  # fmt: skip
-  write_json(out / "sim2sim.json", payload)
-  print(
-    "\n| backend | grid falls | push falls (0.3 / 0.6 / 1.0 m/s) | v_xy error mean / max (m/s) | w_z error mean / max (rad/s) "
-    "| body contact (s, all cases) |"
-  )
-  print("|---|---:|---|---|---|---:|")
-  for r in results:
-    s, pushes = r["summary"], [c for c in r["cases"] if c["push"]]
-    fell = " / ".join("fell" if c["fell"] else "ok" for c in pushes)
-    contact = "-" if s["body_contact_s"] is None else f"{s['body_contact_s']:.2f}"
-    print(f"| {r['backend']} | {s['grid_falls']}/{sum(1 for c in cases if c.grid)} | {fell} | {s['mean_v_xy_error']:.3f} / {s['max_v_xy_error']:.3f} "
-          f"| {s['mean_w_z_error']:.3f} / {s['max_w_z_error']:.3f} | {contact} |")  # fmt: skip
+  overview = {}
+  for tile in tiles:
+    results = run_tile(args, model, side, cases, tile)
+    payload = {**header, "date": time.strftime("%Y-%m-%d %H:%M"), "tile": tile, "results": results}
+    if len(tiles) == 1:
+      write_json(out / "sim2sim.json", payload)
+    else:  # one file per tile as it ends, then the overview
+      write_json(out / "tiles" / f"{tile.replace(':', '_L')}.json", payload)
+      overview[tile] = compare(results)
+    print_table(results, cases)
+  if len(tiles) > 1:
+    write_json(out / "sim2sim.json", {**header, "date": time.strftime("%Y-%m-%d %H:%M"), "tiles": overview})
+    print(f"\n| tile | falls MuJoCo-Warp | falls {overview[tiles[0]]['c_backend']} | v_xy error mean W / C (m/s) "
+          "| w_z error mean W / C (rad/s) | cases that fall in one only |")  # fmt: skip
+    print("|---|---:|---:|---|---|---|")
+    for tile, o in overview.items():
+      v, w = o["mean_v_xy_error"], o["mean_w_z_error"]
+      print(f"| {tile} | {o['falls_warp']}/{o['cases']} | {o['falls_c']}/{o['cases']} | {v[0]:.3f} / {v[1]:.3f} "
+            f"| {w[0]:.3f} / {w[1]:.3f} | {', '.join(o['fall_in_one_only']) or '-'} |")  # fmt: skip
   return 0
 
 

@@ -649,14 +649,19 @@ def test_sim2sim_bench_on_flat_ground_and_on_a_tile(tmp_path):
           "--terrain.tile-size", "2.0", "--terrain.platform", "0.5", "--terrain.border", "1.0"]  # fmt: skip
   assert main(["train", "g1-rough", *tiny]) == 0
   (run,) = (tmp_path / "runs").iterdir()
-  args = ["--checkpoint", str(run), "--seconds", "2", "--push-at-s", "1", "--tile", "stairs_up:2", "--variants", "as-trained",
-          "--out", str(tmp_path / "rough")]  # fmt: skip
+  args = ["--checkpoint", str(run), "--seconds", "2", "--push-at-s", "1", "--tile", "stairs_up:2", "slope:0",
+          "--variants", "as-trained", "--out", str(tmp_path / "rough")]  # fmt: skip
   assert s2s.main(args) == 0
-  rough = json.loads((tmp_path / "rough" / "sim2sim.json").read_text())
-  assert rough["tile"] == "stairs_up:2"
+  rough = json.loads((tmp_path / "rough" / "tiles" / "stairs_up_L2.json").read_text())
+  assert rough["tile"] == "stairs_up:2" and rough["task"] == rough["trained_on"] == "g1-rough"
   assert [r["backend"] for r in rough["results"]] == ["MuJoCo-Warp", "MuJoCo C, as trained"]
   warp, c = rough["results"][0]["summary"], rough["results"][1]["summary"]
   assert warp["grid_falls"] == c["grid_falls"] == 10  # an untrained policy: every case falls in both
+  overview = json.loads((tmp_path / "rough" / "sim2sim.json").read_text())["tiles"]
+  assert list(overview) == ["stairs_up:2", "slope:0"] and (tmp_path / "rough" / "tiles" / "slope_L0.json").exists()
+  o = overview["stairs_up:2"]
+  assert o["c_backend"] == "MuJoCo C, as trained" and o["cases"] == 13 and min(o["falls_warp"], o["falls_c"]) >= 10
+  assert set(o["fall_in_one_only"]) <= {"push 0.3", "push 0.6", "push 1.0"}  # the grid falls in both
 
 
 def test_sim2sim_contacts_matches_contact_sets_and_counts_repeated_points():
