@@ -83,8 +83,9 @@ def compare_level(checkpoint: str, task: str | None, level: int, per_kind: int, 
 
   from catwarp.evaluate import env_and_policy_from_checkpoint
 
-  def nworld(t):
-    return per_kind * t.grid.ncol
+  def nworld(t):  # a task without terrain gets one kind, and is refused below
+    grid = getattr(t, "grid", None)
+    return per_kind * (grid.ncol if grid is not None else 1)
 
   env, policy = env_and_policy_from_checkpoint(checkpoint, nworld, "cpu", seed=seed, edit=_nominal, task=task)
   t, mjm = env.task, env.mjm

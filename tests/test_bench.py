@@ -695,6 +695,8 @@ def test_sim2sim_contacts_where_contacts_agree_the_accelerations_do(tmp_path):
   assert all("c" in r and "warp" in r for r in rows if not r["same_contacts"])
   with pytest.raises(SystemExit, match="--levels: 10 is not a level"):
     sc.main(["--levels", "10", "--worlds-per-kind", "1", "--steps", "1", "--out", str(tmp_path)])
+  with pytest.raises(SystemExit, match="--task: g1-flat has no terrain"):
+    sc.main(["--task", "g1-flat", "--levels", "0", "--worlds-per-kind", "1", "--steps", "1", "--out", str(tmp_path)])
 
 
 def _leaves(obj, prefix=""):
