@@ -183,6 +183,21 @@ def compare(results: list[dict]) -> dict:
   }  # fmt: skip
 
 
+def check_tiles(side, tiles: list[str]) -> None:
+  """Every tile is KIND:LEVEL of the sidecar's terrain, before the first one runs (SystemExit
+  naming --tile otherwise)."""
+  if not tiles:
+    return
+  terrain = side.raw.get("task_config", {}).get("terrain")
+  if not terrain:
+    raise SystemExit(f"--tile: the policy's task ({side.raw['task']}) has no terrain")
+  kinds, levels = list(terrain["kinds"]), int(terrain["levels"])
+  for tile in tiles:
+    kind, _, level = tile.partition(":")
+    if kind not in kinds or not level.isdigit() or int(level) >= levels:
+      raise SystemExit(f"--tile {tile}: name KIND:LEVEL, KIND one of {', '.join(kinds)}, LEVEL in 0..{levels - 1}")
+
+
 def main(argv=None) -> int:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   p.add_argument("--checkpoint", required=True)
@@ -208,6 +223,7 @@ def main(argv=None) -> int:
   model, side_path = export(args.checkpoint, out, args.task)
   side = Sidecar.load(side_path)
   tiles = args.tile or [None]
+  check_tiles(side, args.tile or [])
   commands = side.raw["commands"]
   cases = grid(commands["lo"], commands["hi"]) + PUSHES  # the suite's grid over the policy's command range
   period = side.raw["timing"]["control_period_s"]

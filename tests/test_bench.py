@@ -662,6 +662,12 @@ def test_sim2sim_bench_on_flat_ground_and_on_a_tile(tmp_path):
   o = overview["stairs_up:2"]
   assert o["c_backend"] == "MuJoCo C, as trained" and o["cases"] == 13 and min(o["falls_warp"], o["falls_c"]) >= 10
   assert set(o["fall_in_one_only"]) <= {"push 0.3", "push 0.6", "push 1.0"}  # the grid falls in both
+  for tiles, message in [(["slope:0", "ice:1"], "--tile ice:1: name KIND:LEVEL"), (["slope:3"], "LEVEL in 0..2")]:
+    with pytest.raises(SystemExit, match=message):  # before any tile runs
+      s2s.main(["--checkpoint", str(run), "--tile", *tiles, "--out", str(tmp_path / "bad")])
+  assert not (tmp_path / "bad" / "tiles").exists()
+  with pytest.raises(SystemExit, match=r"--tile: the policy's task \(g1-flat\) has no terrain"):
+    s2s.main(["--checkpoint", str(WALKING_G1), "--tile", "slope:0", "--out", str(tmp_path / "flat_tile")])
 
 
 def test_sim2sim_contacts_matches_contact_sets_and_counts_repeated_points():
