@@ -57,17 +57,13 @@ def warp_rows(
   import torch
 
   from catwarp.evaluate import env_and_policy_from_checkpoint
-  from catwarp.sim2sim import GroundProbe, Tracker
+  from catwarp.sim2sim import GroundProbe, Tracker, nominal
   from catwarp.tasks.legged import LocomotionConfig
 
-  def start_like_the_player(cfg):
+  def start_like_the_player(cfg):  # the player's robot (nominal), from the keyframe on heading 0
     parts = {f.name: dataclasses.replace(v, yaw_range=0.0, joint_noise=0.0) for f in dataclasses.fields(cfg)
              if isinstance(v := getattr(cfg, f.name), LocomotionConfig)}  # fmt: skip
-    nominal = {}  # a terrain task's robot as the player's: no training pushes, randomisation or actor noise
-    if hasattr(cfg, "randomize"):
-      nominal = dict(pushes=dataclasses.replace(cfg.pushes, mode="off"), randomize=dataclasses.replace(cfg.randomize, enabled=False),
-                     observation=dataclasses.replace(cfg.observation, noise=False))  # fmt: skip
-    return dataclasses.replace(cfg, **parts, **nominal)
+    return dataclasses.replace(nominal(cfg), **parts)
 
   env, policy = env_and_policy_from_checkpoint(checkpoint, len(cases), device, edit=start_like_the_player,
                                                episode_length_s=seconds + 5.0, task=task)  # fmt: skip
@@ -188,14 +184,20 @@ def check_tiles(side, tiles: list[str]) -> None:
   naming --tile otherwise)."""
   if not tiles:
     return
+  from types import SimpleNamespace
+
+  from catwarp.sim2sim import tile_index
+
   terrain = side.raw.get("task_config", {}).get("terrain")
   if not terrain:
     raise SystemExit(f"--tile: the policy's task ({side.raw['task']}) has no terrain")
-  kinds, levels = list(terrain["kinds"]), int(terrain["levels"])
+  kinds = list(terrain["kinds"])  # the grid's shape as tile_index reads it, without building the tiles
+  grid = SimpleNamespace(cfg=SimpleNamespace(kinds=kinds), nrow=int(terrain["levels"]), ncol=len(kinds))
   for tile in tiles:
-    kind, _, level = tile.partition(":")
-    if kind not in kinds or not level.isdigit() or int(level) >= levels:
-      raise SystemExit(f"--tile {tile}: name KIND:LEVEL, KIND one of {', '.join(kinds)}, LEVEL in 0..{levels - 1}")
+    try:
+      tile_index(grid, tile)
+    except ValueError as e:
+      raise SystemExit(str(e)) from None
 
 
 def main(argv=None) -> int:

@@ -21,7 +21,6 @@ where they do not, the difference is the contact model's, not the observation's 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import pathlib
 import sys
 
@@ -35,15 +34,6 @@ COMMANDS = np.array([[0.6, 0.0, 0.0], [0.3, 0.0, 0.3], [0.0, 0.3, 0.0], [-0.4, 0
 """(4, 3) the commands the worlds cycle through: forward, walk and turn, sideways, backward."""
 SAME_POINT_M = 0.002
 """Two contacts of one geom pair closer than this are the same point counted twice."""
-
-
-def _nominal(cfg):
-  """The task's robot as the MuJoCo player's: no training pushes, randomisation or actor noise."""
-  parts = {}
-  if hasattr(cfg, "randomize"):
-    parts = dict(pushes=dataclasses.replace(cfg.pushes, mode="off"), randomize=dataclasses.replace(cfg.randomize, enabled=False),
-                 observation=dataclasses.replace(cfg.observation, noise=False))  # fmt: skip
-  return dataclasses.replace(cfg, **parts)
 
 
 def repeated(contacts: list[dict]) -> int:
@@ -82,12 +72,13 @@ def compare_level(checkpoint: str, task: str | None, level: int, per_kind: int, 
   import torch
 
   from catwarp.evaluate import env_and_policy_from_checkpoint
+  from catwarp.sim2sim import nominal
 
   def nworld(t):  # a task without terrain gets one kind, and is refused below
     grid = getattr(t, "grid", None)
     return per_kind * (grid.ncol if grid is not None else 1)
 
-  env, policy = env_and_policy_from_checkpoint(checkpoint, nworld, "cpu", seed=seed, edit=_nominal, task=task)
+  env, policy = env_and_policy_from_checkpoint(checkpoint, nworld, "cpu", seed=seed, edit=nominal, task=task)
   t, mjm = env.task, env.mjm
   if getattr(t, "grid", None) is None:
     raise SystemExit(f"--task: {t.name} has no terrain; name a terrain task (g1-rough)")

@@ -87,6 +87,17 @@ def build_model(side: Sidecar, variant: Variant = Variant()) -> tuple[mujoco.MjM
   return mjm, decimation, task
 
 
+def nominal(cfg):
+  """A task config with its robot as the MuJoCo player's: a terrain task's training pushes,
+  randomisation and actor noise off (a task without them is returned as it is)."""
+  if not hasattr(cfg, "randomize"):
+    return cfg
+  return dataclasses.replace(
+    cfg, pushes=dataclasses.replace(cfg.pushes, mode="off"), randomize=dataclasses.replace(cfg.randomize, enabled=False),
+    observation=dataclasses.replace(cfg.observation, noise=False),
+  )  # fmt: skip
+
+
 def tile_index(grid, tile: str) -> int:
   """The index (level x ncol + kind) of tile `KIND:LEVEL` of a TerrainGrid."""
   kinds, nrow = grid.cfg.kinds, grid.nrow

@@ -278,6 +278,19 @@ def test_terrain_in_mujoco_c_the_ground_by_rays_and_the_spawn_as_in_mujoco_warp(
       player.set_tile(bad)
 
 
+def test_nominal_turns_a_terrain_tasks_pushes_randomisation_and_noise_off():
+  from catwarp.sim2sim import nominal
+  from catwarp.tasks import task_entry
+
+  rough = task_entry("g1-rough").config()
+  assert rough.pushes.mode != "off" and rough.randomize.enabled and rough.observation.noise  # trained with them
+  n = nominal(rough)
+  assert n.pushes.mode == "off" and not n.randomize.enabled and not n.observation.noise
+  assert n.terrain == rough.terrain and n.curriculum == rough.curriculum  # the rest as it was
+  flat = task_entry("g1-flat").config()
+  assert nominal(flat) is flat
+
+
 def test_the_tracker_judges_a_fall_by_the_height_above_the_ground():
   from catwarp.sim2sim import Tracker
 
