@@ -10,10 +10,10 @@ actor noise; the commands cycle through forward, walk-and-turn, sideways and bac
 state (qpos, qvel, ctrl, qacc_warmstart) is then handed to MuJoCo C (mujoco.mj_forward on the same
 host model) and to MuJoCo-Warp's own forward pass, and per world the script records both contact
 sets (geoms, distance, position; kept in the JSON where they differ), whether they are the same
-(each contact matched to one of the same geom pair within 2 mm), the largest |qacc| difference of the base and of the joints, and
-how many of MuJoCo C's contacts repeat another one of the same geom pair within 2 mm (a sphere on
-the edge between two heightfield prisms gets one contact per prism in MuJoCo C; MuJoCo-Warp keeps at
-most 4 per geom pair, chosen as for a plane). Writes OUT/sim2sim_contacts.json and prints a summary
+(each contact matched to one of the same geom pair within 2 mm), the largest |qacc| difference of
+the base and of the joints, and how many contacts of each repeat another one of the same geom pair
+within 2 mm (a sphere on the edge between two heightfield prisms gets one contact per prism in
+MuJoCo C; MuJoCo-Warp keeps at most 4 per geom pair against a heightfield). Writes OUT/sim2sim_contacts.json and prints a summary
 per level: where both find the same contacts, the two accelerations agree to the solver's tolerance;
 where they do not, the difference is the contact model's, not the observation's or the policy's.
 """
@@ -36,15 +36,14 @@ SAME_POINT_M = 0.002
 """Two contacts of one geom pair closer than this are the same point counted twice."""
 
 
+def same_point(c: dict, d: dict) -> bool:
+  """Two contacts ({"geoms": (g0, g1), "pos": (3,)}) of one geom pair within SAME_POINT_M."""
+  return c["geoms"] == d["geoms"] and float(np.linalg.norm(np.subtract(c["pos"], d["pos"]))) < SAME_POINT_M
+
+
 def repeated(contacts: list[dict]) -> int:
-  """How many of `contacts` ({"geoms": (g0, g1), "pos": (3,)}) repeat an earlier one of the same
-  geom pair within SAME_POINT_M."""
-  n = 0
-  for i, c in enumerate(contacts):
-    n += any(
-      d["geoms"] == c["geoms"] and np.linalg.norm(np.subtract(d["pos"], c["pos"])) < SAME_POINT_M for d in contacts[:i]
-    )
-  return n
+  """How many of `contacts` repeat an earlier one (same_point)."""
+  return sum(any(same_point(c, d) for d in contacts[:i]) for i, c in enumerate(contacts))
 
 
 def same_set(a: list[dict], b: list[dict]) -> bool:
@@ -54,10 +53,7 @@ def same_set(a: list[dict], b: list[dict]) -> bool:
     return False
   free = list(b)
   for c in a:
-    hit = next(
-      (d for d in free if d["geoms"] == c["geoms"] and np.linalg.norm(np.subtract(d["pos"], c["pos"])) < SAME_POINT_M),
-      None,
-    )
+    hit = next((d for d in free if same_point(c, d)), None)
     if hit is None:
       return False
     free.remove(hit)
@@ -138,6 +134,11 @@ def compare_level(checkpoint: str, task: str | None, level: int, per_kind: int, 
   return {"level": level, "summary": summary, "worlds": rows}
 
 
+def _fig(value: float | None, digits: int) -> str:
+  """A summary figure, "-" where no world is in its group."""
+  return "-" if value is None else f"{value:.{digits}f}"
+
+
 def main(argv=None) -> int:
   p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
   p.add_argument("--checkpoint", default="tests/data/g1_flat_walking/model.pt")
@@ -157,10 +158,10 @@ def main(argv=None) -> int:
     s = rec["summary"]
     print(
       f"level {level}: {s['same_contacts']}/{s['worlds']} worlds with the same contacts in both; there the "
-      f"largest |qacc| difference is {s['max_base_qacc_diff_same']:.4f} (base) and {s['max_joint_qacc_diff_same']:.4f} "
-      f"(joints); elsewhere {s['max_base_qacc_diff_other'] or 0:.3f} and {s['max_joint_qacc_diff_other'] or 0:.3f}; "
+      f"largest |qacc| difference is {_fig(s['max_base_qacc_diff_same'], 4)} (base) and {_fig(s['max_joint_qacc_diff_same'], 4)} "
+      f"(joints); elsewhere {_fig(s['max_base_qacc_diff_other'], 3)} and {_fig(s['max_joint_qacc_diff_other'], 3)}; "
       f"MuJoCo C has more contacts in {s['c_more_contacts']}, MuJoCo-Warp in {s['warp_more_contacts']}; "
-      f"{s['other_with_repeated_c']} of those have a point MuJoCo C counts twice",
+      f"{s['other_with_repeated_c']} of the worlds whose contacts differ have a point MuJoCo C counts twice",
       flush=True,
     )
   out = pathlib.Path(args.out)
