@@ -235,6 +235,10 @@ def run_train(args: Train) -> None:
   args.entry.validate(args.task)
   if args.gpus < 1:
     raise ValueError(f"--gpus must be >= 1, got {args.gpus}")
+  if args.run.init_actor and not args.run.resume:  # before the env's compilation: a misfit is one line now
+    from catwarp.warmstart import source_payload
+
+    source_payload(args.run.init_actor, args.entry.build(args.task), args.env.decimation)
   dist = distributed.from_env(args.env.device)  # launched by torchrun
   if dist is None and args.gpus > 1:
     if args.run.run_name is None and args.run.resume is None:  # every rank must agree on the run folder

@@ -182,9 +182,21 @@ class PPOConfig:
   symmetry_coef: float = 0.0
   """beta of the symmetry loss (paper Eq. 5-6): L = L_PPO + beta E||mu(s) - M_a(mu(M_s(s)))||, s and
   a mirrored about the robot's sagittal plane (catwarp/symmetry.py); 0 leaves it out."""
+  critic_warmup_iterations: int = 0
+  """The run's first N iterations update only the critic: the actor and its std keep their weights
+  (their gradients are zeroed) and the adaptive lr holds. For --run.init-actor: a fresh critic first
+  learns the values of the loaded actor, whose first updates would otherwise follow its random
+  advantages."""
 
   def validate(self) -> None:
     require_finite(self, "ppo")
+    require(
+      self.critic_warmup_iterations >= 0,
+      "ppo",
+      "critic_warmup_iterations",
+      "must be >= 0",
+      self.critic_warmup_iterations,
+    )
     for name in ("horizon", "epochs", "minibatch_size"):
       require(getattr(self, name) >= 1, "ppo", name, "must be >= 1", getattr(self, name))
     require(0.0 < self.gamma <= 1.0, "ppo", "gamma", "must lie in (0, 1]", self.gamma)
@@ -288,6 +300,12 @@ class RunConfig:
   """Iterations between checkpoints (the last iteration is always saved)."""
   resume: str | None = None
   """Checkpoint to continue from (a .pt file, or a run folder holding model.pt)."""
+  init_actor: str | None = None
+  """Start a new run with the actor of this checkpoint (a .pt file or run folder): its weights,
+  action std and observation normaliser, from a run of this task or of another whose actor fits this
+  one's (the same observation blocks, joints, action scale, gait clock and control period: a g1-flat
+  walker for g1-rough). The critic, the optimiser, c_max and the curricula start fresh, at iteration
+  0; see --ppo.critic-warmup-iterations. A resume keeps the run's own actor."""
   overwrite: bool = False
   """Train into a run folder that already holds a run, replacing its checkpoint and config (without
   it such a folder is refused; a folder another training is writing to is always refused)."""

@@ -98,6 +98,13 @@ class PPO:
       self._loss = torch.compile(self._minibatch_loss, fullgraph=True, dynamic=False)
       self._gae = torch.compile(cat_gae, fullgraph=True, dynamic=False)
     self.updates = 0
+    # --ppo.critic-warmup-iterations: the actor's gradients times a device scalar (a captured graph
+    # reads it), 0 while frozen; Adam's moments of the actor then stay 0, and so do its steps
+    self._gated = cfg.critic_warmup_iterations > 0
+    self._actor_gate = torch.ones((), device=self.device)
+    actor = {id(p) for p in (*policy.actor.parameters(), policy.log_std)}
+    self._gate_mask = [id(p) in actor for p in policy.parameters()]
+    self.actor_frozen = False
 
   # -- learning rate and state -------------------------------------------------------------------------
 
@@ -110,6 +117,15 @@ class PPO:
   def captured(self) -> bool:
     """Whether the update now replays a captured CUDA graph."""
     return self._graph is not None
+
+  def freeze_actor(self, frozen: bool) -> None:
+    """Whether the next updates leave the actor and its std as they are (critic only); the adaptive
+    lr holds meanwhile (the KL is 0). Needs cfg.critic_warmup_iterations > 0 to freeze."""
+    if frozen and not self._gated:
+      raise ValueError("freezing the actor needs --ppo.critic-warmup-iterations > 0")
+    self.actor_frozen = frozen
+    if self._gated:
+      self._actor_gate.fill_(0.0 if frozen else 1.0)
 
   def set_lr(self, lr: float) -> None:
     self._lr.fill_(float(lr))  # in place: a captured graph reads this tensor
@@ -167,7 +183,7 @@ class PPO:
     self.updates += 1
     if c.lr_schedule == "linear":
       self.set_lr(c.lr * max(0.0, 1.0 - progress))
-    elif c.lr_schedule == "adaptive":
+    elif c.lr_schedule == "adaptive" and not self.actor_frozen:
       self._adapt_lr(st["sums"][4] / (c.epochs * n_mb))
     std = self.policy.log_std.detach().exp().mean().view(1)
     host = torch.cat([st["sums"] / (c.epochs * n_mb), st["explained"].view(1), self._lr.view(1), std]).tolist()
@@ -304,8 +320,8 @@ class PPO:
         loss, stats = self._loss(table[st["perms"][e, i * mb : (i + 1) * mb]], widths, old_log_std)
         # The gradients as new tensors, handed to Adam as .grad: no zeroing and accumulating kernels.
         # Inside a captured graph they live in its memory pool, rewritten at every replay.
-        for p, g in zip(params, torch.autograd.grad(loss, params)):
-          p.grad = g
+        for p, g, gated in zip(params, torch.autograd.grad(loss, params), self._gate_mask):
+          p.grad = g * self._actor_gate if gated and self._gated else g
         self.dist.all_reduce_grads_(params)
         if c.max_grad_norm is not None:
           torch.nn.utils.clip_grad_norm_(params, c.max_grad_norm, foreach=self.cuda)

@@ -74,6 +74,10 @@ def resumed(args, argv: list[str]):
   if "ppo" in stored:  # runs made before the accel section kept its switches in ppo
     stored["accel"] = accel_fields(stored)
   named = named_options(argv)
+  if "run.init_actor" in named:
+    raise ValueError(
+      "--run.init-actor starts a new run from another run's actor; --run.resume continues a run with its own: give one"
+    )
   dropped: list[str] = []
 
   def section(owner, name):

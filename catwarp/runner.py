@@ -35,6 +35,7 @@ from catwarp.records import write_json
 from catwarp.signals import Interrupted, StopOnSignals
 from catwarp.stats import iteration_figures, stop_on_faults
 from catwarp.symmetry import task_mirror
+from catwarp.warmstart import load_actor
 
 RUN_FILE = "run.json"
 """Beside model.pt: the run's provenance records (catwarp/provenance.py), rewritten at every save."""
@@ -72,6 +73,17 @@ class Runner:
     self.config_dict = config_dict or {}
     torch.manual_seed(env.cfg.seed)  # the env's seed is offset by rank: sampling differs per rank,
     self.policy = make_policy(env, ppo_cfg)
+    self.init_actor: dict | None = None  # where the actor started (--run.init-actor): source, task, iteration
+    if run_cfg.init_actor and not run_cfg.resume:  # a resume keeps the run's own actor
+      self.init_actor = load_actor(self.policy, env, run_cfg.init_actor)
+      if dist.is_main:
+        r = self.init_actor
+        print(
+          f"catwarp: the actor starts from {r['source']} (a {r['task']} run at iteration {r['iteration']}); "
+          "the critic starts fresh",
+          file=sys.stderr,
+          flush=True,
+        )
     dist.broadcast_module_(self.policy)  # the initial parameters do not
     mirror = task_mirror(env.task, env.mjm, env.torch_device) if ppo_cfg.symmetry_coef > 0 else None
     self.ppo = PPO(self.policy, ppo_cfg, env.torch_device, dist, accel, mirror)
@@ -118,6 +130,7 @@ class Runner:
       "history": self.history,
       "provenance": self._provenance(),
       "curriculum": curriculum,
+      "init_actor": self.init_actor,
     }
 
   def _provenance(self) -> list[dict]:
@@ -206,6 +219,7 @@ class Runner:
     self.warmup_s = float(payload.get("warmup_s", 0.0))
     self.history = list(payload.get("history", []))
     self.provenance = [dict(r) for r in payload.get("provenance", [])]  # absent in older checkpoints
+    self.init_actor = payload.get("init_actor")
     self.env.c_max.assign(np.asarray(payload["c_max"], np.float32))
     self.env.c_max_initialized.fill_(1)
     self._resume_state(source, self.iteration, payload.get("curriculum"))
@@ -270,6 +284,7 @@ class Runner:
         break
       t0 = time.perf_counter()
       self.env.set_progress(self.progress())
+      self.ppo.freeze_actor(self.iteration < self.ppo_cfg.critic_warmup_iterations)
       last_values = self.collect()
       if self.env.torch_device.type == "cuda":
         torch.cuda.synchronize(self.env.torch_device)
