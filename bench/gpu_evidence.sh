@@ -23,7 +23,9 @@
 # solo: bench/train_eval.py on solo12-flat into OUT/solo12, SOLO_S seconds of training (default 240).
 # rough: ROUGH_S seconds (default 600) of g1-rough training that doubles as the soak (memory sampled
 # every minute), then the rough suite, into OUT/g1_rough (ROUGH_ARGS added); it resumes the checkpoint
-# ROUGH_RESUME (default /tmp/stage/rough.pt) where one is, a run that a last lease began. roughcost: g1-rough beside
+# ROUGH_RESUME (default /tmp/stage/rough.pt) where one is, a run that a last lease began. roughft: ROUGHFT_S
+# seconds (default 300) of g1-rough whose actor starts as the g1-flat walker of the tests (--run.init-actor,
+# ROUGHFT_WARMUP critic-only iterations, default 20), then the rough suite, into OUT/g1_rough_ft. roughcost: g1-rough beside
 # g1-flat in the throughput bench at VARIANT_NWORLD, then the terrain's regeneration time
 # (bench/terrain_regen.py). box: BOX_S seconds (default 1200) of g1-box training, then bench/box_eval.py's
 # cases (success rate, sizes, a long transport, waypoints) into OUT/g1_box (BOX_ARGS added).
@@ -51,7 +53,7 @@ gpus=${GPUS:-all}
 step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
 first_card() { local v=${CUDA_VISIBLE_DEVICES:-0}; echo "${v%%,*}"; }  # the tests phase's one card
 for phase in $phases; do  # every name checked before anything runs
-  case $phase in /|tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|startup|solo|solos|rough|ttwrough|roughcost|box|ablation|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
+  case $phase in /|tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|startup|solo|solos|rough|roughft|ttwrough|roughcost|box|ablation|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
 done
 run_phase() {
   case $1 in
@@ -109,6 +111,10 @@ run_phase() {
       [ -f "$from" ] && resume=(--run.resume "$from")
       python3 bench/train_eval.py --task g1-rough --nworld 4096 --max-time-s "${ROUGH_S:-600}" --sample-memory-s 60 \
         --run.save-interval 25 "${resume[@]}" ${ROUGH_ARGS:-} --out "$out/g1_rough" > "$out/g1_rough.txt" 2>&1 ;;
+    roughft)  # g1-rough from the kept g1-flat walker's actor (docs/training.md), then the rough suite
+      python3 bench/train_eval.py --task g1-rough --nworld 4096 --max-time-s "${ROUGHFT_S:-300}" --run.save-interval 25 \
+        --run.init-actor tests/data/g1_flat_walking --ppo.critic-warmup-iterations "${ROUGHFT_WARMUP:-20}" \
+        ${ROUGHFT_ARGS:-} --out "$out/g1_rough_ft" > "$out/g1_rough_ft.txt" 2>&1 ;;
     box)  # box transport: a training run, then its evaluation (250 nominal trials, 64 per other case)
       python3 bench/train_eval.py --task g1-box --nworld 4096 --max-time-s "${BOX_S:-1200}" --suite-trials 64 \
         ${BOX_ARGS:-} --out "$out/g1_box" > "$out/g1_box.txt" 2>&1 ;;

@@ -800,6 +800,26 @@ def test_the_rough_phase_saves_often_and_resumes_what_a_last_lease_left(tmp_path
   assert "--run.resume" not in first and f"--run.resume {ckpt}" in second
 
 
+def test_the_roughft_phase_starts_g1_rough_from_the_kept_walker(tmp_path):
+  """bench/gpu_evidence.sh roughft: train_eval.py on g1-rough with the tests' g1-flat walker as
+  --run.init-actor (a path of the repository that the lease copies) and a critic warm-up."""
+  root = pathlib.Path(__file__).parents[1]
+  stub = tmp_path / "bin" / "python3"
+  stub.parent.mkdir()
+  stub.write_text('#!/bin/sh\necho "$@" >> "$ARGV_LOG"\n')
+  stub.chmod(0o755)
+  env = {**__import__("os").environ, "PATH": f"{stub.parent}:/usr/bin:/bin", "ARGV_LOG": str(tmp_path / "argv")}
+  run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(tmp_path / "out"), "roughft"], cwd=root,
+                       capture_output=True, text=True, env={**env, "ROUGHFT_S": "90", "ROUGHFT_WARMUP": "7"})  # fmt: skip
+  assert run.returncode == 0, run.stderr
+  assert "roughft rc=0" in (tmp_path / "out" / "steps.txt").read_text()
+  (line,) = (tmp_path / "argv").read_text().splitlines()
+  assert line.startswith("bench/train_eval.py --task g1-rough") and "--max-time-s 90" in line
+  assert "--run.init-actor tests/data/g1_flat_walking --ppo.critic-warmup-iterations 7" in line
+  assert (root / "tests" / "data" / "g1_flat_walking" / "model.pt").is_file()
+  assert f"--out {tmp_path / 'out' / 'g1_rough_ft'}" in line
+
+
 @pytest.mark.slow
 def test_the_gpu_phases_pytest_runs_without_xdist():
   """bench/gpu_evidence.sh's `tests` phase runs pytest on a staged image without pytest-xdist: the
