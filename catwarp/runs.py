@@ -60,6 +60,8 @@ def run_row(folder: pathlib.Path, evals: pathlib.Path) -> dict:
       **{k: last[k] for k in FIGURES if k in last},
     )
     records = payload.get("provenance")
+    if payload.get("init_actor"):  # --run.init-actor: where the actor started
+      row["init_actor"] = payload["init_actor"]
   elif "error" not in row:
     row["error"] = "no checkpoint yet"
   if not records and (folder / "run.json").is_file():
@@ -170,6 +172,9 @@ def format_runs(rows: list[dict]) -> str:
         head += f"  level {r['terrain_level']:.2f}"
       lines.append(head)
     lines.append(f"{'':<{width}}  trained: {describe(r['provenance'])}")
+    if r.get("init_actor"):
+      a = r["init_actor"]
+      lines.append(f"{'':<{width}}  actor from: {a['source']} (a {a['task']} run at iteration {a['iteration']})")
     for name, verdict in r["evaluations"].items():
       lines.append(f"{'':<{width}}  {name}: {verdict}")
   return "\n".join(lines)

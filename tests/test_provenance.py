@@ -151,6 +151,10 @@ def test_runs_shows_a_terrain_runs_mean_level():
   assert head.endswith("338.0k steps/s  track 0.547  level 4.87")
   flat = {k: v for k, v in row.items() if k != "terrain_level"}
   assert "level" not in format_runs([flat])
+  assert "actor from" not in format_runs([row])
+  tuned = {**row, "init_actor": {"source": "runs/g1-flat-a", "task": "g1-flat", "iteration": 1411}}
+  lines = [line.strip() for line in format_runs([tuned]).splitlines()]
+  assert lines[2] == "actor from: runs/g1-flat-a (a g1-flat run at iteration 1411)"
 
 
 def test_a_run_file_that_cannot_be_written_is_one_warning_and_training_goes_on(tmp_path, monkeypatch, capsys):

@@ -9,6 +9,7 @@ from catwarp.config import CaTConfig, EnvConfig, PPOConfig, RunConfig
 from catwarp.env import Env
 from catwarp.evaluate import ACTOR_KEYS
 from catwarp.runner import Runner, make_policy
+from catwarp.runs import list_runs
 from catwarp.tasks import make_task
 from catwarp.warmstart import source_payload
 from tests.helpers import WALKING_G1
@@ -150,3 +151,5 @@ def test_g1_rough_starts_from_the_flat_walker(tmp_path):
       torch.testing.assert_close(got["policy"][k], v, rtol=0, atol=0, msg=k)
   assert got["num_critic_obs"] > walker["num_critic_obs"] and got["iteration"] == 2
   assert got["init_actor"] == {"source": str(WALKING_G1), "task": "g1-flat", "iteration": walker["iteration"]}
+  (row,) = list_runs(tmp_path)  # catwarp runs says where the actor came from
+  assert row["init_actor"] == got["init_actor"]
