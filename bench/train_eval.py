@@ -177,6 +177,8 @@ def summarize_run(run_dir: pathlib.Path, process_wall_s: float) -> tuple[dict, l
     "update_share": sum(h["update_s"] for h in history) / sum(h["update_s"] + h["collect_s"] for h in history),
     "stability": stability(history),
     "faults": fault_figures(history),
+    # --run.init-actor: the run fine-tuned another run's actor ({source, task, iteration}), else None
+    "init_actor": payload.get("init_actor"),
   }
   return figures, history
 
