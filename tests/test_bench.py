@@ -776,15 +776,21 @@ def test_ablation_tables_resumes_and_draws_figures_3_and_4(tmp_path, monkeypatch
     ab.main(argv + ["--budget-s", "60"])
 
 
-def test_the_rough_phase_saves_often_and_resumes_what_a_last_lease_left(tmp_path):
-  """bench/gpu_evidence.sh rough: train_eval.py with a checkpoint every 25 iterations, and with
-  --run.resume ROUGH_RESUME only when that file is there (python3 is a stub that logs its argv)."""
-  root = pathlib.Path(__file__).parents[1]
+def argv_logging_python(tmp_path: pathlib.Path) -> dict:
+  """An environment whose python3 is a stub that appends its argv to tmp_path/argv, one line a call:
+  what bench/gpu_evidence.sh's phases would run, without running it."""
   stub = tmp_path / "bin" / "python3"
   stub.parent.mkdir()
   stub.write_text('#!/bin/sh\necho "$@" >> "$ARGV_LOG"\n')
   stub.chmod(0o755)
-  env = {**__import__("os").environ, "PATH": f"{stub.parent}:/usr/bin:/bin", "ARGV_LOG": str(tmp_path / "argv")}
+  return {**__import__("os").environ, "PATH": f"{stub.parent}:/usr/bin:/bin", "ARGV_LOG": str(tmp_path / "argv")}
+
+
+def test_the_rough_phase_saves_often_and_resumes_what_a_last_lease_left(tmp_path):
+  """bench/gpu_evidence.sh rough: train_eval.py with a checkpoint every 25 iterations, and with
+  --run.resume ROUGH_RESUME only when that file is there (python3 is a stub that logs its argv)."""
+  root = pathlib.Path(__file__).parents[1]
+  env = argv_logging_python(tmp_path)
   ckpt = tmp_path / "rough.pt"
   for present in (False, True):
     if present:
@@ -805,11 +811,7 @@ def test_the_roughft_phase_starts_g1_rough_from_the_kept_walker(tmp_path):
   """bench/gpu_evidence.sh roughft: train_eval.py on g1-rough with the tests' g1-flat walker as
   --run.init-actor (a path of the repository that the lease copies) and a critic warm-up."""
   root = pathlib.Path(__file__).parents[1]
-  stub = tmp_path / "bin" / "python3"
-  stub.parent.mkdir()
-  stub.write_text('#!/bin/sh\necho "$@" >> "$ARGV_LOG"\n')
-  stub.chmod(0o755)
-  env = {**__import__("os").environ, "PATH": f"{stub.parent}:/usr/bin:/bin", "ARGV_LOG": str(tmp_path / "argv")}
+  env = argv_logging_python(tmp_path)
   run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(tmp_path / "out"), "roughft"], cwd=root,
                        capture_output=True, text=True, env={**env, "ROUGHFT_S": "90", "ROUGHFT_WARMUP": "7"})  # fmt: skip
   assert run.returncode == 0, run.stderr
@@ -1083,12 +1085,7 @@ def test_the_solos_phase_tables_solo12_over_seeds_and_keeps_their_policies(tmp_p
   """bench/gpu_evidence.sh solos: time_to_walk.py on solo12-flat, every seed at SOLO_S with its suite,
   spread over GPUS, checkpoints kept (the sim-to-sim row needs one); python3 is a stub logging argv."""
   root = pathlib.Path(__file__).parents[1]
-  stub = tmp_path / "bin" / "python3"
-  stub.parent.mkdir()
-  stub.write_text('#!/bin/sh\necho "$@" >> "$ARGV_LOG"\n')
-  stub.chmod(0o755)
-  env = {**__import__("os").environ, "PATH": f"{stub.parent}:/usr/bin:/bin", "ARGV_LOG": str(tmp_path / "argv"),
-         "SOLO_S": "180", "GPUS": "2"}  # fmt: skip
+  env = {**argv_logging_python(tmp_path), "SOLO_S": "180", "GPUS": "2"}
   run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(tmp_path / "out"), "solos"], cwd=root,
                        capture_output=True, text=True, env=env)  # fmt: skip
   assert run.returncode == 0, run.stderr
