@@ -185,8 +185,8 @@ class PPOConfig:
   critic_warmup_iterations: int = 0
   """The run's first N iterations update only the critic: the actor and its std keep their weights
   (their gradients are zeroed) and the adaptive lr holds. For --run.init-actor: a fresh critic first
-  learns the values of the loaded actor, whose first updates would otherwise follow its random
-  advantages."""
+  learns the loaded actor's values; without it the actor's first updates follow the advantages of a
+  random value function."""
 
   def validate(self) -> None:
     require_finite(self, "ppo")
