@@ -331,3 +331,35 @@ def test_resumed_update_matches_the_continued_one(device, compile):
     torch.testing.assert_close(b[name], a[name], rtol=1e-5, atol=1e-6, msg=name)
   assert ib["lr"] == pytest.approx(ia["lr"]) and ib["loss"] == pytest.approx(ia["loss"], rel=1e-5)
   assert not torch.equal(a["actor.0.weight"], saved_pol["actor.0.weight"].cpu())
+
+
+@pytest.mark.parametrize(
+  "device, compile",
+  [("cpu", "off"), pytest.param("cuda", "off", marks=CUDA), pytest.param("cuda", "on", marks=CUDA)],
+)
+def test_critic_warmup_freezes_the_actor_in_every_update_path(device, compile):
+  """--ppo.critic-warmup-iterations: frozen updates (eager, the captured graph from the second update
+  on, compiled) leave the actor and log std bit for bit and hold the adaptive lr while the critic
+  learns; unfrozen, the same captured graph moves the actor."""
+  cfg = PPOConfig(horizon=4, epochs=2, minibatch_size=8, lr=1e-2, lr_schedule="adaptive", critic_warmup_iterations=3)
+  dev = torch.device(device)
+  to = lambda r: Rollout(**{k: v.to(dev) for k, v in dataclasses.asdict(r).items()})  # noqa: E731
+  torch.manual_seed(0)
+  pol = ActorCritic(3, 3, 2, (8,), (8,), 1.0).to(dev)
+  ppo = PPO(pol, cfg, dev, accel=AccelConfig(compile=compile))
+  r = to(rollout(seed=30))  # one rollout buffer, as the collector's: the graph is captured once for it
+  start = {k: v.detach().clone() for k, v in pol.state_dict().items()}
+  ppo.freeze_actor(True)
+  for it in range(3):
+    fill_old(pol, r)
+    info = ppo.update(r, torch.zeros(8, device=dev), progress=0.0)
+    assert info["lr"] == pytest.approx(cfg.lr), f"update {it + 1}: lr moved while frozen"
+  assert ppo.captured == (device == "cuda")
+  now = pol.state_dict()
+  for name in ("actor.0.weight", "actor.0.bias", "actor.2.weight", "log_std"):
+    assert torch.equal(now[name], start[name]), name
+  assert not torch.equal(now["critic.0.weight"], start["critic.0.weight"]), "the critic did not learn"
+  ppo.freeze_actor(False)
+  fill_old(pol, r)
+  ppo.update(r, torch.zeros(8, device=dev), progress=0.0)
+  assert not torch.equal(pol.state_dict()["actor.0.weight"], start["actor.0.weight"]), "the actor stayed frozen"
