@@ -86,6 +86,12 @@ def test_critic_warmup_holds_the_actor_and_the_adaptive_lr(source, tmp_path):
     critic_before = critic
   (third_actor, _), _, _ = after[2]
   assert not torch.equal(third_actor["actor.0.weight"], actor["actor.0.weight"]), "the actor stayed frozen"
+  # a resume of this run (its stored settings name the source still) keeps the run's own actor
+  again = cartpole_runner(
+    tmp_path, "warm", seed=1, ppo={"critic_warmup_iterations": 2}, init_actor=str(folder), resume=str(runner.dir)
+  )
+  assert torch.equal(again.policy.state_dict()["actor.0.weight"], third_actor["actor.0.weight"])
+  assert again.iteration == 3 and again.init_actor == runner.init_actor
 
 
 def test_freezing_needs_the_warmup_option(tmp_path):
