@@ -134,14 +134,12 @@ def env_and_policy_from_checkpoint(
     raise CheckpointError(f"checkpoint {checkpoint}: its config does not fit this catwarp ({e})") from None
   entry.validate(task_cfg)
   built = entry.build(task_cfg)
-  if other:
-    theirs, ours = (policy_interface(t, env_cfg.decimation) for t in (own, built))
-    for key, value in theirs.items():
-      if ours[key] != value:
-        raise CheckpointError(
-          f"--task {built.name}: a {own.name} policy does not fit it ({key}: {value} in {checkpoint}, "
-          f"{ours[key]} in {built.name})"
-        )
+  misfit = interface_mismatch(own, env_cfg.decimation, built, env_cfg.decimation) if other else None
+  if misfit:
+    key, value, ours = misfit
+    raise CheckpointError(
+      f"--task {built.name}: a {own.name} policy does not fit it ({key}: {value} in {checkpoint}, {ours} in {built.name})"
+    )
   env_cfg.nworld = nworld(built) if callable(nworld) else nworld
   env_cfg.stagger_episodes = False
   if episode_length_s is not None:
@@ -165,6 +163,13 @@ def policy_interface(task, decimation: int) -> dict:
     ),
     "control period": round(float(task.build_model().opt.timestep) * decimation, 9),
   }
+
+
+def interface_mismatch(theirs_task, theirs_decimation: int, ours_task, ours_decimation: int):
+  """The first entry of policy_interface in which a policy of `theirs_task` (stepped at
+  `theirs_decimation`) does not fit `ours_task`, as (key, their value, our value); None where it fits."""
+  theirs, ours = policy_interface(theirs_task, theirs_decimation), policy_interface(ours_task, ours_decimation)
+  return next(((k, v, ours[k]) for k, v in theirs.items() if ours[k] != v), None)
 
 
 ACTOR_KEYS = ("actor.", "log_std", "obs_norm.")

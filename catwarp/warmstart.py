@@ -22,7 +22,7 @@ def source_payload(source: str, task, decimation: int, device="cpu") -> dict:
   """The checkpoint at `source`, checked to hold an actor that fits `task` (a built Task) stepped
   at `decimation`; CheckpointError naming --run.init-actor otherwise. Cheap (no env is built), so
   `catwarp train` calls it before the env's compilation."""
-  from catwarp.evaluate import policy_interface
+  from catwarp.evaluate import interface_mismatch
   from catwarp.tasks import task_entry
 
   try:
@@ -35,12 +35,12 @@ def source_payload(source: str, task, decimation: int, device="cpu") -> dict:
     theirs_decimation = int(payload["config"].get("env", {}).get("decimation", EnvConfig().decimation))
   except (ValueError, TypeError) as e:
     raise CheckpointError(f"{OPTION}: checkpoint {source}: {e}") from None
-  theirs, ours = policy_interface(own, theirs_decimation), policy_interface(task, decimation)
-  for key, value in theirs.items():
-    if ours[key] != value:
-      raise CheckpointError(
-        f"{OPTION}: a {own.name} actor does not fit {task.name} ({key}: {value} in {source}, {ours[key]} in {task.name})"
-      )
+  misfit = interface_mismatch(own, theirs_decimation, task, decimation)
+  if misfit:
+    key, value, ours = misfit
+    raise CheckpointError(
+      f"{OPTION}: a {own.name} actor does not fit {task.name} ({key}: {value} in {source}, {ours} in {task.name})"
+    )
   return payload
 
 
