@@ -129,6 +129,25 @@ def test_cli_gpus_flag_validates_and_runs_two_cpu_ranks(tmp_path):
   assert config["gpus"] == 2 and (run / "model.pt").is_file()
 
 
+@pytest.mark.slow
+def test_two_ranks_start_from_the_same_loaded_actor(tmp_path):
+  """--gpus 2 --run.init-actor RUN with a critic warm-up over the whole run: both ranks load RUN's
+  actor, and the saved actor is RUN's bit for bit (the ranks' zeroed actor gradients reduce to 0)."""
+  from catwarp.cli import main
+
+  tiny = ["--env.device", "cpu", "--env.nworld", "4", "--ppo.horizon", "4", "--ppo.minibatch-size", "8",
+          "--run.max-iterations", "2", "--run.log-dir", str(tmp_path), "--run.no-console"]  # fmt: skip
+  assert main(["train", "cartpole", *tiny, "--run.run-name", "src"]) == 0
+  assert main(["train", "cartpole", "--gpus", "2", *tiny, "--run.run-name", "ft", "--run.init-actor",
+               str(tmp_path / "src"), "--ppo.critic-warmup-iterations", "2"]) == 0  # fmt: skip
+  src, ft = (torch.load(tmp_path / name / "model.pt", weights_only=False) for name in ("src", "ft"))
+  for k, v in src["policy"].items():
+    if k.startswith(("actor.", "log_std")):
+      torch.testing.assert_close(ft["policy"][k], v, rtol=0, atol=0, msg=k)
+  assert not torch.equal(ft["policy"]["critic.0.weight"], src["policy"]["critic.0.weight"])
+  assert ft["init_actor"]["task"] == "cartpole" and ft["config"]["gpus"] == 2
+
+
 @pytest.mark.parametrize("n", [1, 3])
 def test_single_rank_is_a_no_op(n):
   d = distributed.SINGLE
