@@ -96,10 +96,12 @@ run_phase() {
         --checkpoint "${WALK_CKPT:-$out/ttw/runs/seed0_budget240/model.pt}" --out "$out/throughput_walking.json" > "$out/throughput_walking.txt" 2>&1 ;;
     soak)  # one long run: device memory and host RSS every minute, throughput per minute
       python3 bench/soak.py --minutes "${SOAK_MIN:-25}" --nworld 4096 --out "$out/soak" > "$out/soak.txt" 2>&1 ;;
-    levers)  # time to walk under the baseline and four levers, side by side
+    levers)  # time to walk under the baseline and five levers, side by side
       python3 bench/levers.py --budgets ${LEVER_BUDGETS:-120} --seeds ${LEVER_SEEDS:-0} --gpus "$gpus" --out "$out/levers" \
         --variant base= --variant "turns=--velocity.single-axis-fraction 0.3" --variant "noimu=--robot.no-imu" \
-        --variant "kl02=--ppo.desired-kl 0.02" --variant "sym=--ppo.symmetry-coef 1.0" >> "$out/levers.txt" 2>&1 ;;
+        --variant "kl02=--ppo.desired-kl 0.02" --variant "sym=--ppo.symmetry-coef 1.0" \
+        --variant "wide=--velocity.command-lo -0.5 -0.3 -0.8 --velocity.command-hi 1.0 0.3 0.8 --grid-lo -0.5 -0.3 -0.5 --grid-hi 1.0 0.3 0.5" \
+        >> "$out/levers.txt" 2>&1 ;;
     solo)  # Solo-12 (solo12-flat): train under a wall-time budget, then the suite
       python3 bench/train_eval.py --task solo12-flat --nworld 4096 --max-time-s "${SOLO_S:-240}" --out "$out/solo12" > "$out/solo12.txt" 2>&1 ;;
     solos)  # Solo-12 over seeds, side by side where there are several GPUs: each seed's suite at SOLO_S

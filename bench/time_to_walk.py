@@ -56,9 +56,16 @@ def parse(argv: list[str] | None):
   p.add_argument("--out", default="bench/results/time_to_walk")
   p.add_argument("--device", default=None)
   p.add_argument("--gpus", default="1", help="GPUs to spread the seeds over, one seed each at a time: N or all")
+  p.add_argument("--grid-lo", type=float, nargs=3, default=None, metavar=("VX", "VY", "WZ"),
+                 help="the suite's command grid from these lower ends (with --grid-hi) instead of the task's range")  # fmt: skip
+  p.add_argument("--grid-hi", type=float, nargs=3, default=None, metavar=("VX", "VY", "WZ"))
   args, train_args = p.parse_known_args(argv)
   if not args.seeds or not args.budgets or min(args.budgets) <= 0 or args.nworld < 1:
     p.error("--seeds and --budgets need values, budgets > 0, --nworld >= 1")
+  try:
+    suite_config(args).validate()
+  except ValueError as e:
+    p.error(str(e).replace("--suite-config.grid-", "--grid-"))
   return args, train_args
 
 
@@ -217,7 +224,11 @@ def measure(args, train_args: list[str], seed: int, budget: float, runs: pathlib
 
 
 def suite_config(args):
-  return train_eval_suite_config(args.suite_trials, args.protocol_trials, args.suite_duration_s)
+  """The suite's config of these arguments: its sizes, and the command grid's range where given."""
+  cfg = train_eval_suite_config(args.suite_trials, args.protocol_trials, args.suite_duration_s)
+  cfg.grid_lo = tuple(args.grid_lo) if args.grid_lo else None
+  cfg.grid_hi = tuple(args.grid_hi) if args.grid_hi else None
+  return cfg
 
 
 def header_of(args, train_args: list[str]) -> dict:
@@ -262,7 +273,9 @@ def seed_parts(args, train_args: list[str], out: pathlib.Path) -> dict[str, list
       "--suite-trials", str(args.suite_trials), "--protocol-trials", str(args.protocol_trials),
       "--suite-duration-s", repr(args.suite_duration_s), "--out", str(part), "--gpus", "1",
     ] + (["--all-budgets"] if args.all_budgets else []) + (["--keep-checkpoints"] if args.keep_checkpoints else []) \
-      + (["--device", args.device] if args.device else []) + train_args  # fmt: skip
+      + (["--device", args.device] if args.device else []) \
+      + [x for side in ("lo", "hi") if getattr(args, f"grid_{side}") for x in (f"--grid-{side}", *map(repr, getattr(args, f"grid_{side}")))] \
+      + train_args  # fmt: skip
   return jobs
 
 

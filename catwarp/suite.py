@@ -120,6 +120,18 @@ class SuiteConfig:
   max_terrain_falls: float = 0.05
   """Rough terrain: target on the share of falls at medium difficulty, in the protocol and after
   the 0.6 m/s kick there."""
+  grid_lo: tuple[float, float, float] | None = None
+  """The command grid's lower ends (v_x, v_y, w_z) instead of the task's training range (with
+  grid_hi): a policy trained on a wider range judged by the G1's grid, `--suite-config.grid-lo -0.5
+  -0.3 -0.5 --suite-config.grid-hi 1.0 0.3 0.5`. None: the grid spans the task's own range."""
+  grid_hi: tuple[float, float, float] | None = None
+  """The command grid's upper ends, with grid_lo."""
+
+  def grid_range(self, task_lo, task_hi) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """(lo, hi) of the command grid: grid_lo and grid_hi where given, else the task's range."""
+    if self.grid_lo is None:
+      return tuple(task_lo), tuple(task_hi)
+    return tuple(self.grid_lo), tuple(self.grid_hi)
 
   def validate(self, policy_dt: float | None = None) -> None:
     """Ranges and finiteness; with policy_dt (once the env is built) also a trial of >= one step."""
@@ -142,6 +154,12 @@ class SuiteConfig:
     require(self.push_window_s > 0, sec, "push_window_s", "must be > 0", self.push_window_s)
     for name in ("max_v_xy_error", "max_yaw_rate_error", "max_push_falls", "max_terrain_falls"):
       require(getattr(self, name) >= 0, sec, name, "must be >= 0", getattr(self, name))
+    both = (self.grid_lo, self.grid_hi)
+    require((both[0] is None) == (both[1] is None), sec, "grid_lo", "needs --suite-config.grid-hi too", both)
+    if both[0] is not None:
+      lo, hi = (np.asarray(v, float) for v in both)
+      ok = lo.shape == hi.shape == (3,) and bool(np.all(lo <= hi))
+      require(ok, sec, "grid_lo", "must be 3 values <= --suite-config.grid-hi elementwise", both)
 
 
 def cases(lo=None, hi=None) -> tuple[Case, ...]:
@@ -350,7 +368,7 @@ def run_suite(env, policy, cfg: SuiteConfig) -> dict:
   """The suite on `env` (a VelocityTask env of exactly suite_worlds(cfg) worlds, unstaggered clocks,
   episodes longer than duration_s) with the deterministic `policy`. Returns the JSON-ready result."""
   t0 = time.perf_counter()
-  case_list = cases(*env.task.command_range())  # the grid spans the task's own command range
+  case_list = cases(*cfg.grid_range(*env.task.command_range()))  # the task's own range, unless cfg names one
   sizes = [cfg.protocol_trials if c is PROTOCOL else cfg.trials for c in case_list]
   rows = _rollout(env, policy, cfg, case_list, sizes)
   return _result(rows, judge(rows, cfg), cfg, t0)

@@ -188,7 +188,7 @@ class VelocityTask(LeggedTask, Commanded, HasSuite, HasSignals):
   def suite_worlds(self, cfg) -> int:
     from catwarp import suite
 
-    return suite.suite_worlds(cfg, *self.command_range())
+    return suite.suite_worlds(cfg, *cfg.grid_range(*self.command_range()))
 
   def run_suite(self, env, policy, cfg) -> dict:
     from catwarp import suite

@@ -455,6 +455,51 @@ def test_soak_samples_memory_and_judges_growth_and_throughput(tmp_path):
 
 
 @pytest.mark.slow
+def test_time_to_walk_judges_by_a_given_grid_and_hands_it_to_each_seed(tmp_path):
+  """--grid-lo/--grid-hi: the suite's grid of that range (a policy trained wider judged by the G1's
+  grid), in the table's header (a table of another grid is not mixed in) and in each --gpus seed's argv."""
+  ttw = _bench_module("time_to_walk")
+  wide = ["--velocity.command-lo", "-0.5", "-0.3", "-0.8", "--velocity.command-hi", "1.0", "0.3", "0.8"]
+  grid = ["--grid-lo", "-0.5", "-0.3", "-0.5", "--grid-hi", "1.0", "0.3", "0.5"]
+  args, train = ttw.parse(["--seeds", "0", "1", "--budgets", "120", "--out", str(tmp_path), *grid, *wide])
+  assert train == wide
+  cfg = ttw.suite_config(args)
+  assert cfg.grid_range((-0.5, -0.3, -0.8), (1.0, 0.3, 0.8)) == ((-0.5, -0.3, -0.5), (1.0, 0.3, 0.5))
+  header = ttw.header_of(args, train)
+  assert header["suite"]["grid_lo"] == (-0.5, -0.3, -0.5) and header["suite"]["grid_hi"] == (1.0, 0.3, 0.5)
+  jobs = ttw.seed_parts(args, train, tmp_path)
+  assert set(jobs) == {"seed0", "seed1"}
+  for argv in jobs.values():
+    assert " ".join(argv).endswith(
+      " ".join(["--grid-lo", "-0.5", "-0.3", "-0.5", "--grid-hi", "1.0", "0.3", "0.5", *wide])
+    )
+    again, _ = ttw.parse(argv[2:])  # the seed's own process parses the same grid
+    assert ttw.suite_config(again).grid_lo == (-0.5, -0.3, -0.5)
+  plain, _ = ttw.parse(["--seeds", "0", "--budgets", "120", "--out", str(tmp_path)])
+  assert ttw.suite_config(plain).grid_lo is None
+  with pytest.raises(SystemExit):
+    ttw.parse(["--grid-lo", "0", "0", "0"])  # without --grid-hi
+
+
+def test_the_levers_phase_screens_the_wide_lever_on_the_g1_grid(tmp_path):
+  """bench/gpu_evidence.sh levers: the `wide` variant trains turns up to 0.8 rad/s and is judged by
+  the G1's grid (its --grid-lo/-hi reach time_to_walk.py's parser, the rest catwarp train)."""
+  import shlex
+
+  root = pathlib.Path(__file__).parents[1]
+  run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(tmp_path / "out"), "levers"], cwd=root,
+                       capture_output=True, text=True, env=argv_logging_python(tmp_path))  # fmt: skip
+  assert run.returncode == 0, run.stderr
+  (line,) = (tmp_path / "argv").read_text().splitlines()
+  assert line.startswith("bench/levers.py") and "--variant base=" in line
+  wide = line.split("--variant wide=")[1].split(" --variant ")[0].split(" --out ")[0]
+  ttw = _bench_module("time_to_walk")
+  args, train = ttw.parse(["--out", str(tmp_path / "w"), *shlex.split(wide)])
+  assert train == ["--velocity.command-lo", "-0.5", "-0.3", "-0.8", "--velocity.command-hi", "1.0", "0.3", "0.8"]
+  cases = ttw.suite.grid(*ttw.suite_config(args).grid_range((-0.5, -0.3, -0.8), (1.0, 0.3, 0.8)))
+  assert [c.command for c in cases] == [c.command for c in ttw.suite.GRID]
+
+
 def test_time_to_walk_tables_a_terrain_task_by_its_own_targets(tmp_path, monkeypatch):
   """g1-rough's suite has other targets than the flat grid's (medium-level errors and falls, the
   protocol, the kick) and no turning: its rows count those, and the worst error is the medium one."""

@@ -160,6 +160,13 @@ def test_the_grid_spans_each_tasks_own_command_range():
 
   task = make_task("solo12-flat")
   assert task.command_range() == (lo, hi) and task.suite_worlds(cfg) == 2 * 13 + 3
+  # --suite-config.grid-lo/-hi: the grid of another range than the task's (Solo-12 judged by the G1's)
+  g1_grid = suite.SuiteConfig(trials=2, protocol_trials=3, grid_lo=(-0.5, -0.3, -0.5), grid_hi=(1.0, 0.3, 0.5))
+  assert g1_grid.grid_range(*task.command_range()) == ((-0.5, -0.3, -0.5), (1.0, 0.3, 0.5))
+  assert cfg.grid_range(*task.command_range()) == (lo, hi)
+  assert task.suite_worlds(g1_grid) == suite.suite_worlds(cfg) == 2 * 13 + 3
+  narrow = suite.SuiteConfig(trials=2, protocol_trials=3, grid_lo=(0.0, 0.0, -0.5), grid_hi=(1.0, 0.0, 0.5))
+  assert task.suite_worlds(narrow) == 2 * 10 + 3
 
 
 def test_judge_applies_every_target():
@@ -212,6 +219,13 @@ def test_suite_runs_end_to_end_on_the_cpu(tmp_path):
     "tilt",
   }
   assert set(result["passed"]) == {"v_xy_error", "yaw_rate_error", "no_falls", "push_0.6", "walks"}
+  # the grid of a range given on the command line: forward and turns only
+  args += ["--suite-config.grid-lo", "0", "0", "-0.5", "--suite-config.grid-hi", "1", "0", "0.5"]
+  assert main(args) == 0
+  result = json.loads(out.read_text())
+  narrow = suite.cases((0.0, 0.0, -0.5), (1.0, 0.0, 0.5))
+  assert [r["name"] for r in result["cases"]] == [c.name for c in narrow] and len(narrow) == 7 + 4
+  assert result["config"]["grid_lo"] == [0.0, 0.0, -0.5] and result["config"]["grid_hi"] == [1.0, 0.0, 0.5]
 
 
 def test_suite_refuses_a_duration_shorter_than_a_policy_step_and_bad_values():
@@ -221,6 +235,10 @@ def test_suite_refuses_a_duration_shorter_than_a_policy_step_and_bad_values():
     suite.SuiteConfig(max_v_xy_error=float("nan")).validate()
   with pytest.raises(ValueError, match=r"--suite-config.trials must be >= 1, got 0"):
     suite.SuiteConfig(trials=0).validate()
+  with pytest.raises(ValueError, match=r"--suite-config.grid-lo needs --suite-config.grid-hi too"):
+    suite.SuiteConfig(grid_lo=(0.0, 0.0, 0.0)).validate()
+  with pytest.raises(ValueError, match=r"--suite-config.grid-lo must be 3 values <= --suite-config.grid-hi"):
+    suite.SuiteConfig(grid_lo=(0.0, 0.0, 1.0), grid_hi=(1.0, 0.0, 0.5)).validate()
 
 
 def test_terrain_suite_walks_every_tile_and_gives_the_worlds_back_to_the_curriculum():
