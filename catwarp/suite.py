@@ -404,6 +404,9 @@ def terrain_layout(cfg: SuiteConfig, kinds: tuple[str, ...], nrow: int):
 
 
 def terrain_suite_worlds(cfg: SuiteConfig, nkinds: int, nrow: int) -> int:
+  """Worlds of the terrain suite; refuses a command grid (cfg.grid_lo), which it has none of."""
+  if cfg.grid_lo is not None:
+    raise ValueError("--suite-config.grid-lo: the terrain suite has no command grid (its tiles are walked at 0.6 m/s)")
   return cfg.tile_trials * nkinds * nrow + cfg.trials + cfg.protocol_trials
 
 

@@ -239,6 +239,8 @@ def test_suite_refuses_a_duration_shorter_than_a_policy_step_and_bad_values():
     suite.SuiteConfig(grid_lo=(0.0, 0.0, 0.0)).validate()
   with pytest.raises(ValueError, match=r"--suite-config.grid-lo must be 3 values <= --suite-config.grid-hi"):
     suite.SuiteConfig(grid_lo=(0.0, 0.0, 1.0), grid_hi=(1.0, 0.0, 0.5)).validate()
+  with pytest.raises(ValueError, match=r"^--suite-config.grid-lo: the terrain suite has no command grid"):
+    suite.terrain_suite_worlds(suite.SuiteConfig(grid_lo=(0.0,) * 3, grid_hi=(1.0,) * 3), 7, 10)
 
 
 def test_terrain_suite_walks_every_tile_and_gives_the_worlds_back_to_the_curriculum():
