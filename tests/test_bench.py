@@ -937,7 +937,10 @@ def test_fan_out_runs_one_job_per_gpu_at_a_time_and_reports_each_end(tmp_path):
   def stop(name, rc):  # a sweep that fails while merging a row: the job still running does not outlive it
     raise RuntimeError("merge failed")
 
-  slow = {"quick": [sys.executable, "-c", script, str(tmp_path / "q.txt"), "0", "0"],
+  # the quick job ends once the slow one has written its start (a loaded machine may start it late)
+  started = ("import os, sys, time; t = time.time()\nwhile time.time() - t < 60 and not "
+             "(os.path.exists(sys.argv[1]) and os.path.getsize(sys.argv[1])): time.sleep(0.01)")  # fmt: skip
+  slow = {"quick": [sys.executable, "-c", started, str(tmp_path / "s.txt")],
           "slow": [sys.executable, "-c", script, str(tmp_path / "s.txt"), "0", "60"]}  # fmt: skip
   with pytest.raises(RuntimeError, match="merge failed"):
     common.fan_out(slow, ["0", "1"], tmp_path / "logs", stop, poll_s=0.02)
