@@ -32,8 +32,12 @@ import time
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 from common import environment_facts, fan_out, gpu_slots, last_line, move_runs, remove_part, write_json  # noqa: E402
+from train_eval import (  # noqa: E402
+  add_grid_options,
+  check_grid_options,
+  summarize_run,
+)
 from train_eval import suite_config as train_eval_suite_config  # noqa: E402
-from train_eval import summarize_run  # noqa: E402
 
 from catwarp import suite  # noqa: E402
 
@@ -56,16 +60,11 @@ def parse(argv: list[str] | None):
   p.add_argument("--out", default="bench/results/time_to_walk")
   p.add_argument("--device", default=None)
   p.add_argument("--gpus", default="1", help="GPUs to spread the seeds over, one seed each at a time: N or all")
-  p.add_argument("--grid-lo", type=float, nargs=3, default=None, metavar=("VX", "VY", "WZ"),
-                 help="the suite's command grid from these lower ends (with --grid-hi) instead of the task's range")  # fmt: skip
-  p.add_argument("--grid-hi", type=float, nargs=3, default=None, metavar=("VX", "VY", "WZ"))
+  add_grid_options(p)
   args, train_args = p.parse_known_args(argv)
   if not args.seeds or not args.budgets or min(args.budgets) <= 0 or args.nworld < 1:
     p.error("--seeds and --budgets need values, budgets > 0, --nworld >= 1")
-  try:
-    suite_config(args).validate()
-  except ValueError as e:
-    p.error(str(e).replace("--suite-config.grid-", "--grid-"))
+  check_grid_options(p, suite_config(args))
   return args, train_args
 
 
@@ -225,10 +224,9 @@ def measure(args, train_args: list[str], seed: int, budget: float, runs: pathlib
 
 def suite_config(args):
   """The suite's config of these arguments: its sizes, and the command grid's range where given."""
-  cfg = train_eval_suite_config(args.suite_trials, args.protocol_trials, args.suite_duration_s)
-  cfg.grid_lo = tuple(args.grid_lo) if args.grid_lo else None
-  cfg.grid_hi = tuple(args.grid_hi) if args.grid_hi else None
-  return cfg
+  return train_eval_suite_config(
+    args.suite_trials, args.protocol_trials, args.suite_duration_s, args.grid_lo, args.grid_hi
+  )
 
 
 def header_of(args, train_args: list[str]) -> dict:

@@ -232,15 +232,33 @@ def soak_figures(sampler: MemorySampler, history: list[dict], training_s: float,
   return result
 
 
-def suite_config(trials: int, protocol_trials: int, duration_s: float):
-  """The suite's config with these sizes; a trial shorter than the defaults' times settles and is
-  pushed halfway through (the CPU tests' short runs)."""
+def suite_config(trials: int, protocol_trials: int, duration_s: float, grid_lo=None, grid_hi=None):
+  """The suite's config with these sizes, and the command grid of the range grid_lo, grid_hi where
+  given (else the task's own); a trial shorter than the defaults' times settles and is pushed
+  halfway through (the CPU tests' short runs)."""
   from catwarp.suite import SuiteConfig
 
   cfg = SuiteConfig(trials=trials, protocol_trials=protocol_trials, duration_s=duration_s)
   cfg.push_time_s = min(cfg.push_time_s, duration_s / 2)
   cfg.settle_s = min(cfg.settle_s, duration_s / 2)
+  cfg.grid_lo = tuple(grid_lo) if grid_lo else None
+  cfg.grid_hi = tuple(grid_hi) if grid_hi else None
   return cfg
+
+
+def add_grid_options(p) -> None:
+  """--grid-lo and --grid-hi on an argparse parser: the suite's command grid of another range."""
+  help_lo = "the suite's command grid from these lower ends (with --grid-hi) instead of the task's range"
+  p.add_argument("--grid-lo", type=float, nargs=3, default=None, metavar=("VX", "VY", "WZ"), help=help_lo)
+  p.add_argument("--grid-hi", type=float, nargs=3, default=None, metavar=("VX", "VY", "WZ"))
+
+
+def check_grid_options(p, cfg) -> None:
+  """The suite config's validation as a parser error naming --grid-lo/--grid-hi."""
+  try:
+    cfg.validate()
+  except ValueError as e:
+    p.error(str(e).replace("--suite-config.grid-", "--grid-"))
 
 
 def is_box_transport(task: str) -> bool:
@@ -299,9 +317,12 @@ def main() -> int:
   p.add_argument("--out", default="bench/results/g1_flat")
   p.add_argument("--device", default=None)
   p.add_argument("--sample-memory-s", type=float, default=0.0, help="a soak's memory samples every S s (0: none)")
+  add_grid_options(p)
   args, extra = p.parse_known_args()
   if args.sample_memory_s < 0:
     p.error("--sample-memory-s must be >= 0")
+  suite_cfg = suite_config(args.suite_trials, args.trials, args.suite_duration_s, args.grid_lo, args.grid_hi)
+  check_grid_options(p, suite_cfg)  # before the training, not after it
 
   import catwarp
   from catwarp import cli
@@ -337,7 +358,6 @@ def main() -> int:
     figures["curriculum"] = curriculum
   if is_box_transport(args.task):  # its own evaluation: success rate, sizes, a long transport, waypoints
     return finish_box(args, extra, out, run_dir, figures, history)
-  suite_cfg = suite_config(args.suite_trials, args.trials, args.suite_duration_s)
   result = evaluate_suite(str(run_dir / "model.pt"), suite_cfg, args.device)
   proto = next(r for r in result["cases"] if r["name"] == "paper protocol")
   passed = {

@@ -162,6 +162,16 @@ def test_bench_script_and_bad_options(tmp_path):
   assert proc.stderr.strip().endswith("bench: --nworld needs values >= 1, got (0,)")
 
 
+def test_train_eval_refuses_a_half_given_grid_before_training(tmp_path):
+  script = pathlib.Path(__file__).parents[1] / "bench/train_eval.py"
+  proc = subprocess.run([sys.executable, str(script), "--grid-lo", "0", "0", "0", "--device", "cpu",
+                         "--out", str(tmp_path)], capture_output=True, text=True)  # fmt: skip
+  assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1].endswith(
+    "error: --grid-lo needs --grid-hi too, got ((0.0, 0.0, 0.0), None)"
+  )
+  assert not (tmp_path / "run").exists()
+
+
 @pytest.mark.slow
 def test_train_eval_script_writes_summary_and_curve(tmp_path):
   script = pathlib.Path(__file__).parents[1] / "bench/train_eval.py"
