@@ -4,8 +4,7 @@
 # checkpoints of the rough, roughft, solo and box phases (rough.pt, roughft.pt, solo.pt, box.pt: the
 # last resumes next lease), the solos phase's (solos.tgz, one per seed) and, once the job is done, the
 # packed compile caches. compiled_here.txt lists the Warp binaries this machine compiled itself: on a
-# prebuilt cache, what `catwarp prebuild` did
-# not cover.
+# prebuilt cache, what `catwarp prebuild` did not cover.
 sleep "${1:-240}"
 cat /tmp/gout/steps.txt 2>/dev/null
 for f in /tmp/gout/*.txt; do echo "--- $f"; tail -n 3 "$f"; done

@@ -271,10 +271,18 @@ def seed_parts(args, train_args: list[str], out: pathlib.Path) -> dict[str, list
       "--suite-trials", str(args.suite_trials), "--protocol-trials", str(args.protocol_trials),
       "--suite-duration-s", repr(args.suite_duration_s), "--out", str(part), "--gpus", "1",
     ] + (["--all-budgets"] if args.all_budgets else []) + (["--keep-checkpoints"] if args.keep_checkpoints else []) \
-      + (["--device", args.device] if args.device else []) \
-      + [x for side in ("lo", "hi") if getattr(args, f"grid_{side}") for x in (f"--grid-{side}", *map(repr, getattr(args, f"grid_{side}")))] \
-      + train_args  # fmt: skip
+      + (["--device", args.device] if args.device else []) + grid_argv(args) + train_args  # fmt: skip
   return jobs
+
+
+def grid_argv(args) -> list[str]:
+  """--grid-lo and --grid-hi as this script's argv, where given (a --gpus seed's own process)."""
+  out = []
+  for side in ("lo", "hi"):
+    values = getattr(args, f"grid_{side}")
+    if values:
+      out += [f"--grid-{side}", *map(repr, values)]
+  return out
 
 
 def merge_part(args, out: pathlib.Path, name: str, rc: int, failed: list[str], log: pathlib.Path) -> None:

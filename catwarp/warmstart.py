@@ -55,8 +55,8 @@ def load_actor(policy, env, source: str) -> dict:
   ours = {k: v for k, v in policy.state_dict().items() if k.startswith(ACTOR_KEYS)}
   if set(actor) != set(ours):
     raise CheckpointError(
-      f"{OPTION}: checkpoint {source} has actor entries {sorted(set(actor) ^ set(ours))} that this run's "
-      "network has not, or lacks them (--ppo.normalize-obs must be the source run's)"
+      f"{OPTION}: the actor of checkpoint {source} and this run's differ in {sorted(set(actor) ^ set(ours))} "
+      "(--ppo.normalize-obs must be the source run's)"
     )
   for name, tensor in ours.items():
     if tuple(actor[name].shape) != tuple(tensor.shape):

@@ -117,6 +117,8 @@ def test_a_misfit_network_size_names_the_option(source, tmp_path):
   folder, _ = source
   with pytest.raises(CheckpointError, match=r"another actor size: actor\.0\.weight .*--ppo.actor-hidden"):
     cartpole_runner(tmp_path, "y", seed=1, ppo={"actor_hidden": (8,)}, init_actor=str(folder))
+  with pytest.raises(CheckpointError, match=r"differ in \['obs_norm.count', .*--ppo.normalize-obs"):
+    cartpole_runner(tmp_path, "z", seed=1, ppo={"normalize_obs": False}, init_actor=str(folder))
 
 
 def test_cli_refuses_bad_sources_in_one_line_before_building_the_env(source, tmp_path, capsys):
