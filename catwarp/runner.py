@@ -73,20 +73,14 @@ class Runner:
     self.config_dict = config_dict or {}
     torch.manual_seed(env.cfg.seed)  # the env's seed is offset by rank: sampling differs per rank,
     self.policy = make_policy(env, ppo_cfg)
-    self.init_actor: dict | None = None  # where the actor started (--run.init-actor): source, task, iteration
+    self.init_actor: dict | None = None  # where the actor started (--run.init-actor): source, task, iteration, lr
     if run_cfg.init_actor and not run_cfg.resume:  # a resume keeps the run's own actor
       self.init_actor = load_actor(self.policy, env, run_cfg.init_actor)
-      if dist.is_main:
-        r = self.init_actor
-        print(
-          f"catwarp: the actor starts from {r['source']} (a {r['task']} run at iteration {r['iteration']}); "
-          "the critic starts fresh",
-          file=sys.stderr,
-          flush=True,
-        )
     dist.broadcast_module_(self.policy)  # the initial parameters do not
     mirror = task_mirror(env.task, env.mjm, env.torch_device) if ppo_cfg.symmetry_coef > 0 else None
     self.ppo = PPO(self.policy, ppo_cfg, env.torch_device, dist, accel, mirror)
+    if self.init_actor is not None:
+      self._announce_init_actor()
     self.global_batch = ppo_cfg.horizon * env.nworld * dist.world_size
     self.iteration = 0
     self.elapsed_s = 0.0  # training wall time: what max_time_s and the curricula count
@@ -103,6 +97,21 @@ class Runner:
     self.log: TrainLog | None = None  # rank 0's console and TensorBoard, from learn()
     self.collector = Collector(env, self.policy, ppo_cfg.horizon, dist, accel)
     self.rollout = self.collector.rollout  # what the update reads
+
+  def _announce_init_actor(self) -> None:
+    """After --run.init-actor: the adaptive lr starts at the source's (run.init_actor_lr), and rank 0
+    says where the actor came from in one line."""
+    r, lr = self.init_actor, ""
+    if self.ppo_cfg.lr_schedule == "adaptive" and self.run_cfg.init_actor_lr:
+      self.ppo.set_lr(r["lr"])
+      lr = f"; the adaptive lr starts at the source's {r['lr']:.3g} (--run.no-init-actor-lr: at --ppo.lr)"
+    if self.dist.is_main:
+      print(
+        f"catwarp: the actor starts from {r['source']} (a {r['task']} run at iteration {r['iteration']}); "
+        f"the critic starts fresh{lr}",
+        file=sys.stderr,
+        flush=True,
+      )
 
   # -- checkpoints ------------------------------------------------------------------------------------
 

@@ -46,7 +46,8 @@ def source_payload(source: str, task, decimation: int, device="cpu") -> dict:
 
 def load_actor(policy, env, source: str) -> dict:
   """Copies the actor of the checkpoint at `source` into `policy` (an ActorCritic for `env`) and
-  returns what the run records of it: {"source", "task", "iteration"}."""
+  returns what the run records of it: {"source", "task", "iteration", "lr"} (lr: the source's last
+  learning rate)."""
   from catwarp.evaluate import ACTOR_KEYS
 
   payload = source_payload(source, env.task, env.cfg.decimation, env.torch_device)
@@ -65,4 +66,9 @@ def load_actor(policy, env, source: str) -> dict:
         f"{tuple(tensor.shape)} here (--ppo.actor-hidden must be the source run's)"
       )
   policy.load_state_dict(actor, strict=False)
-  return {"source": str(source), "task": payload["task"], "iteration": int(payload["iteration"])}
+  return {
+    "source": str(source),
+    "task": payload["task"],
+    "iteration": int(payload["iteration"]),
+    "lr": float(payload["lr"]),
+  }

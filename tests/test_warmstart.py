@@ -30,6 +30,10 @@ def split(policy) -> tuple[dict, dict]:
   return actor, {k: v for k, v in sd.items() if k not in actor}
 
 
+def source_lr(folder) -> float:
+  return float(torch.load(folder / "model.pt", weights_only=False)["lr"])
+
+
 @pytest.fixture(scope="module")
 def source(tmp_path_factory):
   """A cartpole run of 3 iterations (seed 5): its actor, normaliser and critic have all moved."""
@@ -53,8 +57,15 @@ def test_init_actor_copies_the_actor_and_starts_the_rest_fresh(source, tmp_path)
     torch.testing.assert_close(v, fresh[k], rtol=0, atol=0, msg=k)
   assert any(not torch.equal(got_rest[k], rest[k]) for k in rest if k.startswith("critic."))
   assert runner.iteration == 0 and int(runner.env.c_max_initialized.numpy().sum()) == 0
-  assert runner.init_actor == {"source": str(folder), "task": "cartpole", "iteration": 3}
+  src_lr = source_lr(folder)
+  assert runner.init_actor == {"source": str(folder), "task": "cartpole", "iteration": 3, "lr": src_lr}
   assert runner.payload()["init_actor"] == runner.init_actor
+  # the adaptive lr starts at the source's (its 3 updates moved it off --ppo.lr), or at --ppo.lr
+  assert src_lr != pytest.approx(PPOConfig().lr) and runner.ppo.lr == pytest.approx(src_lr)
+  plain = cartpole_runner(tmp_path, "lr", seed=1, init_actor=str(folder), init_actor_lr=False)
+  assert plain.ppo.lr == pytest.approx(PPOConfig().lr)
+  fixed = cartpole_runner(tmp_path, "fx", seed=1, ppo={"lr_schedule": "fixed"}, init_actor=str(folder))
+  assert fixed.ppo.lr == pytest.approx(PPOConfig().lr)  # a fixed schedule keeps the lr it is given
 
 
 def test_critic_warmup_holds_the_actor_and_the_adaptive_lr(source, tmp_path):
@@ -80,7 +91,7 @@ def test_critic_warmup_holds_the_actor_and_the_adaptive_lr(source, tmp_path):
     for k in actor:
       if k.startswith(("actor.", "log_std")):  # the normaliser's moments follow the rollouts
         torch.testing.assert_close(got_actor[k], actor[k], rtol=0, atol=0, msg=f"update {i + 1}: {k}")
-    assert lr == pytest.approx(PPOConfig().lr), f"update {i + 1}: the adaptive lr moved while frozen"
+    assert lr == pytest.approx(source_lr(folder)), f"update {i + 1}: the adaptive lr moved while frozen"
     critic = got_rest["critic.0.weight"]
     assert critic_before is None or not torch.equal(critic, critic_before), "the critic did not learn"
     critic_before = critic
@@ -158,6 +169,7 @@ def test_g1_rough_starts_from_the_flat_walker(tmp_path):
     if k.startswith(("actor.", "log_std")):
       torch.testing.assert_close(got["policy"][k], v, rtol=0, atol=0, msg=k)
   assert got["num_critic_obs"] > walker["num_critic_obs"] and got["iteration"] == 2
-  assert got["init_actor"] == {"source": str(WALKING_G1), "task": "g1-flat", "iteration": walker["iteration"]}
+  want = {"source": str(WALKING_G1), "task": "g1-flat", "iteration": walker["iteration"], "lr": float(walker["lr"])}
+  assert got["init_actor"] == want and got["lr"] == pytest.approx(walker["lr"])  # held by the warm-up
   (row,) = list_runs(tmp_path)  # catwarp runs says where the actor came from
   assert row["init_actor"] == got["init_actor"]
