@@ -123,9 +123,25 @@ class PPO:
     lr holds meanwhile (the KL is 0). Needs cfg.critic_warmup_iterations > 0 to freeze."""
     if frozen and not self._gated:
       raise ValueError("freezing the actor needs --ppo.critic-warmup-iterations > 0")
+    if self.actor_frozen and not frozen:
+      self._restart_actor_moments()
     self.actor_frozen = frozen
     if self._gated:
       self._actor_gate.fill_(0.0 if frozen else 1.0)
+
+  @torch.no_grad()
+  def _restart_actor_moments(self) -> None:
+    """Adam's state of the actor's parameters back to a fresh optimiser's, in place (a captured
+    graph reads these tensors). Through the warm-up their moments stayed 0 while their step counts
+    ran on, so without this the first updates after it would lack the bias correction of the second
+    moment and step several times further than a fresh Adam does."""
+    params = list(self.policy.parameters())
+    for p, gated in zip(params, self._gate_mask):
+      state = self.optimizer.state.get(p)
+      if gated and state:
+        for key in ("step", "exp_avg", "exp_avg_sq"):
+          if key in state:
+            state[key].zero_()
 
   def set_lr(self, lr: float) -> None:
     self._lr.fill_(float(lr))  # in place: a captured graph reads this tensor

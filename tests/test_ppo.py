@@ -359,7 +359,12 @@ def test_critic_warmup_freezes_the_actor_in_every_update_path(device, compile):
   for name in ("actor.0.weight", "actor.0.bias", "actor.2.weight", "log_std"):
     assert torch.equal(now[name], start[name]), name
   assert not torch.equal(now["critic.0.weight"], start["critic.0.weight"]), "the critic did not learn"
-  ppo.freeze_actor(False)
+  ppo.freeze_actor(False)  # the actor's Adam state restarts as a fresh optimiser's (bias correction and all)
+  actor_params = [*pol.actor.parameters(), pol.log_std]
+  for p in actor_params:
+    assert all(float(t.abs().max()) == 0 for t in ppo.optimizer.state[p].values()), "actor's Adam state kept"
+  assert float(ppo.optimizer.state[pol.critic[0].weight]["step"]) == 3 * 2 * 4  # updates x epochs x minibatches
   fill_old(pol, r)
   ppo.update(r, torch.zeros(8, device=dev), progress=0.0)
   assert not torch.equal(pol.state_dict()["actor.0.weight"], start["actor.0.weight"]), "the actor stayed frozen"
+  assert float(ppo.optimizer.state[pol.log_std]["step"]) == 2 * 4  # counted from the release
