@@ -307,10 +307,10 @@ class RunConfig:
   walker for g1-rough). The critic, the optimiser, c_max and the curricula start fresh, at iteration
   0; see --ppo.critic-warmup-iterations. A resume keeps the run's own actor."""
   init_actor_lr: bool = True
-  """With --run.init-actor and the adaptive lr schedule, start the lr at the source run's last one
-  (the step size its updates had adapted to the loaded actor's std; a walker's std is far below
-  --ppo.init-std, and --ppo.lr's steps would move it by many times the KL the schedule aims at);
-  --run.no-init-actor-lr starts at --ppo.lr."""
+  """With --run.init-actor and the adaptive lr schedule, the actor's first update takes the source
+  run's last lr (the step size its updates had adapted to the loaded actor's std; a walker's std is
+  far below --ppo.init-std, and --ppo.lr's steps would move it by many times the KL the schedule
+  aims at); a critic warm-up before it runs at --ppo.lr. --run.no-init-actor-lr keeps --ppo.lr."""
   overwrite: bool = False
   """Train into a run folder that already holds a run, replacing its checkpoint and config (without
   it such a folder is refused; a folder another training is writing to is always refused)."""

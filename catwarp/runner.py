@@ -79,6 +79,7 @@ class Runner:
     dist.broadcast_module_(self.policy)  # the initial parameters do not
     mirror = task_mirror(env.task, env.mjm, env.torch_device) if ppo_cfg.symmetry_coef > 0 else None
     self.ppo = PPO(self.policy, ppo_cfg, env.torch_device, dist, accel, mirror)
+    self._release_lr: float | None = None  # the lr to take when the critic warm-up ends (--run.init-actor)
     if self.init_actor is not None:
       self._announce_init_actor()
     self.global_batch = ppo_cfg.horizon * env.nworld * dist.world_size
@@ -94,17 +95,30 @@ class Runner:
     self.saved_iteration = 0  # the iteration of the last checkpoint written (rank 0)
     if run_cfg.resume:
       self._resume(run_cfg.resume)
+      if self.iteration < ppo_cfg.critic_warmup_iterations and self._lr_from_source():  # resumed in the warm-up
+        self._release_lr = float(self.init_actor["lr"])
     self.log: TrainLog | None = None  # rank 0's console and TensorBoard, from learn()
     self.collector = Collector(env, self.policy, ppo_cfg.horizon, dist, accel)
     self.rollout = self.collector.rollout  # what the update reads
 
+  def _lr_from_source(self) -> bool:
+    """Whether the actor's first updates take the source run's last lr (run.init_actor_lr)."""
+    r = self.init_actor
+    return bool(r and "lr" in r and self.ppo_cfg.lr_schedule == "adaptive" and self.run_cfg.init_actor_lr)
+
   def _announce_init_actor(self) -> None:
-    """After --run.init-actor: the adaptive lr starts at the source's (run.init_actor_lr), and rank 0
-    says where the actor came from in one line."""
+    """After --run.init-actor: the adaptive lr takes the source's when the actor first learns (at
+    once, or when the critic warm-up ends: the critic learns at --ppo.lr meanwhile), and rank 0 says
+    where the actor came from in one line."""
     r, lr = self.init_actor, ""
-    if self.ppo_cfg.lr_schedule == "adaptive" and self.run_cfg.init_actor_lr:
-      self.ppo.set_lr(r["lr"])
-      lr = f"; the adaptive lr starts at the source's {r['lr']:.3g} (--run.no-init-actor-lr: at --ppo.lr)"
+    if self._lr_from_source():
+      if self.ppo_cfg.critic_warmup_iterations > 0:
+        self._release_lr = float(r["lr"])
+        lr = f"; the adaptive lr takes the source's {r['lr']:.3g} when the critic warm-up ends"
+      else:
+        self.ppo.set_lr(r["lr"])
+        lr = f"; the adaptive lr starts at the source's {r['lr']:.3g}"
+      lr += " (--run.no-init-actor-lr: --ppo.lr)"
     if self.dist.is_main:
       print(
         f"catwarp: the actor starts from {r['source']} (a {r['task']} run at iteration {r['iteration']}); "
@@ -293,7 +307,11 @@ class Runner:
         break
       t0 = time.perf_counter()
       self.env.set_progress(self.progress())
-      self.ppo.freeze_actor(self.iteration < self.ppo_cfg.critic_warmup_iterations)
+      frozen = self.iteration < self.ppo_cfg.critic_warmup_iterations
+      if not frozen and self._release_lr is not None:  # the actor's first update: the source's lr
+        self.ppo.set_lr(self._release_lr)
+        self._release_lr = None
+      self.ppo.freeze_actor(frozen)
       last_values = self.collect()
       if self.env.torch_device.type == "cuda":
         torch.cuda.synchronize(self.env.torch_device)

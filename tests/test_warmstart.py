@@ -69,9 +69,9 @@ def test_init_actor_copies_the_actor_and_starts_the_rest_fresh(source, tmp_path)
 
 
 def test_critic_warmup_holds_the_actor_and_the_adaptive_lr(source, tmp_path):
-  """2 warm-up iterations of 4: after each of the first two updates the actor (and log std) is the
-  loaded one bit for bit and lr is the starting one, while the critic moves; the third update moves
-  the actor."""
+  """2 warm-up iterations of 3: after each of the first two updates the actor (and log std) is the
+  loaded one bit for bit and the lr is --ppo.lr (the critic learns at it), while the critic moves;
+  the third update moves the actor, at the source's last lr."""
   folder, (actor, _) = source
   runner = cartpole_runner(tmp_path, "warm", seed=1, ppo={"critic_warmup_iterations": 2}, init_actor=str(folder))
   runner.run_cfg.max_iterations = 3
@@ -79,8 +79,9 @@ def test_critic_warmup_holds_the_actor_and_the_adaptive_lr(source, tmp_path):
   update = runner.ppo.update
 
   def recorded(*a, **k):
+    lr = runner.ppo.lr  # the lr this update steps with
     out = update(*a, **k)
-    after.append((split(runner.policy), runner.ppo.lr, runner.ppo.actor_frozen))
+    after.append((split(runner.policy), lr, runner.ppo.actor_frozen))
     return out
 
   runner.ppo.update = recorded
@@ -91,18 +92,24 @@ def test_critic_warmup_holds_the_actor_and_the_adaptive_lr(source, tmp_path):
     for k in actor:
       if k.startswith(("actor.", "log_std")):  # the normaliser's moments follow the rollouts
         torch.testing.assert_close(got_actor[k], actor[k], rtol=0, atol=0, msg=f"update {i + 1}: {k}")
-    assert lr == pytest.approx(source_lr(folder)), f"update {i + 1}: the adaptive lr moved while frozen"
+    assert lr == pytest.approx(PPOConfig().lr), f"update {i + 1}: the adaptive lr moved while frozen"
     critic = got_rest["critic.0.weight"]
     assert critic_before is None or not torch.equal(critic, critic_before), "the critic did not learn"
     critic_before = critic
-  (third_actor, _), _, _ = after[2]
+  (third_actor, _), third_lr, _ = after[2]
   assert not torch.equal(third_actor["actor.0.weight"], actor["actor.0.weight"]), "the actor stayed frozen"
+  assert third_lr == pytest.approx(source_lr(folder)) != PPOConfig().lr  # the actor's first step: the source's lr
   # a resume of this run (its stored settings name the source still) keeps the run's own actor
   again = cartpole_runner(
     tmp_path, "warm", seed=1, ppo={"critic_warmup_iterations": 2}, init_actor=str(folder), resume=str(runner.dir)
   )
   assert torch.equal(again.policy.state_dict()["actor.0.weight"], third_actor["actor.0.weight"])
-  assert again.iteration == 3 and again.init_actor == runner.init_actor
+  assert again.iteration == 3 and again.init_actor == runner.init_actor and again._release_lr is None
+  # resumed inside a (longer) warm-up, the switch to the source's lr is still to come
+  longer = cartpole_runner(
+    tmp_path, "warm", seed=1, ppo={"critic_warmup_iterations": 5}, init_actor=str(folder), resume=str(runner.dir)
+  )
+  assert longer._release_lr == pytest.approx(source_lr(folder))
 
 
 def test_freezing_needs_the_warmup_option(tmp_path):
@@ -170,6 +177,6 @@ def test_g1_rough_starts_from_the_flat_walker(tmp_path):
       torch.testing.assert_close(got["policy"][k], v, rtol=0, atol=0, msg=k)
   assert got["num_critic_obs"] > walker["num_critic_obs"] and got["iteration"] == 2
   want = {"source": str(WALKING_G1), "task": "g1-flat", "iteration": walker["iteration"], "lr": float(walker["lr"])}
-  assert got["init_actor"] == want and got["lr"] == pytest.approx(walker["lr"])  # held by the warm-up
+  assert got["init_actor"] == want and got["lr"] == pytest.approx(PPOConfig().lr)  # the warm-up's, held
   (row,) = list_runs(tmp_path)  # catwarp runs says where the actor came from
   assert row["init_actor"] == got["init_actor"]
