@@ -64,7 +64,7 @@ def parse(argv: list[str] | None):
   args, train_args = p.parse_known_args(argv)
   if not args.seeds or not args.budgets or min(args.budgets) <= 0 or args.nworld < 1:
     p.error("--seeds and --budgets need values, budgets > 0, --nworld >= 1")
-  check_grid_options(p, suite_config(args))
+  check_grid_options(p, suite_config(args), args.task)
   return args, train_args
 
 

@@ -253,10 +253,19 @@ def add_grid_options(p) -> None:
   p.add_argument("--grid-hi", type=float, nargs=3, default=None, metavar=("VX", "VY", "WZ"))
 
 
-def check_grid_options(p, cfg) -> None:
-  """The suite config's validation as a parser error naming --grid-lo/--grid-hi."""
+def check_grid_options(p, cfg, task: str) -> None:
+  """The suite config's validation as a parser error naming --grid-lo/--grid-hi; with a grid, also
+  whether `task`'s suite has a command grid (the terrain suite has none), before any training."""
+  from catwarp.capabilities import HasSuite
+  from catwarp.tasks import make_task
+
   try:
     cfg.validate()
+    if cfg.grid_lo is not None:
+      built = make_task(task)
+      if not isinstance(built, HasSuite):
+        raise ValueError(f"--suite-config.grid-lo: task {task} has no evaluation suite with a command grid")
+      built.suite_worlds(cfg)  # the terrain suite refuses a grid
   except ValueError as e:
     p.error(str(e).replace("--suite-config.grid-", "--grid-"))
 
@@ -322,7 +331,7 @@ def main() -> int:
   if args.sample_memory_s < 0:
     p.error("--sample-memory-s must be >= 0")
   suite_cfg = suite_config(args.suite_trials, args.trials, args.suite_duration_s, args.grid_lo, args.grid_hi)
-  check_grid_options(p, suite_cfg)  # before the training, not after it
+  check_grid_options(p, suite_cfg, args.task)  # before the training, not after it
 
   import catwarp
   from catwarp import cli

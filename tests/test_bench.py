@@ -170,6 +170,14 @@ def test_train_eval_refuses_a_half_given_grid_before_training(tmp_path):
     "error: --grid-lo needs --grid-hi too, got ((0.0, 0.0, 0.0), None)"
   )
   assert not (tmp_path / "run").exists()
+  # a task whose suite has no command grid is refused before training too
+  grid = ["--grid-lo", "0", "0", "0", "--grid-hi", "1", "0", "0"]
+  proc = subprocess.run([sys.executable, str(script), "--task", "g1-rough", *grid, "--device", "cpu",
+                         "--out", str(tmp_path)], capture_output=True, text=True)  # fmt: skip
+  assert proc.returncode == 2 and proc.stderr.strip().splitlines()[-1].endswith(
+    "error: --grid-lo: the terrain suite has no command grid (its tiles are walked at 0.6 m/s)"
+  )
+  assert not (tmp_path / "run").exists()
 
 
 @pytest.mark.slow
