@@ -37,7 +37,7 @@ def _variants() -> dict:
   return {
     "as-trained": Variant(), "1ms": Variant(timestep=0.001), "meshes": Variant(collision="meshes"),
     "meshes-1ms": Variant(timestep=0.001, collision="meshes"), "friction-0.5": Variant(friction_scale=0.5),
-    "mass+5": Variant(base_mass_add=5.0),
+    "mass+15%": Variant(base_mass_fraction=0.15),
   }  # fmt: skip
 
 

@@ -178,6 +178,8 @@ class Play:
   """Every geom's sliding friction times this."""
   base_mass_add: float = 0.0
   """kg added to the robot's base."""
+  base_mass_fraction: float = 0.0
+  """The robot's whole mass times this, added to its base as well (0.15: +5.0 kg on the G1, +0.38 kg on Solo-12)."""
   collision: str = "primitives"
   """The robot's colliders: primitives (the fitted capsules and boxes it was trained with) or meshes
   (its package's collision meshes, as convex hulls; the feet keep their spheres)."""
@@ -584,7 +586,13 @@ def run_play(args: Play) -> None:
       raise ValueError(f"--{name.replace('_', '-')} must be a finite number > 0, got {v}")
   if not (math.isfinite(args.push) and all(map(math.isfinite, args.command))):
     raise ValueError("--push and --command must be finite")
-  variant = Variant(args.timestep, args.friction_scale, args.base_mass_add, args.collision)
+  variant = Variant(
+    timestep=args.timestep,
+    friction_scale=args.friction_scale,
+    base_mass_add=args.base_mass_add,
+    base_mass_fraction=args.base_mass_fraction,
+    collision=args.collision,
+  )
   variant.validate()
   policy = OnnxPolicy(args.policy)
   side_path = args.sidecar or str(pathlib.Path(args.policy).with_suffix(".json"))

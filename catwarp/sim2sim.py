@@ -37,6 +37,10 @@ class Variant:
   """Every geom's sliding friction times this."""
   base_mass_add: float = 0.0
   """kg added to the base body."""
+  base_mass_fraction: float = 0.0
+  """The robot's whole mass as modelled times this, added to the base body as well: a heavier base
+  that means the same for robots of any size (0.15: +5.0 kg on the 33.3 kg G1, +0.38 kg on the
+  2.5 kg Solo-12)."""
   collision: str = "primitives"
   """The robot's colliders (robots/spec.py's SimOptions.collision): `primitives` as trained, or
   `meshes`, the robot package's collision geometry."""
@@ -52,6 +56,8 @@ class Variant:
       raise ValueError(f"--friction-scale must be a finite number > 0, got {self.friction_scale}")
     if not math.isfinite(self.base_mass_add):
       raise ValueError(f"--base-mass-add must be finite, got {self.base_mass_add}")
+    if not math.isfinite(self.base_mass_fraction):
+      raise ValueError(f"--base-mass-fraction must be finite, got {self.base_mass_fraction}")
 
   def label(self) -> str:
     parts = [f"dt {1e3 * self.timestep:g} ms" if self.timestep else "as trained"]
@@ -61,6 +67,8 @@ class Variant:
       parts.append(f"friction x{self.friction_scale:g}")
     if self.base_mass_add:
       parts.append(f"base {self.base_mass_add:+g} kg")
+    if self.base_mass_fraction:
+      parts.append(f"base {100 * self.base_mass_fraction:+g} % of the robot's mass")
     return ", ".join(parts)
 
 
@@ -81,9 +89,12 @@ def build_model(side: Sidecar, variant: Variant = Variant()) -> tuple[mujoco.MjM
       raise ValueError(f"--timestep {variant.timestep} does not divide the control period {period} s")
     mjm.opt.timestep = variant.timestep
   mjm.geom_friction[:, 0] *= variant.friction_scale
-  if variant.base_mass_add:
-    base = mjm.body(task.description.base_body).id
-    mjm.body_mass[base] += variant.base_mass_add
+  base = mjm.body(task.description.base_body).id
+  mjm.body_mass[base] += variant.base_mass_add + variant.base_mass_fraction * float(mjm.body_mass.sum())
+  if mjm.body_mass[base] <= 0:
+    raise ValueError(
+      f"--base-mass-add and --base-mass-fraction leave the base at {mjm.body_mass[base]:.3g} kg: it must stay above 0"
+    )
   return mjm, decimation, task
 
 

@@ -166,6 +166,31 @@ def test_the_walking_policy_walks_in_mujoco_c(exported):
     assert player.body_contact_s == pytest.approx(player.control_period)
 
 
+@pytest.mark.parametrize("task_name", ["g1-flat", "solo12-flat"])
+def test_a_heavier_base_is_a_share_of_the_robots_own_mass(task_name):
+  """--base-mass-fraction adds that share of the whole robot's mass to the base, whatever its size,
+  beside --base-mass-add's kilograms; a base left at or below 0 kg is refused."""
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.sim2sim import build_model
+  from catwarp.tasks import make_task
+
+  env = Env(make_task(task_name), EnvConfig(nworld=1, device="cpu"))
+  side = Sidecar(sidecar(env, {"task": task_name, "config": {}}, "none"))
+  nominal, _, task = build_model(side)
+  base = nominal.body(task.description.base_body).id
+  whole = nominal.body_mass.sum()
+  heavy, _, _ = build_model(side, Variant(base_mass_fraction=0.15, base_mass_add=0.25))
+  assert heavy.body_mass[base] == pytest.approx(nominal.body_mass[base] + 0.15 * whole + 0.25, rel=1e-9)
+  others = np.arange(nominal.nbody) != base
+  np.testing.assert_array_equal(heavy.body_mass[others], nominal.body_mass[others])
+  assert Variant(base_mass_fraction=0.15).label() == "as trained, base +15 % of the robot's mass"
+  with pytest.raises(ValueError, match="leave the base at"):
+    build_model(side, Variant(base_mass_fraction=-nominal.body_mass[base] / whole))
+  with pytest.raises(ValueError, match="--base-mass-fraction must be finite"):
+    Variant(base_mass_fraction=float("nan")).validate()
+
+
 def test_mujoco_warp_steps_the_mesh_collider_model_and_a_box_task_refuses_it():
   from catwarp.config import EnvConfig
   from catwarp.env import Env
@@ -195,6 +220,10 @@ def test_export_and_play_on_the_command_line(tmp_path, capsys):
     (["--policy", str(tmp_path / "policy.onnx"), "--friction-scale", "0"], "--friction-scale must be"),
     (["--policy", str(tmp_path / "policy.onnx"), "--backend", "isaac"], "--backend must be mujoco"),
     (["--policy", str(tmp_path / "policy.onnx"), "--collision", "hulls"], "--collision must be one of primitives"),
+    (
+      ["--policy", str(tmp_path / "policy.onnx"), "--base-mass-fraction", "-0.5"],
+      "--base-mass-fraction leave the base",
+    ),
     (
       ["--policy", str(tmp_path / "policy.onnx"), "--tile", "slope:1"],
       "--tile slope:1: the policy's task (g1-flat) has no terrain",
