@@ -76,12 +76,29 @@ def fault_figures(history: list[dict]) -> dict:
   }
 
 
+CEILING_SHARE = 0.85
+"""A kind counts as at the curriculum's ceiling from this share of curriculum_ceiling() on: worlds
+that never promote (slow or standing commands) keep a solved kind's mean a little below it."""
+
+
+def curriculum_ceiling(levels: int) -> float:
+  """The mean level of a kind whose every episode promotes (kernels/curriculum.py): from the last
+  level a world goes to a random one, so the levels' shares settle at k + 1 in proportion and the
+  mean at 2 (levels - 1) / 3 (6.0 of 10 levels), not at the last level. A solved curriculum stops
+  rising there."""
+  return 2.0 * (levels - 1) / 3.0
+
+
 def curriculum_figures(history: list[dict]) -> dict | None:
   """A terrain run's curriculum per minute of training time (elapsed_s): the mean level of all
   worlds and of each kind (means over the minute's iterations), `rising` (each minute's mean level
   above the one before, from the second minute on: in the first, falling worlds are demoted),
   `largest_fall` (the largest drop from one minute to the next, from the second on) and each kind's
-  mean level at the last iteration, lowest first. None for a history without a terrain."""
+  mean level at the last iteration, lowest first. `ceiling` (curriculum_ceiling of the history's
+  level count, None where the history has no terrain_share_L* columns) and `state_by_kind`, each
+  kind's last minute: `ceiling` (its mean at CEILING_SHARE of the ceiling or above: solved),
+  `rising` (more than 0.05 above the minute before) or `stalled`; `stalled` lists the stalled kinds,
+  the ones that bound the run. None for a history without a terrain."""
   if "terrain_level" not in history[-1]:
     return None
   kinds = [k for k in history[-1] if k.startswith("terrain_level_")]
@@ -95,11 +112,24 @@ def curriculum_figures(history: list[dict]) -> dict | None:
   levels = [r["terrain_level"] for r in rows[1:]]
   steps = [b - a for a, b in zip(levels, levels[1:])]
   final = sorted(((k[len("terrain_level_") :], history[-1][k]) for k in kinds), key=lambda kv: kv[1])
+  nlevel = sum(1 for k in history[-1] if k.startswith("terrain_share_L"))
+  ceiling = curriculum_ceiling(nlevel) if nlevel else None
+  state = {}
+  for k in kinds:
+    last = rows[-1][k]
+    before = rows[-2][k] if len(rows) > 2 else None  # the first minute demotes: no rise over it
+    if ceiling is not None and last >= CEILING_SHARE * ceiling:
+      state[k[len("terrain_level_") :]] = "ceiling"
+    else:
+      state[k[len("terrain_level_") :]] = "rising" if before is not None and last - before > 0.05 else "stalled"
   return {
     "per_minute": rows,
     "rising": bool(steps) and min(steps) > 0,
     "largest_fall": max([0.0] + [-s for s in steps]),
     "final_by_kind": dict(final),
+    "ceiling": ceiling,
+    "state_by_kind": {k: state[k] for k, _ in final},
+    "stalled": [k for k, _ in final if state[k] == "stalled"],
   }
 
 
@@ -396,8 +426,10 @@ def main() -> int:
   print(format_table(result))
   if curriculum:
     levels = ", ".join(f"{r['terrain_level']:.2f}" for r in curriculum["per_minute"])
-    kinds = ", ".join(f"{k} {v:.2f}" for k, v in curriculum["final_by_kind"].items())
-    print(f"curriculum: mean level per minute {levels} ({'rising' if curriculum['rising'] else 'not rising'}); "
+    state = curriculum["state_by_kind"]
+    kinds = ", ".join(f"{k} {v:.2f} ({state[k]})" for k, v in curriculum["final_by_kind"].items())
+    ceiling = f"; the ceiling {curriculum['ceiling']:.2f}" if curriculum["ceiling"] is not None else ""
+    print(f"curriculum: mean level per minute {levels} ({'rising' if curriculum['rising'] else 'not rising'}{ceiling}); "
           f"at the end, per kind: {kinds}")  # fmt: skip
   print(passed)
   return 0

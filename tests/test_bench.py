@@ -7,6 +7,7 @@ import subprocess
 import sys
 import tempfile
 
+import numpy as np
 import pytest
 
 from catwarp.cli import main
@@ -278,6 +279,38 @@ def test_curriculum_figures_per_minute_rising_and_each_kinds_last_level():
   assert not c["rising"] and c["largest_fall"] == pytest.approx(0.2)
   assert not te.curriculum_figures(hist[:1] + hist[:1])["rising"]  # one minute: nothing to rise over
   assert te.curriculum_figures([{"elapsed_s": 1.0, "track_lin": 0.5}]) is None  # flat ground
+  assert c["ceiling"] is None and c["state_by_kind"] == {"stairs": "rising", "flat": "rising"}  # no level shares
+
+
+def test_the_curriculum_ceiling_is_the_mean_of_a_kind_that_always_promotes():
+  """From the last level a promoted world goes to a random one: the chain of always-promoting
+  worlds settles at 2 (levels - 1) / 3, which curriculum_figures calls the ceiling; a kind at 0.85
+  of it or above is solved, below it one that gained less than 0.05 in the last minute is stalled."""
+  te = _bench_module("train_eval")
+  rng = np.random.default_rng(0)
+  for levels in (3, 10):
+    level, seen = np.zeros(20000, int), []
+    for _ in range(200):
+      level = level + 1
+      top = level >= levels
+      level[top] = rng.integers(0, levels, top.sum())
+      seen.append(level.mean())
+    assert np.mean(seen[100:]) == pytest.approx(te.curriculum_ceiling(levels), abs=0.02)
+  shares = {f"terrain_share_L{k}": 0.1 for k in range(10)}
+  per_minute = {"flat": [2.0, 5.0, 5.2], "stairs": [1.0, 2.0, 2.5], "blocks": [1.0, 4.0, 4.02]}
+  hist = [
+    {
+      "elapsed_s": 60.0 * m + 1.0,
+      "terrain_level": 3.0,
+      **shares,
+      **{f"terrain_level_{k}": v[m] for k, v in per_minute.items()},
+    }
+    for m in range(3)
+  ]
+  c = te.curriculum_figures(hist)
+  assert c["ceiling"] == pytest.approx(6.0)
+  assert c["state_by_kind"] == {"stairs": "rising", "blocks": "stalled", "flat": "ceiling"}  # 5.2 >= 0.85 x 6.0
+  assert c["stalled"] == ["blocks"]
 
 
 def test_curve_draws_the_terrain_levels_when_the_history_has_them(tmp_path):
