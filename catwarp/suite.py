@@ -186,7 +186,8 @@ class Meter:
   the kicks are applied, settle_steps: grid figures count steps from this one on."""
 
   def __init__(self, case_list, commands: torch.Tensor, case_of: torch.Tensor, settle_steps: int, push_step: int,
-               window_steps: int, term_slices: dict[str, slice] | None = None, hard: torch.Tensor | None = None):  # fmt: skip
+               window_steps: int, term_slices: dict[str, slice] | None = None, hard: torch.Tensor | None = None,
+               bounded: torch.Tensor | None = None):  # fmt: skip
     n, dev = commands.shape[0], commands.device
     self.case_list, self.commands, self.case_of = case_list, commands, case_of
     self.settle_steps, self.push_step, self.window_steps = settle_steps, push_step, window_steps
@@ -194,6 +195,8 @@ class Meter:
     z = lambda *s: torch.zeros((n, *s), dtype=torch.float64, device=dev)  # noqa: E731
     self.alive = torch.ones(n, dtype=torch.bool, device=dev)
     self.fell_at = torch.full((n,), -1, dtype=torch.long, device=dev)
+    self.left_at = torch.full((n,), -1, dtype=torch.long, device=dev)
+    self.bounded = bounded  # (N,) bool: the worlds that record's `inside` holds (None: every world, once given)
     self.steps_all, self.state_steps_all, self.track_all = z(), z(), z()
     self.steps, self.v_sum, self.abs_err, self.track = z(), z(3), z(3), z()
     self.ret = z()
@@ -201,12 +204,22 @@ class Meter:
     self.t = 0
 
   def record(self, qpos, qvel, c: torch.Tensor | None, done: torch.Tensor, timeout: torch.Tensor,
-             reward: torch.Tensor | None = None, delta: torch.Tensor | None = None) -> None:  # fmt: skip
+             reward: torch.Tensor | None = None, delta: torch.Tensor | None = None,
+             inside: torch.Tensor | None = None) -> None:  # fmt: skip
     """One policy step: the state after it, the constraints c (N, ncstr), the env's done and
     time-out flags (N,) and its reward and CaT delta (N,). Worlds that ended earlier are not
     counted; a world that ends at this step counts with its constraints and reward (computed before
-    its reset) but not with its state, which is already the reset's."""
+    its reset) but not with its state, which is already the reset's. `inside` (N,) bool: whether
+    each world's state is still where its case is judged (its terrain tile); a world that leaves
+    ends there as a world that ends does, but without a fall (left_at)."""
     a = self.alive
+    if inside is not None:
+      if self.bounded is None:
+        self.bounded = torch.ones_like(a)
+      left = a & ~done.bool() & ~inside.bool()
+      self.left_at = torch.where(left, torch.full_like(self.left_at, self.t), self.left_at)
+      done = done.bool() | left  # the state off its tile is not counted, and the trial stops there
+      timeout = timeout.bool() | left
     if reward is not None:
       scaled = reward.double() * (1.0 - delta.double()) if delta is not None else reward.double()
       self.ret += scaled * a.double()
@@ -248,6 +261,7 @@ class Meter:
         "track",
         "violated",
         "fell_at",
+        "left_at",
       )
     }
     case_of, cmd = self.case_of.cpu().numpy(), self.commands.cpu().numpy()
@@ -262,6 +276,10 @@ class Meter:
         "grid": case.grid,
         "falls": float(np.mean(fell_at >= 0)),
       }
+      if self.bounded is not None and bool(self.bounded.cpu().numpy()[w].any()):
+        left_at = h["left_at"][w]  # the share of trials that walked off their tile before the end, and when
+        row.update(left_tile=float(np.mean(left_at >= 0)),
+                   left_tile_step=float(np.mean(left_at[left_at >= 0])) if (left_at >= 0).any() else math.nan)  # fmt: skip
       steps, measured = h["steps"][w], h["steps"][w] > 0
       mean_v = h["v_sum"][w][measured] / steps[measured][:, None]
       e = mean_v - cmd[w][measured]
@@ -313,9 +331,13 @@ def judge(rows: list[dict], cfg: SuiteConfig) -> dict:
 
 
 @torch.no_grad()
-def _rollout(env, policy, cfg: SuiteConfig, case_list: tuple[Case, ...], sizes: list[int]) -> list[dict]:
+def _rollout(
+  env, policy, cfg: SuiteConfig, case_list: tuple[Case, ...], sizes: list[int], bounds: np.ndarray | None = None
+) -> list[dict]:
   """Every world one trial of its case (sizes[i] worlds for case_list[i], in order): fixed
-  commands, the kicks at push_time_s, the Meter's rows."""
+  commands, the kicks at push_time_s, the Meter's rows. `bounds` (N, 4): each world's (x_lo, x_hi,
+  y_lo, y_hi) in m (inf where unbounded); a trial whose base leaves them stops there (Meter.record's
+  `inside`)."""
   cfg.validate(env.policy_dt)
   if env.nworld != sum(sizes):
     raise ValueError(f"the suite needs {sum(sizes)} worlds, the env has {env.nworld}")
@@ -334,8 +356,10 @@ def _rollout(env, policy, cfg: SuiteConfig, case_list: tuple[Case, ...], sizes: 
   push_step = int(round(cfg.push_time_s / env.policy_dt))
   layout = env.task.layout
   hard = torch.tensor([t.hard for t in layout.terms for _ in range(t.size)], device=dev)
+  box = torch.as_tensor(bounds, dtype=torch.float32, device=dev) if bounds is not None else None
   meter = Meter(case_list, commands, case_of, int(round(cfg.settle_s / env.policy_dt)), push_step,
-                int(round(cfg.push_window_s / env.policy_dt)), layout.slices(), hard)  # fmt: skip
+                int(round(cfg.push_window_s / env.policy_dt)), layout.slices(), hard,
+                torch.isfinite(box).all(1) if box is not None else None)  # fmt: skip
   qpos, qvel = wp.to_torch(env.d.qpos), wp.to_torch(env.d.qvel)
   obs, c, done, timeout = env.view("obs"), env.view("c"), env.view("done"), env.view("timeout")
   reward, delta = env.view("reward"), env.view("delta")
@@ -343,7 +367,11 @@ def _rollout(env, policy, cfg: SuiteConfig, case_list: tuple[Case, ...], sizes: 
     if t == push_step:  # the kick, written into MuJoCo-Warp's state between two policy steps
       qvel[:, 0:2] += kick_xy * meter.alive[:, None]
     env.step(policy.mu(obs))
-    meter.record(qpos, qvel, c, done, timeout, reward, delta)
+    inside = None
+    if box is not None:
+      x, y = qpos[:, 0], qpos[:, 1]
+      inside = (x >= box[:, 0]) & (x <= box[:, 1]) & (y >= box[:, 2]) & (y <= box[:, 3])
+    meter.record(qpos, qvel, c, done, timeout, reward, delta, inside)
   env.task.set_commands(env.io, None)
   return meter.summary()
 
@@ -425,19 +453,36 @@ def falls_up_to(by_kind: dict, level: int, limit: float) -> dict:
   return {"level": level, "limit": limit, "worst": worst if at else math.nan, "worst_at": at, "over_limit": over}
 
 
+def tile_bounds(grid, levels: np.ndarray, cols: np.ndarray, ntile_worlds: int) -> np.ndarray:
+  """(N, 4) float32 (x_lo, x_hi, y_lo, y_hi), m: the first ntile_worlds worlds (the tile cases) held
+  to their own tile (levels[w], cols[w]) of `grid`, the others (the kick, the protocol) unbounded."""
+  n = len(levels)
+  out = np.tile(np.array([-np.inf, np.inf, -np.inf, np.inf], np.float32), (n, 1))
+  centre = grid.tile_centres()[levels[:ntile_worlds] * grid.ncol + cols[:ntile_worlds]]
+  half = 0.5 * grid.cfg.tile_size
+  out[:ntile_worlds] = np.stack([centre[:, 0] - half, centre[:, 0] + half, centre[:, 1] - half, centre[:, 1] + half], 1)
+  return out
+
+
 def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
   """The suite on rough terrain (a RoughVelocityTask env of terrain_suite_worlds worlds): every
   tile's falls and tracking at 0.6 m/s, a table per kind and level, the kick at medium difficulty
-  and the paper's protocol there. Targets: at most max_terrain_falls falls at medium difficulty, in
-  the protocol and after the kick, and every kind's v_xy error within max_v_xy_error there."""
+  and the paper's protocol there. A tile's trial is judged on that tile alone: it stops where the
+  robot walks off it (4-5.7 m from the centre of an 8 m tile, from 6.7 s on at 0.6 m/s), and only
+  a fall before that counts; `left_tile` is the share that walked off. Without the stop a 20 s
+  trial spent most of its time on the neighbouring tiles of other kinds and levels. The kick and
+  the protocol walk their 20 s wherever they go. Targets: at most max_terrain_falls falls at medium
+  difficulty (the mean over the kinds), in the protocol and after the kick, and every kind's v_xy
+  error within max_v_xy_error there."""
   t0 = time.perf_counter()
   task = env.task
   grid = task.grid
   kinds = grid.cfg.kinds
   case_list, sizes, levels, cols = terrain_layout(cfg, kinds, grid.nrow)
+  bounds = tile_bounds(grid, levels, cols, cfg.tile_trials * len(kinds) * grid.nrow)
   task.set_tiles(env.io, levels, cols)
   try:
-    rows = _rollout(env, policy, cfg, case_list, sizes)
+    rows = _rollout(env, policy, cfg, case_list, sizes, bounds)
   finally:
     task.set_tiles(env.io, None)
   medium = grid.nrow // 2
@@ -446,6 +491,7 @@ def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
     kind: {
       "falls": [by_name[f"{kind} L{lv}"]["falls"] for lv in range(grid.nrow)],
       "v_xy_error": [by_name[f"{kind} L{lv}"]["v_xy_error"] for lv in range(grid.nrow)],
+      "left_tile": [by_name[f"{kind} L{lv}"]["left_tile"] for lv in range(grid.nrow)],
     }
     for kind in kinds
   }
@@ -530,6 +576,12 @@ def format_table(result: dict) -> str:
     )
     for kind, v in t["by_kind"].items():
       lines.append(f"  {kind:<12} " + " ".join(f"{100 * f:5.1f}" for f in v["falls"]))
+    left = [x for v in t["by_kind"].values() for x in v.get("left_tile", [])]
+    if left:  # results written before the tile stop lack it
+      lines.append(
+        f"  each tile's trials stop where they walk off it ({100 * float(np.mean(left)):.0f} % of them did); "
+        "a fall counts before that"
+      )
     if "up_to_medium" in t:  # results written before it lack it
       u = t["up_to_medium"]
       over = ", ".join(u["over_limit"]) or "none"

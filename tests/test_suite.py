@@ -111,6 +111,46 @@ def test_meter_counts_falls_and_falls_after_a_push():
   assert row["soft_violation_rate"] == pytest.approx(0.2) and row["hard_violation_rate"] == 0.0
 
 
+def test_a_trial_stops_where_it_leaves_its_bounds_and_a_later_fall_is_not_its():
+  """Meter.record's `inside`: world 0 leaves at step 2 and its env episode ends (a fall) at step 4;
+  world 1 falls inside at step 3; world 2 stays inside. The state off the tile is not measured."""
+  cases = (suite.Case("tile", (0.6, 0.0, 0.0)),)
+  meter = scripted_meter(cases, [[0.6, 0, 0]] * 3, [0, 0, 0])
+  qpos = torch.tensor([[0, 0, 0.7, 1.0, 0, 0, 0]] * 3, dtype=torch.float64)
+  zero = torch.zeros(3, dtype=torch.int32)
+  for t in range(6):
+    qvel = torch.tensor([[0.6, 0, 0, 0, 0, 0]] * 3, dtype=torch.float64)
+    if t >= 2:
+      qvel[0, 0] = 5.0  # off the tile, world 0 runs away: never in its figures
+    done = torch.tensor([int(t == 4), int(t == 3), 0])
+    inside = torch.tensor([t < 2, True, True])
+    meter.record(qpos, qvel, None, done, zero, inside=inside)
+  (row,) = meter.summary()
+  assert row["falls"] == pytest.approx(1 / 3)  # world 1's; world 0's episode end came after it left
+  assert row["left_tile"] == pytest.approx(1 / 3) and row["left_tile_step"] == 2.0
+  assert row["v_xy_error"] == pytest.approx(0.0) and row["v_x_mae"] == pytest.approx(0.0)
+  assert meter.state_steps_all.tolist() == [2.0, 3.0, 6.0]  # 0: steps 0-1; 1: 0-2 (its fall's state is the reset's)
+  assert "left_tile" not in scripted_meter(cases, [[0.6, 0, 0]], [0]).summary()[0]  # unbounded: as before
+  two = (suite.Case("tile", (0.6, 0.0, 0.0)), suite.Case("free", (0.6, 0.0, 0.0)))
+  meter = suite.Meter(two, torch.tensor([[0.6, 0, 0]] * 2, dtype=torch.float64), torch.tensor([0, 1]), 0, 9, 1,
+                      bounded=torch.tensor([True, False]))  # fmt: skip
+  meter.record(qpos[:2], qvel[:2], None, zero[:2], zero[:2], inside=torch.tensor([False, True]))
+  tile, free = meter.summary()
+  assert tile["left_tile"] == 1.0 and "left_tile" not in free  # only the bounded case reports it
+
+
+def test_tile_bounds_hold_the_tile_cases_to_their_tile_and_free_the_others():
+  from catwarp.suite import tile_bounds
+  from catwarp.terrain import TerrainConfig, TerrainGrid
+
+  grid = TerrainGrid(TerrainConfig(kinds=("flat", "slope"), levels=2, tile_size=4.0, platform=1.0))
+  levels, cols = np.array([0, 1, 1, 0]), np.array([1, 0, 1, 0])
+  b = tile_bounds(grid, levels, cols, 3)
+  # the grid is centred on the origin, kinds along +x, levels along +y: 2 x 2 tiles of 4 m
+  np.testing.assert_allclose(b[:3], [[0, 4, -4, 0], [-4, 0, 0, 4], [0, 4, 0, 4]])
+  assert b.dtype == np.float32 and np.all(np.isinf(b[3])) and (b[3, 0] < 0 < b[3, 1])
+
+
 def test_meter_sums_the_cat_scaled_reward_until_each_trial_ends():
   """episode_return = sum_t r_t (1 - delta_t) over a trial's steps, its last (the fall) included:
   world 0 falls at step 2, world 1 lives through the 4 steps; a world that ended adds nothing."""
@@ -291,6 +331,9 @@ def test_terrain_suite_walks_every_tile_and_gives_the_worlds_back_to_the_curricu
   assert all(len(v["falls"]) == 2 and len(v["v_xy_error"]) == 2 for v in t["by_kind"].values())
   assert t["up_to_medium"] == falls_up_to(t["by_kind"], 1, cfg.max_terrain_falls)
   assert "up to L1: worst falls" in format_table(r)
+  assert all(v["left_tile"] == [0.0, 0.0] for v in t["by_kind"].values())  # a standing robot stays on its tile
+  assert "each tile's trials stop where they walk off it (0 % of them did)" in format_table(r)
+  assert "left_tile" in r["cases"][0] and "left_tile" not in r["cases"][-1]  # the protocol walks unbounded
   # a robot that stands does not track 0.6 m/s: the tracking target fails, whatever the falls
   assert not r["passed"]["medium_v_xy_error"] and not r["passed"]["walks"]
   assert r["cases"][0]["v_xy_error"] == pytest.approx(0.6, abs=0.15)
