@@ -278,8 +278,8 @@ class Meter:
       }
       if self.bounded is not None and bool(self.bounded.cpu().numpy()[w].any()):
         left_at = h["left_at"][w]  # the share of trials that walked off their tile before the end, and when
-        row.update(left_tile=float(np.mean(left_at >= 0)),
-                   left_tile_step=float(np.mean(left_at[left_at >= 0])) if (left_at >= 0).any() else math.nan)  # fmt: skip
+        row.update(walked_off=float(np.mean(left_at >= 0)),
+                   walked_off_step=float(np.mean(left_at[left_at >= 0])) if (left_at >= 0).any() else math.nan)  # fmt: skip
       steps, measured = h["steps"][w], h["steps"][w] > 0
       mean_v = h["v_sum"][w][measured] / steps[measured][:, None]
       e = mean_v - cmd[w][measured]
@@ -359,7 +359,7 @@ def _rollout(
   box = torch.as_tensor(bounds, dtype=torch.float32, device=dev) if bounds is not None else None
   meter = Meter(case_list, commands, case_of, int(round(cfg.settle_s / env.policy_dt)), push_step,
                 int(round(cfg.push_window_s / env.policy_dt)), layout.slices(), hard,
-                torch.isfinite(box).all(1) if box is not None else None)  # fmt: skip
+                torch.isfinite(box).any(1) if box is not None else None)  # fmt: skip
   qpos, qvel = wp.to_torch(env.d.qpos), wp.to_torch(env.d.qvel)
   obs, c, done, timeout = env.view("obs"), env.view("c"), env.view("done"), env.view("timeout")
   reward, delta = env.view("reward"), env.view("delta")
@@ -455,7 +455,7 @@ def falls_up_to(by_kind: dict, level: int, limit: float) -> dict:
 
 def tile_bounds(grid, levels: np.ndarray, cols: np.ndarray, ntile_worlds: int) -> np.ndarray:
   """(N, 4) float32 (x_lo, x_hi, y_lo, y_hi), m: the first ntile_worlds worlds (the tile cases) held
-  to their own tile (levels[w], cols[w]) of `grid`, the others (the kick, the protocol) unbounded."""
+  to their own tile (levels[w], cols[w]) of `grid`, the others unbounded (inf)."""
   n = len(levels)
   out = np.tile(np.array([-np.inf, np.inf, -np.inf, np.inf], np.float32), (n, 1))
   centre = grid.tile_centres()[levels[:ntile_worlds] * grid.ncol + cols[:ntile_worlds]]
@@ -464,22 +464,45 @@ def tile_bounds(grid, levels: np.ndarray, cols: np.ndarray, ntile_worlds: int) -
   return out
 
 
+def kind_bounds(grid, cols: np.ndarray, allowed: set[int]) -> np.ndarray:
+  """(N, 2) float32 (x_lo, x_hi), m: the run of neighbouring `allowed` columns around each world's
+  column cols[w] (kinds lie along x), open (inf) where the run reaches the grid's edge (the flat
+  border lies beyond it). Worlds whose own column is not allowed are unbounded."""
+  out = np.tile(np.array([-np.inf, np.inf], np.float32), (len(cols), 1))
+  x0, size = float(grid.origin[0]), grid.cfg.tile_size
+  for w, c in enumerate(cols):
+    if c not in allowed:
+      continue
+    lo, hi = c, c
+    while lo - 1 >= 0 and lo - 1 in allowed:
+      lo -= 1
+    while hi + 1 < grid.ncol and hi + 1 in allowed:
+      hi += 1
+    out[w] = (x0 + size * lo if lo > 0 else -np.inf, x0 + size * (hi + 1) if hi + 1 < grid.ncol else np.inf)
+  return out
+
+
 def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
   """The suite on rough terrain (a RoughVelocityTask env of terrain_suite_worlds worlds): every
-  tile's falls and tracking at 0.6 m/s, a table per kind and level, the kick at medium difficulty
-  and the paper's protocol there. A tile's trial is judged on that tile alone: it stops where the
-  robot walks off it (4-5.7 m from the centre of an 8 m tile, from 6.7 s on at 0.6 m/s), and only
-  a fall before that counts; `left_tile` is the share that walked off. Without the stop a 20 s
-  trial spent most of its time on the neighbouring tiles of other kinds and levels. The kick and
-  the protocol walk their 20 s wherever they go. Targets: at most max_terrain_falls falls at medium
-  difficulty (the mean over the kinds), in the protocol and after the kick, and every kind's v_xy
-  error within max_v_xy_error there."""
+    tile's falls and tracking at 0.6 m/s, a table per kind and level, the kick at medium difficulty
+    and the paper's protocol there. A tile's trial is judged on that tile alone: it stops where the
+    robot walks off it (4-5.7 m from the centre of an 8 m tile, from 6.7 s on at 0.6 m/s), and only
+    a fall before that counts; `walked_off` is the share that walked off. Without the stop a 20 s
+    trial spent most of its time on the neighbouring tiles of other kinds and levels. The kick and
+    the protocol walk their 20 s, the protocol on the paper's kinds alone: a trial that walks onto
+  a kind the paper did not use (a stair tile beside the blocks, say) stops there without a fall, as
+  the paper's grid had no other kinds for it to reach. Targets: at most max_terrain_falls falls at medium
+    difficulty (the mean over the kinds), in the protocol and after the kick, and every kind's v_xy
+    error within max_v_xy_error there."""
   t0 = time.perf_counter()
   task = env.task
   grid = task.grid
   kinds = grid.cfg.kinds
   case_list, sizes, levels, cols = terrain_layout(cfg, kinds, grid.nrow)
   bounds = tile_bounds(grid, levels, cols, cfg.tile_trials * len(kinds) * grid.nrow)
+  protocol = slice(len(levels) - cfg.protocol_trials, len(levels))  # terrain_layout puts it last
+  paper = {kinds.index(k) for k in PAPER_KINDS if k in kinds}
+  bounds[protocol, :2] = kind_bounds(grid, cols[protocol], paper if len(paper) < len(kinds) else set())
   task.set_tiles(env.io, levels, cols)
   try:
     rows = _rollout(env, policy, cfg, case_list, sizes, bounds)
@@ -491,7 +514,7 @@ def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
     kind: {
       "falls": [by_name[f"{kind} L{lv}"]["falls"] for lv in range(grid.nrow)],
       "v_xy_error": [by_name[f"{kind} L{lv}"]["v_xy_error"] for lv in range(grid.nrow)],
-      "left_tile": [by_name[f"{kind} L{lv}"]["left_tile"] for lv in range(grid.nrow)],
+      "walked_off": [by_name[f"{kind} L{lv}"]["walked_off"] for lv in range(grid.nrow)],
     }
     for kind in kinds
   }
@@ -576,11 +599,17 @@ def format_table(result: dict) -> str:
     )
     for kind, v in t["by_kind"].items():
       lines.append(f"  {kind:<12} " + " ".join(f"{100 * f:5.1f}" for f in v["falls"]))
-    left = [x for v in t["by_kind"].values() for x in v.get("left_tile", [])]
+    left = [x for v in t["by_kind"].values() for x in v.get("walked_off", [])]
     if left:  # results written before the tile stop lack it
       lines.append(
         f"  each tile's trials stop where they walk off it ({100 * float(np.mean(left)):.0f} % of them did); "
         "a fall counts before that"
+      )
+    protocol = next((r for r in result["cases"] if r["name"] == PROTOCOL.name), {})
+    if "walked_off" in protocol:
+      lines.append(
+        f"  the protocol's trials stop where they walk onto a kind the paper did not use "
+        f"({100 * protocol['walked_off']:.0f} % of them did)"
       )
     if "up_to_medium" in t:  # results written before it lack it
       u = t["up_to_medium"]

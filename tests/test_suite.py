@@ -127,16 +127,16 @@ def test_a_trial_stops_where_it_leaves_its_bounds_and_a_later_fall_is_not_its():
     meter.record(qpos, qvel, None, done, zero, inside=inside)
   (row,) = meter.summary()
   assert row["falls"] == pytest.approx(1 / 3)  # world 1's; world 0's episode end came after it left
-  assert row["left_tile"] == pytest.approx(1 / 3) and row["left_tile_step"] == 2.0
+  assert row["walked_off"] == pytest.approx(1 / 3) and row["walked_off_step"] == 2.0
   assert row["v_xy_error"] == pytest.approx(0.0) and row["v_x_mae"] == pytest.approx(0.0)
   assert meter.state_steps_all.tolist() == [2.0, 3.0, 6.0]  # 0: steps 0-1; 1: 0-2 (its fall's state is the reset's)
-  assert "left_tile" not in scripted_meter(cases, [[0.6, 0, 0]], [0]).summary()[0]  # unbounded: as before
+  assert "walked_off" not in scripted_meter(cases, [[0.6, 0, 0]], [0]).summary()[0]  # unbounded: as before
   two = (suite.Case("tile", (0.6, 0.0, 0.0)), suite.Case("free", (0.6, 0.0, 0.0)))
   meter = suite.Meter(two, torch.tensor([[0.6, 0, 0]] * 2, dtype=torch.float64), torch.tensor([0, 1]), 0, 9, 1,
                       bounded=torch.tensor([True, False]))  # fmt: skip
   meter.record(qpos[:2], qvel[:2], None, zero[:2], zero[:2], inside=torch.tensor([False, True]))
   tile, free = meter.summary()
-  assert tile["left_tile"] == 1.0 and "left_tile" not in free  # only the bounded case reports it
+  assert tile["walked_off"] == 1.0 and "walked_off" not in free  # only the bounded case reports it
 
 
 def test_tile_bounds_hold_the_tile_cases_to_their_tile_and_free_the_others():
@@ -149,6 +149,20 @@ def test_tile_bounds_hold_the_tile_cases_to_their_tile_and_free_the_others():
   # the grid is centred on the origin, kinds along +x, levels along +y: 2 x 2 tiles of 4 m
   np.testing.assert_allclose(b[:3], [[0, 4, -4, 0], [-4, 0, 0, 4], [0, 4, 0, 4]])
   assert b.dtype == np.float32 and np.all(np.isinf(b[3])) and (b[3, 0] < 0 < b[3, 1])
+
+
+def test_kind_bounds_keep_a_world_on_its_run_of_allowed_kinds():
+  """Kinds lie along x (tiles of 4 m, the grid from x = -10): a world on an allowed column may walk
+  over its allowed neighbours and off the grid's edge, not onto another kind."""
+  from catwarp.suite import kind_bounds
+  from catwarp.terrain import TerrainConfig, TerrainGrid
+
+  kinds = ("flat", "perlin", "stairs_down", "checker", "slope")
+  grid = TerrainGrid(TerrainConfig(kinds=kinds, levels=1, tile_size=4.0, platform=1.0))
+  b = kind_bounds(grid, np.array([0, 1, 2, 3]), {0, 1, 3})
+  inf = np.inf
+  np.testing.assert_array_equal(b, [[-inf, -2.0], [-inf, -2.0], [-inf, inf], [2.0, 6.0]])
+  assert np.all(np.isinf(kind_bounds(grid, np.array([0, 4]), set())))  # nothing allowed: unbounded
 
 
 def test_meter_sums_the_cat_scaled_reward_until_each_trial_ends():
@@ -331,9 +345,11 @@ def test_terrain_suite_walks_every_tile_and_gives_the_worlds_back_to_the_curricu
   assert all(len(v["falls"]) == 2 and len(v["v_xy_error"]) == 2 for v in t["by_kind"].values())
   assert t["up_to_medium"] == falls_up_to(t["by_kind"], 1, cfg.max_terrain_falls)
   assert "up to L1: worst falls" in format_table(r)
-  assert all(v["left_tile"] == [0.0, 0.0] for v in t["by_kind"].values())  # a standing robot stays on its tile
+  assert all(v["walked_off"] == [0.0, 0.0] for v in t["by_kind"].values())  # a standing robot stays on its tile
   assert "each tile's trials stop where they walk off it (0 % of them did)" in format_table(r)
-  assert "left_tile" in r["cases"][0] and "left_tile" not in r["cases"][-1]  # the protocol walks unbounded
+  assert "walked_off" in r["cases"][0] and "walked_off" not in r["cases"][-2]  # the kick walks unbounded
+  assert r["cases"][-1]["walked_off"] == 0.0  # the protocol: stopped only on stairs_down, beside perlin
+  assert "onto a kind the paper did not use (0 % of them did)" in format_table(r)
   # a robot that stands does not track 0.6 m/s: the tracking target fails, whatever the falls
   assert not r["passed"]["medium_v_xy_error"] and not r["passed"]["walks"]
   assert r["cases"][0]["v_xy_error"] == pytest.approx(0.6, abs=0.15)
