@@ -57,9 +57,13 @@ class Built:
 @contextlib.contextmanager
 def record_launches():
   """Within the block, every wp.launch / wp.launch_tiled adds its kernel's module and the block size
-  a CUDA launch of it would use to the yielded {Module: set[int]}."""
+  a CUDA launch of it would use to the yielded {Module: set[int]}; so does every
+  wp.get_suggested_block_size, with the module's own default block size: on a GPU that occupancy
+  query loads the module in that variant, whatever block size the launch after it names
+  (MuJoCo-Warp's nxn broadphase asks it before launching at 128, so a GPU run compiled its
+  256-thread variant itself)."""
   launched: dict = collections.defaultdict(set)
-  launch, launch_tiled = wp.launch, wp.launch_tiled
+  launch, launch_tiled, suggest = wp.launch, wp.launch_tiled, wp.get_suggested_block_size
 
   def cuda_block_dim(block_dim) -> int:
     return CUDA_DEFAULT_BLOCK_DIM if block_dim is None or block_dim <= 0 else int(block_dim)
@@ -71,11 +75,15 @@ def record_launches():
 
     return call
 
-  wp.launch, wp.launch_tiled = recorded(launch), recorded(launch_tiled)
+  def suggested(kernel, *args, **kwargs):
+    launched[kernel.module].add(cuda_block_dim(kernel.module.options.get("block_dim")))
+    return suggest(kernel, *args, **kwargs)
+
+  wp.launch, wp.launch_tiled, wp.get_suggested_block_size = recorded(launch), recorded(launch_tiled), suggested
   try:
     yield launched
   finally:
-    wp.launch, wp.launch_tiled = launch, launch_tiled
+    wp.launch, wp.launch_tiled, wp.get_suggested_block_size = launch, launch_tiled, suggest
 
 
 def exercise(env) -> None:

@@ -37,6 +37,17 @@ def test_recorded_launches_carry_the_block_size_of_a_cuda_launch():
   assert launched == {_double.module: {256, 64, 32}}  # both kernels live in this file's module
   wp.launch(_double, dim=4, inputs=[a], device="cpu", block_dim=16)  # the originals are back
   assert launched == {_double.module: {256, 64, 32}}
+  # the occupancy query loads the module's default variant on a GPU, whatever the launch names
+  default, original = _double.module.options["block_dim"], wp.get_suggested_block_size
+  try:
+    _double.module.options["block_dim"] = 512
+    with prebuild.record_launches() as launched:
+      assert wp.get_suggested_block_size(_double, "cpu") == (1, 1)  # the original answers
+      wp.launch(_double, dim=4, inputs=[a], device="cpu", block_dim=128)
+  finally:
+    _double.module.options["block_dim"] = default
+  assert launched == {_double.module: {512, 128}}
+  assert wp.get_suggested_block_size is original  # put back
 
 
 def test_compile_for_writes_each_variant_where_a_gpu_run_looks(tmp_path):
