@@ -196,9 +196,12 @@ def summarize_run(run_dir: pathlib.Path, process_wall_s: float) -> tuple[dict, l
     "training_wall_s": float(payload["elapsed_s"]),
     "warmup_s": float(payload.get("warmup_s", 0.0)),
     "process_wall_s": process_wall_s,
-    # everything a user waits for besides training: imports, model build, Warp compilation, graph
-    # capture, the warm-up iterations (compilation) and the final checkpoint
-    "startup_s": process_wall_s - float(payload["elapsed_s"]),
+    # the time between iterations (logging, the periodic checkpoints): neither training nor start-up
+    "bookkeeping_s": float(payload.get("bookkeeping_s", 0.0)),
+    # everything else a user waits for besides training: imports, model build, Warp compilation,
+    # graph capture, the warm-up iterations (compilation) and the final checkpoint (runs before
+    # 2026-12-21 20:00 counted the bookkeeping in it as well: their checkpoints lack it)
+    "startup_s": process_wall_s - float(payload["elapsed_s"]) - float(payload.get("bookkeeping_s", 0.0)),
     # of which: imports, env construction (model build, Warp modules, mujoco_warp's data, the env
     # step's graph) and the runner (networks, optimiser); the rest is warm-up, the final save and exit
     "startup_stages_s": payload.get("startup", {}),
@@ -422,7 +425,12 @@ def main() -> int:
   write_json(out / "summary.json", summary)
   plot_curve(history, out / "curve.png")
   shutil.copy(run_dir / "model.pt", out / "model.pt")
-  print({k: summary[k] for k in ("device", "iterations", "training_wall_s", "startup_s", "env_steps_per_s_mean")})
+  print(
+    {
+      k: summary.get(k)
+      for k in ("device", "iterations", "training_wall_s", "startup_s", "bookkeeping_s", "env_steps_per_s_mean")
+    }
+  )
   print(format_table(result))
   if curriculum:
     levels = ", ".join(f"{r['terrain_level']:.2f}" for r in curriculum["per_minute"])

@@ -86,6 +86,7 @@ class Runner:
     self.iteration = 0
     self.elapsed_s = 0.0  # training wall time: what max_time_s and the curricula count
     self.warmup_s = 0.0  # wall time of this process's first WARMUP_ITERATIONS iterations (compilation)
+    self.bookkeeping_s = 0.0  # wall time between iterations: logging and the periodic checkpoints
     self._process_iterations = 0
     self.startup: dict[str, float] = {}  # this process's start-up in s by stage, set by the CLI
     self.history: list[dict] = []
@@ -144,6 +145,7 @@ class Runner:
       "iteration": self.iteration,
       "elapsed_s": self.elapsed_s,
       "warmup_s": self.warmup_s,
+      "bookkeeping_s": self.bookkeeping_s,
       "startup": self.startup,
       "policy": self.policy.state_dict(),
       "optimizer": self.ppo.optimizer.state_dict(),
@@ -240,6 +242,7 @@ class Runner:
     self.saved_iteration = self.iteration
     self.elapsed_s = float(payload.get("elapsed_s", 0.0))
     self.warmup_s = float(payload.get("warmup_s", 0.0))
+    self.bookkeeping_s = float(payload.get("bookkeeping_s", 0.0))  # absent in older checkpoints
     self.history = list(payload.get("history", []))
     self.provenance = [dict(r) for r in payload.get("provenance", [])]  # absent in older checkpoints
     self.init_actor = payload.get("init_actor")
@@ -329,6 +332,7 @@ class Runner:
       self._log(info, t1 - t0, t2 - t1)
       if self.iteration % self.run_cfg.save_interval == 0:
         self._save_or_warn(final=False)
+      self.bookkeeping_s += time.perf_counter() - t2  # outside the training clock, but the user waits for it
 
   def _rank0_clock(self, elapsed: float) -> float:
     """Rank 0's training time everywhere: the same progress, curricula and stopping iteration."""

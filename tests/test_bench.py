@@ -209,6 +209,9 @@ def test_train_eval_script_writes_summary_and_curve(tmp_path):
   assert set(stages) == {"imports_s", "env_s", "runner_s"} and stages["env_s"] > 0
   assert stages["imports_s"] > 0.3  # torch, warp and mujoco: counted from catwarp's first import
   assert summary["startup_s"] > summary["warmup_s"] + sum(stages.values())
+  assert summary["bookkeeping_s"] > 0  # logging and checkpoints between iterations: apart from both
+  parts = summary["training_wall_s"] + summary["bookkeeping_s"] + summary["startup_s"]
+  assert parts == pytest.approx(summary["process_wall_s"])
   assert summary["stability"]["approx_kl_median"] >= 0
   assert summary["init_actor"] is None  # a run from scratch
   assert (tmp_path / "curve.png").stat().st_size > 1000 and (tmp_path / "model.pt").is_file()

@@ -30,6 +30,7 @@ def test_train_writes_checkpoint_logs_and_config(trained):
   assert ckpt["iteration"] == 2 and ckpt["task"] == "g1-flat" and len(ckpt["history"]) == 2
   assert {"velocity", "robot"} <= set(ckpt["config"]) and "cartpole" not in ckpt["config"]  # its own sections
   assert ckpt["num_obs"] == 49 and ckpt["num_actions"] == 12
+  assert ckpt["bookkeeping_s"] > 0  # the logging between iterations, apart from the training clock
   assert json.loads((trained / "config.json").read_text())["env"]["nworld"] == 4
   assert any(p.name.startswith("events.out.tfevents") for p in trained.iterdir())
   assert not any(p.name.startswith(".model.pt.tmp") for p in trained.iterdir())  # atomic write leaves no temp file
@@ -44,6 +45,7 @@ def test_resume_continues_the_run(trained):
   assert code == 0
   after = torch.load(trained / "model.pt", weights_only=False)
   assert after["iteration"] == 3 and len(after["history"]) == 3
+  assert after["bookkeeping_s"] > before["bookkeeping_s"]  # carried over and added to
   assert [(h["iteration"], h["reward"]) for h in after["history"][:2]] == [
     (h["iteration"], h["reward"]) for h in before["history"]
   ]
