@@ -37,12 +37,31 @@ class CurriculumConfig:
   """A world that ended farther than this x the tile size from its spawn point moves up a level."""
   demote_fraction: float = 0.5
   """A world that covered less than this x its commanded distance moves down a level."""
+  kind_shares: tuple[float, ...] = ()
+  """Share of the worlds on each kind of --terrain.kinds, in its order (1 1 1 1 2 2 1 on the default
+  kinds: twice as many on each stair kind as on any other); empty: equal shares. A world keeps its
+  kind for the whole run (kind_columns)."""
 
   def validate(self) -> None:
     require_finite(self, "curriculum")
     require(self.max_init_level >= 0, "curriculum", "max_init_level", "must be >= 0", self.max_init_level)
     for name in ("promote_fraction", "demote_fraction"):
       require(0 <= getattr(self, name) <= 10, "curriculum", name, "must lie in [0, 10]", getattr(self, name))
+    shares = self.kind_shares
+    require(not shares or (min(shares) >= 0 and sum(shares) > 0), "curriculum", "kind_shares",
+            "must be >= 0 each, with a positive sum", shares)  # fmt: skip
+
+
+def kind_columns(nworld: int, ncol: int, shares: tuple[float, ...] = ()) -> np.ndarray:
+  """(nworld,) int32: the kind column of each world. Equal shares: world i on column i mod ncol.
+  Otherwise each column gets its share of the worlds rounded by largest remainder (the counts sum to
+  nworld), the worlds in column order."""
+  if not shares:
+    return (np.arange(nworld) % ncol).astype(np.int32)
+  exact = np.asarray(shares, np.float64) / float(sum(shares)) * nworld
+  count = np.floor(exact).astype(np.int64)
+  count[np.argsort(count - exact, kind="stable")[: nworld - int(count.sum())]] += 1
+  return np.repeat(np.arange(ncol), count).astype(np.int32)
 
 
 @dataclasses.dataclass
@@ -184,6 +203,9 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
         scale[self.obs_layout[term]] = value
     self.noise_scale_np = scale
     self.grid = TerrainGrid(sections.terrain)
+    ks = self.curriculum.kind_shares
+    require(not ks or len(ks) == self.grid.ncol, "curriculum", "kind_shares",
+            f"must give one share per --terrain.kinds entry ({', '.join(self.grid.cfg.kinds)})", ks)  # fmt: skip
     shares = tuple(
       Metric(f"terrain_share_L{k}", f"L{k}", f"share of worlds on terrain level {k}", console=False, per_world=False)
       for k in range(self.grid.nrow)
@@ -208,7 +230,7 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
     self.ground = g.ground(io.m.hfield_data)
     self.tile_centre = wp.array(g.tile_centres(), dtype=wp.vec2)
     self.world_kind, self.kind_weight = wp.zeros(n, dtype=int), wp.zeros(g.ncol, dtype=float)
-    self.assign_kinds(np.arange(n, dtype=np.int32) % g.ncol)
+    self.assign_kinds(kind_columns(n, g.ncol, self.curriculum.kind_shares))
     top = min(self.curriculum.max_init_level, g.nrow - 1)
     levels = np.random.default_rng(io.seed).integers(0, top + 1, size=n).astype(np.int32)
     self.level = wp.array(levels, dtype=int)

@@ -285,3 +285,31 @@ def test_a_resume_without_its_state_file_keeps_the_terrain_levels(tmp_path, caps
   err = capsys.readouterr().err
   assert "resuming with fresh worlds: no state.pt beside the checkpoint; terrain levels restored world for world" in err
   assert seen["level"] == [2, 1, 2, 1] and seen["offset"] <= 0.4 * 0.5 + 1e-4  # on its tile's platform
+
+
+def test_kind_shares_put_that_share_of_the_worlds_on_each_kind():
+  """--curriculum.kind-shares: counts by largest remainder summing to nworld, equal shares as before
+  (world i on kind i mod ncol); a share per kind is required, and the kind metric still averages each
+  kind's own worlds."""
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.tasks import make_task
+  from catwarp.tasks.rough import CurriculumConfig, kind_columns
+
+  assert kind_columns(5, 2).tolist() == [0, 1, 0, 1, 0]
+  assert np.bincount(kind_columns(4096, 7, (1, 1, 1, 1, 2, 2, 1)), minlength=7).tolist() == [455] * 4 + [
+    911,
+    910,
+    455,
+  ]  # 455.1 / 910.2: the 1 left over to the largest rest
+  assert kind_columns(7, 3, (1.0, 0.0, 2.5)).tolist() == [0, 0, 2, 2, 2, 2, 2]  # 2.0 and 5.0 exactly
+  assert kind_columns(3, 2, (1, 1)).tolist() == [0, 0, 1]  # 1.5 each: the tie to the first column
+  terrain = TerrainConfig(**{**SMALL, "kinds": ("flat", "slope"), "tile_size": 4.0, "platform": 1.0})
+  task = make_task("g1-rough", terrain=terrain, curriculum=CurriculumConfig(kind_shares=(1.0, 3.0)))
+  Env(task, EnvConfig(nworld=8, device="cpu", seed=3))
+  assert task.world_kind.numpy().tolist() == [0, 0, 1, 1, 1, 1, 1, 1]
+  np.testing.assert_allclose(task.kind_weight.numpy(), [8 / 2, 8 / 6])
+  for shares, rule in [((1.0,), "must give one share per --terrain.kinds entry (flat, slope)"),
+                       ((1.0, -1.0), "must be >= 0 each, with a positive sum"), ((0.0, 0.0), "must be >= 0 each, with a positive sum")]:  # fmt: skip
+    with pytest.raises(ValueError, match=r"--curriculum.kind-shares " + rule.replace("(", r"\(").replace(")", r"\)")):
+      make_task("g1-rough", terrain=terrain, curriculum=CurriculumConfig(kind_shares=shares))
