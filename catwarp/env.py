@@ -465,6 +465,12 @@ class Env:
       want = tuple(v.shape) + tuple(getattr(v.dtype, "_shape_", ()))  # a vector dtype adds its length
       if tuple(state[k].shape) != want:
         return f"{k} has shape {tuple(state[k].shape)}, this env's {want}"
+    # arrays the task sets from its options (its worlds' terrain kinds, say): a state of other options
+    # would bring the old values back over the options named now
+    with self.scoped():
+      for name, option in getattr(self.task, "CONFIG_STATE", {}).items():
+        if not np.array_equal(state[f"task.{name}"], arrays[f"task.{name}"].numpy()):
+          return f"its task.{name} is of other options than this run's ({option})"
     with self.scoped():
       for k, v in arrays.items():
         v.assign(state[k])

@@ -285,6 +285,15 @@ def test_a_resume_without_its_state_file_keeps_the_terrain_levels(tmp_path, caps
   err = capsys.readouterr().err
   assert "resuming with fresh worlds: no state.pt beside the checkpoint; terrain levels restored world for world" in err
   assert seen["level"] == [2, 1, 2, 1] and seen["offset"] <= 0.4 * 0.5 + 1e-4  # on its tile's platform
+  # with its state.pt now, a resume that names other kind shares does not take the old kinds back
+  assert (run / "state.pt").is_file()
+  assert (
+    main(["train", "--run.resume", str(run), "--run.max-iterations", "3", "--curriculum.kind-shares", "1", "3"]) == 0
+  )
+  err = capsys.readouterr().err
+  assert "its task.world_kind is of other options than this run's (--curriculum.kind-shares)" in err
+  assert "terrain levels restored drawn per kind" in err
+  assert torch.load(run / "model.pt", weights_only=False)["curriculum"]["kind"].tolist() == [0, 1, 1, 1]
 
 
 def test_kind_shares_put_that_share_of_the_worlds_on_each_kind():
