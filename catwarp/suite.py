@@ -265,6 +265,7 @@ class Meter:
       )
     }
     case_of, cmd = self.case_of.cpu().numpy(), self.commands.cpu().numpy()
+    bounded = self.bounded.cpu().numpy() if self.bounded is not None else np.zeros(len(case_of), bool)
     out = []
     for i, case in enumerate(self.case_list):
       w = case_of == i
@@ -276,8 +277,8 @@ class Meter:
         "grid": case.grid,
         "falls": float(np.mean(fell_at >= 0)),
       }
-      if self.bounded is not None and bool(self.bounded.cpu().numpy()[w].any()):
-        left_at = h["left_at"][w]  # the share of trials that walked off their tile before the end, and when
+      if bounded[w].any():  # the share of trials that walked off where they are judged, and when
+        left_at = h["left_at"][w]
         row.update(walked_off=float(np.mean(left_at >= 0)),
                    walked_off_step=float(np.mean(left_at[left_at >= 0])) if (left_at >= 0).any() else math.nan)  # fmt: skip
       steps, measured = h["steps"][w], h["steps"][w] > 0
@@ -484,16 +485,16 @@ def kind_bounds(grid, cols: np.ndarray, allowed: set[int]) -> np.ndarray:
 
 def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
   """The suite on rough terrain (a RoughVelocityTask env of terrain_suite_worlds worlds): every
-    tile's falls and tracking at 0.6 m/s, a table per kind and level, the kick at medium difficulty
-    and the paper's protocol there. A tile's trial is judged on that tile alone: it stops where the
-    robot walks off it (4-5.7 m from the centre of an 8 m tile, from 6.7 s on at 0.6 m/s), and only
-    a fall before that counts; `walked_off` is the share that walked off. Without the stop a 20 s
-    trial spent most of its time on the neighbouring tiles of other kinds and levels. The kick and
-    the protocol walk their 20 s, the protocol on the paper's kinds alone: a trial that walks onto
-  a kind the paper did not use (a stair tile beside the blocks, say) stops there without a fall, as
-  the paper's grid had no other kinds for it to reach. Targets: at most max_terrain_falls falls at medium
-    difficulty (the mean over the kinds), in the protocol and after the kick, and every kind's v_xy
-    error within max_v_xy_error there."""
+  tile's falls and tracking at 0.6 m/s, a table per kind and level, the kick at medium difficulty
+  and the paper's protocol there. A tile's trial is judged on that tile alone: it stops where the
+  robot walks off it (4-5.7 m from the centre of an 8 m tile, from 6.7 s on at 0.6 m/s), and only
+  a fall before that counts; `walked_off` is the share that walked off. Without the stop a 20 s
+  trial spent most of its time on the neighbouring tiles of other kinds and levels. The kick and
+  the protocol walk their 20 s, the protocol on the paper's kinds alone: a trial that walks onto a
+  kind the paper did not use (a stair tile beside the blocks, say) stops there without a fall, as
+  the paper's grid had no other kinds for it to reach. Targets: at most max_terrain_falls falls at
+  medium difficulty (the mean over the kinds), in the protocol and after the kick, and every
+  kind's v_xy error within max_v_xy_error there."""
   t0 = time.perf_counter()
   task = env.task
   grid = task.grid
