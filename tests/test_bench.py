@@ -2,10 +2,13 @@
 
 import importlib.util
 import json
+import os
 import pathlib
 import subprocess
 import sys
+import tarfile
 import tempfile
+import time
 
 import numpy as np
 import pytest
@@ -883,6 +886,28 @@ def argv_logging_python(tmp_path: pathlib.Path) -> dict:
   stub.write_text('#!/bin/sh\necho "$@" >> "$ARGV_LOG"\n')
   stub.chmod(0o755)
   return {**__import__("os").environ, "PATH": f"{stub.parent}:/usr/bin:/bin", "ARGV_LOG": str(tmp_path / "argv")}
+
+
+def test_a_poll_after_the_phases_waits_for_the_packed_caches(tmp_path):
+  """lease_poll.sh: once steps.txt says the phases are done, it waits for JOBDONE (the caches packed)
+  and brings kcache.part-* back; before that it brings the output folder without waiting."""
+  script = pathlib.Path(__file__).parents[1] / "bench/lease_poll.sh"
+  gout, kc, out = tmp_path / "gout", tmp_path / "kc", tmp_path / "out"
+  for d in (gout, kc, out):
+    d.mkdir()
+  env = {**os.environ, "GOUT": str(gout), "KC": str(kc), "OUT": str(out), "JOBDONE_WAIT": "20"}
+  (gout / "steps.txt").write_text("== 19:10:35 rough\n")
+  proc = subprocess.run(["bash", str(script), "0"], env=env, capture_output=True, text=True, timeout=60)
+  assert proc.returncode == 0 and (out / "gout.tgz").is_file() and not list(out.glob("kcache.part-*"))
+  (gout / "steps.txt").write_text("== 19:10:35 rough\n== 19:34:18 done: rough; failed: none\n")
+  packer = subprocess.Popen(["bash", "-c", f"sleep 2; echo x > {kc}/kcache.part-00; echo JOBDONE >> {gout}/steps.txt"])
+  t0 = time.monotonic()
+  proc = subprocess.run(["bash", str(script), "0"], env=env, capture_output=True, text=True, timeout=60)
+  packer.wait()
+  assert proc.returncode == 0 and "JOBDONE" in proc.stdout and 1.5 < time.monotonic() - t0 < 15
+  assert (out / "kcache.part-00").read_text() == "x\n"
+  with tarfile.open(out / "gout.tgz") as tar:
+    assert "gout/steps.txt" in tar.getnames()
 
 
 def test_the_rough_phase_saves_often_and_resumes_what_a_last_lease_left(tmp_path):
