@@ -633,6 +633,7 @@ def test_cold_start_measures_a_cold_and_a_warm_process(tmp_path):
   }
   assert cold["startup_stages_s"]["env_s"] > warm["startup_stages_s"]["env_s"]  # the empty kernel cache compiled
   assert cold["modules_compiled"] >= 10 and warm["modules_compiled"] == 0  # Warp's load lines, counted
+  assert cold["bookkeeping_s"] > 0 and cold["training_s"] + cold["bookkeeping_s"] < cold["process_wall_s"]
 
 
 @pytest.mark.slow
