@@ -128,7 +128,9 @@ class Task(Protocol):
   per world, which the task then writes in place (domain randomisation)."""
 
   # optional: `warp_modules`, the static Warp modules (Python module names) one step of the task
-  # loads, which EnvConfig.compile_workers compiles in parallel up front
+  # loads, which EnvConfig.compile_workers compiles in parallel up front; `config_state`, {name of
+  # one of its Warp arrays: the CLI option that sets it}, arrays its options fill, which a resumed
+  # state (Env.load_state_dict) must match
 
   def build_model(self) -> mujoco.MjModel:
     """The MuJoCo model, with a keyframe 0 that resets start from and whose ctrl the undriven hold."""
@@ -468,7 +470,7 @@ class Env:
     # arrays the task sets from its options (its worlds' terrain kinds, say): a state of other options
     # would bring the old values back over the options named now
     with self.scoped():
-      for name, option in getattr(self.task, "CONFIG_STATE", {}).items():
+      for name, option in getattr(self.task, "config_state", {}).items():
         if not np.array_equal(state[f"task.{name}"], arrays[f"task.{name}"].numpy()):
           return f"its task.{name} is of other options than this run's ({option})"
     with self.scoped():

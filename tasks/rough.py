@@ -173,7 +173,7 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
   settings"); overflow is counted and stops training past run.max_overflow_fraction."""
   njmax = 256
 
-  CONFIG_STATE = {"world_kind": "--curriculum.kind-shares"}
+  config_state = {"world_kind": "--curriculum.kind-shares"}
   """Arrays set from the options, which a resumed state must match (Env.load_state_dict)."""
 
   def __init__(self, description: RobotDescription, sections: RoughSections, name: str = "rough"):
