@@ -118,10 +118,9 @@ def curriculum_figures(history: list[dict]) -> dict | None:
   for k in kinds:
     last = rows[-1][k]
     before = rows[-2][k] if len(rows) > 2 else None  # the first minute demotes: no rise over it
-    if ceiling is not None and last >= CEILING_SHARE * ceiling:
-      state[k[len("terrain_level_") :]] = "ceiling"
-    else:
-      state[k[len("terrain_level_") :]] = "rising" if before is not None and last - before > 0.05 else "stalled"
+    rising = before is not None and last - before > 0.05
+    solved = ceiling is not None and last >= CEILING_SHARE * ceiling
+    state[k[len("terrain_level_") :]] = "ceiling" if solved else "rising" if rising else "stalled"
   return {
     "per_minute": rows,
     "rising": bool(steps) and min(steps) > 0,
