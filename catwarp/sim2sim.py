@@ -89,12 +89,13 @@ def build_model(side: Sidecar, variant: Variant = Variant()) -> tuple[mujoco.MjM
       raise ValueError(f"--timestep {variant.timestep} does not divide the control period {period} s")
     mjm.opt.timestep = variant.timestep
   mjm.geom_friction[:, 0] *= variant.friction_scale
-  base = mjm.body(task.description.base_body).id
-  mjm.body_mass[base] += variant.base_mass_add + variant.base_mass_fraction * float(mjm.body_mass.sum())
-  if mjm.body_mass[base] <= 0:
-    raise ValueError(
-      f"--base-mass-add and --base-mass-fraction leave the base at {mjm.body_mass[base]:.3g} kg: it must stay above 0"
-    )
+  if variant.base_mass_add or variant.base_mass_fraction:  # a task without a robot base is left alone
+    base = mjm.body(task.description.base_body).id
+    mjm.body_mass[base] += variant.base_mass_add + variant.base_mass_fraction * float(mjm.body_mass.sum())
+    if mjm.body_mass[base] <= 0:
+      raise ValueError(
+        f"--base-mass-add and --base-mass-fraction leave the base at {mjm.body_mass[base]:.3g} kg: it must stay above 0"
+      )
   return mjm, decimation, task
 
 
