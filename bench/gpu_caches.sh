@@ -30,8 +30,10 @@ case ${1:?env, pack, unpack, prebuild or check} in
   unpack)
     dir=${2:?folder of kcache.part-*}
     compgen -G "$dir/kcache.part-*" > /dev/null || { echo "gpu_caches: no kcache.part-* in $dir" >&2; exit 2; }
-    mkdir -p "$(dirname "$root")"
-    cat "$dir"/kcache.part-* | xz -d | tar -x -C "$(dirname "$root")"
+    # into $root whatever the packing machine's root was named (a prebuild under KCACHE_ROOT=/tmp/kc2
+    # once laid its 105 binaries in /tmp/kc2, where no run looked: the lease of 2026-12-21 21:06)
+    mkdir -p "$root"
+    cat "$dir"/kcache.part-* | xz -d | tar -x -C "$root" --strip-components=1
     du -sh "$root" ;;
   prebuild)
     out=${2:?output folder}
@@ -40,7 +42,7 @@ case ${1:?env, pack, unpack, prebuild or check} in
     work=$(mktemp -d)
     name=$(basename "$root")  # laid out as pack lays it, so that unpack puts it under $root
     if compgen -G "$out/kcache.part-*" > /dev/null; then  # the last build: its unchanged modules are kept
-      mkdir -p "$work/$name" && cat "$out"/kcache.part-* | xz -d | tar -x -C "$work"
+      mkdir -p "$work/$name" && cat "$out"/kcache.part-* | xz -d | tar -x -C "$work/$name" --strip-components=1
     fi
     for task in "$@"; do
       python3 -m catwarp.cli prebuild --arch 90 --out "$work/$name/warp" "$task" || exit 1

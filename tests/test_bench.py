@@ -652,9 +652,10 @@ def test_terrain_regen_bench_times_the_whole_grid(tmp_path):
 
 def test_gpu_caches_pack_and_unpack_round_trip(tmp_path):
   """bench/gpu_caches.sh: the compile caches packed into parts come back file for file on another
-  "machine" (another folder), the exports name them, and a folder without parts is a one-line error."""
+  "machine" (another folder, its root named otherwise: the parts land under this machine's root),
+  the exports name them, and a folder without parts is a one-line error."""
   script = str(pathlib.Path(__file__).parents[1] / "bench" / "gpu_caches.sh")
-  src, dst = tmp_path / "a" / "kcache", tmp_path / "b" / "kcache"
+  src, dst = tmp_path / "a" / "kc2", tmp_path / "b" / "kcache"
   files = {"warp/wp_mod_abc/mod.sm90.cubin": b"\x7fELF" + bytes(range(256)) * 50, "inductor/fx/x.py": b"print(1)\n"}
   for name, data in files.items():
     (src / name).parent.mkdir(parents=True)
