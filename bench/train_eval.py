@@ -182,25 +182,32 @@ def plot_curve(history: list[dict], path: pathlib.Path) -> None:
   fig.savefig(path, dpi=110)
 
 
-def summarize_run(run_dir: pathlib.Path, process_wall_s: float) -> tuple[dict, list[dict]]:
-  """(figures of the finished training run in run_dir, its history)."""
+def summarize_run(run_dir: pathlib.Path, process_wall_s: float, resumed: dict | None = None) -> tuple[dict, list[dict]]:
+  """(figures of the finished training run in run_dir, its history). resumed: resume_point() of the
+  checkpoint this process went on from (None: a run from scratch); the start-up is this process's,
+  so the training and bookkeeping that the checkpoint had done before are not this process's."""
   import torch
 
   payload = torch.load(run_dir / "model.pt", map_location="cpu", weights_only=False)
+  before = resumed or {"elapsed_s": 0.0, "bookkeeping_s": 0.0, "warmup_s": 0.0}
+  trained_here = float(payload["elapsed_s"]) - before["elapsed_s"]
+  kept_here = float(payload.get("bookkeeping_s", 0.0)) - before["bookkeeping_s"]
   history = payload["history"]
   nworld = payload["config"]["env"]["nworld"] * payload["config"].get("gpus", 1)
   sps = [h["env_steps_per_s"] for h in history[5:]] or [history[-1]["env_steps_per_s"]]
   figures = {
     "iterations": len(history),
     "training_wall_s": float(payload["elapsed_s"]),
-    "warmup_s": float(payload.get("warmup_s", 0.0)),
+    "warmup_s": float(payload.get("warmup_s", 0.0)) - before["warmup_s"],  # this process's
     "process_wall_s": process_wall_s,
     # the time between iterations (logging, the periodic checkpoints): neither training nor start-up
     "bookkeeping_s": float(payload.get("bookkeeping_s", 0.0)),
     # everything else a user waits for besides training: imports, model build, Warp compilation,
     # graph capture, the warm-up iterations (compilation) and the final checkpoint (runs before
     # 2026-12-21 20:00 counted the bookkeeping in it as well: their checkpoints lack it)
-    "startup_s": process_wall_s - float(payload["elapsed_s"]) - float(payload.get("bookkeeping_s", 0.0)),
+    "startup_s": process_wall_s - trained_here - kept_here,
+    # {iteration, elapsed_s, bookkeeping_s, warmup_s} of the checkpoint this process resumed (None: from scratch)
+    "resumed_at": resumed,
     # of which: imports, env construction (model build, Warp modules, mujoco_warp's data, the env
     # step's graph) and the runner (networks, optimiser); the rest is warm-up, the final save and exit
     "startup_stages_s": payload.get("startup", {}),
@@ -247,18 +254,32 @@ class MemorySampler:
     self._thread.join()
 
 
-def soak_figures(sampler: MemorySampler, history: list[dict], training_s: float, task: str, nworld: int, out) -> dict:
+def soak_figures(
+  sampler: MemorySampler,
+  history: list[dict],
+  training_s: float,
+  task: str,
+  nworld: int,
+  out,
+  resumed: dict | None = None,
+) -> dict:
   """bench/soak.py's per-minute throughput and verdicts (its default thresholds) and OUT/soak.png.
-  Each sample's t_s is made training time (negative during start-up and compilation: the training
-  ended when the sampler stopped, training_s after it began), so that the settling minutes the
-  verdicts leave out are the training's first ones, not the start-up's."""
+  Each sample's t_s is made this process's training time (negative during start-up and
+  compilation: the training ended when the sampler stopped, training_s - resumed_s after it began),
+  so that the settling minutes the verdicts leave out are the training's first ones, not the
+  start-up's. A run resumed (resumed: resume_point(), None from scratch) is judged on what this
+  process trained, the iterations after the checkpoint's (those before it ran in another process,
+  maybe on another machine), on the same clock."""
   from soak import parse, per_minute, plot, verdicts
 
-  start = sampler.ended_s - training_s
+  resumed_s, first = (resumed["elapsed_s"], resumed["iteration"]) if resumed else (0.0, 0)
+  start = sampler.ended_s - (training_s - resumed_s)
   samples = [{**x, "process_t_s": x["t_s"], "t_s": x["t_s"] - start} for x in sampler.samples]
-  minutes = per_minute(history)
+  here = [{**h, "elapsed_s": h["elapsed_s"] - resumed_s} for h in history[first:]]
+  minutes = per_minute(here)
   result = {"task": task, "nworld": nworld, "samples": samples, "throughput_per_minute": minutes}
-  result["sample_clock"] = "training time (< 0: start-up)"
+  result["sample_clock"] = "this process's training time (< 0: start-up)"
+  result["resumed_at_s"] = resumed_s
   result["verdicts"] = verdicts(samples, minutes, parse([])[0])
   plot({**result, "device": environment_facts()["device"]}, out / "soak.png")
   return result
@@ -329,10 +350,9 @@ def finish_box(args, extra: list[str], out: pathlib.Path, run_dir: pathlib.Path,
   return 0
 
 
-def finished_resume(extra: list[str], max_time_s: float, max_iterations: int) -> pathlib.Path | None:
-  """The checkpoint that `--run.resume PATH` among the training options names, when it has trained
-  max_time_s or max_iterations already (a lease taken back during the suite left it): it is then
-  evaluated without training, which `catwarp train` would refuse. None otherwise."""
+def _resumed_checkpoint(extra: list[str]) -> tuple[pathlib.Path, dict] | None:
+  """(path, payload) of the checkpoint that `--run.resume PATH` among the training options names
+  (PATH or PATH/model.pt), None without one or where it is not a file (the training names that)."""
   import torch
 
   if "--run.resume" not in extra[:-1]:
@@ -340,10 +360,35 @@ def finished_resume(extra: list[str], max_time_s: float, max_iterations: int) ->
   path = pathlib.Path(extra[extra.index("--run.resume") + 1])
   ckpt = path / "model.pt" if path.is_dir() else path
   if not ckpt.is_file():
-    return None  # the training names the error
-  payload = torch.load(ckpt, map_location="cpu", weights_only=False)
+    return None
+  return ckpt, torch.load(ckpt, map_location="cpu", weights_only=False)
+
+
+def finished_resume(extra: list[str], max_time_s: float, max_iterations: int) -> pathlib.Path | None:
+  """The checkpoint that `--run.resume PATH` among the training options names, when it has trained
+  max_time_s or max_iterations already (a lease taken back during the suite left it): it is then
+  evaluated without training, which `catwarp train` would refuse. None otherwise."""
+  found = _resumed_checkpoint(extra)
+  if found is None:
+    return None
+  ckpt, payload = found
   done = int(payload["iteration"]) >= max_iterations or float(payload.get("elapsed_s", 0.0)) >= max_time_s
   return ckpt if done else None
+
+
+def resume_point(extra: list[str]) -> dict | None:
+  """{iteration, elapsed_s, bookkeeping_s, warmup_s} of the checkpoint that `--run.resume` names: where this
+  process goes on with a run that an earlier one (a lease taken back) trained part of; None without."""
+  found = _resumed_checkpoint(extra)
+  if found is None:
+    return None
+  payload = found[1]
+  return {
+    "iteration": int(payload["iteration"]),
+    "elapsed_s": float(payload.get("elapsed_s", 0.0)),
+    "bookkeeping_s": float(payload.get("bookkeeping_s", 0.0)),
+    "warmup_s": float(payload.get("warmup_s", 0.0)),
+  }
 
 
 def main() -> int:
@@ -378,6 +423,7 @@ def main() -> int:
     "--run.overwrite",  # a bench measures afresh into its OUT
   ] + (["--env.device", args.device] if args.device else []) + extra  # fmt: skip
   done = finished_resume(extra, args.max_time_s, args.max_iterations)
+  resumed = None if done else resume_point(extra)
   sampler = MemorySampler(args.sample_memory_s) if args.sample_memory_s and not done else None
   if done:
     print(f"train_eval: {done} has trained its budget already; evaluating it without training", flush=True)
@@ -389,11 +435,11 @@ def main() -> int:
     if code != 0:
       return code
   # from catwarp's first import, as a `catwarp train` process would count its start-up (its imports included)
-  figures, history = summarize_run(run_dir, time.perf_counter() - catwarp.STARTED)
+  figures, history = summarize_run(run_dir, time.perf_counter() - catwarp.STARTED, resumed)
   if done:  # this process trained nothing: no start-up of its own to report
     figures.update(startup_s=None, evaluated_only=str(done))
   if sampler:
-    figures["soak"] = soak_figures(sampler, history, figures["training_wall_s"], args.task, args.nworld, out)
+    figures["soak"] = soak_figures(sampler, history, figures["training_wall_s"], args.task, args.nworld, out, resumed)
   curriculum = curriculum_figures(history)
   if curriculum:
     figures["curriculum"] = curriculum

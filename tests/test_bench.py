@@ -245,6 +245,58 @@ def test_a_resumed_checkpoint_past_its_budget_is_evaluated_not_trained(tmp_path)
   assert te.finished_resume(["--ppo.epochs", "2"], 600.0, 100000) is None
 
 
+def test_a_resumed_run_reports_this_process_start_up_and_soak(tmp_path):
+  """A run resumed at 600 s of training (a lease taken back) and trained to 780 s here: the start-up
+  is this process's wall less the 180 s it trained and the 3 s of bookkeeping it did (not a negative
+  figure from the whole run's 780 s), and the soak judges this process's samples and minutes only,
+  on its own training clock (the H100-then-H200 run of 2026-12-21 read 4832 MiB of growth from the
+  sample taken before its env existed)."""
+  import types
+
+  import torch
+
+  te = _bench_module("train_eval")
+
+  def row(t, sps):
+    return {"elapsed_s": t, "env_steps_per_s": sps, "update_s": 0.1, "collect_s": 0.9, "track_lin": 0.5,
+            "approx_kl": 0.01, "clipfrac": 0.1}  # fmt: skip
+
+  history = [row(float(t), 300.0) for t in range(0, 600, 10)] + [row(float(t), 100.0) for t in range(600, 781, 10)]
+  (tmp_path / "run").mkdir()
+  before, after = tmp_path / "before.pt", tmp_path / "run" / "model.pt"
+  torch.save({"iteration": 60, "elapsed_s": 600.0, "bookkeeping_s": 10.0, "warmup_s": 40.0}, before)
+  cfg = {"env": {"nworld": 4}, "ppo": {"horizon": 24}}
+  last = {
+    "iteration": 79,
+    "elapsed_s": 780.0,
+    "bookkeeping_s": 13.0,
+    "warmup_s": 49.0,
+    "history": history,
+    "config": cfg,
+  }
+  torch.save(last, after)
+  resumed = te.resume_point(["--run.resume", str(before)])
+  assert resumed == {"iteration": 60, "elapsed_s": 600.0, "bookkeeping_s": 10.0, "warmup_s": 40.0}
+  assert te.resume_point(["--ppo.epochs", "2"]) is None
+  figures, _ = te.summarize_run(tmp_path / "run", 200.0, resumed)
+  assert figures["startup_s"] == pytest.approx(200.0 - 180.0 - 3.0) and figures["resumed_at"] == resumed
+  assert figures["warmup_s"] == pytest.approx(9.0)  # this process's warm-up, not both processes'
+  whole = te.summarize_run(tmp_path / "run", 800.0)[0]  # read as a run from scratch
+  assert whole["startup_s"] == pytest.approx(800.0 - 780.0 - 13.0) and whole["warmup_s"] == 49.0
+  # this process: 20 s of start-up (the env not built yet: no device memory), then 180 s of training
+  samples = [{"t_s": 0.0, "rss_mib": 600.0, "gpu_mib": 0.0}] + [
+    {"t_s": 20.0 + t, "rss_mib": 2200.0, "gpu_mib": 4832.0} for t in (0.0, 60.0, 120.0, 180.0)
+  ]
+  sampler = types.SimpleNamespace(samples=samples, ended_s=200.0)
+  soak = te.soak_figures(sampler, history, 780.0, "g1-rough", 4, tmp_path, resumed)
+  assert [x["t_s"] for x in soak["samples"]] == pytest.approx([-20.0, 0.0, 60.0, 120.0, 180.0])
+  assert [m["minute"] for m in soak["throughput_per_minute"]] == [0, 1, 2, 3]
+  assert all(m["env_steps_per_s"] == 100.0 for m in soak["throughput_per_minute"])  # none of the first process's
+  v = soak["verdicts"]
+  assert v["gpu_growth_mib"] == 0.0 and v["gpu_flat"] and v["rss_flat"] and v["throughput_steady"]
+  assert soak["resumed_at_s"] == 600.0 and (tmp_path / "soak.png").stat().st_size > 1000
+
+
 def test_fault_figures_count_overflow_nonfinite_worlds_and_the_solver_limit():
   te = _bench_module("train_eval")
   hist = [
