@@ -35,9 +35,11 @@ if [ "$mode" = "--with-mjlab" ] || [ "$mode" = "--mjlab-only" ]; then
   bash bench/peers/stage_mjlab.sh "$tree/out"
 fi
 tar -C "$tree/out" -cf - . | xz -T2 -6 > .whl/bundle.tar.xz
-# as few equal chunks as fit beside the tracked work tree in one call (64 MiB, 1 MiB of margin)
+# as few equal chunks as fit beside the tracked work tree in one call (64 MiB, 1 MiB of margin) and
+# what a lease's calls carry beside a chunk: .whl/pc (3 MB) with the first, a rough.pt to resume
+# (9 MB at 4041 iterations; its history grows) with the second: STAGE_BESIDE_MIB, default 12
 worktree=$(git ls-files -z | xargs -0 du -cb | tail -n 1 | cut -f1)
-room=$((64 * 1024 * 1024 - worktree - 1024 * 1024))
+room=$((64 * 1024 * 1024 - worktree - (1 + ${STAGE_BESIDE_MIB:-12}) * 1024 * 1024))
 size=$(stat -c %s .whl/bundle.tar.xz)
 split -n $(((size + room - 1) / room)) -d -a 2 .whl/bundle.tar.xz .whl/part-
 rm .whl/bundle.tar.xz
