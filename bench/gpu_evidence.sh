@@ -27,7 +27,8 @@
 # seconds (default 300) of g1-rough whose actor starts as the g1-flat walker of the tests (--run.init-actor,
 # ROUGHFT_WARMUP critic-only iterations, default 20), then the rough suite, into OUT/g1_rough_ft. roughcost: g1-rough beside
 # g1-flat in the throughput bench at VARIANT_NWORLD, then the terrain's regeneration time
-# (bench/terrain_regen.py). box: BOX_S seconds (default 1200) of g1-box training, then bench/box_eval.py's
+# (bench/terrain_regen.py), then both again for g1-rough at each heightfield cell of ROUGHCOST_RES
+# (default 0.05 m). box: BOX_S seconds (default 1200) of g1-box training, then bench/box_eval.py's
 # cases (success rate, sizes, a long transport, waypoints) into OUT/g1_box (BOX_ARGS added).
 # ttwrough: bench/time_to_walk.py on g1-rough into OUT/ttw_rough, RTTW_SEEDS (default "0") x RTTW_BUDGETS
 # (default "150 300 600": the goal of 2.5 min and the target of 10). ablation: bench/ablation.py into
@@ -131,7 +132,16 @@ run_phase() {
         python3 -m catwarp.cli bench throughput --task "$task" --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline \
           --out "$out/throughput_$task.json" > "$out/throughput_$task.txt" 2>&1 || return 1
       done
-      python3 bench/terrain_regen.py --out "$out/terrain_regen.json" > "$out/terrain_regen.txt" 2>&1 ;;
+      python3 bench/terrain_regen.py --out "$out/terrain_regen.json" > "$out/terrain_regen.txt" 2>&1 || return 1
+      # the stairs' lever: half the heightfield cell (a riser a 0.05 m ramp, not 0.1 m), its cost in
+      # training and in regeneration (ROUGHCOST_RES, default 0.05; empty skips it)
+      for res in ${ROUGHCOST_RES-0.05}; do
+        python3 -m catwarp.cli bench throughput --task g1-rough --task-options="--terrain.resolution $res" \
+          --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --out "$out/throughput_g1-rough_res$res.json" \
+          > "$out/throughput_g1-rough_res$res.txt" 2>&1 || return 1
+        python3 bench/terrain_regen.py --resolution "$res" --out "$out/terrain_regen_res$res.json" \
+          > "$out/terrain_regen_res$res.txt" 2>&1 || return 1
+      done ;;
     speed)  # the working tree beside an older commit, one after the other on this machine
       bash bench/old_site.sh "${OLD_PACK:-/tmp/stage/old.tgz}" /tmp/site_old > "$out/old_site.txt" 2>&1 || return 1
       python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline \

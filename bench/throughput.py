@@ -40,6 +40,9 @@ class Throughput:
 
   task: str = "g1-flat"
   """Task to measure."""
+  task_options: str = ""
+  """Options of the task's own sections as `catwarp train TASK` takes them, in one quoted string
+  (e.g. "--terrain.resolution 0.05"); the robot's are this bench's --robot.* options."""
   nworld: tuple[int, ...] = (1024, 4096, 8192, 16384)
   """World counts to measure."""
   steps: int = 200
@@ -84,6 +87,26 @@ class Throughput:
       raise ValueError("bench: --kernel-steps and --walking-warmup-steps must be >= 0")
     if self.checkpoint is not None and not pathlib.Path(self.checkpoint).exists():
       raise ValueError(f"bench: --checkpoint {self.checkpoint} does not exist")
+    task_config(self)  # names a bad --task-options before any world is built
+
+
+def task_config(cfg: Throughput):
+  """The task's config with --task-options applied (a one-line ValueError naming them if they do not
+  parse or validate)."""
+  import shlex
+
+  from catwarp.cli import parse_train
+  from catwarp.parsing import ParseError
+  from catwarp.tasks import task_entry
+
+  try:
+    config = parse_train([cfg.task, *shlex.split(cfg.task_options)]).task
+    task_entry(cfg.task).validate(config)
+    return config
+  except (ParseError, SystemExit, ValueError) as e:
+    raise ValueError(
+      f"bench: --task-options {cfg.task_options!r} for {cfg.task}: {str(e).strip() or 'not accepted'}"
+    ) from e
 
 
 class _Memory:
@@ -352,7 +375,9 @@ def measure(cfg: Throughput, nworld: int) -> dict:
 
   mem = _Memory(cfg.device or ("cuda:0" if wp.is_cuda_available() else "cpu"))
   t0 = time.perf_counter()
-  env = Env(make_task(cfg.task, robot=cfg.robot), EnvConfig(nworld=nworld, device=cfg.device), CaTConfig())
+  env = Env(
+    make_task(cfg.task, task_config(cfg), robot=cfg.robot), EnvConfig(nworld=nworld, device=cfg.device), CaTConfig()
+  )
   compile_s = time.perf_counter() - t0
   zeros = torch.zeros((nworld, env.task.num_actions), device=env.torch_device)
   t0 = time.perf_counter()
@@ -420,7 +445,10 @@ def _scaling_rank(dist, cfg: Throughput, out: str) -> None:
   from catwarp.tasks import make_task
 
   device = device_for(dist, cfg.device)
-  env = Env(make_task(cfg.task, robot=cfg.robot), EnvConfig(nworld=cfg.scaling_nworld, device=device, seed=dist.rank))
+  env = Env(
+    make_task(cfg.task, task_config(cfg), robot=cfg.robot),
+    EnvConfig(nworld=cfg.scaling_nworld, device=device, seed=dist.rank),
+  )
   ppo = _fit_minibatch(cfg.ppo, cfg.scaling_nworld)
   runner = Runner(env, ppo, RunConfig(console=False, log_dir="/tmp/catwarp-bench"), dist=dist, accel=cfg.accel)
   for _ in range(2):
@@ -529,6 +557,7 @@ def run_throughput(cfg: Throughput) -> dict:
   payload = {
     **facts,
     "task": cfg.task,
+    "task_options": cfg.task_options,
     "decimation": EnvConfig().decimation,
     "steps": cfg.steps,
     "iterations": cfg.iterations,

@@ -63,6 +63,20 @@ def test_throughput_times_the_physics_on_a_walking_policys_states(tmp_path):
   assert main(["bench", "throughput", "--checkpoint", str(tmp_path / "none.pt"), "--device", "cpu"]) == 2
 
 
+def test_throughput_takes_the_task_options_of_catwarp_train(tmp_path, capsys):
+  """--task-options reach the task's config (rough terrain at half the heightfield cell, issue 29's
+  roughcost variant); options that catwarp train refuses, or that fail the task's checks, exit 2
+  with one line naming --task-options, before any world is built."""
+  tp = _bench_module("throughput")
+  cfg = tp.task_config(tp.Throughput(task="g1-rough", task_options="--terrain.resolution 0.05 --terrain.levels 4"))
+  assert cfg.terrain.resolution == 0.05 and cfg.terrain.levels == 4
+  assert tp.task_config(tp.Throughput(task="g1-rough")).terrain.resolution == 0.1
+  for bad, why in (("--terrain.resolution 0.07", "must divide"), ("--terrain.bogus 1", "unrecognized options")):
+    assert main(["bench", "throughput", "--task", "g1-rough", f"--task-options={bad}", "--device", "cpu"]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith(f"catwarp: error: bench: --task-options '{bad}' for g1-rough:") and why in line
+
+
 def test_recorded_walking_states_come_from_the_policy():
   import torch
 
