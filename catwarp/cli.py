@@ -98,6 +98,10 @@ class Eval:
   """Evaluate on this task (with its default options) instead of the checkpoint's, when the policy
   fits it (the same observation blocks, joints, action scale, gait and control period): a g1-flat
   policy on g1-rough's terrain suite, say. None: the checkpoint's task."""
+  task_options: str = ""
+  """A variant of the task: options of its sections as `catwarp train TASK` takes them, applied on
+  top of the checkpoint's (or --task's) settings, in one quoted string after = (e.g.
+  --task-options="--terrain.resolution 0.05"); not for box transport."""
 
 
 @dataclasses.dataclass
@@ -411,8 +415,10 @@ def run_eval(args: Eval) -> None:
   if _is_box_transport(args.checkpoint):
     from catwarp.tasks.box_eval import BoxCase, evaluate_box
 
-    if args.task is not None:
-      raise ValueError("--task evaluates a velocity policy on another task, not a box transport checkpoint")
+    if args.task is not None or args.task_options.strip():
+      raise ValueError(
+        "--task and --task-options evaluate a velocity policy on another task or a variant, not a box transport checkpoint"
+      )
     pairs = tuple(zip(args.waypoints[::2], args.waypoints[1::2])) if args.waypoints else ()
     name = "waypoints" if pairs else ("long distance" if args.target_distance else "nominal")
     case = BoxCase(name, target_distance=args.target_distance, waypoints=pairs)
@@ -422,7 +428,7 @@ def run_eval(args: Eval) -> None:
   elif args.target_distance is not None or args.waypoints:
     raise ValueError("--target-distance and --waypoints are for a box transport checkpoint (g1-box)")
   elif args.suite:
-    result = evaluate_suite(args.checkpoint, args.suite_config, args.device, args.task)
+    result = evaluate_suite(args.checkpoint, args.suite_config, args.device, args.task, args.task_options)
     print(format_table(result))
   else:
     result = dataclasses.asdict(
@@ -435,6 +441,7 @@ def run_eval(args: Eval) -> None:
         record=args.record,
         record_worlds=args.record_worlds,
         task=args.task,
+        task_options=args.task_options,
       )  # fmt: skip
     )
     print(json.dumps(result, indent=2))

@@ -99,10 +99,12 @@ def env_and_policy_from_checkpoint(
   resample_s: float | None = None,
   edit: Callable[[object], object] | None = None,
   task: str | None = None,
+  task_options: str = "",
 ):
   """Rebuild the checkpoint's task and env (nworld worlds, or nworld(task) once the task is built;
   unstaggered clocks) and load its policy; `edit(config)` returns the task config to build instead
-  of the stored one (an evaluation's other box size, say).
+  of the stored one (an evaluation's other box size, say). `task_options` (with_task_options) are
+  applied last: a variant of the task the policy was trained on (finer terrain, less friction).
 
   With `command`, a task whose config is FixableCommands (the velocity tasks) tracks that fixed
   (v_x, v_y, w_z) instead of sampling commands; `resample_s` overrides their resampling period.
@@ -128,6 +130,7 @@ def env_and_policy_from_checkpoint(
       task_cfg = task_cfg.with_fixed_command(command, resample_s)
     if edit is not None:
       task_cfg = edit(task_cfg)
+    task_cfg = with_task_options(task_cfg, task_options)
     env_cfg = EnvConfig(**{**cfg.get("env", {}), "nworld": 1, "device": device, "seed": seed})
     cat = CaTConfig(**cfg.get("cat", {}))
   except TypeError as e:
@@ -146,6 +149,22 @@ def env_and_policy_from_checkpoint(
     env_cfg.episode_length_s = episode_length_s
   env = Env(built, env_cfg, cat)
   return env, policy_from_checkpoint(payload, env, checkpoint, actor_only=other)
+
+
+def with_task_options(config, options: str):
+  """`config` (a task's config) with `options` applied on top: the options of its sections as
+  `catwarp train TASK` takes them, in one shell-quoted string ("--terrain.resolution 0.05"). A
+  ValueError names --task-options where they do not parse; the task's own checks follow at build."""
+  if not options.strip():
+    return config
+  import shlex
+
+  from catwarp.parsing import ParseError, parse
+
+  try:
+    return parse(type(config), shlex.split(options), prog="--task-options", default=config)
+  except (ParseError, ValueError) as e:
+    raise ValueError(f"--task-options {options!r}: {e}") from None
 
 
 def policy_interface(task, decimation: int) -> dict:
@@ -212,12 +231,15 @@ def evaluate_checkpoint(
   record: str | None = None,
   record_worlds: int = 4,
   task: str | None = None,
+  task_options: str = "",
 ) -> EvalResult:
   """The paper's protocol on `checkpoint` (on `task` instead of its own: env_and_policy_from_checkpoint);
   with `record`, the first `record_worlds` trials are also saved as a recording (catwarp/recording.py)
   at that path."""
   # the protocol's trials end at duration_s, not by a time-out
-  env, policy = env_and_policy_from_checkpoint(checkpoint, trials, device, seed, command, duration_s + 1.0, task=task)
+  env, policy = env_and_policy_from_checkpoint(
+    checkpoint, trials, device, seed, command, duration_s + 1.0, task=task, task_options=task_options
+  )
   steps = int(round(duration_s / env.policy_dt))
   if steps < 1:
     raise ValueError(f"--duration-s {duration_s} is shorter than one policy step ({env.policy_dt} s)")

@@ -551,11 +551,16 @@ def suite_worlds(cfg: SuiteConfig, lo=None, hi=None) -> int:
 
 
 def evaluate_suite(
-  checkpoint: str, cfg: SuiteConfig | None = None, device: str | None = None, task: str | None = None
+  checkpoint: str,
+  cfg: SuiteConfig | None = None,
+  device: str | None = None,
+  task: str | None = None,
+  task_options: str = "",
 ) -> dict:
   """Rebuild the checkpoint's env with one world per trial and run its task's suite (HasSuite: the
   velocity one, or the rough-terrain one for a task on tiles); with `task`, that task's env and
-  suite instead, with the checkpoint's actor (env_and_policy_from_checkpoint)."""
+  suite instead, with the checkpoint's actor; with `task_options`, a variant of the task
+  (env_and_policy_from_checkpoint)."""
   from catwarp.capabilities import HasSuite
   from catwarp.checkpoints import load_checkpoint
   from catwarp.evaluate import env_and_policy_from_checkpoint
@@ -570,10 +575,17 @@ def evaluate_suite(
 
   env, policy = env_and_policy_from_checkpoint(
     checkpoint, worlds, device, cfg.seed, episode_length_s=cfg.duration_s + 1.0, resample_s=cfg.duration_s + 1.0,
-    task=task,
+    task=task, task_options=task_options,
   )  # fmt: skip
   trained_on = {"trained_on": load_checkpoint(checkpoint)["task"]} if task is not None else {}
-  return {"checkpoint": str(checkpoint), "task": env.task.name, **trained_on, **env.task.run_suite(env, policy, cfg)}
+  variant = {"task_options": task_options} if task_options.strip() else {}
+  return {
+    "checkpoint": str(checkpoint),
+    "task": env.task.name,
+    **trained_on,
+    **variant,
+    **env.task.run_suite(env, policy, cfg),
+  }
 
 
 def format_table(result: dict) -> str:

@@ -376,6 +376,35 @@ def test_a_flat_policy_evaluates_on_the_rough_task(tmp_path, monkeypatch):
   assert (tmp_path / "runs" / "eval" / CKPT.parent.name / "eval_g1-rough.json").is_file()
 
 
+def test_task_options_evaluate_a_variant_of_the_task(tmp_path, capsys):
+  """--task-options: the options of catwarp train applied on top of the checkpoint's (here --task's)
+  settings, the finer heightfield of the stairs' lever (twice the vertices a tile side); an option
+  the task lacks, or one its checks refuse, is one line naming --task-options or the option."""
+  from catwarp.cli import main
+  from catwarp.evaluate import env_and_policy_from_checkpoint, with_task_options
+  from catwarp.tasks import task_entry
+
+  base = task_entry("g1-rough").config()
+  cfg = with_task_options(base, "--terrain.resolution 0.05 --terrain.levels 2")
+  assert (cfg.terrain.resolution, cfg.terrain.levels) == (0.05, 2) and base.terrain.resolution == 0.1
+  assert cfg.velocity == base.velocity and with_task_options(base, " ") is base
+  opts = "--terrain.resolution 0.05 --terrain.levels 2"
+  env, _ = env_and_policy_from_checkpoint(str(CKPT), 2, "cpu", task="g1-rough", task_options=opts)
+  coarse, _ = env_and_policy_from_checkpoint(str(CKPT), 2, "cpu", task="g1-rough", task_options="--terrain.levels 2")
+  nrow = lambda e: int(e.task.build_model().hfield_nrow[0])  # noqa: E731
+  assert nrow(env) - 1 == 2 * (nrow(coarse) - 1)
+  out = tmp_path / "e.json"
+  for bad, line in (
+    ("--terrain.bogus 1", "catwarp: error: --task-options '--terrain.bogus 1': "),
+    ("--terrain.resolution 0.07", "catwarp: error: --terrain.resolution must divide"),
+  ):
+    args = ["eval", "--checkpoint", str(CKPT), "--task", "g1-rough", f"--task-options={bad}", "--device", "cpu"]
+    assert main([*args, "--output", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(line), err
+  assert not out.exists()
+
+
 @pytest.mark.parametrize(
   "task, line",
   [
