@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The one background job of a GPU lease, on a machine staged as bench/README.md says ("A lease, step
 # by step"): lays down the Warp binaries that `bench/gpu_caches.sh prebuild` built without a GPU (when
-# they came in /tmp/stage/pc), runs bench/gpu_evidence.sh's PHASES (default: rough solo roughcost
-# tests) into /tmp/gout, then packs the compile caches. Start it from /tmp/repo under setsid:
+# they came in /tmp/stage/pc) and the last lease's packed caches (/tmp/stage/kc), runs
+# bench/gpu_evidence.sh's PHASES (default: rough solo roughcost tests) into /tmp/gout, then packs the
+# compile caches. Start it from /tmp/repo under setsid:
 #   PHASES="rough" ROUGH_S=600 setsid nohup bash bench/lease_job.sh > /tmp/job.log 2>&1 &
 # On several GPUs, " / " in PHASES separates lanes that run side by side, one card each
 # (bench/gpu_evidence.sh), e.g. PHASES="rough / solos / ttwrough / roughcost tests".
@@ -15,6 +16,12 @@ mkdir -p /tmp/gout
 if compgen -G "/tmp/stage/pc/kcache.part-*" > /dev/null; then
   bash bench/gpu_caches.sh unpack /tmp/stage/pc > /tmp/gout/prebuilt.txt 2>&1
   echo "CUDA binaries laid down: $(find /tmp/kcache/warp \( -name '*.cubin' -o -name '*.ptx' \) | wc -l)" >> /tmp/gout/prebuilt.txt
+fi
+# the caches the last lease's machine packed (lease_poll.sh's kcache.part-*, kept in .whl/kcache and
+# carried to /tmp/stage/kc): its Warp binaries and torch.compile's, which no CPU can prebuild
+if compgen -G "/tmp/stage/kc/kcache.part-*" > /dev/null; then
+  bash bench/gpu_caches.sh unpack /tmp/stage/kc >> /tmp/gout/prebuilt.txt 2>&1
+  echo "with the last lease's caches: $(find /tmp/kcache/inductor -type f 2>/dev/null | wc -l) torch.compile files" >> /tmp/gout/prebuilt.txt
 fi
 mkdir -p /tmp/kcache && touch /tmp/kcache/.marker  # lease_poll.sh lists the binaries compiled after it
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > /tmp/gout/gpu.txt 2>&1
