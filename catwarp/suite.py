@@ -179,15 +179,33 @@ def base_velocity(qpos: torch.Tensor, qvel: torch.Tensor) -> tuple[torch.Tensor,
   return v - 2 * w * uv + 2 * torch.linalg.cross(u, uv), qvel[:, 5]
 
 
+def element_names(task) -> dict[str, tuple[str, ...]]:
+  """The names of the elements of each constraint term of `task` that has several: its joints (in
+  action order) for a term of one element per joint, its feet for one of one element per foot,
+  else the element's index."""
+  joints = tuple(getattr(task, "joints", ()))
+  description = getattr(task, "description", None)
+  feet = tuple(description.feet) if description is not None else ()
+  out = {}
+  for term in task.layout.terms:
+    if term.size > 1:
+      known = joints if term.size == len(joints) else feet if term.size == len(feet) else ()
+      out[term.name] = known or tuple(str(i) for i in range(term.size))
+  return out
+
+
 class Meter:
   """Per-world sums over a suite rollout, on the device; `summary()` groups them by case.
 
   commands (N, 3), case_of (N,) index into `case_list`, push_step: the step (0-based) after which
-  the kicks are applied, settle_steps: grid figures count steps from this one on."""
+  the kicks are applied, settle_steps: grid figures count steps from this one on. element_names:
+  the names of the elements of the terms that have several (a joint's, a foot's: element_names()),
+  whose violation rates summary() then gives one by one (violation_by_element)."""
 
   def __init__(self, case_list, commands: torch.Tensor, case_of: torch.Tensor, settle_steps: int, push_step: int,
                window_steps: int, term_slices: dict[str, slice] | None = None, hard: torch.Tensor | None = None,
-               bounded: torch.Tensor | None = None):  # fmt: skip
+               bounded: torch.Tensor | None = None,
+               element_names: dict[str, tuple[str, ...]] | None = None):  # fmt: skip
     n, dev = commands.shape[0], commands.device
     self.case_list, self.commands, self.case_of = case_list, commands, case_of
     self.settle_steps, self.push_step, self.window_steps = settle_steps, push_step, window_steps
@@ -201,6 +219,9 @@ class Meter:
     self.steps, self.v_sum, self.abs_err, self.track = z(), z(3), z(3), z()
     self.ret = z()
     self.violated = z(len(self.term_slices) + 2)  # per term, then any hard, any soft
+    self.element_names = element_names or {}
+    width = max((sl.stop for sl in self.term_slices.values()), default=0)
+    self.violated_element = z(width) if self.element_names else None  # per constraint element
     self.t = 0
 
   def record(self, qpos, qvel, c: torch.Tensor | None, done: torch.Tensor, timeout: torch.Tensor,
@@ -241,6 +262,8 @@ class Meter:
       cols = [viol[:, sl].any(-1) for sl in self.term_slices.values()]
       cols += [(viol & self.hard).any(-1), (viol & ~self.hard).any(-1)]
       self.violated += torch.stack(cols, 1).double() * a.double()[:, None]
+      if self.violated_element is not None:
+        self.violated_element += viol.double() * a.double()[:, None]
     fell = done.bool() & ~timeout.bool() & a
     self.fell_at = torch.where(fell, torch.full_like(self.fell_at, self.t), self.fell_at)
     self.alive = a & ~done.bool()
@@ -264,6 +287,7 @@ class Meter:
         "left_at",
       )
     }
+    per_element = self.violated_element.cpu().numpy() if self.violated_element is not None else None
     case_of, cmd = self.case_of.cpu().numpy(), self.commands.cpu().numpy()
     bounded = self.bounded.cpu().numpy() if self.bounded is not None else np.zeros(len(case_of), bool)
     out = []
@@ -308,6 +332,12 @@ class Meter:
         hard_violation_rate=float(viol[-2]) if self.term_slices else math.nan,
         soft_violation_rate=float(viol[-1]) if self.term_slices else math.nan,
       )
+      if per_element is not None:  # which joint or foot: only the elements violated at all
+        rates = per_element[w].sum(0) / max(float(h["steps_all"][w].sum()), 1.0)
+        row["violation_by_element"] = {
+          term: {name: float(r) for name, r in zip(names, rates[self.term_slices[term]]) if r > 0}
+          for term, names in self.element_names.items()
+        }
       if case is PROTOCOL:  # the paper's figure: the tracking term over the whole trial
         row.update(track_lin=float(h["track_all"][w].sum() / max(float(h["state_steps_all"][w].sum()), 1.0)))
       out.append(row)
@@ -360,7 +390,7 @@ def _rollout(
   box = torch.as_tensor(bounds, dtype=torch.float32, device=dev) if bounds is not None else None
   meter = Meter(case_list, commands, case_of, int(round(cfg.settle_s / env.policy_dt)), push_step,
                 int(round(cfg.push_window_s / env.policy_dt)), layout.slices(), hard,
-                torch.isfinite(box).any(1) if box is not None else None)  # fmt: skip
+                torch.isfinite(box).any(1) if box is not None else None, element_names(env.task))  # fmt: skip
   qpos, qvel = wp.to_torch(env.d.qpos), wp.to_torch(env.d.qvel)
   obs, c, done, timeout = env.view("obs"), env.view("c"), env.view("done"), env.view("timeout")
   reward, delta = env.view("reward"), env.view("delta")

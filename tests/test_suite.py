@@ -376,6 +376,32 @@ def test_a_flat_policy_evaluates_on_the_rough_task(tmp_path, monkeypatch):
   assert (tmp_path / "runs" / "eval" / CKPT.parent.name / "eval_g1-rough.json").is_file()
 
 
+def test_the_suite_names_the_joint_or_foot_that_violates_a_constraint():
+  """violation_by_element: per element of each term with several (a joint's, a foot's), the share of
+  alive steps it was violated in, only those violated at all; a term of one element has no entry.
+  element_names reads a legged task's joints and feet (g1-flat: 12 joints, 2 feet)."""
+  from catwarp.tasks import make_task
+
+  cases = (suite.Case("fwd", (0.6, 0.0, 0.0)),)
+  slices = {"height": slice(0, 1), "joint_lower": slice(1, 4), "tilt": slice(4, 6)}
+  names = {"joint_lower": ("hip", "knee", "ankle"), "tilt": ("left_foot", "right_foot")}
+  meter = suite.Meter(cases, torch.tensor([[0.6, 0, 0]], dtype=torch.float64), torch.tensor([0]), 0, 99, 1, slices,
+                      torch.tensor([False, True, True, True, False, False]), None, names)  # fmt: skip
+  qpos = torch.tensor([[0, 0, 0.7, 1, 0, 0, 0]], dtype=torch.float64)
+  qvel = torch.zeros((1, 6), dtype=torch.float64)
+  knee = [1.0, -1.0, 1.0, -1.0]  # the knee violated at 2 of 4 steps, the right foot at 1, the hip never
+  for t in range(4):
+    c = torch.tensor([[-1.0, -1.0, knee[t], -1.0, -1.0, 1.0 if t == 3 else -1.0]])
+    meter.record(qpos, qvel, c, torch.zeros(1, dtype=torch.int32), torch.zeros(1, dtype=torch.int32))
+  (row,) = meter.summary()
+  assert row["violation_by_element"] == {"joint_lower": {"knee": 0.5}, "tilt": {"right_foot": 0.25}}
+  assert row["violation_rate"]["joint_lower"] == 0.5 and row["violation_rate"]["height"] == 0.0
+  task = make_task("g1-flat")
+  got = suite.element_names(task)
+  assert got["joint_lower"] == got["torque"] == task.joints and len(task.joints) == 12
+  assert got["tilt"] == got["clearance"] == task.description.feet and "height" not in got
+
+
 def test_task_options_evaluate_a_variant_of_the_task(tmp_path, capsys):
   """--task-options: the options of catwarp train applied on top of the checkpoint's (here --task's)
   settings, the finer heightfield of the stairs' lever (twice the vertices a tile side); an option
