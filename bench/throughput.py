@@ -91,22 +91,15 @@ class Throughput:
 
 
 def task_config(cfg: Throughput):
-  """The task's config with --task-options applied (a one-line ValueError naming them if they do not
-  parse or validate)."""
-  import shlex
-
-  from catwarp.cli import parse_train
-  from catwarp.parsing import ParseError
+  """The task's config with --task-options applied (catwarp.evaluate.with_task_options), checked
+  as catwarp train checks it: a ValueError names --task-options or the option refused."""
+  from catwarp.evaluate import with_task_options
   from catwarp.tasks import task_entry
 
-  try:
-    config = parse_train([cfg.task, *shlex.split(cfg.task_options)]).task
-    task_entry(cfg.task).validate(config)
-    return config
-  except (ParseError, SystemExit, ValueError) as e:
-    raise ValueError(
-      f"bench: --task-options {cfg.task_options!r} for {cfg.task}: {str(e).strip() or 'not accepted'}"
-    ) from e
+  entry = task_entry(cfg.task)
+  config = with_task_options(entry.config(), cfg.task_options)
+  entry.validate(config)
+  return config
 
 
 class _Memory:

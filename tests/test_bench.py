@@ -71,10 +71,13 @@ def test_throughput_takes_the_task_options_of_catwarp_train(tmp_path, capsys):
   cfg = tp.task_config(tp.Throughput(task="g1-rough", task_options="--terrain.resolution 0.05 --terrain.levels 4"))
   assert cfg.terrain.resolution == 0.05 and cfg.terrain.levels == 4
   assert tp.task_config(tp.Throughput(task="g1-rough")).terrain.resolution == 0.1
-  for bad, why in (("--terrain.resolution 0.07", "must divide"), ("--terrain.bogus 1", "unrecognized options")):
+  for bad, start in (
+    ("--terrain.resolution 0.07", "catwarp: error: --terrain.resolution must divide"),
+    ("--terrain.bogus 1", "catwarp: error: --task-options '--terrain.bogus 1': unrecognized options"),
+  ):
     assert main(["bench", "throughput", "--task", "g1-rough", f"--task-options={bad}", "--device", "cpu"]) == 2
     (line,) = capsys.readouterr().err.strip().splitlines()
-    assert line.startswith(f"catwarp: error: bench: --task-options '{bad}' for g1-rough:") and why in line
+    assert line.startswith(start), line
 
 
 def test_recorded_walking_states_come_from_the_policy():
