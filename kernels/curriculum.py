@@ -92,3 +92,21 @@ def walk_clock_kernel(
   kind = world_kind[w]
   for k in range(ncol):
     metrics_out[w, kind_col + k] = float(int(k == kind)) * float(level) * kind_weight[k]
+
+
+@wp.kernel
+def free_kind_constraints_kernel(
+  # Model:
+  world_kind: wp.array(dtype=int),
+  kind_free: wp.array(dtype=int),
+  columns: wp.array(dtype=int),
+  # In/out:
+  c_inout: wp.array2d(dtype=float),
+):
+  """For each (world, listed constraint column) (nworld, ncolumns): on a tile kind whose kind_free
+  entry is 1, the constraint holds, c = min(c, 0): no CaT termination from it there, and no
+  violation counted (the style constraints off the kinds they are kept to, --style.free-kinds)."""
+  w, j = wp.tid()
+  if kind_free[world_kind[w]] != 0:
+    k = columns[j]
+    c_inout[w, k] = wp.min(c_inout[w, k], 0.0)

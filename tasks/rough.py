@@ -83,6 +83,27 @@ class PushConfig:
     require(0 <= self.strength <= 10, "pushes", "strength", "must lie in [0, 10] m/s", self.strength)
 
 
+STYLE_TERMS = ("ori", "height", "gait", "clearance", "tilt")
+"""Table I's style constraints: the waist's orientation and minimum height, the gait, the feet's
+clearance and their tilt during swing."""
+
+
+@dataclasses.dataclass
+class StyleConfig:
+  """Where Table I's style constraints (STYLE_TERMS) hold. The paper keeps them on every terrain;
+  its reference [10] kept them to flat ground."""
+
+  free_kinds: tuple[str, ...] = ()
+  """Kinds of --terrain.kinds on which the style constraints are not enforced: their c is clamped
+  to 0 there (no CaT termination, no violation counted, in training and in the suite alike; an
+  evaluation gives them back with --task-options="--style.free-kinds"). Empty: every kind."""
+
+  def validate(self) -> None:  # the kinds are checked against --terrain.kinds where both are known
+    require(
+      all(isinstance(k, str) for k in self.free_kinds), "style", "free_kinds", "must be kind names", self.free_kinds
+    )
+
+
 @dataclasses.dataclass
 class ObservationConfig:
   """Noise on the actor's inputs and the critic's privileged inputs (paper Sec. IV-E, Table II)."""
@@ -145,6 +166,8 @@ class RoughSections(VelocitySections):
   """Per-world masses, friction and actuator gains."""
   observation: ObservationConfig = dataclasses.field(default_factory=ObservationConfig)
   """Actor noise and the critic's privileged inputs."""
+  style: StyleConfig = dataclasses.field(default_factory=StyleConfig)
+  """The tile kinds the style constraints are kept off."""
 
   def with_fixed_command(self, command, resample_s):
     """For evaluation, as VelocitySections', and without the training's random pushes (the suite
@@ -182,6 +205,7 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
     super().__init__(description, cfg, robot, name)
     self.curriculum, self.pushes = sections.curriculum, sections.pushes
     self.randomization, self.observation = sections.randomize, sections.observation
+    self.style = sections.style
     o = self.observation
     for part in (self.curriculum, self.pushes, self.randomization, self.observation):
       part.validate()
@@ -209,6 +233,9 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
     ks = self.curriculum.kind_shares
     require(not ks or len(ks) == self.grid.ncol, "curriculum", "kind_shares",
             f"must give one share per --terrain.kinds entry ({', '.join(self.grid.cfg.kinds)})", ks)  # fmt: skip
+    free = self.style.free_kinds
+    require(set(free) <= set(self.grid.cfg.kinds) and len(set(free)) == len(free), "style", "free_kinds",
+            f"must name distinct --terrain.kinds entries ({', '.join(self.grid.cfg.kinds)})", free)  # fmt: skip
     shares = tuple(
       Metric(f"terrain_share_L{k}", f"L{k}", f"share of worlds on terrain level {k}", console=False, per_world=False)
       for k in range(self.grid.nrow)
@@ -244,6 +271,10 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
     self.share_col = columns.offset("terrain_share_L0")  # then one column per level
     self.kind_col = columns.offset(f"terrain_level_{g.cfg.kinds[0]}")  # then one column per kind
     self.push_interval = max(1, round(self.pushes.interval_s / io.policy_dt))
+    free = [int(k in self.style.free_kinds) for k in g.cfg.kinds]
+    self.kind_free = wp.array(np.array(free, np.int32), dtype=int)
+    spans = [self.layout[t] for t in STYLE_TERMS if t in self.layout.slices()]
+    self.style_columns = wp.array(np.array([i for sl in spans for i in range(sl.start, sl.stop)], np.int32), dtype=int)
     self.scan_points = wp.array(self.scan_xy, dtype=wp.vec2)
     self.noise_scale = wp.array(self.noise_scale_np, dtype=float)
     if self.observation.privileged:
@@ -265,6 +296,12 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
 
   def evaluate(self, io: TaskBuffers) -> None:
     super().evaluate(io)
+    if self.style.free_kinds:  # after the constraints, before CaT reads them
+      wp.launch(
+        curriculum_k.free_kind_constraints_kernel,
+        (io.nworld, self.style_columns.shape[0]),
+        inputs=[self.world_kind, self.kind_free, self.style_columns, io.c],
+      )
     wp.launch(
       curriculum_k.walk_clock_kernel,
       io.nworld,

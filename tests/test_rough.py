@@ -322,3 +322,63 @@ def test_kind_shares_put_that_share_of_the_worlds_on_each_kind():
                        ((1.0, -1.0), "must be >= 0 each, with a positive sum"), ((0.0, 0.0), "must be >= 0 each, with a positive sum")]:  # fmt: skip
     with pytest.raises(ValueError, match=r"--curriculum.kind-shares " + rule.replace("(", r"\(").replace(")", r"\)")):
       make_task("g1-rough", terrain=terrain, curriculum=CurriculumConfig(kind_shares=shares))
+
+
+def test_free_kind_constraints_kernel_clamps_the_listed_columns_on_free_kinds():
+  """kernels/curriculum.free_kind_constraints_kernel against numpy: worlds on a free kind get
+  c = min(c, 0) in the listed columns, every other entry is untouched."""
+  from catwarp.kernels import curriculum as curriculum_k
+
+  rng = np.random.default_rng(0)
+  c = rng.normal(size=(4, 5)).astype(np.float32)
+  kinds, free, cols = np.array([0, 1, 2, 1], np.int32), np.array([0, 1, 0], np.int32), np.array([1, 3], np.int32)
+  got = wp.array(c, dtype=float)
+  wp.launch(
+    curriculum_k.free_kind_constraints_kernel,
+    (4, 2),
+    inputs=[wp.array(kinds, dtype=int), wp.array(free, dtype=int), wp.array(cols, dtype=int), got],
+    device="cpu",
+  )
+  want = c.copy()
+  for w in range(4):
+    if free[kinds[w]]:
+      want[w, cols] = np.minimum(want[w, cols], 0.0)
+  np.testing.assert_array_equal(got.numpy(), want)
+  assert (want != c).any()  # the draw has a positive entry to clamp
+
+
+def test_style_constraints_are_kept_off_the_free_kinds():
+  """--style.free-kinds stairs_up: after a step of flailing robots, the worlds on stairs_up have no
+  style constraint violated (Table I's waist orientation and height, gait, clearance, tilt) while
+  those on flat ground do, and their other constraints are computed as before; a kind that is not
+  in --terrain.kinds is one line naming the option."""
+  import torch
+
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.tasks import make_task
+  from catwarp.tasks.rough import STYLE_TERMS, StyleConfig
+
+  terrain = TerrainConfig(**{**SMALL, "kinds": ("flat", "stairs_up")})
+  n = 8
+
+  def stepped(style):
+    env = Env(make_task("g1-rough", terrain=terrain, style=style), EnvConfig(nworld=n, device="cpu", seed=5))
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(5):
+      env.step(2.0 * torch.randn((n, env.task.num_actions), generator=gen))
+    return env, env.view("c").clone()
+
+  env, c = stepped(StyleConfig(free_kinds=("stairs_up",)))
+  _, c_all = stepped(StyleConfig())
+  on_free = env.task.world_kind.numpy() == 1
+  cols = [i for t in STYLE_TERMS for i in range(env.task.layout[t].start, env.task.layout[t].stop)]
+  other = [i for i in range(c.shape[1]) if i not in cols]
+  assert len(cols) == 1 + 1 + 3 * 2
+  assert (c[on_free][:, cols] <= 0).all() and (c_all[on_free][:, cols] > 0).any()
+  torch.testing.assert_close(c[~on_free], c_all[~on_free])
+  torch.testing.assert_close(c[on_free][:, other], c_all[on_free][:, other])
+  with pytest.raises(
+    ValueError, match=r"--style.free-kinds must name distinct --terrain.kinds entries \(flat, stairs_up\)"
+  ):
+    make_task("g1-rough", terrain=terrain, style=StyleConfig(free_kinds=("slope",)))
