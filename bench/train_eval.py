@@ -211,6 +211,8 @@ def summarize_run(run_dir: pathlib.Path, process_wall_s: float, resumed: dict | 
     # of which: imports, env construction (model build, Warp modules, mujoco_warp's data, the env
     # step's graph) and the runner (networks, optimiser); the rest is warm-up, the final save and exit
     "startup_stages_s": payload.get("startup", {}),
+    # runner_s split: the networks, the update's set-up, a resumed checkpoint, the rollout storage
+    "runner_stages_s": payload.get("runner_stages", {}),
     "env_steps_total": len(history) * payload["config"]["ppo"]["horizon"] * nworld,
     "env_steps_per_s_mean": sum(sps) / len(sps),
     "update_share": sum(h["update_s"] for h in history) / sum(h["update_s"] + h["collect_s"] for h in history),

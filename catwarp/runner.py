@@ -71,14 +71,17 @@ class Runner:
       torch.backends.cuda.matmul.allow_tf32 = accel.tf32
       torch.backends.cudnn.allow_tf32 = accel.tf32
     self.config_dict = config_dict or {}
+    t0 = time.perf_counter()
     torch.manual_seed(env.cfg.seed)  # the env's seed is offset by rank: sampling differs per rank,
     self.policy = make_policy(env, ppo_cfg)
+    t_policy = time.perf_counter()
     self.init_actor: dict | None = None  # where the actor started (--run.init-actor): source, task, iteration, lr
     if run_cfg.init_actor and not run_cfg.resume:  # a resume keeps the run's own actor
       self.init_actor = load_actor(self.policy, env, run_cfg.init_actor)
     dist.broadcast_module_(self.policy)  # the initial parameters do not
     mirror = task_mirror(env.task, env.mjm, env.torch_device) if ppo_cfg.symmetry_coef > 0 else None
     self.ppo = PPO(self.policy, ppo_cfg, env.torch_device, dist, accel, mirror)
+    t_ppo = time.perf_counter()
     self._release_lr: float | None = None  # the lr to take when the critic warm-up ends (--run.init-actor)
     if self.init_actor is not None:
       self._announce_init_actor()
@@ -99,8 +102,17 @@ class Runner:
       if self.iteration < ppo_cfg.critic_warmup_iterations and self._lr_from_source():  # resumed in the warm-up
         self._release_lr = float(self.init_actor["lr"])
     self.log: TrainLog | None = None  # rank 0's console and TensorBoard, from learn()
+    t_resume = time.perf_counter()
     self.collector = Collector(env, self.policy, ppo_cfg.horizon, dist, accel)
     self.rollout = self.collector.rollout  # what the update reads
+    # where this constructor's time went (the CLI's startup runner_s): the networks (on a GPU, torch's
+    # first CUDA work), the update's optimiser and its set-up, a resumed checkpoint, the rollout storage
+    self.init_stages_s = {
+      "policy_s": t_policy - t0,
+      "ppo_s": t_ppo - t_policy,
+      "resume_s": t_resume - t_ppo,
+      "collector_s": time.perf_counter() - t_resume,
+    }
 
   def _lr_from_source(self) -> bool:
     """Whether the actor's first updates take the source run's last lr (run.init_actor_lr)."""
@@ -147,6 +159,7 @@ class Runner:
       "warmup_s": self.warmup_s,
       "bookkeeping_s": self.bookkeeping_s,
       "startup": self.startup,
+      "runner_stages": self.init_stages_s,  # this process's, as startup
       "policy": self.policy.state_dict(),
       "optimizer": self.ppo.optimizer.state_dict(),
       "lr": self.ppo.lr,

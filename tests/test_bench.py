@@ -229,6 +229,9 @@ def test_train_eval_script_writes_summary_and_curve(tmp_path):
   assert set(stages) == {"imports_s", "env_s", "runner_s"} and stages["env_s"] > 0
   assert stages["imports_s"] > 0.3  # torch, warp and mujoco: counted from catwarp's first import
   assert summary["startup_s"] > summary["warmup_s"] + sum(stages.values())
+  runner = summary["runner_stages_s"]  # runner_s split, within it
+  assert set(runner) == {"policy_s", "ppo_s", "resume_s", "collector_s"} and min(runner.values()) >= 0
+  assert sum(runner.values()) <= stages["runner_s"] and runner["policy_s"] > 0
   assert summary["bookkeeping_s"] > 0  # logging and checkpoints between iterations: apart from both
   parts = summary["training_wall_s"] + summary["bookkeeping_s"] + summary["startup_s"]
   assert parts == pytest.approx(summary["process_wall_s"])
@@ -701,6 +704,7 @@ def test_cold_start_measures_a_cold_and_a_warm_process(tmp_path):
     "runner_s",
   }
   assert cold["startup_stages_s"]["env_s"] > warm["startup_stages_s"]["env_s"]  # the empty kernel cache compiled
+  assert set(cold["runner_stages_s"]) == {"policy_s", "ppo_s", "resume_s", "collector_s"}  # runner_s split
   assert cold["modules_compiled"] >= 10 and warm["modules_compiled"] == 0  # Warp's load lines, counted
   assert cold["bookkeeping_s"] > 0 and cold["training_s"] + cold["bookkeeping_s"] < cold["process_wall_s"]
 
