@@ -159,11 +159,11 @@ def with_task_options(config, options: str):
     return config
   import shlex
 
-  from catwarp.parsing import ParseError, parse
+  from catwarp.parsing import parse
 
   try:
     return parse(type(config), shlex.split(options), prog="--task-options", default=config)
-  except (ParseError, ValueError) as e:
+  except ValueError as e:  # a ParseError (one line), or shlex's unbalanced quotes
     raise ValueError(f"--task-options {options!r}: {e}") from None
 
 

@@ -98,9 +98,9 @@ class StyleConfig:
   to 0 there (no CaT termination, no violation counted, in training and in the suite alike; an
   evaluation gives them back with --task-options="--style.free-kinds"). Empty: every kind."""
 
-  def validate(self) -> None:  # the kinds are checked against --terrain.kinds where both are known
+  def validate(self) -> None:  # that they are --terrain.kinds entries is checked where both are known
     require(
-      all(isinstance(k, str) for k in self.free_kinds), "style", "free_kinds", "must be kind names", self.free_kinds
+      len(set(self.free_kinds)) == len(self.free_kinds), "style", "free_kinds", "must be distinct", self.free_kinds
     )
 
 
@@ -234,8 +234,8 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
     require(not ks or len(ks) == self.grid.ncol, "curriculum", "kind_shares",
             f"must give one share per --terrain.kinds entry ({', '.join(self.grid.cfg.kinds)})", ks)  # fmt: skip
     free = self.style.free_kinds
-    require(set(free) <= set(self.grid.cfg.kinds) and len(set(free)) == len(free), "style", "free_kinds",
-            f"must name distinct --terrain.kinds entries ({', '.join(self.grid.cfg.kinds)})", free)  # fmt: skip
+    require(set(free) <= set(self.grid.cfg.kinds), "style", "free_kinds",
+            f"must name --terrain.kinds entries ({', '.join(self.grid.cfg.kinds)})", free)  # fmt: skip
     shares = tuple(
       Metric(f"terrain_share_L{k}", f"L{k}", f"share of worlds on terrain level {k}", console=False, per_world=False)
       for k in range(self.grid.nrow)

@@ -378,7 +378,7 @@ def test_style_constraints_are_kept_off_the_free_kinds():
   assert (c[on_free][:, cols] <= 0).all() and (c_all[on_free][:, cols] > 0).any()
   torch.testing.assert_close(c[~on_free], c_all[~on_free])
   torch.testing.assert_close(c[on_free][:, other], c_all[on_free][:, other])
-  with pytest.raises(
-    ValueError, match=r"--style.free-kinds must name distinct --terrain.kinds entries \(flat, stairs_up\)"
-  ):
+  with pytest.raises(ValueError, match=r"--style.free-kinds must name --terrain.kinds entries \(flat, stairs_up\)"):
     make_task("g1-rough", terrain=terrain, style=StyleConfig(free_kinds=("slope",)))
+  with pytest.raises(ValueError, match=r"--style.free-kinds must be distinct"):
+    make_task("g1-rough", terrain=terrain, style=StyleConfig(free_kinds=("stairs_up", "stairs_up")))
