@@ -10,7 +10,8 @@ Table III, with the paper's names (H1 scales; BoxParams holds the G1's):
   1_L, 1_R      0 when the hand is farther than `near` from the box; +1 while picking up and
                 carrying; -1 once the box is at the target (1_BT = 1), which pushes the hands away
   r_L, r_R      1_L (near - |v_L->B|), 1_R (near - |v_R->B|)
-  r_T           carry_offset - |v_B->T|
+  r_T           carry_offset - |v_B->T|, |v_B->T| as the policy sees it (Fig. 5's rescaling of a
+                transport that started farther than the trained range; the true distance otherwise)
   r_BT          1_BT (exp(-(F_L + F_R) / force_scale) + exp(-|q_BT - q| / pose_scale)), q the arm joints
   r_psi         exp(-psi_T^2 / heading_scale), psi_T the target's bearing from the waist, heading-relative
   r_explore     (v_xy / |v_xy|) . (v_B->T,xy / |v_B->T,xy|)
@@ -35,6 +36,9 @@ class BoxParams:
   pose_scale: float  # rad
   heading_scale: float  # rad^2
   drop_force_lim: float  # N
+  trained: float  # Fig. 5: the box-to-target distances seen in training, m
+  keep_near: float  # Fig. 5: the drop-off part kept 1:1, m
+  keep_far: float  # Fig. 5: the pick-up part kept 1:1, m
 
 
 @wp.struct
@@ -115,6 +119,7 @@ def box_reward_kernel(
   hand_pos_in: wp.array2d(dtype=wp.vec3),
   box_pos_in: wp.array(dtype=wp.vec3),
   target_pos_in: wp.array(dtype=wp.vec3),
+  start_distance_in: wp.array(dtype=float),
   hand_force_in: wp.array2d(dtype=float),
   # Out:
   reward_out: wp.array(dtype=float),
@@ -123,7 +128,7 @@ def box_reward_kernel(
 ):
   """Per world: every Table III reward term into terms_out at t's columns (and 1_BT), and their
   weighted sum into reward_out. arm_qadr (narm,) addresses the arm joints in qpos, q_drop (narm,)
-  is the arms-spread pose q_B->T."""
+  is the arms-spread pose q_B->T; start_distance (nworld,) is each transport's d0 (Fig. 5)."""
   w = wp.tid()
   yaw, c, s = heading_frame(qpos_in[w, 3], qpos_in[w, 4], qpos_in[w, 5], qpos_in[w, 6])
   box = box_pos_in[w]
@@ -140,7 +145,9 @@ def box_reward_kernel(
     on = float(d <= near)
     r_hand[h] = on * indicator * (near - d)
     force += hand_force_in[w, h]
-  r_carry = params.carry_offset - wp.length(bt)
+  # the distance the policy sees: a long transport's stays in the trained range, so r_T does too
+  seen = scaled_distance(wp.length(bt), start_distance_in[w], params.trained, params.keep_near, params.keep_far)
+  r_carry = params.carry_offset - seen
   pose = float(0.0)
   for k in range(arm_qadr.shape[0]):
     e = qpos_in[w, arm_qadr[k]] - q_drop[k]
@@ -257,6 +264,11 @@ class BoxScene:
   pillar_height: float  # m
   hold: wp.vec3  # the box's centre in the base's heading frame at reset, m (its z: above the ground)
   target_radius: float  # the target pillar's distance from the base at reset, m
+  long_share: float  # the share of resets whose target is farther: uniform in [target_radius, long_radius]
+  long_radius: float  # m
+  move_share: float  # the share of resets whose target moves on (box_move_target_kernel), `moves` times
+  moves: int
+  switch_radius: float  # a moving target moves on once the box is this close to it (xy), m
 
 
 @wp.kernel
@@ -276,12 +288,15 @@ def box_reset_kernel(
   mocap_pos_out: wp.array2d(dtype=wp.vec3),
   target_pos_out: wp.array(dtype=wp.vec3),
   start_distance_out: wp.array(dtype=float),
+  moves_left_out: wp.array(dtype=int),
 ):
   """For each reset world: the box between the hands of the robot (at `hold` in its heading frame),
   resting on the start pillar under it; the target pillar on the half circle behind the robot
-  (bearing uniform in [pi/2, 3pi/2] from its heading, target_radius away), or with
-  target_fixed_on[0] (evaluation) at each world's target_polar (distance, bearing from the heading);
-  the target, where the box's centre rests on it; the transport's start distance (Fig. 5's d0)."""
+  (bearing uniform in [pi/2, 3pi/2] from its heading, target_radius away; in a long_share of
+  resets uniform in [target_radius, long_radius] away), or with target_fixed_on[0] (evaluation) at
+  each world's target_polar (distance, bearing from the heading); the target, where the box's centre
+  rests on it; the transport's start distance (Fig. 5's d0); how often the target will move on
+  (`moves` in a move_share of resets, 0 otherwise and in evaluation)."""
   w = wp.tid()
   if mask_in[w] == 0:
     return
@@ -293,9 +308,17 @@ def box_reset_kernel(
   rng = wp.rand_init(seed + 7919 * step_counter[0], 3 * w + 3)
   bearing = yaw + wp.pi * (0.5 + wp.randf(rng))
   radius = scene.target_radius
+  u_long, u_radius, u_move = wp.randf(rng), wp.randf(rng), wp.randf(rng)
+  if u_long < scene.long_share:
+    radius = scene.target_radius + (scene.long_radius - scene.target_radius) * u_radius
+  moves = int(0)
+  if u_move < scene.move_share:
+    moves = scene.moves
   if target_fixed_on[0] != 0:
     radius = target_polar[w][0]
     bearing = yaw + target_polar[w][1]
+    moves = 0
+  moves_left_out[w] = moves
   tx = bx + radius * wp.cos(bearing)
   ty = by + radius * wp.sin(bearing)
   mocap_pos_out[w, scene.start_pillar] = wp.vec3(box[0], box[1], 0.5 * scene.pillar_height)
@@ -313,6 +336,44 @@ def box_reset_kernel(
   qpos_inout[w, a + 6] = wp.sin(0.5 * yaw)
   for j in range(6):
     qvel_inout[w, scene.box_dadr + j] = 0.0
+
+
+@wp.kernel
+def box_move_target_kernel(
+  # Model:
+  seed: int,
+  scene: BoxScene,
+  # In:
+  step_counter: wp.array(dtype=int),
+  box_pos_in: wp.array(dtype=wp.vec3),
+  # In/out:
+  moves_left_inout: wp.array(dtype=int),
+  target_pos_inout: wp.array(dtype=wp.vec3),
+  # Out:
+  start_distance_out: wp.array(dtype=float),
+  mocap_pos_out: wp.array2d(dtype=wp.vec3),
+):
+  """Fig. 6 in training: in a world with moves left, once the box is within switch_radius (xy) of
+  the target, the target and its pillar move on, to a point uniform in [target_radius, long_radius]
+  from the box at a bearing within +-pi/2 of the box's way to the old target; that distance is the
+  next leg's d0 (Fig. 5), so a far one is rescaled as the evaluation's waypoints are."""
+  w = wp.tid()
+  if moves_left_inout[w] <= 0:
+    return
+  box = box_pos_in[w]
+  to_target = target_pos_inout[w] - box
+  if wp.length(wp.vec2(to_target[0], to_target[1])) >= scene.switch_radius:
+    return
+  rng = wp.rand_init(seed + 104729 + 7919 * step_counter[0], 5 * w + 1)
+  bearing = wp.atan2(to_target[1], to_target[0]) + wp.pi * (wp.randf(rng) - 0.5)
+  radius = scene.target_radius + (scene.long_radius - scene.target_radius) * wp.randf(rng)
+  tx = box[0] + radius * wp.cos(bearing)
+  ty = box[1] + radius * wp.sin(bearing)
+  target = wp.vec3(tx, ty, scene.pillar_height + scene.box_half)
+  target_pos_inout[w] = target
+  mocap_pos_out[w, scene.target_pillar] = wp.vec3(tx, ty, 0.5 * scene.pillar_height)
+  start_distance_out[w] = wp.length(target - box)
+  moves_left_inout[w] = moves_left_inout[w] - 1
 
 
 @wp.kernel

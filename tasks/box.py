@@ -94,6 +94,19 @@ class BoxConfig:
   """Fig. 5: the last part of the way kept 1:1 (the drop-off), m (0.6 m x 0.75)."""
   keep_far: float = 0.3
   """Fig. 5: the first part of the way kept 1:1 (the pick-up), m (0.4 m x 0.75)."""
+  long_share: float = 0.0
+  """Beyond the paper: the share of resets whose target is farther, uniform in [target_radius,
+  long_radius] on the same half circle, the policy seeing its distance rescaled (Fig. 5) as in a
+  long transport's evaluation. 0: the paper's training, every target target_radius away."""
+  long_radius: float = 3.0
+  """The farthest target of long_share and move_share, m (the evaluation's long transport)."""
+  move_share: float = 0.0
+  """Beyond the paper: the share of resets whose target moves on `moves` times, each time the box
+  comes within switch_radius of it, as the evaluation's waypoints do (Fig. 6). 0: the paper's."""
+  moves: int = 2
+  """How often a moving target moves on in an episode."""
+  switch_radius: float = 0.4
+  """A moving target (training) or a waypoint (evaluation) moves on once the box is this close to it, m."""
 
   def validate(self) -> None:
     sec = self.SECTION
@@ -101,8 +114,15 @@ class BoxConfig:
     for name in ("size", "mass", "pillar_height", "pillar_side", "target_radius", "near", "at_target",
                  "force_scale", "pose_scale", "heading_scale", "trained_distance"):  # fmt: skip
       require(getattr(self, name) > 0, sec, name, "must be > 0", getattr(self, name))
-    for name in ("friction", "drop_force_lim", "drop_height", "keep_near", "keep_far"):
+    for name in ("friction", "drop_force_lim", "drop_height", "keep_near", "keep_far", "moves"):
       require(getattr(self, name) >= 0, sec, name, "must be >= 0", getattr(self, name))
+    for name in ("long_share", "move_share"):
+      require(0 <= getattr(self, name) <= 1, sec, name, "must be a share in [0, 1]", getattr(self, name))
+    require(self.long_radius >= self.target_radius, sec, "long_radius", "must be >= target_radius", self.long_radius)
+    require(
+      self.at_target < self.switch_radius < self.target_radius, sec, "switch_radius",
+      "must lie between at_target and target_radius", self.switch_radius,
+    )  # fmt: skip
     require(
       self.keep_near + self.keep_far < self.trained_distance, sec, "keep_near",
       "must leave room: keep_near + keep_far < trained_distance", (self.keep_near, self.keep_far),
@@ -129,7 +149,7 @@ class BoxTask(LeggedTask, Targeted):
   warp_modules = LeggedTask.warp_modules + ("catwarp.kernels.box", "catwarp.kernels.privileged")
   metrics = (
     Metric("box_at_target", "atT", "share of world-steps with the box at the target (1_B->T)"),
-    Metric("r_carry", "carry", "carry reward r_T = offset - |v_B->T|"),
+    Metric("r_carry", "carry", "carry reward r_T = offset - |v_B->T| (the distance as seen, Fig. 5)"),
     Metric("r_drop", "drop", "drop-at-target reward r_B->T"),
     Metric("r_left", "rL", "left hand proximity r_L", console=False),
     Metric("r_right", "rR", "right hand proximity r_R", console=False),
@@ -222,10 +242,16 @@ class BoxTask(LeggedTask, Targeted):
       pillar_height=c.pillar_height,
       hold=wp.vec3(float(hold[0]), float(hold[1]), float(hold[2])),
       target_radius=c.target_radius,
+      long_share=c.long_share,
+      long_radius=c.long_radius,
+      move_share=c.move_share,
+      moves=c.moves,
+      switch_radius=c.switch_radius,
     )  # fmt: skip
     self.box_params = make_struct(
       box_k.BoxParams, near=c.near, at_target=c.at_target, carry_offset=c.carry_offset, force_scale=c.force_scale,
       pose_scale=c.pose_scale, heading_scale=c.heading_scale, drop_force_lim=c.drop_force_lim,
+      trained=c.trained_distance, keep_near=c.keep_near, keep_far=c.keep_far,
     )  # fmt: skip
     self.box_weights = make_struct(
       box_k.BoxRewardWeights, hands=c.w_hands, carry=c.w_carry, drop=c.w_drop, heading=c.w_heading, explore=c.w_explore
@@ -238,6 +264,7 @@ class BoxTask(LeggedTask, Targeted):
     self.hand_force = wp.zeros((n, 2), dtype=float)
     self.target_pos = wp.zeros(n, dtype=wp.vec3)
     self.start_distance = wp.zeros(n, dtype=float)
+    self.moves_left = wp.zeros(n, dtype=int)  # how often each world's target will still move on
     self.box_dropped = wp.zeros(n, dtype=int)  # 1 where the box fell this step (its episode ends)
     self.target_fixed_on = wp.zeros(1, dtype=int)  # read by the captured graph: set in place
     self.target_polar = wp.zeros(n, dtype=wp.vec2)
@@ -261,12 +288,18 @@ class BoxTask(LeggedTask, Targeted):
   def reward(self, io: TaskBuffers) -> None:
     d = io.d
     self._box_state(io, only_reset=False)
+    wp.launch(  # a moving target (--box.move-share) moves on before this step is judged
+      box_k.box_move_target_kernel,
+      io.nworld,
+      inputs=[io.seed, self.scene, io.step_counter, self.box_pos, self.moves_left, self.target_pos,
+              self.start_distance, d.mocap_pos],
+    )  # fmt: skip
     wp.launch(
       box_k.box_reward_kernel,
       io.nworld,
       inputs=[
         self.box_params, self.box_weights, self.arm_qadr, self.q_drop, d.qpos, d.qvel, self.hand_pos, self.box_pos,
-        self.target_pos, self.hand_force, io.reward, self.terms, io.metrics,
+        self.target_pos, self.start_distance, self.hand_force, io.reward, self.terms, io.metrics,
       ],
     )  # fmt: skip
     wp.launch(
@@ -339,6 +372,7 @@ class BoxTask(LeggedTask, Targeted):
         d.mocap_pos,
         self.target_pos,
         self.start_distance,
+        self.moves_left,
       ],  # fmt: skip
     )
     mjw.kinematics(io.m, d)  # the reset worlds' hands and box where they now are, for their first observation

@@ -96,6 +96,33 @@ def test_targets_can_be_placed_and_moved_and_long_ones_are_rescaled(env):
     t.set_targets(io, np.zeros((env.nworld, 2)))
 
 
+def test_a_moving_target_moves_on_when_the_box_comes_near(env):
+  """--box.move-share's targets in the env: with a move left, the box set 0.2 m short of the target
+  moves it on (and its pillar) in the step's evaluation, before the rewards read it; d0 and the
+  carry reward follow the new leg."""
+  env.reset()
+  t, io = env.task, env.io
+  old = t.target_pos.numpy().copy()
+  with env.scoped():
+    t.moves_left.fill_(1)
+    qpos = wp.to_torch(env.d.qpos)
+    a = t.scene.box_qadr
+    short = torch.as_tensor(old[:, :2]) - torch.tensor([0.2, 0.0])
+    qpos[:, a : a + 2] = short
+    mjw.forward(env.m, env.d)
+    t.evaluate(io)
+  new, box = t.target_pos.numpy(), t.box_pos.numpy()
+  assert np.all(t.moves_left.numpy() == 0)
+  away = np.linalg.norm(new[:, :2] - box[:, :2], axis=1)
+  assert np.all(away >= t.box_cfg.target_radius - 1e-4) and np.all(away <= t.box_cfg.long_radius + 1e-4)
+  np.testing.assert_allclose(env.d.mocap_pos.numpy()[:, t.scene.target_pillar, :2], new[:, :2], atol=1e-5)
+  np.testing.assert_allclose(t.start_distance.numpy(), np.linalg.norm(new - box, axis=1), rtol=1e-5)
+  # r_T of the new leg, its start seen at min(d0, 1.2 m)
+  r_carry = env.view("metrics").numpy()[:, t.metrics_layout()["r_carry"]].ravel()
+  np.testing.assert_allclose(r_carry, t.box_cfg.carry_offset - np.minimum(away, 1.2), atol=0.02)
+  env.reset()
+
+
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
   out = tmp_path_factory.mktemp("box")

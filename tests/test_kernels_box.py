@@ -9,7 +9,7 @@ from catwarp.kernels.layout import layout_of, make_struct
 from tests.helpers import f32, i32, launch
 
 PARAMS = dict(near=0.225, at_target=0.08, carry_offset=1.5, force_scale=100.0, pose_scale=0.01, heading_scale=0.5,
-              drop_force_lim=1.0)  # fmt: skip
+              drop_force_lim=1.0, trained=1.2, keep_near=0.45, keep_far=0.3)  # fmt: skip
 WEIGHTS = dict(hands=1.0, carry=1.0, drop=2.0, heading=0.5, explore=0.25)
 
 
@@ -45,6 +45,9 @@ def _vec3(x):
 
 def test_table_iii_rewards_match_numpy():
   yaw, qpos, qvel, hands, box, target, force = _worlds()
+  # world 2's transport started 3 m away (a long one, Fig. 5): r_T reads its distance as seen
+  d0 = np.linalg.norm(target - box, axis=1)
+  d0[2] = 3.0
   q_drop = np.array([0.5, 0.6])
   terms = wp.zeros((4, 7), dtype=float, device="cpu")
   reward = wp.zeros(4, dtype=float, device="cpu")
@@ -56,7 +59,7 @@ def test_table_iii_rewards_match_numpy():
     4,
     [
       make_struct(box_k.BoxParams, **PARAMS), make_struct(box_k.BoxRewardWeights, **WEIGHTS), i32([7, 8]), f32(q_drop),
-      f32(qpos), f32(qvel), _vec3(hands), _vec3(box), _vec3(target), f32(force), reward, cols, terms,
+      f32(qpos), f32(qvel), _vec3(hands), _vec3(box), _vec3(target), f32(d0), f32(force), reward, cols, terms,
     ],
   )  # fmt: skip
   got = terms.numpy()
@@ -66,7 +69,7 @@ def test_table_iii_rewards_match_numpy():
     at = float(np.linalg.norm(bt) < p["at_target"])
     ind = -1.0 if at else 1.0
     r_hand = [ind * (p["near"] - d) if d <= p["near"] else 0.0 for d in np.linalg.norm(box[w] - hands[w], axis=1)]
-    r_carry = p["carry_offset"] - np.linalg.norm(bt)
+    r_carry = p["carry_offset"] - _scaled(np.linalg.norm(bt), d0[w], p["trained"], p["keep_near"], p["keep_far"])
     r_drop = at * (
       np.exp(-force[w].sum() / p["force_scale"]) + np.exp(-np.linalg.norm(qpos[w, 7:] - q_drop) / p["pose_scale"])
     )
@@ -87,6 +90,8 @@ def test_table_iii_rewards_match_numpy():
   assert got[2, 1] == 0  # the far hand counts nothing
   assert got[3, 3] == pytest.approx(2.0, abs=1e-6)  # let go, arms spread: both drop terms at 1
   assert got[2, 5] > 0.9 and got[0, 5] == pytest.approx(0.0, abs=1e-6)  # towards the target / across its way
+  # the long transport's 1.12 m is seen as 0.45 + 0.67 x 0.45 / 2.25 = 0.58 m: r_T is 1.5 - 0.58
+  assert got[2, 2] == pytest.approx(1.5 - (0.45 + (np.hypot(1.0, 0.5) - 0.45) * 0.2), abs=1e-5)
 
 
 def test_the_box_dropping_constraint_is_the_hand_force_at_the_target():
@@ -168,3 +173,76 @@ def test_box_observations_in_the_waist_frame():
       v = to_waist(point - qpos[w, :3])
       assert o[w, lay[block]][0] == pytest.approx(np.arctan2(v[1], v[0]), abs=1e-5)
   assert np.all(o[:, lay["proprio"]] == 0)  # the locomotion blocks are another kernel's
+
+
+def _scene(**over):
+  """A BoxScene for hand-made worlds of a free base and a free box: qpos (n, 14), qvel (n, 12)."""
+  args = dict(box_qadr=7, box_dadr=6, box_body=0, start_pillar=0, target_pillar=1, hand_site=wp.vec2i(0, 1),
+              hand_touch=wp.vec2i(0, 1), box_half=0.1, pillar_height=0.675, hold=wp.vec3(0.26, 0.0, 0.0),
+              target_radius=0.83, long_share=0.0, long_radius=3.0, move_share=0.0, moves=2, switch_radius=0.4)  # fmt: skip
+  args.update(over)
+  return make_struct(box_k.BoxScene, **args)
+
+
+def _reset(scene, n, fixed=None):
+  """Every world reset at the origin facing +x; returns (target xy (n, 2), d0 (n,), moves (n,))."""
+  qpos = np.zeros((n, 14), np.float32)
+  qpos[:, 3] = 1.0
+  polar = np.zeros((n, 2), np.float32) if fixed is None else np.tile(np.asarray(fixed, np.float32), (n, 1))
+  mocap = wp.zeros((n, 2), dtype=wp.vec3, device="cpu")
+  target, start, moves = (wp.zeros(n, dtype=wp.vec3, device="cpu"), wp.zeros(n, dtype=float, device="cpu"),
+                          wp.zeros(n, dtype=int, device="cpu"))  # fmt: skip
+  launch(
+    box_k.box_reset_kernel,
+    n,
+    [3, scene, i32([int(fixed is not None)]), wp.array(polar, dtype=wp.vec2, device="cpu"), i32([5]), i32(np.ones(n)),
+     f32(qpos), wp.zeros((n, 12), dtype=float, device="cpu"), mocap, target, start, moves],
+  )  # fmt: skip
+  return target.numpy()[:, :2], start.numpy(), moves.numpy()
+
+
+def test_a_reset_draws_long_and_moving_targets_in_their_shares():
+  n = 400
+  xy, d0, moves = _reset(_scene(), n)  # the paper's: every target 0.83 m behind, none moves
+  np.testing.assert_allclose(np.linalg.norm(xy, axis=1), 0.83, atol=1e-5)
+  assert np.all(moves == 0) and np.all(xy[:, 0] <= 1e-5)
+  xy, d0, moves = _reset(_scene(long_share=0.5, move_share=0.25), n)
+  radius = np.linalg.norm(xy, axis=1)
+  far = radius > 0.83 + 1e-4
+  assert 0.4 < far.mean() < 0.6 and radius.max() <= 3.0 + 1e-5 and radius[far].min() < 1.2 and radius.max() > 2.7
+  assert np.all(xy[:, 0] <= 1e-5)  # still on the half circle behind the robot
+  np.testing.assert_allclose(d0, np.linalg.norm(xy - [0.26, 0.0], axis=1), atol=1e-5)  # from the box's start
+  assert set(np.unique(moves)) == {0, 2} and 0.15 < (moves == 2).mean() < 0.35
+  assert abs(np.corrcoef(far, moves == 2)[0, 1]) < 0.2  # drawn apart
+  xy, _, moves = _reset(_scene(long_share=1.0, move_share=1.0), 8, fixed=(3.0, np.pi))  # an evaluation's target
+  np.testing.assert_allclose(xy, np.tile([-3.0, 0.0], (8, 1)), atol=1e-5)
+  assert np.all(moves == 0)  # the evaluation moves its own waypoints
+
+
+def test_a_moving_target_moves_on_once_the_box_is_near():
+  """Four worlds: no move left (box near), one left (box near), two left (box far), one left (box
+  0.39 m away in xy, 0.5 m above). Only the near ones move, each to [0.83, 3.0] m from the box
+  within +-90 degrees of the way it came, its pillar with it; d0 is the new distance."""
+  scene = _scene()
+  box = np.array([[0.0, 0.0, 0.8], [1.0, 1.0, 0.8], [2.0, 0.0, 0.8], [0.0, 2.0, 0.3]], np.float32)
+  target = box + np.array([[0.1, 0.0, 0.0], [-0.2, 0.2, 0.0], [1.0, 0.0, 0.0], [0.0, 0.39, 0.5]], np.float32)
+  moves = i32([0, 1, 2, 1])
+  tgt, start = _vec3(target), f32(np.full(4, 9.0))
+  mocap = wp.zeros((4, 2), dtype=wp.vec3, device="cpu")
+  for step in range(3):  # it moves once: the new target is out of reach
+    launch(box_k.box_move_target_kernel, 4, [11, scene, i32([step]), _vec3(box), moves, tgt, start, mocap])
+  got, d0, left, pillar = tgt.numpy(), start.numpy(), moves.numpy(), mocap.numpy()[:, 1]
+  np.testing.assert_array_equal(left, [0, 0, 2, 0])
+  for w in (0, 2):  # unmoved
+    np.testing.assert_allclose(got[w], target[w])
+    np.testing.assert_allclose(pillar[w], 0.0)
+    assert d0[w] == 9.0
+  for w in (1, 3):
+    away = got[w, :2] - box[w, :2]
+    came = target[w, :2] - box[w, :2]
+    assert 0.83 - 1e-4 <= np.linalg.norm(away) <= 3.0 + 1e-4
+    cos = away @ came / (np.linalg.norm(away) * np.linalg.norm(came))
+    assert cos >= -1e-5  # within +-pi/2 of the way to the old target
+    assert got[w, 2] == pytest.approx(0.675 + 0.1)  # where a box rests on the pillar
+    np.testing.assert_allclose(pillar[w], [got[w, 0], got[w, 1], 0.675 / 2], atol=1e-6)
+    assert d0[w] == pytest.approx(np.linalg.norm(got[w] - box[w]), rel=1e-5)
