@@ -5,9 +5,10 @@ top-down paths.
   python bench/box_eval.py --checkpoint runs/g1-box-<stamp> --out bench/results/box_eval
 
 Writes OUT/box_eval.json (device, versions, one row per case: trials, success rate, falls, box
-drops, mean time to success; the recorded worlds' paths) and OUT/box_paths.png. The G1's sizes are
-the paper's x 0.75 (tasks/box.py, PAPER_H1_SCENE): sizes 11-24 cm for the paper's 15-32, 3 m for
-its 4 m.
+drops, mean time to success; the recorded worlds' paths and traces every 0.1 s), OUT/box_paths.png
+and OUT/box_trace.png (speed, the distance as seen and the box's height against time). The G1's
+sizes are the paper's x 0.75 (tasks/box.py, PAPER_H1_SCENE): sizes 11-24 cm for the paper's 15-32,
+3 m for its 4 m.
 """
 
 from __future__ import annotations
@@ -60,6 +61,36 @@ def plot(rows: list[dict], path: pathlib.Path) -> None:
   plt.close(fig)
 
 
+def plot_trace(rows: list[dict], path: pathlib.Path) -> None:
+  """How the recorded worlds of the nominal, long and waypoint cases went, against time: the base's
+  speed over the ground, the box-to-target distance the policy sees (Fig. 5) and the box's height
+  (a drop: it falls under the pillar's top). Each world's line ends where its episode did."""
+  import matplotlib
+
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  import numpy as np
+
+  shown = [r for r in rows if r["name"].startswith(("long", "waypoints", "nominal"))]
+  keys = (("base_speed", "base speed (m/s)"), ("seen_distance", "box to target, as seen (m)"),
+          ("box_height", "box height (m)"))  # fmt: skip
+  fig, axes = plt.subplots(len(keys), len(shown), figsize=(5 * len(shown), 2.6 * len(keys)), squeeze=False)
+  for j, row in enumerate(shown):
+    trace = row["trace"]
+    t = row["trace_dt_s"] * (1 + np.arange(len(trace["box_height"][0])))
+    for i, (key, label) in enumerate(keys):
+      ax = axes[i, j]
+      for series in trace[key]:
+        ax.plot(t, series, lw=0.8)
+      ax.set_ylabel(label, fontsize=8)
+      ax.grid(alpha=0.3)
+    axes[0, j].set_title(f"{row['name']}: success {100 * row['success_rate']:.0f} %", fontsize=9)
+    axes[-1, j].set_xlabel("time (s)")
+  fig.tight_layout()
+  fig.savefig(path, dpi=100)
+  plt.close(fig)
+
+
 def evaluate_all(checkpoint: str, args) -> dict:
   """Every case of `args` on `checkpoint`: the JSON-ready result (written and plotted by main)."""
   from catwarp.tasks.box_eval import evaluate_box
@@ -101,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
   result = evaluate_all(args.checkpoint, args)
   write_json(out / "box_eval.json", result)
   plot(result["cases"], out / "box_paths.png")
-  print(f"wrote {out / 'box_eval.json'} and {out / 'box_paths.png'}")
+  plot_trace(result["cases"], out / "box_trace.png")
+  print(f"wrote {out / 'box_eval.json'}, {out / 'box_paths.png'} and {out / 'box_trace.png'}")
   return 0
 
 

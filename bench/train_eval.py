@@ -347,6 +347,7 @@ def finish_box(args, extra: list[str], out: pathlib.Path, run_dir: pathlib.Path,
   write_json(out / "summary.json", summary)
   plot_curve(history, out / "curve.png")
   box_eval.plot(result["cases"], out / "box_paths.png")
+  box_eval.plot_trace(result["cases"], out / "box_trace.png")
   shutil.copy(run_dir / "model.pt", out / "model.pt")
   print(passed)
   return 0

@@ -20,6 +20,8 @@ from catwarp.capabilities import Targeted
 
 RESTING_SPEED = 0.05
 """A box slower than this (m/s) rests."""
+TRACE_DT = 0.1
+"""The recorded worlds' paths and traces keep one sample every this many seconds."""
 
 
 @dataclasses.dataclass
@@ -34,7 +36,9 @@ class BoxCase:
   the next once the box is within switch_radius of it (Fig. 6); the last one is the drop-off."""
   box_size: float | None = None
   """The box's side (m); None: as trained."""
-  switch_radius: float = 0.4
+  switch_radius: float | None = None
+  """Where a waypoint gives way to the next (m of the box from it); None: the task's
+  --box.switch-radius, as its moving targets do in training."""
 
 
 def _start_frames(env) -> tuple[np.ndarray, np.ndarray]:
@@ -54,7 +58,10 @@ def _to_world(points: np.ndarray, base: np.ndarray, yaw: np.ndarray) -> np.ndarr
 @torch.no_grad()
 def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, recorder=None) -> dict:
   """One rollout of every world of `env` (a BoxTask env, episodes longer than duration_s) under
-  `case`; returns its figures and the top-down paths of the first `record` worlds. A `recorder`
+  `case`; returns its figures and, for the first `record` worlds, every TRACE_DT: the top-down
+  paths ("paths", "targets": (record, T, 2) base and target xy) and "trace": the box's height, its
+  distance to the target (true and as the policy sees it, Fig. 5) and the base's speed over the
+  ground, each (record, T), which say how a transport failed. A `recorder`
   (catwarp.recording.Recorder) captures the reset state and every step."""
   t0 = time.perf_counter()
   task, io, n = env.task, env.io, env.nworld
@@ -79,9 +86,13 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
   qvel = wp.to_torch(env.d.qvel)
   alive = np.ones(n, bool)
   fell, dropped, success_s = np.zeros(n, bool), np.zeros(n, bool), np.full(n, np.nan)
-  paths = np.zeros((steps, min(record, n), 2), np.float32)
-  targets = np.zeros((steps, min(record, n), 2), np.float32)
+  r = min(record, n)
+  paths = np.zeros((steps, r, 2), np.float32)
+  targets = np.zeros((steps, r, 2), np.float32)
+  trace = {key: np.zeros((steps, r), np.float32) for key in ("box_height", "distance", "seen_distance", "base_speed")}
+  seen_cols = task.obs_layout["box_to_target"]
   dadr = task.scene.box_dadr
+  switch = cfg.switch_radius if case.switch_radius is None else case.switch_radius
   for k in range(steps):
     env.step(policy.mu(obs))
     box, target = task.box_pos.numpy(), task.target_pos.numpy()
@@ -97,24 +108,32 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
     done_now = alive & last_leg & rests & (force < max(cfg.drop_force_lim, 1e-3)) & np.isnan(success_s)
     success_s[done_now] = (k + 1) * env.policy_dt
     if waypoints is not None:  # the next waypoint once the box is near the current one
-      near = alive & ~last_leg & (np.linalg.norm(box[:, :2] - target[:, :2], axis=1) < case.switch_radius)
+      near = alive & ~last_leg & (np.linalg.norm(box[:, :2] - target[:, :2], axis=1) < switch)
       if near.any():
         leg[near] += 1
         task.move_targets(io, waypoints[near, leg[near]], np.flatnonzero(near))
     if recorder is not None:
       recorder.capture()
-    r = min(record, n)
     paths[k] = wp.to_torch(env.d.qpos)[:r, :2].cpu().numpy()
     targets[k] = task.target_pos.numpy()[:r, :2]
+    trace["box_height"][k] = box[:r, 2]
+    trace["distance"][k] = np.linalg.norm(task.target_pos.numpy()[:r] - task.box_pos.numpy()[:r], axis=1)
+    trace["seen_distance"][k] = torch.linalg.vector_norm(obs[:r, seen_cols], dim=1).cpu().numpy()
+    trace["base_speed"][k] = torch.linalg.vector_norm(qvel[:r, :2], dim=1).cpu().numpy()
   task.set_targets(io, None)
+  every = max(1, round(TRACE_DT / env.policy_dt))  # the samples kept: the last step of each TRACE_DT
+
+  def kept(x: np.ndarray) -> list:
+    return np.round(x[every - 1 :: every].swapaxes(0, 1), 3).tolist()
+
   succeeded = ~np.isnan(success_s)
   return {
     "name": case.name, "trials": n, "duration_s": duration_s, "box_size": cfg.size,
     "target_distance": case.target_distance, "waypoints": [list(p) for p in case.waypoints],
     "success_rate": float(succeeded.mean()), "falls": float(fell.mean()), "box_drops": float(dropped.mean()),
     "mean_success_s": float(np.nanmean(success_s)) if succeeded.any() else None,
-    "paths": paths.transpose(1, 0, 2).tolist(), "targets": targets.transpose(1, 0, 2).tolist(),
-    "wall_s": time.perf_counter() - t0,
+    "trace_dt_s": every * env.policy_dt, "paths": kept(paths), "targets": kept(targets),
+    "trace": {key: kept(v) for key, v in trace.items()}, "wall_s": time.perf_counter() - t0,
   }  # fmt: skip
 
 

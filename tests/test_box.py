@@ -153,7 +153,14 @@ def test_eval_takes_a_target_distance_and_waypoints(trained, tmp_path, capsys):
   assert result["name"] == "waypoints" and result["trials"] == 3 and result["waypoints"] == [[0.3, 0.0], [-1.0, 0.5]]
   assert 0 <= result["success_rate"] <= 1 and 0 <= result["falls"] <= 1 and 0 <= result["box_drops"] <= 1
   paths = np.asarray(result["paths"])
-  assert paths.shape == (3, 30, 2) and np.isfinite(paths).all()  # the first worlds' base xy at each step
+  assert result["trace_dt_s"] == pytest.approx(0.1)
+  assert paths.shape == (3, 6, 2) and np.isfinite(paths).all()  # the first worlds' base xy every 0.1 s
+  trace = {k: np.asarray(v) for k, v in result["trace"].items()}
+  assert all(v.shape == (3, 6) for v in trace.values())
+  assert np.all(trace["box_height"] > 0.6) and np.all(trace["base_speed"] >= 0)  # 0.6 s: still held
+  # the second waypoint is 1.36 m from the box, past the trained 1.2 m: its start is seen at 1.2 (Fig. 5)
+  assert np.all(trace["distance"][:, 0] > 1.3)
+  np.testing.assert_allclose(trace["seen_distance"][:, 0], 1.2, atol=0.03)
   # the box starts 0.26 m in front of the base, within 0.4 m of the first waypoint: the target moves
   # on to the second at once, |(-1.0, 0.5)| = 1.118 m from where the robot started
   reach = np.linalg.norm(np.asarray(result["targets"])[:, -1] - paths[:, 0], axis=1)
@@ -164,7 +171,7 @@ def test_eval_takes_a_target_distance_and_waypoints(trained, tmp_path, capsys):
   rec = Recording.load(tmp_path / "wp.npz")
   pillar = rec.geometry.body_names.index("target_pillar")
   assert rec.nworld == 2 and rec.steps == 31  # the reset state and 30 steps
-  np.testing.assert_allclose(rec.xpos[-1, :, pillar, :2], np.asarray(result["targets"])[:2, -1], atol=1e-5)
+  np.testing.assert_allclose(rec.xpos[-1, :, pillar, :2], np.asarray(result["targets"])[:2, -1], atol=6e-4)  # 1 mm JSON
   capsys.readouterr()
   assert main(["eval", "--checkpoint", str(trained), "--target-distance", "-1", "--device", "cpu"]) == 2
   assert "--target-distance must be a finite distance > 0 m, got -1.0" in capsys.readouterr().err
@@ -222,5 +229,5 @@ def test_train_eval_trains_g1_box_and_runs_its_evaluation(tmp_path):
     True,
     False,
   )
-  for png in ("curve.png", "box_paths.png"):
+  for png in ("curve.png", "box_paths.png", "box_trace.png"):
     assert (tmp_path / png).stat().st_size > 1000
