@@ -49,7 +49,7 @@ def plot(rows: list[dict], path: pathlib.Path) -> None:
   fig, axes = plt.subplots(1, len(shown), figsize=(5 * len(shown), 5))
   for ax, row in zip(np.atleast_1d(axes), shown):
     for walked, aimed in zip(row["paths"], row["targets"]):
-      p, t = np.asarray(walked), np.asarray(aimed)
+      p, t = np.asarray(walked, dtype=float), np.asarray(aimed, dtype=float)  # NaN after a trial ended
       ax.plot(p[:, 0] - p[0, 0], p[:, 1] - p[0, 1], lw=1)
       ax.scatter(t[:, 0] - p[0, 0], t[:, 1] - p[0, 1], s=4, marker="x", alpha=0.3)
     ax.set_aspect("equal")
@@ -81,7 +81,7 @@ def plot_trace(rows: list[dict], path: pathlib.Path) -> None:
     for i, (key, label) in enumerate(keys):
       ax = axes[i, j]
       for series in trace[key]:
-        ax.plot(t, series, lw=0.8)
+        ax.plot(t, np.asarray(series, dtype=float), lw=0.8)
       ax.set_ylabel(label, fontsize=8)
       ax.grid(alpha=0.3)
     axes[0, j].set_title(f"{row['name']}: success {100 * row['success_rate']:.0f} %", fontsize=9)

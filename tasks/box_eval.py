@@ -61,7 +61,8 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
   `case`; returns its figures and, for the first `record` worlds, every TRACE_DT: the top-down
   paths ("paths", "targets": (record, T, 2) base and target xy) and "trace": the box's height, its
   distance to the target (true and as the policy sees it, Fig. 5) and the base's speed over the
-  ground, each (record, T), which say how a transport failed. A `recorder`
+  ground, each (record, T), which say how a transport failed; None once a trial has ended (a fall
+  or a drop ends its episode, and the world starts another). A `recorder`
   (catwarp.recording.Recorder) captures the reset state and every step."""
   t0 = time.perf_counter()
   task, io, n = env.task, env.io, env.nworld
@@ -120,11 +121,16 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
     trace["distance"][k] = np.linalg.norm(task.target_pos.numpy()[:r] - task.box_pos.numpy()[:r], axis=1)
     trace["seen_distance"][k] = torch.linalg.vector_norm(obs[:r, seen_cols], dim=1).cpu().numpy()
     trace["base_speed"][k] = torch.linalg.vector_norm(qvel[:r, :2], dim=1).cpu().numpy()
+    over = ~alive[:r]  # a trial ends with its first episode: what follows is the next episode's
+    for x in (paths, targets, *trace.values()):
+      x[k, over] = np.nan
   task.set_targets(io, None)
   every = max(1, round(TRACE_DT / env.policy_dt))  # the samples kept: the last step of each TRACE_DT
 
   def kept(x: np.ndarray) -> list:
-    return np.round(x[every - 1 :: every].swapaxes(0, 1), 3).tolist()
+    """Every `every`-th sample, (record, T, ...), to 1 mm; None after the trial's end."""
+    x = np.round(x[every - 1 :: every].swapaxes(0, 1).astype(np.float64), 3)
+    return np.where(np.isnan(x), None, x).tolist()
 
   succeeded = ~np.isnan(success_s)
   return {

@@ -155,9 +155,11 @@ def test_eval_takes_a_target_distance_and_waypoints(trained, tmp_path, capsys):
   paths = np.asarray(result["paths"])
   assert result["trace_dt_s"] == pytest.approx(0.1)
   assert paths.shape == (3, 6, 2) and np.isfinite(paths).all()  # the first worlds' base xy every 0.1 s
-  trace = {k: np.asarray(v) for k, v in result["trace"].items()}
+  trace = {k: np.asarray(v, dtype=float) for k, v in result["trace"].items()}  # None (NaN) after a trial's end
   assert all(v.shape == (3, 6) for v in trace.values())
-  assert np.all(trace["box_height"] > 0.6) and np.all(trace["base_speed"] >= 0)  # 0.6 s: still held
+  alive = np.isfinite(trace["box_height"])
+  assert alive[:, 0].all() and all(np.array_equal(np.isfinite(v), alive) for v in trace.values())
+  assert np.all(trace["box_height"][alive] > 0.6) and np.all(trace["base_speed"][alive] >= 0)  # 0.6 s: still held
   # the second waypoint is 1.36 m from the box, past the trained 1.2 m: its start is seen at 1.2 (Fig. 5)
   assert np.all(trace["distance"][:, 0] > 1.3)
   np.testing.assert_allclose(trace["seen_distance"][:, 0], 1.2, atol=0.03)
