@@ -30,12 +30,16 @@ class BoxCase:
 
   name: str
   target_distance: float | None = None
-  """Every target this far (m) behind the robot (bearing pi); None: the training's half circle."""
+  """Every target this far (m) behind the robot (bearing pi, or `bearings`); None: the training's
+  half circle."""
   waypoints: tuple[tuple[float, float], ...] = ()
   """Targets (x, y) in the robot's start frame (m, x forward), visited in turn: the target moves to
   the next once the box is within switch_radius of it (Fig. 6); the last one is the drop-off."""
   box_size: float | None = None
   """The box's side (m); None: as trained."""
+  bearings: tuple[float, ...] = ()
+  """The targets' bearings from the robot's heading (rad), world i's the (i mod len)-th, at
+  target_distance (None: the trained radius); empty: as target_distance says."""
   switch_radius: float | None = None
   """Where a waypoint gives way to the next (m of the box from it); None: the task's
   --box.switch-radius, as its moving targets do in training."""
@@ -56,20 +60,25 @@ def _to_world(points: np.ndarray, base: np.ndarray, yaw: np.ndarray) -> np.ndarr
 
 
 @torch.no_grad()
-def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, recorder=None) -> dict:
+def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, recorder=None,
+             per_world: bool = False) -> dict:  # fmt: skip
   """One rollout of every world of `env` (a BoxTask env, episodes longer than duration_s) under
   `case`; returns its figures and, for the first `record` worlds, every TRACE_DT: the top-down
   paths ("paths", "targets": (record, T, 2) base and target xy) and "trace": the box's height, its
   distance to the target (true and as the policy sees it, Fig. 5) and the base's speed over the
   ground, each (record, T), which say how a transport failed; None once a trial has ended (a fall
   or a drop ends its episode, and the world starts another). A `recorder`
-  (catwarp.recording.Recorder) captures the reset state and every step."""
+  (catwarp.recording.Recorder) captures the reset state and every step. With per_world, "per_world"
+  holds every trial's outcome: success_s (None: no success), fell, dropped (nworld,)."""
   t0 = time.perf_counter()
   task, io, n = env.task, env.io, env.nworld
   cfg = task.box_cfg
   if case.waypoints:
     first = np.asarray(case.waypoints[0], np.float32)
     polar = np.tile([np.hypot(*first), np.arctan2(first[1], first[0])], (n, 1))
+  elif case.bearings:
+    radius = cfg.target_radius if case.target_distance is None else case.target_distance
+    polar = np.stack([np.full(n, radius), np.asarray(case.bearings)[np.arange(n) % len(case.bearings)]], 1)
   elif case.target_distance is not None:
     polar = np.tile([case.target_distance, np.pi], (n, 1))
   else:
@@ -133,6 +142,7 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
     return np.where(np.isnan(x), None, x).tolist()
 
   succeeded = ~np.isnan(success_s)
+  outcomes = {"success_s": np.where(succeeded, success_s, None).tolist(), "fell": fell.tolist(), "dropped": dropped.tolist()}
   return {
     "name": case.name, "trials": n, "duration_s": duration_s, "box_size": cfg.size,
     "target_distance": case.target_distance, "waypoints": [list(p) for p in case.waypoints],
@@ -140,11 +150,13 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
     "mean_success_s": float(np.nanmean(success_s)) if succeeded.any() else None,
     "trace_dt_s": every * env.policy_dt, "paths": kept(paths), "targets": kept(targets),
     "trace": {key: kept(v) for key, v in trace.items()}, "wall_s": time.perf_counter() - t0,
+    **({"per_world": outcomes} if per_world else {}),
   }  # fmt: skip
 
 
 def evaluate_box(checkpoint: str, case: BoxCase, trials: int, duration_s: float, device: str | None = None,
-                 seed: int = 1, record: int = 8, recording: str | None = None, recording_worlds: int = 4) -> dict:  # fmt: skip
+                 seed: int = 1, record: int = 8, recording: str | None = None, recording_worlds: int = 4,
+                 per_world: bool = False) -> dict:  # fmt: skip
   """Rebuild the checkpoint's box task with `trials` worlds (the case's box size) and run the case;
   with `recording`, its first `recording_worlds` worlds are saved there for `catwarp view --replay`."""
   from catwarp.evaluate import env_and_policy_from_checkpoint
@@ -162,7 +174,7 @@ def evaluate_box(checkpoint: str, case: BoxCase, trials: int, duration_s: float,
     from catwarp.recording import recorder_for
 
     recorder = recorder_for(env, recording_worlds, {"checkpoint": str(checkpoint), "case": case.name})
-  result = run_case(env, policy, case, duration_s, record, recorder)
+  result = run_case(env, policy, case, duration_s, record, recorder, per_world)
   if recorder is not None:
     recorder.recording().save(recording)
   return result
