@@ -91,7 +91,8 @@ def build_model(side: Sidecar, variant: Variant = Variant()) -> tuple[mujoco.MjM
   mjm.geom_friction[:, 0] *= variant.friction_scale
   if variant.base_mass_add or variant.base_mass_fraction:  # a task without a robot base is left alone
     base = mjm.body(task.description.base_body).id
-    mjm.body_mass[base] += variant.base_mass_add + variant.base_mass_fraction * float(mjm.body_mass.sum())
+    robot = float(mjm.body_subtreemass[base])  # the robot's own: not a box task's box and pillars
+    mjm.body_mass[base] += variant.base_mass_add + variant.base_mass_fraction * robot
     if mjm.body_mass[base] <= 0:
       raise ValueError(
         f"--base-mass-add and --base-mass-fraction leave the base at {mjm.body_mass[base]:.3g} kg: it must stay above 0"

@@ -166,10 +166,11 @@ def test_the_walking_policy_walks_in_mujoco_c(exported):
     assert player.body_contact_s == pytest.approx(player.control_period)
 
 
-@pytest.mark.parametrize("task_name", ["g1-flat", "solo12-flat"])
+@pytest.mark.parametrize("task_name", ["g1-flat", "solo12-flat", "g1-box"])
 def test_a_heavier_base_is_a_share_of_the_robots_own_mass(task_name):
   """--base-mass-fraction adds that share of the whole robot's mass to the base, whatever its size,
-  beside --base-mass-add's kilograms; a base left at or below 0 kg is refused."""
+  beside --base-mass-add's kilograms, the robot's alone (g1-box's two 27 kg pillars and box are not
+  the robot's); a base left at or below 0 kg is refused."""
   from catwarp.config import EnvConfig
   from catwarp.env import Env
   from catwarp.sim2sim import build_model
@@ -179,7 +180,9 @@ def test_a_heavier_base_is_a_share_of_the_robots_own_mass(task_name):
   side = Sidecar(sidecar(env, {"task": task_name, "config": {}}, "none"))
   nominal, _, task = build_model(side)
   base = nominal.body(task.description.base_body).id
-  whole = nominal.body_mass.sum()
+  robot = [b for b in range(nominal.nbody) if nominal.body_rootid[b] == base]  # the base's kinematic tree
+  whole = nominal.body_mass[robot].sum()
+  assert 30 < whole < 36 if task_name.startswith("g1") else 2 < whole < 3  # the G1's 33.3 kg, Solo-12's 2.5 kg
   heavy, _, _ = build_model(side, Variant(base_mass_fraction=0.15, base_mass_add=0.25))
   assert heavy.body_mass[base] == pytest.approx(nominal.body_mass[base] + 0.15 * whole + 0.25, rel=1e-9)
   others = np.arange(nominal.nbody) != base
