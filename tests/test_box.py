@@ -233,3 +233,42 @@ def test_train_eval_trains_g1_box_and_runs_its_evaluation(tmp_path):
   )
   for png in ("curve.png", "box_paths.png", "box_trace.png"):
     assert (tmp_path / png).stat().st_size > 1000
+
+
+def test_sim2sim_box_runs_the_same_targets_in_both_simulators(trained, tmp_path):
+  """bench/sim2sim_box.py: the exported policy's trials at evenly spread bearings of the half circle,
+  one MuJoCo-Warp world each and one after the other in MuJoCo C, every outcome in the JSON."""
+  import json
+  import pathlib
+  import sys
+
+  sys.path.insert(0, str(pathlib.Path(__file__).parents[1] / "bench"))
+  import sim2sim_box
+
+  assert sim2sim_box.bearings(2) == pytest.approx([3 * np.pi / 4, 5 * np.pi / 4])
+  args = ["--checkpoint", str(trained), "--bearings", "2", "--seconds", "0.3", "--variants", "as-trained", "1ms",
+          "--out", str(tmp_path)]  # fmt: skip
+  assert sim2sim_box.main(args) == 0
+  result = json.loads((tmp_path / "sim2sim_box.json").read_text())
+  assert [r["name"] for r in result["rows"]] == ["MuJoCo-Warp", "MuJoCo C, as-trained", "MuJoCo C, 1ms"]
+  for row in result["rows"]:
+    assert row["trials"] == 2 and [o["bearing"] for o in row["outcomes"]] == pytest.approx(result["bearings"])
+    assert row["successes"] + row["falls"] + row["drops"] <= 2  # 0.3 s: a trial may also just run out
+    assert row["successes"] == sum(o["success"] for o in row["outcomes"])
+
+
+def test_a_case_puts_each_worlds_target_at_its_bearing(trained):
+  """BoxCase.bearings: world i's target at the (i mod k)-th bearing from its robot's heading, at the
+  trained radius; per_world gives every trial's outcome."""
+  from catwarp.evaluate import env_and_policy_from_checkpoint
+  from catwarp.tasks.box_eval import BoxCase, run_case
+
+  env, policy = env_and_policy_from_checkpoint(str(trained), 3, "cpu", 1, episode_length_s=1.0)
+  result = run_case(env, policy, BoxCase("b", bearings=(2.0, 4.0)), 0.1, record=3, per_world=True)
+  assert set(result["per_world"]) == {"success_s", "fell", "dropped"} and len(result["per_world"]["fell"]) == 3
+  radius = env.task.box_cfg.target_radius
+  # the reset's polar targets (distance, bearing from each heading: the reset kernel's test places them)
+  np.testing.assert_allclose(env.task.target_polar.numpy(), [[radius, 2.0], [radius, 4.0], [radius, 2.0]], rtol=1e-6)
+  targets = np.asarray(result["targets"], dtype=float)[:, 0]  # (3, 2) after 0.1 s: the targets have not moved
+  start = np.asarray(result["paths"], dtype=float)[:, 0]
+  np.testing.assert_allclose(np.linalg.norm(targets - start, axis=1), radius, atol=0.03)
