@@ -79,7 +79,10 @@ def mujoco_row(model: pathlib.Path, variant: str, targets: list[float], distance
 
 
 def table(rows: list[dict]) -> str:
-  lines = ["| simulator | trials | success | falls | box drops | mean time to success |", "|---|---:|---:|---:|---:|---:|"]
+  lines = [
+    "| simulator | trials | success | falls | box drops | mean time to success |",
+    "|---|---:|---:|---:|---:|---:|",
+  ]
   for r in rows:
     t = "-" if r["mean_success_s"] is None else f"{r['mean_success_s']:.2f} s"
     lines.append(f"| {r['name']} | {r['trials']} | {r['successes']} | {r['falls']} | {r['drops']} | {t} |")

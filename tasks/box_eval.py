@@ -142,7 +142,11 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
     return np.where(np.isnan(x), None, x).tolist()
 
   succeeded = ~np.isnan(success_s)
-  outcomes = {"success_s": np.where(succeeded, success_s, None).tolist(), "fell": fell.tolist(), "dropped": dropped.tolist()}
+  outcomes = {
+    "success_s": np.where(succeeded, success_s, None).tolist(),
+    "fell": fell.tolist(),
+    "dropped": dropped.tolist(),
+  }
   return {
     "name": case.name, "trials": n, "duration_s": duration_s, "box_size": cfg.size,
     "target_distance": case.target_distance, "waypoints": [list(p) for p in case.waypoints],
