@@ -31,6 +31,7 @@ def cases(args):
 
   out = [(BoxCase("nominal"), args.trials)]
   out += [(BoxCase(f"size {s:.2f} m", box_size=s), args.sweep_trials) for s in args.sizes]
+  out += [(BoxCase(f"grip friction {f:g}", grip_friction=f), args.sweep_trials) for f in args.grip_frictions]
   out += [(BoxCase(f"long {args.long_distance:g} m", target_distance=args.long_distance), args.sweep_trials)]
   out += [(BoxCase("waypoints", waypoints=WAYPOINTS), args.sweep_trials)]
   return out
@@ -115,6 +116,9 @@ def parser() -> argparse.ArgumentParser:
   p.add_argument("--sweep-trials", type=int, default=64, help="trials of every other case")
   p.add_argument("--duration-s", type=float, default=20.0)
   p.add_argument("--sizes", type=float, nargs="+", default=list(SIZES))
+  p.add_argument(
+    "--grip-frictions", type=float, nargs="*", default=[0.5], help="cases with the grip's friction at each"
+  )
   p.add_argument("--long-distance", type=float, default=3.0)
   p.add_argument("--record", type=int, default=8, help="worlds whose paths are kept per case")
   p.add_argument("--device", default=None)
@@ -125,8 +129,9 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
   p = parser()
   args = p.parse_args(argv)
-  if min(args.trials, args.sweep_trials) < 1 or args.duration_s <= 0 or min(args.sizes) <= 0 or args.long_distance <= 0:
-    p.error("--trials, --sweep-trials, --duration-s, --sizes and --long-distance must be > 0")
+  if (min(args.trials, args.sweep_trials) < 1 or args.duration_s <= 0 or min(args.sizes) <= 0 or args.long_distance <= 0
+      or min(args.grip_frictions, default=1.0) <= 0):  # fmt: skip
+    p.error("--trials, --sweep-trials, --duration-s, --sizes, --grip-frictions and --long-distance must be > 0")
   out = pathlib.Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
   result = evaluate_all(args.checkpoint, args)

@@ -54,7 +54,12 @@ class BoxConfig:
   mass: float = 1.0
   """Mass of the box, kg."""
   friction: float = 1.0
-  """Sliding friction of the box (a contact takes the larger of its two geoms')."""
+  """Sliding friction of every contact of the box: its collider has priority over the others (the
+  hands', arms', pillars', floor's; all 1.0), so this is the grip's friction."""
+  grip_friction: tuple[float, float] = (0.0, 0.0)
+  """Beyond the paper: the box's sliding friction per world, uniform in (lo, hi), drawn once at the
+  start: the G1 holds the box by pressing it between its hands, so the grip is friction. (0, 0):
+  --box.friction in every world."""
   pillar_height: float = 0.675
   """Height of both pillars, m (0.90 m x 0.75)."""
   pillar_side: float = 0.2
@@ -128,6 +133,15 @@ class BoxConfig:
       "must leave room: keep_near + keep_far < trained_distance", (self.keep_near, self.keep_far),
     )  # fmt: skip
     require(self.size < self.pillar_side + 0.2, sec, "size", "must fit on a pillar (< pillar_side + 0.2 m)", self.size)
+    lo, hi = self.grip_friction
+    require(
+      (lo, hi) == (0.0, 0.0) or 0 < lo <= hi, sec, "grip_friction", "must be (0, 0) or (lo, hi) with 0 < lo <= hi",
+      self.grip_friction,
+    )  # fmt: skip
+
+  @property
+  def grip_randomized(self) -> bool:
+    return self.grip_friction != (0.0, 0.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -167,6 +181,8 @@ class BoxTask(LeggedTask, Targeted):
     require(self.robot.collision == "primitives", "robot", "collision",
             "must be primitives for a box task (its hand sensors sit on the fitted rubber hands)", self.robot.collision)  # fmt: skip
     self.arms, self.box_cfg = arms, box
+    if box.grip_randomized:  # one geom_friction row per world (catwarp/env.py)
+      self.batched_fields = ("geom_friction",)
     self.obs_layout = self.proprio_layout + box_k.observation_layout()
     self.critic_layout = (
       self.obs_layout
@@ -205,6 +221,7 @@ class BoxTask(LeggedTask, Targeted):
     body.add_geom(
       name="box_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=[c.size / 2] * 3, mass=c.mass,
       friction=[c.friction, 0.005, 0.0001], contype=1, conaffinity=3, rgba=[0.85, 0.65, 0.3, 1],
+      priority=1,  # its contacts take its friction, not the larger of the two geoms'
     )  # fmt: skip
     geoms, bodies = {g.name: g for g in spec.geoms}, {b.name: b for b in spec.bodies}
     for side, body_name, geom_name in zip(("left", "right"), self.arms.hand_bodies, self.arms.hand_geoms):
@@ -275,6 +292,18 @@ class BoxTask(LeggedTask, Targeted):
     self.box_constraint = self.layout.offsets(box_k.BoxConstraintOffsets, partial=True)
     self.no_scan = wp.zeros(0, dtype=wp.vec2)  # the privileged kernel's base velocity, no height scan
     self.zero_noise = wp.zeros(self.num_obs, dtype=float)  # obs = the critic's actor part, noise-free
+    self.grip_friction = self._draw_grip_friction(io) if c.grip_randomized else None
+
+  def _draw_grip_friction(self, io: TaskBuffers) -> np.ndarray:
+    """--box.grip-friction: each world's grip friction (nworld,), written as the box collider's
+    sliding friction in the batched geom_friction (nworld, ngeom, 3)."""
+    mjm, (lo, hi) = io.mjm, self.box_cfg.grip_friction
+    grip = np.random.default_rng(io.seed + 31337).uniform(lo, hi, io.nworld).astype(np.float32)
+    friction = np.tile(mjm.geom_friction.astype(np.float32), (io.nworld, 1, 1))
+    friction[:, mjm.geom("box_geom").id, 0] = grip
+    with io.scoped():
+      io.m.geom_friction.assign(friction)
+    return grip
 
   def _box_state(self, io: TaskBuffers, only_reset: bool) -> None:
     d = io.d

@@ -37,6 +37,9 @@ class BoxCase:
   the next once the box is within switch_radius of it (Fig. 6); the last one is the drop-off."""
   box_size: float | None = None
   """The box's side (m); None: as trained."""
+  grip_friction: float | None = None
+  """The box's (the grip's) sliding friction in every world; None: --box.friction, whatever
+  --box.grip-friction drew in training."""
   bearings: tuple[float, ...] = ()
   """The targets' bearings from the robot's heading (rad), world i's the (i mod len)-th, at
   target_distance (None: the trained radius); empty: as target_distance says."""
@@ -149,6 +152,7 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
   }
   return {
     "name": case.name, "trials": n, "duration_s": duration_s, "box_size": cfg.size,
+    "grip_friction": cfg.friction if task.grip_friction is None else float(np.mean(task.grip_friction)),
     "target_distance": case.target_distance, "waypoints": [list(p) for p in case.waypoints],
     "success_rate": float(succeeded.mean()), "falls": float(fell.mean()), "box_drops": float(dropped.mean()),
     "mean_success_s": float(np.nanmean(success_s)) if succeeded.any() else None,
@@ -165,8 +169,11 @@ def evaluate_box(checkpoint: str, case: BoxCase, trials: int, duration_s: float,
   with `recording`, its first `recording_worlds` worlds are saved there for `catwarp view --replay`."""
   from catwarp.evaluate import env_and_policy_from_checkpoint
 
-  def edit(cfg):
-    return dataclasses.replace(cfg, box=dataclasses.replace(cfg.box, size=case.box_size)) if case.box_size else cfg
+  def edit(cfg):  # the case's box; the grip as the case says (a training's random grip is not evaluated)
+    grip = (0.0, 0.0) if case.grip_friction is None else (case.grip_friction, case.grip_friction)
+    return dataclasses.replace(
+      cfg, box=dataclasses.replace(cfg.box, size=case.box_size or cfg.box.size, grip_friction=grip)
+    )
 
   env, policy = env_and_policy_from_checkpoint(
     checkpoint, trials, device, seed, episode_length_s=duration_s + 1.0, edit=edit

@@ -96,6 +96,13 @@ def test_targets_can_be_placed_and_moved_and_long_ones_are_rescaled(env):
     t.set_targets(io, np.zeros((env.nworld, 2)))
 
 
+def test_an_evaluation_case_sets_the_grip_friction_of_every_world(trained):
+  from catwarp.tasks.box_eval import BoxCase, evaluate_box
+
+  result = evaluate_box(str(trained), BoxCase("slippery", grip_friction=0.3), 2, 0.1, "cpu")
+  assert result["grip_friction"] == pytest.approx(0.3)
+
+
 def test_a_moving_target_moves_on_when_the_box_comes_near(env):
   """--box.move-share's targets in the env: with a move left, the box set 0.2 m short of the target
   moves it on (and its pillar) in the step's evaluation, before the rewards read it; d0 and the
@@ -224,9 +231,9 @@ def test_train_eval_trains_g1_box_and_runs_its_evaluation(tmp_path):
   cases = summary["box_eval"]["cases"]
   assert summary["task"] == "g1-box" and summary["box_eval"]["device"] == "cpu"
   assert [c["name"] for c in cases] == ["nominal", *(f"size {s:.2f} m" for s in (0.11, 0.15, 0.19, 0.22, 0.24)),
-                                        "long 3 m", "waypoints"]  # fmt: skip
-  assert [c["box_size"] for c in cases[:6]] == pytest.approx([0.19, 0.11, 0.15, 0.19, 0.22, 0.24])
-  assert cases[6]["target_distance"] == 3.0 and len(cases[7]["waypoints"]) == 3
+                                        "grip friction 0.5", "long 3 m", "waypoints"]  # fmt: skip
+  assert [c["box_size"] for c in cases[:7]] == pytest.approx([0.19, 0.11, 0.15, 0.19, 0.22, 0.24, 0.19])
+  assert cases[7]["target_distance"] == 3.0 and len(cases[8]["waypoints"]) == 3
   assert set(summary["passed"]) == {"nominal_success", "train_time"} and summary["stability"]["collapsed"] in (
     True,
     False,
@@ -266,9 +273,35 @@ def test_a_case_puts_each_worlds_target_at_its_bearing(trained):
   env, policy = env_and_policy_from_checkpoint(str(trained), 3, "cpu", 1, episode_length_s=1.0)
   result = run_case(env, policy, BoxCase("b", bearings=(2.0, 4.0)), 0.1, record=3, per_world=True)
   assert set(result["per_world"]) == {"success_s", "fell", "dropped"} and len(result["per_world"]["fell"]) == 3
+  assert result["grip_friction"] == env.task.box_cfg.friction  # as trained: --box.friction
   radius = env.task.box_cfg.target_radius
   # the reset's polar targets (distance, bearing from each heading: the reset kernel's test places them)
   np.testing.assert_allclose(env.task.target_polar.numpy(), [[radius, 2.0], [radius, 4.0], [radius, 2.0]], rtol=1e-6)
   targets = np.asarray(result["targets"], dtype=float)[:, 0]  # (3, 2) after 0.1 s: the targets have not moved
   start = np.asarray(result["paths"], dtype=float)[:, 0]
   np.testing.assert_allclose(np.linalg.norm(targets - start, axis=1), radius, atol=0.03)
+
+
+def test_grip_friction_is_the_boxs_and_drawn_per_world(capsys):
+  """--box.grip-friction: each world's box collider gets its own sliding friction from the range
+  (geom_friction batched per world), the rest of the model as built; the box's collider has
+  priority, so its contacts (the grip) take its friction. A bad range is one line naming it."""
+  from catwarp.tasks.box import BoxConfig
+
+  task = make_task("g1-box", box=BoxConfig(grip_friction=(0.4, 0.6)))
+  env = Env(task, EnvConfig(nworld=5, device="cpu", seed=2))
+  mjm = env.io.mjm
+  box = mjm.geom("box_geom").id
+  assert mjm.geom_priority[box] > mjm.geom_priority[np.arange(mjm.ngeom) != box].max()
+  friction = env.m.geom_friction.numpy()
+  assert friction.shape == (5, mjm.ngeom, 3)
+  grip = friction[:, box, 0]
+  np.testing.assert_allclose(grip, task.grip_friction, rtol=1e-6)
+  assert np.all((grip >= 0.4) & (grip <= 0.6)) and np.ptp(grip) > 0.02  # a friction of its own per world
+  others = np.ones(mjm.ngeom, bool)
+  others[box] = False
+  np.testing.assert_allclose(friction[:, others], np.broadcast_to(mjm.geom_friction[others], (5, others.sum(), 3)))
+  np.testing.assert_allclose(friction[:, box, 1:], np.broadcast_to(mjm.geom_friction[box, 1:], (5, 2)))
+  for bad in ("0.5 0.2", "0 1"):
+    assert main(["train", "g1-box", "--box.grip-friction", *bad.split(), "--env.device", "cpu"]) == 2
+    assert "--box.grip-friction must be (0, 0) or (lo, hi) with 0 < lo <= hi" in capsys.readouterr().err
