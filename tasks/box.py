@@ -135,13 +135,14 @@ class BoxConfig:
     require(self.size < self.pillar_side + 0.2, sec, "size", "must fit on a pillar (< pillar_side + 0.2 m)", self.size)
     lo, hi = self.grip_friction
     require(
-      (lo, hi) == (0.0, 0.0) or 0 < lo <= hi, sec, "grip_friction", "must be (0, 0) or (lo, hi) with 0 < lo <= hi",
+      not self.grip_randomized or 0 < lo <= hi, sec, "grip_friction", "must be (0, 0) or (lo, hi) with 0 < lo <= hi",
       self.grip_friction,
     )  # fmt: skip
 
   @property
   def grip_randomized(self) -> bool:
-    return self.grip_friction != (0.0, 0.0)
+    """Whether --box.grip-friction draws the box's friction per world (not (0, 0))."""
+    return tuple(self.grip_friction) != (0.0, 0.0)
 
 
 @dataclasses.dataclass(frozen=True)
