@@ -89,6 +89,9 @@ class Eval:
   waypoints: tuple[float, ...] | None = None
   """Box transport: targets x1 y1 x2 y2 ... (m, the robot's start frame, x forward) visited in
   turn, the last one the drop-off (Fig. 6)."""
+  grip_friction: float | None = None
+  """Box transport: the box's (the grip's) sliding friction in every world; None: --box.friction as
+  trained."""
   record: str | None = None
   """Also save a rollout of the first --record-worlds trials (poses and the viewer's signals) to this
   .npz file, for `catwarp view --replay FILE`."""
@@ -370,6 +373,8 @@ def check_eval_options(args: Eval) -> None:
     raise ValueError(f"--target-distance must be a finite distance > 0 m, got {args.target_distance}")
   if args.waypoints is not None and (len(args.waypoints) % 2 or not all(map(math.isfinite, args.waypoints))):
     raise ValueError(f"--waypoints must be finite x y pairs, got {args.waypoints}")
+  if args.grip_friction is not None and not (math.isfinite(args.grip_friction) and args.grip_friction > 0):
+    raise ValueError(f"--grip-friction must be a finite friction > 0, got {args.grip_friction}")
 
 
 def _is_box_transport(checkpoint: str) -> bool:
@@ -421,12 +426,12 @@ def run_eval(args: Eval) -> None:
       )
     pairs = tuple(zip(args.waypoints[::2], args.waypoints[1::2])) if args.waypoints else ()
     name = "waypoints" if pairs else ("long distance" if args.target_distance else "nominal")
-    case = BoxCase(name, target_distance=args.target_distance, waypoints=pairs)
+    case = BoxCase(name, target_distance=args.target_distance, waypoints=pairs, grip_friction=args.grip_friction)
     result = evaluate_box(args.checkpoint, case, args.trials, args.duration_s, args.device, recording=args.record,
                           recording_worlds=args.record_worlds)  # fmt: skip
-    print(json.dumps({k: v for k, v in result.items() if k not in ("paths", "targets")}, indent=2))
-  elif args.target_distance is not None or args.waypoints:
-    raise ValueError("--target-distance and --waypoints are for a box transport checkpoint (g1-box)")
+    print(json.dumps({k: v for k, v in result.items() if k not in ("paths", "targets", "trace")}, indent=2))
+  elif args.target_distance is not None or args.waypoints or args.grip_friction is not None:
+    raise ValueError("--target-distance, --waypoints and --grip-friction are for a box transport checkpoint (g1-box)")
   elif args.suite:
     result = evaluate_suite(args.checkpoint, args.suite_config, args.device, args.task, args.task_options)
     print(format_table(result))

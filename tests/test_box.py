@@ -154,9 +154,12 @@ def test_eval_takes_a_target_distance_and_waypoints(trained, tmp_path, capsys):
   out = tmp_path / "wp.json"
   args = ["eval", "--checkpoint", str(trained), "--trials", "3", "--duration-s", "0.6", "--device", "cpu",
           "--waypoints", "0.3", "0.0", "-1.0", "0.5", "--output", str(out), "--record", str(tmp_path / "wp.npz"),
-          "--record-worlds", "2"]  # fmt: skip
+          "--record-worlds", "2", "--grip-friction", "0.6"]  # fmt: skip
   assert main(args) == 0
+  printed = capsys.readouterr().out
+  assert '"success_rate"' in printed and '"trace"' not in printed and '"paths"' not in printed  # the file has them
   result = json.loads(out.read_text())
+  assert result["grip_friction"] == pytest.approx(0.6) and "trace" in result
   assert result["name"] == "waypoints" and result["trials"] == 3 and result["waypoints"] == [[0.3, 0.0], [-1.0, 0.5]]
   assert 0 <= result["success_rate"] <= 1 and 0 <= result["falls"] <= 1 and 0 <= result["box_drops"] <= 1
   paths = np.asarray(result["paths"])
@@ -186,6 +189,8 @@ def test_eval_takes_a_target_distance_and_waypoints(trained, tmp_path, capsys):
   assert "--target-distance must be a finite distance > 0 m, got -1.0" in capsys.readouterr().err
   assert main(["eval", "--checkpoint", str(trained), "--waypoints", "1", "--device", "cpu"]) == 2
   assert "--waypoints must be finite x y pairs" in capsys.readouterr().err
+  assert main(["eval", "--checkpoint", str(trained), "--grip-friction", "0", "--device", "cpu"]) == 2
+  assert "--grip-friction must be a finite friction > 0, got 0.0" in capsys.readouterr().err
 
 
 def test_a_box_policy_exports_and_plays_a_trial_in_mujoco_c(trained, tmp_path, capsys):
@@ -305,3 +310,14 @@ def test_grip_friction_is_the_boxs_and_drawn_per_world(capsys):
   for bad in ("0.5 0.2", "0 1"):
     assert main(["train", "g1-box", "--box.grip-friction", *bad.split(), "--env.device", "cpu"]) == 2
     assert "--box.grip-friction must be (0, 0) or (lo, hi) with 0 < lo <= hi" in capsys.readouterr().err
+
+
+def test_box_options_of_eval_refuse_a_velocity_policy(capsys):
+  import pathlib
+
+  walker = str(pathlib.Path(__file__).parent / "data/g1_flat_walking/model.pt")
+  for extra in (["--grip-friction", "0.5"], ["--target-distance", "2"]):
+    assert main(["eval", "--checkpoint", walker, *extra, "--device", "cpu"]) == 2
+    assert (
+      "--target-distance, --waypoints and --grip-friction are for a box transport checkpoint" in capsys.readouterr().err
+    )
