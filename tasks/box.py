@@ -92,6 +92,11 @@ class BoxConfig:
   """Weight of the waist heading reward r_psi."""
   w_explore: float = 1.0
   """Weight of the exploration reward."""
+  explore_at_target: bool = True
+  """Keep the exploration reward on once the box is at the target (1_B->T = 1), as Table III does.
+  There v_B->T is a few centimetres long, its direction noise, and walking along it pays: the
+  first GPU policy kept stepping in loops of about 0.4 m after letting go. Off (beyond the paper):
+  the term is 0 at the target, and standing costs nothing."""
   trained_distance: float = 1.2
   """Fig. 5: the box-to-target distances seen in training, m (1.6 m x 0.75); a longer transport's
   is mapped into [0, trained_distance]."""
@@ -270,6 +275,7 @@ class BoxTask(LeggedTask, Targeted):
       box_k.BoxParams, near=c.near, at_target=c.at_target, carry_offset=c.carry_offset, force_scale=c.force_scale,
       pose_scale=c.pose_scale, heading_scale=c.heading_scale, drop_force_lim=c.drop_force_lim,
       trained=c.trained_distance, keep_near=c.keep_near, keep_far=c.keep_far,
+      explore_at_target=float(c.explore_at_target),
     )  # fmt: skip
     self.box_weights = make_struct(
       box_k.BoxRewardWeights, hands=c.w_hands, carry=c.w_carry, drop=c.w_drop, heading=c.w_heading, explore=c.w_explore

@@ -9,7 +9,7 @@ from catwarp.kernels.layout import layout_of, make_struct
 from tests.helpers import f32, i32, launch
 
 PARAMS = dict(near=0.225, at_target=0.08, carry_offset=1.5, force_scale=100.0, pose_scale=0.01, heading_scale=0.5,
-              drop_force_lim=1.0, trained=1.2, keep_near=0.45, keep_far=0.3)  # fmt: skip
+              drop_force_lim=1.0, trained=1.2, keep_near=0.45, keep_far=0.3, explore_at_target=1.0)  # fmt: skip
 WEIGHTS = dict(hands=1.0, carry=1.0, drop=2.0, heading=0.5, explore=0.25)
 
 
@@ -41,6 +41,39 @@ def _worlds():
 
 def _vec3(x):
   return wp.array(np.asarray(x, np.float32), dtype=wp.vec3, device="cpu")
+
+
+def _rewards(params: dict) -> tuple[np.ndarray, np.ndarray]:
+  """(terms (4, 7), reward (4,)) of box_reward_kernel on _worlds() with `params`, world 2 a 3 m transport."""
+  yaw, qpos, qvel, hands, box, target, force = _worlds()
+  d0 = np.linalg.norm(target - box, axis=1)
+  d0[2] = 3.0
+  terms = wp.zeros((4, 7), dtype=float, device="cpu")
+  reward = wp.zeros(4, dtype=float, device="cpu")
+  cols = make_struct(
+    box_k.BoxTerms, r_left=0, r_right=1, r_carry=2, r_drop=3, r_heading=4, r_explore=5, box_at_target=6
+  )
+  launch(
+    box_k.box_reward_kernel,
+    4,
+    [
+      make_struct(box_k.BoxParams, **params), make_struct(box_k.BoxRewardWeights, **WEIGHTS), i32([7, 8]),
+      f32([0.5, 0.6]), f32(qpos), f32(qvel), _vec3(hands), _vec3(box), _vec3(target), f32(d0), f32(force), reward,
+      cols, terms,
+    ],
+  )  # fmt: skip
+  return terms.numpy(), reward.numpy()
+
+
+def test_without_exploration_at_the_target_only_the_delivered_worlds_change():
+  """--box.no-explore-at-target: r_explore is 0 where the box is at the target (worlds 1 and 3; the
+  third walks, so its term was not 0), every other term and world as Table III's."""
+  on, reward_on = _rewards(PARAMS)
+  off, reward_off = _rewards({**PARAMS, "explore_at_target": 0.0})
+  assert on[3, 5] > 0.5 and off[3, 5] == 0.0 and off[1, 5] == 0.0
+  np.testing.assert_array_equal(off[[0, 2]], on[[0, 2]])
+  np.testing.assert_array_equal(np.delete(off, 5, axis=1), np.delete(on, 5, axis=1))
+  assert reward_off[3] == pytest.approx(reward_on[3] - WEIGHTS["explore"] * on[3, 5], abs=1e-6)
 
 
 def test_table_iii_rewards_match_numpy():
