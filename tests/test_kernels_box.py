@@ -44,7 +44,8 @@ def _vec3(x):
 
 
 def _rewards(params: dict) -> tuple[np.ndarray, np.ndarray]:
-  """(terms (4, 7), reward (4,)) of box_reward_kernel on _worlds() with `params`, world 2 a 3 m transport."""
+  """(terms (4, 7), reward (4,)) of box_reward_kernel on _worlds() with `params`: world 2 a 3 m
+  transport, q_B->T = (0.5, 0.6)."""
   yaw, qpos, qvel, hands, box, target, force = _worlds()
   d0 = np.linalg.norm(target - box, axis=1)
   d0[2] = 3.0
@@ -82,20 +83,7 @@ def test_table_iii_rewards_match_numpy():
   d0 = np.linalg.norm(target - box, axis=1)
   d0[2] = 3.0
   q_drop = np.array([0.5, 0.6])
-  terms = wp.zeros((4, 7), dtype=float, device="cpu")
-  reward = wp.zeros(4, dtype=float, device="cpu")
-  cols = make_struct(
-    box_k.BoxTerms, r_left=0, r_right=1, r_carry=2, r_drop=3, r_heading=4, r_explore=5, box_at_target=6
-  )
-  launch(
-    box_k.box_reward_kernel,
-    4,
-    [
-      make_struct(box_k.BoxParams, **PARAMS), make_struct(box_k.BoxRewardWeights, **WEIGHTS), i32([7, 8]), f32(q_drop),
-      f32(qpos), f32(qvel), _vec3(hands), _vec3(box), _vec3(target), f32(d0), f32(force), reward, cols, terms,
-    ],
-  )  # fmt: skip
-  got = terms.numpy()
+  got, reward = _rewards(PARAMS)
   p = PARAMS
   for w in range(4):
     bt = target[w] - box[w]
@@ -116,7 +104,7 @@ def test_table_iii_rewards_match_numpy():
     np.testing.assert_allclose(got[w], want, rtol=1e-4, atol=1e-5, err_msg=f"world {w}")
     total = (WEIGHTS["hands"] * sum(r_hand) + WEIGHTS["carry"] * r_carry + WEIGHTS["drop"] * r_drop
              + WEIGHTS["heading"] * r_heading + WEIGHTS["explore"] * r_explore)  # fmt: skip
-    assert reward.numpy()[w] == pytest.approx(total, rel=1e-4, abs=1e-5)
+    assert reward[w] == pytest.approx(total, rel=1e-4, abs=1e-5)
   # the indicators as the paper defines them: +1 carrying, 0 beyond near, -1 at the target
   assert got[0, 0] > 0 and got[0, 1] > 0  # carrying: both hands rewarded for being close
   assert got[1, 0] < 0 and got[1, 1] < 0 and got[1, 6] == 1  # at the target: pushed away
