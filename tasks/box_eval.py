@@ -127,10 +127,11 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
         task.move_targets(io, waypoints[near, leg[near]], np.flatnonzero(near))
     if recorder is not None:
       recorder.capture()
+    aimed = task.target_pos.numpy()[:r] if waypoints is not None else target[:r]  # after a waypoint's move
     paths[k] = wp.to_torch(env.d.qpos)[:r, :2].cpu().numpy()
-    targets[k] = task.target_pos.numpy()[:r, :2]
+    targets[k] = aimed[:, :2]
     trace["box_height"][k] = box[:r, 2]
-    trace["distance"][k] = np.linalg.norm(task.target_pos.numpy()[:r] - task.box_pos.numpy()[:r], axis=1)
+    trace["distance"][k] = np.linalg.norm(aimed - box[:r], axis=1)
     trace["seen_distance"][k] = torch.linalg.vector_norm(obs[:r, seen_cols], dim=1).cpu().numpy()
     trace["base_speed"][k] = torch.linalg.vector_norm(qvel[:r, :2], dim=1).cpu().numpy()
     over = ~alive[:r]  # a trial ends with its first episode: what follows is the next episode's
