@@ -263,7 +263,6 @@ class BoxScene:
   target_pillar: int
   hand_site: wp.vec2i  # left, right
   hand_touch: wp.vec2i  # sensordata addresses
-  box_half: float  # half the box's side, m
   pillar_height: float  # m
   hold: wp.vec3  # the box's centre in the base's heading frame at reset, m (its z: above the ground)
   target_radius: float  # the target pillar's distance from the base at reset, m
@@ -279,6 +278,7 @@ def box_reset_kernel(
   # Model:
   seed: int,
   scene: BoxScene,
+  box_half: wp.array(dtype=float),
   target_fixed_on: wp.array(dtype=int),
   target_polar: wp.array(dtype=wp.vec2),
   # In:
@@ -294,7 +294,7 @@ def box_reset_kernel(
   moves_left_out: wp.array(dtype=int),
 ):
   """For each reset world: the box between the hands of the robot (at `hold` in its heading frame),
-  resting on the start pillar under it; the target pillar on the half circle behind the robot
+  resting on the start pillar under it (box_half: each world's half side, m); the target pillar on the half circle behind the robot
   (bearing uniform in [pi/2, 3pi/2] from its heading, target_radius away; in a long_share of
   resets uniform in [target_radius, long_radius] away), or with target_fixed_on[0] (evaluation) at
   each world's target_polar (distance, bearing from the heading); the target, where the box's centre
@@ -307,7 +307,7 @@ def box_reset_kernel(
   bx = qpos_inout[w, 0]
   by = qpos_inout[w, 1]
   h = scene.hold
-  box = wp.vec3(bx + c * h[0] - s * h[1], by + s * h[0] + c * h[1], scene.pillar_height + scene.box_half)
+  box = wp.vec3(bx + c * h[0] - s * h[1], by + s * h[0] + c * h[1], scene.pillar_height + box_half[w])
   rng = wp.rand_init(seed + 7919 * step_counter[0], 3 * w + 3)
   bearing = yaw + wp.pi * (0.5 + wp.randf(rng))
   radius = scene.target_radius
@@ -326,7 +326,7 @@ def box_reset_kernel(
   ty = by + radius * wp.sin(bearing)
   mocap_pos_out[w, scene.start_pillar] = wp.vec3(box[0], box[1], 0.5 * scene.pillar_height)
   mocap_pos_out[w, scene.target_pillar] = wp.vec3(tx, ty, 0.5 * scene.pillar_height)
-  target = wp.vec3(tx, ty, scene.pillar_height + scene.box_half)
+  target = wp.vec3(tx, ty, scene.pillar_height + box_half[w])
   target_pos_out[w] = target
   start_distance_out[w] = wp.length(target - box)
   a = scene.box_qadr
@@ -346,6 +346,7 @@ def box_move_target_kernel(
   # Model:
   seed: int,
   scene: BoxScene,
+  box_half: wp.array(dtype=float),
   # In:
   step_counter: wp.array(dtype=int),
   box_pos_in: wp.array(dtype=wp.vec3),
@@ -372,7 +373,7 @@ def box_move_target_kernel(
   radius = scene.target_radius + (scene.long_radius - scene.target_radius) * wp.randf(rng)
   tx = box[0] + radius * wp.cos(bearing)
   ty = box[1] + radius * wp.sin(bearing)
-  target = wp.vec3(tx, ty, scene.pillar_height + scene.box_half)
+  target = wp.vec3(tx, ty, scene.pillar_height + box_half[w])
   target_pos_inout[w] = target
   mocap_pos_out[w, scene.target_pillar] = wp.vec3(tx, ty, 0.5 * scene.pillar_height)
   start_distance_out[w] = wp.length(target - box)

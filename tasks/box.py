@@ -31,6 +31,10 @@ from catwarp.robots import spec as robot_spec
 from catwarp.robots.description import RobotDescription
 from catwarp.tasks.legged import LeggedTask, LocomotionConfig
 
+# The model fields a per-world box side (--box.size-range) batches: the collider's size, bounding
+# sphere and box (the broad phase's), the body's inertia.
+SIZE_FIELDS = ("geom_size", "geom_rbound", "geom_aabb", "body_inertia")
+
 # The paper's scene for the H1 (pelvis about 1.04 m); BoxConfig's defaults are these x 0.75.
 PAPER_H1_SCENE = {
   "box_side_m": 0.25,
@@ -51,6 +55,10 @@ class BoxConfig:
 
   size: float = 0.19
   """Side of the cubic box, m (the paper's 0.25 m x 0.75)."""
+  size_range: tuple[float, float] = (0.0, 0.0)
+  """Beyond the paper: each world's box side, uniform in (lo, hi) m, drawn once at the start (its
+  mass stays --box.mass, its inertia follows the side): the paper's policy held boxes it was not
+  trained on, a policy trained on one side drops the smaller ones. (0, 0): --box.size in every world."""
   mass: float = 1.0
   """Mass of the box, kg."""
   friction: float = 1.0
@@ -138,11 +146,21 @@ class BoxConfig:
       "must leave room: keep_near + keep_far < trained_distance", (self.keep_near, self.keep_far),
     )  # fmt: skip
     require(self.size < self.pillar_side + 0.2, sec, "size", "must fit on a pillar (< pillar_side + 0.2 m)", self.size)
+    lo, hi = self.size_range
+    require(
+      not self.sizes_randomized or 0 < lo <= hi < self.pillar_side + 0.2, sec, "size_range",
+      "must be (0, 0) or (lo, hi) with 0 < lo <= hi < pillar_side + 0.2 m", self.size_range,
+    )  # fmt: skip
     lo, hi = self.grip_friction
     require(
       not self.grip_randomized or 0 < lo <= hi, sec, "grip_friction", "must be (0, 0) or (lo, hi) with 0 < lo <= hi",
       self.grip_friction,
     )  # fmt: skip
+
+  @property
+  def sizes_randomized(self) -> bool:
+    """Whether --box.size-range draws the box's side per world (not (0, 0))."""
+    return tuple(self.size_range) != (0.0, 0.0)
 
   @property
   def grip_randomized(self) -> bool:
@@ -187,8 +205,10 @@ class BoxTask(LeggedTask, Targeted):
     require(self.robot.collision == "primitives", "robot", "collision",
             "must be primitives for a box task (its hand sensors sit on the fitted rubber hands)", self.robot.collision)  # fmt: skip
     self.arms, self.box_cfg = arms, box
-    if box.grip_randomized:  # one geom_friction row per world (catwarp/env.py)
-      self.batched_fields = ("geom_friction",)
+    # model fields with one row per world (catwarp/env.py)
+    self.batched_fields = (("geom_friction",) if box.grip_randomized else ()) + (
+      SIZE_FIELDS if box.sizes_randomized else ()
+    )
     self.obs_layout = self.proprio_layout + box_k.observation_layout()
     self.critic_layout = (
       self.obs_layout
@@ -261,7 +281,6 @@ class BoxTask(LeggedTask, Targeted):
       target_pillar=int(mjm.body_mocapid[mjm.body("target_pillar").id]),
       hand_site=wp.vec2i(mjm.site("left_hand").id, mjm.site("right_hand").id),
       hand_touch=wp.vec2i(mjm.sensor_adr[mjm.sensor("left_hand_touch").id], mjm.sensor_adr[mjm.sensor("right_hand_touch").id]),
-      box_half=c.size / 2,
       pillar_height=c.pillar_height,
       hold=wp.vec3(float(hold[0]), float(hold[1]), float(hold[2])),
       target_radius=c.target_radius,
@@ -300,6 +319,8 @@ class BoxTask(LeggedTask, Targeted):
     self.no_scan = wp.zeros(0, dtype=wp.vec2)  # the privileged kernel's base velocity, no height scan
     self.zero_noise = wp.zeros(self.num_obs, dtype=float)  # obs = the critic's actor part, noise-free
     self.grip_friction = self._draw_grip_friction(io) if c.grip_randomized else None
+    self.box_size = self._draw_box_size(io) if c.sizes_randomized else np.full(n, c.size, np.float32)
+    self.box_half = wp.array(0.5 * self.box_size, dtype=float)
 
   def _draw_grip_friction(self, io: TaskBuffers) -> np.ndarray:
     """--box.grip-friction: each world's grip friction (nworld,), written as the box collider's
@@ -311,6 +332,27 @@ class BoxTask(LeggedTask, Targeted):
     with io.scoped():
       io.m.geom_friction.assign(friction)
     return grip
+
+  def _draw_box_size(self, io: TaskBuffers) -> np.ndarray:
+    """--box.size-range: each world's box side (nworld,) m, written into the batched geom_size,
+    geom_rbound and geom_aabb of the box's collider and the batched body_inertia of its body (a
+    solid cube of --box.mass: m s^2 / 6 about each axis)."""
+    mjm, (lo, hi) = io.mjm, self.box_cfg.size_range
+    side = np.random.default_rng(io.seed + 27183).uniform(lo, hi, io.nworld).astype(np.float32)
+    half, g, b = 0.5 * side, mjm.geom("box_geom").id, mjm.body("box").id
+    fields = {
+      f: np.tile(getattr(mjm, f).astype(np.float32), (io.nworld,) + (1,) * getattr(mjm, f).ndim) for f in SIZE_FIELDS
+    }
+    fields["geom_size"][:, g] = half[:, None]
+    fields["geom_rbound"][:, g] = np.sqrt(3.0) * half
+    fields["geom_aabb"] = fields["geom_aabb"].reshape(io.nworld, mjm.ngeom, 2, 3)
+    fields["geom_aabb"][:, g, 0] = 0.0  # (centre, half extents) in the geom's frame
+    fields["geom_aabb"][:, g, 1] = half[:, None]
+    fields["body_inertia"][:, b] = (mjm.body_mass[b] * side**2 / 6.0)[:, None]
+    with io.scoped():
+      for f, value in fields.items():
+        getattr(io.m, f).assign(value)
+    return side
 
   def _box_state(self, io: TaskBuffers, only_reset: bool) -> None:
     d = io.d
@@ -327,7 +369,7 @@ class BoxTask(LeggedTask, Targeted):
     wp.launch(  # a moving target (--box.move-share) moves on before this step is judged
       box_k.box_move_target_kernel,
       io.nworld,
-      inputs=[io.seed, self.scene, io.step_counter, self.box_pos, self.moves_left, self.target_pos,
+      inputs=[io.seed, self.scene, self.box_half, io.step_counter, self.box_pos, self.moves_left, self.target_pos,
               self.start_distance, d.mocap_pos],
     )  # fmt: skip
     wp.launch(
@@ -399,6 +441,7 @@ class BoxTask(LeggedTask, Targeted):
       inputs=[
         io.seed,
         self.scene,
+        self.box_half,
         self.target_fixed_on,
         self.target_polar,
         io.step_counter,

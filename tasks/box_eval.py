@@ -170,11 +170,10 @@ def evaluate_box(checkpoint: str, case: BoxCase, trials: int, duration_s: float,
   with `recording`, its first `recording_worlds` worlds are saved there for `catwarp view --replay`."""
   from catwarp.evaluate import env_and_policy_from_checkpoint
 
-  def edit(cfg):  # the case's box; the grip as the case says (a training's random grip is not evaluated)
+  def edit(cfg):  # the case's box and grip in every world (a training's random ones are not evaluated)
     grip = (0.0, 0.0) if case.grip_friction is None else (case.grip_friction, case.grip_friction)
-    return dataclasses.replace(
-      cfg, box=dataclasses.replace(cfg.box, size=case.box_size or cfg.box.size, grip_friction=grip)
-    )
+    box = dataclasses.replace(cfg.box, size=case.box_size or cfg.box.size, size_range=(0.0, 0.0), grip_friction=grip)
+    return dataclasses.replace(cfg, box=box)
 
   env, policy = env_and_policy_from_checkpoint(
     checkpoint, trials, device, seed, episode_length_s=duration_s + 1.0, edit=edit

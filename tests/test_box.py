@@ -321,3 +321,42 @@ def test_box_options_of_eval_refuse_a_velocity_policy(capsys):
     assert (
       "--target-distance, --waypoints and --grip-friction are for a box transport checkpoint" in capsys.readouterr().err
     )
+
+
+def test_box_size_is_drawn_per_world_and_the_collision_sees_it(capsys):
+  """--box.size-range: each world's box collider gets its own side (geom_size, its bounding sphere
+  and box batched per world), the body the inertia of a solid cube of --box.mass, and a reset rests
+  it on its pillar by that side. Stepped with the holding pose for 0.2 s, each box stays where it
+  was put and touches its pillar without sinking into it: the contacts use that world's side (the
+  built 0.19 m would sink it 2-3.5 cm into the pillar). A bad range is one line naming it."""
+  from catwarp.tasks.box import BoxConfig
+
+  task = make_task("g1-box", box=BoxConfig(size_range=(0.12, 0.15)))
+  env = Env(task, EnvConfig(nworld=4, device="cpu", seed=3, stagger_episodes=False))
+  mjm, c, m = env.io.mjm, task.box_cfg, env.m
+  g, b = mjm.geom("box_geom").id, mjm.body("box").id
+  side = task.box_size
+  half = np.tile(side[:, None] / 2, (1, 3))
+  assert np.all((side >= 0.12) & (side <= 0.15)) and np.ptp(side) > 0.005
+  np.testing.assert_allclose(m.geom_size.numpy()[:, g], half, rtol=1e-6)
+  np.testing.assert_allclose(m.geom_rbound.numpy()[:, g], np.sqrt(3) * side / 2, rtol=1e-6)
+  np.testing.assert_allclose(m.geom_aabb.numpy()[:, g], np.stack([np.zeros_like(half), half], 1), rtol=1e-6)
+  np.testing.assert_allclose(m.body_inertia.numpy()[:, b], c.mass * half**2 * 4 / 6, rtol=1e-5)
+  other = np.arange(mjm.ngeom) != g
+  np.testing.assert_allclose(m.geom_size.numpy()[:, other], np.broadcast_to(mjm.geom_size[other], (4, other.sum(), 3)))
+  env.reset()
+  rest = c.pillar_height + side / 2
+  np.testing.assert_allclose(task.box_pos.numpy()[:, 2], rest, atol=1e-5)
+  np.testing.assert_allclose(task.target_pos.numpy()[:, 2], rest, atol=1e-5)
+  for _ in range(10):
+    env.step(torch.zeros(env.nworld, task.num_actions))
+  np.testing.assert_allclose(task.box_pos.numpy()[:, 2], rest, atol=4e-3)
+  n = int(env.d.nacon.numpy()[0])
+  pair, dist, world = env.d.contact.geom.numpy()[:n], env.d.contact.dist.numpy()[:n], env.d.contact.worldid.numpy()[:n]
+  on_pillar = np.all(np.sort(pair, axis=1) == sorted((g, mjm.geom("start_pillar_geom").id)), axis=1)
+  assert set(world[on_pillar]) == set(range(env.nworld))
+  assert dist[on_pillar].min() > -8e-3  # the built side: -2 to -3.5 cm
+  for bad in ("0.2 0.1", "0 0.1", "0.1 0.5"):
+    assert main(["train", "g1-box", "--box.size-range", *bad.split(), "--env.device", "cpu"]) == 2
+    msg = "--box.size-range must be (0, 0) or (lo, hi) with 0 < lo <= hi < pillar_side + 0.2 m"
+    assert msg in capsys.readouterr().err

@@ -199,26 +199,30 @@ def test_box_observations_in_the_waist_frame():
 def _scene(**over):
   """A BoxScene for hand-made worlds of a free base and a free box: qpos (n, 14), qvel (n, 12)."""
   args = dict(box_qadr=7, box_dadr=6, box_body=0, start_pillar=0, target_pillar=1, hand_site=wp.vec2i(0, 1),
-              hand_touch=wp.vec2i(0, 1), box_half=0.1, pillar_height=0.675, hold=wp.vec3(0.26, 0.0, 0.0),
+              hand_touch=wp.vec2i(0, 1), pillar_height=0.675, hold=wp.vec3(0.26, 0.0, 0.0),
               target_radius=0.83, long_share=0.0, long_radius=3.0, move_share=0.0, moves=2, switch_radius=0.4)  # fmt: skip
   args.update(over)
   return make_struct(box_k.BoxScene, **args)
 
 
-def _reset(scene, n, fixed=None):
-  """Every world reset at the origin facing +x; returns (target xy (n, 2), d0 (n,), moves (n,))."""
+def _reset(scene, n, fixed=None, half=None):
+  """Every world reset at the origin facing +x, its box's half side half[w] (default 0.1 m); returns
+  (target xy (n, 2), d0 (n,), moves (n,)), or with `half` (target (n, 3), box qpos (n, 3))."""
+  halves = np.full(n, 0.1, np.float32) if half is None else np.asarray(half, np.float32)
   qpos = np.zeros((n, 14), np.float32)
   qpos[:, 3] = 1.0
   polar = np.zeros((n, 2), np.float32) if fixed is None else np.tile(np.asarray(fixed, np.float32), (n, 1))
-  mocap = wp.zeros((n, 2), dtype=wp.vec3, device="cpu")
+  mocap, q = wp.zeros((n, 2), dtype=wp.vec3, device="cpu"), f32(qpos)
   target, start, moves = (wp.zeros(n, dtype=wp.vec3, device="cpu"), wp.zeros(n, dtype=float, device="cpu"),
                           wp.zeros(n, dtype=int, device="cpu"))  # fmt: skip
   launch(
     box_k.box_reset_kernel,
     n,
-    [3, scene, i32([int(fixed is not None)]), wp.array(polar, dtype=wp.vec2, device="cpu"), i32([5]), i32(np.ones(n)),
-     f32(qpos), wp.zeros((n, 12), dtype=float, device="cpu"), mocap, target, start, moves],
+    [3, scene, f32(halves), i32([int(fixed is not None)]), wp.array(polar, dtype=wp.vec2, device="cpu"), i32([5]),
+     i32(np.ones(n)), q, wp.zeros((n, 12), dtype=float, device="cpu"), mocap, target, start, moves],
   )  # fmt: skip
+  if half is not None:
+    return target.numpy(), q.numpy()[:, 7:10]
   return target.numpy()[:, :2], start.numpy(), moves.numpy()
 
 
@@ -240,6 +244,16 @@ def test_a_reset_draws_long_and_moving_targets_in_their_shares():
   assert np.all(moves == 0)  # the evaluation moves its own waypoints
 
 
+def test_a_reset_rests_each_worlds_box_on_its_pillars_by_its_own_size():
+  """--box.size-range: the box's centre on the start pillar and the target's are half that
+  world's side above the pillar's top."""
+  half = np.array([0.05, 0.08, 0.1, 0.12], np.float32)
+  target, box = _reset(_scene(), 4, half=half)
+  np.testing.assert_allclose(target[:, 2], 0.675 + half, atol=1e-6)
+  np.testing.assert_allclose(box[:, 2], 0.675 + half, atol=1e-6)
+  np.testing.assert_allclose(box[:, :2], np.tile([0.26, 0.0], (4, 1)), atol=1e-6)
+
+
 def test_a_moving_target_moves_on_once_the_box_is_near():
   """Four worlds: no move left (box near), one left (box near), two left (box far), one left (box
   0.39 m away in xy, 0.5 m above). Only the near ones move, each to [0.83, 3.0] m from the box
@@ -250,8 +264,9 @@ def test_a_moving_target_moves_on_once_the_box_is_near():
   moves = i32([0, 1, 2, 1])
   tgt, start = _vec3(target), f32(np.full(4, 9.0))
   mocap = wp.zeros((4, 2), dtype=wp.vec3, device="cpu")
+  half = f32([0.1, 0.06, 0.1, 0.12])  # each world's box's half side, m
   for step in range(3):  # it moves once: the new target is out of reach
-    launch(box_k.box_move_target_kernel, 4, [11, scene, i32([step]), _vec3(box), moves, tgt, start, mocap])
+    launch(box_k.box_move_target_kernel, 4, [11, scene, half, i32([step]), _vec3(box), moves, tgt, start, mocap])
   got, d0, left, pillar = tgt.numpy(), start.numpy(), moves.numpy(), mocap.numpy()[:, 1]
   np.testing.assert_array_equal(left, [0, 0, 2, 0])
   for w in (0, 2):  # unmoved
@@ -264,6 +279,6 @@ def test_a_moving_target_moves_on_once_the_box_is_near():
     assert 0.83 - 1e-4 <= np.linalg.norm(away) <= 3.0 + 1e-4
     cos = away @ came / (np.linalg.norm(away) * np.linalg.norm(came))
     assert cos >= -1e-5  # within +-pi/2 of the way to the old target
-    assert got[w, 2] == pytest.approx(0.675 + 0.1)  # where a box rests on the pillar
+    assert got[w, 2] == pytest.approx(0.675 + half.numpy()[w])  # where this world's box rests on the pillar
     np.testing.assert_allclose(pillar[w], [got[w, 0], got[w, 1], 0.675 / 2], atol=1e-6)
     assert d0[w] == pytest.approx(np.linalg.norm(got[w] - box[w]), rel=1e-5)
