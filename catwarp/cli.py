@@ -104,7 +104,8 @@ class Eval:
   task_options: str = ""
   """A variant of the task: options of its sections as `catwarp train TASK` takes them, applied on
   top of the checkpoint's (or --task's) settings, in one quoted string after = (e.g.
-  --task-options="--terrain.resolution 0.05"); not for box transport."""
+  --task-options="--terrain.resolution 0.05"). On a box transport checkpoint they apply to its
+  case, after --grip-friction (e.g. --task-options="--box.mass 2")."""
 
 
 @dataclasses.dataclass
@@ -420,15 +421,13 @@ def run_eval(args: Eval) -> None:
   if _is_box_transport(args.checkpoint):
     from catwarp.tasks.box_eval import BoxCase, evaluate_box
 
-    if args.task is not None or args.task_options.strip():
-      raise ValueError(
-        "--task and --task-options evaluate a velocity policy on another task or a variant, not a box transport checkpoint"
-      )
+    if args.task is not None:
+      raise ValueError("--task evaluates a velocity policy on another task, not a box transport checkpoint")
     pairs = tuple(zip(args.waypoints[::2], args.waypoints[1::2])) if args.waypoints else ()
     name = "waypoints" if pairs else ("long distance" if args.target_distance else "nominal")
     case = BoxCase(name, target_distance=args.target_distance, waypoints=pairs, grip_friction=args.grip_friction)
     result = evaluate_box(args.checkpoint, case, args.trials, args.duration_s, args.device, recording=args.record,
-                          recording_worlds=args.record_worlds)  # fmt: skip
+                          recording_worlds=args.record_worlds, task_options=args.task_options)  # fmt: skip
     print(json.dumps({k: v for k, v in result.items() if k not in ("paths", "targets", "trace")}, indent=2))
   elif args.target_distance is not None or args.waypoints or args.grip_friction is not None:
     raise ValueError("--target-distance, --waypoints and --grip-friction are for a box transport checkpoint (g1-box)")

@@ -165,8 +165,9 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
 
 def evaluate_box(checkpoint: str, case: BoxCase, trials: int, duration_s: float, device: str | None = None,
                  seed: int = 1, record: int = 8, recording: str | None = None, recording_worlds: int = 4,
-                 per_world: bool = False) -> dict:  # fmt: skip
-  """Rebuild the checkpoint's box task with `trials` worlds (the case's box size) and run the case;
+                 per_world: bool = False, task_options: str = "") -> dict:  # fmt: skip
+  """Rebuild the checkpoint's box task with `trials` worlds (the case's box size; then
+  `task_options`, `catwarp train g1-box` options such as "--box.mass 2") and run the case;
   with `recording`, its first `recording_worlds` worlds are saved there for `catwarp view --replay`."""
   from catwarp.evaluate import env_and_policy_from_checkpoint
 
@@ -176,7 +177,7 @@ def evaluate_box(checkpoint: str, case: BoxCase, trials: int, duration_s: float,
     return dataclasses.replace(cfg, box=box)
 
   env, policy = env_and_policy_from_checkpoint(
-    checkpoint, trials, device, seed, episode_length_s=duration_s + 1.0, edit=edit
+    checkpoint, trials, device, seed, episode_length_s=duration_s + 1.0, edit=edit, task_options=task_options
   )
   if not isinstance(env.task, Targeted):
     raise ValueError(f"task {env.task.name} is no box transport: --target-distance and --waypoints are for g1-box")

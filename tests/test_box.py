@@ -193,6 +193,28 @@ def test_eval_takes_a_target_distance_and_waypoints(trained, tmp_path, capsys):
   assert "--grip-friction must be a finite friction > 0, got 0.0" in capsys.readouterr().err
 
 
+def test_eval_of_a_box_policy_takes_task_options(trained, tmp_path, capsys):
+  """--task-options on a box checkpoint: g1-box options on top of the case. Fig. 5's parameters
+  set so that a 3 m transport is seen 0.6 m away until it is (a cap, not a compression); an
+  unknown option or --task is one line naming it."""
+  import json
+
+  out = tmp_path / "cap.json"
+  cap = "--box.keep-near 0.6 --box.keep-far 0.005 --box.trained-distance 0.606"
+  args = ["eval", "--checkpoint", str(trained), "--trials", "2", "--duration-s", "0.2", "--device", "cpu",
+          "--target-distance", "3", f"--task-options={cap}", "--output", str(out)]  # fmt: skip
+  assert main(args) == 0
+  trace = json.loads(out.read_text())["trace"]
+  assert np.all(np.asarray(trace["distance"], dtype=float)[:, 0] > 2.9)
+  np.testing.assert_allclose(np.asarray(trace["seen_distance"], dtype=float), 0.6, atol=0.01)
+  capsys.readouterr()
+  bad = ["eval", "--checkpoint", str(trained), "--device", "cpu"]
+  assert main([*bad, "--task-options=--box.bogus 1"]) == 2
+  assert "--task-options '--box.bogus 1': " in capsys.readouterr().err
+  assert main([*bad, "--task", "g1-flat"]) == 2
+  assert "--task evaluates a velocity policy on another task, not a box transport checkpoint" in capsys.readouterr().err
+
+
 def test_a_box_policy_exports_and_plays_a_trial_in_mujoco_c(trained, tmp_path, capsys):
   """catwarp export of a g1-box run, then catwarp play: a box trial in MuJoCo C, judged (success,
   fall, drop), with its own options checked."""
