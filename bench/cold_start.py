@@ -85,7 +85,8 @@ def one_run(args, train_args: list[str], workers: int, caches: pathlib.Path, run
     raise SystemExit(f"cold_start: training failed ({proc.returncode}): {proc.stderr.strip().splitlines()[-1:]}")
   payload = torch.load(run / "model.pt", map_location="cpu", weights_only=False)
   return {"process_wall_s": wall, "startup_stages_s": payload.get("startup", {}),
-          "runner_stages_s": payload.get("runner_stages", {}), "warmup_s": payload["warmup_s"],
+          "runner_stages_s": payload.get("runner_stages", {}), "ppo_stages_s": payload.get("ppo_stages", {}),
+          "warmup_s": payload["warmup_s"],
           "training_s": payload["elapsed_s"], "bookkeeping_s": payload.get("bookkeeping_s", 0.0),
           "iterations": payload["iteration"],
           "modules_compiled": modules_compiled(proc.stdout + proc.stderr)}  # fmt: skip

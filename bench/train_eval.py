@@ -213,6 +213,8 @@ def summarize_run(run_dir: pathlib.Path, process_wall_s: float, resumed: dict | 
     "startup_stages_s": payload.get("startup", {}),
     # runner_s split: the networks, the update's set-up, a resumed checkpoint, the rollout storage
     "runner_stages_s": payload.get("runner_stages", {}),
+    # ppo_s split: the first tensor on the device, the optimiser, the torch.compile wrappers
+    "ppo_stages_s": payload.get("ppo_stages", {}),
     "env_steps_total": len(history) * payload["config"]["ppo"]["horizon"] * nworld,
     "env_steps_per_s_mean": sum(sps) / len(sps),
     "update_share": sum(h["update_s"] for h in history) / sum(h["update_s"] + h["collect_s"] for h in history),

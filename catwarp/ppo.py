@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import torch
 import torch.nn.functional as F
@@ -82,12 +83,15 @@ class PPO:
     self.cuda = self.device.type == "cuda"
     self.compiled = accel.compiles(self.device)
     self.use_graph = accel.cuda_graph_update and self.cuda and not dist.enabled  # collectives stay out of graphs
+    t0 = time.perf_counter()
     lr = torch.tensor(float(cfg.lr), device=self.device)
+    t_lr = time.perf_counter()
     # On CUDA the step count and lr live on the device (capturable); fused_adam makes it one kernel,
     # and compiling its foreach form fuses it further (Inductor's kernels spread over the whole GPU).
     self.optimizer = torch.optim.Adam(policy.parameters(), lr=lr, capturable=self.cuda, **self._adam_impl())
     self._lr: torch.Tensor = self.optimizer.param_groups[0]["lr"]
     self._adam_step = self.optimizer.step
+    t_adam = time.perf_counter()
     if self.compiled and self.cuda:
       self._adam_step = torch.compile(self.optimizer.step)
     self._graph: torch.cuda.CUDAGraph | None = None
@@ -97,6 +101,9 @@ class PPO:
     if self.compiled:  # the loss (forward and backward) and the horizon-long GAE loop, each a few fused kernels
       self._loss = torch.compile(self._minibatch_loss, fullgraph=True, dynamic=False)
       self._gae = torch.compile(cat_gae, fullgraph=True, dynamic=False)
+    # where the construction's time went (the runner's ppo_s, a start-up stage): the first tensor on
+    # the device, the optimiser, the torch.compile wrappers (which import torch's compiler stack)
+    self.init_stages_s = {"device_s": t_lr - t0, "adam_s": t_adam - t_lr, "compile_s": time.perf_counter() - t_adam}
     self.updates = 0
     # --ppo.critic-warmup-iterations: the actor's gradients times a device scalar (a captured graph
     # reads it), 0 while frozen; Adam's moments of the actor then stay 0, and so do its steps

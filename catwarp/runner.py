@@ -160,6 +160,7 @@ class Runner:
       "bookkeeping_s": self.bookkeeping_s,
       "startup": self.startup,
       "runner_stages": self.init_stages_s,  # this process's, as startup
+      "ppo_stages": self.ppo.init_stages_s,  # ppo_s split
       "policy": self.policy.state_dict(),
       "optimizer": self.ppo.optimizer.state_dict(),
       "lr": self.ppo.lr,

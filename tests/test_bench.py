@@ -232,6 +232,8 @@ def test_train_eval_script_writes_summary_and_curve(tmp_path):
   runner = summary["runner_stages_s"]  # runner_s split, within it
   assert set(runner) == {"policy_s", "ppo_s", "resume_s", "collector_s"} and min(runner.values()) >= 0
   assert sum(runner.values()) <= stages["runner_s"] and runner["policy_s"] > 0
+  ppo = summary["ppo_stages_s"]  # ppo_s split: the first device tensor, Adam, the compile wrappers
+  assert set(ppo) == {"device_s", "adam_s", "compile_s"} and 0 < sum(ppo.values()) <= runner["ppo_s"]
   assert summary["bookkeeping_s"] > 0  # logging and checkpoints between iterations: apart from both
   parts = summary["training_wall_s"] + summary["bookkeeping_s"] + summary["startup_s"]
   assert parts == pytest.approx(summary["process_wall_s"])
