@@ -493,6 +493,17 @@ def facing_forward(task_cfg):
   return dataclasses.replace(task_cfg, **parts)
 
 
+def one_box_size(task_cfg):
+  """The task config with every world's box at --box.size: the viewer draws the model's one box
+  geometry, so a policy trained with --box.size-range is simulated on the box the viewer draws."""
+  box = getattr(task_cfg, "box", None)
+  if box is None or not getattr(box, "sizes_randomized", False):
+    return task_cfg
+  print(f"viewer: every world's box is --box.size {box.size:g} m (trained on {box.size_range[0]:g}-"
+        f"{box.size_range[1]:g} m; the viewer draws one box)", flush=True)  # fmt: skip
+  return dataclasses.replace(task_cfg, box=dataclasses.replace(box, size_range=(0.0, 0.0)))
+
+
 def run_view(args: View) -> None:
   from catwarp.viewer import LiveViewer, ReplayViewer, open_server, url
 
@@ -518,7 +529,10 @@ def run_view(args: View) -> None:
                                      "the first time; later starts read Warp's cache).")  # fmt: skip
       print("viewer: building the worlds and compiling kernels (about a minute the first time)", flush=True)
       t0 = time.perf_counter()
-      edit = None if args.random_heading else facing_forward
+
+      def edit(task_cfg):
+        return one_box_size(task_cfg if args.random_heading else facing_forward(task_cfg))
+
       # the trained command ranges (the sliders' ranges); --command is set through the sliders
       env, policy = env_and_policy_from_checkpoint(args.checkpoint, args.nworld, args.device, edit=edit)
       viewer = LiveViewer(server, env, policy, spacing=args.spacing, command=args.command)

@@ -294,12 +294,13 @@ def box_reset_kernel(
   moves_left_out: wp.array(dtype=int),
 ):
   """For each reset world: the box between the hands of the robot (at `hold` in its heading frame),
-  resting on the start pillar under it (box_half: each world's half side, m); the target pillar on the half circle behind the robot
-  (bearing uniform in [pi/2, 3pi/2] from its heading, target_radius away; in a long_share of
-  resets uniform in [target_radius, long_radius] away), or with target_fixed_on[0] (evaluation) at
-  each world's target_polar (distance, bearing from the heading); the target, where the box's centre
-  rests on it; the transport's start distance (Fig. 5's d0); how often the target will move on
-  (`moves` in a move_share of resets, 0 otherwise and in evaluation)."""
+  resting on the start pillar under it (box_half: each world's half side, m); the target pillar on
+  the half circle behind the robot (bearing uniform in [pi/2, 3pi/2] from its heading,
+  target_radius away; in a long_share of resets uniform in [target_radius, long_radius] away), or
+  with target_fixed_on[0] (evaluation) at each world's target_polar (distance, bearing from the
+  heading); the target, where the box's centre rests on it; the transport's start distance (Fig. 5's
+  d0); how often the target will move on (`moves` in a move_share of resets, 0 otherwise and in
+  evaluation)."""
   w = wp.tid()
   if mask_in[w] == 0:
     return

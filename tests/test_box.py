@@ -382,3 +382,21 @@ def test_box_size_is_drawn_per_world_and_the_collision_sees_it(capsys):
     assert main(["train", "g1-box", "--box.size-range", *bad.split(), "--env.device", "cpu"]) == 2
     msg = "--box.size-range must be (0, 0) or (lo, hi) with 0 < lo <= hi < pillar_side + 0.2 m"
     assert msg in capsys.readouterr().err
+
+
+def test_the_viewer_shows_every_world_the_built_box(capsys):
+  """The live viewer draws the model's one box: a policy trained with --box.size-range is viewed
+  with --box.size in every world (said in one line); other configs pass unchanged."""
+  import dataclasses
+
+  from catwarp.cli import one_box_size
+  from catwarp.tasks import task_entry
+
+  cfg = task_entry("g1-box").config()
+  assert one_box_size(cfg) is cfg
+  ranged = dataclasses.replace(cfg, box=dataclasses.replace(cfg.box, size_range=(0.11, 0.24)))
+  shown = one_box_size(ranged)
+  assert shown.box.size_range == (0.0, 0.0) and shown.box.size == cfg.box.size and not shown.box.sizes_randomized
+  assert "every world's box is --box.size 0.19 m (trained on 0.11-0.24 m" in capsys.readouterr().out
+  flat = task_entry("g1-flat").config()
+  assert one_box_size(flat) is flat
