@@ -155,6 +155,9 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
     "name": case.name, "trials": n, "duration_s": duration_s, "box_size": cfg.size,
     "grip_friction": cfg.friction if task.grip_friction is None else float(np.mean(task.grip_friction)),
     "target_distance": case.target_distance, "waypoints": [list(p) for p in case.waypoints],
+    "switch_radius": switch if case.waypoints else None,
+    # Fig. 5's mapping of the distance the policy sees (--box.trained-distance, --box.keep-near, --box.keep-far)
+    "seen_mapping": {"trained_distance": cfg.trained_distance, "keep_near": cfg.keep_near, "keep_far": cfg.keep_far},
     "success_rate": float(succeeded.mean()), "falls": float(fell.mean()), "box_drops": float(dropped.mean()),
     "mean_success_s": float(np.nanmean(success_s)) if succeeded.any() else None,
     "trace_dt_s": every * env.policy_dt, "paths": kept(paths), "targets": kept(targets),

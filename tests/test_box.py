@@ -161,6 +161,7 @@ def test_eval_takes_a_target_distance_and_waypoints(trained, tmp_path, capsys):
   result = json.loads(out.read_text())
   assert result["grip_friction"] == pytest.approx(0.6) and "trace" in result
   assert result["name"] == "waypoints" and result["trials"] == 3 and result["waypoints"] == [[0.3, 0.0], [-1.0, 0.5]]
+  assert result["switch_radius"] == pytest.approx(0.4)  # the task's --box.switch-radius
   assert 0 <= result["success_rate"] <= 1 and 0 <= result["falls"] <= 1 and 0 <= result["box_drops"] <= 1
   paths = np.asarray(result["paths"])
   assert result["trace_dt_s"] == pytest.approx(0.1)
@@ -204,7 +205,10 @@ def test_eval_of_a_box_policy_takes_task_options(trained, tmp_path, capsys):
   args = ["eval", "--checkpoint", str(trained), "--trials", "2", "--duration-s", "0.2", "--device", "cpu",
           "--target-distance", "3", f"--task-options={cap}", "--output", str(out)]  # fmt: skip
   assert main(args) == 0
-  trace = json.loads(out.read_text())["trace"]
+  result = json.loads(out.read_text())
+  assert result["seen_mapping"] == {"trained_distance": 0.606, "keep_near": 0.6, "keep_far": 0.005}
+  assert result["switch_radius"] is None  # no waypoints
+  trace = result["trace"]
   assert np.all(np.asarray(trace["distance"], dtype=float)[:, 0] > 2.9)
   np.testing.assert_allclose(np.asarray(trace["seen_distance"], dtype=float), 0.6, atol=0.01)
   capsys.readouterr()
