@@ -273,6 +273,26 @@ class BoxScene:
   switch_radius: float  # a moving target moves on once the box is this close to it (xy), m
 
 
+@wp.func
+def place_target(
+  scene: BoxScene,
+  w: int,
+  half: float,
+  box: wp.vec3,
+  tx: float,
+  ty: float,
+  mocap_pos_out: wp.array2d(dtype=wp.vec3),
+  target_pos_out: wp.array(dtype=wp.vec3),
+  start_distance_out: wp.array(dtype=float),
+):
+  """World w's target pillar at (tx, ty); the target where a box of half side `half` rests on it;
+  the transport's start distance from the box (Fig. 5's d0)."""
+  mocap_pos_out[w, scene.target_pillar] = wp.vec3(tx, ty, 0.5 * scene.pillar_height)
+  target = wp.vec3(tx, ty, scene.pillar_height + half)
+  target_pos_out[w] = target
+  start_distance_out[w] = wp.length(target - box)
+
+
 @wp.kernel
 def box_reset_kernel(
   # Model:
@@ -323,13 +343,9 @@ def box_reset_kernel(
     bearing = yaw + target_polar[w][1]
     moves = 0
   moves_left_out[w] = moves
-  tx = bx + radius * wp.cos(bearing)
-  ty = by + radius * wp.sin(bearing)
   mocap_pos_out[w, scene.start_pillar] = wp.vec3(box[0], box[1], 0.5 * scene.pillar_height)
-  mocap_pos_out[w, scene.target_pillar] = wp.vec3(tx, ty, 0.5 * scene.pillar_height)
-  target = wp.vec3(tx, ty, scene.pillar_height + box_half[w])
-  target_pos_out[w] = target
-  start_distance_out[w] = wp.length(target - box)
+  place_target(scene, w, box_half[w], box, bx + radius * wp.cos(bearing), by + radius * wp.sin(bearing),
+               mocap_pos_out, target_pos_out, start_distance_out)  # fmt: skip
   a = scene.box_qadr
   qpos_inout[w, a + 0] = box[0]
   qpos_inout[w, a + 1] = box[1]
@@ -372,12 +388,8 @@ def box_move_target_kernel(
   rng = wp.rand_init(seed + 104729 + 7919 * step_counter[0], 5 * w + 1)
   bearing = wp.atan2(to_target[1], to_target[0]) + wp.pi * (wp.randf(rng) - 0.5)
   radius = scene.target_radius + (scene.long_radius - scene.target_radius) * wp.randf(rng)
-  tx = box[0] + radius * wp.cos(bearing)
-  ty = box[1] + radius * wp.sin(bearing)
-  target = wp.vec3(tx, ty, scene.pillar_height + box_half[w])
-  target_pos_inout[w] = target
-  mocap_pos_out[w, scene.target_pillar] = wp.vec3(tx, ty, 0.5 * scene.pillar_height)
-  start_distance_out[w] = wp.length(target - box)
+  place_target(scene, w, box_half[w], box, box[0] + radius * wp.cos(bearing), box[1] + radius * wp.sin(bearing),
+               mocap_pos_out, target_pos_inout, start_distance_out)  # fmt: skip
   moves_left_inout[w] = moves_left_inout[w] - 1
 
 

@@ -327,10 +327,9 @@ class BoxTask(LeggedTask, Targeted):
     sliding friction in the batched geom_friction (nworld, ngeom, 3)."""
     mjm, (lo, hi) = io.mjm, self.box_cfg.grip_friction
     grip = np.random.default_rng(io.seed + 31337).uniform(lo, hi, io.nworld).astype(np.float32)
-    friction = np.tile(mjm.geom_friction.astype(np.float32), (io.nworld, 1, 1))
-    friction[:, mjm.geom("box_geom").id, 0] = grip
-    with io.scoped():
-      io.m.geom_friction.assign(friction)
+    fields = _per_world(mjm, io.nworld, ("geom_friction",))
+    fields["geom_friction"][:, mjm.geom("box_geom").id, 0] = grip
+    _assign(io, fields)
     return grip
 
   def _draw_box_size(self, io: TaskBuffers) -> np.ndarray:
@@ -340,18 +339,14 @@ class BoxTask(LeggedTask, Targeted):
     mjm, (lo, hi) = io.mjm, self.box_cfg.size_range
     side = np.random.default_rng(io.seed + 27183).uniform(lo, hi, io.nworld).astype(np.float32)
     half, g, b = 0.5 * side, mjm.geom("box_geom").id, mjm.body("box").id
-    fields = {
-      f: np.tile(getattr(mjm, f).astype(np.float32), (io.nworld,) + (1,) * getattr(mjm, f).ndim) for f in SIZE_FIELDS
-    }
+    fields = _per_world(mjm, io.nworld, SIZE_FIELDS)
     fields["geom_size"][:, g] = half[:, None]
     fields["geom_rbound"][:, g] = np.sqrt(3.0) * half
     fields["geom_aabb"] = fields["geom_aabb"].reshape(io.nworld, mjm.ngeom, 2, 3)
     fields["geom_aabb"][:, g, 0] = 0.0  # (centre, half extents) in the geom's frame
     fields["geom_aabb"][:, g, 1] = half[:, None]
     fields["body_inertia"][:, b] = (mjm.body_mass[b] * side**2 / 6.0)[:, None]
-    with io.scoped():
-      for f, value in fields.items():
-        getattr(io.m, f).assign(value)
+    _assign(io, fields)
     return side
 
   def _box_state(self, io: TaskBuffers, only_reset: bool) -> None:
@@ -486,3 +481,16 @@ class BoxTask(LeggedTask, Targeted):
   def targets(self, io: TaskBuffers) -> np.ndarray:
     with io.scoped():
       return self.target_pos.numpy()
+
+
+def _per_world(mjm: mujoco.MjModel, nworld: int, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+  """The model's values of the fields `names`, one copy per world (nworld, ...), float32: what a
+  task edits before writing them into the batched Model fields (_assign)."""
+  return {f: np.tile(getattr(mjm, f).astype(np.float32), (nworld,) + (1,) * getattr(mjm, f).ndim) for f in names}
+
+
+def _assign(io: TaskBuffers, fields: dict[str, np.ndarray]) -> None:
+  """Write per-world values into the env's batched Model fields (Task.batched_fields), in place."""
+  with io.scoped():
+    for f, value in fields.items():
+      getattr(io.m, f).assign(value)
