@@ -35,6 +35,13 @@ class CheckpointError(ValueError):
   pass
 
 
+def without_optimizer(payload: dict) -> dict:
+  """`payload` with Adam's moments left out (`optimizer` None; about half of a checkpoint's bytes):
+  the file a results folder keeps. It evaluates, views, exports and warm-starts as the full one does;
+  a --run.resume of it goes on with a fresh Adam at the stored learning rate (catwarp.runner)."""
+  return {**payload, "optimizer": None}
+
+
 def save_checkpoint(path: pathlib.Path, payload: dict) -> None:
   """Write atomically: a temporary file in the same folder, then rename over the target. On failure
   (a full disk, say) the target is untouched, the partial temporary file removed, and OSError raised."""

@@ -248,7 +248,10 @@ class Runner:
     check_network(payload, self.policy, source)
     try:
       self.policy.load_state_dict(payload["policy"])
-      self.ppo.load_optimizer_state(payload["optimizer"])
+      if payload["optimizer"] is not None:
+        self.ppo.load_optimizer_state(payload["optimizer"])
+      elif self.dist.is_main:  # catwarp.checkpoints.without_optimizer
+        print(f"catwarp: {source} keeps no optimizer state: Adam starts afresh", file=sys.stderr, flush=True)
     except (RuntimeError, ValueError, KeyError) as e:
       raise CheckpointError(f"checkpoint {source} does not fit the network: {str(e).splitlines()[0]}") from e
     self.ppo.set_lr(payload["lr"])

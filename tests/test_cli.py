@@ -52,6 +52,38 @@ def test_resume_continues_the_run(trained):
   assert not torch.equal(after["policy"]["actor.0.weight"], before["policy"]["actor.0.weight"])
 
 
+def test_a_kept_checkpoint_lacks_adam_only_and_still_evaluates_and_resumes(trained, tmp_path, capsys):
+  """bench/keep_checkpoint.py: what a results folder commits. It drops Adam's moments alone; a resume
+  of it goes on from its iteration with a fresh Adam, and it evaluates as the full one does."""
+  from tests.test_bench import _bench_module
+
+  keep = _bench_module("keep_checkpoint")
+  full = torch.load(trained / "model.pt", weights_only=False)
+  (tmp_path / "kept").mkdir()
+  assert keep.main([str(trained), str(tmp_path / "kept" / "model.pt")]) == 0
+  kept = torch.load(tmp_path / "kept" / "model.pt", weights_only=False)
+  assert kept["optimizer"] is None and full["optimizer"]["state"]
+  assert set(kept) == set(full) and kept["lr"] == full["lr"] and kept["iteration"] == full["iteration"]
+  assert [h["reward"] for h in kept["history"]] == [h["reward"] for h in full["history"]]
+  for k, v in full["policy"].items():
+    assert torch.equal(kept["policy"][k], v), k
+  assert (tmp_path / "kept" / "model.pt").stat().st_size < 0.8 * (trained / "model.pt").stat().st_size
+  out = tmp_path / "eval.json"
+  assert main(["eval", "--checkpoint", str(tmp_path / "kept"), "--trials", "2", "--duration-s", "0.2", "--device", "cpu",
+               "--output", str(out)]) == 0  # fmt: skip
+  assert 0.0 <= json.loads(out.read_text())["falls"] <= 1.0
+  capsys.readouterr()
+  n = full["iteration"] + 1
+  code = main(["train", "g1-flat", *TINY, "--run.max-iterations", str(n), "--run.resume", str(tmp_path / "kept")])
+  assert code == 0
+  assert "keeps no optimizer state: Adam starts afresh" in capsys.readouterr().err
+  after = torch.load(tmp_path / "kept" / "model.pt", weights_only=False)
+  assert after["iteration"] == n and len(after["history"]) == n and after["optimizer"]["state"]
+  assert not torch.equal(after["policy"]["actor.0.weight"], full["policy"]["actor.0.weight"])
+  assert keep.main([str(tmp_path / "none"), str(tmp_path / "x.pt")]) == 2
+  assert "does not exist" in capsys.readouterr().err
+
+
 def test_a_resume_with_other_network_sizes_names_the_tensor_and_the_options(trained, capsys):
   args = [
     "train",
