@@ -174,9 +174,18 @@ def evaluate_box(checkpoint: str, case: BoxCase, trials: int, duration_s: float,
   with `recording`, its first `recording_worlds` worlds are saved there for `catwarp view --replay`."""
   from catwarp.evaluate import env_and_policy_from_checkpoint
 
-  def edit(cfg):  # the case's box and grip in every world (a training's random ones are not evaluated)
+  def edit(cfg):
+    """The case's box, grip and targets in every world: a training's random sizes and frictions, its
+    far targets (--box.long-share) and its moving ones (--box.move-share) are not evaluated."""
     grip = (0.0, 0.0) if case.grip_friction is None else (case.grip_friction, case.grip_friction)
-    box = dataclasses.replace(cfg.box, size=case.box_size or cfg.box.size, size_range=(0.0, 0.0), grip_friction=grip)
+    box = dataclasses.replace(
+      cfg.box,
+      size=case.box_size or cfg.box.size,
+      size_range=(0.0, 0.0),
+      grip_friction=grip,
+      long_share=0.0,
+      move_share=0.0,
+    )
     return dataclasses.replace(cfg, box=box)
 
   env, policy = env_and_policy_from_checkpoint(

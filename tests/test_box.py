@@ -103,6 +103,22 @@ def test_an_evaluation_case_sets_the_grip_friction_of_every_world(trained):
   assert result["grip_friction"] == pytest.approx(0.3)
 
 
+def test_an_evaluation_case_has_none_of_the_trainings_far_or_moving_targets(trained, tmp_path):
+  """A policy trained with --box.long-share and --box.move-share is evaluated on the case's targets:
+  the nominal case's on the half circle target_radius away, staying put (the first GPU run with
+  both shares drew 30 % far and 30 % moving targets into its 'nominal' case)."""
+  from catwarp.tasks.box_eval import BoxCase, evaluate_box
+
+  ckpt = torch.load(trained / "model.pt", weights_only=False)
+  ckpt["config"]["box"].update(long_share=1.0, move_share=1.0)
+  torch.save(ckpt, tmp_path / "model.pt")
+  result = evaluate_box(str(tmp_path), BoxCase("nominal"), 8, 0.1, "cpu")
+  start = np.array([[w[0] for w in result["paths"]], [t[0] for t in result["targets"]]], float)
+  radius = np.linalg.norm(start[1] - start[0], axis=1)
+  np.testing.assert_allclose(radius, ckpt["config"]["box"]["target_radius"], atol=0.05)  # 1.0: in [0.83, 3] m
+  assert all(len({tuple(t) for t in leg}) == 1 for leg in result["targets"])  # none moved
+
+
 def test_a_moving_target_moves_on_when_the_box_comes_near(env):
   """--box.move-share's targets in the env: with a move left, the box set 0.2 m short of the target
   moves it on (and its pillar) in the step's evaluation, before the rewards read it; d0 and the
