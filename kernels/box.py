@@ -301,6 +301,7 @@ def box_reset_kernel(
   box_half: wp.array(dtype=float),
   target_fixed_on: wp.array(dtype=int),
   target_polar: wp.array(dtype=wp.vec2),
+  variety_on: wp.array(dtype=int),
   # In:
   step_counter: wp.array(dtype=int),
   mask_in: wp.array(dtype=int),
@@ -320,7 +321,7 @@ def box_reset_kernel(
   with target_fixed_on[0] (evaluation) at each world's target_polar (distance, bearing from the
   heading); the target, where the box's centre rests on it; the transport's start distance (Fig. 5's
   d0); how often the target will move on (`moves` in a move_share of resets, 0 otherwise and in
-  evaluation)."""
+  evaluation). Both shares apply only with variety_on[0] (--box.variety-from: 0 before it)."""
   w = wp.tid()
   if mask_in[w] == 0:
     return
@@ -333,10 +334,11 @@ def box_reset_kernel(
   bearing = yaw + wp.pi * (0.5 + wp.randf(rng))
   radius = scene.target_radius
   u_long, u_radius, u_move = wp.randf(rng), wp.randf(rng), wp.randf(rng)
-  if u_long < scene.long_share:
+  on = variety_on[0] != 0
+  if on and u_long < scene.long_share:
     radius = scene.target_radius + (scene.long_radius - scene.target_radius) * u_radius
   moves = int(0)
-  if u_move < scene.move_share:
+  if on and u_move < scene.move_share:
     moves = scene.moves
   if target_fixed_on[0] != 0:
     radius = target_polar[w][0]

@@ -13,6 +13,7 @@ target pillar is placed at random on the half circle behind it.
 from __future__ import annotations
 
 import dataclasses
+import sys
 from typing import ClassVar
 
 import mujoco
@@ -125,6 +126,11 @@ class BoxConfig:
   """How often a moving target moves on in an episode."""
   switch_radius: float = 0.4
   """A moving target (training) or a waypoint (evaluation) moves on once the box is this close to it, m."""
+  variety_from: float = 0.0
+  """Beyond the paper: the training progress (share of the budget, in [0, 1)) from which the variety
+  above applies (--box.long-share, --box.move-share, --box.size-range, --box.grip-friction); before it
+  every world trains the paper's task. 0: from the start. All four at once from scratch left the
+  first GPU policy holding the box beside the target and never setting it down (bench/results)."""
 
   def validate(self) -> None:
     sec = self.SECTION
@@ -156,6 +162,14 @@ class BoxConfig:
       not self.grip_randomized or 0 < lo <= hi, sec, "grip_friction", "must be (0, 0) or (lo, hi) with 0 < lo <= hi",
       self.grip_friction,
     )  # fmt: skip
+    require(
+      0 <= self.variety_from < 1, sec, "variety_from", "must be a share of the budget in [0, 1)", self.variety_from
+    )
+    require(
+      self.variety_from == 0 or self.varied, sec, "variety_from",
+      "gates nothing: set --box.long-share, --box.move-share, --box.size-range or --box.grip-friction",
+      self.variety_from,
+    )  # fmt: skip
 
   @property
   def sizes_randomized(self) -> bool:
@@ -166,6 +180,11 @@ class BoxConfig:
   def grip_randomized(self) -> bool:
     """Whether --box.grip-friction draws the box's friction per world (not (0, 0))."""
     return tuple(self.grip_friction) != (0.0, 0.0)
+
+  @property
+  def varied(self) -> bool:
+    """Whether any of the variety beyond the paper is on (what --box.variety-from gates)."""
+    return self.long_share > 0 or self.move_share > 0 or self.sizes_randomized or self.grip_randomized
 
 
 @dataclasses.dataclass(frozen=True)
@@ -318,9 +337,36 @@ class BoxTask(LeggedTask, Targeted):
     self.box_constraint = self.layout.offsets(box_k.BoxConstraintOffsets, partial=True)
     self.no_scan = wp.zeros(0, dtype=wp.vec2)  # the privileged kernel's base velocity, no height scan
     self.zero_noise = wp.zeros(self.num_obs, dtype=float)  # obs = the critic's actor part, noise-free
-    self.grip_friction = self._draw_grip_friction(io) if c.grip_randomized else None
-    self.box_size = self._draw_box_size(io) if c.sizes_randomized else np.full(n, c.size, np.float32)
+    # in effect now: --box.friction and --box.size in every world until the variety applies
+    self.grip_friction: np.ndarray | None = None
+    self.box_size = np.full(n, c.size, np.float32)
     self.box_half = wp.array(0.5 * self.box_size, dtype=float)
+    self.variety_on = wp.zeros(1, dtype=int)  # the far and moving targets' gate, read by the captured reset
+    self.variety_applied = False
+    if c.variety_from == 0:
+      self._apply_variety(io)
+
+  def _apply_variety(self, io: TaskBuffers) -> None:
+    """--box.variety-from reached: far and moving targets from the next resets on, and each world's
+    grip friction and box side written now (the same draws whenever it comes: a world in its
+    episode goes on with its new box, which may slip out of the hands and end it)."""
+    c = self.box_cfg
+    if c.grip_randomized:
+      self.grip_friction = self._draw_grip_friction(io)
+    if c.sizes_randomized:
+      self.box_size = self._draw_box_size(io)
+    with io.scoped():
+      self.box_half.assign(0.5 * self.box_size)
+      self.variety_on.fill_(1)
+    self.variety_applied = True
+
+  def set_progress(self, io: TaskBuffers, progress: float) -> None:
+    super().set_progress(io, progress)
+    c = self.box_cfg
+    if c.variety_from > 0 and progress >= c.variety_from and not self.variety_applied:
+      self._apply_variety(io)
+      print(f"catwarp: {self.name}: --box.variety-from {c.variety_from:g} reached: the variety beyond the paper "
+            "applies from now on", file=sys.stderr, flush=True)  # fmt: skip
 
   def _draw_grip_friction(self, io: TaskBuffers) -> np.ndarray:
     """--box.grip-friction: each world's grip friction (nworld,), written as the box collider's
@@ -439,6 +485,7 @@ class BoxTask(LeggedTask, Targeted):
         self.box_half,
         self.target_fixed_on,
         self.target_polar,
+        self.variety_on,
         io.step_counter,
         mask,
         d.qpos,

@@ -404,6 +404,48 @@ def test_box_size_is_drawn_per_world_and_the_collision_sees_it(capsys):
     assert msg in capsys.readouterr().err
 
 
+def test_the_variety_waits_for_its_share_of_the_budget(capsys):
+  """--box.variety-from 0.5: before it the paper's task in every world (the built box and friction,
+  every target 0.83 m away and staying put); from it on, each world's drawn side and grip friction
+  in the model, its box resting by its own side, and far and moving targets at the next resets."""
+  from catwarp.tasks.box import BoxConfig
+
+  box = BoxConfig(long_share=1.0, move_share=1.0, size_range=(0.12, 0.15), grip_friction=(0.3, 0.4), variety_from=0.5)
+  task = make_task("g1-box", box=box)
+  env = Env(task, EnvConfig(nworld=4, device="cpu", seed=3, stagger_episodes=False))
+  mjm, m, io = env.io.mjm, env.m, env.io
+  g = mjm.geom("box_geom").id
+
+  def targets():
+    env.reset()
+    base = wp.to_torch(env.d.qpos)[:, :2].numpy()
+    return np.linalg.norm(task.target_pos.numpy()[:, :2] - base, axis=1), task.moves_left.numpy()
+
+  env.set_progress(0.4)
+  np.testing.assert_allclose(m.geom_size.numpy()[:, g], 0.095, rtol=1e-6)
+  np.testing.assert_allclose(m.geom_friction.numpy()[:, g, 0], 1.0)
+  radius, moves = targets()
+  np.testing.assert_allclose(radius, 0.83, atol=1e-4)
+  assert np.all(moves == 0) and task.grip_friction is None
+  np.testing.assert_allclose(task.box_pos.numpy()[:, 2], 0.675 + 0.095, atol=1e-5)
+  env.set_progress(0.5)
+  assert "--box.variety-from 0.5 reached" in capsys.readouterr().err
+  side = np.random.default_rng(io.seed + 27183).uniform(0.12, 0.15, 4)  # the draw at the start would be
+  np.testing.assert_allclose(task.box_size, side, rtol=1e-6)
+  np.testing.assert_allclose(m.geom_size.numpy()[:, g], np.tile(side[:, None] / 2, (1, 3)), rtol=1e-6)
+  grip = m.geom_friction.numpy()[:, g, 0]
+  assert np.all((grip >= 0.3) & (grip <= 0.4)) and np.allclose(task.grip_friction, grip)
+  radius, moves = targets()
+  assert np.all(radius > 0.84) and np.all(radius <= 3.0 + 1e-4) and np.all(moves == box.moves)
+  np.testing.assert_allclose(task.box_pos.numpy()[:, 2], 0.675 + side / 2, atol=1e-5)
+  env.set_progress(0.6)
+  assert "reached" not in capsys.readouterr().err  # once
+  for bad, msg in ((["--box.variety-from", "0.3"], "--box.variety-from gates nothing"),
+                   (["--box.long-share", "0.3", "--box.variety-from", "1"], "--box.variety-from must be a share")):  # fmt: skip
+    assert main(["train", "g1-box", *bad, "--env.device", "cpu"]) == 2
+    assert msg in capsys.readouterr().err
+
+
 def test_the_viewer_shows_every_world_the_built_box(capsys):
   """The live viewer draws the model's one box: a policy trained with --box.size-range is viewed
   with --box.size in every world (said in one line); other configs pass unchanged."""

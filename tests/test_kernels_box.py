@@ -205,9 +205,10 @@ def _scene(**over):
   return make_struct(box_k.BoxScene, **args)
 
 
-def _reset(scene, n, fixed=None, half=None):
-  """Every world reset at the origin facing +x, its box's half side half[w] (default 0.1 m); returns
-  (target xy (n, 2), d0 (n,), moves (n,)), or with `half` (target (n, 3), box qpos (n, 3))."""
+def _reset(scene, n, fixed=None, half=None, variety=1):
+  """Every world reset at the origin facing +x, its box's half side half[w] (default 0.1 m), the
+  shares on with `variety`; returns (target xy (n, 2), d0 (n,), moves (n,)), or with `half` (target
+  (n, 3), box qpos (n, 3))."""
   halves = np.full(n, 0.1, np.float32) if half is None else np.asarray(half, np.float32)
   qpos = np.zeros((n, 14), np.float32)
   qpos[:, 3] = 1.0
@@ -218,8 +219,8 @@ def _reset(scene, n, fixed=None, half=None):
   launch(
     box_k.box_reset_kernel,
     n,
-    [3, scene, f32(halves), i32([int(fixed is not None)]), wp.array(polar, dtype=wp.vec2, device="cpu"), i32([5]),
-     i32(np.ones(n)), q, wp.zeros((n, 12), dtype=float, device="cpu"), mocap, target, start, moves],
+    [3, scene, f32(halves), i32([int(fixed is not None)]), wp.array(polar, dtype=wp.vec2, device="cpu"), i32([variety]),
+     i32([5]), i32(np.ones(n)), q, wp.zeros((n, 12), dtype=float, device="cpu"), mocap, target, start, moves],
   )  # fmt: skip
   if half is not None:
     return target.numpy(), q.numpy()[:, 7:10]
@@ -239,6 +240,9 @@ def test_a_reset_draws_long_and_moving_targets_in_their_shares():
   np.testing.assert_allclose(d0, np.linalg.norm(xy - [0.26, 0.0], axis=1), atol=1e-5)  # from the box's start
   assert set(np.unique(moves)) == {0, 2} and 0.15 < (moves == 2).mean() < 0.35
   assert abs(np.corrcoef(far, moves == 2)[0, 1]) < 0.2  # drawn apart
+  xy, _, moves = _reset(_scene(long_share=1.0, move_share=1.0), 50, variety=0)  # before --box.variety-from
+  np.testing.assert_allclose(np.linalg.norm(xy, axis=1), 0.83, atol=1e-5)
+  assert np.all(moves == 0)
   xy, _, moves = _reset(_scene(long_share=1.0, move_share=1.0), 8, fixed=(3.0, np.pi))  # an evaluation's target
   np.testing.assert_allclose(xy, np.tile([-3.0, 0.0], (8, 1)), atol=1e-5)
   assert np.all(moves == 0)  # the evaluation moves its own waypoints
