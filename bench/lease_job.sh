@@ -8,6 +8,14 @@
 # On several GPUs, " / " in PHASES separates lanes that run side by side, one card each
 # (bench/gpu_evidence.sh), e.g. PHASES="rough / solos / ttwrough / roughcost tests".
 cd /tmp/repo && export PYTHONPATH=/tmp/site
+# The image sets PYTHONDONTWRITEBYTECODE and its torch ships no __pycache__, and gpu_unpack.sh installs
+# with --no-compile: every process compiled torch, torch._dynamo, torch._inductor and mujoco_warp from
+# source (H100, 2026-12-23: 17.0 s of imports, 7.0 s once the bytecode is kept). Keep it under
+# /tmp/pycache, and fill it beside the first phase (py_compile writes each file atomically).
+unset PYTHONDONTWRITEBYTECODE
+export PYTHONPYCACHEPREFIX=/tmp/pycache
+torch_dir=$(python3 -c "import importlib.util as u; print(u.find_spec('torch').submodule_search_locations[0])")
+nohup python3 -m compileall -q -j 0 -x '/tests?/' "$torch_dir" /tmp/site > /tmp/compileall.log 2>&1 &
 # the commit this copy was made from (bench/gpu_caches.sh check wrote it beside the parts): every
 # JSON and checkpoint of the job records it (catwarp/provenance.py)
 [ -f /tmp/stage/pc/source ] && export CATWARP_SOURCE="$(cat /tmp/stage/pc/source)"
