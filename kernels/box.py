@@ -15,7 +15,8 @@ Table III, with the paper's names (H1 scales; BoxParams holds the G1's):
   r_BT          1_BT (exp(-(F_L + F_R) / force_scale) + exp(-|q_BT - q| / pose_scale)), q the arm joints
   r_psi         exp(-psi_T^2 / heading_scale), psi_T the target's bearing from the waist, heading-relative
   r_explore     (v_xy / |v_xy|) . (v_B->T,xy / |v_B->T,xy|); with explore_at_target 0, 0 once 1_BT = 1
-  c_BT          1_BT F_L - drop_force_lim, 1_BT F_R - drop_force_lim   (soft: let go at the target)
+  c_BT          1_BT F_L - drop_force_lim, 1_BT F_R - drop_force_lim   (soft: let go at the target);
+                beyond the paper, 1_BT there may wait grace_steps steps at the target (a hold's grace)
 """
 
 import warp as wp
@@ -40,6 +41,7 @@ class BoxParams:
   keep_near: float  # Fig. 5: the drop-off part kept 1:1, m
   keep_far: float  # Fig. 5: the pick-up part kept 1:1, m
   explore_at_target: float  # 1: r_explore also with the box at the target (Table III); 0: not there
+  grace_steps: int  # c_BT counts once the box has been at the target for more steps than this (0: at once)
 
 
 @wp.struct
@@ -188,14 +190,22 @@ def box_constraint_kernel(
   box_pos_in: wp.array(dtype=wp.vec3),
   target_pos_in: wp.array(dtype=wp.vec3),
   hand_force_in: wp.array2d(dtype=float),
+  # In/out:
+  at_target_steps_inout: wp.array(dtype=int),
   # Out:
   o: BoxConstraintOffsets,
   c_out: wp.array2d(dtype=float),
 ):
   """Per world: c_BT for each hand (the box_drop block, left then right): 1_BT F - drop_force_lim
-  (with 1_BT = 0 it is -drop_force_lim: satisfied)."""
+  (with 1_BT = 0 it is -drop_force_lim: satisfied), where 1_BT counts once the box has been at the
+  target for more than params.grace_steps steps in a row (at_target_steps: that run's length, this
+  step included, 0 away from the target; a reset world's box starts away, so it restarts there)."""
   w = wp.tid()
-  at_target = float(wp.length(target_pos_in[w] - box_pos_in[w]) < params.at_target)
+  steps = int(0)
+  if wp.length(target_pos_in[w] - box_pos_in[w]) < params.at_target:
+    steps = at_target_steps_inout[w] + 1
+  at_target_steps_inout[w] = steps
+  at_target = float(steps > params.grace_steps)
   for h in range(2):
     c_out[w, o.box_drop + h] = at_target * hand_force_in[w, h] - params.drop_force_lim
 

@@ -89,6 +89,10 @@ class BoxConfig:
   """Heading scale of r_psi, rad^2."""
   drop_force_lim: float = 1.0
   """c_B->T: a hand pressing on the box harder than this once the box is at the target violates, N."""
+  release_grace: float = 0.0
+  """Beyond the paper: how long the box may be held at the target before c_B->T counts, s. 0: at
+  once (the paper's), which makes every approach that still holds the box a likely termination: the
+  H100 policy of 2026-12-23 held it 10-13 cm off the target, outside at_target, for good."""
   drop_height: float = 0.3
   """A box whose centre falls below this height ends the episode, m."""
   w_hands: float = 1.0
@@ -138,7 +142,7 @@ class BoxConfig:
     for name in ("size", "mass", "pillar_height", "pillar_side", "target_radius", "near", "at_target",
                  "force_scale", "pose_scale", "heading_scale", "trained_distance"):  # fmt: skip
       require(getattr(self, name) > 0, sec, name, "must be > 0", getattr(self, name))
-    for name in ("friction", "drop_force_lim", "drop_height", "keep_near", "keep_far", "moves"):
+    for name in ("friction", "drop_force_lim", "drop_height", "keep_near", "keep_far", "moves", "release_grace"):
       require(getattr(self, name) >= 0, sec, name, "must be >= 0", getattr(self, name))
     for name in ("long_share", "move_share"):
       require(0 <= getattr(self, name) <= 1, sec, name, "must be a share in [0, 1]", getattr(self, name))
@@ -313,7 +317,7 @@ class BoxTask(LeggedTask, Targeted):
       box_k.BoxParams, near=c.near, at_target=c.at_target, carry_offset=c.carry_offset, force_scale=c.force_scale,
       pose_scale=c.pose_scale, heading_scale=c.heading_scale, drop_force_lim=c.drop_force_lim,
       trained=c.trained_distance, keep_near=c.keep_near, keep_far=c.keep_far,
-      explore_at_target=float(c.explore_at_target),
+      explore_at_target=float(c.explore_at_target), grace_steps=int(round(c.release_grace / io.policy_dt)),
     )  # fmt: skip
     self.box_weights = make_struct(
       box_k.BoxRewardWeights, hands=c.w_hands, carry=c.w_carry, drop=c.w_drop, heading=c.w_heading, explore=c.w_explore
@@ -327,6 +331,7 @@ class BoxTask(LeggedTask, Targeted):
     self.target_pos = wp.zeros(n, dtype=wp.vec3)
     self.start_distance = wp.zeros(n, dtype=float)
     self.moves_left = wp.zeros(n, dtype=int)  # how often each world's target will still move on
+    self.at_target_steps = wp.zeros(n, dtype=int)  # each world's steps in a row with the box at the target
     self.box_dropped = wp.zeros(n, dtype=int)  # 1 where the box fell this step (its episode ends)
     self.target_fixed_on = wp.zeros(1, dtype=int)  # read by the captured graph: set in place
     self.target_polar = wp.zeros(n, dtype=wp.vec2)
@@ -432,7 +437,15 @@ class BoxTask(LeggedTask, Targeted):
     wp.launch(
       box_k.box_constraint_kernel,
       io.nworld,
-      inputs=[self.box_params, self.box_pos, self.target_pos, self.hand_force, self.box_constraint, io.c],
+      inputs=[
+        self.box_params,
+        self.box_pos,
+        self.target_pos,
+        self.hand_force,
+        self.at_target_steps,
+        self.box_constraint,
+        io.c,
+      ],  # fmt: skip
     )
     wp.launch(
       box_k.box_dropped_kernel,

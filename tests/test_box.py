@@ -446,6 +446,17 @@ def test_the_variety_waits_for_its_share_of_the_budget(capsys):
     assert msg in capsys.readouterr().err
 
 
+def test_a_release_grace_is_counted_in_control_steps(capsys):
+  """--box.release-grace 0.1 s is 5 control steps at 50 Hz, held by the constraint kernel's params;
+  a negative grace is one line naming it."""
+  from catwarp.tasks.box import BoxConfig
+
+  env = Env(make_task("g1-box", box=BoxConfig(release_grace=0.1)), EnvConfig(nworld=2, device="cpu"))
+  assert env.policy_dt == pytest.approx(0.02) and env.task.box_params.grace_steps == 5
+  assert main(["train", "g1-box", "--box.release-grace", "-1", "--env.device", "cpu"]) == 2
+  assert "--box.release-grace must be >= 0" in capsys.readouterr().err
+
+
 def test_the_viewer_shows_every_world_the_built_box(capsys):
   """The live viewer draws the model's one box: a policy trained with --box.size-range is viewed
   with --box.size in every world (said in one line); other configs pass unchanged."""

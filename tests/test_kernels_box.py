@@ -9,7 +9,7 @@ from catwarp.kernels.layout import layout_of, make_struct
 from tests.helpers import f32, i32, launch
 
 PARAMS = dict(near=0.225, at_target=0.08, carry_offset=1.5, force_scale=100.0, pose_scale=0.01, heading_scale=0.5,
-              drop_force_lim=1.0, trained=1.2, keep_near=0.45, keep_far=0.3, explore_at_target=1.0)  # fmt: skip
+              drop_force_lim=1.0, trained=1.2, keep_near=0.45, keep_far=0.3, explore_at_target=1.0, grace_steps=0)  # fmt: skip
 WEIGHTS = dict(hands=1.0, carry=1.0, drop=2.0, heading=0.5, explore=0.25)
 
 
@@ -115,18 +115,40 @@ def test_table_iii_rewards_match_numpy():
   assert got[2, 2] == pytest.approx(1.5 - (0.45 + (np.hypot(1.0, 0.5) - 0.45) * 0.2), abs=1e-5)
 
 
+def _box_drop(box, target, force, steps, grace=0):
+  """c_BT (n, 2) of box_constraint_kernel and the at-target run lengths it leaves (n,)."""
+  n = len(box)
+  c = wp.zeros((n, 3), dtype=float, device="cpu")
+  o = layout_of(("other", 1), ("box_drop", 2)).offsets(box_k.BoxConstraintOffsets, partial=True)
+  run = i32(steps)
+  params = make_struct(box_k.BoxParams, **{**PARAMS, "grace_steps": grace})
+  launch(box_k.box_constraint_kernel, n, [params, _vec3(box), _vec3(target), f32(force), run, o, c])
+  return c.numpy()[:, 1:], run.numpy()
+
+
 def test_the_box_dropping_constraint_is_the_hand_force_at_the_target():
   _, _, _, _, box, target, force = _worlds()
-  c = wp.zeros((4, 3), dtype=float, device="cpu")
-  o = layout_of(("other", 1), ("box_drop", 2)).offsets(box_k.BoxConstraintOffsets, partial=True)
-  launch(
-    box_k.box_constraint_kernel,
-    4,
-    [make_struct(box_k.BoxParams, **PARAMS), _vec3(box), _vec3(target), f32(force), o, c],
-  )
+  c, run = _box_drop(box, target, force, np.zeros(4))
   at = (np.linalg.norm(target - box, axis=1) < PARAMS["at_target"]).astype(np.float32)
-  np.testing.assert_allclose(c.numpy()[:, 1:], at[:, None] * force - PARAMS["drop_force_lim"], rtol=1e-6)
-  assert (c.numpy()[1, 1:] > 0).all() and (c.numpy()[[0, 2, 3], 1:] <= 0).all()  # only pushing at the target violates
+  np.testing.assert_allclose(c, at[:, None] * force - PARAMS["drop_force_lim"], rtol=1e-6)
+  assert (c[1] > 0).all() and (c[[0, 2, 3]] <= 0).all()  # only pushing at the target violates
+  np.testing.assert_array_equal(run, at)
+
+
+def test_a_release_grace_lets_the_box_be_held_at_the_target_for_its_steps():
+  """--box.release-grace: with grace_steps 3, c_BT counts from the 4th step in a row at the target;
+  a step away restarts the run. Steps of one world holding with 20 N, against a numpy twin."""
+  at = np.array([1, 1, 1, 1, 1, 0, 1, 1, 1, 1], bool)
+  target = np.zeros(3)
+  steps, want_run, want_on = np.zeros(1), 0, []
+  for k, here in enumerate(at):
+    box = target + [0.0, 0.0, 0.02 if here else 0.2]
+    c, steps = _box_drop(box[None], target[None], np.array([[20.0, 20.0]]), steps, grace=3)
+    want_run = want_run + 1 if here else 0
+    want_on.append(want_run > 3)
+    assert steps[0] == want_run, k
+    np.testing.assert_allclose(c[0], (20.0 if want_on[-1] else 0.0) - PARAMS["drop_force_lim"], rtol=1e-6)
+  assert want_on == [False, False, False, True, True, False, False, False, False, True]
 
 
 def _scaled(d, d0, trained, near, far):
