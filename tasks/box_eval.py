@@ -176,7 +176,8 @@ def evaluate_box(checkpoint: str, case: BoxCase, trials: int, duration_s: float,
 
   def edit(cfg):
     """The case's box, grip and targets in every world: a training's random sizes and frictions, its
-    far targets (--box.long-share) and its moving ones (--box.move-share) are not evaluated."""
+    far targets (--box.long-share) and its moving ones (--box.move-share) are not evaluated (nor
+    --box.variety-from, which would gate nothing)."""
     grip = (0.0, 0.0) if case.grip_friction is None else (case.grip_friction, case.grip_friction)
     box = dataclasses.replace(
       cfg.box,
@@ -185,6 +186,7 @@ def evaluate_box(checkpoint: str, case: BoxCase, trials: int, duration_s: float,
       grip_friction=grip,
       long_share=0.0,
       move_share=0.0,
+      variety_from=0.0,
     )
     return dataclasses.replace(cfg, box=box)
 

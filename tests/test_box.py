@@ -110,7 +110,7 @@ def test_an_evaluation_case_has_none_of_the_trainings_far_or_moving_targets(trai
   from catwarp.tasks.box_eval import BoxCase, evaluate_box
 
   ckpt = torch.load(trained / "model.pt", weights_only=False)
-  ckpt["config"]["box"].update(long_share=1.0, move_share=1.0)
+  ckpt["config"]["box"].update(long_share=1.0, move_share=1.0, variety_from=0.5)
   torch.save(ckpt, tmp_path / "model.pt")
   result = evaluate_box(str(tmp_path), BoxCase("nominal"), 8, 0.1, "cpu")
   start = np.array([[w[0] for w in result["paths"]], [t[0] for t in result["targets"]]], float)
