@@ -501,7 +501,10 @@ def one_box_size(task_cfg):
     return task_cfg
   print(f"viewer: every world's box is --box.size {box.size:g} m (trained on {box.size_range[0]:g}-"
         f"{box.size_range[1]:g} m; the viewer draws one box)", flush=True)  # fmt: skip
-  return dataclasses.replace(task_cfg, box=dataclasses.replace(box, size_range=(0.0, 0.0)))
+  box = dataclasses.replace(box, size_range=(0.0, 0.0))
+  if not box.varied:  # --box.variety-from gated the size range alone: nothing is left to gate
+    box = dataclasses.replace(box, variety_from=0.0)
+  return dataclasses.replace(task_cfg, box=box)
 
 
 def run_view(args: View) -> None:

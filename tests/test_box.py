@@ -471,5 +471,10 @@ def test_the_viewer_shows_every_world_the_built_box(capsys):
   shown = one_box_size(ranged)
   assert shown.box.size_range == (0.0, 0.0) and shown.box.size == cfg.box.size and not shown.box.sizes_randomized
   assert "every world's box is --box.size 0.19 m (trained on 0.11-0.24 m" in capsys.readouterr().out
+  gated = dataclasses.replace(cfg, box=dataclasses.replace(ranged.box, variety_from=0.4))
+  assert one_box_size(gated).box.variety_from == 0.0  # it gated the size range alone
+  one_box_size(gated).box.validate()
+  both = dataclasses.replace(gated, box=dataclasses.replace(gated.box, long_share=0.3))
+  assert one_box_size(both).box.variety_from == 0.4 and one_box_size(both).box.long_share == 0.3
   flat = task_entry("g1-flat").config()
   assert one_box_size(flat) is flat
