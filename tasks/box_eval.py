@@ -71,8 +71,11 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
   distance to the target (true and as the policy sees it, Fig. 5) and the base's speed over the
   ground, each (record, T), which say how a transport failed; None once a trial has ended (a fall
   or a drop ends its episode, and the world starts another). A `recorder`
-  (catwarp.recording.Recorder) captures the reset state and every step. With per_world, "per_world"
-  holds every trial's outcome: success_s (None: no success), fell, dropped (nworld,)."""
+  (catwarp.recording.Recorder) captures the reset state and every step. Besides success, falls and
+  drops, "held_at_end" is the share of trials that end with the box still pressed by the hands and
+  no success (it was never set down), "closest_median_m" the median of each trial's nearest
+  box-to-target distance (on the last leg of waypoints). With per_world, "per_world" holds every
+  trial's outcome: success_s (None: no success), fell, dropped, held, closest_m (nworld,)."""
   t0 = time.perf_counter()
   task, io, n = env.task, env.io, env.nworld
   cfg = task.box_cfg
@@ -99,6 +102,7 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
   qvel = wp.to_torch(env.d.qvel)
   alive = np.ones(n, bool)
   fell, dropped, success_s = np.zeros(n, bool), np.zeros(n, bool), np.full(n, np.nan)
+  closest = np.full(n, np.inf)  # each trial's nearest box-to-target distance on its last leg, m
   r = min(record, n)
   paths = np.zeros((steps, r, 2), np.float32)
   targets = np.zeros((steps, r, 2), np.float32)
@@ -117,7 +121,9 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
     fell |= ended & ~drop & np.isnan(success_s)
     alive &= ~ended
     last_leg = waypoints is None or leg == len(case.waypoints) - 1
-    rests = (np.linalg.norm(box - target, axis=1) < cfg.at_target) & (speed < RESTING_SPEED)
+    to_target = np.linalg.norm(box - target, axis=1)
+    closest = np.where(alive & last_leg, np.minimum(closest, to_target), closest)
+    rests = (to_target < cfg.at_target) & (speed < RESTING_SPEED)
     done_now = alive & last_leg & rests & (force < max(cfg.drop_force_lim, 1e-3)) & np.isnan(success_s)
     success_s[done_now] = (k + 1) * env.policy_dt
     if waypoints is not None:  # the next waypoint once the box is near the current one
@@ -146,10 +152,15 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
     return np.where(np.isnan(x), None, x).tolist()
 
   succeeded = ~np.isnan(success_s)
+  # a trial that neither succeeded nor ended with the box still pressed at the last step: never let go
+  held = alive & ~succeeded & (force >= max(cfg.drop_force_lim, 1e-3))
+  closest = np.where(np.isfinite(closest), closest, np.nan)
   outcomes = {
     "success_s": np.where(succeeded, success_s, None).tolist(),
     "fell": fell.tolist(),
     "dropped": dropped.tolist(),
+    "held": held.tolist(),
+    "closest_m": np.where(np.isnan(closest), None, np.round(closest, 4)).tolist(),
   }
   return {
     "name": case.name, "trials": n, "duration_s": duration_s, "box_size": cfg.size,
@@ -159,6 +170,8 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
     # Fig. 5's mapping of the distance the policy sees (--box.trained-distance, --box.keep-near, --box.keep-far)
     "seen_mapping": {"trained_distance": cfg.trained_distance, "keep_near": cfg.keep_near, "keep_far": cfg.keep_far},
     "success_rate": float(succeeded.mean()), "falls": float(fell.mean()), "box_drops": float(dropped.mean()),
+    "held_at_end": float(held.mean()),
+    "closest_median_m": float(np.nanmedian(closest)) if np.isfinite(closest).any() else None,
     "mean_success_s": float(np.nanmean(success_s)) if succeeded.any() else None,
     "trace_dt_s": every * env.policy_dt, "paths": kept(paths), "targets": kept(targets),
     "trace": {key: kept(v) for key, v in trace.items()}, "wall_s": time.perf_counter() - t0,

@@ -179,6 +179,7 @@ def test_eval_takes_a_target_distance_and_waypoints(trained, tmp_path, capsys):
   assert result["name"] == "waypoints" and result["trials"] == 3 and result["waypoints"] == [[0.3, 0.0], [-1.0, 0.5]]
   assert result["switch_radius"] == pytest.approx(0.4)  # the task's --box.switch-radius
   assert 0 <= result["success_rate"] <= 1 and 0 <= result["falls"] <= 1 and 0 <= result["box_drops"] <= 1
+  assert result["success_rate"] + result["falls"] + result["box_drops"] + result["held_at_end"] <= 1 + 1e-9
   paths = np.asarray(result["paths"])
   assert result["trace_dt_s"] == pytest.approx(0.1)
   assert paths.shape == (3, 6, 2) and np.isfinite(paths).all()  # the first worlds' base xy every 0.1 s
@@ -319,7 +320,16 @@ def test_a_case_puts_each_worlds_target_at_its_bearing(trained):
 
   env, policy = env_and_policy_from_checkpoint(str(trained), 3, "cpu", 1, episode_length_s=1.0)
   result = run_case(env, policy, BoxCase("b", bearings=(2.0, 4.0)), 0.1, record=3, per_world=True)
-  assert set(result["per_world"]) == {"success_s", "fell", "dropped"} and len(result["per_world"]["fell"]) == 3
+  out = result["per_world"]
+  assert set(out) == {"success_s", "fell", "dropped", "held", "closest_m"} and len(out["fell"]) == 3
+  # held: the trial goes on, without a success, and the hands press the box at the last step
+  force = env.task.hand_force.numpy().sum(1)
+  ended = np.array(out["fell"]) | np.array(out["dropped"])
+  want = ~ended & np.array([x is None for x in out["success_s"]]) & (force >= env.task.box_cfg.drop_force_lim)
+  assert out["held"] == want.tolist() and result["held_at_end"] == pytest.approx(want.mean())
+  closest, first = np.array(out["closest_m"], float), np.asarray(result["trace"]["distance"], float)[:, 0]
+  assert np.all(closest <= first + 1e-3) and np.all(closest > 0.3)  # 0.1 s of a 1 m way
+  assert result["closest_median_m"] == pytest.approx(np.median(closest), abs=1e-4)
   assert result["grip_friction"] == env.task.box_cfg.friction  # as trained: --box.friction
   radius = env.task.box_cfg.target_radius
   # the reset's polar targets (distance, bearing from each heading: the reset kernel's test places them)
@@ -327,6 +337,31 @@ def test_a_case_puts_each_worlds_target_at_its_bearing(trained):
   targets = np.asarray(result["targets"], dtype=float)[:, 0]  # (3, 2) after 0.1 s: the targets have not moved
   start = np.asarray(result["paths"], dtype=float)[:, 0]
   np.testing.assert_allclose(np.linalg.norm(targets - start, axis=1), radius, atol=0.03)
+
+
+def test_a_trial_that_keeps_pressing_the_box_counts_as_held(env):
+  """held_at_end: a scripted policy that closes both shoulder rolls as far as the actions reach
+  presses the box in some worlds by 0.3 s; each trial is held exactly where it goes on, has no
+  success and its hands press the box at the last step."""
+  from catwarp.tasks.box_eval import BoxCase, run_case
+
+  t = env.task
+  joints = list(t.joints)
+  left, right = joints.index("left_shoulder_roll_joint"), joints.index("right_shoulder_roll_joint")
+
+  class Squeeze:
+    def mu(self, obs):
+      a = torch.zeros(obs.shape[0], t.num_actions)
+      a[:, left], a[:, right] = -t.action_clip, t.action_clip
+      return a
+
+  result = run_case(env, Squeeze(), BoxCase("squeeze"), 0.3, record=1, per_world=True)
+  out, force = result["per_world"], t.hand_force.numpy().sum(1)
+  ended = np.array(out["fell"]) | np.array(out["dropped"])
+  want = ~ended & np.array([x is None for x in out["success_s"]]) & (force >= t.box_cfg.drop_force_lim)
+  assert want.any() and out["held"] == want.tolist()
+  assert result["held_at_end"] == pytest.approx(want.mean())
+  env.reset()
 
 
 def test_grip_friction_is_the_boxs_and_drawn_per_world(capsys):
