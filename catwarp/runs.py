@@ -31,6 +31,8 @@ def _evaluations(folder: pathlib.Path) -> dict[str, str]:
       out[path.name] = "walks" if r["passed"]["walks"] else f"does not walk ({', '.join(missed) or '?'} not met)"
     elif "success_rate" in r:
       out[path.name] = f"success {100 * r['success_rate']:.1f} %, falls {100 * r.get('falls', float('nan')):.1f} %"
+      if "held_at_end" in r:  # a box evaluation since 2026-12-23: the trials that never let go
+        out[path.name] += f", drops {100 * r['box_drops']:.1f} %, never let go {100 * r['held_at_end']:.1f} %"
     elif "falls" in r:
       track = r.get("metrics", {}).get("track_lin")
       out[path.name] = f"falls {100 * r['falls']:.1f} %" + (f", track {track:.3f}" if track is not None else "")

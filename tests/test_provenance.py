@@ -117,6 +117,8 @@ def test_runs_lists_each_run_its_records_and_its_evaluations(tmp_path, capsys):
   suite = {"passed": {"v_xy_error": True, "yaw_rate_error": False, "push_0.6": False, "walks": False}}
   (tmp_path / "eval" / "a" / "suite.json").write_text(json.dumps(suite))
   (tmp_path / "eval" / "a" / "broken.json").write_text("{")
+  box = {"success_rate": 0.0, "falls": 0.0, "box_drops": 0.0625, "held_at_end": 0.9375}
+  (tmp_path / "eval" / "a" / "box.json").write_text(json.dumps(box))
   (tmp_path / "c").mkdir()  # a run whose checkpoint is damaged, and a folder that is no run
   (tmp_path / "c" / "model.pt").write_bytes(b"not a checkpoint")
   (tmp_path / "notes").mkdir()
@@ -130,6 +132,7 @@ def test_runs_lists_each_run_its_records_and_its_evaluations(tmp_path, capsys):
   assert "model.pt cannot be read" in rows["c"]
   assert "trained: it. 0-2 on cpu x1" in out and "eval.json: falls" in out
   assert "suite.json: does not walk (yaw_rate_error, push_0.6 not met)" in out and "broken.json: unreadable" in out
+  assert "box.json: success 0.0 %, falls 0.0 %, drops 6.2 %, never let go 93.8 %" in out
 
   assert main(["runs", "--log-dir", str(tmp_path), "--json"]) == 0
   listed = {r["run"]: r for r in json.loads(capsys.readouterr().out)}
