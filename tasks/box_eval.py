@@ -152,7 +152,7 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
     return np.where(np.isnan(x), None, x).tolist()
 
   succeeded = ~np.isnan(success_s)
-  # a trial that neither succeeded nor ended with the box still pressed at the last step: never let go
+  # never let go: the trial goes on to the end without a success, the hands pressing the box at the last step
   held = alive & ~succeeded & (force >= max(cfg.drop_force_lim, 1e-3))
   closest = np.where(np.isfinite(closest), closest, np.nan)
   outcomes = {
