@@ -1,7 +1,9 @@
 """What several test files build: Warp arrays and launches on the CPU device, and the kernels'
 structs for hand-made worlds (a free base and two hinges: qpos 7, 8; qvel 6, 7; actuators 0, 1)."""
 
+import importlib.util
 import pathlib
+import sys
 
 import numpy as np
 import warp as wp
@@ -61,3 +63,16 @@ def feet(nworld, nfeet, **given):
 def reversed_layout(layout):
   """The same blocks in the opposite order: a kernel must write every named value where this says."""
   return layout.reordered([t.name for t in reversed(layout.terms)])
+
+
+def bench_module(name: str):
+  """bench/NAME.py as the module NAME, registered in sys.modules before it runs: its dataclasses
+  resolve their string annotations there (a worker that had not imported it otherwise fails)."""
+  path = pathlib.Path(__file__).parents[1] / "bench" / f"{name}.py"
+  if str(path.parent) not in sys.path:
+    sys.path.insert(0, str(path.parent))
+  spec = importlib.util.spec_from_file_location(name, path)
+  mod = importlib.util.module_from_spec(spec)
+  sys.modules[name] = mod
+  spec.loader.exec_module(mod)
+  return mod

@@ -1,6 +1,5 @@
 """`catwarp bench throughput` end to end on the CPU with tiny worlds: valid JSON and a PNG (no timing checks)."""
 
-import importlib.util
 import json
 import os
 import pathlib
@@ -14,7 +13,7 @@ import numpy as np
 import pytest
 
 from catwarp.cli import main
-from tests.helpers import WALKING_G1
+from tests.helpers import WALKING_G1, bench_module
 
 
 @pytest.mark.slow
@@ -67,7 +66,7 @@ def test_throughput_takes_the_task_options_of_catwarp_train(tmp_path, capsys):
   """--task-options reach the task's config (rough terrain at half the heightfield cell, issue 29's
   roughcost variant); options that catwarp train refuses, or that fail the task's checks, exit 2
   with one line naming --task-options, before any world is built."""
-  tp = _bench_module("throughput")
+  tp = bench_module("throughput")
   cfg = tp.task_config(tp.Throughput(task="g1-rough", task_options="--terrain.resolution 0.05 --terrain.levels 4"))
   assert cfg.terrain.resolution == 0.05 and cfg.terrain.levels == 4
   assert tp.task_config(tp.Throughput(task="g1-rough")).terrain.resolution == 0.1
@@ -83,7 +82,7 @@ def test_throughput_takes_the_task_options_of_catwarp_train(tmp_path, capsys):
 def test_recorded_walking_states_come_from_the_policy():
   import torch
 
-  record_states = _bench_module("throughput").record_states
+  record_states = bench_module("throughput").record_states
   from catwarp.config import EnvConfig
   from catwarp.env import Env
   from catwarp.tasks import make_task
@@ -103,7 +102,7 @@ def test_replayed_physics_steps_the_recorded_states():
   import torch
   import warp as wp
 
-  tp = _bench_module("throughput")
+  tp = bench_module("throughput")
   _physics_graph, record_states, time_replay = tp._physics_graph, tp.record_states, tp.time_replay
   from catwarp.config import EnvConfig
   from catwarp.env import Env
@@ -130,7 +129,7 @@ def test_kernel_times_are_split_into_ours_and_mujoco_warps():
 
   import catwarp.kernels.cat  # noqa: F401  (its kernels are among catwarp's)
 
-  tp = _bench_module("throughput")
+  tp = bench_module("throughput")
   _catwarp_kernel_names, split_kernel_times = tp._catwarp_kernel_names, tp.split_kernel_times
 
   ours = _catwarp_kernel_names()
@@ -243,7 +242,7 @@ def test_train_eval_script_writes_summary_and_curve(tmp_path):
 
 
 def test_stability_finds_the_largest_drop_after_reaching_the_threshold():
-  te = _bench_module("train_eval")
+  te = bench_module("train_eval")
   track = [0.2, 0.5, 0.72, 0.8, 0.75, 0.6, 0.78, 0.79]  # peak 0.8 then 0.6: a drop of 0.2
   hist = [{"track_lin": x, "elapsed_s": float(i), "approx_kl": 0.01 * i, "clipfrac": 0.1} for i, x in enumerate(track)]
   s = te.stability(hist)
@@ -255,7 +254,7 @@ def test_stability_finds_the_largest_drop_after_reaching_the_threshold():
 def test_a_resumed_checkpoint_past_its_budget_is_evaluated_not_trained(tmp_path):
   import torch
 
-  te = _bench_module("train_eval")
+  te = bench_module("train_eval")
   (tmp_path / "run").mkdir()
   ckpt = tmp_path / "run" / "model.pt"
   torch.save({"iteration": 2000, "elapsed_s": 601.0}, ckpt)
@@ -277,7 +276,7 @@ def test_a_resumed_run_reports_this_process_start_up_and_soak(tmp_path):
 
   import torch
 
-  te = _bench_module("train_eval")
+  te = bench_module("train_eval")
 
   def row(t, sps):
     return {"elapsed_s": t, "env_steps_per_s": sps, "update_s": 0.1, "collect_s": 0.9, "track_lin": 0.5,
@@ -320,7 +319,7 @@ def test_a_resumed_run_reports_this_process_start_up_and_soak(tmp_path):
 
 
 def test_fault_figures_count_overflow_nonfinite_worlds_and_the_solver_limit():
-  te = _bench_module("train_eval")
+  te = bench_module("train_eval")
   hist = [
     {"overflow_rate": 0.0, "nonfinite_worlds": 0.0, "solver_limit_rate": 0.001},
     {"overflow_rate": 2e-5, "nonfinite_worlds": 3.0, "solver_limit_rate": 0.003},
@@ -334,7 +333,7 @@ def test_fault_figures_count_overflow_nonfinite_worlds_and_the_solver_limit():
 
 
 def test_curriculum_figures_per_minute_rising_and_each_kinds_last_level():
-  te = _bench_module("train_eval")
+  te = bench_module("train_eval")
   # minute 0 demotes (1.2 -> 0.6), then the mean level rises every minute; stairs lag behind flat
   level = {0: [1.2, 0.6], 1: [1.0, 1.4], 2: [2.0, 2.2], 3: [3.0]}
   hist = [
@@ -366,7 +365,7 @@ def test_the_curriculum_ceiling_is_the_mean_of_a_kind_that_always_promotes():
   """From the last level a promoted world goes to a random one: the chain of always-promoting
   worlds settles at 2 (levels - 1) / 3, which curriculum_figures calls the ceiling; a kind at 0.85
   of it or above is solved, below it one that gained less than 0.05 in the last minute is stalled."""
-  te = _bench_module("train_eval")
+  te = bench_module("train_eval")
   rng = np.random.default_rng(0)
   for levels in (3, 10):
     level, seen = np.zeros(20000, int), []
@@ -394,7 +393,7 @@ def test_the_curriculum_ceiling_is_the_mean_of_a_kind_that_always_promotes():
 
 
 def test_curve_draws_the_terrain_levels_when_the_history_has_them(tmp_path):
-  te = _bench_module("train_eval")
+  te = bench_module("train_eval")
   row = {
     "track_lin": 0.5,
     "reward": 1.0,
@@ -419,7 +418,7 @@ def test_curve_draws_the_terrain_levels_when_the_history_has_them(tmp_path):
 
 @pytest.mark.slow
 def test_time_to_walk_measures_resumes_and_stops_at_the_first_budget_that_walks(tmp_path, monkeypatch):
-  ttw = _bench_module("time_to_walk")
+  ttw = bench_module("time_to_walk")
   calls = []
 
   def fake_measure(args, train_args, seed, budget, runs):  # a seed walks from 60 s of training
@@ -466,19 +465,6 @@ def _run_script(name: str, args: list[str], out: pathlib.Path) -> dict:
   proc = subprocess.run([sys.executable, str(script), *args, "--out", str(out)], capture_output=True, text=True)
   assert proc.returncode == 0, proc.stderr[-2000:]
   return json.loads((out / f"{name}.json").read_text())
-
-
-def _bench_module(name: str):
-  """bench/NAME.py as the module NAME, registered in sys.modules before it runs: its dataclasses
-  resolve their string annotations there (a worker that had not imported it otherwise fails)."""
-  path = pathlib.Path(__file__).parents[1] / "bench" / f"{name}.py"
-  if str(path.parent) not in sys.path:
-    sys.path.insert(0, str(path.parent))
-  spec = importlib.util.spec_from_file_location(name, path)
-  mod = importlib.util.module_from_spec(spec)
-  sys.modules[name] = mod
-  spec.loader.exec_module(mod)
-  return mod
 
 
 STAND_IN_MJLAB = """
@@ -528,7 +514,7 @@ def test_throughput_bench_measures_data_parallel_scaling(tmp_path):
 
 def test_update_profile_times_each_variant_on_the_cpu(tmp_path):
   """bench/update_profile.py end to end on synthetic rollouts of 4 worlds (no timing checks)."""
-  mod = _bench_module("update_profile")
+  mod = bench_module("update_profile")
   out = tmp_path / "up.json"
   assert (
     mod.main(
@@ -562,7 +548,7 @@ def test_update_profile_times_each_variant_on_the_cpu(tmp_path):
 
 @pytest.mark.slow
 def test_soak_samples_memory_and_judges_growth_and_throughput(tmp_path):
-  soak = _bench_module("soak")
+  soak = bench_module("soak")
   result = _run_script("soak", ["--minutes", "0.05", "--interval-s", "0.5", "--nworld", "4", "--device", "cpu",
                                  "--task", "cartpole", "--ppo.horizon", "8", "--ppo.minibatch-size", "16"], tmp_path)  # fmt: skip
   assert result["exit_code"] == 0 and result["iterations"] >= 1 and result["device"] == "cpu"
@@ -589,7 +575,7 @@ def test_soak_samples_memory_and_judges_growth_and_throughput(tmp_path):
 def test_time_to_walk_judges_by_a_given_grid_and_hands_it_to_each_seed(tmp_path):
   """--grid-lo/--grid-hi: the suite's grid of that range (a policy trained wider judged by the G1's
   grid), in the table's header (a table of another grid is not mixed in) and in each --gpus seed's argv."""
-  ttw = _bench_module("time_to_walk")
+  ttw = bench_module("time_to_walk")
   wide = ["--velocity.command-lo", "-0.5", "-0.3", "-0.8", "--velocity.command-hi", "1.0", "0.3", "0.8"]
   grid = ["--grid-lo", "-0.5", "-0.3", "-0.5", "--grid-hi", "1.0", "0.3", "0.5"]
   args, train = ttw.parse(["--seeds", "0", "1", "--budgets", "120", "--out", str(tmp_path), *grid, *wide])
@@ -624,7 +610,7 @@ def test_the_levers_phase_screens_the_wide_lever_on_the_g1_grid(tmp_path):
   (line,) = (tmp_path / "argv").read_text().splitlines()
   assert line.startswith("bench/levers.py") and "--variant base=" in line
   wide = line.split("--variant wide=")[1].split(" --variant ")[0].split(" --out ")[0]
-  ttw = _bench_module("time_to_walk")
+  ttw = bench_module("time_to_walk")
   args, train = ttw.parse(["--out", str(tmp_path / "w"), *shlex.split(wide)])
   assert train == ["--velocity.command-lo", "-0.5", "-0.3", "-0.8", "--velocity.command-hi", "1.0", "0.3", "0.8"]
   cases = ttw.suite.grid(*ttw.suite_config(args).grid_range((-0.5, -0.3, -0.8), (1.0, 0.3, 0.8)))
@@ -634,7 +620,7 @@ def test_the_levers_phase_screens_the_wide_lever_on_the_g1_grid(tmp_path):
 def test_time_to_walk_tables_a_terrain_task_by_its_own_targets(tmp_path, monkeypatch):
   """g1-rough's suite has other targets than the flat grid's (medium-level errors and falls, the
   protocol, the kick) and no turning: its rows count those, and the worst error is the medium one."""
-  ttw = _bench_module("time_to_walk")
+  ttw = bench_module("time_to_walk")
   medium = 5
   by_kind = {k: {"falls": [0.0] * 10, "v_xy_error": [0.01 * (i + 1)] * 10} for i, k in enumerate(("flat", "slope"))}
 
@@ -656,7 +642,7 @@ def test_time_to_walk_tables_a_terrain_task_by_its_own_targets(tmp_path, monkeyp
 
 
 def test_levers_compares_variants_at_each_seed_and_budget(tmp_path, monkeypatch):
-  levers = _bench_module("levers")
+  levers = bench_module("levers")
   seen = []
 
   def fake_measure(args, train_args, seed, budget, runs):  # the turning lever halves the yaw error
@@ -814,7 +800,7 @@ def test_sim2sim_bench_on_flat_ground_and_on_a_tile(tmp_path):
   """bench/sim2sim.py's table: every backend and case in the JSON; on a terrain task's tile an
   untrained policy falls in MuJoCo-Warp as in MuJoCo C (its falls come from the env's done flags:
   a fallen world's state is already its reset's)."""
-  s2s = _bench_module("sim2sim")
+  s2s = bench_module("sim2sim")
   flat_args = ["--checkpoint", str(WALKING_G1), "--seconds", "1.2", "--push-at-s", "1", "--out", str(tmp_path / "flat")]
   assert s2s.main(flat_args) == 0
   flat = json.loads((tmp_path / "flat" / "sim2sim.json").read_text())
@@ -853,7 +839,7 @@ def test_sim2sim_bench_on_flat_ground_and_on_a_tile(tmp_path):
 def test_sim2sim_contacts_matches_contact_sets_and_counts_repeated_points():
   """Two contact lists are the same set when each contact has its own partner of the same geom
   pair within 2 mm; a point of one pair counted twice is a repeat."""
-  sc = _bench_module("sim2sim_contacts")
+  sc = bench_module("sim2sim_contacts")
   a = [{"geoms": (0, 5), "pos": [0.0, 0.0, 0.0]}, {"geoms": (0, 6), "pos": [0.1, 0.0, 0.0]}]
   moved = [{"geoms": (0, 6), "pos": [0.1, 0.0015, 0.0]}, {"geoms": (0, 5), "pos": [0.0, 0.0, 0.001]}]
   assert sc.same_set(a, moved) and sc.same_set(moved, a)
@@ -870,7 +856,7 @@ def test_sim2sim_contacts_where_contacts_agree_the_accelerations_do(tmp_path):
   """The walker on g1-rough's level-0 tiles for a few steps: every world's row is written, and where
   MuJoCo C and MuJoCo-Warp find the same contacts their accelerations agree to the solver's
   tolerance (0.5 rad/s^2 of joint accelerations of tens to hundreds)."""
-  sc = _bench_module("sim2sim_contacts")
+  sc = bench_module("sim2sim_contacts")
   assert sc.main(["--levels", "0", "--worlds-per-kind", "1", "--steps", "5", "--out", str(tmp_path)]) == 0
   (level,) = json.loads((tmp_path / "sim2sim_contacts.json").read_text())["levels"]
   s, rows = level["summary"], level["worlds"]
@@ -901,7 +887,7 @@ def test_ablation_features_change_only_their_own_options_from_the_papers_baselin
   and every feature differs from it in exactly its own options."""
   from catwarp.cli import parse_train
 
-  ab = _bench_module("ablation")
+  ab = bench_module("ablation")
   base = parse_train(["g1-rough", *ab.options("baseline", [])])
   assert base.ppo.lr_schedule == "fixed" and base.ppo.max_grad_norm is None and base.ppo.value_clip is None
   t = base.task
@@ -927,7 +913,7 @@ def test_ablation_features_change_only_their_own_options_from_the_papers_baselin
 
 
 def test_ablation_tables_resumes_and_draws_figures_3_and_4(tmp_path, monkeypatch):
-  ab = _bench_module("ablation")
+  ab = bench_module("ablation")
   calls = []
 
   def fake_measure(args, train_args, feature, seed, runs):  # the privileged critic returns twice the baseline's
@@ -1038,7 +1024,7 @@ def test_the_gpu_phases_pytest_runs_without_xdist():
 def test_cold_start_on_given_caches_runs_on_a_copy_and_leaves_them(tmp_path, monkeypatch):
   """--caches DIR (a lease's prebuilt binaries): one process per --workers value on a copy of DIR's
   warp/ and inductor/ folders, counted, with DIR untouched; a DIR without warp/ is refused."""
-  cold_start = _bench_module("cold_start")
+  cold_start = bench_module("cold_start")
   given = tmp_path / "kcache"
   for rel in ("warp/1.19.0/a/a.sm90.cubin", "warp/1.19.0/b/b.sm90.ptx", "warp/1.19.0/b/b.meta", "inductor/fx/x"):
     (given / rel).parent.mkdir(parents=True, exist_ok=True)
@@ -1067,7 +1053,7 @@ def test_cold_start_on_given_caches_runs_on_a_copy_and_leaves_them(tmp_path, mon
 
 
 def test_fan_out_runs_one_job_per_gpu_at_a_time_and_reports_each_end(tmp_path):
-  common = _bench_module("common")
+  common = bench_module("common")
   script = (
     "import os, sys, time; f = open(sys.argv[1], 'w'); f.write(os.environ['CUDA_VISIBLE_DEVICES'] + ' ' + "
     "repr(time.time())); f.flush(); time.sleep(float(sys.argv[3])); f.write(' ' + repr(time.time())); "
@@ -1104,7 +1090,7 @@ def test_fan_out_runs_one_job_per_gpu_at_a_time_and_reports_each_end(tmp_path):
 
 
 def test_gpu_slots_read_the_visible_devices(monkeypatch):
-  common = _bench_module("common")
+  common = bench_module("common")
   monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "2,5")
   assert (
     common.gpu_slots("all") == ["2", "5"] and common.gpu_slots("1") == ["2"] and common.gpu_slots("2") == ["2", "5"]
@@ -1137,7 +1123,7 @@ def _in_process_fan_out(main, fail=()):
 
 
 def test_ablation_spreads_its_runs_over_the_gpus_and_merges_each(tmp_path, monkeypatch):
-  ab = _bench_module("ablation")
+  ab = bench_module("ablation")
   monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "0,1")
   calls = []
 
@@ -1178,7 +1164,7 @@ def test_ablation_spreads_its_runs_over_the_gpus_and_merges_each(tmp_path, monke
 
 
 def test_time_to_walk_spreads_its_seeds_over_the_gpus(tmp_path, monkeypatch):
-  ttw = _bench_module("time_to_walk")
+  ttw = bench_module("time_to_walk")
   monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "3,4,5")
   calls = []
 
@@ -1217,7 +1203,7 @@ def test_time_to_walk_spreads_its_seeds_over_the_gpus(tmp_path, monkeypatch):
 
 
 def test_levers_spread_every_variant_and_seed_over_the_gpus(tmp_path, monkeypatch):
-  levers = _bench_module("levers")
+  levers = bench_module("levers")
   ttw = levers.time_to_walk
   monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "0,1,2,3")
   seen = []
