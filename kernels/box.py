@@ -14,7 +14,8 @@ Table III, with the paper's names (H1 scales; BoxParams holds the G1's):
                 transport that started farther than the trained range; the true distance otherwise)
   r_BT          1_BT (exp(-(F_L + F_R) / force_scale) + exp(-|q_BT - q| / pose_scale)), q the arm joints
   r_psi         exp(-psi_T^2 / heading_scale), psi_T the target's bearing from the waist, heading-relative
-  r_explore     (v_xy / |v_xy|) . (v_B->T,xy / |v_B->T,xy|); with explore_at_target 0, 0 once 1_BT = 1
+  r_explore     (v_xy / |v_xy|) . (v_B->T,xy / |v_B->T,xy|); once 1_BT = 1, beyond the paper, 0
+                (explore_at_target 1) or its most, 1 (explore_at_target 2)
   c_BT          1_BT F_L - drop_force_lim, 1_BT F_R - drop_force_lim   (soft: let go at the target);
                 beyond the paper, 1_BT there may wait grace_steps steps at the target (a hold's grace)
 """
@@ -40,7 +41,7 @@ class BoxParams:
   trained: float  # Fig. 5: the box-to-target distances seen in training, m
   keep_near: float  # Fig. 5: the drop-off part kept 1:1, m
   keep_far: float  # Fig. 5: the pick-up part kept 1:1, m
-  explore_at_target: float  # 1: r_explore also with the box at the target (Table III); 0: not there
+  explore_at_target: int  # r_explore with the box at the target: 0 Table III's, 1 zero, 2 one (its most)
   grace_steps: int  # c_BT counts once the box has been at the target for more steps than this (0: at once)
 
 
@@ -164,8 +165,10 @@ def box_reward_kernel(
   r_explore = float(0.0)
   if wp.length(vxy) > 1.0e-6 and wp.length(bxy) > 1.0e-6:
     r_explore = wp.dot(vxy, bxy) / (wp.length(vxy) * wp.length(bxy))
-  if at_target > 0.0:
-    r_explore *= params.explore_at_target
+  if at_target > 0.0 and params.explore_at_target == 1:
+    r_explore = 0.0
+  elif at_target > 0.0 and params.explore_at_target == 2:
+    r_explore = 1.0
   terms_out[w, t.r_left] = r_hand[0]
   terms_out[w, t.r_right] = r_hand[1]
   terms_out[w, t.r_carry] = r_carry

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import sys
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import mujoco
 import mujoco_warp as mjw
@@ -35,6 +35,9 @@ from catwarp.tasks.legged import LeggedTask, LocomotionConfig
 # The model fields a per-world box side (--box.size-range) batches: the collider's size, bounding
 # sphere and box (the broad phase's), the body's inertia.
 SIZE_FIELDS = ("geom_size", "geom_rbound", "geom_aabb", "body_inertia")
+
+# --box.explore-at-target's values, in the order of BoxParams.explore_at_target's codes.
+EXPLORE_AT_TARGET = ("paper", "off", "max")
 
 # The paper's scene for the H1 (pelvis about 1.04 m); BoxConfig's defaults are these x 0.75.
 PAPER_H1_SCENE = {
@@ -105,11 +108,14 @@ class BoxConfig:
   """Weight of the waist heading reward r_psi."""
   w_explore: float = 1.0
   """Weight of the exploration reward."""
-  explore_at_target: bool = True
-  """Keep the exploration reward on once the box is at the target (1_B->T = 1), as Table III does.
-  There v_B->T is a few centimetres long, its direction noise, and walking along it pays: the
-  first GPU policy kept stepping in loops of about 0.4 m after letting go. Off (beyond the paper):
-  the term is 0 at the target, and standing costs nothing."""
+  explore_at_target: Literal["paper", "off", "max"] = "paper"
+  """The exploration reward once the box is at the target (1_B->T = 1). paper: Table III's term,
+  whose direction there is a few centimetres of noise (the first GPU policy kept stepping in loops
+  of about 0.4 m after letting go). off: 0 there, so standing costs nothing; but walking to the
+  target earns about 1 a step, so the target's edge becomes a step down: the two policies trained
+  with it never set the box down (bench/results). max: 1 there, the term's most (beyond the paper):
+  no step down at the edge, and nothing to gain by walking once there. Stored as a bool before
+  2026-12-24: true is paper, false is off."""
   trained_distance: float = 1.2
   """Fig. 5: the box-to-target distances seen in training, m (1.6 m x 0.75); a longer transport's
   is mapped into [0, trained_distance]."""
@@ -136,9 +142,17 @@ class BoxConfig:
   every world trains the paper's task. 0: from the start. All four at once from scratch left the
   first GPU policy holding the box beside the target and never setting it down (bench/results)."""
 
+  def __post_init__(self) -> None:
+    if isinstance(self.explore_at_target, bool):  # a checkpoint's config from before the three values
+      self.explore_at_target = "paper" if self.explore_at_target else "off"
+
   def validate(self) -> None:
     sec = self.SECTION
     require_finite(self, sec)
+    require(
+      self.explore_at_target in EXPLORE_AT_TARGET, sec, "explore_at_target", f"must be one of {EXPLORE_AT_TARGET}",
+      self.explore_at_target,
+    )  # fmt: skip
     for name in ("size", "mass", "pillar_height", "pillar_side", "target_radius", "near", "at_target",
                  "force_scale", "pose_scale", "heading_scale", "trained_distance"):  # fmt: skip
       require(getattr(self, name) > 0, sec, name, "must be > 0", getattr(self, name))
@@ -317,7 +331,7 @@ class BoxTask(LeggedTask, Targeted):
       box_k.BoxParams, near=c.near, at_target=c.at_target, carry_offset=c.carry_offset, force_scale=c.force_scale,
       pose_scale=c.pose_scale, heading_scale=c.heading_scale, drop_force_lim=c.drop_force_lim,
       trained=c.trained_distance, keep_near=c.keep_near, keep_far=c.keep_far,
-      explore_at_target=float(c.explore_at_target), grace_steps=int(round(c.release_grace / io.policy_dt)),
+      explore_at_target=EXPLORE_AT_TARGET.index(c.explore_at_target), grace_steps=int(round(c.release_grace / io.policy_dt)),
     )  # fmt: skip
     self.box_weights = make_struct(
       box_k.BoxRewardWeights, hands=c.w_hands, carry=c.w_carry, drop=c.w_drop, heading=c.w_heading, explore=c.w_explore

@@ -492,6 +492,22 @@ def test_a_release_grace_is_counted_in_control_steps(capsys):
   assert "--box.release-grace must be >= 0" in capsys.readouterr().err
 
 
+def test_exploration_at_the_target_takes_three_values_and_reads_old_configs(capsys):
+  """--box.explore-at-target paper/off/max are the reward kernel's codes 0/1/2; a checkpoint's config
+  from before the three values stored a bool (true: paper, false: off)."""
+  from catwarp.tasks import task_entry
+  from catwarp.tasks.box import BoxConfig
+
+  for value, code in (("paper", 0), ("off", 1), ("max", 2)):
+    env = Env(make_task("g1-box", box=BoxConfig(explore_at_target=value)), EnvConfig(nworld=1, device="cpu"))
+    assert env.task.box_params.explore_at_target == code
+  entry = task_entry("g1-box")
+  for stored, value in ((True, "paper"), (False, "off")):
+    assert entry.config_from_dict({"box": {"explore_at_target": stored}}).box.explore_at_target == value
+  assert main(["train", "g1-box", "--box.explore-at-target", "sometimes", "--env.device", "cpu"]) == 2
+  assert "--box.explore-at-target must be one of paper, off, max, got 'sometimes'" in capsys.readouterr().err
+
+
 def test_the_viewer_shows_every_world_the_built_box(capsys):
   """The live viewer draws the model's one box: a policy trained with --box.size-range is viewed
   with --box.size in every world (said in one line); other configs pass unchanged."""

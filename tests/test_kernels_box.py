@@ -9,7 +9,7 @@ from catwarp.kernels.layout import layout_of, make_struct
 from tests.helpers import f32, i32, launch
 
 PARAMS = dict(near=0.225, at_target=0.08, carry_offset=1.5, force_scale=100.0, pose_scale=0.01, heading_scale=0.5,
-              drop_force_lim=1.0, trained=1.2, keep_near=0.45, keep_far=0.3, explore_at_target=1.0, grace_steps=0)  # fmt: skip
+              drop_force_lim=1.0, trained=1.2, keep_near=0.45, keep_far=0.3, explore_at_target=0, grace_steps=0)  # fmt: skip
 WEIGHTS = dict(hands=1.0, carry=1.0, drop=2.0, heading=0.5, explore=0.25)
 
 
@@ -66,15 +66,18 @@ def _rewards(params: dict) -> tuple[np.ndarray, np.ndarray]:
   return terms.numpy(), reward.numpy()
 
 
-def test_without_exploration_at_the_target_only_the_delivered_worlds_change():
-  """--box.no-explore-at-target: r_explore is 0 where the box is at the target (worlds 1 and 3; the
-  third walks, so its term was not 0), every other term and world as Table III's."""
+@pytest.mark.parametrize("code, value", [(1, 0.0), (2, 1.0)])
+def test_exploration_at_the_target_changes_only_the_delivered_worlds(code, value):
+  """--box.explore-at-target off (code 1) and max (2): r_explore is 0, or 1, where the box is at the
+  target (worlds 1 and 3; the third walks, so Table III's term was neither), every other term and
+  world as Table III's."""
   on, reward_on = _rewards(PARAMS)
-  off, reward_off = _rewards({**PARAMS, "explore_at_target": 0.0})
-  assert on[3, 5] > 0.5 and off[3, 5] == 0.0 and off[1, 5] == 0.0
-  np.testing.assert_array_equal(off[[0, 2]], on[[0, 2]])
-  np.testing.assert_array_equal(np.delete(off, 5, axis=1), np.delete(on, 5, axis=1))
-  assert reward_off[3] == pytest.approx(reward_on[3] - WEIGHTS["explore"] * on[3, 5], abs=1e-6)
+  got, reward = _rewards({**PARAMS, "explore_at_target": code})
+  assert 0.0 < on[3, 5] < 1.0 and got[3, 5] == value and got[1, 5] == value
+  np.testing.assert_array_equal(got[[0, 2]], on[[0, 2]])
+  np.testing.assert_array_equal(np.delete(got, 5, axis=1), np.delete(on, 5, axis=1))
+  for w in (1, 3):
+    assert reward[w] == pytest.approx(reward_on[w] + WEIGHTS["explore"] * (value - on[w, 5]), abs=1e-6)
 
 
 def test_table_iii_rewards_match_numpy():
