@@ -179,6 +179,26 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
   }  # fmt: skip
 
 
+def case_config(cfg, case: BoxCase):
+  """The task config `cfg` (a box policy's) with the case's box, grip and targets in every world: a
+  training's random sizes and frictions, its far targets (--box.long-share) and its moving ones
+  (--box.move-share) are not evaluated (nor --box.variety-from, which would gate nothing). A config
+  without a box section comes back as it is, for the caller to refuse."""
+  if not hasattr(cfg, "box"):
+    return cfg
+  grip = (0.0, 0.0) if case.grip_friction is None else (case.grip_friction, case.grip_friction)
+  box = dataclasses.replace(
+    cfg.box,
+    size=case.box_size or cfg.box.size,
+    size_range=(0.0, 0.0),
+    grip_friction=grip,
+    long_share=0.0,
+    move_share=0.0,
+    variety_from=0.0,
+  )
+  return dataclasses.replace(cfg, box=box)
+
+
 def evaluate_box(checkpoint: str, case: BoxCase, trials: int, duration_s: float, device: str | None = None,
                  seed: int = 1, record: int = 8, recording: str | None = None, recording_worlds: int = 4,
                  per_world: bool = False, task_options: str = "") -> dict:  # fmt: skip
@@ -187,24 +207,14 @@ def evaluate_box(checkpoint: str, case: BoxCase, trials: int, duration_s: float,
   with `recording`, its first `recording_worlds` worlds are saved there for `catwarp view --replay`."""
   from catwarp.evaluate import env_and_policy_from_checkpoint
 
-  def edit(cfg):
-    """The case's box, grip and targets in every world: a training's random sizes and frictions, its
-    far targets (--box.long-share) and its moving ones (--box.move-share) are not evaluated (nor
-    --box.variety-from, which would gate nothing)."""
-    grip = (0.0, 0.0) if case.grip_friction is None else (case.grip_friction, case.grip_friction)
-    box = dataclasses.replace(
-      cfg.box,
-      size=case.box_size or cfg.box.size,
-      size_range=(0.0, 0.0),
-      grip_friction=grip,
-      long_share=0.0,
-      move_share=0.0,
-      variety_from=0.0,
-    )
-    return dataclasses.replace(cfg, box=box)
-
   env, policy = env_and_policy_from_checkpoint(
-    checkpoint, trials, device, seed, episode_length_s=duration_s + 1.0, edit=edit, task_options=task_options
+    checkpoint,
+    trials,
+    device,
+    seed,
+    episode_length_s=duration_s + 1.0,
+    edit=lambda cfg: case_config(cfg, case),
+    task_options=task_options,
   )
   if not isinstance(env.task, Targeted):
     raise ValueError(f"task {env.task.name} is no box transport: --target-distance and --waypoints are for g1-box")

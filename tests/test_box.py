@@ -1,6 +1,8 @@
 """g1-box on the CPU: the scene a reset makes, the scripted drop at the target, a few training
 iterations."""
 
+import json
+
 import mujoco_warp as mjw
 import numpy as np
 import pytest
@@ -12,6 +14,7 @@ from catwarp.config import EnvConfig
 from catwarp.env import Env
 from catwarp.tasks import make_task
 from catwarp.tasks.g1_box import G1_ARMS
+from tests.helpers import bench_module
 
 
 @pytest.fixture(scope="module")
@@ -506,6 +509,38 @@ def test_exploration_at_the_target_takes_three_values_and_reads_old_configs(caps
     assert entry.config_from_dict({"box": {"explore_at_target": stored}}).box.explore_at_target == value
   assert main(["train", "g1-box", "--box.explore-at-target", "sometimes", "--env.device", "cpu"]) == 2
   assert "--box.explore-at-target must be one of paper, off, max, got 'sometimes'" in capsys.readouterr().err
+
+
+def test_box_terms_bands_the_terms_by_the_distance_to_the_target():
+  """bench/box_terms.py's bands against numpy on hand-made steps: world-steps after a world's end
+  are left out, a band with none has no means."""
+  band_rows = bench_module("box_terms").band_rows
+  distance = np.array([[0.05, 0.1, 0.2, 0.7], [0.04, 0.12, 0.5, 0.9]])
+  alive = np.array([[True, True, True, True], [True, True, True, False]])
+  explore = np.array([[1.0, 0.9, 0.8, 0.2], [0.5, 0.7, 0.4, 9.0]])
+  force = np.full((2, 4), 20.0)
+  speed = np.arange(8.0).reshape(2, 4)
+  rows = band_rows(distance, alive, {"r_explore": explore}, force, speed, at_target=0.075)
+  assert [(r["from_m"], r["to_m"]) for r in rows] == [(0.0, 0.075), (0.075, 0.15), (0.15, 0.3), (0.3, 0.6), (0.6, None)]
+  assert [r["world_steps"] for r in rows] == [2, 2, 1, 1, 1] and sum(r["share"] for r in rows) == pytest.approx(1.0)
+  assert rows[0]["r_explore"] == pytest.approx(0.75) and rows[1]["r_explore"] == pytest.approx(0.8)
+  assert rows[1]["base_speed_mps"] == pytest.approx((1.0 + 5.0) / 2) and rows[4]["r_explore"] == pytest.approx(0.2)
+  empty = band_rows(distance, np.zeros_like(alive), {"r_explore": explore}, force, speed, at_target=0.075)
+  assert all(r["world_steps"] == 0 and r["r_explore"] is None for r in empty)
+
+
+def test_box_terms_reads_a_box_policy_with_another_reward_and_refuses_a_walker(trained, tmp_path, capsys):
+  from tests.helpers import WALKING_G1
+
+  main_ = bench_module("box_terms").main
+  out = tmp_path / "terms"
+  args = ["--checkpoint", str(trained / "model.pt"), "--trials", "3", "--seconds", "0.2", "--device", "cpu"]
+  assert main_([*args, "--task-options", "--box.explore-at-target max", "--out", str(out)]) == 0
+  result = json.loads((out / "box_terms.json").read_text())
+  assert result["explore_at_target"] == "max" and result["device"] == "cpu" and result["trials"] == 3
+  assert sum(r["world_steps"] for r in result["bands"]) > 0 and "band (m)" in capsys.readouterr().out
+  with pytest.raises(SystemExit, match="is a g1-flat policy, no box transport"):
+    main_(["--checkpoint", str(WALKING_G1), "--device", "cpu", "--out", str(tmp_path / "walker")])
 
 
 def test_the_viewer_shows_every_world_the_built_box(capsys):
