@@ -373,6 +373,58 @@ def box_reset_kernel(
     qvel_inout[w, scene.box_dadr + j] = 0.0
 
 
+@wp.struct
+class BoxVariety:
+  """What box_variety_kernel writes: the box's collider and body, its mass, and which draws apply."""
+
+  geom: int  # the box's collider
+  body: int
+  mass: float  # kg
+  sizes: int  # 1: --box.size-range draws each world's side (the size fields are batched per world)
+  grip: int  # 1: --box.grip-friction draws each world's friction (geom_friction is batched per world)
+
+
+@wp.kernel
+def box_variety_kernel(
+  # Model:
+  variety: BoxVariety,
+  variety_on: wp.array(dtype=int),
+  side_in: wp.array(dtype=float),
+  grip_in: wp.array(dtype=float),
+  # In:
+  mask_in: wp.array(dtype=int),
+  # Out (the batched Model fields, nworld first):
+  box_half_out: wp.array(dtype=float),
+  geom_size_out: wp.array2d(dtype=wp.vec3),
+  geom_rbound_out: wp.array2d(dtype=float),
+  geom_aabb_out: wp.array3d(dtype=wp.vec3),
+  body_inertia_out: wp.array2d(dtype=wp.vec3),
+  geom_friction_out: wp.array2d(dtype=wp.vec3),
+):
+  """For each reset world once variety_on[0] (--box.variety-from reached): its own box from this
+  episode on. side_in (nworld,) is its drawn side, m: the collider's half extents, bounding sphere
+  and box (centre, half extents), the body's inertia (a solid cube: mass side^2 / 6 about each axis)
+  and box_half_out, which the reset then rests the box by; grip_in (nworld,) its sliding friction.
+  A world in its episode keeps the box it has, so no box changes in the hands."""
+  w = wp.tid()
+  if mask_in[w] == 0 or variety_on[0] == 0:
+    return
+  g = variety.geom
+  if variety.sizes != 0:
+    side = side_in[w]
+    half = 0.5 * side
+    box_half_out[w] = half
+    geom_size_out[w, g] = wp.vec3(half, half, half)
+    geom_rbound_out[w, g] = wp.sqrt(3.0) * half
+    geom_aabb_out[w, g, 0] = wp.vec3(0.0)
+    geom_aabb_out[w, g, 1] = wp.vec3(half, half, half)
+    i = variety.mass * side * side / 6.0
+    body_inertia_out[w, variety.body] = wp.vec3(i, i, i)
+  if variety.grip != 0:
+    f = geom_friction_out[w, g]
+    geom_friction_out[w, g] = wp.vec3(grip_in[w], f[1], f[2])
+
+
 @wp.kernel
 def box_move_target_kernel(
   # Model:

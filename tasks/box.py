@@ -138,9 +138,10 @@ class BoxConfig:
   """A moving target (training) or a waypoint (evaluation) moves on once the box is this close to it, m."""
   variety_from: float = 0.0
   """Beyond the paper: the training progress (share of the budget, in [0, 1)) from which the variety
-  above applies (--box.long-share, --box.move-share, --box.size-range, --box.grip-friction); before it
-  every world trains the paper's task. 0: from the start. All four at once from scratch left the
-  first GPU policy holding the box beside the target and never setting it down (bench/results)."""
+  above applies (--box.long-share, --box.move-share, --box.size-range, --box.grip-friction), each
+  world's from its next reset on; before it every world trains the paper's task. 0: from the start.
+  All four at once from scratch left the first GPU policy holding the box beside the target and
+  never setting it down (bench/results)."""
 
   def __post_init__(self) -> None:
     if isinstance(self.explore_at_target, bool):  # a checkpoint's config from before the three values
@@ -356,28 +357,42 @@ class BoxTask(LeggedTask, Targeted):
     self.box_constraint = self.layout.offsets(box_k.BoxConstraintOffsets, partial=True)
     self.no_scan = wp.zeros(0, dtype=wp.vec2)  # the privileged kernel's base velocity, no height scan
     self.zero_noise = wp.zeros(self.num_obs, dtype=float)  # obs = the critic's actor part, noise-free
-    # in effect now: --box.friction and --box.size in every world until the variety applies
-    self.grip_friction: np.ndarray | None = None
-    self.box_size = np.full(n, c.size, np.float32)
-    self.box_half = wp.array(0.5 * self.box_size, dtype=float)
-    self.variety_on = wp.zeros(1, dtype=int)  # the far and moving targets' gate, read by the captured reset
+    # each world's draws (the same whenever the variety applies); the built box until then
+    self.box_size = self._draw_box_size(io)  # (nworld,) m: the side of each world's box once the variety applies
+    self.grip_friction: np.ndarray | None = None  # (nworld,): each world's grip friction once it applies
+    self.box_half = wp.array(np.full(n, 0.5 * c.size, np.float32), dtype=float)  # in effect: the reset rests by it
+    self.drawn_side = wp.array(self.box_size, dtype=float)
+    self.drawn_grip = wp.array(self._draw_grip_friction(io), dtype=float)
+    box_body = mjm.body("box").id
+    self.variety = make_struct(
+      box_k.BoxVariety, geom=mjm.geom("box_geom").id, body=box_body, mass=float(mjm.body_mass[box_body]),
+      sizes=int(c.sizes_randomized), grip=int(c.grip_randomized),
+    )  # fmt: skip
+    self.variety_on = wp.zeros(1, dtype=int)  # the gate, read by the captured reset
     self.variety_applied = False
     if c.variety_from == 0:
       self._apply_variety(io)
+      self._vary(io, wp.full(n, 1, dtype=int))  # every world's box from the start, before any reset
 
   def _apply_variety(self, io: TaskBuffers) -> None:
-    """--box.variety-from reached: far and moving targets from the next resets on, and each world's
-    grip friction and box side written now (the same draws whenever it comes: a world in its
-    episode goes on with its new box, which may slip out of the hands and end it)."""
-    c = self.box_cfg
-    if c.grip_randomized:
-      self.grip_friction = self._draw_grip_friction(io)
-    if c.sizes_randomized:
-      self.box_size = self._draw_box_size(io)
+    """--box.variety-from reached: far and moving targets, each world's box side and grip friction,
+    all from each world's next reset on (box_variety_kernel): a world in its episode goes on with
+    the box it holds."""
+    if self.box_cfg.grip_randomized:
+      self.grip_friction = self.drawn_grip.numpy()
     with io.scoped():
-      self.box_half.assign(0.5 * self.box_size)
       self.variety_on.fill_(1)
     self.variety_applied = True
+
+  def _vary(self, io: TaskBuffers, mask: wp.array) -> None:
+    """The variety's box (side and grip) in the worlds of `mask`, once it applies."""
+    m = io.m
+    wp.launch(
+      box_k.box_variety_kernel,
+      io.nworld,
+      inputs=[self.variety, self.variety_on, self.drawn_side, self.drawn_grip, mask, self.box_half, m.geom_size,
+              m.geom_rbound, m.geom_aabb, m.body_inertia, m.geom_friction],
+    )  # fmt: skip
 
   def set_progress(self, io: TaskBuffers, progress: float) -> None:
     super().set_progress(io, progress)
@@ -385,34 +400,27 @@ class BoxTask(LeggedTask, Targeted):
     if c.variety_from > 0 and progress >= c.variety_from and not self.variety_applied:
       self._apply_variety(io)
       print(f"catwarp: {self.name}: --box.variety-from {c.variety_from:g} reached: the variety beyond the paper "
-            "applies from now on", file=sys.stderr, flush=True)  # fmt: skip
+            "applies from each world's next reset on", file=sys.stderr, flush=True)  # fmt: skip
 
   def _draw_grip_friction(self, io: TaskBuffers) -> np.ndarray:
-    """--box.grip-friction: each world's grip friction (nworld,), written as the box collider's
-    sliding friction in the batched geom_friction (nworld, ngeom, 3)."""
-    mjm, (lo, hi) = io.mjm, self.box_cfg.grip_friction
-    grip = np.random.default_rng(io.seed + 31337).uniform(lo, hi, io.nworld).astype(np.float32)
-    fields = _per_world(mjm, io.nworld, ("geom_friction",))
-    fields["geom_friction"][:, mjm.geom("box_geom").id, 0] = grip
-    _assign(io, fields)
-    return grip
+    """--box.grip-friction: each world's grip friction (nworld,), uniform in the range (--box.friction
+    where it draws none): box_variety_kernel writes it as the box collider's sliding friction in the
+    batched geom_friction (nworld, ngeom, 3)."""
+    c = self.box_cfg
+    if not c.grip_randomized:
+      return np.full(io.nworld, c.friction, np.float32)
+    lo, hi = c.grip_friction
+    return np.random.default_rng(io.seed + 31337).uniform(lo, hi, io.nworld).astype(np.float32)
 
   def _draw_box_size(self, io: TaskBuffers) -> np.ndarray:
-    """--box.size-range: each world's box side (nworld,) m, written into the batched geom_size,
-    geom_rbound and geom_aabb of the box's collider and the batched body_inertia of its body (a
-    solid cube of --box.mass: m s^2 / 6 about each axis)."""
-    mjm, (lo, hi) = io.mjm, self.box_cfg.size_range
-    side = np.random.default_rng(io.seed + 27183).uniform(lo, hi, io.nworld).astype(np.float32)
-    half, g, b = 0.5 * side, mjm.geom("box_geom").id, mjm.body("box").id
-    fields = _per_world(mjm, io.nworld, SIZE_FIELDS)
-    fields["geom_size"][:, g] = half[:, None]
-    fields["geom_rbound"][:, g] = np.sqrt(3.0) * half
-    fields["geom_aabb"] = fields["geom_aabb"].reshape(io.nworld, mjm.ngeom, 2, 3)
-    fields["geom_aabb"][:, g, 0] = 0.0  # (centre, half extents) in the geom's frame
-    fields["geom_aabb"][:, g, 1] = half[:, None]
-    fields["body_inertia"][:, b] = (mjm.body_mass[b] * side**2 / 6.0)[:, None]
-    _assign(io, fields)
-    return side
+    """--box.size-range: each world's box side (nworld,) m, uniform in the range (--box.size where it
+    draws none): box_variety_kernel writes it into the batched geom_size, geom_rbound and geom_aabb
+    of the box's collider and the batched body_inertia of its body."""
+    c = self.box_cfg
+    if not c.sizes_randomized:
+      return np.full(io.nworld, c.size, np.float32)
+    lo, hi = c.size_range
+    return np.random.default_rng(io.seed + 27183).uniform(lo, hi, io.nworld).astype(np.float32)
 
   def _box_state(self, io: TaskBuffers, only_reset: bool) -> None:
     d = io.d
@@ -503,6 +511,7 @@ class BoxTask(LeggedTask, Targeted):
   def reset(self, io: TaskBuffers, mask: wp.array) -> None:
     super().reset(io, mask)
     d = io.d
+    self._vary(io, mask)  # the reset worlds' own box once the variety applies, before it is placed
     wp.launch(
       box_k.box_reset_kernel,
       io.nworld,
@@ -555,16 +564,3 @@ class BoxTask(LeggedTask, Targeted):
   def targets(self, io: TaskBuffers) -> np.ndarray:
     with io.scoped():
       return self.target_pos.numpy()
-
-
-def _per_world(mjm: mujoco.MjModel, nworld: int, names: tuple[str, ...]) -> dict[str, np.ndarray]:
-  """The model's values of the fields `names`, one copy per world (nworld, ...), float32: what a
-  task edits before writing them into the batched Model fields (_assign)."""
-  return {f: np.tile(getattr(mjm, f).astype(np.float32), (nworld,) + (1,) * getattr(mjm, f).ndim) for f in names}
-
-
-def _assign(io: TaskBuffers, fields: dict[str, np.ndarray]) -> None:
-  """Write per-world values into the env's batched Model fields (Task.batched_fields), in place."""
-  with io.scoped():
-    for f, value in fields.items():
-      getattr(io.m, f).assign(value)

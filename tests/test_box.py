@@ -444,8 +444,9 @@ def test_box_size_is_drawn_per_world_and_the_collision_sees_it(capsys):
 
 def test_the_variety_waits_for_its_share_of_the_budget(capsys):
   """--box.variety-from 0.5: before it the paper's task in every world (the built box and friction,
-  every target 0.83 m away and staying put); from it on, each world's drawn side and grip friction
-  in the model, its box resting by its own side, and far and moving targets at the next resets."""
+  every target 0.83 m away and staying put); from it on, at each world's next reset, its drawn side
+  and grip friction in the model, its box resting by its own side, and far and moving targets. A
+  world in its episode keeps the box it holds."""
   from catwarp.tasks.box import BoxConfig
 
   box = BoxConfig(long_share=1.0, move_share=1.0, size_range=(0.12, 0.15), grip_friction=(0.3, 0.4), variety_from=0.5)
@@ -470,10 +471,19 @@ def test_the_variety_waits_for_its_share_of_the_budget(capsys):
   assert "--box.variety-from 0.5 reached" in capsys.readouterr().err
   side = np.random.default_rng(io.seed + 27183).uniform(0.12, 0.15, 4)  # the draw at the start would be
   np.testing.assert_allclose(task.box_size, side, rtol=1e-6)
-  np.testing.assert_allclose(m.geom_size.numpy()[:, g], np.tile(side[:, None] / 2, (1, 3)), rtol=1e-6)
-  grip = m.geom_friction.numpy()[:, g, 0]
-  assert np.all((grip >= 0.3) & (grip <= 0.4)) and np.allclose(task.grip_friction, grip)
+  grip = task.grip_friction
+  assert np.all((grip >= 0.3) & (grip <= 0.4)) and np.ptp(grip) > 0.005
+  # the worlds in their episodes keep the box they hold; a reset world gets its own (worlds 0 and 2)
+  np.testing.assert_allclose(m.geom_size.numpy()[:, g], 0.095, rtol=1e-6)
+  np.testing.assert_allclose(m.geom_friction.numpy()[:, g, 0], 1.0)
+  task.reset(io, wp.array([1, 0, 1, 0], dtype=int, device="cpu"))
+  half = np.where([True, False, True, False], side / 2, 0.095)
+  np.testing.assert_allclose(m.geom_size.numpy()[:, g], np.tile(half[:, None], (1, 3)), rtol=1e-6)
+  np.testing.assert_allclose(m.geom_friction.numpy()[:, g, 0], np.where([True, False, True, False], grip, 1.0))
+  np.testing.assert_allclose(task.box_half.numpy(), half, rtol=1e-6)
   radius, moves = targets()
+  np.testing.assert_allclose(m.geom_size.numpy()[:, g], np.tile(side[:, None] / 2, (1, 3)), rtol=1e-6)
+  np.testing.assert_allclose(m.geom_friction.numpy()[:, g, 0], grip, rtol=1e-6)
   assert np.all(radius > 0.84) and np.all(radius <= 3.0 + 1e-4) and np.all(moves == box.moves)
   np.testing.assert_allclose(task.box_pos.numpy()[:, 2], 0.675 + side / 2, atol=1e-5)
   env.set_progress(0.6)
