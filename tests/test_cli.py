@@ -55,9 +55,9 @@ def test_resume_continues_the_run(trained):
 def test_a_kept_checkpoint_lacks_adam_only_and_still_evaluates_and_resumes(trained, tmp_path, capsys):
   """bench/keep_checkpoint.py: what a results folder commits. It drops Adam's moments alone; a resume
   of it goes on from its iteration with a fresh Adam, and it evaluates as the full one does."""
-  from tests.test_bench import _bench_module
+  from tests.helpers import bench_module
 
-  keep = _bench_module("keep_checkpoint")
+  keep = bench_module("keep_checkpoint")
   full = torch.load(trained / "model.pt", weights_only=False)
   (tmp_path / "kept").mkdir()
   assert keep.main([str(trained), str(tmp_path / "kept" / "model.pt")]) == 0
