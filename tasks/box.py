@@ -362,7 +362,8 @@ class BoxTask(LeggedTask, Targeted):
     self.grip_friction: np.ndarray | None = None  # (nworld,): each world's grip friction once it applies
     self.box_half = wp.array(np.full(n, 0.5 * c.size, np.float32), dtype=float)  # in effect: the reset rests by it
     self.drawn_side = wp.array(self.box_size, dtype=float)
-    self.drawn_grip = wp.array(self._draw_grip_friction(io), dtype=float)
+    self._grip_draw = self._draw_grip_friction(io)
+    self.drawn_grip = wp.array(self._grip_draw, dtype=float)
     box_body = mjm.body("box").id
     self.variety = make_struct(
       box_k.BoxVariety, geom=mjm.geom("box_geom").id, body=box_body, mass=float(mjm.body_mass[box_body]),
@@ -372,14 +373,15 @@ class BoxTask(LeggedTask, Targeted):
     self.variety_applied = False
     if c.variety_from == 0:
       self._apply_variety(io)
-      self._vary(io, wp.full(n, 1, dtype=int))  # every world's box from the start, before any reset
+      with io.scoped():  # every world's box from the start, before any reset
+        self._vary(io, wp.full(n, 1, dtype=int))
 
   def _apply_variety(self, io: TaskBuffers) -> None:
     """--box.variety-from reached: far and moving targets, each world's box side and grip friction,
     all from each world's next reset on (box_variety_kernel): a world in its episode goes on with
     the box it holds."""
     if self.box_cfg.grip_randomized:
-      self.grip_friction = self.drawn_grip.numpy()
+      self.grip_friction = self._grip_draw
     with io.scoped():
       self.variety_on.fill_(1)
     self.variety_applied = True
