@@ -5,8 +5,9 @@ top-down paths.
   python bench/box_eval.py --checkpoint runs/g1-box-<stamp> --out bench/results/box_eval
 
 Writes OUT/box_eval.json (device, versions, one row per case: trials, success rate, falls, box
-drops, the share still holding the box at the end, the median closest approach, mean time to success; the recorded worlds' paths and traces every 0.1 s), OUT/box_paths.png
-and OUT/box_trace.png (speed, the distance as seen and the box's height against time). The G1's
+drops, the share still holding the box at the end, the median closest approach, mean time to
+success; after a success, the share whose box stays on the target and the robot's median speed;
+the recorded worlds' paths and traces every 0.1 s), OUT/box_paths.png and OUT/box_trace.png (speed, the distance as seen and the box's height against time). The G1's
 sizes are the paper's x 0.75 (tasks/box.py, PAPER_H1_SCENE): sizes 11-24 cm for the paper's 15-32,
 3 m for its 4 m.
 """
@@ -101,8 +102,11 @@ def evaluate_all(checkpoint: str, args) -> dict:
     row = evaluate_box(checkpoint, case, trials, args.duration_s, args.device, record=args.record)
     rows.append(row)
     closest = "-" if row["closest_median_m"] is None else f"{row['closest_median_m']:.2f} m"
+    after = "" if row["kept_on_target"] is None else (
+      f"  kept {100 * row['kept_on_target']:5.1f} %  after {row['after_success_speed_mps']:.2f} m/s"
+    )  # fmt: skip
     print(f"{row['name']:<16} success {100 * row['success_rate']:5.1f} %  falls {100 * row['falls']:5.1f} %  "
-          f"drops {100 * row['box_drops']:5.1f} %  held {100 * row['held_at_end']:5.1f} %  closest {closest}  "
+          f"drops {100 * row['box_drops']:5.1f} %  held {100 * row['held_at_end']:5.1f} %  closest {closest}{after}  "
           f"({row['trials']} trials, {row['wall_s']:.0f} s)", flush=True)  # fmt: skip
   nominal = rows[0]
   return {

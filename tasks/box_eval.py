@@ -74,8 +74,12 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
   (catwarp.recording.Recorder) captures the reset state and every step. Besides success, falls and
   drops, "held_at_end" is the share of trials that end with the box still pressed by the hands and
   no success (it was never set down), "closest_median_m" the median of each trial's nearest
-  box-to-target distance (on the last leg of waypoints). With per_world, "per_world" holds every
-  trial's outcome: success_s (None: no success), fell, dropped, held, closest_m (nworld,)."""
+  box-to-target distance (on the last leg of waypoints). After a success: "kept_on_target" is the
+  share of the successes whose box is still at the target at the end, with the robot up (a robot
+  that walks on may knock it off), "after_success_speed_mps" the median over the successes of
+  the base's mean speed over the ground from the success to the end (a robot that stands: about
+  0). With per_world, "per_world" holds every trial's outcome: success_s (None: no success), fell,
+  dropped, held, closest_m, kept (None: no success), after_speed_mps (None: no success) (nworld,)."""
   t0 = time.perf_counter()
   task, io, n = env.task, env.io, env.nworld
   cfg = task.box_cfg
@@ -103,6 +107,7 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
   alive = np.ones(n, bool)
   fell, dropped, success_s = np.zeros(n, bool), np.zeros(n, bool), np.full(n, np.nan)
   closest = np.full(n, np.inf)  # each trial's nearest box-to-target distance on its last leg, m
+  after_sum, after_steps = np.zeros(n), np.zeros(n)  # the base's speed summed over the steps after a success
   r = min(record, n)
   paths = np.zeros((steps, r, 2), np.float32)
   targets = np.zeros((steps, r, 2), np.float32)
@@ -126,6 +131,10 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
     rests = (to_target < cfg.at_target) & (speed < RESTING_SPEED)
     done_now = alive & last_leg & rests & (force < max(cfg.drop_force_lim, 1e-3)) & np.isnan(success_s)
     success_s[done_now] = (k + 1) * env.policy_dt
+    base_speed = torch.linalg.vector_norm(qvel[:, :2], dim=1).cpu().numpy()
+    after = alive & ~np.isnan(success_s) & ~done_now
+    after_sum[after] += base_speed[after]
+    after_steps[after] += 1
     if waypoints is not None:  # the next waypoint once the box is near the current one
       near = alive & ~last_leg & (np.linalg.norm(box[:, :2] - target[:, :2], axis=1) < switch)
       if near.any():
@@ -139,7 +148,7 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
     trace["box_height"][k] = box[:r, 2]
     trace["distance"][k] = np.linalg.norm(aimed - box[:r], axis=1)
     trace["seen_distance"][k] = torch.linalg.vector_norm(obs[:r, seen_cols], dim=1).cpu().numpy()
-    trace["base_speed"][k] = torch.linalg.vector_norm(qvel[:r, :2], dim=1).cpu().numpy()
+    trace["base_speed"][k] = base_speed[:r]
     over = ~alive[:r]  # a trial ends with its first episode: what follows is the next episode's
     for x in (paths, targets, *trace.values()):
       x[k, over] = np.nan
@@ -155,12 +164,17 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
   # never let go: the trial goes on to the end without a success, the hands pressing the box at the last step
   held = alive & ~succeeded & (force >= max(cfg.drop_force_lim, 1e-3))
   closest = np.where(np.isfinite(closest), closest, np.nan)
+  stayed = succeeded & alive & (to_target < cfg.at_target)  # the box still there at the end, the robot up
+  after_speed = np.where(after_steps > 0, after_sum / np.maximum(after_steps, 1), np.nan)
+  after_speed = np.where(succeeded, after_speed, np.nan)
   outcomes = {
     "success_s": np.where(succeeded, success_s, None).tolist(),
     "fell": fell.tolist(),
     "dropped": dropped.tolist(),
     "held": held.tolist(),
     "closest_m": np.where(np.isnan(closest), None, np.round(closest, 4)).tolist(),
+    "kept": np.where(succeeded, stayed, None).tolist(),
+    "after_speed_mps": np.where(np.isnan(after_speed), None, np.round(after_speed, 4)).tolist(),
   }
   return {
     "name": case.name, "trials": n, "duration_s": duration_s, "box_size": cfg.size,
@@ -173,6 +187,8 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
     "held_at_end": float(held.mean()),
     "closest_median_m": float(np.nanmedian(closest)) if np.isfinite(closest).any() else None,
     "mean_success_s": float(np.nanmean(success_s)) if succeeded.any() else None,
+    "kept_on_target": float(stayed[succeeded].mean()) if succeeded.any() else None,
+    "after_success_speed_mps": float(np.nanmedian(after_speed)) if np.isfinite(after_speed).any() else None,
     "trace_dt_s": every * env.policy_dt, "paths": kept(paths), "targets": kept(targets),
     "trace": {key: kept(v) for key, v in trace.items()}, "wall_s": time.perf_counter() - t0,
     **({"per_world": outcomes} if per_world else {}),

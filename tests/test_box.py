@@ -324,7 +324,10 @@ def test_a_case_puts_each_worlds_target_at_its_bearing(trained):
   env, policy = env_and_policy_from_checkpoint(str(trained), 3, "cpu", 1, episode_length_s=1.0)
   result = run_case(env, policy, BoxCase("b", bearings=(2.0, 4.0)), 0.1, record=3, per_world=True)
   out = result["per_world"]
-  assert set(out) == {"success_s", "fell", "dropped", "held", "closest_m"} and len(out["fell"]) == 3
+  assert (
+    set(out) == {"success_s", "fell", "dropped", "held", "closest_m", "kept", "after_speed_mps"}
+    and len(out["fell"]) == 3
+  )
   # held: the trial goes on, without a success, and the hands press the box at the last step
   force = env.task.hand_force.numpy().sum(1)
   ended = np.array(out["fell"]) | np.array(out["dropped"])
@@ -364,6 +367,47 @@ def test_a_trial_that_keeps_pressing_the_box_counts_as_held(env):
   want = ~ended & np.array([x is None for x in out["success_s"]]) & (force >= t.box_cfg.drop_force_lim)
   assert want.any() and out["held"] == want.tolist()
   assert result["held_at_end"] == pytest.approx(want.mean())
+  env.reset()
+
+
+def test_after_a_success_the_box_is_kept_and_the_robots_speed_measured(env):
+  """kept_on_target and after_success_speed_mps: a scripted policy sets every box on its target
+  pillar at the first step (the hands away: a success once it rests) and holds the stand pose;
+  at the 10th it moves world 0's box 0.3 m aside. Every trial succeeds, all but world 0's box stay,
+  and each trial's after-success speed is the mean of the base's speed over the steps after its
+  success (read here, before each step and after the last)."""
+  from catwarp.tasks.box_eval import BoxCase, run_case
+
+  t = env.task
+  a = t.scene.box_qadr
+  speeds = []
+
+  class Place:
+    calls = 0
+
+    def mu(self, obs):
+      with env.scoped():
+        qpos, qvel = wp.to_torch(env.d.qpos), wp.to_torch(env.d.qvel)
+        if self.calls > 0:
+          speeds.append(torch.linalg.vector_norm(qvel[:, :2], dim=1).numpy().copy())
+        if self.calls == 0:
+          qpos[:, a : a + 3] = torch.as_tensor(t.target_pos.numpy())
+          qpos[:, a + 3 : a + 7] = torch.tensor([1.0, 0.0, 0.0, 0.0])
+        if self.calls == 10:
+          qpos[0, a + 1] += 0.3
+      self.calls += 1
+      return torch.zeros(obs.shape[0], t.num_actions)
+
+  result = run_case(env, Place(), BoxCase("placed"), 0.5, record=1, per_world=True)
+  speeds.append(torch.linalg.vector_norm(wp.to_torch(env.d.qvel)[:, :2], dim=1).numpy().copy())
+  out, speeds = result["per_world"], np.stack(speeds)  # (steps, nworld): after each step
+  assert all(s is not None for s in out["success_s"]) and result["success_rate"] == 1.0
+  assert out["kept"] == [False] + [True] * (env.nworld - 1)
+  assert result["kept_on_target"] == pytest.approx((env.nworld - 1) / env.nworld)
+  for w in range(env.nworld):
+    k = round(out["success_s"][w] / env.policy_dt)  # the steps up to and with the success
+    assert out["after_speed_mps"][w] == pytest.approx(speeds[k:, w].mean(), abs=1e-4)
+  assert result["after_success_speed_mps"] == pytest.approx(np.median(out["after_speed_mps"]), abs=1e-4)
   env.reset()
 
 
