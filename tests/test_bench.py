@@ -994,6 +994,25 @@ def test_the_rough_phase_saves_often_and_resumes_what_a_last_lease_left(tmp_path
   assert "--run.resume" not in first and f"--run.resume {ckpt}" in second
 
 
+def test_the_box_phase_trains_then_reads_the_terms_of_its_policy(tmp_path):
+  """bench/gpu_evidence.sh box: train_eval.py on g1-box with BOX_S and BOX_ARGS, then box_terms.py on
+  the checkpoint that run leaves (python3 is a stub that logs its argv)."""
+  root = pathlib.Path(__file__).parents[1]
+  env = argv_logging_python(tmp_path)
+  out = tmp_path / "out"
+  run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(out), "box"], cwd=root, capture_output=True, text=True,
+                       env={**env, "BOX_S": "90", "BOX_ARGS": "--box.variety-from 0.4 --box.long-share 0.3"})  # fmt: skip
+  assert run.returncode == 0, run.stderr
+  assert "box rc=0" in (out / "steps.txt").read_text()
+  train, terms = (tmp_path / "argv").read_text().splitlines()
+  assert train.startswith("bench/train_eval.py --task g1-box") and "--max-time-s 90" in train
+  assert "--box.variety-from 0.4 --box.long-share 0.3" in train and f"--out {out / 'g1_box'}" in train
+  assert (
+    terms
+    == f"bench/box_terms.py --checkpoint {out / 'g1_box' / 'run' / 'model.pt'} --trials 256 --out {out / 'g1_box' / 'terms'}"
+  )
+
+
 def test_the_roughft_phase_starts_g1_rough_from_the_kept_walker(tmp_path):
   """bench/gpu_evidence.sh roughft: train_eval.py on g1-rough with the tests' g1-flat walker as
   --run.init-actor (a path of the repository that the lease copies) and a critic warm-up."""
