@@ -387,7 +387,10 @@ class BoxTask(LeggedTask, Targeted):
     self.variety_applied = True
 
   def _vary(self, io: TaskBuffers, mask: wp.array) -> None:
-    """The variety's box (side and grip) in the worlds of `mask`, once it applies."""
+    """The variety's box (side and grip) in the worlds of `mask`, once it applies; no launch where
+    nothing is drawn (the reset is on the captured step's path)."""
+    if not (self.variety.sizes or self.variety.grip):
+      return
     m = io.m
     wp.launch(
       box_k.box_variety_kernel,

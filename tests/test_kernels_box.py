@@ -311,3 +311,31 @@ def test_a_moving_target_moves_on_once_the_box_is_near():
     assert got[w, 2] == pytest.approx(0.675 + half.numpy()[w])  # where this world's box rests on the pillar
     np.testing.assert_allclose(pillar[w], [got[w, 0], got[w, 1], 0.675 / 2], atol=1e-6)
     assert d0[w] == pytest.approx(np.linalg.norm(got[w] - box[w]), rel=1e-5)
+
+
+@pytest.mark.parametrize("on", [0, 1])
+def test_the_variety_kernel_gives_reset_worlds_their_drawn_box_once_on(on):
+  """box_variety_kernel against numpy on 3 worlds of 2 geoms and 2 bodies (the box: geom 1, body 1):
+  with the gate on, the reset worlds 0 and 2 get their drawn side (half extents, bounding sphere,
+  aabb, a solid cube's inertia m s^2 / 6, box_half) and sliding friction (the torsional and rolling
+  parts kept); world 1 and the other geom and body are untouched; with the gate off nothing is."""
+  n, side, grip = 3, np.array([0.12, 0.2, 0.16]), np.array([0.45, 0.8, 0.6])
+  size0, rb0 = np.full((n, 2, 3), 0.095), np.full((n, 2), 0.3)
+  aabb0, inertia0 = np.full((n, 2, 2, 3), 0.07), np.full((n, 2, 3), 0.01)
+  fric0 = np.tile([1.0, 0.005, 0.0001], (n, 2, 1))
+  half0 = np.full(n, 0.095)
+  arrays = [f32(half0), f32(size0, wp.vec3), f32(rb0), f32(aabb0, wp.vec3), f32(inertia0, wp.vec3), f32(fric0, wp.vec3)]
+  variety = make_struct(box_k.BoxVariety, geom=1, body=1, mass=1.5, sizes=1, grip=1)
+  launch(box_k.box_variety_kernel, n, [variety, i32([on]), f32(side), f32(grip), i32([1, 0, 1]), *arrays])
+  half, size, rb, aabb, inertia, fric = (a.numpy() for a in arrays)
+  want = [x.copy() for x in (half0, size0, rb0, aabb0, inertia0, fric0)]
+  for w in (0, 2) if on else ():
+    h = side[w] / 2
+    want[0][w] = h
+    want[1][w, 1] = h
+    want[2][w, 1] = np.sqrt(3) * h
+    want[3][w, 1] = [[0.0, 0.0, 0.0], [h, h, h]]
+    want[4][w, 1] = 1.5 * side[w] ** 2 / 6
+    want[5][w, 1, 0] = grip[w]
+  for got, ref in zip((half, size, rb, aabb, inertia, fric), want):
+    np.testing.assert_allclose(got, ref, rtol=1e-6)
