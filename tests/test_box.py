@@ -167,6 +167,33 @@ def test_g1_box_trains_a_few_iterations_on_the_cpu(trained):
   assert np.isfinite([row["reward"], row["r_carry"]]).all()
 
 
+def test_a_finished_run_of_the_old_bool_resumes_under_another_exploration_setting(trained, tmp_path, capsys):
+  """A run trained with --box.no-explore-at-target (a bool in its config, before the three values)
+  goes on with `--run.resume RUN --box.explore-at-target max`: the resumed run trains under max, its
+  history and provenance continue, and the notice names the override."""
+  from catwarp.checkpoints import save_checkpoint
+
+  payload = torch.load(trained / "model.pt", weights_only=False)
+  payload["config"]["box"]["explore_at_target"] = False  # what such a run stored
+  payload["config"]["box"]["mass"] = 1.5  # and a setting of its own, not a new run's default
+  src = tmp_path / "old" / "model.pt"
+  save_checkpoint(src, payload)
+  args = ["train", "--run.resume", str(src), "--run.max-iterations", "4", "--box.explore-at-target", "max",
+          "--run.log-dir", str(tmp_path), "--run.run-name", "ft"]  # fmt: skip
+  assert main(args) == 0
+  err = capsys.readouterr().err
+  assert f"resuming {src} at iteration 3 with its own settings; overridden: --box.explore-at-target 'max'" in err
+  after = torch.load(tmp_path / "ft" / "model.pt", weights_only=False)
+  assert after["config"]["box"]["explore_at_target"] == "max" and after["iteration"] == 4
+  assert [h["iteration"] for h in after["history"]] == [1, 2, 3, 4]
+  assert [(p["from_iteration"], p["to_iteration"]) for p in after["provenance"]] == [(0, 3), (3, 4)]
+  # the rest of the box section is the run's own, not the defaults of a new run
+  assert after["config"]["box"]["mass"] == 1.5
+  assert {k: v for k, v in after["config"]["box"].items() if k != "explore_at_target"} == {
+    k: v for k, v in payload["config"]["box"].items() if k != "explore_at_target"
+  }
+
+
 def test_eval_takes_a_target_distance_and_waypoints(trained, tmp_path, capsys):
   import json
 
