@@ -298,6 +298,12 @@ class RunConfig:
   """Sub-folder of log_dir; None makes one from the task and the time."""
   save_interval: int = 100
   """Iterations between checkpoints (the last iteration is always saved)."""
+  progress_floor: float = 0.0
+  """Training progress never drops below this (in [0, 1]). Progress drives CaT's soft p_max and late
+  constraints, the task's curricula and gates (--box.variety-from) and the linear lr schedule. 1.0
+  holds them all at their end: a finished run resumed with a larger budget then trains on as it
+  ended (without it, the larger budget moves progress back), as does a --run.init-actor run of the
+  source's own task."""
   resume: str | None = None
   """Checkpoint to continue from (a .pt file, or a run folder holding model.pt)."""
   init_actor: str | None = None
@@ -327,5 +333,6 @@ class RunConfig:
     require(self.max_iterations >= 1, "run", "max_iterations", "must be >= 1", self.max_iterations)
     require(self.max_time_s is None or self.max_time_s > 0, "run", "max_time_s", "must be > 0", self.max_time_s)
     require(self.save_interval >= 1, "run", "save_interval", "must be >= 1", self.save_interval)
+    require(0.0 <= self.progress_floor <= 1.0, "run", "progress_floor", "must lie in [0, 1]", self.progress_floor)
     for name in ("max_nan_fraction", "max_overflow_fraction"):
       require(0.0 <= getattr(self, name) <= 1.0, "run", name, "must lie in [0, 1]", getattr(self, name))

@@ -56,7 +56,7 @@ def _progress(run: dict, iteration: int, elapsed_s: float) -> float | None:
   p = iteration / run["max_iterations"]
   if run.get("max_time_s"):
     p = max(p, elapsed_s / run["max_time_s"])
-  return min(1.0, p)
+  return max(float(run.get("progress_floor", 0.0)), min(1.0, p))
 
 
 def resumed(args, argv: list[str]):
@@ -106,7 +106,10 @@ def resumed(args, argv: list[str]):
   note = f"; stored options this version does not know, left out: {', '.join(dropped)}" if dropped else ""
   before, after = _progress(stored.get("run", {}), it, elapsed), _progress(dataclasses.asdict(run), it, elapsed)
   if before is not None and after < before - 1e-6:  # the curricula and late constraints follow progress
-    note += f"; the new limits move training progress back from {before:.2f} to {after:.2f} (curricula follow it)"
+    note += (
+      f"; the new limits move training progress back from {before:.2f} to {after:.2f} (curricula follow it; "
+      "--run.progress-floor holds it)"
+    )
   if os.environ.get("RANK", "0") == "0":  # once under torchrun
     print(
       f"catwarp: resuming {args.run.resume} at iteration {it} with its own settings; overridden: {shown}{note}",

@@ -270,10 +270,12 @@ class Runner:
   # -- training -----------------------------------------------------------------------------------------
 
   def progress(self) -> float:
+    """The larger of iteration / max_iterations and elapsed_s / max_time_s, at most 1 and at least
+    --run.progress-floor."""
     p = self.iteration / self.run_cfg.max_iterations
     if self.run_cfg.max_time_s is not None:
       p = max(p, self.elapsed_s / self.run_cfg.max_time_s)
-    return min(1.0, p)
+    return max(self.run_cfg.progress_floor, min(1.0, p))
 
   @property
   def captured(self) -> dict[str, bool]:

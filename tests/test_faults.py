@@ -254,7 +254,7 @@ def test_resume_takes_the_runs_own_settings_and_overrides_only_what_is_named(tmp
   # the notice names options as typed, and that extending the finished run moves its progress back
   assert (
     f"resuming {run} at iteration 1 with its own settings; overridden: --ppo.epochs 2, --run.max-iterations 2; "
-    "the new limits move training progress back from 1.00 to 0.50 (curricula follow it)"
+    "the new limits move training progress back from 1.00 to 0.50 (curricula follow it; --run.progress-floor holds it)"
   ) in err
   cfg = json.loads((run / "config.json").read_text())
   assert cfg["task"] == "cartpole" and cfg["env"]["nworld"] == 4 and cfg["env"]["device"] == "cpu"
@@ -265,6 +265,32 @@ def test_resume_takes_the_runs_own_settings_and_overrides_only_what_is_named(tmp
   assert "already reached its limit (--run.max-iterations 2; it is at iteration 2" in capsys.readouterr().err
   assert main(["train", "g1-flat", "--run.resume", str(run), "--run.max-iterations", "3"]) == 2
   assert "catwarp train g1-flat does not fit the resumed run, a cartpole run" in capsys.readouterr().err
+
+
+def test_a_progress_floor_holds_a_resumed_runs_curricula_at_their_end(tmp_path, capsys):
+  """--run.progress-floor 1 on a finished run resumed with a larger budget: its iterations train at
+  progress 1 (p_max and the curricula as the run ended) and no notice says progress moved back; a
+  floor outside [0, 1] is one line naming the option."""
+  from catwarp.cli import main
+
+  run = tmp_path / "r"
+  assert main(CARTPOLE + ["--run.max-iterations", "2", "--run.log-dir", str(tmp_path), "--run.run-name", "r"]) == 0
+  before = torch.load(run / "model.pt", weights_only=False)["history"]
+  assert [h["progress"] for h in before] == [0.5, 1.0]
+  capsys.readouterr()
+  assert main(["train", "--run.resume", str(run), "--run.max-iterations", "4", "--run.progress-floor", "1"]) == 0
+  err = capsys.readouterr().err
+  assert "overridden: --run.max-iterations 4, --run.progress-floor 1.0" in err and "moves training progress" not in err
+  after = torch.load(run / "model.pt", weights_only=False)
+  assert [h["progress"] for h in after["history"]] == [0.5, 1.0, 1.0, 1.0]
+  assert after["config"]["run"]["progress_floor"] == 1.0
+  # without the floor it would have gone on at 0.75 (3/4); the floor is one of the run's settings, so
+  # a later resume with a larger budget keeps it
+  assert main(["train", "--run.resume", str(run), "--run.max-iterations", "8"]) == 0
+  assert "moves training progress back" not in capsys.readouterr().err
+  assert [h["progress"] for h in torch.load(run / "model.pt", weights_only=False)["history"]][4:] == [1.0] * 4
+  assert main(CARTPOLE + ["--run.progress-floor", "1.5", "--run.log-dir", str(tmp_path)]) == 2
+  assert "--run.progress-floor must lie in [0, 1], got 1.5" in capsys.readouterr().err
 
 
 TIMING = {"elapsed_s", "warmup_s", "env_steps_per_s", "collect_s", "update_s"}
