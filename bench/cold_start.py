@@ -15,7 +15,8 @@ as it was. OUT/cold_start.json: per variant and cache state, the
 process wall time, the start-up stages the checkpoint records (imports, env construction with its
 Warp compilation, runner), the warm-up iterations (torch.compile and graph capture) and the Warp
 modules the process compiled itself (`modules_compiled`, from Warp's load lines). Options this
-script does not know go to `catwarp train`.
+script does not know go to `catwarp train`. --prefetch 1 0 runs each variant with and without the
+import of torch's compiler stack beside the env's construction (catwarp/prefetch.py).
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ def parse(argv: list[str] | None):
   p.add_argument("--nworld", type=int, default=4096)
   p.add_argument("--workers", type=int, nargs="+", default=[0, 8], help="--env.compile-workers values")
   p.add_argument("--iterations", type=int, default=3, help="training iterations per process (2 are warm-up)")
+  p.add_argument("--prefetch", type=int, nargs="+", default=[1], choices=[0, 1],
+                 help="CATWARP_PREFETCH_IMPORTS values, each a process of its own per variant (catwarp/prefetch.py)")  # fmt: skip
   p.add_argument("--device", default=None)
   p.add_argument("--prebuilt", action="store_true", help="also a fresh process on `catwarp prebuild`'s binaries")
   p.add_argument("--caches", type=pathlib.Path, default=None,
@@ -64,7 +67,9 @@ def copy_caches(src: pathlib.Path, dst: pathlib.Path) -> int:
   return sum(1 for f in (dst / "warp").rglob("*") if f.suffix in (".cubin", ".ptx"))
 
 
-def one_run(args, train_args: list[str], workers: int, caches: pathlib.Path, run: pathlib.Path) -> dict:
+def one_run(
+  args, train_args: list[str], workers: int, caches: pathlib.Path, run: pathlib.Path, prefetch: int = 1
+) -> dict:
   import torch
 
   cmd = [
@@ -77,6 +82,7 @@ def one_run(args, train_args: list[str], workers: int, caches: pathlib.Path, run
     "WARP_CACHE_PATH": str(caches / "warp"),
     "TORCHINDUCTOR_CACHE_DIR": str(caches / "inductor"),
     "CATWARP_VERBOSE": "1",
+    "CATWARP_PREFETCH_IMPORTS": str(prefetch),
   }  # fmt: skip  (Warp's module-load lines, counted below)
   t0 = time.perf_counter()
   proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
@@ -122,28 +128,29 @@ def main(argv: list[str] | None = None) -> int:
   def measured(row: dict) -> None:
     rows.append(row)
     s = row["startup_stages_s"]
-    print(f"workers {row['compile_workers']}, {row['caches']} caches: process {row['process_wall_s']:.1f} s, "
+    print(f"workers {row['compile_workers']}, prefetch {row['prefetch_imports']}, {row['caches']} caches: process {row['process_wall_s']:.1f} s, "
           f"env {s.get('env_s', 0):.1f} s, warm-up {row['warmup_s']:.1f} s, {row['modules_compiled']} Warp modules "
           "compiled", flush=True)  # fmt: skip
     write_json(out / "cold_start.json", {**environment_facts(), "task": args.task, "nworld": args.nworld,
                                          "train_args": train_args, "rows": rows})  # fmt: skip
 
-  for workers in args.workers:
+  for workers, prefetch in [(w, p) for w in args.workers for p in args.prefetch]:
+    variant = {"compile_workers": workers, "prefetch_imports": prefetch}
     if args.caches is not None:
       with tempfile.TemporaryDirectory(prefix="catwarp-caches-") as tmp:
         given = {"given": str(args.caches), "cuda_binaries_given": copy_caches(args.caches, pathlib.Path(tmp))}
-        measured({"compile_workers": workers, "caches": "given", **given,
-                  **one_run(args, train_args, workers, pathlib.Path(tmp), out / "run")})  # fmt: skip
+        measured({**variant, "caches": "given", **given,
+                  **one_run(args, train_args, workers, pathlib.Path(tmp), out / "run", prefetch)})  # fmt: skip
       continue
     with tempfile.TemporaryDirectory(prefix="catwarp-caches-") as tmp:
       for cache in ("cold", "warm"):  # the second process finds the caches the first one filled
-        measured({"compile_workers": workers, "caches": cache,
-                  **one_run(args, train_args, workers, pathlib.Path(tmp), out / "run")})  # fmt: skip
+        measured({**variant, "caches": cache,
+                  **one_run(args, train_args, workers, pathlib.Path(tmp), out / "run", prefetch)})  # fmt: skip
     if args.prebuilt:
       with tempfile.TemporaryDirectory(prefix="catwarp-caches-") as tmp:
         took = prebuild_into(args, train_args, pathlib.Path(tmp))
-        measured({"compile_workers": workers, "caches": "prebuilt", "prebuild_s": took,
-                  **one_run(args, train_args, workers, pathlib.Path(tmp), out / "run")})  # fmt: skip
+        measured({**variant, "caches": "prebuilt", "prebuild_s": took,
+                  **one_run(args, train_args, workers, pathlib.Path(tmp), out / "run", prefetch)})  # fmt: skip
   return 0
 
 

@@ -290,11 +290,10 @@ def _spawned_rank(dist, args: Train) -> None:
 
 def train_rank(dist, args: Train) -> None:
   """One rank of `catwarp train` (the only one without data parallelism)."""
-  import catwarp
-  from catwarp.checkpoints import claim_run_dir, config_to_dict
+  from catwarp import prefetch
+  from catwarp.checkpoints import claim_run_dir
   from catwarp.distributed import device_for
-  from catwarp.env import Env
-  from catwarp.runner import Runner
+  from catwarp.env import resolve_device
 
   if dist.is_main:  # before any work: refuse a folder that holds a run or that another training writes to
     folder, _lock = claim_run_dir(args.run, args.task_name)  # held until this rank returns
@@ -303,8 +302,23 @@ def train_rank(dist, args: Train) -> None:
     )
 
   t1 = time.perf_counter()
-  task = args.entry.build(args.task)
   env_cfg = dataclasses.replace(args.env, seed=args.env.seed + dist.rank, device=device_for(dist, args.env.device))
+  # torch's compiler stack imported beside the env's construction (catwarp/prefetch.py)
+  prefetching = prefetch.start(prefetch.modules_for(args.accel.compiles(resolve_device(env_cfg.device))))
+  try:
+    _train(dist, args, env_cfg, t1)
+  finally:
+    if prefetching is not None:
+      prefetching.join()
+
+
+def _train(dist, args: Train, env_cfg, t1: float) -> None:
+  import catwarp
+  from catwarp.checkpoints import config_to_dict
+  from catwarp.env import Env
+  from catwarp.runner import Runner
+
+  task = args.entry.build(args.task)
   if dist.is_main and args.run.console:
     _announce(args, env_cfg, dist.world_size)
   env = Env(task, env_cfg, args.cat)

@@ -1050,23 +1050,27 @@ def test_cold_start_on_given_caches_runs_on_a_copy_and_leaves_them(tmp_path, mon
     (given / rel).write_text(rel)
   seen = []
 
-  def one_run(args, train_args, workers, caches, run):
-    seen.append((workers, sorted(str(f.relative_to(caches)) for f in caches.rglob("*") if f.is_file())))
+  def one_run(args, train_args, workers, caches, run, prefetch):
+    seen.append((workers, prefetch, sorted(str(f.relative_to(caches)) for f in caches.rglob("*") if f.is_file())))
     (caches / "warp" / "1.19.0" / "c.sm90.cubin").write_text("compiled by the run")  # a run fills its caches
     return {"process_wall_s": 1.0, "startup_stages_s": {"env_s": 0.5}, "warmup_s": 0.1, "modules_compiled": 1}
 
   monkeypatch.setattr(cold_start, "one_run", one_run)
-  assert cold_start.main(["--workers", "0", "8", "--caches", str(given), "--out", str(tmp_path / "out")]) == 0
+  out = str(tmp_path / "out")
+  assert cold_start.main(["--workers", "0", "8", "--prefetch", "1", "0", "--caches", str(given), "--out", out]) == 0
   files = ["inductor/fx/x", "warp/1.19.0/a/a.sm90.cubin", "warp/1.19.0/b/b.meta", "warp/1.19.0/b/b.sm90.ptx"]
-  assert seen == [(0, files), (8, files)]  # each process on a fresh copy, not on what the last one filled
+  # each process on a fresh copy, not on what the last one filled; --prefetch values inside each --workers one
+  assert seen == [(0, 1, files), (0, 0, files), (8, 1, files), (8, 0, files)]
   rows = json.loads((tmp_path / "out" / "cold_start.json").read_text())["rows"]
-  assert [(r["compile_workers"], r["caches"], r["cuda_binaries_given"]) for r in rows] == [
-    (0, "given", 2),
-    (8, "given", 2),
+  assert [(r["compile_workers"], r["prefetch_imports"], r["caches"], r["cuda_binaries_given"]) for r in rows] == [
+    (0, 1, "given", 2),
+    (0, 0, "given", 2),
+    (8, 1, "given", 2),
+    (8, 0, "given", 2),
   ]
   assert sorted(str(f.relative_to(given)) for f in given.rglob("*") if f.is_file()) == files  # DIR as it was
   (tmp_path / "bare").mkdir()
-  for bad in (["--caches", str(tmp_path / "bare")], ["--caches", str(given), "--prebuilt"]):
+  for bad in (["--caches", str(tmp_path / "bare")], ["--caches", str(given), "--prebuilt"], ["--prefetch", "2"]):
     with pytest.raises(SystemExit):
       cold_start.parse(bad)
 
