@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 
@@ -243,6 +244,16 @@ class PPO:
       ) from e
     self._graph, self._graph_key = graph, key
 
+  def _autocast(self) -> contextlib.AbstractContextManager:
+    """bfloat16 autocast for the network passes with accel.bf16, else nothing: a disabled
+    torch.autocast still enters the traced graph, and AOTAutograd's cache refuses any graph that
+    holds it, so every process traced and partitioned the loss's joint graph again (g1-flat, 2 CPU
+    cores, warm caches: the first update took 3.7-4.6 s with it, 2.5 s without). No weight cache: casts are recorded into a captured graph, and the
+    weights change between steps."""
+    if not self.accel.bf16:
+      return contextlib.nullcontext()
+    return torch.autocast(self.device.type, dtype=torch.bfloat16, cache_enabled=False)
+
   def _minibatch_loss(
     self, rows: torch.Tensor, widths: tuple[int, ...], old_log_std: torch.Tensor
   ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -257,8 +268,7 @@ class PPO:
     act_mb, mu_old, rest = parts[2 + (obs_m_mb is not None) : 5 + (obs_m_mb is not None)]
     logp_old, v_old, adv_mb, ret, w = rest.unbind(1)  # w: 1, or 0 for a sample left out
     mean = lambda x: (w * x).sum() / w.sum().clamp_min(1.0)  # noqa: E731  (the plain mean when w = 1)
-    # no weight cache: casts are recorded into a captured graph, and the weights change between steps
-    with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.accel.bf16, cache_enabled=False):
+    with self._autocast():
       mu, v = pol.heads_aligned(obs_mb, cobs_mb)  # the plain pass where align_inputs left them unpadded
     mu, v = mu.float(), v.float()  # no-ops in float32
     logp = gaussian_log_prob(act_mb, mu, pol.log_std)
@@ -273,7 +283,7 @@ class PPO:
     loss = surrogate + 0.5 * c.value_coef * v_loss - c.entropy_coef * entropy
     sym = torch.zeros((), device=mu.device)
     if obs_m_mb is not None:  # Eq. 6: + beta L_sym, the gradient through both passes of the actor
-      with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.accel.bf16, cache_enabled=False):
+      with self._autocast():
         mu_m = mlp_aligned(pol.actor, obs_m_mb)
       sym = symmetry_loss(mu, mu_m.float(), self.mirror, w)
       loss = loss + c.symmetry_coef * sym

@@ -244,9 +244,15 @@ def test_aligned_mlp_pass_matches_the_plain_one():
 
 
 def test_compiled_update_matches_the_eager_one():
-  """--accel.compile on: the same two updates (parameters, diagnostics, adaptive lr) as without it."""
+  """--accel.compile on: the same two updates (parameters, diagnostics, adaptive lr) as without it.
+  Every compiled graph can be kept in AOTAutograd's cache, so that a later process loads the loss's
+  forward and backward instead of tracing and partitioning them again (a disabled torch.autocast in
+  the graph made the cache refuse it)."""
+  from torch._dynamo.utils import counters
+
   base = PPOConfig(horizon=4, epochs=2, minibatch_size=8, lr=1e-2, value_clip=0.2, lr_schedule="adaptive")
   runs = {}
+  counters.clear()
   for compiled in (False, True):
     pol, ppo = make(base, AccelConfig(compile="on" if compiled else "off"))
     infos = []
@@ -256,6 +262,8 @@ def test_compiled_update_matches_the_eager_one():
       torch.manual_seed(it)
       infos.append(ppo.update(r, torch.zeros(8), progress=0.0))
     runs[compiled] = (pol.state_dict(), infos)
+  aot = counters["aot_autograd"]
+  assert aot["autograd_cache_bypass"] == 0 and aot["autograd_cache_hit"] + aot["autograd_cache_miss"] >= 2, dict(aot)
   (eager, ie), (comp, ic) = runs[False], runs[True]
   for name in eager:
     torch.testing.assert_close(comp[name], eager[name], rtol=1e-5, atol=1e-6, msg=name)
