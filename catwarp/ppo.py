@@ -245,11 +245,11 @@ class PPO:
     self._graph, self._graph_key = graph, key
 
   def _autocast(self) -> contextlib.AbstractContextManager:
-    """bfloat16 autocast for the network passes with accel.bf16, else nothing: a disabled
+    """bfloat16 autocast for the network passes with accel.bf16, else nothing. A disabled
     torch.autocast still enters the traced graph, and AOTAutograd's cache refuses any graph that
     holds it, so every process traced and partitioned the loss's joint graph again (g1-flat, 2 CPU
-    cores, warm caches: the first update took 3.7-4.6 s with it, 2.5 s without). No weight cache: casts are recorded into a captured graph, and the
-    weights change between steps."""
+    cores, warm caches: the first update took 3.7-4.6 s with it, 2.5 s without). No weight cache:
+    casts are recorded into a captured graph, and the weights change between steps."""
     if not self.accel.bf16:
       return contextlib.nullcontext()
     return torch.autocast(self.device.type, dtype=torch.bfloat16, cache_enabled=False)
