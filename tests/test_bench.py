@@ -1305,3 +1305,46 @@ def test_the_solos_phase_tables_solo12_over_seeds_and_keeps_their_policies(tmp_p
   (line,) = (tmp_path / "argv").read_text().splitlines()
   assert line.startswith("bench/time_to_walk.py --task solo12-flat --seeds 0 1 2 --budgets 180 --all-budgets")
   assert "--keep-checkpoints" in line and "--gpus 2" in line and line.endswith(f"--out {tmp_path}/out/solo12_seeds")
+
+
+def test_lease_plan_puts_each_chunk_in_a_call_and_extras_where_they_fit(tmp_path, monkeypatch):
+  """bench/lease_plan.py: the chunks one a call in order (.whl/pc with the first, the job started by
+  the last); an extra joins the first call with room, else a call of its own before the last; what
+  fits no call is one line naming the option, exit 2."""
+  lease_plan = bench_module("lease_plan")
+  root = tmp_path / "repo"
+  (root / ".whl").mkdir(parents=True)
+  (root / ".gitignore").write_text(".whl/\n")
+  (root / "code.py").write_bytes(b"x" * 1000)
+  subprocess.run(["git", "init", "-q"], cwd=root, check=True)
+  subprocess.run(["git", "add", "."], cwd=root, check=True)
+  (root / "untracked.txt").write_bytes(b"y" * 500)  # carried too: untracked but not ignored
+
+  def folder(name, size):
+    (root / ".whl" / name).mkdir()
+    (root / ".whl" / name / "part-00").write_bytes(b"z" * size)
+
+  for name, size in (("g1", 4000), ("g2", 4000), ("g10", 3000), ("pc", 300), ("kcache", 2000), ("ck", 900)):
+    folder(name, size)
+  tree = 1000 + 500 + len(".whl/\n")
+  calls = lease_plan.plan(root, root / ".whl", [(".whl/kcache", "kc"), (".whl/ck", "ck")], 'PHASES="box"', limit=6000)
+  assert [c["carry"] for c in calls] == [[".whl/g1", ".whl/pc"], [".whl/g2"], [".whl/kcache", ".whl/ck"], [".whl/g10"]]
+  assert [c["bytes"] for c in calls] == [tree + 4300, tree + 4000, tree + 2900, tree + 3000]
+  assert calls[0]["command"] == "mkdir -p /tmp/stage/pc && cp .whl/g1/* /tmp/stage/ && cp .whl/pc/* /tmp/stage/pc/"
+  assert calls[2]["command"] == (
+    "mkdir -p /tmp/stage/kc && cp .whl/kcache/* /tmp/stage/kc/ && mkdir -p /tmp/stage/ck && cp .whl/ck/* /tmp/stage/ck/"
+  )
+  last = calls[-1]["command"]
+  assert last.startswith("cp .whl/g10/* /tmp/stage/ && bash bench/gpu_unpack.sh")
+  # an extra that fits beside a chunk joins it
+  calls = lease_plan.plan(root, root / ".whl", [(".whl/ck", "ck")], "", limit=7000)
+  assert [c["carry"] for c in calls] == [[".whl/g1", ".whl/pc", ".whl/ck"], [".whl/g2"], [".whl/g10"]]
+  assert 'cd /tmp/repo && PHASES="box" setsid nohup bash bench/lease_job.sh' in last
+  with pytest.raises(ValueError, match="--with .whl/kcache:kc"):
+    lease_plan.plan(root, root / ".whl", [(".whl/kcache", "kc")], "", limit=tree + 1999)
+  with pytest.raises(ValueError, match="over 5000: restage"):
+    lease_plan.plan(root, root / ".whl", [], "", limit=5000)
+  monkeypatch.chdir(root)
+  assert lease_plan.main(["--with", ".whl/none:kc"]) == 2
+  with pytest.raises(SystemExit):
+    lease_plan.parse(["--with", ".whl/kcache:a/b"])
