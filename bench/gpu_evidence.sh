@@ -20,7 +20,8 @@
 # process of STARTUP_TASK (default g1-rough) on a copy of the lease's caches (/tmp/kcache: the binaries
 # prebuilt on the CPU machine, before any phase filled them), into OUT/startup: a fresh GPU machine's
 # start-up with prebuild's binaries, and the Warp modules they missed; three processes, with the
-# compiler stack's imports prefetched, without, and with again (catwarp/prefetch.py).
+# compiler stack's imports prefetched, without, and with again (catwarp/prefetch.py), then one with
+# only the loss and the GAE loop compiled (--accel.compile-parts loss gae) into OUT/startup_parts.
 # solo: bench/train_eval.py on solo12-flat into OUT/solo12, SOLO_S seconds of training (default 240).
 # rough: ROUGH_S seconds (default 600) of g1-rough training that doubles as the soak (memory sampled
 # every minute), then the rough suite, into OUT/g1_rough (ROUGH_ARGS added); it resumes the checkpoint
@@ -159,7 +160,9 @@ run_phase() {
         > "$out/cold_start.txt" 2>&1 ;;
     startup)  # a fresh machine's start-up on the binaries prebuilt elsewhere (STARTUP_TASK, default g1-rough)
       python3 bench/cold_start.py --task "${STARTUP_TASK:-g1-rough}" --workers 8 --prefetch 1 0 1 --caches "${KCACHE_ROOT:-/tmp/kcache}" \
-        --out "$out/startup" > "$out/startup.txt" 2>&1 ;;
+        --out "$out/startup" > "$out/startup.txt" 2>&1 &&
+      python3 bench/cold_start.py --task "${STARTUP_TASK:-g1-rough}" --workers 8 --caches "${KCACHE_ROOT:-/tmp/kcache}" \
+        --out "$out/startup_parts" --accel.compile-parts loss gae > "$out/startup_parts.txt" 2>&1 ;;
   esac
 }
 run_lane() {  # the phases given, one after another; the failed ones appended to $out/failed.txt

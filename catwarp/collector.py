@@ -32,7 +32,7 @@ class Collector:
     # The policy half-step's maths and the s_terminal normalisation; with --accel.compile (on, or auto on
     # CUDA) Inductor fuses each into a few kernels (the rollout's policy cost is kernel latency, not arithmetic).
     self._policy_step, self._norm_critic = self._policy_maths, policy.critic_obs_norm
-    if accel.compiles(dev):
+    if accel.compiles_part("rollout", dev):
       self._policy_step = torch.compile(self._policy_maths, fullgraph=True, dynamic=False)
       self._norm_critic = torch.compile(policy.critic_obs_norm, fullgraph=True, dynamic=False)
     self.c_max_view = env.view("c_max")

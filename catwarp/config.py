@@ -223,6 +223,11 @@ class AccelConfig:
   """torch.compile the minibatch loss, the CaT-GAE loop, Adam's step (CUDA only) and the rollout's
   policy half-step. 'auto' compiles on CUDA and runs eagerly on the CPU; compiling takes about 20 s
   at the first collect and update."""
+  compile_parts: tuple[Literal["loss", "gae", "adam", "rollout"], ...] = ("loss", "gae", "adam", "rollout")
+  """What `compile` compiles: the minibatch loss (forward and backward), the CaT-GAE loop, Adam's
+  step (CUDA only; left out, Adam runs as the fused kernel) and the rollout's policy half-step.
+  Each part costs Dynamo's trace in every process's first iterations, warm caches or not (Adam's
+  step about 3 s on 2 CPU cores), against a few fused kernels per iteration."""
   cuda_graph_update: bool = True
   """On CUDA, capture the whole PPO update as one CUDA graph and replay it every iteration."""
   cuda_graph_rollout: bool = True
@@ -243,8 +248,13 @@ class AccelConfig:
   multiple of 8 columns, so that cuBLAS takes its aligned kernels; the same maths."""
 
   def compiles(self, device) -> bool:
-    """Whether torch.compile is used on `device` (a torch.device or its name)."""
-    return self.compile == "on" or (self.compile == "auto" and str(device).startswith("cuda"))
+    """Whether torch.compile is used on `device` (a torch.device or its name), for some part."""
+    on = self.compile == "on" or (self.compile == "auto" and str(device).startswith("cuda"))
+    return on and len(self.compile_parts) > 0
+
+  def compiles_part(self, part: str, device) -> bool:
+    """Whether torch.compile is used on `device` for `part` (one of COMPILE_PARTS)."""
+    return self.compiles(device) and part in self.compile_parts
 
   @property
   def cuda_graphs(self) -> bool:
@@ -253,9 +263,15 @@ class AccelConfig:
 
   def validate(self) -> None:
     require(self.compile in ("auto", "on", "off"), "accel", "compile", "must be 'auto', 'on' or 'off'", self.compile)
+    parts = tuple(self.compile_parts)
+    require(
+      all(p in COMPILE_PARTS for p in parts) and len(set(parts)) == len(parts),
+      "accel", "compile_parts", f"must be distinct names among {', '.join(COMPILE_PARTS)}", " ".join(map(str, parts)),
+    )  # fmt: skip
 
 
 ACCEL_FIELDS = tuple(f.name for f in dataclasses.fields(AccelConfig))
+COMPILE_PARTS = ("loss", "gae", "adam", "rollout")
 
 
 def ppo_fields(stored: dict) -> dict:

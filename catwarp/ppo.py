@@ -82,7 +82,6 @@ class PPO:
     self.mirror = mirror if cfg.symmetry_coef > 0 else None
     self.accel = accel = accel or AccelConfig()
     self.cuda = self.device.type == "cuda"
-    self.compiled = accel.compiles(self.device)
     self.use_graph = accel.cuda_graph_update and self.cuda and not dist.enabled  # collectives stay out of graphs
     t0 = time.perf_counter()
     lr = torch.tensor(float(cfg.lr), device=self.device)
@@ -93,14 +92,16 @@ class PPO:
     self._lr: torch.Tensor = self.optimizer.param_groups[0]["lr"]
     self._adam_step = self.optimizer.step
     t_adam = time.perf_counter()
-    if self.compiled and self.cuda:
+    if self._compiles("adam") and self.cuda:
       self._adam_step = torch.compile(self.optimizer.step)
     self._graph: torch.cuda.CUDAGraph | None = None
     self._graph_key: tuple | None = None
     self._static: dict[str, torch.Tensor] = {}
     self._loss, self._gae = self._minibatch_loss, cat_gae
-    if self.compiled:  # the loss (forward and backward) and the horizon-long GAE loop, each a few fused kernels
+    # the loss (forward and backward) and the horizon-long GAE loop, each a few fused kernels
+    if self._compiles("loss"):
       self._loss = torch.compile(self._minibatch_loss, fullgraph=True, dynamic=False)
+    if self._compiles("gae"):
       self._gae = torch.compile(cat_gae, fullgraph=True, dynamic=False)
     # where the construction's time went (the runner's ppo_s, a start-up stage): the first tensor on
     # the device, the optimiser, the torch.compile wrappers (which import torch's compiler stack)
@@ -164,10 +165,13 @@ class PPO:
     self._lr = self.optimizer.param_groups[0]["lr"]
     self._graph, self._graph_key = None, None
 
+  def _compiles(self, part: str) -> bool:
+    return self.accel.compiles_part(part, self.device)
+
   def _adam_impl(self) -> dict:
     if not self.cuda:
       return {"fused": None, "foreach": False}
-    if self.accel.fused_adam and not self.compiled:
+    if self.accel.fused_adam and not self._compiles("adam"):
       return {"fused": True, "foreach": None}
     return {"fused": None, "foreach": True}
 

@@ -376,3 +376,27 @@ def test_critic_warmup_freezes_the_actor_in_every_update_path(device, compile):
   ppo.update(r, torch.zeros(8, device=dev), progress=0.0)
   assert not torch.equal(pol.state_dict()["actor.0.weight"], start["actor.0.weight"]), "the actor stayed frozen"
   assert float(ppo.optimizer.state[pol.log_std]["step"]) == 2 * 4  # counted from the release
+
+
+def test_compile_parts_choose_what_torch_compiles():
+  """--accel.compile-parts: with compile on, only the named parts of the update are compiled (the
+  rollout's half-step is the collector's, Adam's step is compiled on CUDA only, so the CPU keeps the
+  foreach kernels); none named compiles nothing; an unknown or repeated part is one line naming the
+  option."""
+  compiled = lambda f: hasattr(f, "_torchdynamo_orig_callable")  # noqa: E731  (torch.compile's wrapper)
+  base = PPOConfig(horizon=4, epochs=1, minibatch_size=8)
+  for parts, loss, gae in (
+    (("loss", "gae", "adam", "rollout"), True, True),
+    (("gae",), False, True),
+    ((), False, False),
+  ):
+    accel = AccelConfig(compile="on", compile_parts=parts)
+    accel.validate()
+    _, ppo = make(base, accel)
+    assert (compiled(ppo._loss), compiled(ppo._gae), compiled(ppo._adam_step)) == (loss, gae, False), parts
+    assert accel.compiles("cpu") == bool(parts) and accel.compiles_part("rollout", "cpu") == ("rollout" in parts)
+  assert not AccelConfig().compiles_part("loss", "cpu") and AccelConfig().compiles_part("adam", "cuda:0")
+  assert not AccelConfig(compile_parts=("loss",)).compiles_part("adam", "cuda:0")
+  for bad in (("loss", "loss"), ("loss", "everything")):
+    with pytest.raises(ValueError, match="--accel.compile-parts must be distinct names among loss, gae, adam, rollout"):
+      AccelConfig(compile_parts=bad).validate()
