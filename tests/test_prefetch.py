@@ -37,7 +37,8 @@ def test_the_thread_imports_the_compiler_stack_a_run_needs():
   assert _probe(compiled=True, flag="0") == ["False", "False", "False"]
 
 
-def test_a_failing_import_stops_the_thread_quietly_and_is_left_to_the_caller():
+def test_a_failing_import_stops_the_thread_quietly_and_is_left_to_the_caller(monkeypatch):
+  monkeypatch.delenv("CATWARP_PREFETCH_IMPORTS", raising=False)  # on by default
   sys.modules.pop("catwarp_no_such_module", None)
   thread = prefetch.start(("json", "catwarp_no_such_module", "catwarp_never_reached"))
   thread.join(timeout=30)
