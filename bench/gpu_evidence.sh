@@ -32,7 +32,7 @@
 # (bench/terrain_regen.py), then both again for g1-rough at each heightfield cell of ROUGHCOST_RES
 # (default 0.05 m). box: BOX_S seconds (default 1200) of g1-box training, then bench/box_eval.py's
 # cases (success rate, sizes, a long transport, waypoints) into OUT/g1_box (BOX_ARGS added), then
-# bench/box_terms.py on its policy into OUT/g1_box/terms.
+# bench/box_terms.py on its policy into OUT/g1_box/terms (BOX_EVAL=0: the training only).
 # ttwrough: bench/time_to_walk.py on g1-rough into OUT/ttw_rough, RTTW_SEEDS (default "0") x RTTW_BUDGETS
 # (default "150 300 600": the goal of 2.5 min and the target of 10). ablation: bench/ablation.py into
 # OUT/ablation, ABLATION_SEEDS (default "0") x every feature, ABLATION_S (default 600) s each; it resumes
@@ -122,9 +122,13 @@ run_phase() {
         --run.init-actor tests/data/g1_flat_walking --ppo.critic-warmup-iterations "${ROUGHFT_WARMUP:-20}" \
         ${ROUGHFT_ARGS:-} --out "$out/g1_rough_ft" > "$out/g1_rough_ft.txt" 2>&1 ;;
     box)  # box transport: a training run, then its evaluation (250 nominal trials, 64 per other case), then
-      # Table III's terms by the distance to the target for the policy it left (bench/box_terms.py, 256 trials)
+      # Table III's terms by the distance to the target for the policy it left (bench/box_terms.py, 256 trials);
+      # BOX_EVAL=0 trains only (a short lease's device time goes to training; both run on model.pt elsewhere)
+      local noeval=()
+      [ "${BOX_EVAL:-1}" = 0 ] && noeval=(--no-eval)
       python3 bench/train_eval.py --task g1-box --nworld 4096 --max-time-s "${BOX_S:-1200}" --suite-trials 64 \
-        ${BOX_ARGS:-} --out "$out/g1_box" > "$out/g1_box.txt" 2>&1 || return 1
+        "${noeval[@]}" ${BOX_ARGS:-} --out "$out/g1_box" > "$out/g1_box.txt" 2>&1 || return 1
+      [ "${BOX_EVAL:-1}" = 0 ] && return 0
       python3 bench/box_terms.py --checkpoint "$out/g1_box/run/model.pt" --trials 256 --out "$out/g1_box/terms" \
         >> "$out/g1_box.txt" 2>&1 || echo "box_terms failed; the training and its evaluation stand" >> "$out/g1_box.txt" ;;
     ttwrough)  # time to walk on rough terrain: fresh g1-rough processes per budget, the terrain suite on each

@@ -355,6 +355,22 @@ def finish_box(args, extra: list[str], out: pathlib.Path, run_dir: pathlib.Path,
   return 0
 
 
+def finish_unevaluated(args, extra: list[str], out: pathlib.Path, run_dir: pathlib.Path, figures: dict,
+                       history: list) -> int:  # fmt: skip
+  """--no-eval's summary: the training's figures and its time target, curves, the checkpoint; no
+  suite (`evaluated: false`), so no verdict on the policy."""
+  limit_s = (30 if is_box_transport(args.task) else 15) * 60
+  summary = {**environment_facts(), "task": args.task, "nworld": args.nworld, "train_args": extra, **figures,
+             "evaluated": False, "passed": {"train_time": figures["training_wall_s"] <= limit_s},
+             "final_train_row": history[-1]}  # fmt: skip
+  write_json(out / "summary.json", summary)
+  plot_curve(history, out / "curve.png")
+  shutil.copy(run_dir / "model.pt", out / "model.pt")
+  print(f"train_eval: --no-eval: trained {figures['iterations']} iterations in {figures['training_wall_s']:.0f} s; "
+        f"evaluate {out / 'model.pt'} elsewhere", flush=True)  # fmt: skip
+  return 0
+
+
 def _resumed_checkpoint(extra: list[str]) -> tuple[pathlib.Path, dict] | None:
   """(path, payload) of the checkpoint that `--run.resume PATH` among the training options names
   (PATH or PATH/model.pt), None without one or where it is not a file (the training names that)."""
@@ -408,6 +424,11 @@ def main() -> int:
   p.add_argument("--out", default="bench/results/g1_flat")
   p.add_argument("--device", default=None)
   p.add_argument("--sample-memory-s", type=float, default=0.0, help="a soak's memory samples every S s (0: none)")
+  p.add_argument(
+    "--no-eval", action="store_true",
+    help="train, then write the summary, the curves and the checkpoint without the suite (or the box cases): "
+    "on a short lease the device time goes to training, and the evaluation runs elsewhere on model.pt",
+  )  # fmt: skip
   add_grid_options(p)
   args, extra = p.parse_known_args()
   if args.sample_memory_s < 0:
@@ -448,6 +469,8 @@ def main() -> int:
   curriculum = curriculum_figures(history)
   if curriculum:
     figures["curriculum"] = curriculum
+  if args.no_eval:
+    return finish_unevaluated(args, extra, out, run_dir, figures, history)
   if is_box_transport(args.task):  # its own evaluation: success rate, sizes, a long transport, waypoints
     return finish_box(args, extra, out, run_dir, figures, history)
   result = evaluate_suite(str(run_dir / "model.pt"), suite_cfg, args.device)

@@ -241,6 +241,21 @@ def test_train_eval_script_writes_summary_and_curve(tmp_path):
   assert (tmp_path / "curve.png").stat().st_size > 1000 and (tmp_path / "model.pt").is_file()
 
 
+def test_train_eval_no_eval_trains_and_leaves_the_evaluation_to_later(tmp_path):
+  """--no-eval: the training's figures, curve and checkpoint, no suite and no verdict on the policy."""
+  script = pathlib.Path(__file__).parents[1] / "bench/train_eval.py"
+  args = ["--nworld", "4", "--max-time-s", "1", "--device", "cpu", "--out", str(tmp_path), "--no-eval",
+          "--ppo.horizon", "4", "--ppo.minibatch-size", "8", "--ppo.epochs", "1", "--run.no-console"]  # fmt: skip
+  proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
+  assert proc.returncode == 0, proc.stderr[-2000:]
+  summary = json.loads((tmp_path / "summary.json").read_text())
+  assert summary["evaluated"] is False and summary["passed"] == {"train_time": True}
+  assert "suite" not in summary and "protocol" not in summary and summary["iterations"] > 2
+  assert summary["training_wall_s"] >= 1.0 and summary["device"] == "cpu"
+  assert (tmp_path / "curve.png").stat().st_size > 1000 and (tmp_path / "model.pt").is_file()
+  assert "evaluate" in proc.stdout and str(tmp_path / "model.pt") in proc.stdout
+
+
 def test_stability_finds_the_largest_drop_after_reaching_the_threshold():
   te = bench_module("train_eval")
   track = [0.2, 0.5, 0.72, 0.8, 0.75, 0.6, 0.78, 0.79]  # peak 0.8 then 0.6: a drop of 0.2
@@ -1011,6 +1026,15 @@ def test_the_box_phase_trains_then_reads_the_terms_of_its_policy(tmp_path):
     terms
     == f"bench/box_terms.py --checkpoint {out / 'g1_box' / 'run' / 'model.pt'} --trials 256 --out {out / 'g1_box' / 'terms'}"
   )
+  # BOX_EVAL=0: the training only, told not to evaluate; neither the cases nor the terms run
+  out = tmp_path / "out_noeval"
+  (tmp_path / "argv").unlink()
+  run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(out), "box"], cwd=root, capture_output=True, text=True,
+                       env={**env, "BOX_S": "90", "BOX_EVAL": "0"})  # fmt: skip
+  assert run.returncode == 0, run.stderr
+  assert "box rc=0" in (out / "steps.txt").read_text()
+  (train,) = (tmp_path / "argv").read_text().splitlines()
+  assert train.startswith("bench/train_eval.py --task g1-box") and " --no-eval " in train
 
 
 def test_the_roughft_phase_starts_g1_rough_from_the_kept_walker(tmp_path):
