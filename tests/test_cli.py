@@ -275,3 +275,38 @@ def test_buffer_overflow_stops_training_with_a_clear_error(tmp_path, capsys):
   assert code == 2
   err = capsys.readouterr().err.strip()
   assert err.startswith("catwarp: error: contact/constraint buffers overflowed") and "--env.njmax" in err
+
+
+def test_the_command_skips_finalisation_but_not_what_an_exit_owes(tmp_path):
+  """catwarp.cli.entry (the `catwarp` command): the exit code of main(), non-daemon threads joined
+  and atexit handlers run before the process ends without the interpreter's finalisation; with
+  CATWARP_CLEAN_EXIT=1 the normal exit, the same outcome."""
+  script = tmp_path / "probe.py"
+  script.write_text(
+    "import atexit, pathlib, sys, threading, time\n"
+    "out = pathlib.Path(sys.argv[1])\n"
+    "atexit.register(lambda: (out / 'atexit').write_text('ran'))\n"
+    "threading.Thread(target=lambda: (time.sleep(0.5), (out / 'thread').write_text('done'))).start()\n"
+    "print('buffered, not yet flushed', end='')\n"
+    "sys.argv = ['catwarp', *sys.argv[2:]]\n"
+    "from catwarp.cli import entry\n"
+    "entry()\n"
+  )
+  for clean in ("0", "1"):
+    for args, code in ((["runs", "--help"], 0), (["train", "no-such-task"], 2)):
+      out = tmp_path / f"{clean}_{code}"
+      out.mkdir()
+      proc = subprocess.run([sys.executable, str(script), str(out), *args], capture_output=True, text=True,
+                            env={**__import__("os").environ, "CATWARP_CLEAN_EXIT": clean}, timeout=120)  # fmt: skip
+      assert proc.returncode == code, proc.stderr[-1000:]
+      assert (out / "atexit").read_text() == "ran" and (out / "thread").read_text() == "done"
+      assert proc.stdout.startswith("buffered, not yet flushed")
+  # a training through the command leaves every file whole: the checkpoint, its state, the event file
+  proc = subprocess.run([sys.executable, "-m", "catwarp.cli", "train", "cartpole", *TINY, "--run.max-iterations", "2",
+                         "--run.log-dir", str(tmp_path), "--run.run-name", "t"], capture_output=True, text=True)  # fmt: skip
+  assert proc.returncode == 0, proc.stderr[-1000:]
+  run = tmp_path / "t"
+  assert torch.load(run / "model.pt", weights_only=False)["iteration"] == 2
+  assert (run / "state.pt").stat().st_size > 0 and json.loads((run / "run.json").read_text())
+  events = list(run.glob("events.out.tfevents.*"))
+  assert len(events) == 1 and events[0].stat().st_size > 1000
