@@ -895,9 +895,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def entry() -> None:
   """The `catwarp` command (and `python -m catwarp.cli`): main(), then the process ends without the
-  interpreter's finalisation. Tearing down torch's, Warp's and MuJoCo's modules and objects takes
-  2-4 s after everything is written (2.5 s on a 2-core CPU for a 3-iteration g1-flat run), which
-  each training process of a sweep would otherwise wait. What an exit must do still happens first:
+  interpreter's finalisation. Tearing down torch's, Warp's and MuJoCo's modules and objects took
+  2.5 s after everything was written (a 3-iteration g1-flat run on a 2-core CPU), which each
+  training process of a sweep would otherwise wait. What an exit must do still happens first:
   non-daemon threads are joined and atexit handlers run (logging's flush among them), and the
   standard streams are flushed; catwarp's own files are closed when written. Callers of main() in
   the same process (the tests, bench/train_eval.py) are unaffected. CATWARP_CLEAN_EXIT=1 keeps the
