@@ -213,6 +213,10 @@ class PPOConfig:
       require(all(h >= 1 for h in v), "ppo", name, "must be layer widths >= 1", v)
 
 
+# what --accel.compile-parts can name, in the order of its default (all of them)
+COMPILE_PARTS = ("loss", "gae", "adam", "rollout")
+
+
 @dataclasses.dataclass
 class AccelConfig:
   """How the update and the rollout run on the device. Compilation, CUDA graphs, fused Adam and
@@ -223,7 +227,7 @@ class AccelConfig:
   """torch.compile the minibatch loss, the CaT-GAE loop, Adam's step (CUDA only) and the rollout's
   policy half-step. 'auto' compiles on CUDA and runs eagerly on the CPU; compiling takes about 20 s
   at the first collect and update."""
-  compile_parts: tuple[Literal["loss", "gae", "adam", "rollout"], ...] = ("loss", "gae", "adam", "rollout")
+  compile_parts: tuple[Literal["loss", "gae", "adam", "rollout"], ...] = COMPILE_PARTS
   """What `compile` compiles: the minibatch loss (forward and backward), the CaT-GAE loop, Adam's
   step (CUDA only; left out, Adam runs as the fused kernel) and the rollout's policy half-step.
   Each part costs Dynamo's trace in every process's first iterations, warm caches or not (Adam's
@@ -271,7 +275,6 @@ class AccelConfig:
 
 
 ACCEL_FIELDS = tuple(f.name for f in dataclasses.fields(AccelConfig))
-COMPILE_PARTS = ("loss", "gae", "adam", "rollout")
 
 
 def ppo_fields(stored: dict) -> dict:

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import os
 import subprocess
 import sys
 
@@ -297,7 +298,7 @@ def test_the_command_skips_finalisation_but_not_what_an_exit_owes(tmp_path):
       out = tmp_path / f"{clean}_{code}"
       out.mkdir()
       proc = subprocess.run([sys.executable, str(script), str(out), *args], capture_output=True, text=True,
-                            env={**__import__("os").environ, "CATWARP_CLEAN_EXIT": clean}, timeout=120)  # fmt: skip
+                            env={**os.environ, "CATWARP_CLEAN_EXIT": clean}, timeout=120)  # fmt: skip
       assert proc.returncode == code, proc.stderr[-1000:]
       assert (out / "atexit").read_text() == "ran" and (out / "thread").read_text() == "done"
       assert proc.stdout.startswith("buffered, not yet flushed")
