@@ -30,7 +30,7 @@
 # ROUGHFT_WARMUP critic-only iterations, default 20), then the rough suite, into OUT/g1_rough_ft. roughcost: g1-rough beside
 # g1-flat in the throughput bench at VARIANT_NWORLD, then the terrain's regeneration time
 # (bench/terrain_regen.py), then both again for g1-rough at each heightfield cell of ROUGHCOST_RES
-# (default 0.05 m). box: BOX_S seconds (default 1200) of g1-box training, then bench/box_eval.py's
+# (default 0.05 m), then g1-rough with each broadphase of ROUGHCOST_BROADPHASE (default sap_tile). box: BOX_S seconds (default 1200) of g1-box training, then bench/box_eval.py's
 # cases (success rate, sizes, a long transport, waypoints) into OUT/g1_box (BOX_ARGS added), then
 # bench/box_terms.py on its policy into OUT/g1_box/terms (BOX_EVAL=0: the training only).
 # ttwrough: bench/time_to_walk.py on g1-rough into OUT/ttw_rough, RTTW_SEEDS (default "0") x RTTW_BUDGETS
@@ -151,6 +151,12 @@ run_phase() {
           > "$out/throughput_g1-rough_res$res.txt" 2>&1 || return 1
         python3 bench/terrain_regen.py --resolution "$res" --out "$out/terrain_regen_res$res.json" \
           > "$out/terrain_regen_res$res.txt" 2>&1 || return 1
+      done
+      # the broadphase's lever: sort the geoms' extents rather than test g1-rough's 2,380 candidate
+      # pairs a world (ROUGHCOST_BROADPHASE, default sap_tile; empty skips it)
+      for bp in ${ROUGHCOST_BROADPHASE-sap_tile}; do
+        python3 -m catwarp.cli bench throughput --task g1-rough --broadphase "$bp" --nworld ${VARIANT_NWORLD:-4096 8192} \
+          --steps "$STEPS" --no-baseline --out "$out/throughput_g1-rough_$bp.json" > "$out/throughput_g1-rough_$bp.txt" 2>&1 || return 1
       done ;;
     speed)  # the working tree beside an older commit, one after the other on this machine
       bash bench/old_site.sh "${OLD_PACK:-/tmp/stage/old.tgz}" /tmp/site_old > "$out/old_site.txt" 2>&1 || return 1

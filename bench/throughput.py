@@ -21,6 +21,7 @@ import pathlib
 import re
 import sys
 import time
+from typing import Literal
 
 import mujoco_warp as mjw
 import torch
@@ -45,6 +46,8 @@ class Throughput:
   (e.g. "--terrain.resolution 0.05"); the robot's are this bench's --robot.* options."""
   nworld: tuple[int, ...] = (1024, 4096, 8192, 16384)
   """World counts to measure."""
+  broadphase: Literal["auto", "nxn", "sap_tile", "sap_segmented"] = "auto"
+  """MuJoCo-Warp's broadphase (catwarp train's --env.broadphase)."""
   steps: int = 200
   """Policy steps timed for the physics and env stages."""
   iterations: int = 5
@@ -369,7 +372,9 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   mem = _Memory(cfg.device or ("cuda:0" if wp.is_cuda_available() else "cpu"))
   t0 = time.perf_counter()
   env = Env(
-    make_task(cfg.task, task_config(cfg), robot=cfg.robot), EnvConfig(nworld=nworld, device=cfg.device), CaTConfig()
+    make_task(cfg.task, task_config(cfg), robot=cfg.robot),
+    EnvConfig(nworld=nworld, device=cfg.device, broadphase=cfg.broadphase),
+    CaTConfig(),
   )
   compile_s = time.perf_counter() - t0
   zeros = torch.zeros((nworld, env.task.num_actions), device=env.torch_device)
@@ -551,6 +556,7 @@ def run_throughput(cfg: Throughput) -> dict:
     **facts,
     "task": cfg.task,
     "task_options": cfg.task_options,
+    "broadphase": cfg.broadphase,
     "decimation": EnvConfig().decimation,
     "steps": cfg.steps,
     "iterations": cfg.iterations,

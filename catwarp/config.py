@@ -83,6 +83,10 @@ class EnvConfig:
   """Capture the whole env step as one graph (CUDA graph on a GPU, Warp's CPU graph on the CPU)."""
   device: str | None = None
   """Warp/torch device, e.g. 'cuda:0' or 'cpu'; None picks CUDA when present."""
+  broadphase: Literal["auto", "nxn", "sap_tile", "sap_segmented"] = "auto"
+  """MuJoCo-Warp's broadphase: `auto` keeps the one put_model picks (nxn below 250k candidate geom
+  pairs, as for every task here); `sap_tile` and `sap_segmented` sort the geoms' extents instead of
+  testing every candidate pair, which g1-rough's 70 heightfield tiles make 2,380 a world."""
   compile_workers: int = 0
   """Threads that compile the task's static Warp modules (its `warp_modules`) in parallel before the
   first step, on a cold kernel cache; 0 compiles every module at its first use, one after another

@@ -238,6 +238,8 @@ class Env:
       # either way: done_kernel counts them (Stat.OVERFLOW_WORLDS, Stat.SOLVER_LIMIT), the runner
       # reports them in the iteration line and stops on overflows that are not rare.
       self.m.opt.warn_overflow = 0
+      if cfg.broadphase != "auto":
+        self.m.opt.broadphase = mjw.BroadphaseType[cfg.broadphase.upper()]
       self.d = mjw.make_data(
         self.mjm, nworld=cfg.nworld, nconmax=cfg.nconmax or task.nconmax, njmax=cfg.njmax or task.njmax
       )

@@ -1037,6 +1037,30 @@ def test_the_box_phase_trains_then_reads_the_terms_of_its_policy(tmp_path):
   assert train.startswith("bench/train_eval.py --task g1-box") and " --no-eval " in train
 
 
+def test_the_roughcost_phase_times_rough_beside_flat_and_each_lever(tmp_path):
+  """bench/gpu_evidence.sh roughcost: the throughput bench on g1-rough and g1-flat, the regeneration,
+  then g1-rough at each ROUGHCOST_RES cell and with each ROUGHCOST_BROADPHASE (python3 is a stub)."""
+  root = pathlib.Path(__file__).parents[1]
+  env = argv_logging_python(tmp_path)
+  out = tmp_path / "out"
+  run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(out), "roughcost"], cwd=root, capture_output=True,
+                       text=True, env={**env, "VARIANT_NWORLD": "64"})  # fmt: skip
+  assert run.returncode == 0, run.stderr
+  lines = (tmp_path / "argv").read_text().splitlines()
+  assert len(lines) == 6
+  rough, flat, regen, res, regen_res, sap = lines
+  assert rough.startswith("-m catwarp.cli bench throughput --task g1-rough --nworld 64")
+  assert flat.startswith("-m catwarp.cli bench throughput --task g1-flat")
+  assert regen.startswith("bench/terrain_regen.py") and "--resolution 0.05" in regen_res
+  assert "--task-options=--terrain.resolution 0.05" in res
+  assert "--task g1-rough --broadphase sap_tile --nworld 64" in sap
+  assert f"--out {out / 'throughput_g1-rough_sap_tile.json'}" in sap
+  (tmp_path / "argv").unlink()  # both levers left out
+  run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(tmp_path / "out2"), "roughcost"], cwd=root,
+                       capture_output=True, text=True, env={**env, "ROUGHCOST_RES": "", "ROUGHCOST_BROADPHASE": ""})  # fmt: skip
+  assert run.returncode == 0 and len((tmp_path / "argv").read_text().splitlines()) == 3
+
+
 def test_the_roughft_phase_starts_g1_rough_from_the_kept_walker(tmp_path):
   """bench/gpu_evidence.sh roughft: train_eval.py on g1-rough with the tests' g1-flat walker as
   --run.init-actor (a path of the repository that the lease copies) and a critic warm-up."""

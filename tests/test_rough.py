@@ -382,3 +382,36 @@ def test_style_constraints_are_kept_off_the_free_kinds():
     make_task("g1-rough", terrain=terrain, style=StyleConfig(free_kinds=("slope",)))
   with pytest.raises(ValueError, match=r"--style.free-kinds must be distinct"):
     make_task("g1-rough", terrain=terrain, style=StyleConfig(free_kinds=("stairs_up", "stairs_up")))
+
+
+def test_sort_broadphase_finds_the_same_contacts_as_nxn():
+  """--env.broadphase sap_tile / sap_segmented (a throughput lever for the 70-tile grid) is applied
+  to the model and, from one state, finds the same contacts as the nxn broadphase put_model picks."""
+  import mujoco_warp as mjw
+
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.tasks import make_task
+
+  terrain = TerrainConfig(**{**SMALL, "kinds": ("slope", "checker"), "levels": 2, "tile_size": 4.0, "platform": 0.5})
+  found = {}
+  for broadphase in ("auto", "sap_tile", "sap_segmented"):
+    env = Env(
+      make_task("g1-rough", terrain=terrain),
+      EnvConfig(nworld=3, device="cpu", seed=5, graph=False, broadphase=broadphase),
+    )
+    assert int(env.m.opt.broadphase) == {"auto": 0, "sap_tile": 1, "sap_segmented": 2}[broadphase]
+    with env.scoped():
+      mjw.forward(env.m, env.d)
+    n = int(env.d.nacon.numpy()[0])
+    c = env.d.contact
+    found[broadphase] = sorted(
+      zip(
+        c.worldid.numpy()[:n].tolist(),
+        map(tuple, c.geom.numpy()[:n].tolist()),
+        np.round(c.dist.numpy()[:n], 5).tolist(),
+      )
+    )
+  assert len(found["auto"]) >= 6  # every world stands on its feet's spheres
+  assert found["sap_tile"] == found["auto"]
+  assert found["sap_segmented"] == found["auto"]
