@@ -2,7 +2,7 @@
 # Issue 3's GPU evidence on a machine staged as bench/README.md says (catwarp's site folder on
 # PYTHONPATH, mjlab's in $MJSITE and $MJBACK). Writes everything under OUT; runs the phases named
 # (default: all, in this order), so that a phase can start while the next one's files still travel.
-#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart] [startup] [solo] [solos] [rough] [ttwrough] [roughcost] [box] [ablation] [speed]
+#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart] [startup] [solo] [solos] [rough] [ttwrough] [roughcost] [box] [boxs] [ablation] [speed]
 # NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
 # VARIANT_NWORLD (the compile/eager/foreach/bf16/update phases' sizes, default "4096 8192"), STEPS, TRAIN_S, MJSITE,
 # MJBACK override the defaults; PEER_JSON names the throughput JSON in OUT that the peer phase reuses
@@ -32,7 +32,9 @@
 # (bench/terrain_regen.py), then both again for g1-rough at each heightfield cell of ROUGHCOST_RES
 # (default 0.05 m), then g1-rough with each broadphase of ROUGHCOST_BROADPHASE (default sap_tile). box: BOX_S seconds (default 1200) of g1-box training, then bench/box_eval.py's
 # cases (success rate, sizes, a long transport, waypoints) into OUT/g1_box (BOX_ARGS added), then
-# bench/box_terms.py on its policy into OUT/g1_box/terms (BOX_EVAL=0: the training only).
+# bench/box_terms.py on its policy into OUT/g1_box/terms (BOX_EVAL=0: the training only). boxs: the same
+# for each seed of BOX_SEEDS (default "1 2", --env.seed added) into OUT/g1_box_seedS, one run a visible GPU
+# at a time (all side by side on a host of as many cards, one after another on one).
 # ttwrough: bench/time_to_walk.py on g1-rough into OUT/ttw_rough, RTTW_SEEDS (default "0") x RTTW_BUDGETS
 # (default "150 300 600": the goal of 2.5 min and the target of 10). ablation: bench/ablation.py into
 # OUT/ablation, ABLATION_SEEDS (default "0") x every feature, ABLATION_S (default 600) s each; it resumes
@@ -57,7 +59,7 @@ gpus=${GPUS:-all}
 step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
 first_card() { local v=${CUDA_VISIBLE_DEVICES:-0}; echo "${v%%,*}"; }  # the tests phase's one card
 for phase in $phases; do  # every name checked before anything runs
-  case $phase in /|tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|startup|solo|solos|rough|roughft|ttwrough|roughcost|box|ablation|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
+  case $phase in /|tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|startup|solo|solos|rough|roughft|ttwrough|roughcost|box|boxs|ablation|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
 done
 run_phase() {
   case $1 in
@@ -121,16 +123,28 @@ run_phase() {
       python3 bench/train_eval.py --task g1-rough --nworld 4096 --max-time-s "${ROUGHFT_S:-300}" --run.save-interval 25 \
         --run.init-actor tests/data/g1_flat_walking --ppo.critic-warmup-iterations "${ROUGHFT_WARMUP:-20}" \
         ${ROUGHFT_ARGS:-} --out "$out/g1_rough_ft" > "$out/g1_rough_ft.txt" 2>&1 ;;
-    box)  # box transport: a training run, then its evaluation (250 nominal trials, 64 per other case), then
-      # Table III's terms by the distance to the target for the policy it left (bench/box_terms.py, 256 trials);
-      # BOX_EVAL=0 trains only (a short lease's device time goes to training; both run on model.pt elsewhere)
-      local noeval=()
-      [ "${BOX_EVAL:-1}" = 0 ] && noeval=(--no-eval)
-      python3 bench/train_eval.py --task g1-box --nworld 4096 --max-time-s "${BOX_S:-1200}" --suite-trials 64 \
-        "${noeval[@]}" ${BOX_ARGS:-} --out "$out/g1_box" > "$out/g1_box.txt" 2>&1 || return 1
-      [ "${BOX_EVAL:-1}" = 0 ] && return 0
-      python3 bench/box_terms.py --checkpoint "$out/g1_box/run/model.pt" --trials 256 --out "$out/g1_box/terms" \
-        >> "$out/g1_box.txt" 2>&1 || echo "box_terms failed; the training and its evaluation stand" >> "$out/g1_box.txt" ;;
+    box)  # box transport: box_run into OUT/g1_box
+      box_run "$out/g1_box" ;;
+    boxs)  # box transport over seeds, side by side on the visible GPUs (one run a card, in waves)
+      local cards seeds pids=() i=0 rc=0 s p
+      mapfile -t cards < <(visible_cards)
+      [ ${#cards[@]} -gt 0 ] || cards=("")  # no nvidia-smi (the tests): one run at a time, no card named
+      read -r -a seeds <<< "${BOX_SEEDS:-1 2}"
+      for s in "${seeds[@]}"; do
+        if [ -n "${cards[$((i % ${#cards[@]}))]}" ]; then
+          (export CUDA_VISIBLE_DEVICES=${cards[$((i % ${#cards[@]}))]}; box_run "$out/g1_box_seed$s" --env.seed "$s") &
+        else
+          (box_run "$out/g1_box_seed$s" --env.seed "$s") &
+        fi
+        pids+=($!)
+        i=$((i + 1))
+        if [ ${#pids[@]} -eq ${#cards[@]} ]; then
+          for p in "${pids[@]}"; do wait "$p" || rc=1; done
+          pids=()
+        fi
+      done
+      for p in "${pids[@]}"; do wait "$p" || rc=1; done
+      return $rc ;;
     ttwrough)  # time to walk on rough terrain: fresh g1-rough processes per budget, the terrain suite on each
       python3 bench/time_to_walk.py --task g1-rough --seeds ${RTTW_SEEDS:-0} --budgets ${RTTW_BUDGETS:-150 300 600} \
         --gpus "$gpus" --out "$out/ttw_rough" >> "$out/ttw_rough.txt" 2>&1 ;;
@@ -175,6 +189,27 @@ run_phase() {
         --out "$out/startup_parts" --accel.compile-parts loss gae > "$out/startup_parts.txt" 2>&1 ;;
   esac
 }
+box_run() {  # DIR [ARGS]: a g1-box training run into DIR (BOX_S seconds, BOX_ARGS and ARGS added), its
+  # evaluation (250 nominal trials, 64 per other case), then Table III's terms by the distance to the
+  # target for the policy it left (bench/box_terms.py, 256 trials); BOX_EVAL=0 trains only (a short
+  # lease's device time goes to training; both run on model.pt elsewhere). The log is DIR.txt.
+  local dir=$1 noeval=()
+  shift
+  [ "${BOX_EVAL:-1}" = 0 ] && noeval=(--no-eval)
+  # shellcheck disable=SC2086  # BOX_ARGS is words
+  python3 bench/train_eval.py --task g1-box --nworld 4096 --max-time-s "${BOX_S:-1200}" --suite-trials 64 \
+    "${noeval[@]}" ${BOX_ARGS:-} "$@" --out "$dir" > "$dir.txt" 2>&1 || return 1
+  [ "${BOX_EVAL:-1}" = 0 ] && return 0
+  python3 bench/box_terms.py --checkpoint "$dir/run/model.pt" --trials 256 --out "$dir/terms" \
+    >> "$dir.txt" 2>&1 || echo "box_terms failed; the training and its evaluation stand" >> "$dir.txt"
+}
+visible_cards() {  # the GPUs this lane may use, one index a line: CUDA_VISIBLE_DEVICES's, else nvidia-smi's
+  if [ -n "${CUDA_VISIBLE_DEVICES:-}" ]; then
+    tr ',' '\n' <<< "${CUDA_VISIBLE_DEVICES// /}"
+  else
+    nvidia-smi --query-gpu=index --format=csv,noheader 2>/dev/null
+  fi
+}
 run_lane() {  # the phases given, one after another; the failed ones appended to $out/failed.txt
   local phase rc tag=${lane_tag:-}
   for phase in "$@"; do
@@ -187,11 +222,7 @@ run_lane() {  # the phases given, one after another; the failed ones appended to
 }
 rm -f "$out/failed.txt"
 if [[ " $phases " == *" / "* ]]; then
-  if [ -n "${CUDA_VISIBLE_DEVICES:-}" ]; then
-    IFS=, read -r -a cards <<< "$CUDA_VISIBLE_DEVICES"
-  else
-    mapfile -t cards < <(nvidia-smi --query-gpu=index --format=csv,noheader 2>/dev/null)
-  fi
+  mapfile -t cards < <(visible_cards)
   IFS=/ read -r -a lanes <<< "$phases"
   if [ ${#lanes[@]} -gt ${#cards[@]} ]; then
     echo "gpu_evidence: ${#lanes[@]} lanes but ${#cards[@]} GPU(s) visible (${cards[*]:-none})" >&2

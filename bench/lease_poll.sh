@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # One poll of bench/lease_job.sh: wait SECONDS (default 240), print the phases and the tail of every
 # log, and bring back to $OUT the output folder (gout.tgz, without checkpoints and event files), the
-# checkpoints of the rough, roughft, solo and box phases (rough.pt, roughft.pt, solo.pt, box.pt: the
-# last resumes next lease), the solos phase's (solos.tgz, one per seed) and, once the job is done, the
-# packed compile caches. compiled_here.txt lists the Warp binaries this machine compiled itself: on a
-# prebuilt cache, what `catwarp prebuild` did not cover. When the phases are done but the caches are
+# checkpoints of the rough, roughft, solo, box and boxs phases (rough.pt, roughft.pt, solo.pt, box.pt,
+# box_seedS.pt: the last resume next lease), the solos phase's (solos.tgz, one per seed) and, once
+# the job is done, the packed compile caches. compiled_here.txt lists the Warp binaries this machine
+# compiled itself: on a prebuilt cache, what `catwarp prebuild` did not cover. When the phases are done but the caches are
 # not packed yet (steps.txt has `done:` and no JOBDONE), it waits up to JOBDONE_WAIT seconds more
 # (default 60: give the poll's `run` call SECONDS + 60 s). GOUT (default /tmp/gout) and KC (default
 # /tmp/kc, the packed caches) are for the tests.
@@ -21,6 +21,12 @@ tar -C "$(dirname "$gout")" --exclude='*.pt' --exclude='events.out*' -czf "$OUT/
 for pair in g1_rough:rough g1_rough_ft:roughft solo12:solo g1_box:box; do
   ckpt=$gout/${pair%%:*}/run/model.pt
   [ -f "$ckpt" ] && cp "$ckpt" "$OUT/${pair##*:}.pt"
+done
+# the boxs phase's checkpoints, one per seed (box_seedS.pt)
+for ckpt in "$gout"/g1_box_seed*/run/model.pt; do
+  [ -f "$ckpt" ] || continue
+  seed=${ckpt#"$gout"/g1_box_seed}
+  cp "$ckpt" "$OUT/box_seed${seed%%/*}.pt"
 done
 # the solos phase's checkpoints, one per seed, in one file (a poll brings back 8 files at most)
 ckpts=$(cd "$gout" 2>/dev/null && compgen -G "solo12_seeds/runs/*/model.pt")

@@ -1037,6 +1037,59 @@ def test_the_box_phase_trains_then_reads_the_terms_of_its_policy(tmp_path):
   assert train.startswith("bench/train_eval.py --task g1-box") and " --no-eval " in train
 
 
+def test_the_boxs_phase_trains_each_seed_on_its_own_card_in_waves(tmp_path):
+  """bench/gpu_evidence.sh boxs: one g1-box run per seed of BOX_SEEDS with --env.seed and its own
+  folder, each on one card of CUDA_VISIBLE_DEVICES, no more at once than there are cards (python3 is
+  a stub that logs the card it was given and its argv)."""
+  root = pathlib.Path(__file__).parents[1]
+  env = argv_logging_python(tmp_path)
+  stub = tmp_path / "bin" / "python3"
+  stub.write_text(
+    '#!/bin/sh\necho "$CUDA_VISIBLE_DEVICES|$(date +%s.%N)|$@" >> "$ARGV_LOG"\n'
+    'case "$*" in *train_eval*) sleep 1;; esac\n'
+  )
+  out = tmp_path / "out"
+  run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(out), "boxs"], cwd=root, capture_output=True, text=True,
+                       env={**env, "CUDA_VISIBLE_DEVICES": "3,5", "BOX_SEEDS": "1 2 4", "BOX_S": "90", "BOX_EVAL": "0"})  # fmt: skip
+  assert run.returncode == 0, run.stderr
+  assert "boxs rc=0" in (out / "steps.txt").read_text()
+  rows = [line.split("|") for line in (tmp_path / "argv").read_text().splitlines()]
+  assert len(rows) == 3 and all(a.startswith("bench/train_eval.py --task g1-box") for _, _, a in rows)
+  by_seed = {a.split("--env.seed ")[1].split()[0]: (card, float(t), a) for card, t, a in rows}
+  assert sorted(by_seed) == ["1", "2", "4"]
+  for seed, (_, _, argv) in by_seed.items():
+    assert f"--out {out / f'g1_box_seed{seed}'}" in argv and "--max-time-s 90" in argv and " --no-eval " in argv
+  assert {by_seed["1"][0], by_seed["2"][0]} == {"3", "5"} and by_seed["4"][0] == "3"
+  # the third seed starts once the first wave (one run a card) has ended
+  assert by_seed["4"][1] - max(by_seed["1"][1], by_seed["2"][1]) > 0.9
+  # a failed seed fails the phase, and the others still run
+  stub.write_text('#!/bin/sh\necho "$@" >> "$ARGV_LOG"\ncase "$*" in *"seed 2"*) exit 1;; esac\n')
+  (tmp_path / "argv").unlink()
+  out = tmp_path / "out_failed"
+  run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(out), "boxs"], cwd=root, capture_output=True, text=True,
+                       env={**env, "CUDA_VISIBLE_DEVICES": "0", "BOX_S": "90", "BOX_EVAL": "0"})  # fmt: skip
+  assert run.returncode != 0 and "boxs rc=1" in (out / "steps.txt").read_text()
+  assert len((tmp_path / "argv").read_text().splitlines()) == 2  # BOX_SEEDS' default: 1 and 2
+
+
+def test_a_poll_brings_back_each_box_seeds_checkpoint(tmp_path):
+  """lease_poll.sh: the boxs phase's checkpoints come back as box_seedS.pt beside gout.tgz."""
+  script = pathlib.Path(__file__).parents[1] / "bench/lease_poll.sh"
+  gout, kc, out = tmp_path / "gout", tmp_path / "kc", tmp_path / "out"
+  for d in (kc, out):
+    d.mkdir()
+  for seed in (1, 2):
+    (gout / f"g1_box_seed{seed}" / "run").mkdir(parents=True)
+    (gout / f"g1_box_seed{seed}" / "run" / "model.pt").write_text(f"seed {seed}")
+  (gout / "steps.txt").write_text("== 10:00:00 boxs\n")
+  env = {**os.environ, "GOUT": str(gout), "KC": str(kc), "OUT": str(out)}
+  proc = subprocess.run(["bash", str(script), "0"], env=env, capture_output=True, text=True, timeout=60)
+  assert proc.returncode == 0, proc.stderr
+  assert (out / "box_seed1.pt").read_text() == "seed 1" and (out / "box_seed2.pt").read_text() == "seed 2"
+  with tarfile.open(out / "gout.tgz") as tar:
+    assert not [n for n in tar.getnames() if n.endswith(".pt")]
+
+
 def test_the_roughcost_phase_times_rough_beside_flat_and_each_lever(tmp_path):
   """bench/gpu_evidence.sh roughcost: the throughput bench on g1-rough and g1-flat, the regeneration,
   then g1-rough at each ROUGHCOST_RES cell and with each ROUGHCOST_BROADPHASE (python3 is a stub)."""
