@@ -30,11 +30,12 @@
 # ROUGHFT_WARMUP critic-only iterations, default 20), then the rough suite, into OUT/g1_rough_ft. roughcost: g1-rough beside
 # g1-flat in the throughput bench at VARIANT_NWORLD, then the terrain's regeneration time
 # (bench/terrain_regen.py), then both again for g1-rough at each heightfield cell of ROUGHCOST_RES
-# (default 0.05 m), then g1-rough with each broadphase of ROUGHCOST_BROADPHASE (default sap_tile). box: BOX_S seconds (default 1200) of g1-box training, then bench/box_eval.py's
-# cases (success rate, sizes, a long transport, waypoints) into OUT/g1_box (BOX_ARGS added), then
-# bench/box_terms.py on its policy into OUT/g1_box/terms (BOX_EVAL=0: the training only). boxs: the same
-# for each seed of BOX_SEEDS (default "1 2", --env.seed added) into OUT/g1_box_seedS, one run a visible GPU
-# at a time (all side by side on a host of as many cards, one after another on one).
+# (default 0.05 m), then g1-rough with each broadphase of ROUGHCOST_BROADPHASE (default sap_tile).
+# box: BOX_S seconds (default 1200) of g1-box training, then bench/box_eval.py's cases (success rate,
+# sizes, a long transport, waypoints) into OUT/g1_box (BOX_ARGS added), then bench/box_terms.py on
+# its policy into OUT/g1_box/terms (BOX_EVAL=0: the training only). boxs: the same for each seed of
+# BOX_SEEDS (default "1 2", --env.seed added) into OUT/g1_box_seedS, one run a visible GPU at a time
+# (all side by side on a host of as many cards, one after another on one).
 # ttwrough: bench/time_to_walk.py on g1-rough into OUT/ttw_rough, RTTW_SEEDS (default "0") x RTTW_BUDGETS
 # (default "150 300 600": the goal of 2.5 min and the target of 10). ablation: bench/ablation.py into
 # OUT/ablation, ABLATION_SEEDS (default "0") x every feature, ABLATION_S (default 600) s each; it resumes
@@ -166,7 +167,7 @@ run_phase() {
         python3 bench/terrain_regen.py --resolution "$res" --out "$out/terrain_regen_res$res.json" \
           > "$out/terrain_regen_res$res.txt" 2>&1 || return 1
       done
-      # the broadphase's lever: sort the geoms' extents rather than test g1-rough's 2,380 candidate
+      # the broadphase's lever: sort the geoms' extents rather than test g1-rough's 2,902 candidate
       # pairs a world (ROUGHCOST_BROADPHASE, default sap_tile; empty skips it)
       for bp in ${ROUGHCOST_BROADPHASE-sap_tile}; do
         python3 -m catwarp.cli bench throughput --task g1-rough --broadphase "$bp" --nworld ${VARIANT_NWORLD:-4096 8192} \

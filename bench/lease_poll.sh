@@ -4,10 +4,10 @@
 # checkpoints of the rough, roughft, solo, box and boxs phases (rough.pt, roughft.pt, solo.pt, box.pt,
 # box_seedS.pt: the last resume next lease), the solos phase's (solos.tgz, one per seed) and, once
 # the job is done, the packed compile caches. compiled_here.txt lists the Warp binaries this machine
-# compiled itself: on a prebuilt cache, what `catwarp prebuild` did not cover. When the phases are done but the caches are
-# not packed yet (steps.txt has `done:` and no JOBDONE), it waits up to JOBDONE_WAIT seconds more
-# (default 60: give the poll's `run` call SECONDS + 60 s). GOUT (default /tmp/gout) and KC (default
-# /tmp/kc, the packed caches) are for the tests.
+# compiled itself: on a prebuilt cache, what `catwarp prebuild` did not cover. When the phases are
+# done but the caches are not packed yet (steps.txt has `done:` and no JOBDONE), it waits up to
+# JOBDONE_WAIT seconds more (default 60: give the poll's `run` call SECONDS + 60 s). GOUT (default
+# /tmp/gout) and KC (default /tmp/kc, the packed caches) are for the tests.
 gout=${GOUT:-/tmp/gout} kc=${KC:-/tmp/kc}
 sleep "${1:-240}"
 if grep -q "done:" "$gout/steps.txt" 2>/dev/null; then

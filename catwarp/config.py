@@ -86,7 +86,8 @@ class EnvConfig:
   broadphase: Literal["auto", "nxn", "sap_tile", "sap_segmented"] = "auto"
   """MuJoCo-Warp's broadphase: `auto` keeps the one put_model picks (nxn below 250k candidate geom
   pairs, as for every task here); `sap_tile` and `sap_segmented` sort the geoms' extents instead of
-  testing every candidate pair, which g1-rough's 70 heightfield tiles make 2,380 a world."""
+  testing every candidate pair: 2,902 a world on g1-rough (2,730 of them a heightfield tile and a
+  robot geom), 55 on g1-flat."""
   compile_workers: int = 0
   """Threads that compile the task's static Warp modules (its `warp_modules`) in parallel before the
   first step, on a cold kernel cache; 0 compiles every module at its first use, one after another
