@@ -103,7 +103,8 @@ def evaluate_all(checkpoint: str, args) -> dict:
     rows.append(row)
     closest = "-" if row["closest_median_m"] is None else f"{row['closest_median_m']:.2f} m"
     after = "" if row["kept_on_target"] is None else (
-      f"  kept {100 * row['kept_on_target']:5.1f} %  after {row['after_success_speed_mps']:.2f} m/s"
+      f"  placed {row['placed_median_m']:.3f} m  kept {100 * row['kept_on_target']:5.1f} %"
+      f"  after {row['after_success_speed_mps']:.2f} m/s"
     )  # fmt: skip
     print(f"{row['name']:<16} success {100 * row['success_rate']:5.1f} %  falls {100 * row['falls']:5.1f} %  "
           f"drops {100 * row['box_drops']:5.1f} %  held {100 * row['held_at_end']:5.1f} %  closest {closest}{after}  "

@@ -74,12 +74,15 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
   (catwarp.recording.Recorder) captures the reset state and every step. Besides success, falls and
   drops, "held_at_end" is the share of trials that end with the box still pressed by the hands and
   no success (it was never set down), "closest_median_m" the median of each trial's nearest
-  box-to-target distance (on the last leg of waypoints). After a success: "kept_on_target" is the
+  box-to-target distance (on the last leg of waypoints), "placed_median_m" the median over the
+  successes of the box-to-target distance at the step each succeeded (a box set down as soon as it
+  is inside the zone lies near --box.at-target). After a success: "kept_on_target" is the
   share of the successes whose box is still at the target at the end, with the robot up (a robot
   that walks on may knock it off), "after_success_speed_mps" the median over the successes of
   the base's mean speed over the ground from the success to the end (a robot that stands: about
   0). With per_world, "per_world" holds every trial's outcome: success_s (None: no success), fell,
-  dropped, held, closest_m, kept (None: no success), after_speed_mps (None: no success) (nworld,)."""
+  dropped, held, closest_m, kept, placed_m and after_speed_mps (the last three None: no success)
+  (nworld,)."""
   t0 = time.perf_counter()
   task, io, n = env.task, env.io, env.nworld
   cfg = task.box_cfg
@@ -107,6 +110,7 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
   alive = np.ones(n, bool)
   fell, dropped, success_s = np.zeros(n, bool), np.zeros(n, bool), np.full(n, np.nan)
   closest = np.full(n, np.inf)  # each trial's nearest box-to-target distance on its last leg, m
+  placed = np.full(n, np.nan)  # each success's box-to-target distance at the step it succeeded, m
   after_sum, after_steps = np.zeros(n), np.zeros(n)  # the base's speed summed over the steps after a success
   r = min(record, n)
   paths = np.zeros((steps, r, 2), np.float32)
@@ -131,6 +135,7 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
     rests = (to_target < cfg.at_target) & (speed < RESTING_SPEED)
     done_now = alive & last_leg & rests & (force < max(cfg.drop_force_lim, 1e-3)) & np.isnan(success_s)
     success_s[done_now] = (k + 1) * env.policy_dt
+    placed[done_now] = to_target[done_now]
     base_speed = torch.linalg.vector_norm(qvel[:, :2], dim=1).cpu().numpy()
     after = alive & ~np.isnan(success_s) & ~done_now
     after_sum[after] += base_speed[after]
@@ -174,6 +179,7 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
     "held": held.tolist(),
     "closest_m": np.where(np.isnan(closest), None, np.round(closest, 4)).tolist(),
     "kept": np.where(succeeded, stayed, None).tolist(),
+    "placed_m": np.where(succeeded, np.round(placed, 4), None).tolist(),
     "after_speed_mps": np.where(np.isnan(after_speed), None, np.round(after_speed, 4)).tolist(),
   }
   return {
@@ -187,6 +193,7 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
     "held_at_end": float(held.mean()),
     "closest_median_m": float(np.nanmedian(closest)) if np.isfinite(closest).any() else None,
     "mean_success_s": float(np.nanmean(success_s)) if succeeded.any() else None,
+    "placed_median_m": float(np.nanmedian(placed)) if succeeded.any() else None,
     "kept_on_target": float(stayed[succeeded].mean()) if succeeded.any() else None,
     "after_success_speed_mps": float(np.nanmedian(after_speed)) if np.isfinite(after_speed).any() else None,
     "trace_dt_s": every * env.policy_dt, "paths": kept(paths), "targets": kept(targets),

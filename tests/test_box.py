@@ -398,16 +398,19 @@ def test_a_trial_that_keeps_pressing_the_box_counts_as_held(env):
 
 
 def test_after_a_success_the_box_is_kept_and_the_robots_speed_measured(env):
-  """kept_on_target and after_success_speed_mps: a scripted policy sets every box on its target
-  pillar at the first step (the hands away: a success once it rests) and holds the stand pose;
-  at the 10th it moves world 0's box 0.3 m aside. Every trial succeeds, all but world 0's box stay,
-  and each trial's after-success speed is the mean of the base's speed over the steps after its
-  success (read here, before each step and after the last)."""
+  """kept_on_target, placed_median_m and after_success_speed_mps: a scripted policy sets world w's
+  box on its target pillar 1 cm x w off its centre at the first step (the hands away: a success once
+  it rests) and holds the stand pose; at the 10th it moves world 0's box 0.3 m aside. Every trial
+  succeeds with its box where it was set, all but world 0's box stay, and each trial's after-success
+  speed is the mean of the base's speed over the steps after its success (read here, before each
+  step and after the last)."""
   from catwarp.tasks.box_eval import BoxCase, run_case
 
   t = env.task
   a = t.scene.box_qadr
   speeds = []
+  offsets = np.zeros((env.nworld, 3), np.float32)
+  offsets[:, 0] = 0.01 * np.arange(env.nworld)  # 0-5 cm off the centre, inside the 7.5 cm zone
 
   class Place:
     calls = 0
@@ -418,7 +421,7 @@ def test_after_a_success_the_box_is_kept_and_the_robots_speed_measured(env):
         if self.calls > 0:
           speeds.append(torch.linalg.vector_norm(qvel[:, :2], dim=1).numpy().copy())
         if self.calls == 0:
-          qpos[:, a : a + 3] = torch.as_tensor(t.target_pos.numpy())
+          qpos[:, a : a + 3] = torch.as_tensor(t.target_pos.numpy() + offsets)
           qpos[:, a + 3 : a + 7] = torch.tensor([1.0, 0.0, 0.0, 0.0])
         if self.calls == 10:
           qpos[0, a + 1] += 0.3
@@ -430,6 +433,8 @@ def test_after_a_success_the_box_is_kept_and_the_robots_speed_measured(env):
   out, speeds = result["per_world"], np.stack(speeds)  # (steps, nworld): after each step
   assert all(s is not None for s in out["success_s"]) and result["success_rate"] == 1.0
   assert out["kept"] == [False] + [True] * (env.nworld - 1)
+  np.testing.assert_allclose(out["placed_m"], offsets[:, 0], atol=3e-3)  # where it was set, as it settled
+  assert result["placed_median_m"] == pytest.approx(np.median(out["placed_m"]), abs=1e-4)
   assert result["kept_on_target"] == pytest.approx((env.nworld - 1) / env.nworld)
   for w in range(env.nworld):
     k = round(out["success_s"][w] / env.policy_dt)  # the steps up to and with the success
