@@ -352,7 +352,7 @@ def test_a_case_puts_each_worlds_target_at_its_bearing(trained):
   result = run_case(env, policy, BoxCase("b", bearings=(2.0, 4.0)), 0.1, record=3, per_world=True)
   out = result["per_world"]
   assert (
-    set(out) == {"success_s", "fell", "dropped", "held", "closest_m", "kept", "after_speed_mps"}
+    set(out) == {"success_s", "fell", "dropped", "held", "closest_m", "kept", "placed_m", "after_speed_mps"}
     and len(out["fell"]) == 3
   )
   # held: the trial goes on, without a success, and the hands press the box at the last step
