@@ -334,6 +334,12 @@ def is_box_transport(task: str) -> bool:
   return isinstance(make_task(task), Targeted)
 
 
+def train_time_limit_s(task: str) -> float:
+  """The training wall time a summary's `train_time` holds the run to: the issues' goals, 30
+  minutes for box transport and 15 for the velocity tasks."""
+  return (30 if is_box_transport(task) else 15) * 60.0
+
+
 def finish_box(args, extra: list[str], out: pathlib.Path, run_dir: pathlib.Path, figures: dict, history: list) -> int:
   """A box transport's summary: bench/box_eval.py's cases (the nominal one with --trials trials, the
   others --suite-trials, each --suite-duration-s long), curves, the checkpoint."""
@@ -343,7 +349,7 @@ def finish_box(args, extra: list[str], out: pathlib.Path, run_dir: pathlib.Path,
   argv = ["--checkpoint", ckpt, "--trials", str(args.trials), "--sweep-trials", str(args.suite_trials),
           "--duration-s", str(args.suite_duration_s)] + (["--device", args.device] if args.device else [])  # fmt: skip
   result = box_eval.evaluate_all(ckpt, box_eval.parser().parse_args(argv))
-  passed = {**result["passed"], "train_time": figures["training_wall_s"] <= 30 * 60}
+  passed = {**result["passed"], "train_time": figures["training_wall_s"] <= train_time_limit_s(args.task)}
   summary = {**environment_facts(), "task": args.task, "nworld": args.nworld, "train_args": extra, **figures,
              "box_eval": result, "passed": passed, "final_train_row": history[-1]}  # fmt: skip
   write_json(out / "summary.json", summary)
@@ -359,9 +365,8 @@ def finish_unevaluated(args, extra: list[str], out: pathlib.Path, run_dir: pathl
                        history: list) -> int:  # fmt: skip
   """--no-eval's summary: the training's figures and its time target, curves, the checkpoint; no
   suite (`evaluated: false`), so no verdict on the policy."""
-  limit_s = (30 if is_box_transport(args.task) else 15) * 60
   summary = {**environment_facts(), "task": args.task, "nworld": args.nworld, "train_args": extra, **figures,
-             "evaluated": False, "passed": {"train_time": figures["training_wall_s"] <= limit_s},
+             "evaluated": False, "passed": {"train_time": figures["training_wall_s"] <= train_time_limit_s(args.task)},
              "final_train_row": history[-1]}  # fmt: skip
   write_json(out / "summary.json", summary)
   plot_curve(history, out / "curve.png")
@@ -480,7 +485,7 @@ def main() -> int:
     "falls": proto["falls"] <= TARGETS["falls"],
     "hard_violation_rate": proto["hard_violation_rate"] <= TARGETS["hard_violation_rate"],
     "soft_violation_rate": proto["soft_violation_rate"] <= TARGETS["soft_violation_rate"],
-    "train_time": figures["training_wall_s"] <= 15 * 60,
+    "train_time": figures["training_wall_s"] <= train_time_limit_s(args.task),
     "suite_walks": result["passed"]["walks"],
   }
   summary = {
