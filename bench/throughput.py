@@ -21,13 +21,12 @@ import pathlib
 import re
 import sys
 import time
-from typing import Literal
 
 import mujoco_warp as mjw
 import torch
 import warp as wp
 
-from catwarp.config import AccelConfig, CaTConfig, EnvConfig, PPOConfig, RunConfig, writable_file
+from catwarp.config import AccelConfig, Broadphase, CaTConfig, EnvConfig, PPOConfig, RunConfig, writable_file
 from catwarp.env import Env
 from catwarp.records import environment_facts, write_json
 from catwarp.robots.g1 import G1Options
@@ -46,7 +45,7 @@ class Throughput:
   (e.g. "--terrain.resolution 0.05"); the robot's are this bench's --robot.* options."""
   nworld: tuple[int, ...] = (1024, 4096, 8192, 16384)
   """World counts to measure."""
-  broadphase: Literal["auto", "nxn", "sap_tile", "sap_segmented"] = "auto"
+  broadphase: Broadphase = "auto"
   """MuJoCo-Warp's broadphase (catwarp train's --env.broadphase)."""
   steps: int = 200
   """Policy steps timed for the physics and env stages."""

@@ -61,6 +61,10 @@ def require_finite(cfg, section: str) -> None:
         raise ValueError(f"{option(section, f.name)} must be finite, got {v!r}")
 
 
+Broadphase = Literal["auto", "nxn", "sap_tile", "sap_segmented"]
+"""MuJoCo-Warp's broadphase as --env.broadphase names it (EnvConfig.broadphase)."""
+
+
 @dataclasses.dataclass
 class EnvConfig:
   """Parallel MuJoCo-Warp worlds and the policy clock."""
@@ -83,7 +87,7 @@ class EnvConfig:
   """Capture the whole env step as one graph (CUDA graph on a GPU, Warp's CPU graph on the CPU)."""
   device: str | None = None
   """Warp/torch device, e.g. 'cuda:0' or 'cpu'; None picks CUDA when present."""
-  broadphase: Literal["auto", "nxn", "sap_tile", "sap_segmented"] = "auto"
+  broadphase: Broadphase = "auto"
   """MuJoCo-Warp's broadphase: `auto` keeps the one put_model picks (nxn below 250k candidate geom
   pairs, as for every task here); `sap_tile` and `sap_segmented` sort the geoms' extents instead of
   testing every candidate pair: 2,902 a world on g1-rough (2,730 of them a heightfield tile and a
