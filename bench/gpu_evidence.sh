@@ -127,16 +127,13 @@ run_phase() {
     box)  # box transport: box_run into OUT/g1_box
       box_run "$out/g1_box" ;;
     boxs)  # box transport over seeds, side by side on the visible GPUs (one run a card, in waves)
-      local cards seeds pids=() i=0 rc=0 s p
+      local cards seeds pids=() i=0 rc=0 s p card
       mapfile -t cards < <(visible_cards)
       [ ${#cards[@]} -gt 0 ] || cards=("")  # no nvidia-smi (the tests): one run at a time, no card named
       read -r -a seeds <<< "${BOX_SEEDS:-1 2}"
       for s in "${seeds[@]}"; do
-        if [ -n "${cards[$((i % ${#cards[@]}))]}" ]; then
-          (export CUDA_VISIBLE_DEVICES=${cards[$((i % ${#cards[@]}))]}; box_run "$out/g1_box_seed$s" --env.seed "$s") &
-        else
-          (box_run "$out/g1_box_seed$s" --env.seed "$s") &
-        fi
+        card=${cards[$((i % ${#cards[@]}))]}
+        ([ -z "$card" ] || export CUDA_VISIBLE_DEVICES=$card; box_run "$out/g1_box_seed$s" --env.seed "$s") &
         pids+=($!)
         i=$((i + 1))
         if [ ${#pids[@]} -eq ${#cards[@]} ]; then
