@@ -35,6 +35,11 @@ SNAP = wp.constant(1.0e-4)
 in float32 as in float64 (0.4 / 0.2 is 1.9999999 in float32)."""
 SQRT2 = wp.constant(1.4142135)  # 2D Perlin noise lies in [-sqrt(2) / 2, sqrt(2) / 2]
 TWO_PI = wp.constant(6.2831855)
+# hash_u32's multipliers and uniform's seed offset, typed so that the generated C++ holds them as
+# unsigned (an int literal above 2^31 would be narrowed to int32 first, with a compiler warning)
+HASH_M1 = wp.constant(wp.uint32(0x7FEB352D))
+HASH_M2 = wp.constant(wp.uint32(0x846CA68B))
+GOLDEN_U32 = wp.constant(wp.uint32(0x9E3779B9))
 
 # -- the table ----------------------------------------------------------------------------------------
 
@@ -228,9 +233,9 @@ def height_of(kind: str):
 def hash_u32(x: wp.uint32) -> wp.uint32:
   """A 32-bit integer hash (xorshift-multiply, full avalanche); wraps modulo 2^32."""
   x = x ^ (x >> wp.uint32(16))
-  x = x * wp.uint32(0x7FEB352D)
+  x = x * HASH_M1
   x = x ^ (x >> wp.uint32(15))
-  x = x * wp.uint32(0x846CA68B)
+  x = x * HASH_M2
   x = x ^ (x >> wp.uint32(16))
   return x
 
@@ -238,7 +243,7 @@ def hash_u32(x: wp.uint32) -> wp.uint32:
 @wp.func
 def uniform(seed: int, tile: int, i: int, j: int) -> float:
   """A number in [0, 1) from (seed, tile, i, j): the hash chained over the four, top 24 bits."""
-  h = hash_u32(wp.uint32(seed) + wp.uint32(0x9E3779B9))
+  h = hash_u32(wp.uint32(seed) + GOLDEN_U32)
   h = hash_u32(h ^ wp.uint32(tile))
   h = hash_u32(h ^ wp.uint32(i))
   h = hash_u32(h ^ wp.uint32(j))
