@@ -516,8 +516,8 @@ def one_box_size(task_cfg):
   print(f"viewer: every world's box is --box.size {box.size:g} m (trained on {box.size_range[0]:g}-"
         f"{box.size_range[1]:g} m; the viewer draws one box)", flush=True)  # fmt: skip
   box = dataclasses.replace(box, size_range=(0.0, 0.0))
-  if not box.varied:  # --box.variety-from gated the size range alone: nothing is left to gate
-    box = dataclasses.replace(box, variety_from=0.0)
+  if not box.varied:  # a gate held the size range alone: nothing is left to gate
+    box = box.ungated()
   return dataclasses.replace(task_cfg, box=box)
 
 

@@ -21,7 +21,7 @@ import mujoco_warp as mjw
 import numpy as np
 import warp as wp
 
-from catwarp.capabilities import Targeted
+from catwarp.capabilities import HasCurriculumState, Targeted
 from catwarp.config import require, require_finite
 from catwarp.env import Metric, TaskBuffers
 from catwarp.kernels import box as box_k
@@ -142,6 +142,13 @@ class BoxConfig:
   world's from its next reset on; before it every world trains the paper's task. 0: from the start.
   All four at once from scratch left the first GPU policy holding the box beside the target and
   never setting it down (bench/results)."""
+  variety_at_target: float = 0.0
+  """Beyond the paper: the same gate on what the policy does instead of the budget: the variety
+  applies once this share of the worlds has the box at the target (1_B->T), read at the last step
+  of an iteration's rollout (this rank's worlds). It waits for the drop-off to be learned however
+  long a seed takes: a policy that sets the box down (about 0.4 at 3.1 minutes on an H200) learned
+  the far and moving targets within 3 more minutes (bench/results). 0: off. With
+  --box.variety-from too, whichever comes first."""
 
   def __post_init__(self) -> None:
     if isinstance(self.explore_at_target, bool):  # a checkpoint's config from before the three values
@@ -185,10 +192,15 @@ class BoxConfig:
       0 <= self.variety_from < 1, sec, "variety_from", "must be a share of the budget in [0, 1)", self.variety_from
     )
     require(
-      self.variety_from == 0 or self.varied, sec, "variety_from",
-      "gates nothing: set --box.long-share, --box.move-share, --box.size-range or --box.grip-friction",
-      self.variety_from,
+      0 <= self.variety_at_target < 1, sec, "variety_at_target", "must be a share of the worlds in [0, 1)",
+      self.variety_at_target,
     )  # fmt: skip
+    for name in ("variety_from", "variety_at_target"):
+      require(
+        getattr(self, name) == 0 or self.varied, sec, name,
+        "gates nothing: set --box.long-share, --box.move-share, --box.size-range or --box.grip-friction",
+        getattr(self, name),
+      )  # fmt: skip
 
   @property
   def sizes_randomized(self) -> bool:
@@ -205,6 +217,16 @@ class BoxConfig:
     """Whether any of the variety beyond the paper is on (what --box.variety-from gates)."""
     return self.long_share > 0 or self.move_share > 0 or self.sizes_randomized or self.grip_randomized
 
+  @property
+  def gated(self) -> bool:
+    """Whether the variety waits for a gate (--box.variety-from or --box.variety-at-target)."""
+    return self.variety_from > 0 or self.variety_at_target > 0
+
+  def ungated(self) -> BoxConfig:
+    """This config with neither gate: for a config whose variety applies from the start (an
+    evaluation case) or that has none left to gate."""
+    return dataclasses.replace(self, variety_from=0.0, variety_at_target=0.0)
+
 
 @dataclasses.dataclass(frozen=True)
 class Arms:
@@ -219,7 +241,7 @@ class Arms:
   hand_geoms: tuple[str, str]
 
 
-class BoxTask(LeggedTask, Targeted):
+class BoxTask(LeggedTask, Targeted, HasCurriculumState):
   """Table I without r_vel, plus Table III, for `description` with `arms`."""
 
   warp_modules = LeggedTask.warp_modules + ("catwarp.kernels.box", "catwarp.kernels.privileged")
@@ -371,13 +393,13 @@ class BoxTask(LeggedTask, Targeted):
     )  # fmt: skip
     self.variety_on = wp.zeros(1, dtype=int)  # the gate, read by the captured reset
     self.variety_applied = False
-    if c.variety_from == 0:
+    if not c.gated:
       self._apply_variety(io)
       with io.scoped():  # every world's box from the start, before any reset
         self._vary(io, wp.full(n, 1, dtype=int))
 
   def _apply_variety(self, io: TaskBuffers) -> None:
-    """--box.variety-from reached: far and moving targets, each world's box side and grip friction,
+    """The gate reached (--box.variety-from, --box.variety-at-target): far and moving targets, each world's box side and grip friction,
     all from each world's next reset on (box_variety_kernel): a world in its episode goes on with
     the box it holds."""
     if self.box_cfg.grip_randomized:
@@ -402,10 +424,36 @@ class BoxTask(LeggedTask, Targeted):
   def set_progress(self, io: TaskBuffers, progress: float) -> None:
     super().set_progress(io, progress)
     c = self.box_cfg
-    if c.variety_from > 0 and progress >= c.variety_from and not self.variety_applied:
+    if self.variety_applied or not c.gated:
+      return
+    if c.variety_from > 0 and progress >= c.variety_from:
+      why = f"--box.variety-from {c.variety_from:g}"
+    elif c.variety_at_target > 0 and (share := self.at_target_share(io)) >= c.variety_at_target:
+      why = f"--box.variety-at-target {c.variety_at_target:g} (box at the target in {share:.3f} of the worlds)"
+    else:
+      return
+    self._apply_variety(io)
+    print(f"catwarp: {self.name}: {why} reached: the variety beyond the paper applies from each world's "
+          "next reset on", file=sys.stderr, flush=True)  # fmt: skip
+
+  def at_target_share(self, io: TaskBuffers) -> float:
+    """The share of the worlds whose box is at the target (1_B->T) at the last step written, a host
+    copy of one metrics column (what --box.variety-at-target reads once an iteration)."""
+    with io.scoped():
+      return float(io.metrics.numpy()[:, self.terms.box_at_target].mean())
+
+  # HasCurriculumState: whether the gate came, for a resume on fresh worlds (no state.pt)
+  def curriculum_state(self, io: TaskBuffers) -> dict[str, np.ndarray]:
+    """{"variety_applied"}: (1,) int32, 1 once the variety applies."""
+    return {"variety_applied": np.array([int(self.variety_applied)], np.int32)}
+
+  def restore_curriculum_state(self, io: TaskBuffers, state: dict[str, np.ndarray]) -> str:
+    """The variety from the first reset on where the saved run's gate had come; nothing otherwise."""
+    if not self.box_cfg.varied:
+      return "no variety beyond the paper"
+    if int(np.asarray(state.get("variety_applied", [0]))[0]) and not self.variety_applied:
       self._apply_variety(io)
-      print(f"catwarp: {self.name}: --box.variety-from {c.variety_from:g} reached: the variety beyond the paper "
-            "applies from each world's next reset on", file=sys.stderr, flush=True)  # fmt: skip
+    return "the variety on" if self.variety_applied else "the variety's gate not reached yet"
 
   def _draw_grip_friction(self, io: TaskBuffers) -> np.ndarray:
     """--box.grip-friction: each world's grip friction (nworld,), uniform in the range (--box.friction

@@ -205,8 +205,9 @@ def run_case(env, policy, case: BoxCase, duration_s: float, record: int = 8, rec
 def case_config(cfg, case: BoxCase):
   """The task config `cfg` (a box policy's) with the case's box, grip and targets in every world: a
   training's random sizes and frictions, its far targets (--box.long-share) and its moving ones
-  (--box.move-share) are not evaluated (nor --box.variety-from, which would gate nothing). A config
-  without a box section comes back as it is, for the caller to refuse."""
+  (--box.move-share) are not evaluated (nor the gates --box.variety-from and
+  --box.variety-at-target, which would gate nothing). A config without a box section comes back as
+  it is, for the caller to refuse."""
   if not hasattr(cfg, "box"):
     return cfg
   grip = (0.0, 0.0) if case.grip_friction is None else (case.grip_friction, case.grip_friction)
@@ -217,8 +218,7 @@ def case_config(cfg, case: BoxCase):
     grip_friction=grip,
     long_share=0.0,
     move_share=0.0,
-    variety_from=0.0,
-  )
+  ).ungated()
   return dataclasses.replace(cfg, box=box)
 
 

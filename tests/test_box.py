@@ -570,6 +570,54 @@ def test_the_variety_waits_for_its_share_of_the_budget(capsys):
     assert msg in capsys.readouterr().err
 
 
+def test_the_variety_waits_for_the_box_at_the_target_and_a_resume_keeps_it(capsys):
+  """--box.variety-at-target 0.5: the variety applies at the first iteration that finds half of the
+  worlds' boxes at the target (their 1_B->T metrics column), whatever the progress; the checkpoint's
+  curriculum state brings it back on the fresh worlds of a resume, and an old checkpoint's (none
+  saved) leaves the gate waiting."""
+  from catwarp.tasks.box import BoxConfig
+
+  box = BoxConfig(long_share=1.0, variety_at_target=0.5)
+  task = make_task("g1-box", box=box)
+  env = Env(task, EnvConfig(nworld=4, device="cpu", seed=3, stagger_episodes=False))
+  col = task.terms.box_at_target
+
+  def at_target(*flags):
+    metrics = env.io.metrics.numpy().copy()
+    metrics[:, col] = flags
+    env.io.metrics.assign(metrics)
+
+  def radii():
+    env.reset()
+    base = wp.to_torch(env.d.qpos)[:, :2].numpy()
+    return np.linalg.norm(task.target_pos.numpy()[:, :2] - base, axis=1)
+
+  assert task.curriculum_state(env.io)["variety_applied"].tolist() == [0]
+  at_target(1, 0, 0, 0)
+  env.set_progress(0.9)
+  assert not task.variety_applied and task.variety_on.numpy().tolist() == [0]
+  np.testing.assert_allclose(radii(), 0.83, atol=1e-4)
+  at_target(1, 1, 0, 0)
+  env.set_progress(0.1)
+  assert task.variety_applied and task.variety_on.numpy().tolist() == [1]
+  assert "--box.variety-at-target 0.5 (box at the target in 0.500 of the worlds) reached" in capsys.readouterr().err
+  assert np.all(radii() > 0.84)
+  state = task.curriculum_state(env.io)
+  assert state["variety_applied"].tolist() == [1]
+
+  fresh = make_task("g1-box", box=box)
+  fresh_env = Env(fresh, EnvConfig(nworld=2, device="cpu", seed=5, stagger_episodes=False))
+  assert fresh.restore_curriculum_state(fresh_env.io, {}) == "the variety's gate not reached yet"
+  assert not fresh.variety_applied and fresh.variety_on.numpy().tolist() == [0]
+  assert fresh.restore_curriculum_state(fresh_env.io, state) == "the variety on"
+  assert fresh.variety_applied and fresh.variety_on.numpy().tolist() == [1]
+  for bad, msg in ((["--box.variety-at-target", "0.3"], "--box.variety-at-target gates nothing"),
+                   (["--box.long-share", "0.3", "--box.variety-at-target", "1"],
+                    "--box.variety-at-target must be a share of the worlds in [0, 1)")):  # fmt: skip
+    assert main(["train", "g1-box", *bad, "--env.device", "cpu"]) == 2
+    assert msg in capsys.readouterr().err
+
+
 def test_a_release_grace_is_counted_in_control_steps(capsys):
   """--box.release-grace 0.1 s is 5 control steps at 50 Hz, held by the constraint kernel's params;
   a negative grace is one line naming it."""
