@@ -83,6 +83,17 @@ def test_a_kept_checkpoint_lacks_adam_only_and_still_evaluates_and_resumes(train
   assert not torch.equal(after["policy"]["actor.0.weight"], full["policy"]["actor.0.weight"])
   assert keep.main([str(tmp_path / "none"), str(tmp_path / "x.pt")]) == 2
   assert "does not exist" in capsys.readouterr().err
+  rows = [{"iteration": float(i + 1)} for i in range(30)]
+  assert [h["iteration"] for h in keep.thinned(rows, 7)] == [*range(1, 11), 14.0, 21.0, 28.0, 30.0]
+  assert keep.thinned(rows, 1) == rows
+  assert keep.main([str(trained), str(tmp_path / "thin.pt"), "--history-every", "2"]) == 0
+  thin = torch.load(tmp_path / "thin.pt", weights_only=False)
+  want = [h["iteration"] for h in full["history"] if h["iteration"] <= 10 or h["iteration"] % 2 == 0]
+  want += [] if want[-1] == full["history"][-1]["iteration"] else [full["history"][-1]["iteration"]]
+  assert [h["iteration"] for h in thin["history"]] == want and thin["optimizer"] is None
+  capsys.readouterr()
+  assert keep.main([str(trained), str(tmp_path / "x.pt"), "--history-every", "0"]) == 2
+  assert "--history-every must be >= 1" in capsys.readouterr().err
 
 
 def test_a_resume_with_other_network_sizes_names_the_tensor_and_the_options(trained, capsys):
