@@ -145,9 +145,9 @@ class BoxConfig:
   variety_at_target: float = 0.0
   """Beyond the paper: the same gate on what the policy does instead of the budget: the variety
   applies once this share of the worlds has the box at the target (1_B->T), read at the last step
-  of an iteration's rollout (this rank's worlds). It waits for the drop-off to be learned however
-  long a seed takes: a policy that sets the box down (about 0.4 at 3.1 minutes on an H200) learned
-  the far and moving targets within 3 more minutes (bench/results). 0: off. With
+  of an iteration's rollout (this rank's worlds). It waits for the drop-off to be learned, however
+  long a seed takes. Seed 0 had 0.48 after 3.1 minutes on an H200; resumed from there with the far
+  and moving targets, it learned them within 3 more minutes (bench/results). 0: off. With
   --box.variety-from too, whichever comes first."""
 
   def __post_init__(self) -> None:
@@ -214,7 +214,7 @@ class BoxConfig:
 
   @property
   def varied(self) -> bool:
-    """Whether any of the variety beyond the paper is on (what --box.variety-from gates)."""
+    """Whether any of the variety beyond the paper is on (what the gates hold back)."""
     return self.long_share > 0 or self.move_share > 0 or self.sizes_randomized or self.grip_randomized
 
   @property
@@ -399,9 +399,9 @@ class BoxTask(LeggedTask, Targeted, HasCurriculumState):
         self._vary(io, wp.full(n, 1, dtype=int))
 
   def _apply_variety(self, io: TaskBuffers) -> None:
-    """The gate reached (--box.variety-from, --box.variety-at-target): far and moving targets, each world's box side and grip friction,
-    all from each world's next reset on (box_variety_kernel): a world in its episode goes on with
-    the box it holds."""
+    """A gate reached (--box.variety-from, --box.variety-at-target): far and moving targets, each
+    world's box side and grip friction, all from each world's next reset on (box_variety_kernel): a
+    world in its episode goes on with the box it holds."""
     if self.box_cfg.grip_randomized:
       self.grip_friction = self._grip_draw
     with io.scoped():
@@ -425,6 +425,9 @@ class BoxTask(LeggedTask, Targeted, HasCurriculumState):
     super().set_progress(io, progress)
     c = self.box_cfg
     if self.variety_applied or not c.gated:
+      return
+    if self.variety_on.numpy()[0]:  # a resume's state.pt opened the device gate: the run's had come
+      self._apply_variety(io)
       return
     if c.variety_from > 0 and progress >= c.variety_from:
       why = f"--box.variety-from {c.variety_from:g}"

@@ -573,8 +573,8 @@ def test_the_variety_waits_for_its_share_of_the_budget(capsys):
 def test_the_variety_waits_for_the_box_at_the_target_and_a_resume_keeps_it(capsys):
   """--box.variety-at-target 0.5: the variety applies at the first iteration that finds half of the
   worlds' boxes at the target (their 1_B->T metrics column), whatever the progress; the checkpoint's
-  curriculum state brings it back on the fresh worlds of a resume, and an old checkpoint's (none
-  saved) leaves the gate waiting."""
+  curriculum state brings it back on the fresh worlds of a resume, an old checkpoint's (none saved)
+  leaves the gate waiting, and a resume's state.pt brings it back through the device gate."""
   from catwarp.tasks.box import BoxConfig
 
   box = BoxConfig(long_share=1.0, variety_at_target=0.5)
@@ -611,6 +611,13 @@ def test_the_variety_waits_for_the_box_at_the_target_and_a_resume_keeps_it(capsy
   assert not fresh.variety_applied and fresh.variety_on.numpy().tolist() == [0]
   assert fresh.restore_curriculum_state(fresh_env.io, state) == "the variety on"
   assert fresh.variety_applied and fresh.variety_on.numpy().tolist() == [1]
+  # a resume with state.pt writes the device gate back (Env.load_state_dict), not the flag: the next
+  # iteration takes the gate as it finds it, whatever the share at the target
+  env.load_state_dict({**env.state_dict(), "task.variety_on": np.array([1], np.int32)})
+  task.variety_applied = False
+  at_target(0, 0, 0, 0)
+  env.set_progress(0.1)
+  assert task.variety_applied and "reached" not in capsys.readouterr().err
   for bad, msg in ((["--box.variety-at-target", "0.3"], "--box.variety-at-target gates nothing"),
                    (["--box.long-share", "0.3", "--box.variety-at-target", "1"],
                     "--box.variety-at-target must be a share of the worlds in [0, 1)")):  # fmt: skip
