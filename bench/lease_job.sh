@@ -21,6 +21,8 @@ nohup python3 -m compileall -q -j 0 -x '/tests?/' "$torch_dir" /tmp/site > /tmp/
 [ -f /tmp/stage/pc/source ] && export CATWARP_SOURCE="$(cat /tmp/stage/pc/source)"
 eval "$(bash bench/gpu_caches.sh env)"
 mkdir -p /tmp/gout
+# a second start after JOBDONE appends to the same steps.txt: lease_poll.sh reads what follows this line
+echo "== $(date +%T) job: ${PHASES:-rough solo roughcost tests}" >> /tmp/gout/steps.txt
 if compgen -G "/tmp/stage/pc/kcache.part-*" > /dev/null; then
   bash bench/gpu_caches.sh unpack /tmp/stage/pc > /tmp/gout/prebuilt.txt 2>&1
   echo "CUDA binaries laid down: $(find /tmp/kcache/warp \( -name '*.cubin' -o -name '*.ptx' \) | wc -l)" >> /tmp/gout/prebuilt.txt

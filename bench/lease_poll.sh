@@ -6,12 +6,16 @@
 # the job is done, the packed compile caches. compiled_here.txt lists the Warp binaries this machine
 # compiled itself: on a prebuilt cache, what `catwarp prebuild` did not cover. When the phases are
 # done but the caches are not packed yet (steps.txt has `done:` and no JOBDONE), it waits up to
-# JOBDONE_WAIT seconds more (default 60: give the poll's `run` call SECONDS + 60 s). GOUT (default
+# JOBDONE_WAIT seconds more (default 60: give the poll's `run` call SECONDS + 60 s); only the steps of
+# the latest lease_job.sh start count for that. GOUT (default
 # /tmp/gout) and KC (default /tmp/kc, the packed caches) are for the tests.
 gout=${GOUT:-/tmp/gout} kc=${KC:-/tmp/kc}
+# the steps since the latest lease_job.sh start (its "job:" line): a second start after JOBDONE
+# appends to the same steps.txt, and the first job's `done:` and JOBDONE are not the second's
+latest() { awk '/^== [0-9:]+ job: /{s = ""} {s = s $0 "\n"} END {printf "%s", s}' "$gout/steps.txt" 2>/dev/null; }
 sleep "${1:-240}"
-if grep -q "done:" "$gout/steps.txt" 2>/dev/null; then
-  for _ in $(seq "${JOBDONE_WAIT:-60}"); do grep -q JOBDONE "$gout/steps.txt" && break; sleep 1; done
+if latest | grep -q "done:"; then
+  for _ in $(seq "${JOBDONE_WAIT:-60}"); do latest | grep -q JOBDONE && break; sleep 1; done
 fi
 cat "$gout/steps.txt" 2>/dev/null
 for f in "$gout"/*.txt; do echo "--- $f"; tail -n 3 "$f"; done
@@ -31,5 +35,5 @@ done
 # the solos phase's checkpoints, one per seed, in one file (a poll brings back 8 files at most)
 ckpts=$(cd "$gout" 2>/dev/null && compgen -G "solo12_seeds/runs/*/model.pt")
 [ -n "$ckpts" ] && (cd "$gout" && tar -czf "$OUT/solos.tgz" $ckpts)
-grep -q JOBDONE "$gout/steps.txt" 2>/dev/null && cp "$kc"/kcache.part-* "$OUT/" 2>/dev/null
+latest | grep -q JOBDONE && cp "$kc"/kcache.part-* "$OUT/" 2>/dev/null
 ls -la "$OUT"

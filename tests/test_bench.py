@@ -988,6 +988,31 @@ def test_a_poll_after_the_phases_waits_for_the_packed_caches(tmp_path):
     assert "gout/steps.txt" in tar.getnames()
 
 
+def test_a_poll_after_a_second_job_start_reads_only_that_jobs_steps(tmp_path):
+  """lease_poll.sh: after a second lease_job.sh start (its own "job:" line), the first job's
+  `done:` and JOBDONE neither make the poll wait nor bring the first job's caches back as the
+  second's; the second job's JOBDONE does."""
+  script = pathlib.Path(__file__).parents[1] / "bench/lease_poll.sh"
+  gout, kc, out = tmp_path / "gout", tmp_path / "kc", tmp_path / "out"
+  for d in (gout, kc, out):
+    d.mkdir()
+  (kc / "kcache.part-00").write_text("x\n")
+  first = (
+    "== 13:47:20 job: boxs\n== 13:47:27 boxs\n== 14:09:15 boxs rc=0\n== 14:09:15 done: boxs; failed: none\nJOBDONE\n"
+  )
+  (gout / "steps.txt").write_text(first + "== 14:09:40 job: roughcost\n== 14:09:50 roughcost\n")
+  env = {**os.environ, "GOUT": str(gout), "KC": str(kc), "OUT": str(out), "JOBDONE_WAIT": "20"}
+  t0 = time.monotonic()
+  proc = subprocess.run(["bash", str(script), "0"], env=env, capture_output=True, text=True, timeout=60)
+  assert proc.returncode == 0, proc.stderr
+  assert time.monotonic() - t0 < 10 and not list(out.glob("kcache.part-*"))
+  assert "== 14:09:50 roughcost" in proc.stdout  # the whole file is still printed
+  with (gout / "steps.txt").open("a") as f:
+    f.write("== 14:11:53 roughcost rc=0\n== 14:11:53 done: roughcost; failed: none\nJOBDONE\n")
+  proc = subprocess.run(["bash", str(script), "0"], env=env, capture_output=True, text=True, timeout=60)
+  assert proc.returncode == 0 and (out / "kcache.part-00").read_text() == "x\n"
+
+
 def test_the_rough_phase_saves_often_and_resumes_what_a_last_lease_left(tmp_path):
   """bench/gpu_evidence.sh rough: train_eval.py with a checkpoint every 25 iterations, and with
   --run.resume ROUGH_RESUME only when that file is there (python3 is a stub that logs its argv)."""
