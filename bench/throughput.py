@@ -47,6 +47,11 @@ class Throughput:
   """World counts to measure."""
   broadphase: Broadphase = "auto"
   """MuJoCo-Warp's broadphase (catwarp train's --env.broadphase)."""
+  nconmax: int | None = None
+  """Contacts per world in MuJoCo-Warp's pool (catwarp train's --env.nconmax); None: the task's."""
+  njmax: int | None = None
+  """Constraint rows per world (catwarp train's --env.njmax); None: the task's. Many of MuJoCo-Warp's
+  solver kernels run a thread for every row of every world, used or not."""
   steps: int = 200
   """Policy steps timed for the physics and env stages."""
   iterations: int = 5
@@ -87,6 +92,10 @@ class Throughput:
       raise ValueError("bench: --steps and --iterations must be >= 1")
     if self.kernel_steps < 0 or self.walking_warmup_steps < 0:
       raise ValueError("bench: --kernel-steps and --walking-warmup-steps must be >= 0")
+    for name in ("nconmax", "njmax"):
+      v = getattr(self, name)
+      if v is not None and v < 1:
+        raise ValueError(f"bench: --{name} must be >= 1, got {v}")
     if self.checkpoint is not None and not pathlib.Path(self.checkpoint).exists():
       raise ValueError(f"bench: --checkpoint {self.checkpoint} does not exist")
     task_config(self)  # names a bad --task-options before any world is built
@@ -372,7 +381,7 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   t0 = time.perf_counter()
   env = Env(
     make_task(cfg.task, task_config(cfg), robot=cfg.robot),
-    EnvConfig(nworld=nworld, device=cfg.device, broadphase=cfg.broadphase),
+    EnvConfig(nworld=nworld, device=cfg.device, broadphase=cfg.broadphase, nconmax=cfg.nconmax, njmax=cfg.njmax),
     CaTConfig(),
   )
   compile_s = time.perf_counter() - t0
@@ -399,6 +408,7 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   row["memory_bytes"]["env"] = mem.read()
   used, size = env.contact_usage()
   row["contacts"] = {"used": used, "pool": size, "share": used / max(size, 1), "pairs": env.narrowphase_pairs()}
+  row["contacts"]["rows"], row["contacts"]["rows_max_world"] = env.d.njmax, int(env.d.nefc.numpy().max())
 
   # The env step again under N(0, 1) actions, as an untrained policy sends: robots that flail and
   # fall make more contacts and resets than standing ones. Set beside `rollout`, it tells the
@@ -409,6 +419,7 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   used, _ = env.contact_usage()
   row["contacts"]["used_random_actions"] = used
   row["contacts"]["pairs_random_actions"] = env.narrowphase_pairs()
+  row["contacts"]["rows_max_world_random_actions"] = int(env.d.nefc.numpy().max())
   row["physics_random_actions"] = cfg.steps * nworld / _replay_physics(env, graph, cfg.steps)
   if cfg.checkpoint is not None:
     walk = _walking_policy(cfg, env)
@@ -444,7 +455,14 @@ def _scaling_rank(dist, cfg: Throughput, out: str) -> None:
   device = device_for(dist, cfg.device)
   env = Env(
     make_task(cfg.task, task_config(cfg), robot=cfg.robot),
-    EnvConfig(nworld=cfg.scaling_nworld, device=device, seed=dist.rank),
+    EnvConfig(
+      nworld=cfg.scaling_nworld,
+      device=device,
+      seed=dist.rank,
+      broadphase=cfg.broadphase,
+      nconmax=cfg.nconmax,
+      njmax=cfg.njmax,
+    ),
   )
   ppo = _fit_minibatch(cfg.ppo, cfg.scaling_nworld)
   runner = Runner(env, ppo, RunConfig(console=False, log_dir="/tmp/catwarp-bench"), dist=dist, accel=cfg.accel)
@@ -556,6 +574,8 @@ def run_throughput(cfg: Throughput) -> dict:
     "task": cfg.task,
     "task_options": cfg.task_options,
     "broadphase": cfg.broadphase,
+    "nconmax": cfg.nconmax,  # None: the task's (the rows' contacts.pool / nworld and njmax say what was used)
+    "njmax": cfg.njmax,
     "decimation": EnvConfig().decimation,
     "steps": cfg.steps,
     "iterations": cfg.iterations,

@@ -79,6 +79,54 @@ def test_throughput_takes_the_task_options_of_catwarp_train(tmp_path, capsys):
     assert line.startswith(start), line
 
 
+def test_throughput_takes_the_contact_and_row_pool_of_catwarp_train(tmp_path, capsys):
+  """--nconmax / --njmax reach MuJoCo-Warp's pool (roughcost's pool lever), the JSON records them
+  with the rows the worlds used at most; values under 1 exit 2 with one line naming the option."""
+  out = tmp_path / "tp.json"
+  args = ["--nworld", "2", "--steps", "3", "--iterations", "1", "--device", "cpu", "--no-baseline", "--kernel-steps", "0",
+          "--nconmax", "24", "--njmax", "96", "--ppo.horizon", "4", "--ppo.minibatch-size", "8", "--out", str(out)]  # fmt: skip
+  assert main(["bench", "throughput", *args]) == 0
+  payload = json.loads(out.read_text())
+  (row,) = payload["results"]
+  assert (payload["nconmax"], payload["njmax"]) == (24, 96)
+  assert row["contacts"]["pool"] == 24 * 2 and row["contacts"]["rows"] == 96
+  # standing on flat ground: at least one foot sphere a foot, 4 pyramidal rows a contact
+  assert 8 <= row["contacts"]["rows_max_world"] <= 96 and 8 <= row["contacts"]["rows_max_world_random_actions"] <= 96
+  capsys.readouterr()
+  assert main(["bench", "throughput", "--njmax", "0", "--device", "cpu"]) == 2
+  (line,) = capsys.readouterr().err.strip().splitlines()
+  assert "--njmax must be >= 1, got 0" in line, line
+
+
+def test_contact_pool_reads_the_rows_and_contacts_worlds_use(tmp_path, capsys):
+  """bench/contact_pool.py: the flat walker's actor on g1-rough, then N(0, 0.8) actions; every
+  world's constraint rows are 4 a contact (pyramidal cones) plus limits, within the task's pool.
+  With a pool too small (8 rows a world) the overflowing world-steps are counted, and the rows read
+  are those asked for; a bad drive or size exits 2 naming the option."""
+  cp = bench_module("contact_pool")
+  out = tmp_path / "pool.json"
+  args = ["--task", "g1-rough", "--checkpoint", str(WALKING_G1), "--nworld", "3", "--steps", "4", "--device", "cpu",
+          "--drives", "policy", "normal_0.8", "--out", str(out)]  # fmt: skip
+  assert cp.main(args) == 0
+  payload = json.loads(out.read_text())
+  assert payload["task"] == "g1-rough" and (payload["nconmax"], payload["njmax"]) == (64, 256)
+  assert set(payload["drives"]) == {"policy", "normal_0.8"}
+  for r in payload["drives"].values():
+    assert 4 <= r["rows_max"] <= 256 and 1 <= r["contacts_max_world"] <= r["pool_max"] <= 64 * 3
+    assert 4 * r["contacts_max_world"] <= r["rows_max"]  # no world's rows are fewer than its contacts' 4 each
+    assert r["rows_median_world"] <= r["rows_p99_world"] <= r["rows_max"] and r["overflow_world_steps"] == 0
+  small = tmp_path / "small.json"
+  args = ["--task", "g1-rough", "--nworld", "3", "--steps", "4", "--device", "cpu", "--njmax", "8",
+          "--drives", "normal_0.8", "--out", str(small)]  # fmt: skip
+  assert cp.main(args) == 0
+  (r,) = json.loads(small.read_text())["drives"].values()
+  assert r["rows_max"] > 8 and r["overflow_world_steps"] > 0  # nefc counts the rows asked for, past njmax
+  for bad, word in ((["--drives", "walk"], "--drives"), (["--njmax", "0"], "--njmax must be >= 1")):
+    with pytest.raises(SystemExit) as e:
+      cp.main([*bad, "--out", str(tmp_path / "x.json")])
+    assert e.value.code == 2 and word in capsys.readouterr().err
+
+
 def test_recorded_walking_states_come_from_the_policy():
   import torch
 
@@ -1117,7 +1165,8 @@ def test_a_poll_brings_back_each_box_seeds_checkpoint(tmp_path):
 
 def test_the_roughcost_phase_times_rough_beside_flat_and_each_lever(tmp_path):
   """bench/gpu_evidence.sh roughcost: the throughput bench on g1-rough and g1-flat, the regeneration,
-  then g1-rough at each ROUGHCOST_RES cell and with each ROUGHCOST_BROADPHASE (python3 is a stub)."""
+  then g1-rough at each ROUGHCOST_RES cell, with each ROUGHCOST_BROADPHASE and each ROUGHCOST_POOL
+  (python3 is a stub)."""
   root = pathlib.Path(__file__).parents[1]
   env = argv_logging_python(tmp_path)
   out = tmp_path / "out"
@@ -1125,18 +1174,28 @@ def test_the_roughcost_phase_times_rough_beside_flat_and_each_lever(tmp_path):
                        text=True, env={**env, "VARIANT_NWORLD": "64"})  # fmt: skip
   assert run.returncode == 0, run.stderr
   lines = (tmp_path / "argv").read_text().splitlines()
-  assert len(lines) == 6
-  rough, flat, regen, res, regen_res, sap = lines
+  assert len(lines) == 7
+  rough, flat, regen, res, regen_res, sap, pool = lines
   assert rough.startswith("-m catwarp.cli bench throughput --task g1-rough --nworld 64")
   assert flat.startswith("-m catwarp.cli bench throughput --task g1-flat")
   assert regen.startswith("bench/terrain_regen.py") and "--resolution 0.05" in regen_res
   assert "--task-options=--terrain.resolution 0.05" in res
   assert "--task g1-rough --broadphase sap_tile --nworld 64" in sap
   assert f"--out {out / 'throughput_g1-rough_sap_tile.json'}" in sap
-  (tmp_path / "argv").unlink()  # both levers left out
-  run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(tmp_path / "out2"), "roughcost"], cwd=root,
-                       capture_output=True, text=True, env={**env, "ROUGHCOST_RES": "", "ROUGHCOST_BROADPHASE": ""})  # fmt: skip
+  assert "--task g1-rough --nconmax 32 --njmax 128 --nworld 64" in pool
+  assert f"--out {out / 'throughput_g1-rough_pool32_128.json'}" in pool
+  (tmp_path / "argv").unlink()  # every lever left out
+  run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(tmp_path / "out2"), "roughcost"], cwd=root, capture_output=True,
+                       text=True, env={**env, "ROUGHCOST_RES": "", "ROUGHCOST_BROADPHASE": "", "ROUGHCOST_POOL": ""})  # fmt: skip
   assert run.returncode == 0 and len((tmp_path / "argv").read_text().splitlines()) == 3
+  (tmp_path / "argv").unlink()  # two pools
+  run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(tmp_path / "out3"), "roughcost"], cwd=root, capture_output=True,
+                       text=True, env={**env, "ROUGHCOST_RES": "", "ROUGHCOST_BROADPHASE": "", "ROUGHCOST_POOL": "32:128 24:96"})  # fmt: skip
+  pools = (tmp_path / "argv").read_text().splitlines()[3:]
+  assert run.returncode == 0 and [p.split("--out ")[1].split()[0] for p in pools] == [
+    str(tmp_path / "out3" / "throughput_g1-rough_pool32_128.json"),
+    str(tmp_path / "out3" / "throughput_g1-rough_pool24_96.json"),
+  ]
 
 
 def test_the_roughft_phase_starts_g1_rough_from_the_kept_walker(tmp_path):
