@@ -22,7 +22,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 from common import environment_facts, write_json  # noqa: E402
 
-TERMS = ("r_left", "r_right", "r_carry", "r_drop", "r_heading", "r_explore")
+TERMS = ("r_left", "r_right", "r_carry", "r_drop", "r_heading", "r_explore", "r_stand")  # r_stand: beyond the paper
 EDGES = (0.15, 0.3, 0.6)  # band edges past --box.at-target, m
 
 
@@ -93,7 +93,7 @@ def rollout(checkpoint: str, trials: int, seconds: float, device: str | None, ta
   cfg = task.box_cfg
   rows = band_rows(s["distance"], s["alive"], {k: s[k] for k in TERMS}, s["force"], s["speed"], cfg.at_target)
   weights = {
-    k: getattr(cfg, f"w_{w}") for k, w in zip(TERMS, ("hands", "hands", "carry", "drop", "heading", "explore"))
+    k: getattr(cfg, f"w_{w}") for k, w in zip(TERMS, ("hands", "hands", "carry", "drop", "heading", "explore", "stand"))
   }
   return {
     **environment_facts(), "checkpoint": str(checkpoint), "trials": trials, "seconds": seconds,

@@ -43,6 +43,7 @@ class BoxParams:
   keep_far: float  # Fig. 5: the pick-up part kept 1:1, m
   explore_at_target: int  # r_explore with the box at the target: 0 Table III's, 1 zero, 2 one (its most)
   grace_steps: int  # c_BT counts once the box has been at the target for more steps than this (0: at once)
+  stand_scale: float  # r_stand's base speed scale, m/s
 
 
 @wp.struct
@@ -52,11 +53,12 @@ class BoxRewardWeights:
   drop: float
   heading: float
   explore: float
+  stand: float  # beyond the paper (0: Table III's reward)
 
 
 @wp.struct
 class BoxTerms:
-  """Where box_reward_kernel writes each Table III term in its (nworld, 7) terms buffer."""
+  """Where box_reward_kernel writes each term (Table III's and r_stand) in its terms buffer (nworld, >= 8)."""
 
   r_left: int
   r_right: int
@@ -64,6 +66,7 @@ class BoxTerms:
   r_drop: int
   r_heading: int
   r_explore: int
+  r_stand: int
   box_at_target: int
 
 
@@ -169,12 +172,15 @@ def box_reward_kernel(
     r_explore = 0.0
   elif at_target > 0.0 and params.explore_at_target == 2:
     r_explore = 1.0
+  # beyond the paper: a still base once the box is at the target (Table III pays for none)
+  r_stand = at_target * wp.exp(-wp.dot(vxy, vxy) / (params.stand_scale * params.stand_scale))
   terms_out[w, t.r_left] = r_hand[0]
   terms_out[w, t.r_right] = r_hand[1]
   terms_out[w, t.r_carry] = r_carry
   terms_out[w, t.r_drop] = r_drop
   terms_out[w, t.r_heading] = r_heading
   terms_out[w, t.r_explore] = r_explore
+  terms_out[w, t.r_stand] = r_stand
   terms_out[w, t.box_at_target] = at_target
   reward_out[w] = (
     weights.hands * (r_hand[0] + r_hand[1])
@@ -182,6 +188,7 @@ def box_reward_kernel(
     + weights.drop * r_drop
     + weights.heading * r_heading
     + weights.explore * r_explore
+    + weights.stand * r_stand
   )
 
 

@@ -108,6 +108,13 @@ class BoxConfig:
   """Weight of the waist heading reward r_psi."""
   w_explore: float = 1.0
   """Weight of the exploration reward."""
+  w_stand: float = 0.0
+  """Beyond the paper: weight of r_stand = 1_B->T exp(-|v_xy|^2 / stand_scale^2), a still base once
+  the box is at the target. Table III pays for nothing there but letting go and facing the target:
+  the policies of 2026-12-24 walk away after the drop-off or circle the pillar, and one of them
+  knocked the box off it after 16 % of its successes (bench/results). 0: the paper's reward."""
+  stand_scale: float = 0.2
+  """r_stand's base speed scale, m/s: 0.5 at 0.17 m/s, 0.02 at 0.4 m/s."""
   explore_at_target: Literal["paper", "off", "max"] = "paper"
   """The exploration reward once the box is at the target (1_B->T = 1). paper: Table III's term,
   whose direction there is a few centimetres of noise (the first GPU policy kept stepping in loops
@@ -162,9 +169,10 @@ class BoxConfig:
       self.explore_at_target,
     )  # fmt: skip
     for name in ("size", "mass", "pillar_height", "pillar_side", "target_radius", "near", "at_target",
-                 "force_scale", "pose_scale", "heading_scale", "trained_distance"):  # fmt: skip
+                 "force_scale", "pose_scale", "heading_scale", "trained_distance", "stand_scale"):  # fmt: skip
       require(getattr(self, name) > 0, sec, name, "must be > 0", getattr(self, name))
-    for name in ("friction", "drop_force_lim", "drop_height", "keep_near", "keep_far", "moves", "release_grace"):
+    for name in ("friction", "drop_force_lim", "drop_height", "keep_near", "keep_far", "moves", "release_grace",
+                 "w_stand"):  # fmt: skip
       require(getattr(self, name) >= 0, sec, name, "must be >= 0", getattr(self, name))
     for name in ("long_share", "move_share"):
       require(0 <= getattr(self, name) <= 1, sec, name, "must be a share in [0, 1]", getattr(self, name))
@@ -253,6 +261,7 @@ class BoxTask(LeggedTask, Targeted, HasCurriculumState):
     Metric("r_right", "rR", "right hand proximity r_R", console=False),
     Metric("r_heading", "psi", "waist heading reward r_psi", console=False),
     Metric("r_explore", "expl", "exploration reward", console=False),
+    Metric("r_stand", "stand", "still-base reward r_stand at the target (beyond the paper)", console=False),
   )
   nconmax = 48  # the feet's, the box on its pillar and in the hands
   njmax = 192
@@ -355,10 +364,12 @@ class BoxTask(LeggedTask, Targeted, HasCurriculumState):
       pose_scale=c.pose_scale, heading_scale=c.heading_scale, drop_force_lim=c.drop_force_lim,
       trained=c.trained_distance, keep_near=c.keep_near, keep_far=c.keep_far,
       explore_at_target=EXPLORE_AT_TARGET.index(c.explore_at_target), grace_steps=int(round(c.release_grace / io.policy_dt)),
+      stand_scale=c.stand_scale,
     )  # fmt: skip
     self.box_weights = make_struct(
-      box_k.BoxRewardWeights, hands=c.w_hands, carry=c.w_carry, drop=c.w_drop, heading=c.w_heading, explore=c.w_explore
-    )
+      box_k.BoxRewardWeights, hands=c.w_hands, carry=c.w_carry, drop=c.w_drop, heading=c.w_heading, explore=c.w_explore,
+      stand=c.w_stand,
+    )  # fmt: skip
     drop = dict(self.arms.drop_pose)
     self.arm_qadr = wp.array([mjm.jnt_qposadr[mjm.joint(j).id] for j in self.arms.joints], dtype=int)
     self.q_drop = wp.array(np.array([drop[j] for j in self.arms.joints], np.float32), dtype=float)

@@ -636,6 +636,23 @@ def test_a_release_grace_is_counted_in_control_steps(capsys):
   assert "--box.release-grace must be >= 0" in capsys.readouterr().err
 
 
+def test_the_still_base_reward_reaches_the_kernel_and_is_off_by_default(capsys):
+  """--box.w-stand and --box.stand-scale land in the reward kernel's weights and params (0 by
+  default: Table III's reward); the metric r_stand is logged either way; bad values are one line
+  naming the option."""
+  from catwarp.tasks.box import BoxConfig
+
+  assert BoxConfig().w_stand == 0.0
+  task = Env(make_task("g1-box", box=BoxConfig(w_stand=0.5, stand_scale=0.3)), EnvConfig(nworld=2, device="cpu")).task
+  assert task.box_weights.stand == 0.5 and task.box_params.stand_scale == pytest.approx(0.3)
+  assert "r_stand" in [m.name for m in task.metrics]
+  for bad, msg in ((["--box.w-stand", "-1"], "--box.w-stand must be >= 0"),
+                   (["--box.stand-scale", "0"], "--box.stand-scale must be > 0")):  # fmt: skip
+    assert main(["train", "g1-box", *bad, "--env.device", "cpu"]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert msg in line, line
+
+
 def test_exploration_at_the_target_takes_three_values_and_reads_old_configs(capsys):
   """--box.explore-at-target paper/off/max are the reward kernel's codes 0/1/2; a checkpoint's config
   from before the three values stored a bool (true: paper, false: off)."""

@@ -9,8 +9,9 @@ from catwarp.kernels.layout import layout_of, make_struct
 from tests.helpers import f32, i32, launch
 
 PARAMS = dict(near=0.225, at_target=0.08, carry_offset=1.5, force_scale=100.0, pose_scale=0.01, heading_scale=0.5,
-              drop_force_lim=1.0, trained=1.2, keep_near=0.45, keep_far=0.3, explore_at_target=0, grace_steps=0)  # fmt: skip
-WEIGHTS = dict(hands=1.0, carry=1.0, drop=2.0, heading=0.5, explore=0.25)
+              drop_force_lim=1.0, trained=1.2, keep_near=0.45, keep_far=0.3, explore_at_target=0, grace_steps=0,
+              stand_scale=0.2)  # fmt: skip
+WEIGHTS = dict(hands=1.0, carry=1.0, drop=2.0, heading=0.5, explore=0.25, stand=0.0)
 
 
 def _quat_yaw(yaw):
@@ -43,22 +44,22 @@ def _vec3(x):
   return wp.array(np.asarray(x, np.float32), dtype=wp.vec3, device="cpu")
 
 
-def _rewards(params: dict) -> tuple[np.ndarray, np.ndarray]:
-  """(terms (4, 7), reward (4,)) of box_reward_kernel on _worlds() with `params`: world 2 a 3 m
-  transport, q_B->T = (0.5, 0.6)."""
+def _rewards(params: dict, weights: dict = WEIGHTS) -> tuple[np.ndarray, np.ndarray]:
+  """(terms (4, 8), reward (4,)) of box_reward_kernel on _worlds() with `params` and `weights`:
+  world 2 a 3 m transport, q_B->T = (0.5, 0.6)."""
   yaw, qpos, qvel, hands, box, target, force = _worlds()
   d0 = np.linalg.norm(target - box, axis=1)
   d0[2] = 3.0
-  terms = wp.zeros((4, 7), dtype=float, device="cpu")
+  terms = wp.zeros((4, 8), dtype=float, device="cpu")
   reward = wp.zeros(4, dtype=float, device="cpu")
   cols = make_struct(
-    box_k.BoxTerms, r_left=0, r_right=1, r_carry=2, r_drop=3, r_heading=4, r_explore=5, box_at_target=6
+    box_k.BoxTerms, r_left=0, r_right=1, r_carry=2, r_drop=3, r_heading=4, r_explore=5, box_at_target=6, r_stand=7
   )
   launch(
     box_k.box_reward_kernel,
     4,
     [
-      make_struct(box_k.BoxParams, **params), make_struct(box_k.BoxRewardWeights, **WEIGHTS), i32([7, 8]),
+      make_struct(box_k.BoxParams, **params), make_struct(box_k.BoxRewardWeights, **weights), i32([7, 8]),
       f32([0.5, 0.6]), f32(qpos), f32(qvel), _vec3(hands), _vec3(box), _vec3(target), f32(d0), f32(force), reward,
       cols, terms,
     ],
@@ -103,7 +104,8 @@ def test_table_iii_rewards_match_numpy():
     v = qvel[w, :2]
     moving = np.linalg.norm(v) > 1e-6
     r_explore = v @ bt[:2] / (np.linalg.norm(v) * np.linalg.norm(bt[:2])) if moving else 0.0  # standing: 0
-    want = [*r_hand, r_carry, r_drop, r_heading, r_explore, at]
+    r_stand = at * np.exp(-(v @ v) / p["stand_scale"] ** 2)
+    want = [*r_hand, r_carry, r_drop, r_heading, r_explore, at, r_stand]
     np.testing.assert_allclose(got[w], want, rtol=1e-4, atol=1e-5, err_msg=f"world {w}")
     total = (WEIGHTS["hands"] * sum(r_hand) + WEIGHTS["carry"] * r_carry + WEIGHTS["drop"] * r_drop
              + WEIGHTS["heading"] * r_heading + WEIGHTS["explore"] * r_explore)  # fmt: skip
@@ -116,6 +118,19 @@ def test_table_iii_rewards_match_numpy():
   assert got[2, 5] > 0.9 and got[0, 5] == pytest.approx(0.0, abs=1e-6)  # towards the target / across its way
   # the long transport's 1.12 m is seen as 0.45 + 0.67 x 0.45 / 2.25 = 0.58 m: r_T is 1.5 - 0.58
   assert got[2, 2] == pytest.approx(1.5 - (0.45 + (np.hypot(1.0, 0.5) - 0.45) * 0.2), abs=1e-5)
+
+
+def test_the_still_base_reward_counts_only_at_the_target():
+  """--box.w-stand (beyond the paper): r_stand = 1_B->T exp(-|v_xy|^2 / stand_scale^2) is 1 for the
+  still robot at the target (world 1), exp(-2) for the one stepping at 0.28 m/s there (world 3) and
+  0 away from it; with a weight it adds w x r_stand to the reward and changes no other term."""
+  off, reward_off = _rewards(PARAMS)
+  on, reward_on = _rewards(PARAMS, {**WEIGHTS, "stand": 0.5})
+  np.testing.assert_array_equal(on, off)
+  np.testing.assert_allclose(on[:, 7], [0.0, 1.0, 0.0, np.exp(-2.0)], rtol=1e-5, atol=1e-7)
+  np.testing.assert_allclose(reward_on - reward_off, 0.5 * on[:, 7], rtol=1e-5, atol=1e-6)
+  wide, _ = _rewards({**PARAMS, "stand_scale": 0.4})
+  assert wide[3, 7] == pytest.approx(np.exp(-0.5), rel=1e-5)
 
 
 def _box_drop(box, target, force, steps, grace=0):
