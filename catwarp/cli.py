@@ -895,30 +895,17 @@ def main(argv: list[str] | None = None) -> int:
 
 def entry() -> None:
   """The `catwarp` command (and `python -m catwarp.cli`): main(), then the process ends without the
-  interpreter's finalisation. Tearing down torch's, Warp's and MuJoCo's modules and objects took
-  2.5 s after everything was written (a 3-iteration g1-flat run on a 2-core CPU), which each
-  training process of a sweep would otherwise wait. What an exit must do still happens first:
-  non-daemon threads are joined and atexit handlers run (logging's flush among them), and the
-  standard streams are flushed; catwarp's own files are closed when written. Callers of main() in
-  the same process (the tests, bench/train_eval.py) are unaffected. CATWARP_CLEAN_EXIT=1 keeps the
-  normal exit (for tools that need the finalisation)."""
-  import atexit
+  interpreter's finalisation (catwarp/leave.py says what still happens first and why). Callers of
+  main() in the same process (the tests, bench/train_eval.py) are unaffected. CATWARP_CLEAN_EXIT=1
+  keeps the normal exit (for tools that need the finalisation)."""
   import os
-  import threading
+
+  from catwarp.leave import leave
 
   code = main()
   if os.environ.get("CATWARP_CLEAN_EXIT", "0") == "1":
     sys.exit(code)
-  for thread in threading.enumerate():
-    if thread is not threading.main_thread() and not thread.daemon:
-      thread.join()
-  atexit._run_exitfuncs()
-  for stream in (sys.stdout, sys.stderr):
-    try:
-      stream.flush()
-    except (OSError, ValueError):  # a closed pipe or stream: nothing left to lose
-      pass
-  os._exit(code)
+  leave(code)
 
 
 if __name__ == "__main__":

@@ -29,6 +29,8 @@ from collections.abc import Callable
 import torch
 import torch.distributed as tdist
 
+from catwarp.leave import leave
+
 
 @dataclasses.dataclass(frozen=True)
 class Dist:
@@ -132,22 +134,21 @@ def _entry(rank: int, world_size: int, port: int, device: str | None, fn: Callab
   os.setpgid(0, 0)  # signals come from the spawning process only (spawn's forward), once each
   os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
   d = init(rank, world_size, rank, device)
-  code = None
+  code = 0
   try:
     fn(d, *args)
     d.barrier()  # no rank tears its process group down while another still talks to it
   except SystemExit as e:  # a rank that stops with its exit code (a signal, a one-line error)
     code = e.code if isinstance(e.code, int) else 1
-  finally:
+  finally:  # an exception other than SystemExit passes on to torch's wrapper, which reports it
     if tdist.is_initialized():
       tdist.destroy_process_group()
-  if code is not None:
-    # Leave without the interpreter's teardown: with the process group's threads just stopped, the
-    # teardown of C++ statics aborted a Ctrl-C'd rank now and then ("terminate called without an
-    # active exception", exit -6). Everything the rank writes (checkpoint, log lines) is done.
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)
+  if os.environ.get("CATWARP_CLEAN_EXIT", "0") == "1":
+    sys.exit(code)
+  # Leave without the interpreter's teardown, on a clean finish too: with the process group's
+  # threads just stopped, the teardown of C++ statics aborted a rank now and then (catwarp/leave.py).
+  # Everything the rank writes (checkpoint, log lines, a scaling figure) is done.
+  leave(code)
 
 
 def spawn(fn: Callable, world_size: int, device: str | None, *args) -> None:

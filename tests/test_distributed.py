@@ -153,3 +153,63 @@ def test_single_rank_is_a_no_op(n):
   d = distributed.SINGLE
   t = torch.arange(float(n))
   assert d.all_reduce_(t.clone(), "max").equal(t) and d.broadcast_(t.clone()).equal(t) and not d.enabled
+
+
+class _MarksTeardown:
+  """Writes to its file when the interpreter's module teardown deletes it, which `leave` skips (the
+  file is opened up front: at teardown, pathlib may be gone)."""
+
+  def __init__(self, path: pathlib.Path):
+    self.file = open(path, "w")  # noqa: SIM115
+
+  def __del__(self):
+    self.file.write("finalised")
+    self.file.flush()
+
+
+_PROBE = None
+
+
+def _probe_rank(dist, out: str) -> None:
+  import atexit
+
+  global _PROBE
+  folder = pathlib.Path(out)
+  _PROBE = _MarksTeardown(folder / f"teardown{dist.rank}")
+  atexit.register(lambda: (folder / f"atexit{dist.rank}").write_text("ran"))
+
+
+def test_a_rank_that_finishes_cleanly_skips_the_teardown_that_aborted_ranks(tmp_path, monkeypatch):
+  # A clean finish once went through the interpreter's teardown, which aborted a rank now and then
+  # (exit -6, CI's scaling test). Both ranks must end 0, with atexit run and the teardown skipped.
+  monkeypatch.delenv("CATWARP_CLEAN_EXIT", raising=False)
+  distributed.spawn(_probe_rank, 2, "cpu", str(tmp_path))
+  assert {p.name: p.read_text() for p in tmp_path.iterdir()} == {
+    "atexit0": "ran", "atexit1": "ran", "teardown0": "", "teardown1": ""
+  }  # fmt: skip
+
+
+def test_leave_joins_threads_runs_atexit_flushes_and_exits_with_its_code(tmp_path):
+  import subprocess
+  import sys
+
+  script = f"""
+import atexit, pathlib, sys, threading, time
+from catwarp.leave import leave
+out = pathlib.Path({str(tmp_path)!r})
+class Mark:
+  def __init__(self):
+    self.file = open(out / "teardown", "w")
+  def __del__(self):
+    self.file.write("finalised")
+    self.file.flush()
+mark = Mark()
+atexit.register(lambda: (out / "atexit").write_text("ran"))
+threading.Thread(target=lambda: (time.sleep(0.3), (out / "thread").write_text("joined"))).start()
+sys.stdout.write("unflushed line without a newline")
+leave(7)
+"""
+  p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+  assert p.returncode == 7, p.stderr
+  assert p.stdout == "unflushed line without a newline"
+  assert {f.name: f.read_text() for f in tmp_path.iterdir()} == {"atexit": "ran", "thread": "joined", "teardown": ""}
