@@ -3,8 +3,15 @@ writing and regenerating their heights (kernels/terrain.py), and the ground quer
 
 Tile (level, kind) is index level x len(kinds) + kind, its own heightfield `terrain_<level>_<kind>`
 on a geom of the world body; the grid is centred on the origin, levels along +y, kinds along +x,
-and flat boxes `terrain_border_*` at z = 0 surround it. Every world shares the grid (worlds do not
-see each other); a world's spawn origin picks its tile.
+and flat heightfields `terrain_border_*` at z = 0 surround it. Every world shares the grid (worlds
+do not see each other); a world's spawn origin picks its tile.
+
+The borders are heightfields rather than boxes so that the ground is one geom type: the robot's
+colliders then meet no box of the world, and MuJoCo-Warp builds no box-box (convex), sphere-box
+or capsule-box narrowphase for them. With box borders, g1-rough's model had those three pair types
+(156 geom pairs of the robot against the four borders) for ground a robot reaches only past the
+grid's last tile: a convex narrowphase kernel launched every substep and, on every process's first
+step, the host-side code generation of a larger primitive narrowphase.
 """
 
 from __future__ import annotations
@@ -22,6 +29,9 @@ from catwarp.kernels import ground as ground_k
 from catwarp.kernels import terrain as terrain_k
 
 SECTION = "terrain"
+BORDER_ELEVATION = 0.01
+"""The border heightfields' elevation (MuJoCo's size[2]), m: their heights are all 0, so it only
+bounds their geoms' boxes for the broadphase."""
 
 
 @dataclasses.dataclass
@@ -159,8 +169,9 @@ class TerrainGrid:
   # -- the model ---------------------------------------------------------------------------------------
 
   def add_to_spec(self, spec: mujoco.MjSpec) -> None:
-    """A heightfield and its geom per tile, and the border boxes, on the world body (contype 1, as
-    the floor: the ground the feet touch). The heights are zero until fill()."""
+    """A heightfield and its geom per tile, and the four border heightfields, on the world body
+    (contype 1, as the floor: the ground the feet touch). The tiles' heights are zero until fill();
+    the borders' stay zero: flat ground at z = 0 over a solid `base` deep."""
     c, world = self.cfg, spec.worldbody
     half = 0.5 * c.tile_size
     for t, (x, y) in enumerate(self.tile_centres()):
@@ -181,9 +192,13 @@ class TerrainGrid:
       ("xneg", -0.5 * (w + b), 0.0, 0.5 * b, 0.5 * h + b), ("xpos", 0.5 * (w + b), 0.0, 0.5 * b, 0.5 * h + b),
       ("yneg", 0.0, -0.5 * (h + b), 0.5 * w, 0.5 * b), ("ypos", 0.0, 0.5 * (h + b), 0.5 * w, 0.5 * b),
     ):  # fmt: skip
+      # 2 x 2 vertices, all at height 0: MuJoCo wants an elevation > 0, which a zero height never uses
+      spec.add_hfield(
+        name=f"terrain_border_{name}", size=[sx, sy, BORDER_ELEVATION, c.base], nrow=2, ncol=2, userdata=[0.0] * 4
+      )
       world.add_geom(
-        name=f"terrain_border_{name}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[cx, cy, -c.base], size=[sx, sy, c.base],
-        contype=1, conaffinity=0, rgba=[0.5, 0.5, 0.5, 1],
+        name=f"terrain_border_{name}", type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname=f"terrain_border_{name}",
+        pos=[cx, cy, 0.0], contype=1, conaffinity=0, rgba=[0.5, 0.5, 0.5, 1],
       )  # fmt: skip
 
   def fill(self, mjm: mujoco.MjModel) -> None:

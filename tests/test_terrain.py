@@ -180,6 +180,57 @@ def test_a_body_part_above_a_tiles_relief_is_not_paired_with_it():
   assert pairs[0, 0.005] >= 1 and pairs[1, 0.005] >= 1, pairs
 
 
+def test_the_border_is_flat_ground_at_zero_of_the_tiles_geom_type():
+  """Each of the four borders holds a sphere, a capsule and a box at z = 0 (MuJoCo-Warp's contacts,
+  5 mm deep, normal up), and the world body has heightfields only: the robot's colliders meet no
+  box, so MuJoCo-Warp pairs them with heightfields alone (no box-box convex narrowphase)."""
+  import mujoco_warp as mjw
+  from mujoco_warp._src.types import GeomType
+
+  cfg = TerrainConfig(**{**SMALL, "kinds": ("flat", "stairs_down")})
+  grid = TerrainGrid(cfg)
+  spec = mujoco.MjSpec()
+  grid.add_to_spec(spec)
+  shapes = {
+    "sphere": dict(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.05, 0, 0]),
+    "capsule": dict(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.05, 0.1, 0], quat=[0.7071068, 0, 0.7071068, 0]),
+    "box": dict(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, 0.08, 0.05]),
+  }  # each 0.05 m from its centre down
+  for name, geom in shapes.items():
+    body = spec.worldbody.add_body(name=name, pos=[0, 0, 1])
+    body.add_freejoint()
+    body.add_geom(name=name, contype=0, conaffinity=1, **geom)
+  mjm = spec.compile()
+  grid.fill(mjm)
+  world_types = {int(mjm.geom_type[g]) for g in range(mjm.ngeom) if mjm.geom_bodyid[g] == 0}
+  assert world_types == {int(mujoco.mjtGeom.mjGEOM_HFIELD)}
+  n = len(GeomType)
+  counts = mjw.put_model(mjm).geom_pair_type_count
+  paired = {
+    (GeomType(i).name, GeomType(j).name)
+    for i in range(n)
+    for j in range(i, n)
+    if counts[(i * (2 * n - i - 1)) // 2 + j]
+  }
+  assert paired == {("HFIELD", "SPHERE"), ("HFIELD", "CAPSULE"), ("HFIELD", "BOX")}, paired
+  for side in ("xneg", "xpos", "yneg", "ypos"):
+    x, y = mjm.geom(f"terrain_border_{side}").pos[:2]
+    d = mujoco.MjData(mjm)
+    for k, name in enumerate(shapes):  # 0.3 m apart along x, 5 mm into the ground
+      d.qpos[mjm.joint(mjm.body(name).jntadr[0]).qposadr[0] :][:3] = [x - 0.3 + 0.3 * k, y, 0.045]
+    mujoco.mj_forward(mjm, d)
+    m, dw = mjw.put_model(mjm), mjw.put_data(mjm, d, nconmax=64, njmax=256)
+    mjw.collision(m, dw)
+    nacon = int(dw.nacon.numpy()[0])
+    geoms = dw.contact.geom.numpy()[:nacon]
+    dist, frame = dw.contact.dist.numpy()[:nacon], dw.contact.frame.numpy()[:nacon]
+    for name in shapes:
+      mine = (geoms == mjm.geom(name).id).any(1)
+      assert mine.any(), (side, name)
+      np.testing.assert_allclose(dist[mine], -0.005, atol=1e-3, err_msg=f"{side} {name}")
+      np.testing.assert_allclose(frame[mine, 0], [[0, 0, 1]] * int(mine.sum()), atol=1e-4, err_msg=f"{side} {name}")
+
+
 def test_the_grid_reads_heights_as_mujoco_does():
   cfg = TerrainConfig(**SMALL)
   grid, mjm = compiled(cfg)

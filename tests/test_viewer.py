@@ -128,7 +128,7 @@ def test_heightfield_mesh_matches_the_tiles_and_the_viewer_draws_the_terrain_onc
     dist = mujoco.mj_ray(mjm, d, np.array([px + 1e-4, py + 2e-4, 5.0]), np.array([0.0, 0.0, -1.0]), None, 1, -1, geomid)
     assert 5.0 - dist == pytest.approx(pz, abs=2e-3)
   geo = task_geometry(env)
-  assert len(geo.statics) == 2 + 4  # two tiles and the four border boxes, once
+  assert len(geo.statics) == 2 + 4  # two tiles and the four border heightfields, once
   # its signals: each world's level, not the families whose per-world value means nothing alone
   reader = SignalReader(env, 2)
   assert "terrain_level" in reader.names and not [
