@@ -1,5 +1,5 @@
 #!/bin/bash
-# A/B on this CPU: box borders (HEAD's terrain.py) against heightfield borders (the working tree's)
+# A/B on this CPU: box borders (terrain.py of the commit it ran on) against heightfield borders (the working tree's)
 cd /work/main
 cp catwarp/terrain.py /tmp/bd/terrain_new.py
 git show HEAD:catwarp/terrain.py > /tmp/bd/terrain_old.py
