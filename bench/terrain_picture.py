@@ -14,9 +14,11 @@ import numpy as np
 
 
 def heights(grid, mjm) -> np.ndarray:
-  """(nrow x nvert, ncol x nvert) heights of the whole grid, m (rows along y, columns along x)."""
-  n = grid.nvert
-  z = grid.heights(mjm.hfield_data).reshape(grid.nrow, grid.ncol, n, n)
+  """(nrow x n, ncol x n) heights of the whole grid, m (rows along y, columns along x), each tile
+  sampled at n vertices per side, the coarsest of its tiles' (a fine tile shows every other vertex)."""
+  n = int(grid.tile_nvert.min())
+  tiles = [z[:: (len(z) - 1) // (n - 1), :: (len(z) - 1) // (n - 1)] for z in grid.heights(mjm.hfield_data)]
+  z = np.stack(tiles).reshape(grid.nrow, grid.ncol, n, n)
   return z.transpose(0, 2, 1, 3).reshape(grid.nrow * n, grid.ncol * n)
 
 
@@ -43,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
   mjm = spec.compile()
   grid.fill(mjm)
   z = heights(grid, mjm)
-  L, n = cfg.tile_size, grid.nvert
+  L, n = cfg.tile_size, int(grid.tile_nvert.min())
   fig = plt.figure(figsize=(15, 7.5))
   ax = fig.add_subplot(1, 2, 1)
   w, h = -2 * grid.origin

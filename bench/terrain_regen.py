@@ -31,12 +31,16 @@ def main(argv: list[str] | None = None) -> int:
   p.add_argument("--device", default=None, help="Warp device; None picks CUDA when present")
   p.add_argument("--levels", type=int, default=TerrainConfig.levels)
   p.add_argument("--resolution", type=float, default=TerrainConfig.resolution)
+  p.add_argument("--fine-kinds", nargs="*", default=[], help="kinds at --fine-resolution")
+  p.add_argument("--fine-resolution", type=float, default=TerrainConfig.fine_resolution)
   p.add_argument("--out", default="runs/bench/terrain_regen.json")
   a = p.parse_args(argv)
   if a.repeats < 1:
     p.error("--repeats must be >= 1")
   device = a.device or ("cuda:0" if wp.is_cuda_available() else "cpu")
-  cfg = TerrainConfig(levels=a.levels, resolution=a.resolution)
+  cfg = TerrainConfig(
+    levels=a.levels, resolution=a.resolution, fine_kinds=tuple(a.fine_kinds), fine_resolution=a.fine_resolution
+  )
   grid = TerrainGrid(cfg)
   spec = mujoco.MjSpec()
   grid.add_to_spec(spec)
@@ -53,8 +57,10 @@ def main(argv: list[str] | None = None) -> int:
     ms.append(1e3 * (time.perf_counter() - t0))
   ms.sort()
   out = {
-    **environment_facts(), "warp_device": device, "tiles": grid.ntile, "vertices": grid.ntile * grid.nvert**2,
-    "config": {"levels": cfg.levels, "kinds": list(cfg.kinds), "tile_size": cfg.tile_size, "resolution": cfg.resolution},
+    **environment_facts(), "warp_device": device, "tiles": grid.ntile,
+    "vertices": int((grid.tile_nvert.astype(np.int64) ** 2).sum()),
+    "config": {"levels": cfg.levels, "kinds": list(cfg.kinds), "tile_size": cfg.tile_size, "resolution": cfg.resolution,
+               "fine_kinds": list(cfg.fine_kinds), "fine_resolution": cfg.fine_resolution},
     "repeats": a.repeats, "ms_median": ms[len(ms) // 2], "ms_min": ms[0], "ms_max": ms[-1],
   }  # fmt: skip
   write_json(a.out, out)

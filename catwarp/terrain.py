@@ -46,6 +46,11 @@ class GridOptions:
   """Side of a square tile, m."""
   resolution: float = 0.1
   """Distance between heightfield vertices, m (tile_size / resolution must be a whole number)."""
+  fine_kinds: tuple[str, ...] = ()
+  """Kinds whose tiles take --terrain.fine-resolution instead: edges sharper than one cell (a stair
+  riser is a ramp one cell long) at the cost of more triangles only where they are needed."""
+  fine_resolution: float = 0.05
+  """Distance between the vertices of the fine kinds' heightfields, m (as --terrain.resolution)."""
   platform: float = 2.0
   """Side of the flat square at each tile's centre where worlds spawn, m."""
   border: float = 10.0
@@ -57,7 +62,12 @@ class GridOptions:
 
   @property
   def nvert(self) -> int:
+    """Vertices per side of a tile at --terrain.resolution."""
     return round(self.tile_size / self.resolution) + 1
+
+  def kind_nvert(self, kind: str) -> int:
+    """Vertices per side of a tile of `kind`."""
+    return round(self.tile_size / self.fine_resolution) + 1 if kind in self.fine_kinds else self.nvert
 
   @property
   def ramp(self) -> float:
@@ -91,11 +101,15 @@ class GridOptions:
     require(len(set(self.kinds)) == len(self.kinds), SECTION, "kinds", "must not repeat a kind", self.kinds)
     require(1 <= self.levels <= 100, SECTION, "levels", "must lie in [1, 100]", self.levels)
     require(0.5 <= self.tile_size <= 50.0, SECTION, "tile_size", "must lie in [0.5, 50] m", self.tile_size)
-    cells = self.tile_size / self.resolution if self.resolution > 0 else -1.0
-    require(
-      2 <= cells <= 1000 and abs(cells - round(cells)) < 1e-6, SECTION, "resolution",
-      "must divide --terrain.tile-size into 2 to 1000 cells", self.resolution,
-    )  # fmt: skip
+    for name in ("resolution", "fine_resolution"):
+      res = getattr(self, name)
+      cells = self.tile_size / res if res > 0 else -1.0
+      require(
+        2 <= cells <= 1000 and abs(cells - round(cells)) < 1e-6, SECTION, name,
+        "must divide --terrain.tile-size into 2 to 1000 cells", res,
+      )  # fmt: skip
+    odd = [k for k in self.fine_kinds if k not in terrain_k.KINDS]
+    require(not odd, SECTION, "fine_kinds", f"must be some of {', '.join(terrain_k.KINDS)}", self.fine_kinds)
     require(0.0 <= self.platform < self.tile_size, SECTION, "platform", "must lie in [0, tile size)", self.platform)
     for name in ("border", "base"):
       require(getattr(self, name) > 0, SECTION, name, "must be > 0", getattr(self, name))
@@ -136,7 +150,9 @@ class TerrainGrid:
     self.cfg = cfg
     self.nrow, self.ncol = cfg.levels, len(cfg.kinds)
     self.ntile = self.nrow * self.ncol
-    self.nvert = cfg.nvert
+    self.tile_nvert = np.array([cfg.kind_nvert(cfg.kinds[t % self.ncol]) for t in range(self.ntile)], np.int32)
+    """(ntile,) vertices per side of each tile's heightfield."""
+    self.nmax = int(self.tile_nvert.max())
     self.z_min, self.z_max = cfg.z_range()
     level = np.repeat(np.arange(self.nrow), self.ncol)
     self.tile_kind = np.tile([terrain_k.KINDS.index(k) for k in cfg.kinds], self.nrow).astype(np.int32)
@@ -148,8 +164,14 @@ class TerrainGrid:
     """(ntile, 2) each tile's (z_min, z_max), m: its heightfield spans just that (its geom at z_min),
     so MuJoCo-Warp's broadphase drops the body parts above a tile's relief before the narrowphase."""
     self.origin = np.array([-0.5 * self.ncol * cfg.tile_size, -0.5 * self.nrow * cfg.tile_size], np.float32)
-    self.hfield_adr0: int | None = None  # set by fill()
+    self.tile_adr: np.ndarray | None = None
+    """(ntile,) each tile's hfield_adr in the compiled model, set by fill()."""
     self._tiles: dict[str, list[wp.array]] = {}  # device -> _tile_inputs()
+
+  def tile_name(self, t: int) -> str:
+    """The name of tile t's heightfield and of its geom."""
+    level, kind = divmod(t, self.ncol)
+    return f"terrain_{level}_{self.cfg.kinds[kind]}"
 
   def tile_centres(self) -> np.ndarray:
     """(ntile, 2) x, y of each tile's centre, m."""
@@ -159,7 +181,7 @@ class TerrainGrid:
 
   def params(self, seed: int | None = None) -> terrain_k.TerrainParams:
     c, p = self.cfg, terrain_k.TerrainParams()
-    p.tile_size, p.nvert, p.platform = c.tile_size, self.nvert, c.platform
+    p.tile_size, p.platform = c.tile_size, c.platform
     p.seed = c.seed if seed is None else seed
     for name in terrain_k.TerrainParams.vars:  # the generator's settings, by their config names
       if hasattr(c, name) and name not in ("tile_size", "platform", "seed"):
@@ -175,13 +197,12 @@ class TerrainGrid:
     c, world = self.cfg, spec.worldbody
     half = 0.5 * c.tile_size
     for t, (x, y) in enumerate(self.tile_centres()):
-      level, kind = divmod(t, self.ncol)
-      name = f"terrain_{level}_{c.kinds[kind]}"
+      name = self.tile_name(t)
       z_lo, z_hi = (float(z) for z in self.tile_z[t])
+      n = int(self.tile_nvert[t])
       spec.add_hfield(
-        name=name, size=[half, half, z_hi - z_lo, c.base], nrow=self.nvert, ncol=self.nvert,
-        userdata=np.zeros(self.nvert**2, np.float32).tolist(),
-      )  # fmt: skip
+        name=name, size=[half, half, z_hi - z_lo, c.base], nrow=n, ncol=n, userdata=np.zeros(n * n, np.float32).tolist()
+      )
       world.add_geom(
         name=name, type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname=name, pos=[x, y, z_lo],
         contype=1, conaffinity=0, rgba=[0.55, 0.52, 0.48, 1],
@@ -204,11 +225,13 @@ class TerrainGrid:
   def fill(self, mjm: mujoco.MjModel) -> None:
     """Write every tile's heights into the compiled model's hfield_data (computed by the kernel on
     Warp's CPU device). MuJoCo normalises the data given to a spec, so the values go in after."""
-    ids = [mjm.hfield(f"terrain_{t // self.ncol}_{self.cfg.kinds[t % self.ncol]}").id for t in range(self.ntile)]
-    adr = mjm.hfield_adr[ids]
-    if not np.array_equal(adr, adr[0] + self.nvert**2 * np.arange(self.ntile)):
-      raise ValueError("terrain: the tiles' heightfields are not stored one after another")
-    self.hfield_adr0 = int(adr[0])
+    ids = [mjm.hfield(self.tile_name(t)).id for t in range(self.ntile)]
+    if not np.array_equal(mjm.hfield_nrow[ids], self.tile_nvert) or not np.array_equal(
+      mjm.hfield_ncol[ids], self.tile_nvert
+    ):
+      raise ValueError("terrain: the model's tile heightfields are not this grid's")
+    self.tile_adr = mjm.hfield_adr[ids].astype(np.int32)
+    self._tiles.clear()
     data = wp.array(mjm.hfield_data.astype(np.float32), dtype=float, device="cpu")
     self._launch(data, "cpu", self.cfg.seed)
     mjm.hfield_data[:] = data.numpy()
@@ -222,23 +245,24 @@ class TerrainGrid:
       self._launch(hfield_data, device, seed)
 
   def _tile_inputs(self, device: str) -> list[wp.array]:
-    """The per-tile arrays (kind, difficulty, hfield address, z range) on `device`, uploaded once
-    per device (not at every regeneration) and shared by the generator and the ground query."""
-    if self.hfield_adr0 is None:
+    """The per-tile arrays (kind, difficulty, hfield address, z range, vertices per side) on `device`,
+    uploaded once per device (not at every regeneration) and shared by the generator and the ground
+    query."""
+    if self.tile_adr is None:
       raise RuntimeError("terrain: fill() the compiled model first")
     device = str(device)
     if device not in self._tiles:
       arr = lambda x, dt: wp.array(x, dtype=dt, device=device)  # noqa: E731
-      adr = self.hfield_adr0 + self.nvert**2 * np.arange(self.ntile, dtype=np.int32)
       self._tiles[device] = [
-        arr(self.tile_kind, int), arr(self.tile_difficulty, float), arr(adr, int), arr(self.tile_z, wp.vec2)
+        arr(self.tile_kind, int), arr(self.tile_difficulty, float), arr(self.tile_adr, int),
+        arr(self.tile_z, wp.vec2), arr(self.tile_nvert, int),
       ]  # fmt: skip
     return self._tiles[device]
 
   def _launch(self, data: wp.array, device: str, seed: int) -> None:
     wp.launch(
       terrain_k.terrain_kernel,
-      dim=(self.ntile, self.nvert, self.nvert),
+      dim=(self.ntile, self.nmax, self.nmax),
       inputs=[self.params(seed), *self._tile_inputs(device)],
       outputs=[data],
       device=device,
@@ -246,19 +270,21 @@ class TerrainGrid:
 
   def ground(self, hfield_data: wp.array) -> ground_k.Ground:
     """The ground query over this grid, reading `hfield_data` (the Model's, on its device)."""
+    _, _, adr, tile_z, nvert = self._tile_inputs(hfield_data.device)
     g = ground_k.Ground()
     g.kind, g.height = ground_k.TILES, 0.0
-    g.data, g.adr0, g.nvert = hfield_data, int(self.hfield_adr0), self.nvert
+    g.data, g.tile_adr, g.tile_nvert, g.tile_z = hfield_data, adr, nvert, tile_z
     g.tile_size, g.nrow, g.ncol = self.cfg.tile_size, self.nrow, self.ncol
     g.origin = wp.vec2(float(self.origin[0]), float(self.origin[1]))
-    g.tile_z = self._tile_inputs(hfield_data.device)[3]
     return g
 
-  def heights(self, hfield_data: np.ndarray) -> np.ndarray:
-    """(ntile, nvert, nvert) heights in m of a model's hfield_data (MuJoCo's values), [tile, r (y), c (x)]."""
-    if self.hfield_adr0 is None:
+  def heights(self, hfield_data: np.ndarray) -> list[np.ndarray]:
+    """Each tile's heights in m, (n, n) [r (y), c (x)] with n = tile_nvert[t], from a model's
+    hfield_data (MuJoCo's values)."""
+    if self.tile_adr is None:
       raise RuntimeError("terrain: fill() the compiled model first")
-    n = self.nvert
-    v = np.asarray(hfield_data)[self.hfield_adr0 : self.hfield_adr0 + self.ntile * n * n].reshape(self.ntile, n, n)
-    lo, hi = self.tile_z[:, 0, None, None].astype(v.dtype), self.tile_z[:, 1, None, None].astype(v.dtype)
-    return lo + (hi - lo) * v
+    data, out = np.asarray(hfield_data), []
+    for t, (adr, n) in enumerate(zip(self.tile_adr, self.tile_nvert)):
+      lo, hi = (self.tile_z[t, i].astype(data.dtype) for i in (0, 1))
+      out.append(lo + (hi - lo) * data[adr : adr + n * n].reshape(n, n))
+    return out

@@ -22,10 +22,10 @@ class Ground:
   """Height of the flat ground (TILES: of the ground around the grid), m."""
   data: wp.array(dtype=float)
   """TILES: the model's hfield_data, MuJoCo's values in [0, 1]."""
-  adr0: int
-  """TILES: hfield_adr of tile 0; tile t's values start at adr0 + t nvert^2."""
-  nvert: int
-  """TILES: vertices per side of a tile."""
+  tile_adr: wp.array(dtype=int)
+  """TILES: (ntile,) where each tile's values start in `data` (its hfield_adr)."""
+  tile_nvert: wp.array(dtype=int)
+  """TILES: (ntile,) vertices per side of each tile's heightfield."""
   tile_size: float
   """TILES: side of a tile, m."""
   nrow: int
@@ -53,17 +53,19 @@ def tiles_height(g: Ground, x: float, y: float) -> float:
     return g.height
   col = int(wp.floor(u))
   row = int(wp.floor(v))
-  m = g.nvert - 1
+  tile = row * g.ncol + col
+  n = g.tile_nvert[tile]
+  m = n - 1
   lx = (u - float(col)) * float(m)
   ly = (v - float(row)) * float(m)
   c = wp.min(int(wp.floor(lx)), m - 1)
   r = wp.min(int(wp.floor(ly)), m - 1)
   fx = lx - float(c)
   fy = ly - float(r)
-  a = g.adr0 + (row * g.ncol + col) * g.nvert * g.nvert + r * g.nvert + c
+  a = g.tile_adr[tile] + r * n + c
   lo = wp.lerp(g.data[a], g.data[a + 1], fx)
-  hi = wp.lerp(g.data[a + g.nvert], g.data[a + g.nvert + 1], fx)
-  zr = g.tile_z[row * g.ncol + col]
+  hi = wp.lerp(g.data[a + n], g.data[a + n + 1], fx)
+  zr = g.tile_z[tile]
   return zr[0] + (zr[1] - zr[0]) * wp.lerp(lo, hi, fy)
 
 

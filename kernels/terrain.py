@@ -10,12 +10,14 @@ worlds spawn. A `Ranged` option `x` is the pair `x_lo` (level 0) and `x_hi` (the
 value grows linearly with the level.
 
 Heights are z (m) in the tile's frame, the tile's edge at z = 0. MuJoCo stores a heightfield as
-values in [0, 1] on an (nvert, nvert) grid, vertex (r, c) at x = -L/2 + c L / (nvert - 1),
-y = -L/2 + r L / (nvert - 1), value index r nvert + c, surface z = value x size[2] in the geom's
+values in [0, 1] on an (n, n) grid, vertex (r, c) at x = -L/2 + c L / (n - 1), y = -L/2 + r L / (n - 1),
+value index r n + c, surface z = value x size[2] in the geom's
 frame; each tile's geom sits at its own z_min, so value = (z - z_min) / (z_max - z_min), with
 (z_min, z_max) the heights its kind can take at its level (TerrainGrid.tile_z). A heightfield as
 tall as its own tile's relief, not the grid's tallest, lets MuJoCo-Warp's broadphase drop the body
-parts above that relief before its (costly) heightfield narrowphase.
+parts above that relief before its (costly) heightfield narrowphase. Each tile has its own n
+(TerrainGrid.tile_nvert): a kind with sharp edges (the stairs' risers) can take finer cells than
+the others, whose narrowphase then tests no more triangles than at the coarse cells.
 
 Random numbers come from an integer hash of (seed, tile, index): regenerating with another seed is
 one launch of terrain_kernel, in place, with no recompilation and no new graph. tests/test_terrain.py
@@ -197,7 +199,7 @@ def kind_params() -> tuple[Param, ...]:
 
 def _params_struct():
   """TerrainParams: the grid's shared settings, then every kind's options by their config names."""
-  ann = {"tile_size": float, "nvert": int, "platform": float, "seed": int}
+  ann = {"tile_size": float, "platform": float, "seed": int}
   for p in kind_params():
     for name, default, _ in p.fields():
       ann[name] = int if isinstance(default, int) else float
@@ -378,12 +380,6 @@ def tile_height(p: TerrainParams, kind: int, difficulty: float, tile: int, x: fl
   return z
 
 
-@wp.func
-def grid_spacing(params: TerrainParams) -> float:
-  """The distance between neighbouring vertices of a tile's grid, m."""
-  return params.tile_size / float(params.nvert - 1)
-
-
 @wp.kernel
 def terrain_kernel(
   # In:
@@ -392,16 +388,21 @@ def terrain_kernel(
   tile_difficulty_in: wp.array(dtype=float),
   tile_adr_in: wp.array(dtype=int),
   tile_z_in: wp.array(dtype=wp.vec2),
+  tile_nvert_in: wp.array(dtype=int),
   # Out:
   hfield_data_out: wp.array(dtype=float),
 ):
-  """Launched over (ntile, nvert, nvert): every vertex of every tile's heightfield, as MuJoCo's
-  values in [0, 1] of the tile's (z_min, z_max) `tile_z_in` (heights beyond it are clamped)."""
+  """Launched over (ntile, nmax, nmax), nmax the largest of `tile_nvert_in`: every vertex of every
+  tile's (n, n) heightfield, n = tile_nvert_in[tile], as MuJoCo's values in [0, 1] of the tile's
+  (z_min, z_max) `tile_z_in` (heights beyond it are clamped); the threads past a tile's n do nothing."""
   tile, r, c = wp.tid()
-  d = grid_spacing(params)
+  n = tile_nvert_in[tile]
+  if r >= n or c >= n:
+    return
+  d = params.tile_size / float(n - 1)
   x = float(c) * d - 0.5 * params.tile_size
   y = float(r) * d - 0.5 * params.tile_size
   z = tile_height(params, tile_kind_in[tile], tile_difficulty_in[tile], tile, x, y)
   zr = tile_z_in[tile]
   v = (z - zr[0]) / (zr[1] - zr[0])
-  hfield_data_out[tile_adr_in[tile] + r * params.nvert + c] = wp.clamp(v, 0.0, 1.0)
+  hfield_data_out[tile_adr_in[tile] + r * n + c] = wp.clamp(v, 0.0, 1.0)

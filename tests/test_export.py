@@ -286,11 +286,12 @@ def test_terrain_in_mujoco_c_the_ground_by_rays_and_the_spawn_as_in_mujoco_warp(
   grid = player.grid
   rng = np.random.default_rng(0)
   tiles = rng.integers(0, grid.ntile, 40)
-  cells = rng.integers(1, grid.nvert - 1, (40, 2))  # interior vertices: no tile edge
+  n = grid.tile_nvert[tiles][:, None]
+  cells = rng.integers(1, n - 1, (40, 2))  # interior vertices: no tile edge
   xy = (
     grid.origin
     + grid.cfg.tile_size * np.stack([tiles % grid.ncol, tiles // grid.ncol], 1)
-    + cells * grid.cfg.resolution
+    + cells * grid.cfg.tile_size / (n - 1)
   )
   heights = wp.zeros(40, dtype=float, device="cpu")
   wp.launch(ground_height_kernel, 40, inputs=[env.task.ground, wp.array(xy.astype(np.float32), dtype=wp.vec2)],

@@ -106,6 +106,12 @@ def np_tile_height(c: TerrainConfig, kind: str, d: float, tile: int, x, y, seed=
   return z
 
 
+GRIDS = pytest.mark.parametrize(
+  "cells", [{}, {"fine_kinds": ("checker", "stairs_down"), "fine_resolution": 0.05}], ids=["uniform", "fine"]
+)
+"""The grid of a test whole at --terrain.resolution, and with two kinds at finer cells."""
+
+
 def test_the_table_gives_every_kind_a_height_function_and_a_twin():
   assert set(terrain_k.HEIGHTS) == set(terrain_k.KINDS) == set(NP_HEIGHTS)
   # the generator's struct and the config have every kind's options, by the same names
@@ -180,6 +186,37 @@ def test_a_body_part_above_a_tiles_relief_is_not_paired_with_it():
   assert pairs[0, 0.005] >= 1 and pairs[1, 0.005] >= 1, pairs
 
 
+def test_a_fine_stairs_tile_makes_its_riser_a_shorter_ramp_in_mujoco_warp():
+  """A 2 cm sphere 5 mm above the lower tread, 8 cm before the riser, is in the riser's ramp at
+  0.1 m cells (the ramp spans the cell before the riser: 3 cm high there at a 15 cm rise) and
+  touches nothing at 0.05 m cells, where the ramp starts 3 cm further on: MuJoCo-Warp's contacts on
+  the stairs tile that --terrain.fine-kinds makes finer, beside a flat tile that stays coarse."""
+  import mujoco_warp as mjw
+
+  dists = {}
+  for fine in ((), ("stairs_down",)):
+    cfg = TerrainConfig(**{**SMALL, "kinds": ("flat", "stairs_down")}, fine_kinds=fine, fine_resolution=0.05)
+    grid = TerrainGrid(cfg)
+    spec = mujoco.MjSpec()
+    grid.add_to_spec(spec)
+    body = spec.worldbody.add_body(name="ball", pos=[0, 0, 1])
+    body.add_freejoint()
+    body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.02, 0, 0], contype=0, conaffinity=1)
+    mjm = spec.compile()
+    grid.fill(mjm)
+    assert mjm.hfield_nrow[mjm.hfield("terrain_2_stairs_down").id] == (41 if fine else 21)
+    assert mjm.hfield_nrow[mjm.hfield("terrain_2_flat").id] == 21
+    x0, y0 = grid.tile_centres()[2 * grid.ncol + 1] - 0.5 * cfg.tile_size  # level 2: a 15 cm rise
+    d = mujoco.MjData(mjm)
+    d.qpos[:3] = [x0 + 0.12, y0 + 0.5 * cfg.tile_size, 0.025]  # 0.12 m from the edge, the riser at 0.2
+    mujoco.mj_forward(mjm, d)
+    m, dw = mjw.put_model(mjm), mjw.put_data(mjm, d, nconmax=16, njmax=64)
+    mjw.collision(m, dw)
+    dists[bool(fine)] = dw.contact.dist.numpy()[: int(dw.nacon.numpy()[0])]
+  assert len(dists[False]) >= 1 and (dists[False] < -0.002).all(), dists  # in the ramp
+  assert not (dists[True] < 0).any(), dists
+
+
 def test_the_border_is_flat_ground_at_zero_of_the_tiles_geom_type():
   """Each of the four borders holds a sphere, a capsule and a box at z = 0 (MuJoCo-Warp's contacts,
   5 mm deep, normal up), and the world body has heightfields only: the robot's colliders meet no
@@ -231,23 +268,31 @@ def test_the_border_is_flat_ground_at_zero_of_the_tiles_geom_type():
       np.testing.assert_allclose(frame[mine, 0], [[0, 0, 1]] * int(mine.sum()), atol=1e-4, err_msg=f"{side} {name}")
 
 
-def test_the_grid_reads_heights_as_mujoco_does():
-  cfg = TerrainConfig(**SMALL)
+@GRIDS
+def test_the_grid_reads_heights_as_mujoco_does(cells):
+  cfg = TerrainConfig(**SMALL, **cells)
   grid, mjm = compiled(cfg)
-  np.testing.assert_allclose(grid.heights(mjm.hfield_data), heights(grid, mjm.hfield_data, mjm), atol=1e-6)
+  got, want = grid.heights(mjm.hfield_data), heights(grid, mjm.hfield_data, mjm)
+  fine = set(cells.get("fine_kinds", ()))
+  for t in range(grid.ntile):
+    n = 41 if cfg.kinds[t % grid.ncol] in fine else 21  # 2 m tiles at 0.05 and 0.1 m
+    assert got[t].shape == want[t].shape == (n, n), t
+    np.testing.assert_allclose(got[t], want[t], atol=1e-6)
 
 
 # -- helpers -------------------------------------------------------------------------------------------
 
 
-def heights(grid: TerrainGrid, data: np.ndarray, mjm: mujoco.MjModel) -> np.ndarray:
-  """(ntile, nvert, nvert) heights in m from hfield values, [tile, r (y), c (x)], as MuJoCo reads
-  them: each tile's geom height plus its value times its heightfield's elevation size."""
-  n = grid.nvert
-  v = data[grid.hfield_adr0 : grid.hfield_adr0 + grid.ntile * n * n].reshape(grid.ntile, n, n)
-  geom = [mjm.geom(f"terrain_{t // grid.ncol}_{grid.cfg.kinds[t % grid.ncol]}").id for t in range(grid.ntile)]
-  z0 = mjm.geom_pos[geom, 2][:, None, None]
-  return z0 + mjm.hfield_size[mjm.geom_dataid[geom], 2][:, None, None] * v
+def heights(grid: TerrainGrid, data: np.ndarray, mjm: mujoco.MjModel) -> list[np.ndarray]:
+  """Each tile's (nrow, ncol) heights in m from hfield values, [r (y), c (x)], as MuJoCo reads
+  them: its geom's height plus its value times its heightfield's elevation size."""
+  out = []
+  for t in range(grid.ntile):
+    geom = mjm.geom(f"terrain_{t // grid.ncol}_{grid.cfg.kinds[t % grid.ncol]}")
+    h = int(geom.dataid[0])
+    nr, nc, adr = int(mjm.hfield_nrow[h]), int(mjm.hfield_ncol[h]), int(mjm.hfield_adr[h])
+    out.append(geom.pos[2] + mjm.hfield_size[h, 2] * data[adr : adr + nr * nc].reshape(nr, nc))
+  return out
 
 
 def compiled(cfg: TerrainConfig):
@@ -259,8 +304,9 @@ def compiled(cfg: TerrainConfig):
   return grid, mjm
 
 
-def local_xy(grid: TerrainGrid):
-  n, L = grid.nvert, grid.cfg.tile_size
+def local_xy(grid: TerrainGrid, t: int = 0):
+  """(x, y) of tile t's vertices from its centre, m, each (n, n)."""
+  n, L = int(grid.tile_nvert[t]), grid.cfg.tile_size
   s = np.linspace(-L / 2, L / 2, n, dtype=np.float64)
   return np.meshgrid(s, s)  # x varies along columns, y along rows
 
@@ -285,12 +331,13 @@ def test_hash_uniform_matches_numpy_bit_for_bit():
   assert 0.0 <= ref.min() and ref.max() < 1.0 and abs(ref.mean() - 0.5) < 0.05
 
 
-def test_every_kind_matches_its_numpy_twin_at_every_vertex():
-  cfg = TerrainConfig(**SMALL)
+@GRIDS
+def test_every_kind_matches_its_numpy_twin_at_every_vertex(cells):
+  cfg = TerrainConfig(**SMALL, **cells)
   grid, mjm = compiled(cfg)
   got = heights(grid, mjm.hfield_data, mjm)
-  x, y = local_xy(grid)
   for t in range(grid.ntile):
+    x, y = local_xy(grid, t)
     level, k = divmod(t, grid.ncol)
     kind = cfg.kinds[k]
     want = np_tile_height(cfg, kind, level / (cfg.levels - 1), t, x, y)
@@ -301,7 +348,7 @@ def test_heights_at_known_points():
   cfg = TerrainConfig(**SMALL)
   grid, mjm = compiled(cfg)
   z = heights(grid, mjm.hfield_data, mjm)
-  n, ncol = grid.nvert, grid.ncol
+  n, ncol = cfg.nvert, grid.ncol
   mid = n // 2
   tile = lambda level, kind: level * ncol + cfg.kinds.index(kind)  # noqa: E731
   steps = int(np.floor(cfg.ramp / cfg.stairs_width + 1e-9))  # (2 - 0.5) / 2 / 0.2 -> 3 steps
@@ -349,11 +396,12 @@ def test_perlin_range_and_blocks_layout():
   assert 0 <= blocks.min() + 1e-5 and blocks.max() <= cfg.blocks_hi + 1e-5 and inside_any.any()
 
 
-def test_mujoco_reads_the_heights_where_the_ground_query_does():
+@GRIDS
+def test_mujoco_reads_the_heights_where_the_ground_query_does(cells):
   """mj_ray from above onto the compiled model meets each tile's surface at the height the ground
   query gives, next to random vertices (a ray exactly through a vertex runs along the triangles'
   edges), which fixes rows to y and columns to x, the tile order and the z offset."""
-  cfg = TerrainConfig(**SMALL)
+  cfg = TerrainConfig(**SMALL, **cells)
   grid, mjm = compiled(cfg)
   d = mujoco.MjData(mjm)
   mujoco.mj_forward(mjm, d)
@@ -363,8 +411,10 @@ def test_mujoco_reads_the_heights_where_the_ground_query_does():
   centres = grid.tile_centres()
   pts = []
   for t in range(grid.ntile):  # vertices, away from the tile's edges (neighbouring tiles meet there)
-    r, c = rng.integers(1, grid.nvert - 1, size=(2, 6))
-    pts += [(centres[t, 0] - 1.0 + 0.1 * ci + 1e-4, centres[t, 1] - 1.0 + 0.1 * ri + 2e-4) for ri, ci in zip(r, c)]
+    r, c = rng.integers(1, grid.tile_nvert[t] - 1, size=(2, 6))
+    res = cfg.tile_size / (grid.tile_nvert[t] - 1)
+    x0, y0 = centres[t] - 0.5 * cfg.tile_size
+    pts += [(x0 + res * ci + 1e-4, y0 + res * ri + 2e-4) for ri, ci in zip(r, c)]
   pts = np.array(pts, np.float64)
   out = wp.zeros(len(pts), dtype=float, device="cpu")
   wp.launch(ground_k.ground_height_kernel, dim=len(pts), inputs=[g, wp.array(pts.astype(np.float32), dtype=wp.vec2, device="cpu")],
@@ -376,8 +426,9 @@ def test_mujoco_reads_the_heights_where_the_ground_query_does():
     assert 5.0 - dist == pytest.approx(h, abs=5e-4), (x, y)  # bilinear and MuJoCo's triangles, 2e-4 m apart
 
 
-def test_ground_query_is_bilinear_and_flat_outside_the_grid():
-  cfg = TerrainConfig(**SMALL)
+@GRIDS
+def test_ground_query_is_bilinear_and_flat_outside_the_grid(cells):
+  cfg = TerrainConfig(**SMALL, **cells)
   grid, mjm = compiled(cfg)
   z = heights(grid, mjm.hfield_data.astype(np.float64), mjm)
   rng = np.random.default_rng(2)
@@ -389,7 +440,7 @@ def test_ground_query_is_bilinear_and_flat_outside_the_grid():
     if not (0 <= u < grid.ncol and 0 <= v < grid.nrow):
       continue
     col, row = int(u), int(v)
-    m = grid.nvert - 1
+    m = grid.tile_nvert[row * grid.ncol + col] - 1
     lx, ly = (u - col) * m, (v - row) * m
     c, r = min(int(lx), m - 1), min(int(ly), m - 1)
     fx, fy = lx - c, ly - r
@@ -405,17 +456,18 @@ def test_ground_query_is_bilinear_and_flat_outside_the_grid():
   assert (want == 0).sum() > 20 and (np.abs(want) > 0.01).sum() > 50  # both regions sampled
 
 
+@GRIDS
 @pytest.mark.parametrize("device", ["cpu", CUDA])
-def test_regenerating_with_another_seed_writes_in_place(device):
-  cfg = TerrainConfig(**SMALL)
+def test_regenerating_with_another_seed_writes_in_place(device, cells):
+  cfg = TerrainConfig(**SMALL, **cells)
   grid, mjm = compiled(cfg)
   data = wp.array(mjm.hfield_data.astype(np.float32), dtype=float, device=device)
   ptr, before = data.ptr, heights(grid, data.numpy(), mjm)
   grid.regenerate(data, seed=7, device=device)
   after = heights(grid, data.numpy(), mjm)
   assert data.ptr == ptr
-  x, y = local_xy(grid)
   for t in range(grid.ntile):
+    x, y = local_xy(grid, t)
     level, k = divmod(t, grid.ncol)
     kind = cfg.kinds[k]
     np.testing.assert_allclose(after[t], np_tile_height(cfg, kind, level / 2, t, x, y, seed=7), atol=2e-5)
@@ -428,6 +480,8 @@ def test_regenerating_with_another_seed_writes_in_place(device):
   [
     ("kinds", ("flat", "lava"), "--terrain.kinds must be some of"),
     ("resolution", 0.3, "--terrain.resolution must divide"),
+    ("fine_resolution", 0.0, "--terrain.fine-resolution must divide"),
+    ("fine_kinds", ("stairs",), "--terrain.fine-kinds must be some of"),
     ("levels", 0, "--terrain.levels must lie in [1, 100]"),
     ("platform", 2.0, "--terrain.platform must lie in [0, tile size)"),
     ("stairs_hi", float("nan"), "--terrain.stairs-hi must be finite"),
