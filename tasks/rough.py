@@ -156,8 +156,11 @@ class ObservationConfig:
 class RoughSections(VelocitySections):
   """The option sections of a rough-terrain velocity task; a robot's task adds `robot`."""
 
-  terrain: TerrainConfig = dataclasses.field(default_factory=TerrainConfig)
-  """The grid of heightfield tiles (kinds x difficulty levels)."""
+  terrain: TerrainConfig = dataclasses.field(
+    default_factory=lambda: TerrainConfig(fine_kinds=("stairs_down", "stairs_up"))
+  )
+  """The grid of heightfield tiles (kinds x difficulty levels); the stairs at 0.05 m cells, so that
+  a riser is a ramp 0.05 m long rather than 0.1 m."""
   curriculum: CurriculumConfig = dataclasses.field(default_factory=CurriculumConfig)
   """The terrain curriculum."""
   pushes: PushConfig = dataclasses.field(default_factory=PushConfig)
@@ -191,10 +194,11 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
     Metric("terrain_level", "lvl", "mean terrain level of the worlds (0: easiest)"),
     Metric("push_rate", "push", "share of world-steps that got a kick"),
   )
-  nconmax = 64  # a sphere on a heightfield makes several contacts (one per prism it touches)
+  nconmax = 32  # a sphere on a heightfield makes several contacts (one per prism it touches)
   """Contacts per world, with headroom over what falling robots make (bench/README.md, "Rough-terrain
-  settings"); overflow is counted and stops training past run.max_overflow_fraction."""
-  njmax = 256
+  settings"); overflow is counted and stops training past run.max_overflow_fraction. MuJoCo-Warp's
+  narrowphase and solver launch over the whole pool, so 64:256 trained g1-rough 4-5 % slower."""
+  njmax = 128
 
   config_state = {"world_kind": "--curriculum.kind-shares"}
   """Arrays set from the options, which a resumed state must match (Env.load_state_dict)."""

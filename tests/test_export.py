@@ -93,11 +93,14 @@ def test_export_for_another_task_describes_that_task_with_the_same_actor(exporte
   model, side_path = export(str(WALKING_G1), tmp_path / "rough", task="g1-rough")
   raw, flat = json.loads(side_path.read_text()), json.loads(flat_side.read_text())
   assert raw["task"] == "g1-rough" and raw["checkpoint"]["task"] == flat["checkpoint"]["task"] == "g1-flat"
-  assert raw["task_config"]["terrain"] == json.loads(json.dumps(dataclasses.asdict(TerrainConfig())))
+  default = TerrainConfig(fine_kinds=("stairs_down", "stairs_up"))  # g1-rough's: the stairs at 0.05 m cells
+  assert raw["task_config"]["terrain"] == json.loads(json.dumps(dataclasses.asdict(default)))
   assert raw["observation"] == flat["observation"] and raw["actions"] == flat["actions"]
   assert raw["onnx"]["sha256"] == flat["onnx"]["sha256"]  # the same actor, byte for byte
   player = MujocoPlayer(Sidecar.load(side_path), OnnxPolicy(model))
   assert player.grid is not None and player.grid.ntile == 70
+  stairs = np.isin(np.array(player.grid.cfg.kinds)[np.arange(70) % player.grid.ncol], ["stairs_down", "stairs_up"])
+  assert (player.grid.tile_nvert[stairs] == 161).all() and (player.grid.tile_nvert[~stairs] == 81).all()
   player.set_tile("perlin:1")
   assert main(["export", "--checkpoint", str(WALKING_G1), "--out", str(tmp_path / "x"), "--task", "h1-flat"]) == 2
   assert "--task must be one of" in capsys.readouterr().err
