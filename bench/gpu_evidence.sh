@@ -31,7 +31,7 @@
 # g1-flat in the throughput bench at VARIANT_NWORLD, then the terrain's regeneration time
 # (bench/terrain_regen.py), then both again for g1-rough at each heightfield cell of ROUGHCOST_RES
 # (default 0.05 m), then g1-rough with each broadphase of ROUGHCOST_BROADPHASE (default sap_tile), then
-# with each contact and row pool of ROUGHCOST_POOL (NCONMAX:NJMAX pairs, default 24:96).
+# with each contact and row pool of ROUGHCOST_POOL (NCONMAX:NJMAX pairs, default 32:128).
 # box: BOX_S seconds (default 1200) of g1-box training, then bench/box_eval.py's cases (success rate,
 # sizes, a long transport, waypoints) into OUT/g1_box (BOX_ARGS added), then bench/box_terms.py on
 # its policy into OUT/g1_box/terms (BOX_EVAL=0: the training only). boxs: the same for each seed of
@@ -172,9 +172,9 @@ run_phase() {
           --steps "$STEPS" --no-baseline --out "$out/throughput_g1-rough_$bp.json" > "$out/throughput_g1-rough_$bp.txt" 2>&1 || return 1
       done
       # the pool's lever: MuJoCo-Warp's solver runs a thread for every constraint row of every world,
-      # used or not; g1-rough allocates 32 contacts and 128 rows a world (ROUGHCOST_POOL, NCONMAX:NJMAX
-      # pairs, default 24:96, the next step down; empty skips it)
-      for pool in ${ROUGHCOST_POOL-24:96}; do
+      # used or not; g1-rough allocates 48 contacts and 128 rows a world (ROUGHCOST_POOL, NCONMAX:NJMAX
+      # pairs, default 32:128: what the deep stairs pits' headroom costs; empty skips it)
+      for pool in ${ROUGHCOST_POOL-32:128}; do
         python3 -m catwarp.cli bench throughput --task g1-rough --nconmax "${pool%%:*}" --njmax "${pool##*:}" \
           --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --out "$out/throughput_g1-rough_pool${pool/:/_}.json" \
           > "$out/throughput_g1-rough_pool${pool/:/_}.txt" 2>&1 || return 1

@@ -194,10 +194,12 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
     Metric("terrain_level", "lvl", "mean terrain level of the worlds (0: easiest)"),
     Metric("push_rate", "push", "share of world-steps that got a kick"),
   )
-  nconmax = 32  # a sphere on a heightfield makes several contacts (one per prism it touches)
-  """Contacts per world, with headroom over what falling robots make (bench/README.md, "Rough-terrain
-  settings"); overflow is counted and stops training past run.max_overflow_fraction. MuJoCo-Warp's
-  narrowphase and solver launch over the whole pool, so 64:256 trained g1-rough 4-5 % slower."""
+  nconmax = 48  # a sphere on a heightfield makes several contacts (one per prism it touches)
+  """Contacts per world. MuJoCo-Warp keeps the broadphase's candidate pairs in the same pool: in the
+  last stairs_up pit the whole robot is inside the tile's box, about 39 pairs a world, so a single
+  tile's evaluation overflows at 32 (bench/README.md, "Rough-terrain settings"). Overflow is counted
+  and stops training past run.max_overflow_fraction. The narrowphase and the solver launch over the
+  whole pool and the rows: 64:256 trained g1-rough 4-5 % slower than 32:128."""
   njmax = 128
 
   config_state = {"world_kind": "--curriculum.kind-shares"}

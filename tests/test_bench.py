@@ -109,10 +109,10 @@ def test_contact_pool_reads_the_rows_and_contacts_worlds_use(tmp_path, capsys):
           "--drives", "policy", "normal_0.8", "--out", str(out)]  # fmt: skip
   assert cp.main(args) == 0
   payload = json.loads(out.read_text())
-  assert payload["task"] == "g1-rough" and (payload["nconmax"], payload["njmax"]) == (32, 128)
+  assert payload["task"] == "g1-rough" and (payload["nconmax"], payload["njmax"]) == (48, 128)
   assert set(payload["drives"]) == {"policy", "normal_0.8"}
   for r in payload["drives"].values():
-    assert 4 <= r["rows_max"] <= 128 and 1 <= r["contacts_max_world"] <= r["pool_max"] <= 32 * 3
+    assert 4 <= r["rows_max"] <= 128 and 1 <= r["contacts_max_world"] <= r["pool_max"] <= 48 * 3
     assert 4 * r["contacts_max_world"] <= r["rows_max"]  # no world's rows are fewer than its contacts' 4 each
     assert r["rows_median_world"] <= r["rows_p99_world"] <= r["rows_max"] and r["overflow_world_steps"] == 0
   small = tmp_path / "small.json"
@@ -1183,8 +1183,8 @@ def test_the_roughcost_phase_times_rough_beside_flat_and_each_lever(tmp_path):
   assert "--task-options=--terrain.resolution 0.05" in res
   assert "--task g1-rough --broadphase sap_tile --nworld 64" in sap
   assert f"--out {out / 'throughput_g1-rough_sap_tile.json'}" in sap
-  assert "--task g1-rough --nconmax 24 --njmax 96 --nworld 64" in pool
-  assert f"--out {out / 'throughput_g1-rough_pool24_96.json'}" in pool
+  assert "--task g1-rough --nconmax 32 --njmax 128 --nworld 64" in pool
+  assert f"--out {out / 'throughput_g1-rough_pool32_128.json'}" in pool
   (tmp_path / "argv").unlink()  # every lever left out
   run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(tmp_path / "out2"), "roughcost"], cwd=root, capture_output=True,
                        text=True, env={**env, "ROUGHCOST_RES": "", "ROUGHCOST_BROADPHASE": "", "ROUGHCOST_POOL": ""})  # fmt: skip

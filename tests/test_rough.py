@@ -162,6 +162,34 @@ def test_contact_overflow_on_terrain_is_caught():
   assert counts[None] == 0
 
 
+def test_the_deepest_stairs_pit_fits_g1_roughs_default_contact_pool():
+  """In the last level's stairs_up pit (1.5 m deep) the whole robot lies inside the tile's bounding
+  box, so the broadphase pairs each of its colliders with the tile: about 39 candidate pairs a
+  world, which MuJoCo-Warp keeps in the contact pool too (nconmax a world, shared by the worlds).
+  Every world of an evaluation on that tile alone must fit: no overflow at g1-rough's default pool,
+  where 32 a world overflowed (every such world ended as a fall)."""
+  import torch
+
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.kernels.mdp import Stat
+  from catwarp.tasks import make_task
+
+  task = make_task("g1-rough")
+  n = 2
+  env = Env(task, EnvConfig(nworld=n, device="cpu", seed=0))
+  g = task.grid
+  task.set_tiles(env.io, np.full(n, g.nrow - 1), np.full(n, g.cfg.kinds.index("stairs_up")))
+  env.reset()
+  env.pop_stats()
+  for _ in range(3):
+    env.step(torch.zeros((n, task.num_actions)))
+  stats, _ = env.pop_stats()
+  pairs = int(env.d.ncollision.numpy()[0])
+  assert pairs > 32 * n, pairs  # the deep case: more candidate pairs than 32 a world
+  assert pairs <= env.d.naconmax and stats[Stat.OVERFLOW_WORLDS] == 0, (pairs, env.d.naconmax)
+
+
 def test_the_level_distribution_is_logged_as_metrics():
   """terrain_share_L* (not printed in the console line) are the shares of world-steps on each
   level: they sum to 1 and follow the levels the worlds are on; terrain_level is their mean."""
