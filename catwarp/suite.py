@@ -269,8 +269,9 @@ class Meter:
     self.alive = a & ~done.bool()
     self.t += 1
 
-  def summary(self) -> list[dict]:
-    """One dict per case (host floats)."""
+  def summary(self, groups: np.ndarray | None = None) -> list[dict]:
+    """One dict per case (host floats). `groups` (N,) labels the worlds (a rough kick's tile kinds):
+    a push case then also gives falls_after_push_by, its falls after the kick per label."""
     h = {
       k: getattr(self, k).cpu().numpy()
       for k in (
@@ -325,6 +326,11 @@ class Meter:
         after = (fell_at >= self.push_step) & (fell_at < self.push_step + self.window_steps)
         row.update(push=case.push, falls_before_push=float(np.mean(~kicked)),
                    falls_after_push=float(after.sum() / max(kicked.sum(), 1)))  # fmt: skip
+        if groups is not None:
+          g = groups[w]
+          row["falls_after_push_by"] = {
+            str(k): float(after[g == k].sum() / max(kicked[g == k].sum(), 1)) for k in dict.fromkeys(g.tolist())
+          }
       # every case: the share of alive steps with a constraint violated (where turning, say, strains them)
       viol = h["violated"][w].sum(0) / max(float(h["steps_all"][w].sum()), 1.0)
       row.update(
@@ -363,12 +369,18 @@ def judge(rows: list[dict], cfg: SuiteConfig) -> dict:
 
 @torch.no_grad()
 def _rollout(
-  env, policy, cfg: SuiteConfig, case_list: tuple[Case, ...], sizes: list[int], bounds: np.ndarray | None = None
+  env,
+  policy,
+  cfg: SuiteConfig,
+  case_list: tuple[Case, ...],
+  sizes: list[int],
+  bounds: np.ndarray | None = None,
+  groups: np.ndarray | None = None,
 ) -> list[dict]:
   """Every world one trial of its case (sizes[i] worlds for case_list[i], in order): fixed
   commands, the kicks at push_time_s, the Meter's rows. `bounds` (N, 4): each world's (x_lo, x_hi,
   y_lo, y_hi) in m (inf where unbounded); a trial whose base leaves them stops there (Meter.record's
-  `inside`)."""
+  `inside`). `groups` (N,): labels for the push cases' falls per label (Meter.summary)."""
   cfg.validate(env.policy_dt)
   if env.nworld != sum(sizes):
     raise ValueError(f"the suite needs {sum(sizes)} worlds, the env has {env.nworld}")
@@ -404,7 +416,7 @@ def _rollout(
       inside = (x >= box[:, 0]) & (x <= box[:, 1]) & (y >= box[:, 2]) & (y <= box[:, 3])
     meter.record(qpos, qvel, c, done, timeout, reward, delta, inside)
   env.task.set_commands(env.io, None)
-  return meter.summary()
+  return meter.summary(groups)
 
 
 def _result(rows: list[dict], passed: dict, cfg: SuiteConfig, t0: float, **extra) -> dict:
@@ -536,7 +548,7 @@ def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
   bounds[protocol, :2] = kind_bounds(grid, cols[protocol], paper if len(paper) < len(kinds) else set())
   task.set_tiles(env.io, levels, cols)
   try:
-    rows = _rollout(env, policy, cfg, case_list, sizes, bounds)
+    rows = _rollout(env, policy, cfg, case_list, sizes, bounds, groups=np.array(kinds)[cols])
   finally:
     task.set_tiles(env.io, None)
   medium = grid.nrow // 2
@@ -653,6 +665,12 @@ def format_table(result: dict) -> str:
       lines.append(
         f"  the protocol's trials stop where they walk onto a kind the paper did not use "
         f"({100 * protocol['walked_off']:.0f} % of them did)"
+      )
+    kick = next((r for r in result["cases"] if "falls_after_push_by" in r), None)
+    if kick is not None:  # results written before it lack it
+      lines.append(
+        f"  {kick['name']}, falls after the kick by kind: "
+        + ", ".join(f"{k} {100 * f:.1f}" for k, f in kick["falls_after_push_by"].items())
       )
     if "up_to_medium" in t:  # results written before it lack it
       u = t["up_to_medium"]

@@ -88,6 +88,9 @@ def test_meter_counts_falls_and_falls_after_a_push():
   assert row["falls"] == pytest.approx(3 / 4)
   assert row["falls_before_push"] == pytest.approx(1 / 4)
   assert row["falls_after_push"] == pytest.approx(1 / 3)  # of the 3 trials alive at the kick
+  # per label (the rough suite's tile kinds): a's one kicked trial falls in the window, b's two do not
+  (row,) = meter.summary(np.array(["a", "a", "b", "b"]))
+  assert row["falls_after_push_by"] == {"a": 1.0, "b": 0.0} and row["falls_after_push"] == pytest.approx(1 / 3)
   # a time-out is no fall, and a world that ended is no longer counted
   meter = scripted_meter(cases, [[0.6, 0, 0]] * 4, [0, 0, 0, 0])
   one = torch.tensor([1, 0, 0, 0])
@@ -348,6 +351,8 @@ def test_terrain_suite_walks_every_tile_and_gives_the_worlds_back_to_the_curricu
   assert all(v["walked_off"] == [0.0, 0.0] for v in t["by_kind"].values())  # a standing robot stays on its tile
   assert "each tile's trials stop where they walk off it (0 % of them did)" in format_table(r)
   assert "walked_off" in r["cases"][0] and "walked_off" not in r["cases"][-2]  # the kick walks unbounded
+  assert set(r["cases"][-2]["falls_after_push_by"]) == set(terrain.kinds)  # the kick's falls per kind
+  assert f"{ROUGH_PUSH.name}, falls after the kick by kind: {terrain.kinds[0]} " in format_table(r)
   assert r["cases"][-1]["walked_off"] == 0.0  # the protocol: stopped only on stairs_down, beside perlin
   assert "onto a kind the paper did not use (0 % of them did)" in format_table(r)
   # a robot that stands does not track 0.6 m/s: the tracking target fails, whatever the falls
