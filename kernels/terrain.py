@@ -10,14 +10,14 @@ worlds spawn. A `Ranged` option `x` is the pair `x_lo` (level 0) and `x_hi` (the
 value grows linearly with the level.
 
 Heights are z (m) in the tile's frame, the tile's edge at z = 0. MuJoCo stores a heightfield as
-values in [0, 1] on an (n, n) grid, vertex (r, c) at x = -L/2 + c L / (n - 1), y = -L/2 + r L / (n - 1),
-value index r n + c, surface z = value x size[2] in the geom's
-frame; each tile's geom sits at its own z_min, so value = (z - z_min) / (z_max - z_min), with
-(z_min, z_max) the heights its kind can take at its level (TerrainGrid.tile_z). A heightfield as
-tall as its own tile's relief, not the grid's tallest, lets MuJoCo-Warp's broadphase drop the body
-parts above that relief before its (costly) heightfield narrowphase. Each tile has its own n
-(TerrainGrid.tile_nvert): a kind with sharp edges (the stairs' risers) can take finer cells than
-the others, whose narrowphase then tests no more triangles than at the coarse cells.
+values in [0, 1] on an (n, n) grid, vertex (r, c) at x = -L/2 + c L / (n - 1),
+y = -L/2 + r L / (n - 1), value index r n + c, surface z = value x size[2] in the geom's frame; each
+tile's geom sits at its own z_min, so value = (z - z_min) / (z_max - z_min), with (z_min, z_max) the
+heights its kind can take at its level (TerrainGrid.tile_z). A heightfield as tall as its own
+tile's relief, not the grid's tallest, lets MuJoCo-Warp's broadphase drop the body parts above that
+relief before its (costly) heightfield narrowphase. Each tile has its own n (TerrainGrid.tile_nvert):
+a kind with sharp edges (the stairs' risers) can take finer cells, and the tiles of the other kinds
+keep their coarse cells, so the robots on them test no more triangles than before.
 
 Random numbers come from an integer hash of (seed, tile, index): regenerating with another seed is
 one launch of terrain_kernel, in place, with no recompilation and no new graph. tests/test_terrain.py
