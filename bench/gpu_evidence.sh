@@ -43,7 +43,10 @@
 # the study in OUT/ablation (carry ablation.json there from the last session). speed: the throughput
 # bench at VARIANT_NWORLD on the working tree, then on an
 # older commit's library (OLD_PACK, default /tmp/stage/old.tgz, made by bench/stage_old_tree.sh and
-# laid out by bench/old_site.sh), same flags, same machine: OUT/throughput_new.json, throughput_old.json.
+# laid out by bench/old_site.sh in OLD_SITE, default /tmp/site_old), same flags, same machine: OUT/throughput_new.json, throughput_old.json.
+# OLD_ARGS is added to the old tree's bench: its own spelling of the working tree's defaults, e.g.
+# OLD_ARGS="--ppo.compile on" for 9eb1968, whose default was eager (torch.compile became the CUDA
+# default, as --accel.compile, after it).
 # GPUS (default all): the ttw, solos, levers, ttwrough and ablation phases spread their fresh training
 # processes over that many of the host's GPUs, one each at a time (their --gpus); on one GPU they
 # run one after another. solos: Solo-12 over SOLO_SEEDS (default "0 1 2") at SOLO_S seconds each,
@@ -180,11 +183,11 @@ run_phase() {
           > "$out/throughput_g1-rough_pool${pool/:/_}.txt" 2>&1 || return 1
       done ;;
     speed)  # the working tree beside an older commit, one after the other on this machine
-      bash bench/old_site.sh "${OLD_PACK:-/tmp/stage/old.tgz}" /tmp/site_old > "$out/old_site.txt" 2>&1 || return 1
+      bash bench/old_site.sh "${OLD_PACK:-/tmp/stage/old.tgz}" "${OLD_SITE:-/tmp/site_old}" > "$out/old_site.txt" 2>&1 || return 1
       python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline \
         --out "$out/throughput_new.json" > "$out/throughput_new.txt" 2>&1 || return 1
-      (cd /tmp && PYTHONPATH=/tmp/site_old python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} \
-        --steps "$STEPS" --no-baseline --out "$out/throughput_old.json") > "$out/throughput_old.txt" 2>&1 ;;
+      (cd /tmp && PYTHONPATH="${OLD_SITE:-/tmp/site_old}" python3 -m catwarp.cli bench throughput --nworld ${VARIANT_NWORLD:-4096 8192} \
+        --steps "$STEPS" --no-baseline ${OLD_ARGS:-} --out "$out/throughput_old.json") > "$out/throughput_old.txt" 2>&1 ;;
     coldstart)  # a first run on a fresh machine, with and without the parallel module compilation, and on
       # the Warp binaries `catwarp prebuild` compiled on this machine's CPU (COLD_TASK, default g1-flat)
       python3 bench/cold_start.py --task "${COLD_TASK:-g1-flat}" --workers 0 8 --prebuilt --out "$out/cold_start" \

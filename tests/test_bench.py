@@ -1164,6 +1164,28 @@ def test_a_poll_brings_back_each_box_seeds_checkpoint(tmp_path):
     assert not [n for n in tar.getnames() if n.endswith(".pt")]
 
 
+def test_the_speed_phase_times_the_tree_then_the_old_one_with_its_own_flags(tmp_path):
+  """bench/gpu_evidence.sh speed: the working tree's throughput bench, then the old tree's from its
+  site folder (bench/old_site.sh's), with OLD_ARGS added to the old one only (python3 is a stub)."""
+  root = pathlib.Path(__file__).parents[1]
+  env = argv_logging_python(tmp_path)
+  pack = tmp_path / "old.tgz"
+  with tarfile.open(pack, "w:gz") as tar:
+    for d in ("catwarp", "kernels", "robots", "tasks"):
+      info = tarfile.TarInfo(d)
+      info.type = tarfile.DIRTYPE
+      tar.addfile(info)
+  site = tmp_path / "site_old"
+  run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(tmp_path / "out"), "speed"], cwd=root, capture_output=True,
+                       text=True, env={**env, "VARIANT_NWORLD": "64", "OLD_PACK": str(pack), "OLD_SITE": str(site),
+                                       "OLD_ARGS": "--ppo.compile on"})  # fmt: skip
+  assert run.returncode == 0, run.stderr
+  new, old = (tmp_path / "argv").read_text().splitlines()
+  assert new.startswith("-m catwarp.cli bench throughput --nworld 64") and "--ppo.compile" not in new
+  assert old.startswith("-m catwarp.cli bench throughput --nworld 64") and "--no-baseline --ppo.compile on --out" in old
+  assert (site / "catwarp" / "kernels").is_dir()
+
+
 def test_the_roughcost_phase_times_rough_beside_flat_and_each_lever(tmp_path):
   """bench/gpu_evidence.sh roughcost: the throughput bench on g1-rough and g1-flat, the regeneration,
   then g1-rough at each ROUGHCOST_RES cell, with each ROUGHCOST_BROADPHASE and each ROUGHCOST_POOL
