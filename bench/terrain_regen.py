@@ -3,13 +3,16 @@ TerrainConfig into a device array, one launch per seed, timed after a warm-up (c
 
   python bench/terrain_regen.py --out bench/results/terrain_regen.json [--repeats 20] [--device cuda:0]
 
-Writes OUT (JSON: device, versions, the grid's size, ms per regeneration: median, min, max).
-Issue 19's target: <= 5 ms for the default grid on one H100/H200.
+The grid is g1-rough's default (its stairs at the fine cells) unless the options say otherwise;
+`--fine-kinds` with no kind gives every tile --resolution cells. Writes OUT (JSON: device,
+versions, the grid's size, ms per regeneration: median, min, max). Issue 19's target: <= 5 ms for
+the default grid on one H100/H200.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import pathlib
 import sys
 import time
@@ -24,22 +27,26 @@ def main(argv: list[str] | None = None) -> int:
   import numpy as np
   import warp as wp
 
-  from catwarp.terrain import TerrainConfig, TerrainGrid
+  from catwarp.tasks.rough import RoughSections
+  from catwarp.terrain import TerrainGrid
+
+  default = RoughSections().terrain  # g1-rough's grid
 
   p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   p.add_argument("--repeats", type=int, default=20)
   p.add_argument("--device", default=None, help="Warp device; None picks CUDA when present")
-  p.add_argument("--levels", type=int, default=TerrainConfig.levels)
-  p.add_argument("--resolution", type=float, default=TerrainConfig.resolution)
-  p.add_argument("--fine-kinds", nargs="*", default=[], help="kinds at --fine-resolution")
-  p.add_argument("--fine-resolution", type=float, default=TerrainConfig.fine_resolution)
+  p.add_argument("--levels", type=int, default=default.levels)
+  p.add_argument("--resolution", type=float, default=default.resolution)
+  p.add_argument("--fine-kinds", nargs="*", default=list(default.fine_kinds),
+                 help=f"kinds at --fine-resolution (default g1-rough's: {' '.join(default.fine_kinds)}; none: uniform)")  # fmt: skip
+  p.add_argument("--fine-resolution", type=float, default=default.fine_resolution)
   p.add_argument("--out", default="runs/bench/terrain_regen.json")
   a = p.parse_args(argv)
   if a.repeats < 1:
     p.error("--repeats must be >= 1")
   device = a.device or ("cuda:0" if wp.is_cuda_available() else "cpu")
-  cfg = TerrainConfig(
-    levels=a.levels, resolution=a.resolution, fine_kinds=tuple(a.fine_kinds), fine_resolution=a.fine_resolution
+  cfg = dataclasses.replace(
+    default, levels=a.levels, resolution=a.resolution, fine_kinds=tuple(a.fine_kinds), fine_resolution=a.fine_resolution
   )
   grid = TerrainGrid(cfg)
   spec = mujoco.MjSpec()

@@ -762,17 +762,21 @@ def test_cold_start_measures_a_cold_and_a_warm_process(tmp_path):
 
 @pytest.mark.slow
 def test_terrain_regen_bench_times_the_whole_grid(tmp_path):
-  """bench/terrain_regen.py run as a user runs it, on the CPU with a small grid: its JSON."""
+  """bench/terrain_regen.py run as a user runs it, on the CPU with a small grid: its JSON. Without
+  --fine-kinds it times g1-rough's grid, the two stair kinds at the fine cells."""
   out = tmp_path / "regen.json"
   script = pathlib.Path(__file__).parents[1] / "bench" / "terrain_regen.py"
-  args = ["--repeats", "2", "--levels", "1", "--resolution", "0.4", "--fine-kinds", "stairs_up", "--fine-resolution", "0.2",
-          "--device", "cpu", "--out", str(out)]  # fmt: skip
-  proc = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
-  assert proc.returncode == 0, proc.stderr[-2000:]
-  r = json.loads(out.read_text())
-  assert r["warp_device"] == "cpu" and r["tiles"] == 7 and r["vertices"] == 6 * 21 * 21 + 41 * 41 and r["repeats"] == 2
-  assert 0 < r["ms_min"] <= r["ms_median"] <= r["ms_max"]
-  assert set(r["versions"]) == {"warp", "mujoco", "mujoco_warp", "torch"}
+  small = ["--repeats", "2", "--levels", "1", "--resolution", "0.4", "--fine-resolution", "0.2", "--device", "cpu"]
+  for fine, vertices in ((["--fine-kinds", "stairs_up"], 6 * 21 * 21 + 41 * 41), ([], 5 * 21 * 21 + 2 * 41 * 41)):
+    proc = subprocess.run(
+      [sys.executable, str(script), *small, *fine, "--out", str(out)], capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    r = json.loads(out.read_text())
+    assert r["warp_device"] == "cpu" and r["tiles"] == 7 and r["vertices"] == vertices and r["repeats"] == 2
+    assert r["config"]["fine_kinds"] == (fine[1:] or ["stairs_down", "stairs_up"])
+    assert 0 < r["ms_min"] <= r["ms_median"] <= r["ms_max"]
+    assert set(r["versions"]) == {"warp", "mujoco", "mujoco_warp", "torch"}
 
 
 def test_gpu_caches_pack_and_unpack_round_trip(tmp_path):
