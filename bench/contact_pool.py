@@ -13,7 +13,8 @@ which MuJoCo-Warp counts past njmax too) and its contacts (the pool's worldid), 
 
 Writes OUT (JSON: device, versions, task, nworld, the pool's sizes, and per drive: the most rows and
 contacts any world held at one step, the 99th percentile over worlds of each world's most, the
-median, the pool's most in use and the world-steps that overflowed).
+median, the pool's most in use, the world-steps that overflowed, and `touching`: for each body
+whose colliders touched anything, the share of world-steps in which they did).
 
 MuJoCo-Warp runs many of its solver kernels with a thread for every row of every world, used or
 not, so an oversized njmax costs time; an undersized one ends the worlds that overflow like falls
@@ -54,16 +55,23 @@ def measure(env, act, steps: int) -> dict:
 
   d, n = env.d, env.nworld
   rows_max, contacts_max, pool_max = np.zeros(n, np.int64), np.zeros(n, np.int64), 0
+  geom_body = env.mjm.geom_bodyid
+  touching = np.zeros(env.mjm.nbody, np.int64)  # world-steps in which a body's colliders touch anything
   t0 = time.perf_counter()
   for _ in range(steps):
     act()
     env.step()
     nacon = int(d.nacon.numpy()[0])
-    per_world = np.bincount(d.contact.worldid.numpy()[:nacon], minlength=n)[:n]
+    world = d.contact.worldid.numpy()[:nacon]
+    per_world = np.bincount(world, minlength=n)[:n]
     rows_max = np.maximum(rows_max, d.nefc.numpy()[:n])
     contacts_max = np.maximum(contacts_max, per_world)
     pool_max = max(pool_max, nacon)
+    bodies = geom_body[d.contact.geom.numpy()[:nacon]]  # (nacon, 2)
+    pairs = np.unique(np.concatenate([world * env.mjm.nbody + bodies[:, 0], world * env.mjm.nbody + bodies[:, 1]]))
+    np.add.at(touching, pairs % env.mjm.nbody, 1)
   stats, _ = env.pop_stats()  # summed over the drive's world-steps
+  names = [env.mjm.body(b).name for b in range(env.mjm.nbody)]
   return {
     "steps": steps,
     "rows_max": int(rows_max.max()),
@@ -73,6 +81,7 @@ def measure(env, act, steps: int) -> dict:
     "contacts_p99_world": float(np.percentile(contacts_max, 99)),
     "pool_max": pool_max,
     "overflow_world_steps": int(stats[Stat.OVERFLOW_WORLDS]),
+    "touching": {names[b]: float(touching[b] / (steps * n)) for b in np.flatnonzero(touching) if b != 0},
     "wall_s": time.perf_counter() - t0,
   }
 

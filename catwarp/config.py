@@ -90,8 +90,8 @@ class EnvConfig:
   broadphase: Broadphase = "auto"
   """MuJoCo-Warp's broadphase: `auto` keeps the one put_model picks (nxn below 250k candidate geom
   pairs, as for every task here); `sap_tile` and `sap_segmented` sort the geoms' extents instead of
-  testing every candidate pair: 2,902 a world on g1-rough (2,730 of them a heightfield tile and a
-  robot geom), 55 on g1-flat."""
+  testing every candidate pair: 1,718 a world on g1-rough (2,902 with the G1's arm colliders), 55 on
+  g1-flat."""
   compile_workers: int = 0
   """Threads that compile the task's static Warp modules (its `warp_modules`) in parallel before the
   first step, on a cold kernel cache; 0 compiles every module at its first use, one after another

@@ -80,6 +80,11 @@ class G1Options(SimOptions):
   and export; the training observations are read from the state, so they only cost time there."""
   imu_accelerometer: bool = True
   """Add an accelerometer to the pelvis IMU (costs one post-constraint RNE pass per step)."""
+  arm_contacts: bool = True
+  """The arms' colliders (shoulders to hands, 16 of the 40) touch the ground and objects. Off, they
+  collide with nothing: a walking G1 touches the ground with its arms only in a fall, which ends
+  the episode anyway, and on a heightfield terrain the broadphase then pairs 24 colliders with
+  each tile rather than 40 (g1-rough's default; g1-box needs them for the box)."""
 
 
 def mirror_name(name: str) -> str:
@@ -123,6 +128,10 @@ def build_spec(opts: G1Options = G1Options()) -> mujoco.MjSpec:
     robot_spec.strip_geometry(spec)
     robot_spec.add_capsule_colliders(spec, with_meshes, skip=FEET + UPPER_BODY)
     robot_spec.add_covering_colliders(spec, build_visuals(), UPPER_BODY, UPPER_BODY_TOL)
+  if not opts.arm_contacts:
+    for geom in spec.geoms:
+      if geom.parent.name.endswith(ARM_LINKS):
+        geom.contype, geom.conaffinity = 0, 0
   bodies = {b.name: b for b in spec.bodies}
   for name, pts in foot_points.items():
     # lift the larger sphere so that the sole stays where the URDF puts it

@@ -152,6 +152,14 @@ class ObservationConfig:
     return np.stack([x.ravel(), y.ravel()], 1).astype(np.float32)
 
 
+def pool_for(mjm: mujoco.MjModel) -> int:
+  """Contacts per world for a robot on the terrain: one candidate pair for each of its colliders
+  (the deepest pit holds all of them in its tile's box), 8 more, rounded up to a multiple of 8. The
+  G1 of g1-rough (24 colliders, its arms' left out) gets 32; with its arms (40), 48."""
+  robot = (mjm.geom_bodyid != 0) & ((mjm.geom_contype != 0) | (mjm.geom_conaffinity != 0))
+  return -(-(int(robot.sum()) + 8) // 8) * 8
+
+
 @dataclasses.dataclass
 class RoughSections(VelocitySections):
   """The option sections of a rough-terrain velocity task; a robot's task adds `robot`."""
@@ -195,11 +203,13 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
     Metric("push_rate", "push", "share of world-steps that got a kick"),
   )
   nconmax = 48  # a sphere on a heightfield makes several contacts (one per prism it touches)
-  """Contacts per world. MuJoCo-Warp keeps the broadphase's candidate pairs in the same pool: in the
-  last stairs_up pit the whole robot is inside the tile's box, about 39 pairs a world, so a single
-  tile's evaluation overflows at 32 (bench/README.md, "Rough-terrain settings"). Overflow is counted
-  and stops training past run.max_overflow_fraction. The narrowphase and the solver launch over the
-  whole pool and the rows: 64:256 trained g1-rough 4-5 % slower than 32:128."""
+  """Contacts per world, until build_model sets it from the robot (pool_for). MuJoCo-Warp keeps the
+  broadphase's candidate pairs in the same pool, and in the last stairs_up pit the whole robot is
+  inside the tile's box: every collider pairs with the tile (39 pairs a world for the G1 with its
+  arms' 40 colliders), so a single tile's evaluation overflowed a pool of 32 (bench/README.md,
+  "Rough-terrain settings"). Overflow is counted and stops training past run.max_overflow_fraction.
+  The narrowphase and the solver launch over the whole pool and the rows: 64:256 trained g1-rough
+  4-5 % slower than 32:128."""
   njmax = 128
 
   config_state = {"world_kind": "--curriculum.kind-shares"}
@@ -258,6 +268,7 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
     self.grid.add_to_spec(spec)
     mjm = spec.compile()
     self.grid.fill(mjm)
+    self.nconmax = pool_for(mjm)
     return mjm
 
   def setup(self, io: TaskBuffers) -> None:

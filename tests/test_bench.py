@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from catwarp.cli import main
+from catwarp.robots.g1 import ARM_LINKS
 from tests.helpers import WALKING_G1, bench_module
 
 
@@ -109,12 +110,16 @@ def test_contact_pool_reads_the_rows_and_contacts_worlds_use(tmp_path, capsys):
           "--drives", "policy", "normal_0.8", "--out", str(out)]  # fmt: skip
   assert cp.main(args) == 0
   payload = json.loads(out.read_text())
-  assert payload["task"] == "g1-rough" and (payload["nconmax"], payload["njmax"]) == (48, 128)
+  assert payload["task"] == "g1-rough" and (payload["nconmax"], payload["njmax"]) == (32, 128)
   assert set(payload["drives"]) == {"policy", "normal_0.8"}
   for r in payload["drives"].values():
-    assert 4 <= r["rows_max"] <= 128 and 1 <= r["contacts_max_world"] <= r["pool_max"] <= 48 * 3
+    assert 4 <= r["rows_max"] <= 128 and 1 <= r["contacts_max_world"] <= r["pool_max"] <= 32 * 3
     assert 4 * r["contacts_max_world"] <= r["rows_max"]  # no world's rows are fewer than its contacts' 4 each
     assert r["rows_median_world"] <= r["rows_p99_world"] <= r["rows_max"] and r["overflow_world_steps"] == 0
+    assert all(0 < share <= 1 for share in r["touching"].values()) and "world" not in r["touching"]
+    assert not [body for body in r["touching"] if body.endswith(ARM_LINKS)]  # g1-rough's G1 has no arm colliders
+  feet = [payload["drives"]["policy"]["touching"].get(f"{side}_ankle_roll_link", 0.0) for side in ("left", "right")]
+  assert min(feet) > 0 and sum(feet) >= 1  # a walker: a foot on the ground at every step, both in turn
   small = tmp_path / "small.json"
   args = ["--task", "g1-rough", "--nworld", "3", "--steps", "4", "--device", "cpu", "--njmax", "8",
           "--drives", "normal_0.8", "--out", str(small)]  # fmt: skip

@@ -79,6 +79,34 @@ def test_the_imu_can_be_left_out_without_changing_the_dynamics():
   np.testing.assert_array_equal(qpos[0], qpos[1])  # sensors only read the state
 
 
+def test_the_arms_colliders_can_be_left_out_without_changing_the_standing_robot():
+  """G1Options(arm_contacts=False), g1-rough's: no collider on the arms (shoulders to hands: 16 of 40),
+  every other collider and every body's mass and inertia as before, and a robot standing on its feet
+  moves as with them."""
+  from catwarp.robots.g1 import ARM_LINKS, G1Options, build_model
+
+  full, armless = build_model(G1Options()), build_model(G1Options(arm_contacts=False))
+  on_arm = lambda m, g: m.body(m.geom_bodyid[g]).name.endswith(ARM_LINKS)  # noqa: E731
+  assert sum(on_arm(full, g) for g in range(full.ngeom)) == 16 and full.ngeom == 40
+  assert armless.ngeom == 24 and not any(on_arm(armless, g) for g in range(armless.ngeom))
+  kept = {full.geom(g).name: g for g in range(full.ngeom) if not on_arm(full, g)}
+  assert sorted(kept) == sorted(armless.geom(g).name for g in range(armless.ngeom))
+  for name, g in kept.items():
+    h = armless.geom(name).id
+    np.testing.assert_array_equal(full.geom_size[g], armless.geom_size[h])
+    assert (full.geom_contype[g], full.geom_conaffinity[g]) == (armless.geom_contype[h], armless.geom_conaffinity[h])
+  np.testing.assert_array_equal(full.body_mass, armless.body_mass)
+  np.testing.assert_array_equal(full.body_inertia, armless.body_inertia)
+  qpos = []
+  for m in (full, armless):
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key("stand").id)
+    for _ in range(100):
+      mujoco.mj_step(m, d)
+    qpos.append(d.qpos.copy())
+  np.testing.assert_allclose(qpos[0], qpos[1], atol=1e-9)  # only the feet touch the floor
+
+
 def test_solo12_model_feet_limits_and_standing_keyframe():
   from catwarp.robots import solo12
 

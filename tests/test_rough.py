@@ -162,32 +162,57 @@ def test_contact_overflow_on_terrain_is_caught():
   assert counts[None] == 0
 
 
-def test_the_deepest_stairs_pit_fits_g1_roughs_default_contact_pool():
+def test_the_deepest_stairs_pit_fits_g1_roughs_contact_pool_with_and_without_arms():
   """In the last level's stairs_up pit (1.5 m deep) the whole robot lies inside the tile's bounding
-  box, so the broadphase pairs each of its colliders with the tile: about 39 candidate pairs a
-  world, which MuJoCo-Warp keeps in the contact pool too (nconmax a world, shared by the worlds).
-  Every world of an evaluation on that tile alone must fit: no overflow at g1-rough's default pool,
-  where 32 a world overflowed (every such world ended as a fall)."""
+  box, so the broadphase pairs each of its colliders with the tile, and MuJoCo-Warp keeps those
+  candidate pairs in the contact pool too (nconmax a world, shared by the worlds). The pool follows
+  the robot's colliders (pool_for): g1-rough's G1 without its arms' colliders (24) gets 32 a world
+  and makes 23 pairs there; with them (40) it gets 48 and makes 39, which overflowed a pool of 32
+  (every such world ended as a fall). Every world of an evaluation on that tile alone fits."""
   import torch
 
   from catwarp.config import EnvConfig
   from catwarp.env import Env
   from catwarp.kernels.mdp import Stat
+  from catwarp.robots.g1 import G1Options
   from catwarp.tasks import make_task
 
-  task = make_task("g1-rough")
   n = 2
-  env = Env(task, EnvConfig(nworld=n, device="cpu", seed=0))
-  g = task.grid
-  task.set_tiles(env.io, np.full(n, g.nrow - 1), np.full(n, g.cfg.kinds.index("stairs_up")))
-  env.reset()
-  env.pop_stats()
-  for _ in range(3):
-    env.step(torch.zeros((n, task.num_actions)))
-  stats, _ = env.pop_stats()
-  pairs = int(env.d.ncollision.numpy()[0])
-  assert pairs > 32 * n, pairs  # the deep case: more candidate pairs than 32 a world
-  assert pairs <= env.d.naconmax and stats[Stat.OVERFLOW_WORLDS] == 0, (pairs, env.d.naconmax)
+  for arms, pool, deep in ((False, 32, 20), (True, 48, 32)):
+    task = make_task("g1-rough", robot=G1Options(iterations=8, arm_contacts=arms))
+    env = Env(task, EnvConfig(nworld=n, device="cpu", seed=0))
+    assert task.nconmax == pool and env.d.naconmax == pool * n
+    g = task.grid
+    task.set_tiles(env.io, np.full(n, g.nrow - 1), np.full(n, g.cfg.kinds.index("stairs_up")))
+    env.reset()
+    env.pop_stats()
+    for _ in range(3):
+      env.step(torch.zeros((n, task.num_actions)))
+    stats, _ = env.pop_stats()
+    pairs = int(env.d.ncollision.numpy()[0])
+    assert pairs > deep * n, (arms, pairs)  # the deep case: nearly every collider pairs with the tile
+    assert pairs <= env.d.naconmax and stats[Stat.OVERFLOW_WORLDS] == 0, (arms, pairs, env.d.naconmax)
+
+
+def test_the_contact_pool_follows_the_robots_colliders():
+  """pool_for: a candidate pair for each robot collider, 8 more, rounded up to a multiple of 8; the
+  world body's geoms (the terrain) do not count, nor do geoms that collide with nothing."""
+  import mujoco
+
+  from catwarp.tasks.rough import pool_for
+
+  def model(ncollider: int, inert: int = 0) -> mujoco.MjModel:
+    spec = mujoco.MjSpec()
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1, 1, 0.1])
+    body = spec.worldbody.add_body(name="robot")
+    body.add_freejoint()
+    for i in range(ncollider + inert):
+      body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.05, 0, 0], pos=[0.1 * i, 0, 0],
+                    contype=0, conaffinity=int(i < ncollider))  # fmt: skip
+    return spec.compile()
+
+  assert [pool_for(model(k)) for k in (1, 8, 16, 24, 25, 40)] == [16, 16, 24, 32, 40, 48]
+  assert pool_for(model(4, inert=6)) == 16
 
 
 def test_the_level_distribution_is_logged_as_metrics():
