@@ -31,7 +31,8 @@
 # g1-flat in the throughput bench at VARIANT_NWORLD, then the terrain's regeneration time
 # (bench/terrain_regen.py), then both again for g1-rough at each heightfield cell of ROUGHCOST_RES
 # (default 0.05 m), then g1-rough with each broadphase of ROUGHCOST_BROADPHASE (default sap_tile), then
-# with each contact and row pool of ROUGHCOST_POOL (NCONMAX:NJMAX pairs, default 32:128).
+# with the G1's arm colliders (ROUGHCOST_ARMS, default 1), then with each contact and row pool of
+# ROUGHCOST_POOL (NCONMAX:NJMAX pairs, default none).
 # box: BOX_S seconds (default 1200) of g1-box training, then bench/box_eval.py's cases (success rate,
 # sizes, a long transport, waypoints) into OUT/g1_box (BOX_ARGS added), then bench/box_terms.py on
 # its policy into OUT/g1_box/terms (BOX_EVAL=0: the training only). boxs: the same for each seed of
@@ -174,10 +175,17 @@ run_phase() {
         python3 -m catwarp.cli bench throughput --task g1-rough --broadphase "$bp" --nworld ${VARIANT_NWORLD:-4096 8192} \
           --steps "$STEPS" --no-baseline --out "$out/throughput_g1-rough_$bp.json" > "$out/throughput_g1-rough_$bp.txt" 2>&1 || return 1
       done
+      # the arms' lever: the G1 with its arm colliders, which g1-rough leaves out (its pool then grows
+      # from 32 to 48 contacts a world): what leaving them out saves (ROUGHCOST_ARMS=0 skips it)
+      if [ "${ROUGHCOST_ARMS:-1}" = 1 ]; then
+        python3 -m catwarp.cli bench throughput --task g1-rough --task-options="--robot.arm-contacts" \
+          --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --out "$out/throughput_g1-rough_arms.json" \
+          > "$out/throughput_g1-rough_arms.txt" 2>&1 || return 1
+      fi
       # the pool's lever: MuJoCo-Warp's solver runs a thread for every constraint row of every world,
-      # used or not; g1-rough allocates 48 contacts and 128 rows a world (ROUGHCOST_POOL, NCONMAX:NJMAX
-      # pairs, default 32:128: what the deep stairs pits' headroom costs; empty skips it)
-      for pool in ${ROUGHCOST_POOL-32:128}; do
+      # used or not; g1-rough allocates 32 contacts and 128 rows a world (ROUGHCOST_POOL, NCONMAX:NJMAX
+      # pairs, e.g. 48:128; empty, the default, skips it)
+      for pool in ${ROUGHCOST_POOL-}; do
         python3 -m catwarp.cli bench throughput --task g1-rough --nconmax "${pool%%:*}" --njmax "${pool##*:}" \
           --nworld ${VARIANT_NWORLD:-4096 8192} --steps "$STEPS" --no-baseline --out "$out/throughput_g1-rough_pool${pool/:/_}.json" \
           > "$out/throughput_g1-rough_pool${pool/:/_}.txt" 2>&1 || return 1

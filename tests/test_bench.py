@@ -1197,8 +1197,8 @@ def test_the_speed_phase_times_the_tree_then_the_old_one_with_its_own_flags(tmp_
 
 def test_the_roughcost_phase_times_rough_beside_flat_and_each_lever(tmp_path):
   """bench/gpu_evidence.sh roughcost: the throughput bench on g1-rough and g1-flat, the regeneration,
-  then g1-rough at each ROUGHCOST_RES cell, with each ROUGHCOST_BROADPHASE and each ROUGHCOST_POOL
-  (python3 is a stub)."""
+  then g1-rough at each ROUGHCOST_RES cell, with each ROUGHCOST_BROADPHASE, with the G1's arm
+  colliders (ROUGHCOST_ARMS) and at each ROUGHCOST_POOL (none by default; python3 is a stub)."""
   root = pathlib.Path(__file__).parents[1]
   env = argv_logging_python(tmp_path)
   out = tmp_path / "out"
@@ -1207,27 +1207,29 @@ def test_the_roughcost_phase_times_rough_beside_flat_and_each_lever(tmp_path):
   assert run.returncode == 0, run.stderr
   lines = (tmp_path / "argv").read_text().splitlines()
   assert len(lines) == 7
-  rough, flat, regen, res, regen_res, sap, pool = lines
+  rough, flat, regen, res, regen_res, sap, arms = lines
   assert rough.startswith("-m catwarp.cli bench throughput --task g1-rough --nworld 64")
   assert flat.startswith("-m catwarp.cli bench throughput --task g1-flat")
   assert regen.startswith("bench/terrain_regen.py") and "--resolution 0.05" in regen_res
   assert "--task-options=--terrain.resolution 0.05" in res
   assert "--task g1-rough --broadphase sap_tile --nworld 64" in sap
   assert f"--out {out / 'throughput_g1-rough_sap_tile.json'}" in sap
-  assert "--task g1-rough --nconmax 32 --njmax 128 --nworld 64" in pool
-  assert f"--out {out / 'throughput_g1-rough_pool32_128.json'}" in pool
+  assert "--task g1-rough --task-options=--robot.arm-contacts --nworld 64" in arms
+  assert f"--out {out / 'throughput_g1-rough_arms.json'}" in arms
   (tmp_path / "argv").unlink()  # every lever left out
   run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(tmp_path / "out2"), "roughcost"], cwd=root, capture_output=True,
-                       text=True, env={**env, "ROUGHCOST_RES": "", "ROUGHCOST_BROADPHASE": "", "ROUGHCOST_POOL": ""})  # fmt: skip
+                       text=True, env={**env, "ROUGHCOST_RES": "", "ROUGHCOST_BROADPHASE": "", "ROUGHCOST_ARMS": "0"})  # fmt: skip
   assert run.returncode == 0 and len((tmp_path / "argv").read_text().splitlines()) == 3
   (tmp_path / "argv").unlink()  # two pools
   run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(tmp_path / "out3"), "roughcost"], cwd=root, capture_output=True,
-                       text=True, env={**env, "ROUGHCOST_RES": "", "ROUGHCOST_BROADPHASE": "", "ROUGHCOST_POOL": "32:128 24:96"})  # fmt: skip
+                       text=True, env={**env, "ROUGHCOST_RES": "", "ROUGHCOST_BROADPHASE": "", "ROUGHCOST_ARMS": "0",
+                                       "ROUGHCOST_POOL": "48:128 24:96"})  # fmt: skip
   pools = (tmp_path / "argv").read_text().splitlines()[3:]
   assert run.returncode == 0 and [p.split("--out ")[1].split()[0] for p in pools] == [
-    str(tmp_path / "out3" / "throughput_g1-rough_pool32_128.json"),
+    str(tmp_path / "out3" / "throughput_g1-rough_pool48_128.json"),
     str(tmp_path / "out3" / "throughput_g1-rough_pool24_96.json"),
   ]
+  assert "--nconmax 48 --njmax 128" in pools[0] and "--nconmax 24 --njmax 96" in pools[1]
 
 
 def test_the_roughft_phase_starts_g1_rough_from_the_kept_walker(tmp_path):
