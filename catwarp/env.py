@@ -188,13 +188,17 @@ class TaskEntry:
       getattr(config, name).validate()
 
   def config_from_dict(self, stored: dict, **replace: dict):
-    """The config from a checkpoint's stored sections (missing ones take their defaults; lists become
-    tuples), with `replace[section]` fields put over them. TypeError names a field that does not fit."""
+    """The config from a checkpoint's stored sections (lists become tuples), with `replace[section]`
+    fields put over them. A section missing or empty takes the task's default (g1-rough's robot: 8
+    iterations, no arm colliders); a field missing from a stored section takes its class's default,
+    which keeps the behaviour of a checkpoint older than the field (a g1-rough policy trained with
+    arm colliders keeps them). TypeError names a field that does not fit."""
     default, parts = self.config(), {}
     for name in self.sections():
-      fields = {k: tuple(v) if isinstance(v, list) else v for k, v in stored.get(name, {}).items()}
-      fields.update(replace.get(name, {}))
-      parts[name] = type(getattr(default, name))(**fields)
+      section = getattr(default, name)
+      if stored.get(name):
+        section = type(section)(**{k: tuple(v) if isinstance(v, list) else v for k, v in stored[name].items()})
+      parts[name] = dataclasses.replace(section, **replace.get(name, {}))
     return self.config(**parts)
 
 

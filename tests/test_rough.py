@@ -194,6 +194,25 @@ def test_the_deepest_stairs_pit_fits_g1_roughs_contact_pool_with_and_without_arm
     assert pairs <= env.d.naconmax and stats[Stat.OVERFLOW_WORLDS] == 0, (arms, pairs, env.d.naconmax)
 
 
+def test_a_stored_config_keeps_an_old_checkpoints_arms_and_a_missing_section_takes_the_tasks_default():
+  """config_from_dict on g1-rough: a section missing (or empty, as a sidecar stores one) is the task's
+  default, whose G1 has 8 iterations and no arm colliders; a stored robot section from before
+  arm_contacts keeps the arms it was trained with; replaced fields go over either."""
+  from catwarp.tasks import task_entry
+
+  entry = task_entry("g1-rough")
+  for stored in ({}, {"robot": {}}):
+    cfg = entry.config_from_dict(stored)
+    assert (cfg.robot.iterations, cfg.robot.arm_contacts) == (8, False)
+    assert cfg.terrain.fine_kinds == ("stairs_down", "stairs_up")
+  old = entry.config_from_dict({"robot": {"iterations": 8, "timestep": 0.005, "floor": True}})
+  assert (old.robot.iterations, old.robot.arm_contacts) == (8, True)
+  meshes = entry.config_from_dict({}, robot={"collision": "meshes"})
+  assert (meshes.robot.collision, meshes.robot.iterations, meshes.robot.arm_contacts) == ("meshes", 8, False)
+  with pytest.raises(TypeError):
+    entry.config_from_dict({"robot": {"arms": False}})
+
+
 def test_the_contact_pool_follows_the_robots_colliders():
   """pool_for: a candidate pair for each robot collider, 8 more, rounded up to a multiple of 8; the
   world body's geoms (the terrain) do not count, nor do geoms that collide with nothing."""
