@@ -82,9 +82,10 @@ class G1Options(SimOptions):
   """Add an accelerometer to the pelvis IMU (costs one post-constraint RNE pass per step)."""
   arm_contacts: bool = True
   """The arms' colliders (shoulders to hands, 16 of the 40) touch the ground and objects. Off, they
-  collide with nothing: a walking G1 touches the ground with its arms only in a fall, which ends
-  the episode anyway, and on a heightfield terrain the broadphase then pairs 24 colliders with
-  each tile rather than 40 (g1-rough's default; g1-box needs them for the box)."""
+  collide with nothing, so the compiler drops them (massless, they change no inertia): a walking G1
+  touches the ground with its arms only in a fall, which ends the episode anyway, and on a
+  heightfield terrain the broadphase then pairs 24 colliders with each tile rather than 40
+  (g1-rough's default; g1-box needs them for the box)."""
 
 
 def mirror_name(name: str) -> str:
