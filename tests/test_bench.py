@@ -99,6 +99,36 @@ def test_throughput_takes_the_contact_and_row_pool_of_catwarp_train(tmp_path, ca
   assert "--njmax must be >= 1, got 0" in line, line
 
 
+def test_joint_limits_splits_each_limits_steps_by_the_feet(tmp_path, capsys):
+  """bench/joint_limits.py: classify against hand-made steps, each joint's foot from the kinematic
+  tree, and a run of the flat walker: every joint's counts add up, on 2 worlds x 3 steps."""
+  jl = bench_module("joint_limits")
+  past = np.array([[1, 1, 1, 1, 0], [0, 1, 0, 0, 1]], bool)
+  front = np.array([[1, 0, 1, 0, 1], [0, 0, 0, 0, 0]], bool)
+  back = np.array([[0, 1, 1, 0, 1], [1, 0, 0, 0, 1]], bool)
+  assert jl.classify(past, front, back) == {"hits": 6, "swing": 2, "stance": 4, "front": 1, "back": 2, "both": 1}
+  from catwarp.robots.g1 import FEET, build_model
+
+  m = build_model()
+  feet = [m.body(b).id for b in FEET]
+  assert jl.foot_of(m, m.joint("right_ankle_pitch_joint").id, feet) == 1
+  assert jl.foot_of(m, m.joint("left_hip_pitch_joint").id, feet) == 0
+  assert jl.foot_of(m, m.joint("waist_yaw_joint").id, feet) is None
+  out = tmp_path / "limits.json"
+  args = ["--checkpoint", str(WALKING_G1), "--nworld", "2", "--steps", "3", "--device", "cpu", "--out", str(out)]
+  assert jl.main(args) == 0
+  r = json.loads(out.read_text())
+  assert r["world_steps"] == 6 and r["tile"] is None and r["joints"]["left_ankle_pitch_joint"]["foot"] == FEET[0]
+  for joint in r["joints"].values():
+    assert joint["q_min"] <= joint["q_max"]
+    for counts in (joint["past_lower"], joint["past_upper"], joint["over_torque"]):
+      assert counts["hits"] == counts["swing"] + counts["stance"] <= 6
+      assert counts["stance"] == counts["front"] + counts["back"] + counts["both"]
+  with pytest.raises(SystemExit) as e:
+    jl.main([*args[:-1], str(tmp_path / "x.json"), "--tile", "stairs_up:5"])
+  assert e.value.code == 2 and "--tile: the checkpoint's task g1-flat has no terrain grid" in capsys.readouterr().err
+
+
 def test_contact_pool_reads_the_rows_and_contacts_worlds_use(tmp_path, capsys):
   """bench/contact_pool.py: the flat walker's actor on g1-rough, then N(0, 0.8) actions; every
   world's constraint rows are 4 a contact (pyramidal cones) plus limits, within the task's pool.
