@@ -29,7 +29,6 @@ import warp as wp
 from catwarp.config import AccelConfig, Broadphase, CaTConfig, EnvConfig, PPOConfig, RunConfig, writable_file
 from catwarp.env import Env
 from catwarp.records import environment_facts, write_json
-from catwarp.robots.g1 import G1Options
 
 STAGES = ("physics", "env", "rollout", "training")
 
@@ -42,7 +41,8 @@ class Throughput:
   """Task to measure."""
   task_options: str = ""
   """Options of the task's own sections as `catwarp train TASK` takes them, in one quoted string
-  (e.g. "--terrain.resolution 0.05"); the robot's are this bench's --robot.* options."""
+  (e.g. "--terrain.resolution 0.05", or "--robot.iterations 7": the robot is the task's, g1-rough's
+  with its 8 Newton iterations and no arm colliders)."""
   nworld: tuple[int, ...] = (1024, 4096, 8192, 16384)
   """World counts to measure."""
   broadphase: Broadphase = "auto"
@@ -64,8 +64,6 @@ class Throughput:
   """PPO settings of the rollout and training stages."""
   accel: AccelConfig = dataclasses.field(default_factory=AccelConfig)
   """How the rollout and the update run (CUDA graphs on by default; the baseline turns them off)."""
-  robot: G1Options = dataclasses.field(default_factory=G1Options)
-  """Simulation options of the G1 model (solver iterations, ...)."""
   baseline: bool = True
   """Also time rollout and training without CUDA graphs (the eager baseline, same env, same run)."""
   gpus: tuple[int, ...] = ()
@@ -111,6 +109,12 @@ def task_config(cfg: Throughput):
   config = with_task_options(entry.config(), cfg.task_options)
   entry.validate(config)
   return config
+
+
+def robot_options(cfg: Throughput) -> dict | None:
+  """The robot section the bench builds the task with (None for a task without one)."""
+  robot = getattr(task_config(cfg), "robot", None)
+  return dataclasses.asdict(robot) if robot is not None else None
 
 
 class _Memory:
@@ -380,7 +384,7 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   mem = _Memory(cfg.device or ("cuda:0" if wp.is_cuda_available() else "cpu"))
   t0 = time.perf_counter()
   env = Env(
-    make_task(cfg.task, task_config(cfg), robot=cfg.robot),
+    make_task(cfg.task, task_config(cfg)),
     EnvConfig(nworld=nworld, device=cfg.device, broadphase=cfg.broadphase, nconmax=cfg.nconmax, njmax=cfg.njmax),
     CaTConfig(),
   )
@@ -454,7 +458,7 @@ def _scaling_rank(dist, cfg: Throughput, out: str) -> None:
 
   device = device_for(dist, cfg.device)
   env = Env(
-    make_task(cfg.task, task_config(cfg), robot=cfg.robot),
+    make_task(cfg.task, task_config(cfg)),
     EnvConfig(
       nworld=cfg.scaling_nworld,
       device=device,
@@ -581,7 +585,7 @@ def run_throughput(cfg: Throughput) -> dict:
     "iterations": cfg.iterations,
     "ppo": dataclasses.asdict(cfg.ppo),
     "accel": dataclasses.asdict(cfg.accel),
-    "robot": dataclasses.asdict(cfg.robot),
+    "robot": robot_options(cfg),
     "checkpoint": cfg.checkpoint,
     "units": "env-steps/s (one env-step = one policy step of one world)",
     "results": [],

@@ -129,6 +129,25 @@ def test_joint_limits_splits_each_limits_steps_by_the_feet(tmp_path, capsys):
   assert e.value.code == 2 and "--tile: the checkpoint's task g1-flat has no terrain grid" in capsys.readouterr().err
 
 
+@pytest.mark.slow
+def test_throughput_builds_the_task_with_its_own_robot_section(tmp_path):
+  """The bench times the task as catwarp train builds it: g1-rough's G1 with 8 Newton iterations and
+  no arm colliders (pool 32 a world), not a G1 with the robot defaults (5 iterations, the arms: what
+  every g1-rough bench ran before 2026-12-24 22:00); --task-options changes it as train's options do."""
+  small = "--terrain.levels 2 --terrain.kinds flat stairs_up"
+  args = ["--task", "g1-rough", "--nworld", "2", "--steps", "2", "--iterations", "1", "--device", "cpu",
+          "--no-baseline", "--kernel-steps", "0", "--ppo.horizon", "4", "--ppo.minibatch-size", "8"]  # fmt: skip
+  for options, iterations, arms, pool in (
+    ("", 8, False, 32),
+    (" --robot.iterations 6 --robot.arm-contacts", 6, True, 48),
+  ):
+    out = tmp_path / f"tp{iterations}.json"
+    assert main(["bench", "throughput", *args, f"--task-options={small}{options}", "--out", str(out)]) == 0
+    payload = json.loads(out.read_text())
+    assert (payload["robot"]["iterations"], payload["robot"]["arm_contacts"]) == (iterations, arms)
+    assert payload["results"][0]["contacts"]["pool"] == pool * 2
+
+
 def test_contact_pool_reads_the_rows_and_contacts_worlds_use(tmp_path, capsys):
   """bench/contact_pool.py: the flat walker's actor on g1-rough, then N(0, 0.8) actions; every
   world's constraint rows are 4 a contact (pyramidal cones) plus limits, within the task's pool.

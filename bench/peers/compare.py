@@ -103,7 +103,7 @@ def compare(cfg: Compare) -> dict:
     matched = None
     if cfg.matched_solver:
       sim = mjlab["results"][0]["sim"]
-      extra = ["--robot.iterations", str(sim["iterations"]), "--robot.ls-iterations", str(sim["ls_iterations"])]
+      extra = [f"--task-options=--robot.iterations {sim['iterations']} --robot.ls-iterations {sim['ls_iterations']}"]
       matched = run_catwarp(cfg, tmp / "catwarp_matched.json", extra)
   if ours["device"] != mjlab["device"]:
     raise SystemExit(f"compare: the two sides ran on different devices ({ours['device']} vs {mjlab['device']})")
