@@ -55,17 +55,10 @@ def foot_of(mjm, joint: int, feet: list[int]) -> int | None:
   return below[0] if len(below) == 1 else None
 
 
-def parse_tile(s: str) -> tuple[str, int]:
-  kind, sep, level = s.partition(":")
-  if not sep or not kind or not level.isdigit():
-    raise argparse.ArgumentTypeError(f"{s!r}: a tile is KIND:LEVEL (e.g. stairs_up:5)")
-  return kind, int(level)
-
-
 def main(argv: list[str] | None = None) -> int:
   p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   p.add_argument("--checkpoint", required=True)
-  p.add_argument("--tile", type=parse_tile, default=None, help="KIND:LEVEL of a terrain task's grid")
+  p.add_argument("--tile", default=None, metavar="KIND:LEVEL", help="a tile of a terrain task's grid")
   p.add_argument("--command", type=float, nargs=3, default=[0.6, 0.0, 0.0], metavar=("VX", "VY", "WZ"))
   p.add_argument("--nworld", type=int, default=16)
   p.add_argument("--steps", type=int, default=400, help="policy steps")
@@ -82,6 +75,7 @@ def main(argv: list[str] | None = None) -> int:
 
   from catwarp.checkpoints import CheckpointError
   from catwarp.evaluate import env_and_policy_from_checkpoint
+  from catwarp.sim2sim import tile_index
 
   try:
     env, policy = env_and_policy_from_checkpoint(
@@ -95,10 +89,11 @@ def main(argv: list[str] | None = None) -> int:
     grid = getattr(task, "grid", None)
     if grid is None:
       p.error(f"--tile: the checkpoint's task {task.name} has no terrain grid")
-    kind, level = a.tile
-    if kind not in grid.cfg.kinds or not 0 <= level < grid.nrow:
-      p.error(f"--tile {kind}:{level}: the grid's kinds are {', '.join(grid.cfg.kinds)}, levels 0-{grid.nrow - 1}")
-    task.set_tiles(env.io, np.full(n, level), np.full(n, grid.cfg.kinds.index(kind)))
+    try:
+      level, col = divmod(tile_index(grid, a.tile), grid.ncol)
+    except ValueError as e:
+      p.error(str(e))
+    task.set_tiles(env.io, np.full(n, level), np.full(n, col))
   env.reset()
 
   jp = task.joint_params
@@ -156,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     **environment_facts(),
     "checkpoint": a.checkpoint,
     "task": task.name,
-    "tile": f"{a.tile[0]}:{a.tile[1]}" if a.tile else None,
+    "tile": a.tile,
     "command": a.command,
     "nworld": n,
     "steps": a.steps,
