@@ -63,6 +63,9 @@ def main(argv: list[str] | None = None) -> int:
   p.add_argument("--nworld", type=int, default=16)
   p.add_argument("--steps", type=int, default=400, help="policy steps")
   p.add_argument("--seed", type=int, default=3)
+  p.add_argument(
+    "--task-options", default="", help='options applied to the checkpoint\'s task, e.g. "--robot.sole-spheres 5"'
+  )
   p.add_argument("--device", default=None)
   p.add_argument("--out", default="runs/bench/joint_limits.json")
   a = p.parse_args(argv)
@@ -79,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
 
   try:
     env, policy = env_and_policy_from_checkpoint(
-      a.checkpoint, a.nworld, device=a.device, seed=a.seed, command=tuple(a.command)
+      a.checkpoint, a.nworld, device=a.device, seed=a.seed, command=tuple(a.command), task_options=a.task_options
     )
   except (CheckpointError, ValueError) as e:
     print(f"joint_limits: error: {e}", file=sys.stderr)
@@ -152,6 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     "checkpoint": a.checkpoint,
     "task": task.name,
     "tile": a.tile,
+    "task_options": a.task_options,
     "command": a.command,
     "nworld": n,
     "steps": a.steps,

@@ -86,6 +86,33 @@ class G1Options(SimOptions):
   touches the ground with its arms only in a fall, which ends the episode anyway, and on a
   heightfield terrain the broadphase then pairs 24 colliders with each tile rather than 40
   (g1-rough's default; g1-box needs them for the box)."""
+  sole_spheres: int = 2
+  """Contact spheres along each side of a sole, heel to toe. 2: the URDF's four contact points
+  (heel and toe of each side), which leave the middle 14 cm of the sole without a collider, so that
+  a stair's edge under the mid-foot passes between them and the foot pivots on one end. More:
+  that many evenly spaced along each side (the URDF's four first, the others after them)."""
+
+  def validate(self) -> None:
+    from catwarp.config import require
+
+    super().validate()
+    require(2 <= self.sole_spheres <= 10, "robot", "sole_spheres", "must lie in [2, 10]", self.sole_spheres)
+
+
+def sole_points(points: list[np.ndarray], per_side: int) -> list[np.ndarray]:
+  """A foot's contact points, (3,) each in its body frame: `points` (the URDF's heel and toe point of
+  each side, 4) first, then per_side - 2 more on each side, evenly spaced between its heel and toe
+  point (the side's rearmost and foremost along x)."""
+  if per_side < 2:
+    raise ValueError(f"sole_spheres must be >= 2, got {per_side}")
+  out = [np.asarray(p, np.float64) for p in points]
+  for side in (1.0, -1.0):  # y > 0, then y < 0
+    mine = sorted((p for p in out[: len(points)] if np.sign(p[1]) == side), key=lambda p: p[0])
+    if len(mine) < 2:
+      raise ValueError(f"a foot side needs a heel and a toe point, found {len(mine)} at y sign {side:+.0f}")
+    heel, toe = mine[0], mine[-1]
+    out += [heel + (toe - heel) * (k / (per_side - 1)) for k in range(1, per_side - 1)]
+  return out
 
 
 def mirror_name(name: str) -> str:
@@ -136,7 +163,7 @@ def build_spec(opts: G1Options = G1Options()) -> mujoco.MjSpec:
   bodies = {b.name: b for b in spec.bodies}
   for name, pts in foot_points.items():
     # lift the larger sphere so that the sole stays where the URDF puts it
-    centers = [np.array(p) + [0, 0, FOOT_SPHERE_RADIUS - 0.005] for p in pts]
+    centers = [np.array(p) + [0, 0, FOOT_SPHERE_RADIUS - 0.005] for p in sole_points(pts, opts.sole_spheres)]
     robot_spec.add_foot_spheres(
       bodies[name], "left" if name.startswith("left") else "right", centers, FOOT_SPHERE_RADIUS
     )

@@ -107,6 +107,50 @@ def test_the_arms_colliders_can_be_left_out_without_changing_the_standing_robot(
   np.testing.assert_allclose(qpos[0], qpos[1], atol=1e-9)  # only the feet touch the floor
 
 
+def test_sole_points_are_spaced_evenly_from_heel_to_toe_on_each_side():
+  heel_l, heel_r, toe_l, toe_r = [np.array(p) for p in ([-0.05, 0.025, -0.02], [-0.05, -0.025, -0.02],
+                                                         [0.12, 0.03, -0.02], [0.12, -0.03, -0.02])]  # fmt: skip
+  pts = [heel_l, heel_r, toe_l, toe_r]
+  assert [p.tolist() for p in g1.sole_points(pts, 2)] == [p.tolist() for p in pts]
+  out = g1.sole_points(pts, 4)
+  assert len(out) == 8 and all(np.array_equal(a, b) for a, b in zip(out[:4], pts))
+  ref = [heel_l + (toe_l - heel_l) * f for f in (1 / 3, 2 / 3)] + [
+    heel_r + (toe_r - heel_r) * f for f in (1 / 3, 2 / 3)
+  ]
+  np.testing.assert_allclose(np.array(out[4:]), np.array(ref), atol=1e-12)
+  np.testing.assert_allclose(out[4], [1 / 3 * 0.12 + 2 / 3 * -0.05, 0.025 + (0.005 / 3), -0.02], atol=1e-12)
+  with pytest.raises(ValueError, match="sole_spheres"):
+    g1.sole_points(pts, 1)
+  with pytest.raises(ValueError, match="heel and a toe"):
+    g1.sole_points([heel_l, heel_r], 3)
+
+
+def test_more_sole_spheres_keep_the_urdfs_four_and_the_standing_robot():
+  """G1Options(sole_spheres=3): a third sphere mid-sole on each side, the URDF's four spheres where
+  they were, the same masses, and a robot standing on flat ground still stands on its soles."""
+  from catwarp.robots.g1 import G1Options, build_model
+
+  base, more = build_model(G1Options()), build_model(G1Options(sole_spheres=3))
+  feet = lambda m, side: [g for g in range(m.ngeom) if m.geom(g).name.startswith(f"{side}_foot_")]  # noqa: E731
+  for side in ("left", "right"):
+    old, new = feet(base, side), feet(more, side)
+    assert len(old) == 4 and len(new) == 6
+    np.testing.assert_array_equal(base.geom_pos[old], more.geom_pos[new[:4]])
+    mid = more.geom_pos[new[4:]]
+    np.testing.assert_allclose(mid[:, 0], 0.5 * (base.geom_pos[old][:, 0].min() + base.geom_pos[old][:, 0].max()))
+    np.testing.assert_allclose(mid[:, 2], base.geom_pos[old][0, 2])  # the sole's height
+  np.testing.assert_array_equal(base.body_mass, more.body_mass)
+  d = mujoco.MjData(more)
+  mujoco.mj_resetDataKeyframe(more, d, more.key("stand").id)
+  for _ in range(200):
+    mujoco.mj_step(more, d)
+  assert 0.7 < d.qpos[2] < 0.85
+  touching = {more.geom(g).name for c in d.contact[: d.ncon] for g in (c.geom1, c.geom2)} - {"floor"}
+  assert touching and all("_foot_" in n for n in touching)
+  with pytest.raises(ValueError, match="--robot.sole-spheres"):
+    G1Options(sole_spheres=1).validate()
+
+
 def test_solo12_model_feet_limits_and_standing_keyframe():
   from catwarp.robots import solo12
 
