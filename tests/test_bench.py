@@ -734,6 +734,25 @@ def test_the_levers_phase_screens_the_wide_lever_on_the_g1_grid(tmp_path):
   assert [c.command for c in cases] == [c.command for c in ttw.suite.GRID]
 
 
+def test_the_ttwrough_phase_trains_the_seeds_with_the_options_given(tmp_path):
+  """bench/gpu_evidence.sh ttwrough: RTTW_SEEDS x RTTW_BUDGETS fresh g1-rough runs, RTTW_ARGS passed
+  on to catwarp train (time_to_walk.py's unknown options)."""
+  import shlex
+
+  root = pathlib.Path(__file__).parents[1]
+  env = {**argv_logging_python(tmp_path), "RTTW_SEEDS": "1 2", "RTTW_BUDGETS": "600",
+         "RTTW_ARGS": "--style.free-kinds stairs_up stairs_down slope"}  # fmt: skip
+  run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(tmp_path / "out"), "ttwrough"], cwd=root,
+                       capture_output=True, text=True, env=env)  # fmt: skip
+  assert run.returncode == 0, run.stderr
+  (line,) = (tmp_path / "argv").read_text().splitlines()
+  argv = shlex.split(line)
+  assert argv[0] == "bench/time_to_walk.py"
+  args, train = bench_module("time_to_walk").parse(argv[1:])
+  assert (args.task, args.seeds, args.budgets) == ("g1-rough", [1, 2], [600.0])
+  assert train == ["--style.free-kinds", "stairs_up", "stairs_down", "slope"]
+
+
 def test_time_to_walk_tables_a_terrain_task_by_its_own_targets(tmp_path, monkeypatch):
   """g1-rough's suite has other targets than the flat grid's (medium-level errors and falls, the
   protocol, the kick) and no turning: its rows count those, and the worst error is the medium one."""
