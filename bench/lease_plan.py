@@ -5,9 +5,10 @@
 
 A call carries the work tree (tracked files and untracked ones git does not ignore) and the paths
 named in its carry, 64 MiB in all. The staged chunks (`.whl/g1` ... `.whl/gN`, bench/stage_gpu.sh)
-go one a call, the prebuilt Warp binaries (`.whl/pc`) with the first; each `--with SRC:DEST` (a
-folder whose files the job finds under /tmp/stage/DEST: `kc` for the packed caches, `ck` for a
-checkpoint to resume) joins the first call it fits in, else a call of its own before the last.
+go one a call. The prebuilt Warp binaries (`.whl/pc`, laid down under /tmp/stage/pc) and then
+each `--with SRC:DEST` (a folder whose files the job finds under /tmp/stage/DEST: `kc` for the
+packed caches, `ck` for a checkpoint to resume) join the first call they fit in, else a call of
+their own before the last: a tree that grew past the room beside the first chunk moves them on.
 The last call unpacks and starts `bench/lease_job.sh` with `--job`'s variables. Prints, per call,
 the carry list (JSON, as `run` takes it), the bytes against the limit and the command; exit 2 with
 one line naming the option when something fits no call.
@@ -51,22 +52,19 @@ def plan(root: pathlib.Path, whl: pathlib.Path, extras: list[tuple[str, str]], j
   rel = lambda p: str(pathlib.Path(p).relative_to(root)) if pathlib.Path(p).is_absolute() else str(p)  # noqa: E731
   calls = [{"carry": [rel(c)], "bytes": tree + folder_bytes(c), "steps": [f"cp {rel(c)}/* /tmp/stage/"]} for c in parts]
   pc = whl / "pc"
-  if pc.is_dir():
-    calls[0]["carry"].append(rel(pc))
-    calls[0]["bytes"] += folder_bytes(pc)
-    calls[0]["steps"].insert(0, "mkdir -p /tmp/stage/pc")
-    calls[0]["steps"].append(f"cp {rel(pc)}/* /tmp/stage/pc/")
-  for src, dest in extras:
+  # the prebuilt binaries first, as an extra: beside the first chunk with room for them
+  parts_beside = ([("--whl: " + rel(pc), rel(pc), "pc")] if pc.is_dir() else []) + [
+    (f"--with {src}:{dest}", src, dest) for src, dest in extras
+  ]
+  for flag, src, dest in parts_beside:
     path = root / src
     if not path.is_dir():
-      raise ValueError(f"--with {src}:{dest}: {src} is not a folder")
+      raise ValueError(f"{flag}: {src} is not a folder")
     size = folder_bytes(path)
     home = next((c for c in calls if c["bytes"] + size <= limit), None)
     if home is None:
       if tree + size > limit:
-        raise ValueError(
-          f"--with {src}:{dest}: {size} bytes beside the tree's {tree} are over the {limit} a call carries"
-        )
+        raise ValueError(f"{flag}: {size} bytes beside the tree's {tree} are over the {limit} a call carries")
       home = {"carry": [], "bytes": tree, "steps": []}
       calls.insert(len(calls) - 1, home)
     home["carry"].append(src)

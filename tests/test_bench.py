@@ -1595,8 +1595,8 @@ def test_the_solos_phase_tables_solo12_over_seeds_and_keeps_their_policies(tmp_p
 
 
 def test_lease_plan_puts_each_chunk_in_a_call_and_extras_where_they_fit(tmp_path, monkeypatch):
-  """bench/lease_plan.py: the chunks one a call in order (.whl/pc with the first, the job started by
-  the last); an extra joins the first call with room, else a call of its own before the last; what
+  """bench/lease_plan.py: the chunks one a call in order (the job started by the last); .whl/pc and
+  then each extra join the first call with room, else a call of their own before the last; what
   fits no call is one line naming the option, exit 2."""
   lease_plan = bench_module("lease_plan")
   root = tmp_path / "repo"
@@ -1617,7 +1617,7 @@ def test_lease_plan_puts_each_chunk_in_a_call_and_extras_where_they_fit(tmp_path
   calls = lease_plan.plan(root, root / ".whl", [(".whl/kcache", "kc"), (".whl/ck", "ck")], 'PHASES="box"', limit=6000)
   assert [c["carry"] for c in calls] == [[".whl/g1", ".whl/pc"], [".whl/g2"], [".whl/kcache", ".whl/ck"], [".whl/g10"]]
   assert [c["bytes"] for c in calls] == [tree + 4300, tree + 4000, tree + 2900, tree + 3000]
-  assert calls[0]["command"] == "mkdir -p /tmp/stage/pc && cp .whl/g1/* /tmp/stage/ && cp .whl/pc/* /tmp/stage/pc/"
+  assert calls[0]["command"] == "cp .whl/g1/* /tmp/stage/ && mkdir -p /tmp/stage/pc && cp .whl/pc/* /tmp/stage/pc/"
   assert calls[2]["command"] == (
     "mkdir -p /tmp/stage/kc && cp .whl/kcache/* /tmp/stage/kc/ && mkdir -p /tmp/stage/ck && cp .whl/ck/* /tmp/stage/ck/"
   )
@@ -1627,6 +1627,14 @@ def test_lease_plan_puts_each_chunk_in_a_call_and_extras_where_they_fit(tmp_path
   calls = lease_plan.plan(root, root / ".whl", [(".whl/ck", "ck")], "", limit=7000)
   assert [c["carry"] for c in calls] == [[".whl/g1", ".whl/pc", ".whl/ck"], [".whl/g2"], [".whl/g10"]]
   assert 'cd /tmp/repo && PHASES="box" setsid nohup bash bench/lease_job.sh' in last
+  # a tree grown past the room beside the first chunk: .whl/pc goes with the first chunk that has it
+  (root / ".whl" / "g1" / "part-00").write_bytes(b"z" * 4400)
+  calls = lease_plan.plan(root, root / ".whl", [], "", limit=tree + 4500)
+  assert [c["carry"] for c in calls] == [[".whl/g1"], [".whl/g2", ".whl/pc"], [".whl/g10"]]
+  assert calls[1]["command"] == "cp .whl/g2/* /tmp/stage/ && mkdir -p /tmp/stage/pc && cp .whl/pc/* /tmp/stage/pc/"
+  with pytest.raises(ValueError, match="--whl: .whl/pc: 300 bytes"):
+    lease_plan.plan(root, root / ".whl", [], "", limit=tree + 299)
+  (root / ".whl" / "g1" / "part-00").write_bytes(b"z" * 4000)
   with pytest.raises(ValueError, match="--with .whl/kcache:kc"):
     lease_plan.plan(root, root / ".whl", [(".whl/kcache", "kc")], "", limit=tree + 1999)
   with pytest.raises(ValueError, match="over 5000: restage"):
