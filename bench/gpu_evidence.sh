@@ -17,7 +17,8 @@
 # the baseline and three levers on turning and speed (confirm a winner over 3 seeds). coldstart:
 # bench/cold_start.py into OUT/cold_start: fresh caches, --env.compile-workers 0 and 8, cold then warm,
 # then on `catwarp prebuild`'s binaries (COLD_TASK, default g1-flat). startup: the same bench, one
-# process of STARTUP_TASK (default g1-rough) on a copy of the lease's caches (/tmp/kcache: the binaries
+# process of STARTUP_TASK (default g1-rough), --env.compile-workers STARTUP_WORKERS (default 0, catwarp
+# train's default; several values run the processes below at each), on a copy of the lease's caches (/tmp/kcache: the binaries
 # prebuilt on the CPU machine, before any phase filled them), into OUT/startup: a fresh GPU machine's
 # start-up with prebuild's binaries, and the Warp modules they missed; three processes, with the
 # compiler stack's imports prefetched, without, and with again (catwarp/prefetch.py), then one with
@@ -202,9 +203,9 @@ run_phase() {
       python3 bench/cold_start.py --task "${COLD_TASK:-g1-flat}" --workers 0 8 --prebuilt --out "$out/cold_start" \
         > "$out/cold_start.txt" 2>&1 ;;
     startup)  # a fresh machine's start-up on the binaries prebuilt elsewhere (STARTUP_TASK, default g1-rough)
-      python3 bench/cold_start.py --task "${STARTUP_TASK:-g1-rough}" --workers 8 --prefetch 1 0 1 --caches "${KCACHE_ROOT:-/tmp/kcache}" \
+      python3 bench/cold_start.py --task "${STARTUP_TASK:-g1-rough}" --workers ${STARTUP_WORKERS:-0} --prefetch 1 0 1 --caches "${KCACHE_ROOT:-/tmp/kcache}" \
         --out "$out/startup" > "$out/startup.txt" 2>&1 &&
-      python3 bench/cold_start.py --task "${STARTUP_TASK:-g1-rough}" --workers 8 --caches "${KCACHE_ROOT:-/tmp/kcache}" \
+      python3 bench/cold_start.py --task "${STARTUP_TASK:-g1-rough}" --workers ${STARTUP_WORKERS:-0} --caches "${KCACHE_ROOT:-/tmp/kcache}" \
         --out "$out/startup_parts" --accel.compile-parts loss gae > "$out/startup_parts.txt" 2>&1 ;;
   esac
 }

@@ -753,6 +753,31 @@ def test_the_ttwrough_phase_trains_the_seeds_with_the_options_given(tmp_path):
   assert train == ["--style.free-kinds", "stairs_up", "stairs_down", "slope"]
 
 
+def test_the_startup_phase_runs_catwarp_trains_default_compile_workers(tmp_path):
+  """bench/gpu_evidence.sh startup: both cold_start.py runs at --workers 0 (catwarp train's default)
+  unless STARTUP_WORKERS gives others."""
+  import shlex
+
+  root = pathlib.Path(__file__).parents[1]
+  cold = bench_module("cold_start")
+  for workers, expected in ((None, [0]), ("0 8", [0, 8])):
+    here = tmp_path / str(workers).replace(" ", "_")
+    (here / "kcache" / "warp").mkdir(parents=True)
+    env = {**argv_logging_python(here), "KCACHE_ROOT": str(here / "kcache")}
+    if workers is not None:
+      env["STARTUP_WORKERS"] = workers
+    run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(here / "out"), "startup"], cwd=root,
+                         capture_output=True, text=True, env=env)  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    lines = (here / "argv").read_text().splitlines()
+    assert len(lines) == 2
+    for line in lines:
+      argv = shlex.split(line)
+      assert argv[0] == "bench/cold_start.py"
+      args, _ = cold.parse(argv[1:])
+      assert args.task == "g1-rough" and args.workers == expected
+
+
 def test_time_to_walk_tables_a_terrain_task_by_its_own_targets(tmp_path, monkeypatch):
   """g1-rough's suite has other targets than the flat grid's (medium-level errors and falls, the
   protocol, the kick) and no turning: its rows count those, and the worst error is the medium one."""
