@@ -4,8 +4,8 @@
       --job 'PHASES="box" BOX_S=2000 BOX_ARGS="--run.resume /tmp/stage/ck/model.pt"'
 
 A call carries the work tree (tracked files and untracked ones git does not ignore) and the paths
-named in its carry, 64 MiB in all. The staged chunks (`.whl/g1` ... `.whl/gN`, bench/stage_gpu.sh)
-go one a call. The prebuilt Warp binaries (`.whl/pc`, laid down under /tmp/stage/pc) and then
+named in its carry, 64 MiB in all (checked here with 1 MiB of margin: LIMIT). The staged chunks
+(`.whl/g1` ... `.whl/gN`, bench/stage_gpu.sh) go one a call. The prebuilt Warp binaries (`.whl/pc`, laid down under /tmp/stage/pc) and then
 each `--with SRC:DEST` (a folder whose files the job finds under /tmp/stage/DEST: `kc` for the
 packed caches, `ck` for a checkpoint to resume) join the first call they fit in, else a call of
 their own before the last: a tree that grew past the room beside the first chunk moves them on.
@@ -22,7 +22,10 @@ import pathlib
 import subprocess
 import sys
 
-LIMIT = 64 * 1024 * 1024
+LIMIT = 63 * 1024 * 1024
+"""What a call may carry, with 1 MiB of margin under the 64 MiB (as bench/stage_gpu.sh keeps): on
+2026-12-25 a call this script put at 66.6 MB (0.5 MB under 64 MiB) was refused as over the limit, one at
+65.6 MB had gone through."""
 
 
 def folder_bytes(path: pathlib.Path) -> int:

@@ -17,7 +17,7 @@ rm -rf "$kc"
 git rev-parse HEAD > .whl/pc/source
 tree=$(git ls-files -z | xargs -0 du -cb | tail -n 1 | cut -f1)
 pc=$(du -cb .whl/pc | tail -n 1 | cut -f1)
-limit=$((64 * 1024 * 1024)) most=0
+limit=$((63 * 1024 * 1024)) most=0  # 64 MiB a call, less the 1 MiB of margin that bench/lease_plan.py keeps
 for chunk in .whl/g[0-9]*; do
   total=$((tree + pc + $(du -cb "$chunk" | tail -n 1 | cut -f1)))
   [ "$total" -le "$limit" ] || { echo "restage: $chunk with .whl/pc and the tree is $total bytes, over $limit" >&2; exit 1; }
