@@ -13,7 +13,8 @@ which MuJoCo-Warp counts past njmax too) and its contacts (the pool's worldid), 
 
 Writes OUT (JSON: device, versions, task, nworld, the pool's sizes, and per drive: the most rows and
 contacts any world held at one step, the 99th percentile over worlds of each world's most, the
-median, the pool's most in use, the world-steps that overflowed, and `touching`: for each body
+median, the pool's most in use, the world-steps that overflowed, those whose solver ran out of
+iterations (`solver_limit_world_steps`, of `world_steps`), the falls, and `touching`: for each body
 whose colliders touched anything, the share of world-steps in which they did).
 
 MuJoCo-Warp runs many of its solver kernels with a thread for every row of every world, used or
@@ -81,6 +82,10 @@ def measure(env, act, steps: int) -> dict:
     "contacts_p99_world": float(np.percentile(contacts_max, 99)),
     "pool_max": pool_max,
     "overflow_world_steps": int(stats[Stat.OVERFLOW_WORLDS]),
+    # world-steps whose Newton solver or line search ran out of iterations in a substep, and falls
+    "solver_limit_world_steps": int(stats[Stat.SOLVER_LIMIT]),
+    "world_steps": int(stats[Stat.STEPS]),
+    "falls": int(stats[Stat.FALLS]),
     "touching": {names[b]: float(touching[b] / (steps * n)) for b in np.flatnonzero(touching) if b != 0},
     "wall_s": time.perf_counter() - t0,
   }

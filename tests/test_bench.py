@@ -165,6 +165,7 @@ def test_contact_pool_reads_the_rows_and_contacts_worlds_use(tmp_path, capsys):
     assert 4 <= r["rows_max"] <= 128 and 1 <= r["contacts_max_world"] <= r["pool_max"] <= 32 * 3
     assert 4 * r["contacts_max_world"] <= r["rows_max"]  # no world's rows are fewer than its contacts' 4 each
     assert r["rows_median_world"] <= r["rows_p99_world"] <= r["rows_max"] and r["overflow_world_steps"] == 0
+    assert r["world_steps"] == 3 * 4 and 0 <= r["solver_limit_world_steps"] <= 12 and 0 <= r["falls"] <= 12
     assert all(0 < share <= 1 for share in r["touching"].values()) and "world" not in r["touching"]
     assert not [body for body in r["touching"] if body.endswith(ARM_LINKS)]  # g1-rough's G1 has no arm colliders
   feet = [payload["drives"]["policy"]["touching"].get(f"{side}_ankle_roll_link", 0.0) for side in ("left", "right")]
@@ -175,6 +176,12 @@ def test_contact_pool_reads_the_rows_and_contacts_worlds_use(tmp_path, capsys):
   assert cp.main(args) == 0
   (r,) = json.loads(small.read_text())["drives"].values()
   assert r["rows_max"] > 8 and r["overflow_world_steps"] > 0  # nefc counts the rows asked for, past njmax
+  # one Newton iteration with a line search of one: the solver stops short in every world-step
+  args = ["--task", "g1-rough", "--task-options", "--robot.iterations 1 --robot.ls-iterations 1", "--nworld", "3",
+          "--steps", "4", "--device", "cpu", "--drives", "normal_0.8", "--out", str(small)]  # fmt: skip
+  assert cp.main(args) == 0
+  (r,) = json.loads(small.read_text())["drives"].values()
+  assert r["solver_limit_world_steps"] == r["world_steps"] == 12
   for bad, word in ((["--drives", "walk"], "--drives"), (["--njmax", "0"], "--njmax must be >= 1")):
     with pytest.raises(SystemExit) as e:
       cp.main([*bad, "--out", str(tmp_path / "x.json")])
