@@ -18,8 +18,9 @@
 # bench/cold_start.py into OUT/cold_start: fresh caches, --env.compile-workers 0 and 8, cold then warm,
 # then on `catwarp prebuild`'s binaries (COLD_TASK, default g1-flat). startup: the same bench, one
 # process of STARTUP_TASK (default g1-rough), --env.compile-workers STARTUP_WORKERS (default 0, catwarp
-# train's default; several values run the processes below at each), on a copy of the lease's caches (/tmp/kcache: the binaries
-# prebuilt on the CPU machine, before any phase filled them), into OUT/startup: a fresh GPU machine's
+# train's default; several values run the processes below at each), on a copy of the lease's caches
+# (/tmp/kcache: the binaries prebuilt on the CPU machine, before any phase filled them, and the
+# packed caches a lease carries), into OUT/startup: a fresh GPU machine's
 # start-up with prebuild's binaries, and the Warp modules they missed; three processes, with the
 # compiler stack's imports prefetched, without, and with again (catwarp/prefetch.py), then one with
 # only the loss and the GAE loop compiled (--accel.compile-parts loss gae) into OUT/startup_parts.
@@ -41,8 +42,9 @@
 # (all side by side on a host of as many cards, one after another on one).
 # ttwrough: bench/time_to_walk.py on g1-rough into OUT/ttw_rough, RTTW_SEEDS (default "0") x RTTW_BUDGETS
 # (default "150 300 600": the goal of 2.5 min and the target of 10), RTTW_ARGS added (to catwarp train,
-# e.g. "--style.free-kinds stairs_up stairs_down slope": the seeds of a rough run). ablation: bench/ablation.py into
-# OUT/ablation, ABLATION_SEEDS (default "0") x every feature, ABLATION_S (default 600) s each; it resumes
+# e.g. "--style.free-kinds stairs_up stairs_down slope": the seeds of a rough run). ablation:
+# bench/ablation.py into OUT/ablation, ABLATION_SEEDS (default "0") x every feature, ABLATION_S
+# (default 600) s each; it resumes
 # the study in OUT/ablation (carry ablation.json there from the last session). speed: the throughput
 # bench at VARIANT_NWORLD on the working tree, then on an
 # older commit's library (OLD_PACK, default /tmp/stage/old.tgz, made by bench/stage_old_tree.sh and

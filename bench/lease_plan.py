@@ -5,10 +5,11 @@
 
 A call carries the work tree (tracked files and untracked ones git does not ignore) and the paths
 named in its carry, 64 MiB in all (checked here with 1 MiB of margin: LIMIT). The staged chunks
-(`.whl/g1` ... `.whl/gN`, bench/stage_gpu.sh) go one a call. The prebuilt Warp binaries (`.whl/pc`, laid down under /tmp/stage/pc) and then
-each `--with SRC:DEST` (a folder whose files the job finds under /tmp/stage/DEST: `kc` for the
-packed caches, `ck` for a checkpoint to resume) join the first call they fit in, else a call of
-their own before the last: a tree that grew past the room beside the first chunk moves them on.
+(`.whl/g1` ... `.whl/gN`, bench/stage_gpu.sh) go one a call. The prebuilt Warp binaries
+(`.whl/pc`, laid down under /tmp/stage/pc) and then each `--with SRC:DEST` (a folder whose files
+the job finds under /tmp/stage/DEST: `kc` for the packed caches, `ck` for a checkpoint to resume)
+join the first call they fit in, else a call of their own before the last: a tree that grew past
+the room beside the first chunk moves them on.
 The last call unpacks and starts `bench/lease_job.sh` with `--job`'s variables. Prints, per call,
 the carry list (JSON, as `run` takes it), the bytes against the limit and the command; exit 2 with
 one line naming the option when something fits no call.
