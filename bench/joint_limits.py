@@ -10,8 +10,9 @@ the foot of its leg; a joint above both legs has none). At each step past a limi
 `swing` (none of its contact spheres touching) or in `stance`, and a stance is split by which of its
 spheres touch: `front` (ahead of the middle of the foot's spheres, along the foot's x), `back`, or
 `both` (a foot bridging a stair's edge touches with one end only). Worlds fall and reset as in
-training. Writes OUT (JSON: device, versions, the checkpoint, the tile, world-steps, and per joint:
-its limits, the least and most angle reached, and the counts).
+training. --task-options gives a variant of the checkpoint's task (another contact model, say).
+Writes OUT (JSON: device, versions, the checkpoint, the tile, the task options, world-steps, the
+falls, and per joint: its limits, the least and most angle reached, and the counts).
 """
 
 from __future__ import annotations
@@ -138,6 +139,10 @@ def main(argv: list[str] | None = None) -> int:
       np.logical_or.at(front[t], (world[touch & ends], f[touch & ends]), True)
       np.logical_or.at(back[t], (world[touch & ~ends], f[touch & ~ends]), True)
 
+  from catwarp.kernels.mdp import Stat
+
+  stats, _ = env.pop_stats()  # summed over the rollout's world-steps (and the reset's, which has none)
+  falls = int(stats[Stat.FALLS])
   joints = {}
   none = np.zeros((a.steps, n), bool)
   for k, name in enumerate(task.joints):
@@ -160,6 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     "nworld": n,
     "steps": a.steps,
     "world_steps": n * a.steps,
+    "falls": falls,
     "joints": joints,
   }
   write_json(pathlib.Path(a.out), payload)

@@ -115,10 +115,12 @@ def test_joint_limits_splits_each_limits_steps_by_the_feet(tmp_path, capsys):
   assert jl.foot_of(m, m.joint("left_hip_pitch_joint").id, feet) == 0
   assert jl.foot_of(m, m.joint("waist_yaw_joint").id, feet) is None
   out = tmp_path / "limits.json"
-  args = ["--checkpoint", str(WALKING_G1), "--nworld", "2", "--steps", "3", "--device", "cpu", "--out", str(out)]
+  args = ["--checkpoint", str(WALKING_G1), "--nworld", "2", "--steps", "3", "--device", "cpu",
+          "--task-options", "--robot.sole-spheres 3", "--out", str(out)]  # fmt: skip
   assert jl.main(args) == 0
   r = json.loads(out.read_text())
   assert r["world_steps"] == 6 and r["tile"] is None and r["joints"]["left_ankle_pitch_joint"]["foot"] == FEET[0]
+  assert r["task_options"] == "--robot.sole-spheres 3" and r["falls"] == 0  # the walker stands its 3 steps
   for joint in r["joints"].values():
     assert joint["q_min"] <= joint["q_max"]
     for counts in (joint["past_lower"], joint["past_upper"], joint["over_torque"]):
