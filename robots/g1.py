@@ -90,7 +90,8 @@ class G1Options(SimOptions):
   """Contact spheres along each side of a sole, heel to toe. 2: the URDF's four contact points
   (heel and toe of each side), which leave the middle 14 cm of the sole without a collider, so that
   a stair's edge under the mid-foot passes between them and the foot pivots on one end. More:
-  that many evenly spaced along each side (the URDF's four first, the others after them)."""
+  that many evenly spaced along each side (the URDF's four first, the others after them); a terrain
+  task sizes its constraint rows from them (tasks/rough.py, rows_for: 192 a world for 5)."""
 
   def validate(self) -> None:
     from catwarp.config import require

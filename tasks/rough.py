@@ -160,6 +160,27 @@ def pool_for(mjm: mujoco.MjModel) -> int:
   return -(-(int(robot.sum()) + 8) // 8) * 8
 
 
+CONTACTS_PER_SOLE = 2
+"""Contacts a collider on a foot makes at most on the heightfield (one per prism it touches). On the
+CPU (bench/results/cpu_20261225_rows), the G1's 8 sole spheres held at most 16 contacts a world
+and 64 rows, its 20 with `--robot.sole-spheres 5` 35 and 140 rows: past the 128 rows of the
+default, which overflowed worlds in every iteration of a training run."""
+
+
+def rows_for(mjm: mujoco.MjModel, feet: tuple[str, ...], rows: int) -> int:
+  """Constraint rows a world for a robot on the terrain: CONTACTS_PER_SOLE contacts for each
+  collider on the `feet` bodies, at the rows of a contact (2 (condim - 1) in a pyramidal cone,
+  condim in an elliptic one), 32 more (the other colliders' contacts, joint limits), rounded up to
+  a multiple of 32 and never fewer than `rows` (the task's default). The G1 of g1-rough (8 sole
+  spheres) keeps 128; with 5 spheres a side (20), 192."""
+  ids = [mujoco.mj_name2id(mjm, mujoco.mjtObj.mjOBJ_BODY, name) for name in feet]
+  sole = np.isin(mjm.geom_bodyid, ids) & ((mjm.geom_contype != 0) | (mjm.geom_conaffinity != 0))
+  condim = mjm.geom_condim[sole]
+  per_contact = condim if mjm.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC else 2 * (condim - 1)
+  need = CONTACTS_PER_SOLE * int(np.maximum(per_contact, 1).sum()) + 32
+  return max(rows, -(-need // 32) * 32)
+
+
 @dataclasses.dataclass
 class RoughSections(VelocitySections):
   """The option sections of a rough-terrain velocity task; a robot's task adds `robot`."""
@@ -211,6 +232,7 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
   The narrowphase and the solver launch over the whole pool and the rows: 64:256 trained g1-rough
   4-5 % slower than 32:128."""
   njmax = 128
+  """Constraint rows a world, until build_model sets it from the robot's feet (rows_for: at least this)."""
 
   config_state = {"world_kind": "--curriculum.kind-shares"}
   """Arrays set from the options, which a resumed state must match (Env.load_state_dict)."""
@@ -269,6 +291,7 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
     mjm = spec.compile()
     self.grid.fill(mjm)
     self.nconmax = pool_for(mjm)
+    self.njmax = rows_for(mjm, self.description.feet, type(self).njmax)
     return mjm
 
   def setup(self, io: TaskBuffers) -> None:

@@ -194,6 +194,49 @@ def test_the_deepest_stairs_pit_fits_g1_roughs_contact_pool_with_and_without_arm
     assert pairs <= env.d.naconmax and stats[Stat.OVERFLOW_WORLDS] == 0, (arms, pairs, env.d.naconmax)
 
 
+def test_the_constraint_rows_follow_the_feet_colliders():
+  """rows_for: 2 contacts for each collider on the feet, at 2 (condim - 1) rows in a pyramidal cone
+  and condim in an elliptic one, 32 more, rounded up to 32 and never below the task's default; the
+  other bodies' colliders and the feet's inert geoms do not count."""
+  import mujoco
+
+  from catwarp.tasks.rough import rows_for
+
+  def model(nsole: int, condim: int = 3, cone=mujoco.mjtCone.mjCONE_PYRAMIDAL) -> mujoco.MjModel:
+    spec = mujoco.MjSpec()
+    spec.option.cone = cone
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1, 1, 0.1])
+    body = spec.worldbody.add_body(name="foot")
+    body.add_freejoint()
+    for i in range(nsole):
+      body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.02, 0, 0], pos=[0.05 * i, 0, 0], condim=condim)
+    body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.1, 0.05, 0.01], contype=0, conaffinity=0)
+    shin = body.add_body(name="shin", pos=[0, 0, 0.3])
+    for i in range(10):
+      shin.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.02, 0, 0], pos=[0, 0, 0.05 * i])
+    return spec.compile()
+
+  assert rows_for(model(8), ("foot",), 128) == 128  # 2 x 8 x 4 + 32 = 96: the default stands
+  assert rows_for(model(20), ("foot",), 128) == 192  # 2 x 20 x 4 + 32
+  assert rows_for(model(20), ("foot",), 256) == 256
+  assert rows_for(model(20, condim=1), ("foot",), 8) == 32 + 64  # a frictionless contact: 1 row
+  assert rows_for(model(20, cone=mujoco.mjtCone.mjCONE_ELLIPTIC), ("foot",), 8) == 160  # 2 x 20 x 3 + 32
+  assert rows_for(model(20), ("shin",), 8) == 128  # only the named bodies count: 2 x 10 x 4 + 32 = 112
+  assert rows_for(model(20), ("foot", "shin"), 8) == 288  # 2 x 30 x 4 + 32 = 272
+
+
+def test_g1_roughs_rows_grow_with_its_sole_spheres():
+  """g1-rough's G1 keeps 128 rows a world with its 2 sole spheres a side and gets 192 with 5 (its
+  20 sole colliders at 2 contacts of 4 rows); the contact pool counts the extra colliders too."""
+  from catwarp.robots.g1 import G1Options
+  from catwarp.tasks import make_task
+
+  for spheres, rows, pool in ((2, 128, 32), (5, 192, 48)):
+    task = make_task("g1-rough", robot=G1Options(iterations=8, arm_contacts=False, sole_spheres=spheres))
+    task.build_model()
+    assert (task.njmax, task.nconmax) == (rows, pool), spheres
+
+
 def test_a_stored_config_keeps_an_old_checkpoints_arms_and_a_missing_section_takes_the_tasks_default():
   """config_from_dict on g1-rough: a section missing (or empty, as a sidecar stores one) is the task's
   default, whose G1 has 8 iterations and no arm colliders; a stored robot section from before
