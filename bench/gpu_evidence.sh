@@ -42,7 +42,8 @@
 # (all side by side on a host of as many cards, one after another on one).
 # ttwrough: bench/time_to_walk.py on g1-rough into OUT/ttw_rough, RTTW_SEEDS (default "0") x RTTW_BUDGETS
 # (default "150 300 600": the goal of 2.5 min and the target of 10), RTTW_ARGS added (to catwarp train,
-# e.g. "--style.free-kinds stairs_up stairs_down slope": the seeds of a rough run). ablation:
+# e.g. "--style.free-kinds stairs_up stairs_down slope": the seeds of a rough run), every run's
+# policy kept (lease_poll.sh brings them back as ttw_rough.tgz). ablation:
 # bench/ablation.py into OUT/ablation, ABLATION_SEEDS (default "0") x every feature, ABLATION_S
 # (default 600) s each; it resumes
 # the study in OUT/ablation (carry ablation.json there from the last session). speed: the throughput
@@ -154,7 +155,7 @@ run_phase() {
       return $rc ;;
     ttwrough)  # time to walk on rough terrain: fresh g1-rough processes per budget, the terrain suite on each
       python3 bench/time_to_walk.py --task g1-rough --seeds ${RTTW_SEEDS:-0} --budgets ${RTTW_BUDGETS:-150 300 600} \
-        --gpus "$gpus" --out "$out/ttw_rough" ${RTTW_ARGS:-} >> "$out/ttw_rough.txt" 2>&1 ;;
+        --gpus "$gpus" --keep-checkpoints --out "$out/ttw_rough" ${RTTW_ARGS:-} >> "$out/ttw_rough.txt" 2>&1 ;;
     ablation)  # the paper's six learning features, each alone against the baseline (Sec. IV-E, V)
       python3 bench/ablation.py --seeds ${ABLATION_SEEDS:-0} --budget-s "${ABLATION_S:-600}" --gpus "$gpus" \
         --out "$out/ablation" >> "$out/ablation.txt" 2>&1 ;;

@@ -2,7 +2,8 @@
 # One poll of bench/lease_job.sh: wait SECONDS (default 240), print the phases and the tail of every
 # log, and bring back to $OUT the output folder (gout.tgz, without checkpoints and event files), the
 # checkpoints of the rough, roughft, solo, box and boxs phases (rough.pt, roughft.pt, solo.pt, box.pt,
-# box_seedS.pt: the last resume next lease), the solos phase's (solos.tgz, one per seed) and, once
+# box_seedS.pt: the last resume next lease), the solos phase's (solos.tgz, one per seed), the
+# ttwrough phase's (ttw_rough.tgz, one per seed and budget: for CPU checks of its policies) and, once
 # the job is done, the packed compile caches. compiled_here.txt lists the Warp binaries this machine
 # compiled itself: on a prebuilt cache, what `catwarp prebuild` did not cover. When the phases are
 # done but the caches are not packed yet (steps.txt has `done:` and no JOBDONE), it waits up to
@@ -35,5 +36,7 @@ done
 # the solos phase's checkpoints, one per seed, in one file (a poll brings back 8 files at most)
 ckpts=$(cd "$gout" 2>/dev/null && compgen -G "solo12_seeds/runs/*/model.pt")
 [ -n "$ckpts" ] && (cd "$gout" && tar -czf "$OUT/solos.tgz" $ckpts)
+ckpts=$(cd "$gout" 2>/dev/null && compgen -G "ttw_rough/runs/*/model.pt")
+[ -n "$ckpts" ] && (cd "$gout" && tar -czf "$OUT/ttw_rough.tgz" $ckpts)
 latest | grep -q JOBDONE && cp "$kc"/kcache.part-* "$OUT/" 2>/dev/null
 ls -la "$OUT"

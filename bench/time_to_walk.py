@@ -10,7 +10,8 @@ table resumes where it stopped; partial tables are valid output.
 
 OUT/time_to_walk.json: device, versions, the train arguments, one row per (seed, budget) with its
 training time, its warm-up (compilation, apart from the budget), its start-up (process wall time
-minus training), the suite's figures and the stability figures, and `seeds`: per seed its
+minus training), the suite's figures and the stability figures (a terrain task's with its
+`curriculum` per minute and its mean level in `curve`), and `seeds`: per seed its
 `smallest_budget_s` (null when no measured budget walked). OUT/time_to_walk.png: the targets met
 against the budget, one line per seed; OUT/curves.png: the training curves of the measured runs.
 
@@ -35,6 +36,7 @@ from common import environment_facts, fan_out, gpu_slots, last_line, move_runs, 
 from train_eval import (  # noqa: E402
   add_grid_options,
   check_grid_options,
+  curriculum_figures,
   summarize_run,
 )
 from train_eval import suite_config as train_eval_suite_config  # noqa: E402
@@ -157,21 +159,36 @@ def plot(table: dict, out: pathlib.Path) -> None:
 
 
 CURVE_KEYS = ("elapsed_s", "track_lin", "fall_rate", "approx_kl", "clipfrac", "action_std", "lr")
+TERRAIN_CURVE_KEYS = ("terrain_level",)
+"""Kept besides CURVE_KEYS where the history has them: a terrain task's mean curriculum level."""
+
+
+def compact_curve(history: list[dict]) -> dict:
+  """A row's `curve`: per iteration of `history`, CURVE_KEYS (None where an iteration lacks one)
+  and TERRAIN_CURVE_KEYS where the last iteration has them."""
+  keys = CURVE_KEYS + tuple(k for k in TERRAIN_CURVE_KEYS if k in history[-1])
+  return {k: [h.get(k) for h in history] for k in keys}
 
 
 def plot_curves(table: dict, out: pathlib.Path) -> None:
-  """Training curves of every measured run (the compact `curve` of each row)."""
+  """Training curves of every measured run (the compact `curve` of each row), and the mean terrain
+  level where a row has it."""
   import matplotlib
 
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
 
-  fig, axes = plt.subplots(1, 4, figsize=(19, 3.8))
+  panels = ["track_lin", "approx_kl", "clipfrac", "action_std"]
+  titles = ["lin. tracking term (training)", "approx KL per update", "clip fraction", "mean action std"]
+  if any("terrain_level" in row["curve"] for row in table["rows"].values()):
+    panels.append("terrain_level")
+    titles.append("mean terrain level")
+  fig, axes = plt.subplots(1, len(panels), figsize=(4.75 * len(panels), 3.8))
   for name, row in sorted(table["rows"].items()):
     c = row["curve"]
-    for ax, k in zip(axes, ("track_lin", "approx_kl", "clipfrac", "action_std")):
-      ax.plot(c["elapsed_s"], c[k], label=name, lw=1)
-  titles = ("lin. tracking term (training)", "approx KL per update", "clip fraction", "mean action std")
+    for ax, k in zip(axes, panels):
+      if k in c:
+        ax.plot(c["elapsed_s"], c[k], label=name, lw=1)
   for ax, title in zip(axes, titles):
     ax.set_title(title, fontsize=9)
     ax.set_xlabel("training wall time (s)")
@@ -217,8 +234,11 @@ def measure(args, train_args: list[str], seed: int, budget: float, runs: pathlib
     "cases": result["cases"],
     "terrain": result.get("terrain"),
     "suite_wall_s": result["wall_s"],
-    "curve": {k: [h.get(k) for h in history] for k in CURVE_KEYS},
+    "curve": compact_curve(history),
   }
+  curriculum = curriculum_figures(history)  # per minute, each kind's state (a terrain task only)
+  if curriculum:
+    row["curriculum"] = curriculum
   return row
 
 

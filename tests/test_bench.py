@@ -744,8 +744,8 @@ def test_the_levers_phase_screens_the_wide_lever_on_the_g1_grid(tmp_path):
 
 
 def test_the_ttwrough_phase_trains_the_seeds_with_the_options_given(tmp_path):
-  """bench/gpu_evidence.sh ttwrough: RTTW_SEEDS x RTTW_BUDGETS fresh g1-rough runs, RTTW_ARGS passed
-  on to catwarp train (time_to_walk.py's unknown options)."""
+  """bench/gpu_evidence.sh ttwrough: RTTW_SEEDS x RTTW_BUDGETS fresh g1-rough runs, their policies
+  kept, RTTW_ARGS passed on to catwarp train (time_to_walk.py's unknown options)."""
   import shlex
 
   root = pathlib.Path(__file__).parents[1]
@@ -758,7 +758,7 @@ def test_the_ttwrough_phase_trains_the_seeds_with_the_options_given(tmp_path):
   argv = shlex.split(line)
   assert argv[0] == "bench/time_to_walk.py"
   args, train = bench_module("time_to_walk").parse(argv[1:])
-  assert (args.task, args.seeds, args.budgets) == ("g1-rough", [1, 2], [600.0])
+  assert (args.task, args.seeds, args.budgets, args.keep_checkpoints) == ("g1-rough", [1, 2], [600.0], True)
   assert train == ["--style.free-kinds", "stairs_up", "stairs_down", "slope"]
 
 
@@ -809,6 +809,41 @@ def test_time_to_walk_tables_a_terrain_task_by_its_own_targets(tmp_path, monkeyp
   assert table["seeds"][0]["smallest_budget_s"] == 60
   assert ttw.worst_grid_errors(table["rows"]["seed0_budget30"]) == (pytest.approx(0.02), None)
   assert (tmp_path / "time_to_walk.png").stat().st_size > 1000
+
+
+def test_time_to_walk_keeps_a_terrain_runs_mean_level_in_its_curve(tmp_path, monkeypatch):
+  """A rough run's row keeps its mean terrain level per iteration (the issue's level over time) and a
+  flat run's does not; curves.png draws both rows, the level panel from the rough one only."""
+  ttw = bench_module("time_to_walk")
+  flat = [{"elapsed_s": float(i), "track_lin": 0.1 * i, "approx_kl": 0.01, "clipfrac": 0.1,
+           "action_std": 1.0, "lr": 1e-3, "fall_rate": 0.0} for i in range(3)]  # fmt: skip
+  rough = [{**h, "terrain_level": 0.5 * i} for i, h in enumerate(flat)]
+  assert "terrain_level" not in ttw.compact_curve(flat)
+  curve = ttw.compact_curve(rough)
+  assert curve["terrain_level"] == [0.0, 0.5, 1.0] and curve["track_lin"] == pytest.approx([0.0, 0.1, 0.2])
+  missing = ttw.compact_curve([{"elapsed_s": 0.0}, rough[-1]])  # an iteration without a key keeps its place
+  assert missing["lr"] == [None, 1e-3] and missing["terrain_level"] == [None, 1.0]
+  table = {"rows": {"flat": {"curve": ttw.compact_curve(flat)}, "rough": {"curve": curve}}}
+  ttw.plot_curves(table, tmp_path / "curves.png")
+  assert (tmp_path / "curves.png").stat().st_size > 1000
+
+  # measure() puts both in the row: the training process and the suite stand in
+  import subprocess
+
+  from catwarp import suite
+
+  kinds = [{**h, "elapsed_s": 30.0 * i, "terrain_level_flat": 0.5 * i} for i, h in enumerate(rough)]
+  monkeypatch.setattr(ttw.subprocess, "run", lambda *a, **k: subprocess.CompletedProcess(a, 0, "", ""))
+  monkeypatch.setattr(ttw, "summarize_run", lambda run_dir, wall: ({"iterations": 3}, kinds))
+  monkeypatch.setattr(suite, "evaluate_suite", lambda *a, **k: {"passed": {"walks": False, "x": True},
+                                                                 "cases": [], "wall_s": 1.0})  # fmt: skip
+  args, _ = ttw.parse(["--task", "g1-rough", "--device", "cpu", "--out", str(tmp_path)])
+  row = ttw.measure(args, [], 0, 60.0, tmp_path / "runs")
+  assert row["curve"]["terrain_level"] == [0.0, 0.5, 1.0] and row["targets_met"] == 1
+  assert [m["minute"] for m in row["curriculum"]["per_minute"]] == [0, 1]
+  monkeypatch.setattr(ttw, "summarize_run", lambda run_dir, wall: ({}, flat))
+  flat_row = ttw.measure(args, [], 0, 60.0, tmp_path / "runs")
+  assert "curriculum" not in flat_row and "terrain_level" not in flat_row["curve"]
 
 
 def test_levers_compares_variants_at_each_seed_and_budget(tmp_path, monkeypatch):
@@ -1258,7 +1293,8 @@ def test_the_boxs_phase_trains_each_seed_on_its_own_card_in_waves(tmp_path):
 
 
 def test_a_poll_brings_back_each_box_seeds_checkpoint(tmp_path):
-  """lease_poll.sh: the boxs phase's checkpoints come back as box_seedS.pt beside gout.tgz."""
+  """lease_poll.sh: the boxs phase's checkpoints come back as box_seedS.pt beside gout.tgz, the
+  ttwrough phase's in ttw_rough.tgz."""
   script = pathlib.Path(__file__).parents[1] / "bench/lease_poll.sh"
   gout, kc, out = tmp_path / "gout", tmp_path / "kc", tmp_path / "out"
   for d in (kc, out):
@@ -1266,6 +1302,8 @@ def test_a_poll_brings_back_each_box_seeds_checkpoint(tmp_path):
   for seed in (1, 2):
     (gout / f"g1_box_seed{seed}" / "run").mkdir(parents=True)
     (gout / f"g1_box_seed{seed}" / "run" / "model.pt").write_text(f"seed {seed}")
+    (gout / "ttw_rough" / "runs" / f"seed{seed}_budget600").mkdir(parents=True)
+    (gout / "ttw_rough" / "runs" / f"seed{seed}_budget600" / "model.pt").write_text(f"rough {seed}")
   (gout / "steps.txt").write_text("== 10:00:00 boxs\n")
   env = {**os.environ, "GOUT": str(gout), "KC": str(kc), "OUT": str(out)}
   proc = subprocess.run(["bash", str(script), "0"], env=env, capture_output=True, text=True, timeout=60)
@@ -1273,6 +1311,8 @@ def test_a_poll_brings_back_each_box_seeds_checkpoint(tmp_path):
   assert (out / "box_seed1.pt").read_text() == "seed 1" and (out / "box_seed2.pt").read_text() == "seed 2"
   with tarfile.open(out / "gout.tgz") as tar:
     assert not [n for n in tar.getnames() if n.endswith(".pt")]
+  with tarfile.open(out / "ttw_rough.tgz") as tar:
+    assert sorted(tar.getnames()) == [f"ttw_rough/runs/seed{s}_budget600/model.pt" for s in (1, 2)]
 
 
 def test_the_speed_phase_times_the_tree_then_the_old_one_with_its_own_flags(tmp_path):
