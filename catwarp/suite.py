@@ -6,6 +6,8 @@ trial from a fresh reset and ends at its first fall. Per case, from the base's s
 
   v_xy_error      mean over trials of || mean_t v_xy - v_xy^des ||   (m/s, base frame)
   yaw_rate_error  mean over trials of | mean_t w_z - w_z^des |        (rad/s, base frame)
+  v_error_mean    mean over trials of mean_t (v_x, v_y, w_z) - v^des, signed: where the error goes
+                  (too slow, drifting to one side, turning), which v_xy_error's norm hides
   v_x_mae, v_y_mae, yaw_rate_mae   the same per step, | v_t - v^des | averaged over alive steps
   track_lin       the paper's linear tracking term exp(-||v^des_xy - v_xy|| / 0.25) per alive step
   falls           share of trials that fell
@@ -313,6 +315,7 @@ class Meter:
       row.update(
         v_xy_error=float(np.linalg.norm(e[:, :2], axis=1).mean()) if measured.any() else math.nan,
         yaw_rate_error=float(np.abs(e[:, 2]).mean()) if measured.any() else math.nan,
+        v_error_mean=[float(x) for x in e.mean(0)] if measured.any() else [math.nan] * 3,
         v_x_mae=float(h["abs_err"][w][:, 0].sum() / nsteps),
         v_y_mae=float(h["abs_err"][w][:, 1].sum() / nsteps),
         yaw_rate_mae=float(h["abs_err"][w][:, 2].sum() / nsteps),

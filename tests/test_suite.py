@@ -70,6 +70,9 @@ def test_meter_gives_the_known_errors_of_a_scripted_base():
   assert fwd["track_lin"] == pytest.approx(math.exp(-math.hypot(0.1, 0.1) / 0.25))
   assert turn["v_xy_error"] == pytest.approx(0.2) and turn["v_y_mae"] == pytest.approx(0.2)
   assert turn["yaw_rate_error"] == pytest.approx(0.2)
+  # the signed mean: fwd too slow by 0.1 and turning 0.05 too much, turn drifting left, turning too little
+  assert fwd["v_error_mean"] == pytest.approx([-0.1, 0.0, 0.05], abs=1e-9)
+  assert turn["v_error_mean"] == pytest.approx([0.0, 0.2, -0.2], abs=1e-9)
   assert fwd["falls"] == turn["falls"] == 0.0 and fwd["trials"] == 2 and turn["measured_trials"] == 1
 
 
