@@ -165,7 +165,7 @@ class OnnxPolicy:
 class MujocoPlayer:
   """One MuJoCo C world stepped by an exported policy."""
 
-  BLOCKS = ("q", "qdot", "last_action", "ang_vel", "gravity", "phase", "command")
+  BLOCKS = ("q", "qdot", "last_action", "ang_vel", "gravity", "phase", "command", "lin_vel")
 
   def __init__(self, side: Sidecar, policy, variant: Variant = Variant()):
     variant.validate()
@@ -243,13 +243,15 @@ class MujocoPlayer:
     """Every block this player computes (BLOCKS), by name, from MjData now."""
     d = self.data
     quat = d.qpos[3:7]
-    gravity = np.zeros(3)
-    mujoco.mju_rotVecQuat(gravity, np.array([0.0, 0.0, -1.0]), np.array([quat[0], -quat[1], -quat[2], -quat[3]]))
+    inverse = np.array([quat[0], -quat[1], -quat[2], -quat[3]])
+    gravity, lin_vel = np.zeros(3), np.zeros(3)
+    mujoco.mju_rotVecQuat(gravity, np.array([0.0, 0.0, -1.0]), inverse)
+    mujoco.mju_rotVecQuat(lin_vel, d.qvel[0:3], inverse)  # the free joint's world-frame velocity, in the base frame
     phi = 2 * np.pi * (self.phase + self.phase_offsets)
     return {
       "q": d.qpos[self.qadr] - self.q0, "qdot": d.qvel[self.dadr], "last_action": self.last_action,
       "ang_vel": d.qvel[3:6], "gravity": gravity, "phase": np.stack([np.cos(phi), np.sin(phi)], 1).ravel(),
-      "command": self.command,
+      "command": self.command, "lin_vel": lin_vel,
     }  # fmt: skip
 
   def observe(self) -> np.ndarray:

@@ -126,6 +126,38 @@ def test_critic_noise_gives_the_critic_the_actors_noisy_inputs():
     ObservationConfig(noise=False, critic_noise=True).validate()
 
 
+def test_the_actor_can_read_the_base_velocity_with_its_own_noise():
+  """--observation.actor-lin-vel: the actor's observation gets a `lin_vel` block after the command,
+  whose clean copy is the critic's privileged v_base and whose noise is lin_vel_noise (and within
+  it); without it the layout is the paper's."""
+  import torch
+
+  from catwarp.config import EnvConfig
+  from catwarp.env import Env
+  from catwarp.tasks import make_task
+  from catwarp.tasks.rough import ObservationConfig
+
+  terrain = TerrainConfig(**{**SMALL, "kinds": ("slope",), "levels": 1, "tile_size": 4.0})
+  blind = make_task("g1-rough", terrain=terrain)
+  task = make_task("g1-rough", terrain=terrain, observation=ObservationConfig(actor_lin_vel=True, lin_vel_noise=0.3))
+  assert "lin_vel" not in blind.obs_layout.slices() and task.num_obs == blind.num_obs + 3
+  assert [t.name for t in task.obs_layout.terms][-2:] == ["command", "lin_vel"]
+  cols = task.obs_layout["lin_vel"]
+  assert cols.stop == task.num_obs and np.all(task.noise_scale_np[cols] == np.float32(0.3))
+  n = 8
+  env = Env(task, EnvConfig(nworld=n, device="cpu", seed=4))
+  for _ in range(4):
+    env.step(torch.from_numpy(np.random.default_rng(0).normal(0, 0.5, (n, task.num_actions)).astype(np.float32)))
+  obs, critic = env.view("obs").numpy(), env.view("critic_obs").numpy()
+  clean = critic[:, cols]
+  np.testing.assert_allclose(clean, critic[:, task.critic_layout["base_lin_vel"]])
+  assert np.abs(clean).max() > 0.05  # moving
+  diff = obs[:, cols] - clean
+  assert np.all(np.abs(diff) <= 0.3 + 1e-6) and np.abs(diff).max() > 0.1  # uniform in +-0.3
+  with pytest.raises(ValueError, match="--observation.lin-vel-noise must be >= 0"):
+    ObservationConfig(lin_vel_noise=-0.1).validate()
+
+
 def test_noise_and_privileged_inputs_can_be_turned_off():
   from catwarp.config import EnvConfig
   from catwarp.env import Env

@@ -16,10 +16,11 @@ from catwarp.export import Sidecar, sidecar
 from catwarp.tasks import make_task, task_entry
 
 
-def _player(task_name: str, player_type=None):
+def _player(task_name: str, player_type=None, **sections):
+  """(the task, MuJoCo C's player of it); `sections` replace sections of the task's default config."""
   from catwarp.sim2sim import MujocoPlayer
 
-  cfg = task_entry(task_name).config()
+  cfg = dataclasses.replace(task_entry(task_name).config(), **sections)
   env = Env(make_task(task_name, cfg), EnvConfig(nworld=1, device="cpu"))
   stored = {name: dataclasses.asdict(getattr(cfg, name)) for name in task_entry(task_name).sections()}
   side = Sidecar(sidecar(env, {"task": task_name, "config": stored}, "none"))
@@ -60,9 +61,15 @@ def _random_state(player, rng, height: float = 2.0):
   mujoco.mj_forward(m, d)
 
 
-@pytest.mark.parametrize("task_name", ["g1-flat", "solo12-flat"])
+@pytest.mark.parametrize("task_name", ["g1-flat", "solo12-flat", "g1-rough+lin_vel"])
 def test_a_mirrored_state_gives_the_mirrored_observation_and_the_mirrored_action_the_mirrored_motion(task_name):
-  task, player = _player(task_name)
+  """g1-rough+lin_vel: with --observation.actor-lin-vel, whose block mirrors as a polar vector (the
+  robot is in the air, so the terrain below, which has no mirror image, plays no part)."""
+  from catwarp.tasks.rough import ObservationConfig
+
+  task_name, _, extra = task_name.partition("+")
+  task, player = _player(task_name, **({"observation": ObservationConfig(actor_lin_vel=True)} if extra else {}))
+  assert ("lin_vel" in task.obs_layout.slices()) == bool(extra)
   mirror = task.mirror(player.mjm)
   mirror_name = task.description.mirror_name
   rng = np.random.default_rng(0)
