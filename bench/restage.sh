@@ -3,8 +3,9 @@
 # checkout has none of it): the big wheels (STAGE_WHEELS, the script that fills .whl/1..3; skipped
 # when they are there), the staged chunks beside room for .whl/pc (bench/stage_gpu.sh with
 # STAGE_BESIDE_MIB=2), the prebuilt Warp binaries of every registered GPU task with this commit in
-# .whl/pc/source (bench/gpu_caches.sh prebuild), and a check that each chunk fits one call with the
-# tracked tree and .whl/pc. About 5 minutes on 2 cores; bench/README.md, "A lease, step by step".
+# .whl/pc/source (bench/gpu_caches.sh prebuild), and a check that bench/lease_plan.py can place
+# every chunk and .whl/pc beside the tracked tree. About 5 minutes on 2 cores; bench/README.md, "A
+# lease, step by step".
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if ! compgen -G ".whl/1/part-*" > /dev/null; then
@@ -15,12 +16,7 @@ kc=$(mktemp -d)
 KCACHE_ROOT="$kc/kcache" bash bench/gpu_caches.sh prebuild .whl/pc g1-rough solo12-flat g1-flat g1-box
 rm -rf "$kc"
 git rev-parse HEAD > .whl/pc/source
-tree=$(git ls-files -z | xargs -0 du -cb | tail -n 1 | cut -f1)
-pc=$(du -cb .whl/pc | tail -n 1 | cut -f1)
-limit=$((63 * 1024 * 1024)) most=0  # 64 MiB a call, less the 1 MiB of margin that bench/lease_plan.py keeps
-for chunk in .whl/g[0-9]*; do
-  total=$((tree + pc + $(du -cb "$chunk" | tail -n 1 | cut -f1)))
-  [ "$total" -le "$limit" ] || { echo "restage: $chunk with .whl/pc and the tree is $total bytes, over $limit" >&2; exit 1; }
-  [ "$total" -le "$most" ] || most=$total
-done
-echo "restage: $(ls -d .whl/g[0-9]* | wc -l) chunks; the largest with .whl/pc and the tree leaves $((limit - most)) bytes"
+# the check: bench/lease_plan.py fits every chunk beside the tracked tree and .whl/pc in some call
+# (with the first chunk that has room, or one of its own), or fails naming what does not fit
+calls=$(python3 bench/lease_plan.py --job true | grep -c '^call ')
+echo "restage: $(ls -d .whl/g[0-9]* | wc -l) chunks, $calls staging calls (python3 bench/lease_plan.py)"
