@@ -183,6 +183,15 @@ def _state_views(env: Env) -> dict[str, torch.Tensor]:
   return {f: wp.to_torch(getattr(env.d, f)) for f in _STATE_FIELDS if getattr(env.d, f).size}
 
 
+def random_actions(actions: torch.Tensor, seed: int = 0):
+  """A callable that fills `actions` with N(0, 1) draws of its own seeded generator: the random-action
+  stages repeat from run to run (torch's global generator would make them differ, and with a few
+  worlds the state they end in, all feet in the air say, with them)."""
+  gen = torch.Generator(device=actions.device)
+  gen.manual_seed(seed)
+  return lambda: actions.normal_(generator=gen)
+
+
 def record_states(env: Env, steps: int, act=None, warmup: int = 0) -> list[dict[str, torch.Tensor]]:
   """From fresh resets (and `warmup` unrecorded steps), `steps` env steps under the actions act(obs)
   gives (N(0, 1) actions when act is None); for each, the state that enters its physics (qpos, qvel,
@@ -190,7 +199,7 @@ def record_states(env: Env, steps: int, act=None, warmup: int = 0) -> list[dict[
   and `done` (nworld,) after it (1 where the world was reset)."""
   views = _state_views(env)
   actions, obs = env.view("actions"), env.view("obs")
-  policy = (lambda: actions.normal_()) if act is None else (lambda: actions.copy_(act(obs)))
+  policy = random_actions(actions) if act is None else (lambda: actions.copy_(act(obs)))
   env.reset()
   for _ in range(warmup):
     policy()
@@ -417,8 +426,8 @@ def measure(cfg: Throughput, nworld: int) -> dict:
   # The env step again under N(0, 1) actions, as an untrained policy sends: robots that flail and
   # fall make more contacts and resets than standing ones. Set beside `rollout`, it tells the
   # policy's own cost from that of the physics it causes.
-  actions = env.view("actions")
-  secs = _time_steps(env, lambda: (actions.normal_(), env.step()), cfg.steps)
+  draw = random_actions(env.view("actions"))
+  secs = _time_steps(env, lambda: (draw(), env.step()), cfg.steps)
   row["env_random_actions"] = cfg.steps * nworld / secs
   used, _ = env.contact_usage()
   row["contacts"]["used_random_actions"] = used
