@@ -172,13 +172,13 @@ CONTACTS_PER_SOLE = 2
 """Contacts a collider on a foot makes at most on the heightfield (one per prism it touches). On the
 CPU (bench/results/cpu_20261225_rows), the G1's 8 sole spheres held at most 16 contacts a world
 and 64 rows, its 20 with `--robot.sole-spheres 5` 35 and 140 rows: past the 128 rows of the
-default, which overflowed worlds in every iteration of a training run."""
+default, which overflowed worlds in 1742 of a training run's 1895 iterations."""
 
 
 def rows_for(mjm: mujoco.MjModel, feet: tuple[str, ...], rows: int) -> int:
   """Constraint rows a world for a robot on the terrain: CONTACTS_PER_SOLE contacts for each
   collider on the `feet` bodies, at the rows of a contact (2 (condim - 1) in a pyramidal cone,
-  condim in an elliptic one), 32 more (the other colliders' contacts, joint limits), rounded up to
+  condim in an elliptic one, 1 for a frictionless condim-1 contact), 32 more (the other colliders' contacts, joint limits), rounded up to
   a multiple of 32 and never fewer than `rows` (the task's default). The G1 of g1-rough (8 sole
   spheres) keeps 128; with 5 spheres a side (20), 192."""
   ids = [mujoco.mj_name2id(mjm, mujoco.mjtObj.mjOBJ_BODY, name) for name in feet]
