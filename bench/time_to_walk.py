@@ -163,11 +163,21 @@ TERRAIN_CURVE_KEYS = ("terrain_level",)
 """Kept besides CURVE_KEYS where the history has them: a terrain task's mean curriculum level."""
 
 
+CURVE_POINTS = 500
+"""Iterations a row's curve keeps at most: evenly strided, the last one always (a 600 s rough run
+has about 2100, which at full precision made a row's JSON 0.4 MB; every figure of the row is
+computed from the whole history before this)."""
+
+
 def compact_curve(history: list[dict]) -> dict:
-  """A row's `curve`: per iteration of `history`, CURVE_KEYS (None where an iteration lacks one)
-  and TERRAIN_CURVE_KEYS where the last iteration has them."""
+  """A row's `curve`: for every iteration of `history`, or every k-th one past CURVE_POINTS (and the
+  last), CURVE_KEYS (None where an iteration lacks one) and TERRAIN_CURVE_KEYS where the last
+  iteration has them, floats to 5 significant digits."""
   keys = CURVE_KEYS + tuple(k for k in TERRAIN_CURVE_KEYS if k in history[-1])
-  return {k: [h.get(k) for h in history] for k in keys}
+  stride = -(-len(history) // CURVE_POINTS)
+  kept = history[::stride] if (len(history) - 1) % stride == 0 else history[::stride] + history[-1:]
+  short = lambda x: float(f"{x:.5g}") if isinstance(x, float) else x  # noqa: E731
+  return {k: [short(h.get(k)) for h in kept] for k in keys}
 
 
 def plot_curves(table: dict, out: pathlib.Path) -> None:

@@ -823,6 +823,11 @@ def test_time_to_walk_keeps_a_terrain_runs_mean_level_in_its_curve(tmp_path, mon
   assert curve["terrain_level"] == [0.0, 0.5, 1.0] and curve["track_lin"] == pytest.approx([0.0, 0.1, 0.2])
   missing = ttw.compact_curve([{"elapsed_s": 0.0}, rough[-1]])  # an iteration without a key keeps its place
   assert missing["lr"] == [None, 1e-3] and missing["terrain_level"] == [None, 1.0]
+  long = [{**rough[0], "elapsed_s": 0.3 * i, "terrain_level": 1 / 3 + i} for i in range(2087)]
+  c = ttw.compact_curve(long)  # a 600 s run's 2087 iterations: every 5th, the last, 5 digits
+  assert len(c["elapsed_s"]) == 419 <= ttw.CURVE_POINTS and c["terrain_level"][:2] == [0.33333, 5.3333]
+  assert c["elapsed_s"][-1] == pytest.approx(0.3 * 2086) and c["elapsed_s"][-2] == pytest.approx(0.3 * 2085)
+  assert len(ttw.compact_curve(long[:2086])["elapsed_s"]) == 418  # 2085 = 5 x 417: the last is a 5th
   table = {"rows": {"flat": {"curve": ttw.compact_curve(flat)}, "rough": {"curve": curve}}}
   ttw.plot_curves(table, tmp_path / "curves.png")
   assert (tmp_path / "curves.png").stat().st_size > 1000
