@@ -560,6 +560,7 @@ def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
     kind: {
       "falls": [by_name[f"{kind} L{lv}"]["falls"] for lv in range(grid.nrow)],
       "v_xy_error": [by_name[f"{kind} L{lv}"]["v_xy_error"] for lv in range(grid.nrow)],
+      "v_x_bias": [by_name[f"{kind} L{lv}"]["v_error_mean"][0] for lv in range(grid.nrow)],
       "walked_off": [by_name[f"{kind} L{lv}"]["walked_off"] for lv in range(grid.nrow)],
     }
     for kind in kinds
@@ -657,6 +658,10 @@ def format_table(result: dict) -> str:
     )
     for kind, v in t["by_kind"].items():
       lines.append(f"  {kind:<12} " + " ".join(f"{100 * f:5.1f}" for f in v["falls"]))
+    if all("v_x_bias" in v for v in t["by_kind"].values()):  # results written before it lack it
+      lines.append("v_x - v_x^des by terrain level (m/s; < 0: too slow): " + " ".join(f"L{i:<5}" for i in levels))
+      for kind, v in t["by_kind"].items():
+        lines.append(f"  {kind:<12} " + " ".join(f"{b:+6.3f}" for b in v["v_x_bias"]))
     left = [x for v in t["by_kind"].values() for x in v.get("walked_off", [])]
     if left:  # results written before the tile stop lack it
       lines.append(

@@ -349,6 +349,10 @@ def test_terrain_suite_walks_every_tile_and_gives_the_worlds_back_to_the_curricu
   t = r["terrain"]
   assert t["medium_level"] == 1 and set(t["by_kind"]) == set(terrain.kinds)
   assert all(len(v["falls"]) == 2 and len(v["v_xy_error"]) == 2 for v in t["by_kind"].values())
+  for kind, v in t["by_kind"].items():  # the signed forward error of each tile's case
+    assert v["v_x_bias"] == [c["v_error_mean"][0] for c in r["cases"] if c["name"] in (f"{kind} L0", f"{kind} L1")]
+    assert all(b < -0.3 for b in v["v_x_bias"])  # a standing robot is 0.6 m/s too slow, less its sway
+  assert "v_x - v_x^des by terrain level" in format_table(r)
   assert t["up_to_medium"] == falls_up_to(t["by_kind"], 1, cfg.max_terrain_falls)
   assert "up to L1: worst falls" in format_table(r)
   assert all(v["walked_off"] == [0.0, 0.0] for v in t["by_kind"].values())  # a standing robot stays on its tile
