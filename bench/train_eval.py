@@ -91,7 +91,8 @@ def curriculum_ceiling(levels: int) -> float:
 
 def curriculum_figures(history: list[dict]) -> dict | None:
   """A terrain run's curriculum per minute of training time (elapsed_s): the mean level of all
-  worlds and of each kind (means over the minute's iterations), `rising` (each minute's mean level
+  worlds and of each kind and `level_shares`, the share of the worlds on each level L0, L1, ...
+  (means over the minute's iterations; where the history has terrain_share_L* columns), `rising` (each minute's mean level
   above the one before, from the second minute on: in the first, falling worlds are demoted),
   `largest_fall` (the largest drop from one minute to the next, from the second on) and each kind's
   mean level at the last iteration, lowest first. `ceiling` (curriculum_ceiling of the history's
@@ -105,8 +106,16 @@ def curriculum_figures(history: list[dict]) -> dict | None:
   by_minute: dict[int, list[dict]] = {}
   for h in history:
     by_minute.setdefault(int(h["elapsed_s"] // 60), []).append(h)
+  shares = sorted(
+    (k for k in history[-1] if k.startswith("terrain_share_L")), key=lambda k: int(k[len("terrain_share_L") :])
+  )
   rows = [
-    {"minute": m, "iterations": len(hs), **{k: sum(h[k] for h in hs) / len(hs) for k in ["terrain_level", *kinds]}}
+    {
+      "minute": m,
+      "iterations": len(hs),
+      **{k: sum(h[k] for h in hs) / len(hs) for k in ["terrain_level", *kinds]},
+      **({"level_shares": [sum(h[k] for h in hs) / len(hs) for k in shares]} if shares else {}),
+    }
     for m, hs in sorted(by_minute.items())
   ]
   levels = [r["terrain_level"] for r in rows[1:]]

@@ -485,6 +485,7 @@ def test_curriculum_figures_per_minute_rising_and_each_kinds_last_level():
   assert not te.curriculum_figures(hist[:1] + hist[:1])["rising"]  # one minute: nothing to rise over
   assert te.curriculum_figures([{"elapsed_s": 1.0, "track_lin": 0.5}]) is None  # flat ground
   assert c["ceiling"] is None and c["state_by_kind"] == {"stairs": "rising", "flat": "rising"}  # no level shares
+  assert "level_shares" not in c["per_minute"][0]
 
 
 def test_the_curriculum_ceiling_is_the_mean_of_a_kind_that_always_promotes():
@@ -512,7 +513,10 @@ def test_the_curriculum_ceiling_is_the_mean_of_a_kind_that_always_promotes():
     }
     for m in range(3)
   ]
+  hist[0] = {**hist[0], "terrain_share_L0": 0.5, "terrain_share_L9": 0.0}  # minute 0: half the worlds on L0, none on L9
   c = te.curriculum_figures(hist)
+  assert c["per_minute"][0]["level_shares"] == pytest.approx([0.5] + [0.1] * 8 + [0.0])
+  assert c["per_minute"][1]["level_shares"] == pytest.approx([0.1] * 10)
   assert c["ceiling"] == pytest.approx(6.0)
   assert c["state_by_kind"] == {"stairs": "rising", "blocks": "stalled", "flat": "ceiling"}  # 5.2 >= 0.85 x 6.0
   assert c["stalled"] == ["blocks"]
