@@ -2,7 +2,7 @@
 # Issue 3's GPU evidence on a machine staged as bench/README.md says (catwarp's site folder on
 # PYTHONPATH, mjlab's in $MJSITE and $MJBACK). Writes everything under OUT; runs the phases named
 # (default: all, in this order), so that a phase can start while the next one's files still travel.
-#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart] [startup] [solo] [solos] [rough] [ttwrough] [roughcost] [box] [boxs] [ablation] [speed]
+#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart] [startup] [solo] [solos] [rough] [ttwrough] [suite] [roughcost] [box] [boxs] [ablation] [speed]
 # NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
 # VARIANT_NWORLD (the compile/eager/foreach/bf16/update phases' sizes, default "4096 8192"), STEPS, TRAIN_S, MJSITE,
 # MJBACK override the defaults; PEER_JSON names the throughput JSON in OUT that the peer phase reuses
@@ -43,7 +43,11 @@
 # ttwrough: bench/time_to_walk.py on g1-rough into OUT/ttw_rough, RTTW_SEEDS (default "0") x RTTW_BUDGETS
 # (default "150 300 600": the goal of 2.5 min and the target of 10), RTTW_ARGS added (to catwarp train,
 # e.g. "--style.free-kinds stairs_up stairs_down slope": the seeds of a rough run), every run's
-# policy kept (lease_poll.sh brings them back as ttw_rough.tgz). ablation:
+# policy kept (lease_poll.sh brings them back as ttw_rough.tgz). suite: `catwarp eval --suite` on each
+# checkpoint of SUITE_CKPTS (paths or globs, expanded when the phase starts: a later phase's policies
+# too, e.g. "/tmp/stage/ck/rough.pt $out/ttw_rough/runs/*/model.pt"), SUITE_ARGS added (e.g.
+# "--suite-config.tile-trials 32": more trials a tile than the 8 of training's own suite), into
+# OUT/suite/NAME.json (NAME: a model.pt's folder, else the file's stem). ablation:
 # bench/ablation.py into OUT/ablation, ABLATION_SEEDS (default "0") x every feature, ABLATION_S
 # (default 600) s each; it resumes
 # the study in OUT/ablation (carry ablation.json there from the last session). speed: the throughput
@@ -70,7 +74,7 @@ gpus=${GPUS:-all}
 step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
 first_card() { local v=${CUDA_VISIBLE_DEVICES:-0}; echo "${v%%,*}"; }  # the tests phase's one card
 for phase in $phases; do  # every name checked before anything runs
-  case $phase in /|tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|startup|solo|solos|rough|roughft|ttwrough|roughcost|box|boxs|ablation|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
+  case $phase in /|tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|startup|solo|solos|rough|roughft|ttwrough|suite|roughcost|box|boxs|ablation|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
 done
 run_phase() {
   case $1 in
@@ -156,6 +160,19 @@ run_phase() {
     ttwrough)  # time to walk on rough terrain: fresh g1-rough processes per budget, the terrain suite on each
       python3 bench/time_to_walk.py --task g1-rough --seeds ${RTTW_SEEDS:-0} --budgets ${RTTW_BUDGETS:-150 300 600} \
         --gpus "$gpus" --keep-checkpoints --out "$out/ttw_rough" ${RTTW_ARGS:-} >> "$out/ttw_rough.txt" 2>&1 ;;
+    suite)  # the evaluation suite on given checkpoints (one catwarp eval each), e.g. at more trials a tile
+      mkdir -p "$out/suite"
+      local ck name rc=0 n=0
+      for ck in ${SUITE_CKPTS:?SUITE_CKPTS: the checkpoints to evaluate}; do
+        [ -f "$ck" ] || { echo "gpu_evidence: suite: no checkpoint $ck" >> "$out/suite.txt"; rc=1; continue; }
+        name=$(basename "$ck" .pt)
+        [ "$name" = model ] && name=$(basename "$(dirname "$ck")")
+        python3 -m catwarp.cli eval --checkpoint "$ck" --suite ${SUITE_ARGS:-} --output "$out/suite/$name.json" \
+          >> "$out/suite.txt" 2>&1 || rc=1
+        n=$((n + 1))
+      done
+      [ "$n" -gt 0 ] || rc=1
+      return $rc ;;
     ablation)  # the paper's six learning features, each alone against the baseline (Sec. IV-E, V)
       python3 bench/ablation.py --seeds ${ABLATION_SEEDS:-0} --budget-s "${ABLATION_S:-600}" --gpus "$gpus" \
         --out "$out/ablation" >> "$out/ablation.txt" 2>&1 ;;

@@ -766,6 +766,39 @@ def test_the_ttwrough_phase_trains_the_seeds_with_the_options_given(tmp_path):
   assert train == ["--style.free-kinds", "stairs_up", "stairs_down", "slope"]
 
 
+def test_the_suite_phase_evaluates_each_checkpoint_with_the_options_given(tmp_path):
+  """bench/gpu_evidence.sh suite: one `catwarp eval --suite` per checkpoint of SUITE_CKPTS, globs
+  expanded when the phase runs, SUITE_ARGS added, each into OUT/suite/NAME.json (a model.pt's
+  folder, else the file's stem); a missing checkpoint fails the phase and is named."""
+  import shlex
+
+  root = pathlib.Path(__file__).parents[1]
+  (tmp_path / "ck").mkdir()
+  (tmp_path / "ck" / "rough.pt").write_text("x")
+  for seed in (0, 1):
+    (tmp_path / "runs" / f"seed{seed}_budget600").mkdir(parents=True)
+    (tmp_path / "runs" / f"seed{seed}_budget600" / "model.pt").write_text("x")
+  out = tmp_path / "out"
+  ckpts = f"{tmp_path}/ck/rough.pt {tmp_path}/runs/*/model.pt"
+  env = {**argv_logging_python(tmp_path), "SUITE_CKPTS": ckpts, "SUITE_ARGS": "--suite-config.tile-trials 32"}
+  run = subprocess.run(
+    ["bash", "bench/gpu_evidence.sh", str(out), "suite"], cwd=root, capture_output=True, text=True, env=env
+  )
+  assert run.returncode == 0, run.stderr
+  calls = [shlex.split(line) for line in (tmp_path / "argv").read_text().splitlines()]
+  assert [c[c.index("--output") + 1] for c in calls] == [
+    f"{out}/suite/{name}.json" for name in ("rough", "seed0_budget600", "seed1_budget600")
+  ]
+  assert calls[0][:6] == ["-m", "catwarp.cli", "eval", "--checkpoint", f"{tmp_path}/ck/rough.pt", "--suite"]
+  assert all(c[6:8] == ["--suite-config.tile-trials", "32"] for c in calls)
+  env["SUITE_CKPTS"] = f"{tmp_path}/ck/none.pt"
+  run = subprocess.run(
+    ["bash", "bench/gpu_evidence.sh", str(out), "suite"], cwd=root, capture_output=True, text=True, env=env
+  )
+  assert run.returncode != 0 and "suite rc=1" in (out / "steps.txt").read_text()
+  assert f"no checkpoint {tmp_path}/ck/none.pt" in (out / "suite.txt").read_text()
+
+
 def test_the_startup_phase_runs_catwarp_trains_default_compile_workers(tmp_path):
   """bench/gpu_evidence.sh startup: both cold_start.py runs at --workers 0 (catwarp train's default)
   unless STARTUP_WORKERS gives others."""
