@@ -1759,3 +1759,43 @@ def test_lease_plan_puts_each_chunk_in_a_call_and_extras_where_they_fit(tmp_path
   assert lease_plan.main(["--with", ".whl/none:kc"]) == 2
   with pytest.raises(SystemExit):
     lease_plan.parse(["--with", ".whl/kcache:a/b"])
+
+
+def test_suite_compare_puts_terrain_suites_side_by_side(tmp_path, capsys):
+  """bench/suite_compare.py: a catwarp eval --suite JSON and a time_to_walk table's rows as columns:
+  the worst falls up to the medium level, its v_xy error and signed forward error (from the table,
+  else the case's v_error_mean), the protocol, the kick, the trials a tile and the verdict."""
+  sc = bench_module("suite_compare")
+
+  def suite(falls_l0, falls_l1, bias=None, trials=8, walks=False):
+    by_kind = {"flat": {"falls": [falls_l0, falls_l1, 1.0], "v_xy_error": [0.01, 0.04, 0.5]}}
+    if bias is not None:
+      by_kind["flat"]["v_x_bias"] = [0.0, bias, 0.3]
+    cases = [
+      {"name": "flat L1", "v_error_mean": [-0.07, 0.0, 0.0]},
+      {"name": "push 0.6 rough", "falls_after_push": 0.125},
+      {"name": "paper protocol", "falls": 0.04},
+    ]
+    passed = {"medium_v_xy_error": True, "medium_falls": walks, "walks": walks}
+    return {"terrain": {"medium_level": 1, "by_kind": by_kind}, "cases": cases, "passed": passed,
+            "config": {"tile_trials": trials}}  # fmt: skip
+
+  (tmp_path / "base.json").write_text(json.dumps(suite(0.0, 0.25)))
+  ttw = {"suite": {"tile_trials": 32}, "rows": {"seed0_budget600": suite(0.0, 0.03, bias=-0.02, walks=True)}}
+  (tmp_path / "ttw.json").write_text(json.dumps(ttw))
+  out = tmp_path / "compare.md"
+  assert sc.main([f"base={tmp_path}/base.json", f"lever={tmp_path}/ttw.json", "--out", str(out)]) == 0
+  table = out.read_text()
+  assert table == capsys.readouterr().out
+  assert "| | base | lever/seed0_budget600 |" in table
+  assert "| flat: worst falls L0-L1 | 25.0 % | 3.0 % |" in table  # L2's 100 % is past the medium level
+  assert "| flat: L1 v_xy error | 0.040 | 0.040 |" in table
+  assert "| flat: L1 v_x - v_x^des | -0.070 | -0.020 |" in table  # the case's mean, the table's bias
+  assert "| protocol falls | 4.0 % | 4.0 % |" in table and "| falls after the kick | 12.5 % | 12.5 % |" in table
+  assert "| trials a tile | 8 | 32 |" in table and "| walks | no | yes |" in table
+  assert "| targets met | 1 of 2 | 2 of 2 |" in table
+  (tmp_path / "flat.json").write_text(json.dumps({"rows": {"a": {"cases": []}}}))
+  for bad in ([f"x={tmp_path}/flat.json"], [f"{tmp_path}/base.json"], [f"x={tmp_path}/none.json"]):
+    with pytest.raises(SystemExit) as e:
+      sc.main(bad)
+    assert e.value.code == 2
