@@ -14,7 +14,8 @@
 # WALK_CKPT's policy (default OUT/ttw/runs/seed0_budget240/model.pt). soak: bench/soak.py into OUT/soak,
 # SOAK_MIN minutes (default 25) of g1-flat at 4096 worlds, memory sampled every minute. levers:
 # bench/levers.py into OUT/levers at LEVER_BUDGETS (default 120) x LEVER_SEEDS (default 0): a screen of
-# the baseline and three levers on turning and speed (confirm a winner over 3 seeds). coldstart:
+# the baseline and six levers on turning and speed, the actor's base velocity among them (confirm a
+# winner over 3 seeds). coldstart:
 # bench/cold_start.py into OUT/cold_start: fresh caches, --env.compile-workers 0 and 8, cold then warm,
 # then on `catwarp prebuild`'s binaries (COLD_TASK, default g1-flat). startup: the same bench, one
 # process of STARTUP_TASK (default g1-rough), --env.compile-workers STARTUP_WORKERS (default 0, catwarp
@@ -117,9 +118,10 @@ run_phase() {
         --checkpoint "${WALK_CKPT:-$out/ttw/runs/seed0_budget240/model.pt}" --out "$out/throughput_walking.json" > "$out/throughput_walking.txt" 2>&1 ;;
     soak)  # one long run: device memory and host RSS every minute, throughput per minute
       python3 bench/soak.py --minutes "${SOAK_MIN:-25}" --nworld 4096 --out "$out/soak" > "$out/soak.txt" 2>&1 ;;
-    levers)  # time to walk under the baseline and five levers, side by side
+    levers)  # time to walk under the baseline and six levers, side by side
       python3 bench/levers.py --budgets ${LEVER_BUDGETS:-120} --seeds ${LEVER_SEEDS:-0} --gpus "$gpus" --out "$out/levers" \
         --variant base= --variant "turns=--velocity.single-axis-fraction 0.3" --variant "noimu=--robot.no-imu" \
+        --variant "linvel=--velocity.actor-lin-vel" \
         --variant "kl02=--ppo.desired-kl 0.02" --variant "sym=--ppo.symmetry-coef 1.0" \
         --variant "wide=--velocity.command-lo -0.5 -0.3 -0.8 --velocity.command-hi 1.0 0.3 0.8 --grid-lo -0.5 -0.3 -0.5 --grid-hi 1.0 0.3 0.5" \
         >> "$out/levers.txt" 2>&1 ;;

@@ -147,6 +147,32 @@ def command_observation_kernel(
     obs_out[worldid, o.command + j] = command_in[worldid, j]
 
 
+@wp.struct
+class LinVelOffsets:
+  """Where lin_vel_observation_kernel writes the base's velocity (--velocity.actor-lin-vel)."""
+
+  lin_vel: int
+
+
+@wp.kernel
+def lin_vel_observation_kernel(
+  only_reset: int,
+  qpos_in: wp.array2d(dtype=float),
+  qvel_in: wp.array2d(dtype=float),
+  done_in: wp.array(dtype=int),
+  o: LinVelOffsets,
+  obs_out: wp.array2d(dtype=float),
+):
+  """The base's linear velocity in its frame into its block (beyond the paper, whose actor does not
+  observe it); with only_reset, just reset worlds."""
+  worldid = wp.tid()
+  if only_reset != 0 and done_in[worldid] == 0:
+    return
+  g, v = base_frame(qpos_in, qvel_in, worldid)
+  for j in range(3):
+    obs_out[worldid, o.lin_vel + j] = v[j]
+
+
 @wp.func
 def torque_norm(joints: PolicyJoints, actuator_force_in: wp.array2d(dtype=float), worldid: int) -> float:
   """Table I's r_tau: ||tau||_2 over the policy's joints' actuators."""

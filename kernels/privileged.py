@@ -9,7 +9,6 @@ critic_obs (N, ncobs): the actor's blocks noise-free, base_lin_vel (3), height_s
 friction (1), base_height (1), foot_force (3 nfeet), foot_swing_time, foot_height, foot_last_apex
 (nfeet each), as the task's critic layout places them (PrivilegedOffsets, FeetPrivilegedOffsets)
 obs (N, nobs) = critic_obs[:, :nobs] + scale (nobs,) x U(-1, 1)
-lin_vel_kernel writes the base-frame linear velocity into an actor block too (beyond the paper).
 """
 
 import warp as wp
@@ -58,27 +57,6 @@ def privileged_kernel(
     x = qpos_in[w, 0] + c * p[0] - s * p[1]
     y = qpos_in[w, 1] + s * p[0] + c * p[1]
     critic_obs_out[w, o.height_scan + k] = qpos_in[w, 2] - ground_height(ground, x, y)
-
-
-@wp.kernel
-def lin_vel_kernel(
-  only_reset: int,
-  # Data in:
-  qpos_in: wp.array2d(dtype=float),
-  qvel_in: wp.array2d(dtype=float),
-  done_in: wp.array(dtype=int),
-  # Out:
-  offset: int,
-  obs_out: wp.array2d(dtype=float),
-):
-  """Per world (nworld,): the base-frame linear velocity into obs_out[w, offset : offset + 3] (the
-  actor's own copy, before its noise: --observation.actor-lin-vel). With only_reset, just reset worlds."""
-  w = wp.tid()
-  if only_reset != 0 and done_in[w] == 0:
-    return
-  g, v = base_frame(qpos_in, qvel_in, w)
-  for j in range(3):
-    obs_out[w, offset + j] = v[j]
 
 
 @wp.struct

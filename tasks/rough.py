@@ -122,14 +122,8 @@ class ObservationConfig:
   """Base angular velocity noise, rad/s."""
   gravity_noise: float = 0.05
   """Projected gravity noise (unit vector components)."""
-  actor_lin_vel: bool = False
-  """Give the actor the base's linear velocity in its frame too (block `lin_vel`, 3, after the
-  command), with lin_vel_noise. Beyond the paper, whose actor is blind to it (Table II gives it to
-  the critic only): a blind actor judges its speed from its legs, and on the stairs it walks
-  0.17 m/s too slow up and 0.13 m/s too fast down at 0.6 m/s (bench/results/cpu_20261225_bias).
-  On hardware this input needs a state estimator."""
   lin_vel_noise: float = 0.1
-  """Base linear velocity noise on the actor's copy (actor_lin_vel), m/s."""
+  """Base linear velocity noise, m/s, where the actor reads it (--velocity.actor-lin-vel)."""
   privileged: bool = True
   """Give the critic the paper's privileged observations (Table II: the base's linear velocity, the
   ground's friction, the base's height, each foot's contact force, swing time, height and last
@@ -255,8 +249,6 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
     o = self.observation
     for part in (self.curriculum, self.pushes, self.randomization, self.observation):
       part.validate()
-    if o.actor_lin_vel:  # beyond the paper: the actor sees v_base too, after the command
-      self.obs_layout = self.obs_layout + layout_of(("lin_vel", 3))
     # the critic: the actor's inputs noise-free, then (privileged) v_base (3), the height scan and
     # the rest of Table II: friction, base height, per foot its contact force, swing time, height, last apex
     self.scan_xy = o.scan_points() if o.privileged else np.zeros((0, 2), np.float32)
@@ -274,7 +266,7 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
         ("qdot", o.qdot_noise),
         ("ang_vel", o.ang_vel_noise),
         ("gravity", o.gravity_noise),
-        *((("lin_vel", o.lin_vel_noise),) if o.actor_lin_vel else ()),
+        *((("lin_vel", o.lin_vel_noise),) if cfg.actor_lin_vel else ()),
       ):
         scale[self.obs_layout[term]] = value
     self.noise_scale_np = scale
@@ -294,13 +286,6 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
       for kind in self.grid.cfg.kinds
     )
     self.metrics = type(self).metrics + shares + kind_levels  # per iteration in TensorBoard (train/NAME)
-
-  def mirror_blocks(self, mjm: mujoco.MjModel) -> dict:
-    """VelocityTask's, and the actor's base velocity (a polar vector in the base frame) where it has one."""
-    from catwarp.symmetry import VECTOR, same
-
-    blocks = super().mirror_blocks(mjm)
-    return {**blocks, "lin_vel": same("lin_vel", VECTOR)} if self.observation.actor_lin_vel else blocks
 
   def build_model(self) -> mujoco.MjModel:
     """The robot without its floor, the tiles and their border; the tiles' heights written in."""
@@ -384,9 +369,6 @@ class RoughVelocityTask(VelocityTask, TiledTerrain, HasCurriculumState):
     o, n, k = self.observation, io.nworld, int(only_reset)
     clean = io.critic_obs
     self.write_observation(io, only_reset, clean)
-    if o.actor_lin_vel:
-      d = io.d
-      wp.launch(priv_k.lin_vel_kernel, n, inputs=[k, d.qpos, d.qvel, io.done, self.obs_layout.offset("lin_vel"), clean])
     if o.privileged:
       d = io.d
       wp.launch(

@@ -42,6 +42,13 @@ class VelocityConfig(LocomotionConfig):
   """Seconds between command resamplings within an episode."""
   w_vel: float = 1.0
   """Weight of r_vel."""
+  actor_lin_vel: bool = False
+  """Give the actor the base's linear velocity in its frame (block `lin_vel`, 3, after the command).
+  Beyond the paper, whose actor does not observe it (Table II gives it to the critic only): a blind
+  actor judges its speed from its legs, and on rough terrain that estimate follows gravity (a
+  g1-rough policy walked 0.17 m/s too slow up level-5 stairs and 0.13 m/s too fast down them at
+  0.6 m/s; bench/results/cpu_20261225_bias). On hardware this input needs a state estimator; a
+  terrain task noises it by --observation.lin-vel-noise."""
 
   def validate(self) -> None:
     super().validate()
@@ -93,12 +100,16 @@ class VelocityTask(LeggedTask, Commanded, HasSuite, HasSignals):
   ):
     """`description` the robot, `robot` its SimOptions (None: the defaults), `name` the registry's."""
     super().__init__(description, cfg or VelocityConfig(), robot, name)
-    self.obs_layout = self.proprio_layout + layout_of(("command", 3))
+    extra = (("lin_vel", 3),) if self.cfg.actor_lin_vel else ()  # beyond the paper: the actor sees v_base
+    self.obs_layout = self.proprio_layout + layout_of(("command", 3), *extra)
 
   def mirror_blocks(self, mjm) -> dict:
-    from catwarp.symmetry import same
+    from catwarp.symmetry import VECTOR, same
 
-    return {**super().mirror_blocks(mjm), "command": same("command", (1.0, -1.0, -1.0))}  # v_x, v_y, w_z
+    blocks = {**super().mirror_blocks(mjm), "command": same("command", (1.0, -1.0, -1.0))}  # v_x, v_y, w_z
+    if self.cfg.actor_lin_vel:
+      blocks["lin_vel"] = same("lin_vel", VECTOR)  # a polar vector in the base frame, as gravity
+    return blocks
 
   def setup(self, io: TaskBuffers) -> None:
     super().setup(io)
@@ -108,6 +119,9 @@ class VelocityTask(LeggedTask, Commanded, HasSuite, HasSignals):
     self.command_fixed = wp.zeros((n, 3), dtype=float)
     self.r_vel = wp.zeros(n, dtype=float)
     self.command_offsets = self.obs_layout.offsets(loco_k.CommandOffsets, partial=True)
+    self.lin_vel_offsets = (
+      self.obs_layout.offsets(loco_k.LinVelOffsets, partial=True) if self.cfg.actor_lin_vel else None
+    )
     self.tracking_columns = self.metrics_layout().offsets(loco_k.TrackingMetrics, partial=True)
     self.resample_steps = max(1, int(round(self.cfg.resample_s / io.policy_dt)))
 
@@ -123,13 +137,21 @@ class VelocityTask(LeggedTask, Commanded, HasSuite, HasSignals):
     )  # fmt: skip
 
   def write_observation(self, io: TaskBuffers, only_reset: bool, out: wp.array) -> None:
-    """The actor's observation into out[:, :num_obs]: the proprioceptive blocks, then the command."""
+    """The actor's observation into out[:, :num_obs]: the proprioceptive blocks, then the command (and
+    the base's velocity with --velocity.actor-lin-vel)."""
     super().write_observation(io, only_reset, out)
     wp.launch(
       loco_k.command_observation_kernel,
       io.nworld,
       inputs=[int(only_reset), self.command, io.done, self.command_offsets, out],
     )
+    if self.lin_vel_offsets is not None:
+      d = io.d
+      wp.launch(
+        loco_k.lin_vel_observation_kernel,
+        io.nworld,
+        inputs=[int(only_reset), d.qpos, d.qvel, io.done, self.lin_vel_offsets, out],
+      )
 
   def reset(self, io: TaskBuffers, mask: wp.array) -> None:
     super().reset(io, mask)

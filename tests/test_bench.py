@@ -739,6 +739,7 @@ def test_the_levers_phase_screens_the_wide_lever_on_the_g1_grid(tmp_path):
   assert run.returncode == 0, run.stderr
   (line,) = (tmp_path / "argv").read_text().splitlines()
   assert line.startswith("bench/levers.py") and "--variant base=" in line
+  assert "--variant linvel=--velocity.actor-lin-vel --variant" in line  # the actor's base velocity lever
   wide = line.split("--variant wide=")[1].split(" --variant ")[0].split(" --out ")[0]
   ttw = bench_module("time_to_walk")
   args, train = ttw.parse(["--out", str(tmp_path / "w"), *shlex.split(wide)])

@@ -120,22 +120,21 @@ def _same_state(env, player, w=0):
   player.command = env.task.command.numpy()[w].astype(np.float64)
 
 
-@pytest.mark.parametrize("task_name", ["g1-flat", "solo12-flat", "g1-rough", "g1-rough+lin_vel"])
+@pytest.mark.parametrize("task_name", ["g1-flat", "solo12-flat", "g1-rough", "g1-flat+lin_vel", "g1-rough+lin_vel"])
 def test_the_observation_in_mujoco_c_is_mujoco_warps(task_name, tmp_path):
   """On the same state, the observation MuJoCo C's player computes is the one MuJoCo-Warp's
   kernels wrote (g1-rough's actor is blind, its height scan the critic's: compared noise-free;
-  with --observation.actor-lin-vel it reads the base's velocity as well)."""
+  with --velocity.actor-lin-vel it reads the base's velocity as well)."""
   from catwarp.config import EnvConfig
   from catwarp.env import Env
-  from catwarp.tasks import make_task
-  from catwarp.tasks.rough import ObservationConfig
+  from catwarp.tasks import make_task, task_entry
   from catwarp.terrain import TerrainConfig
   from tests.helpers import SMALL
 
   task_name, _, extra = task_name.partition("+")
   sections = {"terrain": TerrainConfig(kinds=("slope", "stairs_up"), **SMALL)} if task_name == "g1-rough" else {}
   if extra:
-    sections["observation"] = ObservationConfig(actor_lin_vel=True)
+    sections["velocity"] = dataclasses.replace(task_entry(task_name).config().velocity, actor_lin_vel=True)
   env = Env(make_task(task_name, **sections), EnvConfig(nworld=2, device="cpu"))
   stored = {name: dataclasses.asdict(v) for name, v in sections.items()}
   side = Sidecar(sidecar(env, {"task": task_name, "config": stored}, "none"))
@@ -146,11 +145,12 @@ def test_the_observation_in_mujoco_c_is_mujoco_warps(task_name, tmp_path):
   for _ in range(6):  # a moving state: random actions
     env.step(torch.from_numpy(rng.normal(0, 0.5, (2, env.task.num_actions)).astype(np.float32)))
   clean = env.critic_obs.numpy()[:, : env.task.num_obs]  # the actor's inputs before any noise
-  if extra:  # the block is there and moving: the base's velocity, as the critic's privileged copy has it
+  if extra:  # the block is there and moving (on the terrain: the critic's privileged v_base)
     cols = env.task.obs_layout["lin_vel"]
     assert [b["name"] for b in side.raw["observation"]["blocks"]][-1] == "lin_vel"
     assert np.abs(clean[:, cols]).max() > 0.05
-    np.testing.assert_allclose(clean[:, cols], env.critic_obs.numpy()[:, env.task.critic_layout["base_lin_vel"]])
+    if task_name == "g1-rough":
+      np.testing.assert_allclose(clean[:, cols], env.critic_obs.numpy()[:, env.task.critic_layout["base_lin_vel"]])
   for w in range(2):
     _same_state(env, player, w)
     np.testing.assert_allclose(player.observe(), clean[w], atol=1e-5)

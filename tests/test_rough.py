@@ -127,19 +127,22 @@ def test_critic_noise_gives_the_critic_the_actors_noisy_inputs():
 
 
 def test_the_actor_can_read_the_base_velocity_with_its_own_noise():
-  """--observation.actor-lin-vel: the actor's observation gets a `lin_vel` block after the command,
-  whose clean copy is the critic's privileged v_base and whose noise is lin_vel_noise (and within
-  it); without it the layout is the paper's."""
+  """--velocity.actor-lin-vel on a terrain task: the actor's observation gets a `lin_vel` block after
+  the command, whose clean copy is the critic's privileged v_base and whose noise is
+  --observation.lin-vel-noise (and within it); without it the layout is the paper's."""
+  import dataclasses
+
   import torch
 
   from catwarp.config import EnvConfig
   from catwarp.env import Env
-  from catwarp.tasks import make_task
+  from catwarp.tasks import make_task, task_entry
   from catwarp.tasks.rough import ObservationConfig
 
   terrain = TerrainConfig(**{**SMALL, "kinds": ("slope",), "levels": 1, "tile_size": 4.0})
+  velocity = dataclasses.replace(task_entry("g1-rough").config().velocity, actor_lin_vel=True)
   blind = make_task("g1-rough", terrain=terrain)
-  task = make_task("g1-rough", terrain=terrain, observation=ObservationConfig(actor_lin_vel=True, lin_vel_noise=0.3))
+  task = make_task("g1-rough", terrain=terrain, velocity=velocity, observation=ObservationConfig(lin_vel_noise=0.3))
   assert "lin_vel" not in blind.obs_layout.slices() and task.num_obs == blind.num_obs + 3
   assert [t.name for t in task.obs_layout.terms][-2:] == ["command", "lin_vel"]
   cols = task.obs_layout["lin_vel"]

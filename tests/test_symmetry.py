@@ -61,14 +61,13 @@ def _random_state(player, rng, height: float = 2.0):
   mujoco.mj_forward(m, d)
 
 
-@pytest.mark.parametrize("task_name", ["g1-flat", "solo12-flat", "g1-rough+lin_vel"])
+@pytest.mark.parametrize("task_name", ["g1-flat", "solo12-flat", "g1-flat+lin_vel", "g1-rough+lin_vel"])
 def test_a_mirrored_state_gives_the_mirrored_observation_and_the_mirrored_action_the_mirrored_motion(task_name):
-  """g1-rough+lin_vel: with --observation.actor-lin-vel, whose block mirrors as a polar vector (the
+  """+lin_vel: with --velocity.actor-lin-vel, whose block mirrors as a polar vector (g1-rough's
   robot is in the air, so the terrain below, which has no mirror image, plays no part)."""
-  from catwarp.tasks.rough import ObservationConfig
-
   task_name, _, extra = task_name.partition("+")
-  task, player = _player(task_name, **({"observation": ObservationConfig(actor_lin_vel=True)} if extra else {}))
+  velocity = dataclasses.replace(task_entry(task_name).config().velocity, actor_lin_vel=True)
+  task, player = _player(task_name, **({"velocity": velocity} if extra else {}))
   assert ("lin_vel" in task.obs_layout.slices()) == bool(extra)
   mirror = task.mirror(player.mjm)
   mirror_name = task.description.mirror_name
