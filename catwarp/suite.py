@@ -17,7 +17,8 @@ trial from a fresh reset and ends at its first fall. Per case, from the base's s
 The targets are on the trial means: a walking pelvis sways by about +-0.1 m/s within each stride,
 which the per-step errors measure along with the tracking (they are reported beside). Push cases
 walk at 0.6 m/s and get a horizontal velocity kick in a random direction at push_time_s; their
-figure is the share of the trials alive at the kick that fall within push_window_s. The paper's
+figure is the share of the trials alive at the kick that fall within push_window_s (also by the
+kick's direction against the heading, falls_after_push_by_direction). The paper's
 protocol (0.6 m/s, 250 trials of 20 s, deterministic policy) is one more case, measured from t = 0
 with the violation rate of every constraint (share of alive steps with any element violated).
 """
@@ -33,6 +34,17 @@ import torch
 import warp as wp
 
 from catwarp.config import require, require_finite
+
+KICK_SECTORS = ("forward", "left", "backward", "right")
+"""Where a kick points against the base's heading when it comes, each sector +-45 degrees."""
+
+
+def _by_sector(after: np.ndarray, kicked: np.ndarray, sector: np.ndarray, mask: np.ndarray) -> dict:
+  """{KICK_SECTORS name: the share of the kicked trials of `mask` in that sector that fell after it}."""
+  return {
+    name: float(after[mask & (sector == i)].sum() / max(kicked[mask & (sector == i)].sum(), 1))
+    for i, name in enumerate(KICK_SECTORS)
+  }
 
 
 @dataclasses.dataclass(frozen=True)
@@ -222,9 +234,18 @@ class Meter:
     self.ret = z()
     self.violated = z(len(self.term_slices) + 2)  # per term, then any hard, any soft
     self.element_names = element_names or {}
+    self.kick_sector: torch.Tensor | None = None  # (N,) long, KICK_SECTORS index of each world's kick
     width = max((sl.stop for sl in self.term_slices.values()), default=0)
     self.violated_element = z(width) if self.element_names else None  # per constraint element
     self.t = 0
+
+  def set_kicks(self, qpos: torch.Tensor, kick_xy: torch.Tensor) -> None:
+    """At the kick: where each world's kick (N, 2), world frame, points against its base's heading
+    then (qpos (N, 7+)), one of KICK_SECTORS (each +-45 degrees about its direction)."""
+    w, x, y, z = (qpos[:, 3 + i].double() for i in range(4))
+    yaw = torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    rel = torch.atan2(kick_xy[:, 1].double(), kick_xy[:, 0].double()) - yaw
+    self.kick_sector = torch.round(rel / (math.pi / 2)).long() % len(KICK_SECTORS)
 
   def record(self, qpos, qvel, c: torch.Tensor | None, done: torch.Tensor, timeout: torch.Tensor,
              reward: torch.Tensor | None = None, delta: torch.Tensor | None = None,
@@ -334,6 +355,14 @@ class Meter:
           row["falls_after_push_by"] = {
             str(k): float(after[g == k].sum() / max(kicked[g == k].sum(), 1)) for k in dict.fromkeys(g.tolist())
           }
+        if self.kick_sector is not None:  # which way the kicks that felled them pointed
+          sector = self.kick_sector.cpu().numpy()[w]
+          row["falls_after_push_by_direction"] = _by_sector(after, kicked, sector, np.ones(len(sector), bool))
+          row["kicks_by_direction"] = {name: int(kicked[sector == i].sum()) for i, name in enumerate(KICK_SECTORS)}
+          if groups is not None:
+            row["falls_after_push_by_kind_direction"] = {
+              str(k): _by_sector(after, kicked, sector, g == k) for k in dict.fromkeys(g.tolist())
+            }
       # every case: the share of alive steps with a constraint violated (where turning, say, strains them)
       viol = h["violated"][w].sum(0) / max(float(h["steps_all"][w].sum()), 1.0)
       row.update(
@@ -412,6 +441,7 @@ def _rollout(
   for t in range(steps):
     if t == push_step:  # the kick, written into MuJoCo-Warp's state between two policy steps
       qvel[:, 0:2] += kick_xy * meter.alive[:, None]
+      meter.set_kicks(qpos, kick_xy)
     env.step(policy.mu(obs))
     inside = None
     if box is not None:
@@ -680,6 +710,11 @@ def format_table(result: dict) -> str:
         f"  {kick['name']}, falls after the kick by kind: "
         + ", ".join(f"{k} {100 * f:.1f}" for k, f in kick["falls_after_push_by"].items())
       )
+      if "falls_after_push_by_direction" in kick:  # results written before it lack it
+        lines.append(
+          f"  {kick['name']}, falls after the kick by its direction against the heading: "
+          + ", ".join(f"{k} {100 * f:.1f}" for k, f in kick["falls_after_push_by_direction"].items())
+        )
     if "up_to_medium" in t:  # results written before it lack it
       u = t["up_to_medium"]
       over = ", ".join(u["over_limit"]) or "none"

@@ -76,6 +76,35 @@ def test_meter_gives_the_known_errors_of_a_scripted_base():
   assert fwd["falls"] == turn["falls"] == 0.0 and fwd["trials"] == 2 and turn["measured_trials"] == 1
 
 
+def test_meter_gives_the_falls_after_a_kick_by_its_direction_against_the_heading():
+  """set_kicks: each kick's sector (forward, left, backward, right, +-45 degrees) against the base's
+  yaw at the kick; the summary's falls after it per sector, over all trials and per label."""
+  cases = (suite.Case("push", (0.6, 0.0, 0.0), push=0.6),)
+  meter = scripted_meter(cases, [[0.6, 0, 0]] * 5, [0] * 5)
+  yaw = np.array([0.0, 0.0, math.pi / 2, 0.0, -math.pi / 2])
+  qpos = torch.tensor([[0, 0, 0.7, *yaw_quat(a)] for a in yaw], dtype=torch.float64)
+  # world-frame kicks: 0 ahead of a base facing +x; 1 29 degrees off its front (forward still); 2 -y
+  # behind a base facing +y; 3 +y, left of a base facing +x; 4 11 degrees off the front of one facing -y
+  kick = torch.tensor([[1, 0], [0.9, 0.5], [0, -1], [0, 1], [0.2, -1]], dtype=torch.float64)
+  meter.set_kicks(qpos, kick)
+  assert meter.kick_sector.tolist() == [0, 0, 2, 1, 0]
+  fall_step = {0: 5, 2: 6}  # worlds 0 and 2 fall within the window (kick before step 4, 3 steps)
+  for t in range(8):
+    done = torch.tensor([int(fall_step.get(w) == t) for w in range(5)])
+    meter.record(qpos, torch.zeros((5, 6), dtype=torch.float64), None, done, torch.zeros(5, dtype=torch.int32))
+  (row,) = meter.summary(np.array(["a", "a", "b", "b", "b"]))
+  assert row["falls_after_push_by_direction"] == {
+    "forward": pytest.approx(1 / 3),
+    "left": 0.0,
+    "backward": 1.0,
+    "right": 0.0,
+  }
+  assert row["kicks_by_direction"] == {"forward": 3, "left": 1, "backward": 1, "right": 0}
+  by = row["falls_after_push_by_kind_direction"]
+  assert by["a"]["forward"] == 0.5 and by["b"]["backward"] == 1.0 and by["b"]["forward"] == 0.0
+  assert "falls_after_push_by_direction" not in scripted_meter(cases, [[0.6, 0, 0]], [0]).summary()[0]  # no kick set
+
+
 def test_meter_counts_falls_and_falls_after_a_push():
   # One push case of 4 worlds, kick before step 4, window of 3 steps: world 0 falls at step 1 (before
   # the kick), world 1 at step 5 (within the window), world 2 at step 8 (after it), world 3 never.
@@ -360,6 +389,9 @@ def test_terrain_suite_walks_every_tile_and_gives_the_worlds_back_to_the_curricu
   assert "walked_off" in r["cases"][0] and "walked_off" not in r["cases"][-2]  # the kick walks unbounded
   assert set(r["cases"][-2]["falls_after_push_by"]) == set(terrain.kinds)  # the kick's falls per kind
   assert f"{ROUGH_PUSH.name}, falls after the kick by kind: {terrain.kinds[0]} " in format_table(r)
+  assert set(r["cases"][-2]["falls_after_push_by_kind_direction"]) == set(terrain.kinds)
+  assert sum(r["cases"][-2]["kicks_by_direction"].values()) == sizes[-2]  # a standing robot: every trial kicked
+  assert f"{ROUGH_PUSH.name}, falls after the kick by its direction against the heading: forward " in format_table(r)
   assert r["cases"][-1]["walked_off"] == 0.0  # the protocol: stopped only on stairs_down, beside perlin
   assert "onto a kind the paper did not use (0 % of them did)" in format_table(r)
   # a robot that stands does not track 0.6 m/s: the tracking target fails, whatever the falls
