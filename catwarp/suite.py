@@ -39,12 +39,14 @@ KICK_SECTORS = ("forward", "left", "backward", "right")
 """Where a kick points against the base's heading when it comes, each sector +-45 degrees."""
 
 
+def _fell_share(after: np.ndarray, kicked: np.ndarray, mask: np.ndarray) -> float:
+  """The share of the kicked trials of `mask` (bool, like after and kicked) that fell after the kick."""
+  return float(after[mask].sum() / max(kicked[mask].sum(), 1))
+
+
 def _by_sector(after: np.ndarray, kicked: np.ndarray, sector: np.ndarray, mask: np.ndarray) -> dict:
-  """{KICK_SECTORS name: the share of the kicked trials of `mask` in that sector that fell after it}."""
-  return {
-    name: float(after[mask & (sector == i)].sum() / max(kicked[mask & (sector == i)].sum(), 1))
-    for i, name in enumerate(KICK_SECTORS)
-  }
+  """{KICK_SECTORS name: _fell_share of the trials of `mask` whose kick was in that sector}."""
+  return {name: _fell_share(after, kicked, mask & (sector == i)) for i, name in enumerate(KICK_SECTORS)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -352,9 +354,7 @@ class Meter:
                    falls_after_push=float(after.sum() / max(kicked.sum(), 1)))  # fmt: skip
         if groups is not None:
           g = groups[w]
-          row["falls_after_push_by"] = {
-            str(k): float(after[g == k].sum() / max(kicked[g == k].sum(), 1)) for k in dict.fromkeys(g.tolist())
-          }
+          row["falls_after_push_by"] = {str(k): _fell_share(after, kicked, g == k) for k in dict.fromkeys(g.tolist())}
         if self.kick_sector is not None:  # which way the kicks that felled them pointed
           sector = self.kick_sector.cpu().numpy()[w]
           row["falls_after_push_by_direction"] = _by_sector(after, kicked, sector, np.ones(len(sector), bool))

@@ -132,6 +132,7 @@ def test_the_actor_can_read_the_base_velocity_with_its_own_noise():
   --observation.lin-vel-noise (and within it); without it the layout is the paper's."""
   import dataclasses
 
+  import mujoco
   import torch
 
   from catwarp.config import EnvConfig
@@ -154,6 +155,11 @@ def test_the_actor_can_read_the_base_velocity_with_its_own_noise():
   obs, critic = env.view("obs").numpy(), env.view("critic_obs").numpy()
   clean = critic[:, cols]
   np.testing.assert_allclose(clean, critic[:, task.critic_layout["base_lin_vel"]])
+  q, qd = env.d.qpos.numpy(), env.d.qvel.numpy()
+  for w in range(n):  # against numpy: R^T v, R the base's rotation matrix
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, q[w, 3:7].astype(np.float64))
+    np.testing.assert_allclose(clean[w], R.reshape(3, 3).T @ qd[w, :3], atol=1e-4)
   assert np.abs(clean).max() > 0.05  # moving
   diff = obs[:, cols] - clean
   assert np.all(np.abs(diff) <= 0.3 + 1e-6) and np.abs(diff).max() > 0.1  # uniform in +-0.3
