@@ -6,8 +6,8 @@
 Each NAME=PATH is a terrain suite's JSON: `catwarp eval --suite` output, or a time_to_walk.json /
 train_eval summary.json whose rows or `suite` hold one (a time_to_walk.json gives one column per
 row, NAME/ROW). Writes OUT (markdown; printed too): per kind, the worst falls on the levels up to
-the medium one, the medium level's v_xy error and its signed forward error (v_x - v_x^des, where
-the suite has it), then the protocol's falls, the falls after the kick, the trials a tile and the
+the medium one, the medium level's v_xy error, its signed forward error (v_x - v_x^des, where
+the suite has it) and its yaw-rate error, then the protocol's falls, the falls after the kick, the trials a tile and the
 verdict, one column per suite.
 """
 
@@ -65,6 +65,14 @@ def compare(suites: dict[str, dict]) -> str:
     t = tile(s, kind)
     return _num(t["v_xy_error"][medium], ".3f") if t else "-"
 
+  def yaw(s: dict, kind: str) -> str:
+    """The medium tile's yaw-rate error: the table's, else its case's (results before the table had it)."""
+    t = tile(s, kind)
+    if t and "yaw_rate_error" in t:
+      return _num(t["yaw_rate_error"][medium], ".3f")
+    c = next((c for c in s["cases"] if c["name"] == f"{kind} L{medium}"), {})
+    return _num(c.get("yaw_rate_error"), ".3f")
+
   def bias(s: dict, kind: str) -> str:
     """The medium tile's v_x - v_x^des: the table's v_x_bias, else its case's v_error_mean."""
     t = tile(s, kind)
@@ -77,6 +85,7 @@ def compare(suites: dict[str, dict]) -> str:
     row(f"{kind}: worst falls L0-L{medium}", lambda s, k=kind: worst(s, k))
     row(f"{kind}: L{medium} v_xy error", lambda s, k=kind: error(s, k))
     row(f"{kind}: L{medium} v_x - v_x^des", lambda s, k=kind: bias(s, k))
+    row(f"{kind}: L{medium} yaw-rate error", lambda s, k=kind: yaw(s, k))
 
   def case(s: dict, pred) -> dict:
     return next((c for c in s["cases"] if pred(c)), {})

@@ -104,12 +104,14 @@ def smallest_budgets(table: dict, seeds: list[int]) -> list[dict]:
 
 def worst_grid_errors(row: dict) -> tuple[float, float | None]:
   """The largest trial-mean v_xy and yaw-rate errors over the command grid (what the targets bound).
-  On rough terrain (a row with `terrain`): the largest v_xy error over the kinds at medium difficulty
-  and None for the yaw rate, which the terrain suite does not command."""
+  On rough terrain (a row with `terrain`): the largest errors over the kinds at medium difficulty
+  (the yaw rate None in rows measured before the terrain table had it)."""
   terrain = row.get("terrain")
   if terrain:
     medium = terrain["medium_level"]
-    return max(k["v_xy_error"][medium] for k in terrain["by_kind"].values()), None
+    kinds = terrain["by_kind"].values()
+    yaw = [k["yaw_rate_error"][medium] for k in kinds if "yaw_rate_error" in k]
+    return max(k["v_xy_error"][medium] for k in kinds), max(yaw) if yaw else None
   names = {c.name for c in suite.GRID}  # rows written before the suite marked its grid cases
   cases = [c for c in row["cases"] if c.get("grid", c["name"] in names)]
   return max(c["v_xy_error"] for c in cases), max(c["yaw_rate_error"] for c in cases)

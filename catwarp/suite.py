@@ -569,7 +569,8 @@ def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
   kind the paper did not use (a stair tile beside the blocks, say) stops there without a fall, as
   the paper's grid had no other kinds for it to reach. Targets: at most max_terrain_falls falls at
   medium difficulty (the mean over the kinds), in the protocol and after the kick, and every
-  kind's v_xy error within max_v_xy_error there."""
+  kind tracked there: its v_xy error within max_v_xy_error and its yaw-rate error (a walk that
+  turns away from the commanded 0 rad/s) within max_yaw_rate_error."""
   t0 = time.perf_counter()
   task = env.task
   grid = task.grid
@@ -591,6 +592,7 @@ def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
       "falls": [by_name[f"{kind} L{lv}"]["falls"] for lv in range(grid.nrow)],
       "v_xy_error": [by_name[f"{kind} L{lv}"]["v_xy_error"] for lv in range(grid.nrow)],
       "v_x_bias": [by_name[f"{kind} L{lv}"]["v_error_mean"][0] for lv in range(grid.nrow)],
+      "yaw_rate_error": [by_name[f"{kind} L{lv}"]["yaw_rate_error"] for lv in range(grid.nrow)],
       "walked_off": [by_name[f"{kind} L{lv}"]["walked_off"] for lv in range(grid.nrow)],
     }
     for kind in kinds
@@ -601,6 +603,7 @@ def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
   ok = lambda x, bound: x == x and x <= bound  # noqa: E731  (NaN: no trial measured)
   passed = {
     "medium_v_xy_error": all(ok(table[k]["v_xy_error"][medium], cfg.max_v_xy_error) for k in kinds),
+    "medium_yaw_rate_error": all(ok(table[k]["yaw_rate_error"][medium], cfg.max_yaw_rate_error) for k in kinds),
     "medium_falls": medium_falls <= lim,
     "protocol_falls": by_name[PROTOCOL.name]["falls"] <= lim,
     "push_0.6_rough": ok(push, lim),

@@ -827,7 +827,8 @@ def test_the_startup_phase_runs_catwarp_trains_default_compile_workers(tmp_path)
 
 def test_time_to_walk_tables_a_terrain_task_by_its_own_targets(tmp_path, monkeypatch):
   """g1-rough's suite has other targets than the flat grid's (medium-level errors and falls, the
-  protocol, the kick) and no turning: its rows count those, and the worst error is the medium one."""
+  protocol, the kick): its rows count those, and the worst errors are the medium ones (no yaw rate
+  in a row measured before the terrain table had it)."""
   ttw = bench_module("time_to_walk")
   medium = 5
   by_kind = {k: {"falls": [0.0] * 10, "v_xy_error": [0.01 * (i + 1)] * 10} for i, k in enumerate(("flat", "slope"))}
@@ -846,6 +847,10 @@ def test_time_to_walk_tables_a_terrain_task_by_its_own_targets(tmp_path, monkeyp
   table = json.loads((tmp_path / "time_to_walk.json").read_text())
   assert table["seeds"][0]["smallest_budget_s"] == 60
   assert ttw.worst_grid_errors(table["rows"]["seed0_budget30"]) == (pytest.approx(0.02), None)
+  row = table["rows"]["seed0_budget30"]  # a table with the yaw-rate errors: the worst at medium
+  row["terrain"]["by_kind"]["flat"]["yaw_rate_error"] = [0.0] * 5 + [0.07] + [1.0] * 4
+  row["terrain"]["by_kind"]["slope"]["yaw_rate_error"] = [0.0] * 5 + [0.03] + [1.0] * 4
+  assert ttw.worst_grid_errors(row) == (pytest.approx(0.02), pytest.approx(0.07))
   assert (tmp_path / "time_to_walk.png").stat().st_size > 1000
 
 
@@ -1764,16 +1769,17 @@ def test_lease_plan_puts_each_chunk_in_a_call_and_extras_where_they_fit(tmp_path
 
 def test_suite_compare_puts_terrain_suites_side_by_side(tmp_path, capsys):
   """bench/suite_compare.py: a catwarp eval --suite JSON and a time_to_walk table's rows as columns:
-  the worst falls up to the medium level, its v_xy error and signed forward error (from the table,
-  else the case's v_error_mean), the protocol, the kick, the trials a tile and the verdict."""
+  the worst falls up to the medium level, its v_xy error, signed forward error and yaw-rate error
+  (from the table, else the case's), the protocol, the kick, the trials a tile and the verdict."""
   sc = bench_module("suite_compare")
 
   def suite(falls_l0, falls_l1, bias=None, trials=8, walks=False):
     by_kind = {"flat": {"falls": [falls_l0, falls_l1, 1.0], "v_xy_error": [0.01, 0.04, 0.5]}}
     if bias is not None:
       by_kind["flat"]["v_x_bias"] = [0.0, bias, 0.3]
+      by_kind["flat"]["yaw_rate_error"] = [0.0, 0.12, 0.3]
     cases = [
-      {"name": "flat L1", "v_error_mean": [-0.07, 0.0, 0.0]},
+      {"name": "flat L1", "v_error_mean": [-0.07, 0.0, 0.0], "yaw_rate_error": 0.08},
       {"name": "push 0.6 rough", "falls_after_push": 0.125},
       {"name": "paper protocol", "falls": 0.04},
     ]
@@ -1792,6 +1798,7 @@ def test_suite_compare_puts_terrain_suites_side_by_side(tmp_path, capsys):
   assert "| flat: worst falls L0-L1 | 25.0 % | 3.0 % |" in table  # L2's 100 % is past the medium level
   assert "| flat: L1 v_xy error | 0.040 | 0.040 |" in table
   assert "| flat: L1 v_x - v_x^des | -0.070 | -0.020 |" in table  # the case's mean, the table's bias
+  assert "| flat: L1 yaw-rate error | 0.080 | 0.120 |" in table  # the case's, the table's
   assert "| protocol falls | 4.0 % | 4.0 % |" in table and "| falls after the kick | 12.5 % | 12.5 % |" in table
   assert "| trials a tile | 8 | 32 |" in table and "| walks | no | yes |" in table
   assert "| targets met | 1 of 2 | 2 of 2 |" in table

@@ -1,5 +1,6 @@
 """The evaluation suite's measurement on scripted base states, and the suite end to end on the CPU."""
 
+import dataclasses
 import json
 import math
 
@@ -380,6 +381,7 @@ def test_terrain_suite_walks_every_tile_and_gives_the_worlds_back_to_the_curricu
   assert all(len(v["falls"]) == 2 and len(v["v_xy_error"]) == 2 for v in t["by_kind"].values())
   for kind, v in t["by_kind"].items():  # the signed forward error of each tile's case
     assert v["v_x_bias"] == [c["v_error_mean"][0] for c in r["cases"] if c["name"] in (f"{kind} L0", f"{kind} L1")]
+    assert v["yaw_rate_error"] == [c["yaw_rate_error"] for c in r["cases"] if c["name"] in (f"{kind} L0", f"{kind} L1")]
     assert all(b < -0.3 for b in v["v_x_bias"])  # a standing robot is 0.6 m/s too slow, less its sway
   assert "v_x - v_x^des by terrain level" in format_table(r)
   assert t["up_to_medium"] == falls_up_to(t["by_kind"], 1, cfg.max_terrain_falls)
@@ -397,6 +399,11 @@ def test_terrain_suite_walks_every_tile_and_gives_the_worlds_back_to_the_curricu
   # a robot that stands does not track 0.6 m/s: the tracking target fails, whatever the falls
   assert not r["passed"]["medium_v_xy_error"] and not r["passed"]["walks"]
   assert r["cases"][0]["v_xy_error"] == pytest.approx(0.6, abs=0.15)
+  # a standing robot does not turn: the yaw-rate target is met, and judged on the medium tiles alone
+  worst_yaw = max(v["yaw_rate_error"][1] for v in t["by_kind"].values())
+  assert worst_yaw <= cfg.max_yaw_rate_error and r["passed"]["medium_yaw_rate_error"]
+  tight = run_terrain_suite(env, Standing(), dataclasses.replace(cfg, max_yaw_rate_error=0.5 * worst_yaw))
+  assert not tight["passed"]["medium_yaw_rate_error"] and tight["passed"]["medium_v_xy_error"] is False
 
 
 def test_a_flat_policy_evaluates_on_the_rough_task(tmp_path, monkeypatch):
