@@ -7,8 +7,9 @@ Each NAME=PATH is a terrain suite's JSON: `catwarp eval --suite` output, or a ti
 train_eval summary.json whose rows or `suite` hold one (a time_to_walk.json gives one column per
 row, NAME/ROW). Writes OUT (markdown; printed too): per kind, the worst falls on the levels up to
 the medium one, the medium level's v_xy error, its signed forward error (v_x - v_x^des, where
-the suite has it) and its yaw-rate error, then the protocol's falls, the falls after the kick, the trials a tile and the
-verdict, one column per suite.
+the suite has it), its yaw-rate error and the policy's asymmetry there (`asymmetry`, Eq. 5's
+|| mu(s) - M_a mu(M_s s) || on the suite's states), then the protocol's falls, the falls after
+the kick, the trials a tile and the verdict, one column per suite.
 """
 
 from __future__ import annotations
@@ -73,6 +74,11 @@ def compare(suites: dict[str, dict]) -> str:
     c = next((c for c in s["cases"] if c["name"] == f"{kind} L{medium}"), {})
     return _num(c.get("yaw_rate_error"), ".3f")
 
+  def asym(s: dict, kind: str) -> str:
+    """The medium tile's policy asymmetry (the suite's `asymmetry`; "-" in suites before it)."""
+    c = next((c for c in s["cases"] if c["name"] == f"{kind} L{medium}"), {})
+    return _num(c.get("asymmetry"), ".3f")
+
   def bias(s: dict, kind: str) -> str:
     """The medium tile's v_x - v_x^des: the table's v_x_bias, else its case's v_error_mean."""
     t = tile(s, kind)
@@ -86,6 +92,7 @@ def compare(suites: dict[str, dict]) -> str:
     row(f"{kind}: L{medium} v_xy error", lambda s, k=kind: error(s, k))
     row(f"{kind}: L{medium} v_x - v_x^des", lambda s, k=kind: bias(s, k))
     row(f"{kind}: L{medium} yaw-rate error", lambda s, k=kind: yaw(s, k))
+    row(f"{kind}: L{medium} policy asymmetry", lambda s, k=kind: asym(s, k))
 
   def case(s: dict, pred) -> dict:
     return next((c for c in s["cases"] if pred(c)), {})

@@ -11,6 +11,9 @@ trial from a fresh reset and ends at its first fall. Per case, from the base's s
   v_x_mae, v_y_mae, yaw_rate_mae   the same per step, | v_t - v^des | averaged over alive steps
   track_lin       the paper's linear tracking term exp(-||v^des_xy - v_xy|| / 0.25) per alive step
   falls           share of trials that fell
+  asymmetry       mean over alive steps of || mu(s) - M_a mu(M_s s) ||_2, the symmetry loss of Eq. 5
+                  on the suite's own states (tasks with a mirror; 0 for a mirror-symmetric policy): a
+                  policy that turns or drifts one way where the terrain is symmetric shows it here
   episode_return  mean over trials of sum_t r_t (1 - delta_t) from the reset to the trial's end (a fall
                   or the end of the rollout): the env's reward down-scaled by CaT's termination
                   probability, the total of the paper's Fig. 3 (its ablation study)
@@ -233,7 +236,8 @@ class Meter:
     self.bounded = bounded  # (N,) bool: the worlds that record's `inside` holds (None: every world, once given)
     self.steps_all, self.state_steps_all, self.track_all = z(), z(), z()
     self.steps, self.v_sum, self.abs_err, self.track = z(), z(3), z(3), z()
-    self.ret = z()
+    self.ret, self.asym = z(), z()
+    self.has_asym = False
     self.violated = z(len(self.term_slices) + 2)  # per term, then any hard, any soft
     self.element_names = element_names or {}
     self.kick_sector: torch.Tensor | None = None  # (N,) long, KICK_SECTORS index of each world's kick
@@ -251,13 +255,14 @@ class Meter:
 
   def record(self, qpos, qvel, c: torch.Tensor | None, done: torch.Tensor, timeout: torch.Tensor,
              reward: torch.Tensor | None = None, delta: torch.Tensor | None = None,
-             inside: torch.Tensor | None = None) -> None:  # fmt: skip
+             inside: torch.Tensor | None = None, asym: torch.Tensor | None = None) -> None:  # fmt: skip
     """One policy step: the state after it, the constraints c (N, ncstr), the env's done and
     time-out flags (N,) and its reward and CaT delta (N,). Worlds that ended earlier are not
     counted; a world that ends at this step counts with its constraints and reward (computed before
     its reset) but not with its state, which is already the reset's. `inside` (N,) bool: whether
     each world's state is still where its case is judged (its terrain tile); a world that leaves
-    ends there as a world that ends does, but without a fall (left_at)."""
+    ends there as a world that ends does, but without a fall (left_at). `asym` (N,): each world's
+    || mu(s) - M_a mu(M_s s) || at the state this step's action came from."""
     a = self.alive
     if inside is not None:
       if self.bounded is None:
@@ -266,6 +271,9 @@ class Meter:
       self.left_at = torch.where(left, torch.full_like(self.left_at, self.t), self.left_at)
       done = done.bool() | left  # the state off its tile is not counted, and the trial stops there
       timeout = timeout.bool() | left
+    if asym is not None:
+      self.has_asym = True
+      self.asym += asym.double() * a.double()
     if reward is not None:
       scaled = reward.double() * (1.0 - delta.double()) if delta is not None else reward.double()
       self.ret += scaled * a.double()
@@ -301,6 +309,7 @@ class Meter:
       k: getattr(self, k).cpu().numpy()
       for k in (
         "steps_all",
+        "asym",
         "state_steps_all",
         "track_all",
         "steps",
@@ -346,6 +355,8 @@ class Meter:
         episode_return=float(h["ret"][w].mean()) if w.any() else math.nan,
         measured_trials=int(measured.sum()),
       )
+      if self.has_asym:
+        row["asymmetry"] = float(h["asym"][w].sum() / max(float(h["steps_all"][w].sum()), 1.0))
       if case.push:
         # the kick comes before step push_step: a trial that fell at an earlier step was not kicked
         kicked = (fell_at < 0) | (fell_at >= self.push_step)
@@ -435,6 +446,7 @@ def _rollout(
   meter = Meter(case_list, commands, case_of, int(round(cfg.settle_s / env.policy_dt)), push_step,
                 int(round(cfg.push_window_s / env.policy_dt)), layout.slices(), hard,
                 torch.isfinite(box).any(1) if box is not None else None, element_names(env.task))  # fmt: skip
+  mirror = _mirror_of(env)
   qpos, qvel = wp.to_torch(env.d.qpos), wp.to_torch(env.d.qvel)
   obs, c, done, timeout = env.view("obs"), env.view("c"), env.view("done"), env.view("timeout")
   reward, delta = env.view("reward"), env.view("delta")
@@ -442,14 +454,30 @@ def _rollout(
     if t == push_step:  # the kick, written into MuJoCo-Warp's state between two policy steps
       qvel[:, 0:2] += kick_xy * meter.alive[:, None]
       meter.set_kicks(qpos, kick_xy)
-    env.step(policy.mu(obs))
+    mu = policy.mu(obs)
+    asym = (mu - mirror.act(policy.mu(mirror.obs(obs)))).norm(dim=-1) if mirror is not None else None
+    env.step(mu)
     inside = None
     if box is not None:
       x, y = qpos[:, 0], qpos[:, 1]
       inside = (x >= box[:, 0]) & (x <= box[:, 1]) & (y >= box[:, 2]) & (y <= box[:, 3])
-    meter.record(qpos, qvel, c, done, timeout, reward, delta, inside)
+    meter.record(qpos, qvel, c, done, timeout, reward, delta, inside, asym)
   env.task.set_commands(env.io, None)
   return meter.summary(groups)
+
+
+def _mirror_of(env):
+  """The env's task's observation and action mirror (a TorchMirror on its device) for the suite's
+  `asymmetry`, or None where the task or its robot has none."""
+  from catwarp.capabilities import Mirrored
+  from catwarp.symmetry import task_mirror
+
+  if not isinstance(env.task, Mirrored):
+    return None
+  try:
+    return task_mirror(env.task, env.mjm, env.torch_device)
+  except ValueError:
+    return None
 
 
 def _result(rows: list[dict], passed: dict, cfg: SuiteConfig, t0: float, **extra) -> dict:

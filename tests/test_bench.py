@@ -1779,7 +1779,12 @@ def test_suite_compare_puts_terrain_suites_side_by_side(tmp_path, capsys):
       by_kind["flat"]["v_x_bias"] = [0.0, bias, 0.3]
       by_kind["flat"]["yaw_rate_error"] = [0.0, 0.12, 0.3]
     cases = [
-      {"name": "flat L1", "v_error_mean": [-0.07, 0.0, 0.0], "yaw_rate_error": 0.08},
+      {
+        "name": "flat L1",
+        "v_error_mean": [-0.07, 0.0, 0.0],
+        "yaw_rate_error": 0.08,
+        **({"asymmetry": 0.25} if bias is not None else {}),
+      },
       {"name": "push 0.6 rough", "falls_after_push": 0.125},
       {"name": "paper protocol", "falls": 0.04},
     ]
@@ -1799,6 +1804,7 @@ def test_suite_compare_puts_terrain_suites_side_by_side(tmp_path, capsys):
   assert "| flat: L1 v_xy error | 0.040 | 0.040 |" in table
   assert "| flat: L1 v_x - v_x^des | -0.070 | -0.020 |" in table  # the case's mean, the table's bias
   assert "| flat: L1 yaw-rate error | 0.080 | 0.120 |" in table  # the case's, the table's
+  assert "| flat: L1 policy asymmetry | - | 0.250 |" in table  # a suite from before it has none
   assert "| protocol falls | 4.0 % | 4.0 % |" in table and "| falls after the kick | 12.5 % | 12.5 % |" in table
   assert "| trials a tile | 8 | 32 |" in table and "| walks | no | yes |" in table
   assert "| targets met | 1 of 2 | 2 of 2 |" in table

@@ -517,3 +517,36 @@ def test_falls_up_to_a_level_names_the_worst_tile_and_every_kind_over_the_limit(
   }  # fmt: skip
   empty = falls_up_to({"flat": {"falls": [nan]}}, 0, 0.05)
   assert empty["worst_at"] is None and empty["over_limit"] == ["flat"] and empty["worst"] != empty["worst"]
+
+
+def test_suite_asymmetry_is_eq5_on_its_states_and_zero_for_a_mirror_symmetric_policy():
+  """Each case's `asymmetry`: || mu(s) - M_a mu(M_s s) || averaged over its alive steps. The walking
+  G1 is not exactly symmetric (> 0); the same actor symmetrised, (mu(s) + M_a mu(M_s s)) / 2, is
+  (M_s and M_a are involutions), so its asymmetry vanishes; the Meter averages over alive steps."""
+  from catwarp.evaluate import env_and_policy_from_checkpoint
+  from catwarp.suite import Meter, SuiteConfig, run_suite, suite_worlds
+  from catwarp.symmetry import task_mirror
+
+  cfg = SuiteConfig(trials=1, protocol_trials=1, duration_s=0.6, settle_s=0.2, push_time_s=0.3, push_window_s=0.2)
+  env, policy = env_and_policy_from_checkpoint(str(CKPT), suite_worlds(cfg), "cpu")
+  mirror = task_mirror(env.task, env.mjm, env.torch_device)
+
+  class Symmetrised:
+    def mu(self, obs):
+      return 0.5 * (policy.mu(obs) + mirror.act(policy.mu(mirror.obs(obs))))
+
+  with torch.inference_mode():
+    raw = run_suite(env, policy, cfg)["cases"]
+    sym = run_suite(env, Symmetrised(), cfg)["cases"]
+  assert all(c["asymmetry"] > 1e-3 for c in raw)
+  assert all(c["asymmetry"] < 1e-5 for c in sym)
+  # the Meter's average: a world's steps count while it is alive, the step it ends at included
+  case = suite.Case("a", (0.0, 0.0, 0.0))
+  m = Meter([case], torch.zeros(2, 3, dtype=torch.float64), torch.zeros(2, dtype=torch.long), 0, 99, 1)
+  qpos = torch.zeros(2, 7)
+  qpos[:, 3] = 1.0
+  qvel = torch.zeros(2, 6)
+  no = torch.zeros(2, dtype=torch.bool)
+  m.record(qpos, qvel, None, torch.tensor([False, True]), no, asym=torch.tensor([1.0, 3.0]))
+  m.record(qpos, qvel, None, no, no, asym=torch.tensor([2.0, 100.0]))  # world 1 ended: not counted
+  assert m.summary()[0]["asymmetry"] == pytest.approx((1.0 + 3.0 + 2.0) / 3)
