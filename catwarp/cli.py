@@ -106,6 +106,10 @@ class Eval:
   top of the checkpoint's (or --task's) settings, in one quoted string after = (e.g.
   --task-options="--terrain.resolution 0.05"). On a box transport checkpoint they apply to its
   case, after --grip-friction (e.g. --task-options="--box.mass 2")."""
+  symmetrize: bool = False
+  """Act with the actor mirror-symmetrised, (mu(s) + M_a mu(M_s s)) / 2 (beyond the paper): what
+  exact left-right symmetry does to a policy, the symmetry that --ppo.symmetry-coef trains towards
+  (a velocity task with a mirror; the suite's asymmetry is then 0)."""
 
 
 @dataclasses.dataclass
@@ -437,6 +441,8 @@ def run_eval(args: Eval) -> None:
 
     if args.task is not None:
       raise ValueError("--task evaluates a velocity policy on another task, not a box transport checkpoint")
+    if args.symmetrize:
+      raise ValueError("--symmetrize evaluates a velocity policy, not a box transport checkpoint")
     pairs = tuple(zip(args.waypoints[::2], args.waypoints[1::2])) if args.waypoints else ()
     name = "waypoints" if pairs else ("long distance" if args.target_distance else "nominal")
     case = BoxCase(name, target_distance=args.target_distance, waypoints=pairs, grip_friction=args.grip_friction)
@@ -446,7 +452,9 @@ def run_eval(args: Eval) -> None:
   elif args.target_distance is not None or args.waypoints or args.grip_friction is not None:
     raise ValueError("--target-distance, --waypoints and --grip-friction are for a box transport checkpoint (g1-box)")
   elif args.suite:
-    result = evaluate_suite(args.checkpoint, args.suite_config, args.device, args.task, args.task_options)
+    result = evaluate_suite(
+      args.checkpoint, args.suite_config, args.device, args.task, args.task_options, symmetrize=args.symmetrize
+    )
     print(format_table(result))
   else:
     result = dataclasses.asdict(
@@ -460,8 +468,11 @@ def run_eval(args: Eval) -> None:
         record_worlds=args.record_worlds,
         task=args.task,
         task_options=args.task_options,
+        symmetrize=args.symmetrize,
       )  # fmt: skip
     )
+    if args.symmetrize:
+      result["symmetrize"] = True
     print(json.dumps(result, indent=2))
   record = {**result, **eval_provenance(args.checkpoint)}
   try:

@@ -14,11 +14,12 @@ from collections.abc import Callable
 
 import torch
 
-from catwarp.capabilities import Commanded, FixableCommands
+from catwarp.capabilities import Commanded, FixableCommands, Mirrored
 from catwarp.checkpoints import CheckpointError, check_fits, load_checkpoint
 from catwarp.config import CaTConfig, EnvConfig, PPOConfig, ppo_fields
 from catwarp.env import Env
 from catwarp.runner import make_policy
+from catwarp.symmetry import Symmetrised, task_mirror
 
 
 @dataclasses.dataclass
@@ -100,6 +101,7 @@ def env_and_policy_from_checkpoint(
   edit: Callable[[object], object] | None = None,
   task: str | None = None,
   task_options: str = "",
+  symmetrize: bool = False,
 ):
   """Rebuild the checkpoint's task and env (nworld worlds, or nworld(task) once the task is built;
   unstaggered clocks) and load its policy; `edit(config)` returns the task config to build instead
@@ -111,6 +113,8 @@ def env_and_policy_from_checkpoint(
   With `task` (another registered task's name), that task with its default options is built
   instead and gets the checkpoint's actor, when policy_interface says the policy fits it (a g1-flat
   policy on g1-rough's terrain, say); the critic, which an evaluation does not use, is left out.
+  With `symmetrize`, the actor acts mirror-symmetrised (symmetry.Symmetrised; a ValueError naming
+  --symmetrize for a task without a mirror).
   """
   from catwarp.tasks import task_entry
 
@@ -147,8 +151,13 @@ def env_and_policy_from_checkpoint(
   env_cfg.stagger_episodes = False
   if episode_length_s is not None:
     env_cfg.episode_length_s = episode_length_s
+  if symmetrize and not isinstance(built, Mirrored):  # before the env is built
+    raise ValueError(f"--symmetrize needs a task with a mirror (M_s, M_a); {built.name} has none")
   env = Env(built, env_cfg, cat)
-  return env, policy_from_checkpoint(payload, env, checkpoint, actor_only=other)
+  policy = policy_from_checkpoint(payload, env, checkpoint, actor_only=other)
+  if symmetrize:
+    policy = Symmetrised(policy, task_mirror(built, env.mjm, env.torch_device, "--symmetrize"))
+  return env, policy
 
 
 def with_task_options(config, options: str):
@@ -232,14 +241,16 @@ def evaluate_checkpoint(
   record_worlds: int = 4,
   task: str | None = None,
   task_options: str = "",
+  symmetrize: bool = False,
 ) -> EvalResult:
   """The paper's protocol on `checkpoint` (on `task` instead of its own: env_and_policy_from_checkpoint);
   with `record`, the first `record_worlds` trials are also saved as a recording (catwarp/recording.py)
-  at that path."""
+  at that path; with `symmetrize`, the actor mirror-symmetrised."""
   # the protocol's trials end at duration_s, not by a time-out
   env, policy = env_and_policy_from_checkpoint(
-    checkpoint, trials, device, seed, command, duration_s + 1.0, task=task, task_options=task_options
-  )
+    checkpoint, trials, device, seed, command, duration_s + 1.0, task=task, task_options=task_options,
+    symmetrize=symmetrize,
+  )  # fmt: skip
   steps = int(round(duration_s / env.policy_dt))
   if steps < 1:
     raise ValueError(f"--duration-s {duration_s} is shorter than one policy step ({env.policy_dt} s)")

@@ -663,11 +663,12 @@ def evaluate_suite(
   device: str | None = None,
   task: str | None = None,
   task_options: str = "",
+  symmetrize: bool = False,
 ) -> dict:
   """Rebuild the checkpoint's env with one world per trial and run its task's suite (HasSuite: the
   velocity one, or the rough-terrain one for a task on tiles); with `task`, that task's env and
-  suite instead, with the checkpoint's actor; with `task_options`, a variant of the task
-  (env_and_policy_from_checkpoint)."""
+  suite instead, with the checkpoint's actor; with `task_options`, a variant of the task; with
+  `symmetrize`, the actor mirror-symmetrised (env_and_policy_from_checkpoint)."""
   from catwarp.capabilities import HasSuite
   from catwarp.checkpoints import load_checkpoint
   from catwarp.evaluate import env_and_policy_from_checkpoint
@@ -682,7 +683,7 @@ def evaluate_suite(
 
   env, policy = env_and_policy_from_checkpoint(
     checkpoint, worlds, device, cfg.seed, episode_length_s=cfg.duration_s + 1.0, resample_s=cfg.duration_s + 1.0,
-    task=task, task_options=task_options,
+    task=task, task_options=task_options, symmetrize=symmetrize,
   )  # fmt: skip
   trained_on = {"trained_on": load_checkpoint(checkpoint)["task"]} if task is not None else {}
   variant = {"task_options": task_options} if task_options.strip() else {}
@@ -691,6 +692,7 @@ def evaluate_suite(
     "task": env.task.name,
     **trained_on,
     **variant,
+    **({"symmetrize": True} if symmetrize else {}),
     **env.task.run_suite(env, policy, cfg),
   }
 

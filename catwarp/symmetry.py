@@ -122,14 +122,28 @@ def symmetry_loss(mu: torch.Tensor, mu_of_mirrored: torch.Tensor, mirror: TorchM
   return (w * torch.sqrt(d.pow(2).sum(-1) + 1e-12)).sum() / w.sum().clamp_min(1.0)
 
 
-def task_mirror(task, mjm: mujoco.MjModel, device) -> TorchMirror:
-  """The task's Mirror on `device` for --ppo.symmetry-coef; a ValueError naming the option when the
-  task (the Mirrored capability) or its robot has none."""
+def task_mirror(task, mjm: mujoco.MjModel, device, option: str = "--ppo.symmetry-coef") -> TorchMirror:
+  """The task's Mirror on `device` for `option` (the symmetry loss, or an evaluation's
+  --symmetrize); a ValueError naming the option when the task (the Mirrored capability) or its
+  robot has none."""
   from catwarp.capabilities import Mirrored
 
   if not isinstance(task, Mirrored):
-    raise ValueError(f"--ppo.symmetry-coef needs a task with a mirror (M_s, M_a); {task.name} has none")
+    raise ValueError(f"{option} needs a task with a mirror (M_s, M_a); {task.name} has none")
   try:
     return task.mirror(mjm).on(device)
   except ValueError as e:
-    raise ValueError(f"--ppo.symmetry-coef: {e}") from None
+    raise ValueError(f"{option}: {e}") from None
+
+
+class Symmetrised:
+  """A policy made mirror-symmetric at test time: mu_sym(s) = (mu(s) + M_a mu(M_s s)) / 2 for obs
+  (N, nobs) -> (N, na). M_s and M_a are involutions, so M_a mu_sym(M_s s) = mu_sym(s) exactly: the
+  symmetry that Eq. 5's loss asks of a trained policy, imposed on one trained without it (or with
+  it, to see what is left). Two forward passes a step."""
+
+  def __init__(self, policy, mirror: TorchMirror):
+    self.policy, self.mirror = policy, mirror
+
+  def mu(self, obs: torch.Tensor) -> torch.Tensor:
+    return 0.5 * (self.policy.mu(obs) + self.mirror.act(self.policy.mu(self.mirror.obs(obs))))

@@ -525,19 +525,14 @@ def test_suite_asymmetry_is_eq5_on_its_states_and_zero_for_a_mirror_symmetric_po
   (M_s and M_a are involutions), so its asymmetry vanishes; the Meter averages over alive steps."""
   from catwarp.evaluate import env_and_policy_from_checkpoint
   from catwarp.suite import Meter, SuiteConfig, run_suite, suite_worlds
-  from catwarp.symmetry import task_mirror
+  from catwarp.symmetry import Symmetrised, task_mirror
 
   cfg = SuiteConfig(trials=1, protocol_trials=1, duration_s=0.6, settle_s=0.2, push_time_s=0.3, push_window_s=0.2)
   env, policy = env_and_policy_from_checkpoint(str(CKPT), suite_worlds(cfg), "cpu")
   mirror = task_mirror(env.task, env.mjm, env.torch_device)
-
-  class Symmetrised:
-    def mu(self, obs):
-      return 0.5 * (policy.mu(obs) + mirror.act(policy.mu(mirror.obs(obs))))
-
   with torch.inference_mode():
     raw = run_suite(env, policy, cfg)["cases"]
-    sym = run_suite(env, Symmetrised(), cfg)["cases"]
+    sym = run_suite(env, Symmetrised(policy, mirror), cfg)["cases"]
   assert all(c["asymmetry"] > 1e-3 for c in raw)
   assert all(c["asymmetry"] < 1e-5 for c in sym)
   # the Meter's average: a world's steps count while it is alive, the step it ends at included
@@ -550,3 +545,29 @@ def test_suite_asymmetry_is_eq5_on_its_states_and_zero_for_a_mirror_symmetric_po
   m.record(qpos, qvel, None, torch.tensor([False, True]), no, asym=torch.tensor([1.0, 3.0]))
   m.record(qpos, qvel, None, no, no, asym=torch.tensor([2.0, 100.0]))  # world 1 ended: not counted
   assert m.summary()[0]["asymmetry"] == pytest.approx((1.0 + 3.0 + 2.0) / 3)
+
+
+def test_eval_symmetrize_acts_with_the_mirror_symmetrised_actor(tmp_path, monkeypatch):
+  """catwarp eval --symmetrize: the suite's cases have no asymmetry left and the JSON says so; the
+  protocol evaluation takes it too; a task without a mirror is one line naming the option."""
+  from catwarp import evaluate
+  from catwarp.cli import main
+
+  out = tmp_path / "suite.json"
+  args = ["eval", "--checkpoint", str(CKPT), "--suite", "--device", "cpu", "--output", str(out), "--symmetrize",
+          "--suite-config.trials", "1", "--suite-config.protocol-trials", "1", "--suite-config.duration-s", "0.6",
+          "--suite-config.settle-s", "0.2", "--suite-config.push-time-s", "0.3", "--suite-config.push-window-s", "0.2"]  # fmt: skip
+  assert main(args) == 0
+  result = json.loads(out.read_text())
+  assert result["symmetrize"] is True and all(c["asymmetry"] < 1e-5 for c in result["cases"])
+  plain = tmp_path / "eval.json"
+  base = ["eval", "--checkpoint", str(CKPT), "--device", "cpu", "--trials", "2", "--duration-s", "0.4"]
+  assert main([*base, "--output", str(plain), "--symmetrize"]) == 0
+  assert json.loads(plain.read_text())["symmetrize"] is True
+
+  class NoMirror:  # the G1 task stands in for a task without one
+    pass
+
+  monkeypatch.setattr(evaluate, "Mirrored", NoMirror)
+  with pytest.raises(ValueError, match="^--symmetrize needs a task with a mirror"):
+    evaluate.env_and_policy_from_checkpoint(str(CKPT), 1, "cpu", symmetrize=True)
