@@ -152,6 +152,9 @@ class Export:
   """Describe this task (with its default options) instead of the checkpoint's, when the policy fits
   it, as `catwarp eval --task` runs it: a g1-flat policy played on g1-rough's tiles, say. None: the
   checkpoint's task."""
+  symmetrize: bool = False
+  """Export the actor mirror-symmetrised, (mu(s) + M_a mu(M_s s)) / 2, as `catwarp eval
+  --symmetrize` acts (beyond the paper; a task with a mirror)."""
 
 
 @dataclasses.dataclass
@@ -611,7 +614,7 @@ def run_export(args: Export) -> None:
     pathlib.Path(args.out) if args.out else pathlib.Path("runs/export") / (ckpt if ckpt.is_dir() else ckpt.parent).name
   )
   writable_file(out / "policy.json", "--out")
-  model, side = export(args.checkpoint, out, args.task)
+  model, side = export(args.checkpoint, out, args.task, symmetrize=args.symmetrize)
   print(f"wrote {model} and {side}")
 
 

@@ -30,8 +30,10 @@ def _sha256(path: pathlib.Path) -> str:
   return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def actor_onnx(policy, opset: int = 17):
-  """The ONNX model of `policy.mu` (an ActorCritic in eval mode)."""
+def actor_onnx(policy, opset: int = 17, mirror=None):
+  """The ONNX model of `policy.mu` (an ActorCritic in eval mode). With `mirror` (a TorchMirror), of
+  its mirror-symmetrised actor instead (symmetry.Symmetrised): the same weights applied to obs and
+  to M_s obs, and (mu + M_a mu_m) / 2 out."""
   import onnx
   from onnx import TensorProto, helper, numpy_helper
   from torch import nn
@@ -41,35 +43,57 @@ def actor_onnx(policy, opset: int = 17):
   nobs, na = policy.num_obs, policy.num_actions
   inits, nodes = [], []
 
-  def const(name, value):
-    inits.append(numpy_helper.from_array(np.asarray(value, np.float32), name))
+  def const(name, value, dtype=np.float32):
+    inits.append(numpy_helper.from_array(np.asarray(value, dtype), name))
     return name
 
-  x = "obs"
-  norm = policy.obs_norm
-  if isinstance(norm, RunningNorm):
-    mean = norm.mean.detach().cpu().numpy()
-    std = np.sqrt(norm.var.detach().cpu().numpy() + norm.eps)
-    nodes.append(helper.make_node("Sub", [x, const("obs_mean", mean)], ["centred"]))
-    nodes.append(helper.make_node("Div", ["centred", const("obs_std", std)], ["scaled"]))
-    nodes.append(
-      helper.make_node("Clip", ["scaled", const("clip_lo", -norm.clip), const("clip_hi", norm.clip)], ["x0"])
-    )
-    x = "x0"
-  linears = [m for m in policy.actor if isinstance(m, nn.Linear)]
-  for i, layer in enumerate(linears):
-    w = const(f"W{i}", layer.weight.detach().cpu().numpy())
-    b = const(f"b{i}", layer.bias.detach().cpu().numpy())
-    out = "actions" if i == len(linears) - 1 else f"z{i}"
-    nodes.append(helper.make_node("Gemm", [x, w, b], [out], transB=1))
-    if i < len(linears) - 1:
-      nodes.append(helper.make_node("Elu", [out], [f"h{i}"], alpha=1.0))
-      x = f"h{i}"
   acts = [m for m in policy.actor if not isinstance(m, nn.Linear)]
   if not all(isinstance(m, nn.ELU) and m.alpha == 1.0 for m in acts):
     raise ValueError(f"export knows Linear and ELU(1) layers, the actor has {sorted({type(m).__name__ for m in acts})}")
+  norm = policy.obs_norm
+  if isinstance(norm, RunningNorm):
+    const("obs_mean", norm.mean.detach().cpu().numpy())
+    const("obs_std", np.sqrt(norm.var.detach().cpu().numpy() + norm.eps))
+    const("clip_lo", -norm.clip)
+    const("clip_hi", norm.clip)
+  linears = [m for m in policy.actor if isinstance(m, nn.Linear)]
+  for i, layer in enumerate(linears):
+    const(f"W{i}", layer.weight.detach().cpu().numpy())
+    const(f"b{i}", layer.bias.detach().cpu().numpy())
+
+  def actor(x: str, out: str, p: str = "") -> None:
+    """The normaliser and the MLP from input `x` to output `out`, its node outputs prefixed by p."""
+    if isinstance(norm, RunningNorm):
+      nodes.append(helper.make_node("Sub", [x, "obs_mean"], [f"{p}centred"]))
+      nodes.append(helper.make_node("Div", [f"{p}centred", "obs_std"], [f"{p}scaled"]))
+      nodes.append(helper.make_node("Clip", [f"{p}scaled", "clip_lo", "clip_hi"], [f"{p}x0"]))
+      x = f"{p}x0"
+    for i in range(len(linears)):
+      z = out if i == len(linears) - 1 else f"{p}z{i}"
+      nodes.append(helper.make_node("Gemm", [x, f"W{i}", f"b{i}"], [z], transB=1))
+      if i < len(linears) - 1:
+        nodes.append(helper.make_node("Elu", [z], [f"{p}h{i}"], alpha=1.0))
+        x = f"{p}h{i}"
+
+  if mirror is None:
+    actor("obs", "actions")
+  else:  # M_s obs = obs[:, perm] * sign, then the same for the actions with M_a
+    perm = lambda t: t.detach().cpu().numpy().astype(np.int64)  # noqa: E731
+    sign = lambda t: t.detach().cpu().numpy()  # noqa: E731
+    nodes.append(
+      helper.make_node("Gather", ["obs", const("obs_perm", perm(mirror.obs_perm), np.int64)], ["obs_p"], axis=1)
+    )
+    nodes.append(helper.make_node("Mul", ["obs_p", const("obs_sign", sign(mirror.obs_sign))], ["obs_m"]))
+    actor("obs", "mu")
+    actor("obs_m", "mu_of_m", "m_")
+    nodes.append(
+      helper.make_node("Gather", ["mu_of_m", const("act_perm", perm(mirror.act_perm), np.int64)], ["mu_p"], axis=1)
+    )
+    nodes.append(helper.make_node("Mul", ["mu_p", const("act_sign", sign(mirror.act_sign))], ["mu_m"]))
+    nodes.append(helper.make_node("Add", ["mu", "mu_m"], ["mu_sum"]))
+    nodes.append(helper.make_node("Mul", ["mu_sum", const("half", 0.5)], ["actions"]))
   graph = helper.make_graph(
-    nodes, "catwarp_actor",
+    nodes, "catwarp_actor" if mirror is None else "catwarp_actor_symmetrised",
     [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["batch", nobs])],
     [helper.make_tensor_value_info("actions", TensorProto.FLOAT, ["batch", na])],
     initializer=inits,
@@ -176,11 +200,14 @@ def _sections(payload: dict) -> tuple[str, ...]:
   return task_entry(payload["task"]).sections()
 
 
-def export(checkpoint: str, out: str | pathlib.Path, task: str | None = None) -> tuple[pathlib.Path, pathlib.Path]:
+def export(
+  checkpoint: str, out: str | pathlib.Path, task: str | None = None, symmetrize: bool = False
+) -> tuple[pathlib.Path, pathlib.Path]:
   """Write OUT/policy.onnx and OUT/policy.json for `checkpoint` (a model.pt or a run folder). With
   `task` (another registered task's name), the sidecar describes that task with its default options
   and the checkpoint's actor, where the actor fits it (evaluate.policy_interface): a g1-flat policy
-  on g1-rough's terrain, say."""
+  on g1-rough's terrain, say. With `symmetrize`, the ONNX model is the actor mirror-symmetrised (as
+  `catwarp eval --symmetrize` acts) and the sidecar's onnx entry says so."""
   import onnx
 
   from catwarp.checkpoints import config_to_dict, load_checkpoint
@@ -191,7 +218,10 @@ def export(checkpoint: str, out: str | pathlib.Path, task: str | None = None) ->
   out.mkdir(parents=True, exist_ok=True)
   payload = load_checkpoint(checkpoint)
   other = task is not None and task != payload["task"]
-  env, policy = env_and_policy_from_checkpoint(checkpoint, 1, "cpu", task=task if other else None)
+  env, policy = env_and_policy_from_checkpoint(
+    checkpoint, 1, "cpu", task=task if other else None, symmetrize=symmetrize
+  )
+  policy, mirror = (policy.policy, policy.mirror) if symmetrize else (policy, None)
   task_config = None
   if other:  # the options env_and_policy_from_checkpoint built the other task with: its defaults
     entry = task_entry(task)
@@ -199,10 +229,11 @@ def export(checkpoint: str, out: str | pathlib.Path, task: str | None = None) ->
     task_config = config_to_dict(**{name: getattr(defaults, name) for name in entry.sections()})
   model_path, side_path = out / "policy.onnx", out / "policy.json"
   tmp = out / ".policy.onnx.tmp"
-  onnx.save(actor_onnx(policy), str(tmp))
+  onnx.save(actor_onnx(policy, mirror=mirror), str(tmp))
   tmp.replace(model_path)
   facts = sidecar(env, payload, checkpoint, task_config)
-  facts["onnx"] = {"file": model_path.name, "sha256": _sha256(model_path), "input": "obs", "output": "actions"}
+  facts["onnx"] = {"file": model_path.name, "sha256": _sha256(model_path), "input": "obs", "output": "actions",
+                   "symmetrised": symmetrize}  # fmt: skip
   from catwarp.records import write_json
 
   write_json(side_path, facts)

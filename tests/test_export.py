@@ -58,6 +58,7 @@ def test_the_sidecar_holds_the_layout_and_round_trips(exported):
   )
   assert raw["timing"] == {"timestep_s": 0.005, "decimation": 4, "control_period_s": 0.02, "episode_length_s": 20.0}
   assert raw["gait"]["phase_offsets"] == [0.0, 0.5] and raw["commands"]["lo"] == [-0.5, -0.3, -0.5]
+  assert raw["onnx"]["symmetrised"] is False  # the actor as trained
   assert raw["onnx"]["file"] == model.name
   assert raw["versions"]["mujoco"] == mujoco.__version__ and raw["versions"]["example_robot_data"]
   payload = torch.load(WALKING_G1, map_location="cpu", weights_only=False)
@@ -375,3 +376,28 @@ def test_play_in_mujocos_viewer_under_xvfb_and_a_clear_error_without_a_display(t
   out = json.loads(proc.stdout[proc.stdout.index("{") :])
   assert out["simulated_s"] == pytest.approx(1.5) and out["fell"] is False
   assert time.perf_counter() - t0 >= 1.5  # paced to real time, not run flat out
+
+
+def test_a_symmetrised_export_is_the_symmetrised_actor_and_mirrors_exactly(tmp_path):
+  """catwarp export --symmetrize: onnxruntime gives (mu(s) + M_a mu(M_s s)) / 2 of the torch actor
+  (symmetry.Symmetrised, what eval --symmetrize acts with), its output mirrors exactly (f(M_s s) =
+  M_a f(s)) and the sidecar says it is symmetrised; the plain export's does not."""
+  import onnxruntime as ort
+
+  from catwarp.symmetry import Symmetrised
+
+  assert main(["export", "--checkpoint", str(WALKING_G1), "--out", str(tmp_path), "--symmetrize"]) == 0
+  env, sym = env_and_policy_from_checkpoint(str(WALKING_G1), 1, "cpu", symmetrize=True)
+  assert isinstance(sym, Symmetrised)
+  x = np.random.default_rng(1).normal(size=(64, env.task.num_obs)).astype(np.float32) * 2.0
+  run = ort.InferenceSession(str(tmp_path / "policy.onnx")).run
+  got = run(["actions"], {"obs": x})[0]
+  m = sym.mirror
+  with torch.no_grad():
+    np.testing.assert_allclose(got, sym.mu(torch.from_numpy(x)).numpy(), atol=1e-5)
+    mirrored = run(["actions"], {"obs": m.obs(torch.from_numpy(x)).numpy()})[0]
+    np.testing.assert_allclose(mirrored, m.act(torch.from_numpy(got)).numpy(), atol=1e-5)
+    assert np.abs(got - sym.policy.mu(torch.from_numpy(x)).numpy()).max() > 1e-3  # not the raw actor
+  raw = json.loads((tmp_path / "policy.json").read_text())
+  assert raw["onnx"]["symmetrised"] is True
+  Sidecar.load(tmp_path / "policy.json").check_policy(tmp_path / "policy.onnx")
