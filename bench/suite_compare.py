@@ -9,13 +9,17 @@ row, NAME/ROW). Writes OUT (markdown; printed too): per kind, the worst falls on
 the medium one, the medium level's v_xy error, its signed forward error (v_x - v_x^des, where
 the suite has it), its yaw-rate error and the policy's asymmetry there (`asymmetry`, Eq. 5's
 || mu(s) - M_a mu(M_s s) || on the suite's states), then the protocol's falls, the falls after
-the kick, the trials a tile and the verdict, one column per suite.
+the kick, the trials a tile and the verdict, one column per suite: as the suite judged itself and
+as today's verdict (catwarp.suite.terrain_passed) judges its figures, so that suites from before a
+target was added compare with the ones after.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import math
 import pathlib
 import sys
 
@@ -104,6 +108,26 @@ def compare(suites: dict[str, dict]) -> str:
     "targets met", lambda s: f"{sum(bool(v) for k, v in s['passed'].items() if k != 'walks')} of {len(s['passed']) - 1}"
   )
   row("walks", lambda s: "yes" if s["passed"]["walks"] else "no")
+
+  def judged_now(s: dict) -> str:
+    """The targets that the suite's figures meet by today's verdict (suite.terrain_passed), its own
+    limits kept: a suite from before a target was added is judged by it too."""
+    from catwarp.suite import SuiteConfig, terrain_passed
+
+    table = {}
+    for kind, t in s["terrain"]["by_kind"].items():
+      yaw = t.get("yaw_rate_error")
+      if yaw is None:  # an older table: its cases have it
+        by_level = {c["name"]: c.get("yaw_rate_error", math.nan) for c in s["cases"]}
+        yaw = [by_level.get(f"{kind} L{lv}", math.nan) for lv in range(len(t["falls"]))]
+      table[kind] = {**t, "yaw_rate_error": yaw}
+    cfg = dataclasses.replace(SuiteConfig(), **(s.get("targets") or {}))
+    protocol = case(s, lambda c: c["name"] == "paper protocol").get("falls", math.nan)
+    push = case(s, lambda c: "falls_after_push" in c).get("falls_after_push", math.nan)
+    passed = terrain_passed(table, medium, protocol, push, cfg)
+    return f"{sum(passed[k] for k in passed if k != 'walks')} of {len(passed) - 1}"
+
+  row("targets met, judged now", judged_now)
   return "\n".join(lines) + "\n"
 
 

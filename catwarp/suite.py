@@ -586,6 +586,23 @@ def kind_bounds(grid, cols: np.ndarray, allowed: set[int]) -> np.ndarray:
   return out
 
 
+def terrain_passed(table: dict, medium: int, protocol_falls: float, push_falls: float, cfg: SuiteConfig) -> dict:
+  """The terrain suite's verdict from its table (by_kind: each kind's falls, v_xy_error and
+  yaw_rate_error per level), the protocol's falls and the falls after the kick: each target's
+  bool and `walks`, all of them."""
+  kinds, lim = list(table), cfg.max_terrain_falls
+  ok = lambda x, bound: x == x and x <= bound  # noqa: E731  (NaN: no trial measured)
+  passed = {
+    "medium_v_xy_error": all(ok(table[k]["v_xy_error"][medium], cfg.max_v_xy_error) for k in kinds),
+    "medium_yaw_rate_error": all(ok(table[k]["yaw_rate_error"][medium], cfg.max_yaw_rate_error) for k in kinds),
+    "medium_falls": float(np.mean([table[k]["falls"][medium] for k in kinds])) <= lim,
+    "protocol_falls": protocol_falls <= lim,
+    "push_0.6_rough": ok(push_falls, lim),
+  }
+  passed["walks"] = all(passed.values())
+  return passed
+
+
 def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
   """The suite on rough terrain (a RoughVelocityTask env of terrain_suite_worlds worlds): every
   tile's falls and tracking at 0.6 m/s, a table per kind and level, the kick at medium difficulty
@@ -626,17 +643,9 @@ def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
     for kind in kinds
   }
   medium_falls = float(np.mean([table[k]["falls"][medium] for k in kinds]))
-  push = by_name[ROUGH_PUSH.name]["falls_after_push"]
-  lim = cfg.max_terrain_falls
-  ok = lambda x, bound: x == x and x <= bound  # noqa: E731  (NaN: no trial measured)
-  passed = {
-    "medium_v_xy_error": all(ok(table[k]["v_xy_error"][medium], cfg.max_v_xy_error) for k in kinds),
-    "medium_yaw_rate_error": all(ok(table[k]["yaw_rate_error"][medium], cfg.max_yaw_rate_error) for k in kinds),
-    "medium_falls": medium_falls <= lim,
-    "protocol_falls": by_name[PROTOCOL.name]["falls"] <= lim,
-    "push_0.6_rough": ok(push, lim),
-  }
-  passed["walks"] = all(passed.values())
+  passed = terrain_passed(
+    table, medium, by_name[PROTOCOL.name]["falls"], by_name[ROUGH_PUSH.name]["falls_after_push"], cfg
+  )
   return _result(
     rows,
     passed,
@@ -647,7 +656,7 @@ def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
       "medium_level": medium,
       "medium_falls": medium_falls,
       "by_kind": table,
-      "up_to_medium": falls_up_to(table, medium, lim),
+      "up_to_medium": falls_up_to(table, medium, cfg.max_terrain_falls),
     },
   )
 

@@ -1808,6 +1808,9 @@ def test_suite_compare_puts_terrain_suites_side_by_side(tmp_path, capsys):
   assert "| protocol falls | 4.0 % | 4.0 % |" in table and "| falls after the kick | 12.5 % | 12.5 % |" in table
   assert "| trials a tile | 8 | 32 |" in table and "| walks | no | yes |" in table
   assert "| targets met | 1 of 2 | 2 of 2 |" in table
+  # judged by today's five targets from their figures (the base's yaw from its case, the lever's from
+  # its table): base misses the falls (25 % at L1) and the kick; lever the yaw (0.12) and the kick
+  assert "| targets met, judged now | 3 of 5 | 3 of 5 |" in table
   (tmp_path / "flat.json").write_text(json.dumps({"rows": {"a": {"cases": []}}}))
   for bad in ([f"x={tmp_path}/flat.json"], [f"{tmp_path}/base.json"], [f"x={tmp_path}/none.json"]):
     with pytest.raises(SystemExit) as e:
