@@ -137,6 +137,8 @@ class View:
   """Stop after this much simulated time (a replay: wall time); None runs until interrupted."""
   device: str | None = None
   """Device; None picks CUDA when present."""
+  symmetrize: bool = False
+  """Step the actor mirror-symmetrised, as `catwarp eval --symmetrize` does (a live view)."""
 
 
 @dataclasses.dataclass
@@ -496,6 +498,8 @@ def check_view_options(args: View) -> None:
 
   if (args.checkpoint is None) == (args.replay is None):
     raise ValueError("view needs one of --checkpoint (live) and --replay (a recording)")
+  if args.symmetrize and args.replay is not None:
+    raise ValueError("--symmetrize steps a live policy (--checkpoint), not a --replay")
   check_port(args.port)
   if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds >= 0):
     raise ValueError(f"--seconds must be a finite number >= 0, got {args.seconds}")
@@ -565,7 +569,9 @@ def run_view(args: View) -> None:
         return one_box_size(task_cfg if args.random_heading else facing_forward(task_cfg))
 
       # the trained command ranges (the sliders' ranges); --command is set through the sliders
-      env, policy = env_and_policy_from_checkpoint(args.checkpoint, args.nworld, args.device, edit=edit)
+      env, policy = env_and_policy_from_checkpoint(
+        args.checkpoint, args.nworld, args.device, edit=edit, symmetrize=args.symmetrize
+      )
       viewer = LiveViewer(server, env, policy, spacing=args.spacing, command=args.command)
       note.remove()
       print(f"viewer: ready after {time.perf_counter() - t0:.1f} s", flush=True)

@@ -239,6 +239,40 @@ def test_view_rejects_bad_options_before_starting(extra, message, capsys):
   assert message in capsys.readouterr().err
 
 
+def test_view_symmetrize_steps_the_symmetrised_actor(tmp_path, monkeypatch, capsys):
+  """catwarp view --symmetrize hands the live viewer the mirror-symmetrised actor (the server and
+  the viewer stubbed: what is checked is the policy it gets); with --replay it is an error."""
+  import types
+
+  import catwarp.viewer as viewer_module
+  from catwarp.symmetry import Symmetrised
+
+  seen = {}
+
+  class Server:
+    gui = types.SimpleNamespace(add_markdown=lambda *a, **k: types.SimpleNamespace(remove=lambda: None))
+
+    def stop(self):
+      seen["stopped"] = True
+
+  class Viewer:
+    def __init__(self, server, env, policy, **kwargs):
+      seen["policy"] = policy
+
+    def run(self, seconds=None):
+      pass
+
+  monkeypatch.setattr(viewer_module, "open_server", lambda host, port: Server())
+  monkeypatch.setattr(viewer_module, "url", lambda server: "http://localhost:0")
+  monkeypatch.setattr(viewer_module, "LiveViewer", Viewer)
+  args = ["view", "--checkpoint", str(WALKING_G1), "--device", "cpu", "--nworld", "1"]
+  assert main([*args, "--symmetrize"]) == 0
+  assert isinstance(seen["policy"], Symmetrised) and seen["stopped"]
+  assert main(args) == 0 and not isinstance(seen["policy"], Symmetrised)
+  assert main(["view", "--replay", str(tmp_path / "r.npz"), "--symmetrize"]) == 2
+  assert "--symmetrize steps a live policy" in capsys.readouterr().err
+
+
 def test_view_needs_a_checkpoint_or_a_recording(tmp_path, capsys):
   assert main(["view"]) == 2
   assert "view needs one of --checkpoint (live) and --replay" in capsys.readouterr().err
