@@ -734,6 +734,10 @@ def format_table(result: dict) -> str:
       lines.append("v_x - v_x^des by terrain level (m/s; < 0: too slow): " + " ".join(f"L{i:<5}" for i in levels))
       for kind, v in t["by_kind"].items():
         lines.append(f"  {kind:<12} " + " ".join(f"{b:+6.3f}" for b in v["v_x_bias"]))
+    if all("yaw_rate_error" in v for v in t["by_kind"].values()):  # results written before it lack it
+      lines.append("yaw-rate error by terrain level (rad/s): " + " ".join(f"L{i:<5}" for i in levels))
+      for kind, v in t["by_kind"].items():
+        lines.append(f"  {kind:<12} " + " ".join(f"{b:6.3f}" for b in v["yaw_rate_error"]))
     left = [x for v in t["by_kind"].values() for x in v.get("walked_off", [])]
     if left:  # results written before the tile stop lack it
       lines.append(

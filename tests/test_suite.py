@@ -384,6 +384,7 @@ def test_terrain_suite_walks_every_tile_and_gives_the_worlds_back_to_the_curricu
     assert v["yaw_rate_error"] == [c["yaw_rate_error"] for c in r["cases"] if c["name"] in (f"{kind} L0", f"{kind} L1")]
     assert all(b < -0.3 for b in v["v_x_bias"])  # a standing robot is 0.6 m/s too slow, less its sway
   assert "v_x - v_x^des by terrain level" in format_table(r)
+  assert "yaw-rate error by terrain level (rad/s)" in format_table(r)
   assert t["up_to_medium"] == falls_up_to(t["by_kind"], 1, cfg.max_terrain_falls)
   assert "up to L1: worst falls" in format_table(r)
   assert all(v["walked_off"] == [0.0, 0.0] for v in t["by_kind"].values())  # a standing robot stays on its tile
