@@ -11,7 +11,7 @@ the suite has it), its yaw-rate error and the policy's asymmetry there (`asymmet
 || mu(s) - M_a mu(M_s s) || on the suite's states), then the protocol's falls, the falls after
 the kick, the trials a tile and the verdict, one column per suite: as the suite judged itself and
 as today's verdict (catwarp.suite.terrain_passed) judges its figures, so that suites from before a
-target was added compare with the ones after.
+target was added compare with the ones after, and that verdict on the paper's four kinds alone.
 """
 
 from __future__ import annotations
@@ -109,25 +109,39 @@ def compare(suites: dict[str, dict]) -> str:
   )
   row("walks", lambda s: "yes" if s["passed"]["walks"] else "no")
 
-  def judged_now(s: dict) -> str:
-    """The targets that the suite's figures meet by today's verdict (suite.terrain_passed), its own
-    limits kept: a suite from before a target was added is judged by it too."""
+  def judged_now(s: dict, only: tuple[str, ...] | None = None) -> dict:
+    """The suite's figures (of the kinds in `only`, all without) judged by today's verdict
+    (suite.terrain_passed), its own limits kept: a suite from before a target was added is judged
+    by it too."""
     from catwarp.suite import SuiteConfig, terrain_passed
 
     table = {}
     for kind, t in s["terrain"]["by_kind"].items():
+      if only is not None and kind not in only:
+        continue
       yaw = t.get("yaw_rate_error")
       if yaw is None:  # an older table: its cases have it
         by_level = {c["name"]: c.get("yaw_rate_error", math.nan) for c in s["cases"]}
         yaw = [by_level.get(f"{kind} L{lv}", math.nan) for lv in range(len(t["falls"]))]
       table[kind] = {**t, "yaw_rate_error": yaw}
+    if not table:
+      return {}
     cfg = dataclasses.replace(SuiteConfig(), **(s.get("targets") or {}))
     protocol = case(s, lambda c: c["name"] == "paper protocol").get("falls", math.nan)
     push = case(s, lambda c: "falls_after_push" in c).get("falls_after_push", math.nan)
-    passed = terrain_passed(table, medium, protocol, push, cfg)
-    return f"{sum(passed[k] for k in passed if k != 'walks')} of {len(passed) - 1}"
+    return terrain_passed(table, medium, protocol, push, cfg)
 
-  row("targets met, judged now", judged_now)
+  def met(passed: dict) -> str:
+    return f"{sum(passed[k] for k in passed if k != 'walks')} of {len(passed) - 1}" if passed else "-"
+
+  def on_paper_kinds(s: dict) -> str:
+    from catwarp.suite import PAPER_KINDS
+
+    passed = judged_now(s, PAPER_KINDS)
+    return f"{'yes' if passed['walks'] else 'no'} ({met(passed)})" if passed else "-"
+
+  row("targets met, judged now", lambda s: met(judged_now(s)))
+  row("walks on the paper's kinds alone, judged now", on_paper_kinds)
   return "\n".join(lines) + "\n"
 
 

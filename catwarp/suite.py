@@ -612,7 +612,9 @@ def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
   trial spent most of its time on the neighbouring tiles of other kinds and levels. The kick and
   the protocol walk their 20 s, the protocol on the paper's kinds alone: a trial that walks onto a
   kind the paper did not use (a stair tile beside the blocks, say) stops there without a fall, as
-  the paper's grid had no other kinds for it to reach. Targets: at most max_terrain_falls falls at
+  the paper's grid had no other kinds for it to reach. `terrain.paper_kinds` (where the grid has other
+  kinds too) is the same verdict on the paper's kinds alone (Sec. V-A: flat, perlin, checker,
+  blocks), the kick still over every kind. Targets: at most max_terrain_falls falls at
   medium difficulty (the mean over the kinds), in the protocol and after the kick, and every
   kind tracked there: its v_xy error within max_v_xy_error and its yaw-rate error (a walk that
   turns away from the commanded 0 rad/s) within max_yaw_rate_error."""
@@ -643,22 +645,24 @@ def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
     for kind in kinds
   }
   medium_falls = float(np.mean([table[k]["falls"][medium] for k in kinds]))
-  passed = terrain_passed(
-    table, medium, by_name[PROTOCOL.name]["falls"], by_name[ROUGH_PUSH.name]["falls_after_push"], cfg
-  )
-  return _result(
-    rows,
-    passed,
-    cfg,
-    t0,
-    terrain={
-      "levels": grid.nrow,
-      "medium_level": medium,
-      "medium_falls": medium_falls,
-      "by_kind": table,
-      "up_to_medium": falls_up_to(table, medium, cfg.max_terrain_falls),
-    },
-  )
+  protocol, push = by_name[PROTOCOL.name]["falls"], by_name[ROUGH_PUSH.name]["falls_after_push"]
+  passed = terrain_passed(table, medium, protocol, push, cfg)
+  terrain = {
+    "levels": grid.nrow,
+    "medium_level": medium,
+    "medium_falls": medium_falls,
+    "by_kind": table,
+    "up_to_medium": falls_up_to(table, medium, cfg.max_terrain_falls),
+  }
+  paper = [k for k in kinds if k in PAPER_KINDS]
+  if paper and len(paper) < len(kinds):  # the verdict on the paper's terrain alone, beside the whole one
+    sub = {k: table[k] for k in paper}
+    terrain["paper_kinds"] = {
+      "kinds": paper,
+      "passed": terrain_passed(sub, medium, protocol, push, cfg),
+      "up_to_medium": falls_up_to(sub, medium, cfg.max_terrain_falls),
+    }
+  return _result(rows, passed, cfg, t0, terrain=terrain)
 
 
 def suite_worlds(cfg: SuiteConfig, lo=None, hi=None) -> int:
@@ -770,5 +774,13 @@ def format_table(result: dict) -> str:
       )
   p = result["passed"]
   lines.append("targets: " + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in p.items() if k != "walks"))
+  paper = result.get("terrain", {}).get("paper_kinds")
+  if paper:  # the same verdict on the paper's terrain alone
+    pp = paper["passed"]
+    missed = ", ".join(k for k, v in pp.items() if k != "walks" and not v) or "none"
+    lines.append(
+      f"on the paper's kinds alone ({', '.join(paper['kinds'])}; the kick over every kind): "
+      f"walks {'yes' if pp['walks'] else 'no'}, targets not met: {missed}"
+    )
   lines.append(f"walks: {'yes' if p['walks'] else 'no'}")
   return "\n".join(lines)

@@ -1811,6 +1811,7 @@ def test_suite_compare_puts_terrain_suites_side_by_side(tmp_path, capsys):
   # judged by today's five targets from their figures (the base's yaw from its case, the lever's from
   # its table): base misses the falls (25 % at L1) and the kick; lever the yaw (0.12) and the kick
   assert "| targets met, judged now | 3 of 5 | 3 of 5 |" in table
+  assert "| walks on the paper's kinds alone, judged now | no (3 of 5) | no (3 of 5) |" in table  # flat is one
   (tmp_path / "flat.json").write_text(json.dumps({"rows": {"a": {"cases": []}}}))
   for bad in ([f"x={tmp_path}/flat.json"], [f"{tmp_path}/base.json"], [f"x={tmp_path}/none.json"]):
     with pytest.raises(SystemExit) as e:

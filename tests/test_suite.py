@@ -346,6 +346,7 @@ def test_terrain_suite_walks_every_tile_and_gives_the_worlds_back_to_the_curricu
     format_table,
     run_terrain_suite,
     terrain_layout,
+    terrain_passed,
     terrain_suite_worlds,
   )
   from catwarp.tasks import make_task
@@ -385,6 +386,13 @@ def test_terrain_suite_walks_every_tile_and_gives_the_worlds_back_to_the_curricu
     assert all(b < -0.3 for b in v["v_x_bias"])  # a standing robot is 0.6 m/s too slow, less its sway
   assert "v_x - v_x^des by terrain level" in format_table(r)
   assert "yaw-rate error by terrain level (rad/s)" in format_table(r)
+  paper = t["paper_kinds"]  # the verdict on the paper's kinds present (flat, perlin), not stairs_down
+  assert paper["kinds"] == ["flat", "perlin"]
+  protocol, kick = r["cases"][-1]["falls"], r["cases"][-2]["falls_after_push"]
+  sub = {k: t["by_kind"][k] for k in paper["kinds"]}
+  assert paper["passed"] == terrain_passed(sub, 1, protocol, kick, cfg) and not paper["passed"]["walks"]
+  assert paper["up_to_medium"] == falls_up_to(sub, 1, cfg.max_terrain_falls)
+  assert "on the paper's kinds alone (flat, perlin; the kick over every kind): walks no" in format_table(r)
   assert t["up_to_medium"] == falls_up_to(t["by_kind"], 1, cfg.max_terrain_falls)
   assert "up to L1: worst falls" in format_table(r)
   assert all(v["walked_off"] == [0.0, 0.0] for v in t["by_kind"].values())  # a standing robot stays on its tile
