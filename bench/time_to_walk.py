@@ -373,8 +373,10 @@ def main(argv: list[str] | None = None) -> int:
         for name in ("model.pt", "state.pt"):  # the policy, and the worlds kept for an exact resume
           (runs / k / name).unlink(missing_ok=True)
       s = row["stability"]
+      paper = (row.get("terrain") or {}).get("paper_kinds")
+      on_paper = f" (on the paper's kinds: walks={paper['passed']['walks']})" if paper else ""
       print(
-        f"seed {seed} budget {budget:g} s: walks={row['walks']} targets {row['targets_met']}/{targets_total(row)} | "
+        f"seed {seed} budget {budget:g} s: walks={row['walks']}{on_paper} targets {row['targets_met']}/{targets_total(row)} | "
         f"train {row['training_wall_s']:.0f} s, warm-up {row['warmup_s']:.0f} s, start-up {row['startup_s']:.0f} s | "
         f"{row['env_steps_per_s_mean']:.0f} env-steps/s | max drop {s['max_drop_after_reached']} kl {s['approx_kl_median']:.4f}",
         flush=True,

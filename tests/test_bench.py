@@ -825,7 +825,7 @@ def test_the_startup_phase_runs_catwarp_trains_default_compile_workers(tmp_path)
       assert args.task == "g1-rough" and args.workers == expected
 
 
-def test_time_to_walk_tables_a_terrain_task_by_its_own_targets(tmp_path, monkeypatch):
+def test_time_to_walk_tables_a_terrain_task_by_its_own_targets(tmp_path, monkeypatch, capsys):
   """g1-rough's suite has other targets than the flat grid's (medium-level errors and falls, the
   protocol, the kick): its rows count those, and the worst errors are the medium ones (no yaw rate
   in a row measured before the terrain table had it)."""
@@ -838,7 +838,8 @@ def test_time_to_walk_tables_a_terrain_task_by_its_own_targets(tmp_path, monkeyp
             "targets_total": 4, "training_wall_s": budget, "warmup_s": 1.0, "startup_s": 5.0,
             "env_steps_per_s_mean": 1.0, "stability": {"max_drop_after_reached": None, "approx_kl_median": 0.01},
             "cases": [{"name": "push 0.6 rough", "push": 0.6, "falls_after_push": 0.0}],
-            "terrain": {"levels": 10, "medium_level": medium, "by_kind": by_kind},
+            "terrain": {"levels": 10, "medium_level": medium, "by_kind": by_kind,
+                        "paper_kinds": {"kinds": ["flat"], "passed": {"walks": budget >= 30}}},
             "curve": {k: [0.0, 1.0] for k in ttw.CURVE_KEYS}}  # fmt: skip
 
   monkeypatch.setattr(ttw, "measure", fake_measure)
@@ -846,6 +847,8 @@ def test_time_to_walk_tables_a_terrain_task_by_its_own_targets(tmp_path, monkeyp
   assert ttw.main(argv) == 0
   table = json.loads((tmp_path / "time_to_walk.json").read_text())
   assert table["seeds"][0]["smallest_budget_s"] == 60
+  out = capsys.readouterr().out  # each row's line also gives the verdict on the paper's kinds
+  assert "budget 30 s: walks=False (on the paper's kinds: walks=True) targets 3/4" in out
   assert ttw.worst_grid_errors(table["rows"]["seed0_budget30"]) == (pytest.approx(0.02), None)
   row = table["rows"]["seed0_budget30"]  # a table with the yaw-rate errors: the worst at medium
   row["terrain"]["by_kind"]["flat"]["yaw_rate_error"] = [0.0] * 5 + [0.07] + [1.0] * 4
