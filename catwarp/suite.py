@@ -469,11 +469,8 @@ def _rollout(
 def _mirror_of(env):
   """The env's task's observation and action mirror (a TorchMirror on its device) for the suite's
   `asymmetry`, or None where the task or its robot has none."""
-  from catwarp.capabilities import Mirrored
   from catwarp.symmetry import task_mirror
 
-  if not isinstance(env.task, Mirrored):
-    return None
   try:
     return task_mirror(env.task, env.mjm, env.torch_device)
   except ValueError:
