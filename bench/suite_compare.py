@@ -113,7 +113,7 @@ def compare(suites: dict[str, dict]) -> str:
     """The suite's figures (of the kinds in `only`, all without) judged by today's verdict
     (suite.terrain_passed), its own limits kept: a suite from before a target was added is judged
     by it too."""
-    from catwarp.suite import SuiteConfig, terrain_passed
+    from catwarp.suite import SuiteConfig, kick_falls, terrain_passed
 
     table = {}
     for kind, t in s["terrain"]["by_kind"].items():
@@ -128,7 +128,7 @@ def compare(suites: dict[str, dict]) -> str:
       return {}
     cfg = dataclasses.replace(SuiteConfig(), **(s.get("targets") or {}))
     protocol = case(s, lambda c: c["name"] == "paper protocol").get("falls", math.nan)
-    push = case(s, lambda c: "falls_after_push" in c).get("falls_after_push", math.nan)
+    push = kick_falls(case(s, lambda c: "falls_after_push" in c))
     return terrain_passed(table, medium, protocol, push, cfg)
 
   def met(passed: dict) -> str:

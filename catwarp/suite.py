@@ -43,8 +43,20 @@ KICK_SECTORS = ("forward", "left", "backward", "right")
 
 
 def _fell_share(after: np.ndarray, kicked: np.ndarray, mask: np.ndarray) -> float:
-  """The share of the kicked trials of `mask` (bool, like after and kicked) that fell after the kick."""
-  return float(after[mask].sum() / max(kicked[mask].sum(), 1))
+  """The share of the kicked trials of `mask` (bool, like after and kicked) that fell after the kick;
+  NaN where none of them was kicked (all fell before it, or `mask` is empty): nothing was measured."""
+  n = int(kicked[mask].sum())
+  return float(after[mask].sum() / n) if n else math.nan
+
+
+def kick_falls(row: dict) -> float:
+  """The kick target's figure from a push case's row: the larger of its falls before the kick (of
+  all its trials) and after it (of the trials kicked), so that a kick few trials lived to meet fails
+  rather than passing on its survivors alone; NaN (the target not met) where no trial was kicked or
+  the row is missing. A walking policy hardly falls before the kick, where this is
+  falls_after_push."""
+  after = row.get("falls_after_push", math.nan)
+  return math.nan if after != after else max(float(row.get("falls_before_push", 0.0)), after)
 
 
 def _by_sector(after: np.ndarray, kicked: np.ndarray, sector: np.ndarray, mask: np.ndarray) -> dict:
@@ -362,7 +374,7 @@ class Meter:
         kicked = (fell_at < 0) | (fell_at >= self.push_step)
         after = (fell_at >= self.push_step) & (fell_at < self.push_step + self.window_steps)
         row.update(push=case.push, falls_before_push=float(np.mean(~kicked)),
-                   falls_after_push=float(after.sum() / max(kicked.sum(), 1)))  # fmt: skip
+                   falls_after_push=_fell_share(after, kicked, np.ones(len(kicked), bool)))  # fmt: skip
         if groups is not None:
           g = groups[w]
           row["falls_after_push_by"] = {str(k): _fell_share(after, kicked, g == k) for k in dict.fromkeys(g.tolist())}
@@ -395,7 +407,8 @@ class Meter:
 
 def judge(rows: list[dict], cfg: SuiteConfig) -> dict:
   """The walk targets: every grid case within both error bounds and without falls, and at most
-  max_push_falls after the 0.6 m/s kick (a target with no case measured is not met). Returns
+  max_push_falls after the 0.6 m/s kick, and before it (kick_falls; a target with no case measured is
+  not met). Returns
   {target: bool} and 'walks' (all of them)."""
   names = {c.name for c in GRID}  # rows written before they said whether they were grid cases
   on_grid = [r for r in rows if r.get("grid", r["name"] in names)]
@@ -405,7 +418,7 @@ def judge(rows: list[dict], cfg: SuiteConfig) -> dict:
     "v_xy_error": all(ok(r["v_xy_error"], cfg.max_v_xy_error) for r in on_grid) and bool(on_grid),
     "yaw_rate_error": all(ok(r["yaw_rate_error"], cfg.max_yaw_rate_error) for r in on_grid) and bool(on_grid),
     "no_falls": all(r["falls"] == 0 for r in on_grid) and bool(on_grid),
-    "push_0.6": all(ok(r["falls_after_push"], cfg.max_push_falls) for r in push) and bool(push),
+    "push_0.6": all(ok(kick_falls(r), cfg.max_push_falls) for r in push) and bool(push),
   }
   return {**passed, "walks": all(passed.values())}
 
@@ -612,7 +625,8 @@ def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
   the paper's grid had no other kinds for it to reach. `terrain.paper_kinds` (where the grid has other
   kinds too) is the same verdict on the paper's kinds alone (Sec. V-A: flat, perlin, checker,
   blocks), the kick still over every kind. Targets: at most max_terrain_falls falls at
-  medium difficulty (the mean over the kinds), in the protocol and after the kick, and every
+  medium difficulty (the mean over the kinds), in the protocol and around the kick (kick_falls:
+  before it and after it), and every
   kind tracked there: its v_xy error within max_v_xy_error and its yaw-rate error (a walk that
   turns away from the commanded 0 rad/s) within max_yaw_rate_error."""
   t0 = time.perf_counter()
@@ -642,7 +656,7 @@ def run_terrain_suite(env, policy, cfg: SuiteConfig) -> dict:
     for kind in kinds
   }
   medium_falls = float(np.mean([table[k]["falls"][medium] for k in kinds]))
-  protocol, push = by_name[PROTOCOL.name]["falls"], by_name[ROUGH_PUSH.name]["falls_after_push"]
+  protocol, push = by_name[PROTOCOL.name]["falls"], kick_falls(by_name[ROUGH_PUSH.name])
   passed = terrain_passed(table, medium, protocol, push, cfg)
   terrain = {
     "levels": grid.nrow,

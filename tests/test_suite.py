@@ -94,12 +94,9 @@ def test_meter_gives_the_falls_after_a_kick_by_its_direction_against_the_heading
     done = torch.tensor([int(fall_step.get(w) == t) for w in range(5)])
     meter.record(qpos, torch.zeros((5, 6), dtype=torch.float64), None, done, torch.zeros(5, dtype=torch.int32))
   (row,) = meter.summary(np.array(["a", "a", "b", "b", "b"]))
-  assert row["falls_after_push_by_direction"] == {
-    "forward": pytest.approx(1 / 3),
-    "left": 0.0,
-    "backward": 1.0,
-    "right": 0.0,
-  }
+  by_direction = row["falls_after_push_by_direction"]
+  assert math.isnan(by_direction.pop("right"))  # no kick from the right: nothing measured
+  assert by_direction == {"forward": pytest.approx(1 / 3), "left": 0.0, "backward": 1.0}
   assert row["kicks_by_direction"] == {"forward": 3, "left": 1, "backward": 1, "right": 0}
   by = row["falls_after_push_by_kind_direction"]
   assert by["a"]["forward"] == 0.5 and by["b"]["backward"] == 1.0 and by["b"]["forward"] == 0.0
@@ -124,6 +121,13 @@ def test_meter_counts_falls_and_falls_after_a_push():
   # per label (the rough suite's tile kinds): a's one kicked trial falls in the window, b's two do not
   (row,) = meter.summary(np.array(["a", "a", "b", "b"]))
   assert row["falls_after_push_by"] == {"a": 1.0, "b": 0.0} and row["falls_after_push"] == pytest.approx(1 / 3)
+  # every trial fell before the kick: nothing measured after it (NaN), not a kick without a fall
+  meter = scripted_meter(cases, [[0.6, 0, 0]] * 4, [0, 0, 0, 0])
+  for t in range(10):
+    meter.record(qpos, qvel, None, torch.full((4,), int(t == 2)), torch.zeros(4, dtype=torch.int32))
+  (row,) = meter.summary(np.array(["a", "a", "b", "b"]))
+  assert row["falls_before_push"] == 1.0 and math.isnan(row["falls_after_push"])
+  assert all(math.isnan(f) for f in row["falls_after_push_by"].values())
   # a time-out is no fall, and a world that ended is no longer counted
   meter = scripted_meter(cases, [[0.6, 0, 0]] * 4, [0, 0, 0, 0])
   one = torch.tensor([1, 0, 0, 0])
@@ -271,6 +275,14 @@ def test_judge_applies_every_target():
     assert not verdict["walks"]
   assert not suite.judge(good + [{**push[0], "falls_after_push": 0.03}], cfg)["push_0.6"]
   assert not suite.judge(good, cfg)["push_0.6"]  # no push case measured: not met
+  # a kick that most trials fell before is no pass on its survivors (h100_20261225_0549's sym1 policy:
+  # every trial fell before it, and the meter then said 0.0 after it)
+  assert not suite.judge(good + [{**push[0], "falls_before_push": 0.5}], cfg)["push_0.6"]
+  assert not suite.judge(good + [{**push[0], "falls_before_push": 1.0, "falls_after_push": math.nan}], cfg)["push_0.6"]
+  assert suite.judge(good + [{**push[0], "falls_before_push": 0.01}], cfg)["push_0.6"]
+  assert suite.kick_falls({"falls_before_push": 0.02, "falls_after_push": 0.01}) == 0.02
+  assert suite.kick_falls({"falls_after_push": 0.01}) == 0.01  # rows from before falls_before_push
+  assert math.isnan(suite.kick_falls({}))
   # rows that say whether they are grid cases are judged by that, not by their names
   other = [{**r, "grid": True, "name": f"solo {r['name']}"} for r in good]
   assert suite.judge(other + push, cfg)["walks"]
@@ -388,7 +400,7 @@ def test_terrain_suite_walks_every_tile_and_gives_the_worlds_back_to_the_curricu
   assert "yaw-rate error by terrain level (rad/s)" in format_table(r)
   paper = t["paper_kinds"]  # the verdict on the paper's kinds present (flat, perlin), not stairs_down
   assert paper["kinds"] == ["flat", "perlin"]
-  protocol, kick = r["cases"][-1]["falls"], r["cases"][-2]["falls_after_push"]
+  protocol, kick = r["cases"][-1]["falls"], suite.kick_falls(r["cases"][-2])
   sub = {k: t["by_kind"][k] for k in paper["kinds"]}
   assert paper["passed"] == terrain_passed(sub, 1, protocol, kick, cfg) and not paper["passed"]["walks"]
   assert paper["up_to_medium"] == falls_up_to(sub, 1, cfg.max_terrain_falls)
