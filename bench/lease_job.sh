@@ -8,6 +8,8 @@
 # On several GPUs, " / " in PHASES separates lanes that run side by side, one card each
 # (bench/gpu_evidence.sh), e.g. PHASES="rough / solos / ttwrough / roughcost tests".
 cd /tmp/repo && export PYTHONPATH=/tmp/site
+# started under setsid, the job leads its own process group: bench/lease_stop.sh stops it by that id
+[ "$(cut -d' ' -f5 /proc/$$/stat)" = "$$" ] && echo $$ > "${JOB_PID:-/tmp/job.pid}"
 # The image sets PYTHONDONTWRITEBYTECODE and its torch ships no __pycache__, and gpu_unpack.sh installs
 # with --no-compile: every process compiled torch, torch._dynamo, torch._inductor and mujoco_warp from
 # source (H100, 2026-12-23: 17.0 s of imports, 7.0 s once the bytecode is kept). Keep it under

@@ -1234,6 +1234,39 @@ def test_a_poll_after_the_phases_waits_for_the_packed_caches(tmp_path):
     assert "gout/steps.txt" in tar.getnames()
 
 
+def test_lease_stop_stops_the_job_by_its_process_group_and_spares_its_caller(tmp_path):
+  """lease_stop.sh: a job started under setsid records its process group (lease_job.sh's own line)
+  and lease_stop.sh ends it with its children, leaving its caller alone (a `pkill -f` from a `run`
+  call killed the call's shell); without a job it says so and fails."""
+  root = pathlib.Path(__file__).parents[1]
+  (line,) = [ln for ln in (root / "bench/lease_job.sh").read_text().splitlines() if "JOB_PID" in ln]
+  pidfile, gout = tmp_path / "job.pid", tmp_path / "gout"
+  gout.mkdir()
+  env = {**os.environ, "JOB_PID": str(pidfile), "GOUT": str(gout), "STOP_WAIT": "5"}
+  job = subprocess.Popen(["setsid", "bash", "-c", f"{line}; sleep 300 & sleep 300"], env=env)
+  for _ in range(100):
+    if pidfile.is_file() and pidfile.read_text().strip():
+      break
+    time.sleep(0.05)
+  pgid = int(pidfile.read_text())
+  assert pgid == job.pid
+  stop = subprocess.run(
+    ["bash", str(root / "bench/lease_stop.sh")], env=env, capture_output=True, text=True, timeout=30
+  )
+  assert stop.returncode == 0 and f"job {pgid} stopped" in stop.stdout
+  assert job.wait(timeout=10) != 0
+  with pytest.raises(ProcessLookupError):  # the backgrounded sleep went with it
+    os.killpg(pgid, 0)
+  assert "stopped: lease_stop.sh" in (gout / "steps.txt").read_text() and not pidfile.exists()
+  again = subprocess.run(
+    ["bash", str(root / "bench/lease_stop.sh")], env=env, capture_output=True, text=True, timeout=30
+  )
+  assert again.returncode == 1 and "no job started" in again.stdout
+  # a job not started under setsid leads no group of its own: it writes no id to be stopped by
+  subprocess.run(["bash", "-c", line], env=env, check=False, timeout=30)
+  assert not pidfile.exists()
+
+
 def test_a_poll_after_a_second_job_start_reads_only_that_jobs_steps(tmp_path):
   """lease_poll.sh: after a second lease_job.sh start (its own "job:" line), the first job's
   `done:` and JOBDONE neither make the poll wait nor bring the first job's caches back as the
