@@ -2,7 +2,7 @@
 # Issue 3's GPU evidence on a machine staged as bench/README.md says (catwarp's site folder on
 # PYTHONPATH, mjlab's in $MJSITE and $MJBACK). Writes everything under OUT; runs the phases named
 # (default: all, in this order), so that a phase can start while the next one's files still travel.
-#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart] [startup] [solo] [solos] [rough] [ttwrough] [suite] [roughcost] [box] [boxs] [ablation] [speed]
+#   bench/gpu_evidence.sh OUT [tests] [throughput] [compile] [eager] [foreach] [bf16] [update] [peer] [train] [ttw] [walking] [soak] [levers] [coldstart] [startup] [solo] [solos] [rough] [ttwrough] [roughlevers] [suite] [roughcost] [box] [boxs] [ablation] [speed]
 # NWORLD (default "4096 8192 1024 16384": the target sizes first, since the JSON grows row by row),
 # VARIANT_NWORLD (the compile/eager/foreach/bf16/update phases' sizes, default "4096 8192"), STEPS, TRAIN_S, MJSITE,
 # MJBACK override the defaults; PEER_JSON names the throughput JSON in OUT that the peer phase reuses
@@ -44,11 +44,16 @@
 # ttwrough: bench/time_to_walk.py on g1-rough into OUT/ttw_rough, RTTW_SEEDS (default "0") x RTTW_BUDGETS
 # (default "150 300 600": the goal of 2.5 min and the target of 10), RTTW_ARGS added (to catwarp train,
 # e.g. "--style.free-kinds stairs_up stairs_down slope": the seeds of a rough run), every run's
-# policy kept (lease_poll.sh brings them back as ttw_rough.tgz). suite: `catwarp eval --suite` on each
+# policy kept (lease_poll.sh brings them back as ttw_rough.tgz). roughlevers: bench/levers.py on
+# g1-rough into OUT/rough_levers, RLEVER_SEEDS (default "0") x RLEVER_BUDGETS (default 600), one
+# variant per entry of RLEVERS ("NAME=OPTIONS" entries separated by ";", default
+# "base=;sym01=--ppo.symmetry-coef 0.1"), RLEVER_COMMON added to every variant (the settings they
+# share), every policy kept (lease_poll.sh: rough_levers.tgz). suite: `catwarp eval --suite` on each
 # checkpoint of SUITE_CKPTS (paths or globs, expanded when the phase starts: a later phase's policies
 # too, e.g. "/tmp/stage/ck/rough.pt $out/ttw_rough/runs/*/model.pt"), SUITE_ARGS added (e.g.
 # "--suite-config.tile-trials 32": more trials a tile than the 8 of training's own suite), into
-# OUT/suite/NAME.json (NAME: a model.pt's folder, else the file's stem). ablation:
+# OUT/suite/NAME.json (NAME: a model.pt's folder, VARIANT_folder for a levers screen's
+# OUT/VARIANT/runs/RUN/model.pt, else the file's stem). ablation:
 # bench/ablation.py into OUT/ablation, ABLATION_SEEDS (default "0") x every feature, ABLATION_S
 # (default 600) s each; it resumes
 # the study in OUT/ablation (carry ablation.json there from the last session). speed: the throughput
@@ -58,7 +63,7 @@
 # OLD_ARGS is added to the old tree's bench: its own spelling of the working tree's defaults, e.g.
 # OLD_ARGS="--ppo.compile on" for 9eb1968, whose default was eager (torch.compile became the CUDA
 # default, as --accel.compile, after it).
-# GPUS (default all): the ttw, solos, levers, ttwrough and ablation phases spread their fresh training
+# GPUS (default all): the ttw, solos, levers, ttwrough, roughlevers and ablation phases spread their fresh training
 # processes over that many of the host's GPUs, one each at a time (their --gpus); on one GPU they
 # run one after another. solos: Solo-12 over SOLO_SEEDS (default "0 1 2") at SOLO_S seconds each,
 # with the suite (bench/time_to_walk.py --task solo12-flat, spread over GPUS) into OUT/solo12_seeds.
@@ -75,7 +80,7 @@ gpus=${GPUS:-all}
 step() { echo "== $(date +%T) $*" | tee -a "$out/steps.txt"; }
 first_card() { local v=${CUDA_VISIBLE_DEVICES:-0}; echo "${v%%,*}"; }  # the tests phase's one card
 for phase in $phases; do  # every name checked before anything runs
-  case $phase in /|tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|startup|solo|solos|rough|roughft|ttwrough|suite|roughcost|box|boxs|ablation|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
+  case $phase in /|tests|throughput|compile|eager|foreach|bf16|update|peer|train|ttw|walking|soak|levers|coldstart|startup|solo|solos|rough|roughft|ttwrough|roughlevers|suite|roughcost|box|boxs|ablation|speed) ;; *) echo "gpu_evidence: unknown phase $phase" >&2; exit 2 ;; esac
 done
 run_phase() {
   case $1 in
@@ -118,11 +123,12 @@ run_phase() {
         --checkpoint "${WALK_CKPT:-$out/ttw/runs/seed0_budget240/model.pt}" --out "$out/throughput_walking.json" > "$out/throughput_walking.txt" 2>&1 ;;
     soak)  # one long run: device memory and host RSS every minute, throughput per minute
       python3 bench/soak.py --minutes "${SOAK_MIN:-25}" --nworld 4096 --out "$out/soak" > "$out/soak.txt" 2>&1 ;;
-    levers)  # time to walk under the baseline and six levers, side by side
+    levers)  # time to walk under the baseline and six levers, side by side (the symmetry loss at beta 0.1: at
+      # 1.0 g1-rough collapsed on both seeds, bench/results/h100_20261225_0549)
       python3 bench/levers.py --budgets ${LEVER_BUDGETS:-120} --seeds ${LEVER_SEEDS:-0} --gpus "$gpus" --out "$out/levers" \
         --variant base= --variant "turns=--velocity.single-axis-fraction 0.3" --variant "noimu=--robot.no-imu" \
         --variant "linvel=--velocity.actor-lin-vel" \
-        --variant "kl02=--ppo.desired-kl 0.02" --variant "sym=--ppo.symmetry-coef 1.0" \
+        --variant "kl02=--ppo.desired-kl 0.02" --variant "sym=--ppo.symmetry-coef 0.1" \
         --variant "wide=--velocity.command-lo -0.5 -0.3 -0.8 --velocity.command-hi 1.0 0.3 0.8 --grid-lo -0.5 -0.3 -0.5 --grid-hi 1.0 0.3 0.5" \
         >> "$out/levers.txt" 2>&1 ;;
     solo)  # Solo-12 (solo12-flat): train under a wall-time budget, then the suite
@@ -162,13 +168,26 @@ run_phase() {
     ttwrough)  # time to walk on rough terrain: fresh g1-rough processes per budget, the terrain suite on each
       python3 bench/time_to_walk.py --task g1-rough --seeds ${RTTW_SEEDS:-0} --budgets ${RTTW_BUDGETS:-150 300 600} \
         --gpus "$gpus" --keep-checkpoints --out "$out/ttw_rough" ${RTTW_ARGS:-} >> "$out/ttw_rough.txt" 2>&1 ;;
+    roughlevers)  # rough-terrain levers, one after another on one GPU: fresh runs, the suite on each, policies kept
+      local spec specs=() variants=()
+      IFS=';' read -ra specs <<< "${RLEVERS:-base=;sym01=--ppo.symmetry-coef 0.1}"
+      for spec in "${specs[@]}"; do
+        spec="${spec#"${spec%%[![:space:]]*}"}"  # the entry without its leading blanks
+        [ -n "$spec" ] && variants+=(--variant "$spec ${RLEVER_COMMON:-}")
+      done
+      python3 bench/levers.py --task g1-rough --keep-checkpoints --budgets ${RLEVER_BUDGETS:-600} --seeds ${RLEVER_SEEDS:-0} \
+        --gpus "$gpus" --out "$out/rough_levers" "${variants[@]}" >> "$out/rough_levers.txt" 2>&1 ;;
     suite)  # the evaluation suite on given checkpoints (one catwarp eval each), e.g. at more trials a tile
       mkdir -p "$out/suite"
-      local ck name rc=0 n=0
+      local ck name variant rc=0 n=0
       for ck in ${SUITE_CKPTS:?SUITE_CKPTS: the checkpoints to evaluate}; do
         [ -f "$ck" ] || { echo "gpu_evidence: suite: no checkpoint $ck" >> "$out/suite.txt"; rc=1; continue; }
         name=$(basename "$ck" .pt)
-        [ "$name" = model ] && name=$(basename "$(dirname "$ck")")
+        if [ "$name" = model ]; then  # RUN of .../runs/RUN/model.pt; a levers screen's VARIANT_RUN
+          name=$(basename "$(dirname "$ck")")
+          variant=$(dirname "$(dirname "$(dirname "$ck")")")
+          [ -f "$(dirname "$variant")/levers.json" ] && name="$(basename "$variant")_$name"
+        fi
         python3 -m catwarp.cli eval --checkpoint "$ck" --suite ${SUITE_ARGS:-} --output "$out/suite/$name.json" \
           >> "$out/suite.txt" 2>&1 || rc=1
         n=$((n + 1))

@@ -3,7 +3,8 @@
 # log, and bring back to $OUT the output folder (gout.tgz, without checkpoints and event files), the
 # checkpoints of the rough, roughft, solo, box and boxs phases (rough.pt, roughft.pt, solo.pt, box.pt,
 # box_seedS.pt: the last resume next lease), the solos phase's (solos.tgz, one per seed), the
-# ttwrough phase's (ttw_rough.tgz, one per seed and budget: for CPU checks of its policies) and, once
+# ttwrough phase's (ttw_rough.tgz, one per seed and budget: for CPU checks of its policies), the
+# roughlevers phase's (rough_levers.tgz) and, once
 # the job is done, the packed compile caches. compiled_here.txt lists the Warp binaries this machine
 # compiled itself: on a prebuilt cache, what `catwarp prebuild` did not cover. When the phases are
 # done but the caches are not packed yet (steps.txt has `done:` and no JOBDONE), it waits up to
@@ -38,5 +39,8 @@ ckpts=$(cd "$gout" 2>/dev/null && compgen -G "solo12_seeds/runs/*/model.pt")
 [ -n "$ckpts" ] && (cd "$gout" && tar -czf "$OUT/solos.tgz" $ckpts)
 ckpts=$(cd "$gout" 2>/dev/null && compgen -G "ttw_rough/runs/*/model.pt")
 [ -n "$ckpts" ] && (cd "$gout" && tar -czf "$OUT/ttw_rough.tgz" $ckpts)
+# the roughlevers phase's (rough_levers.tgz: one per variant, seed and budget)
+ckpts=$(cd "$gout" 2>/dev/null && compgen -G "rough_levers/*/runs/*/model.pt")
+[ -n "$ckpts" ] && (cd "$gout" && tar -czf "$OUT/rough_levers.tgz" $ckpts)
 latest | grep -q JOBDONE && cp "$kc"/kcache.part-* "$OUT/" 2>/dev/null
 ls -la "$OUT"

@@ -9,6 +9,9 @@ and row by row. OUT/levers.json and OUT/levers.md then compare the variants at e
 walks, targets met, the worst grid errors (v_xy, yaw rate), falls after the 0.6 m/s kick, when the
 training tracking term first reached 0.7, its largest fall afterwards, iterations and env-steps/s.
 Measure the baseline in the same sweep, on the same machine: the rows compare only there.
+--task g1-rough screens on rough terrain (the terrain suite judges; the table adds the verdict on
+the paper's four kinds and the curriculum's mean level in the last minute); --keep-checkpoints
+keeps each run's policy for a longer suite (`bench/gpu_evidence.sh roughlevers`, then `suite`).
 --gpus N (or all) runs every (variant, seed) side by side, one per GPU at a time (time_to_walk.py's
 --gpus, over all the variants at once; logs in OUT/logs).
 """
@@ -30,6 +33,8 @@ from common import fan_out, gpu_slots, write_json  # noqa: E402
 def parse(argv: list[str] | None):
   p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   p.add_argument("--variant", action="append", default=[], metavar="NAME=OPTIONS", help="a set of train options")
+  p.add_argument("--task", default="g1-flat", help="the task every variant trains (g1-rough: its terrain suite)")
+  p.add_argument("--keep-checkpoints", action="store_true", help="keep each run's model.pt (OUT/NAME/runs/RUN/)")
   p.add_argument("--seeds", type=int, nargs="+", default=[0])
   p.add_argument("--budgets", type=float, nargs="+", default=[90])
   p.add_argument("--nworld", type=int, default=4096)
@@ -60,22 +65,37 @@ def summary_row(name: str, row: dict) -> dict:
     "falls_after_push_0.6": push[0].get("falls_after_push") if push else None,
     "first_reached_s": s.get("first_reached_s"), "max_drop_after_reached": s.get("max_drop_after_reached"),
     "iterations": row["iterations"], "env_steps_per_s": row["env_steps_per_s_mean"],
+    **terrain_figures(row),
   }  # fmt: skip
+
+
+def terrain_figures(row: dict) -> dict:
+  """A terrain row's own figures: the verdict on the paper's four kinds alone and the curriculum's
+  mean level over its last minute; {} on flat ground."""
+  if "terrain" not in row:
+    return {}
+  paper = row["terrain"].get("paper_kinds", {}).get("passed", {})
+  minutes = row.get("curriculum", {}).get("per_minute", [])
+  return {"paper_kinds_walks": paper.get("walks"), "final_level": minutes[-1]["terrain_level"] if minutes else None}
 
 
 def markdown(rows: list[dict]) -> str:
   def f(x, fmt, unit=""):
-    return "-" if x is None else format(x, fmt) + unit
+    return "-" if x is None or x != x else format(x, fmt) + unit  # None or NaN: not measured
 
+  terrain = any("final_level" in r for r in rows)  # rough terrain: two more columns
   lines = [
-    "| variant | seed | budget | walks | targets | worst v_xy (m/s) | worst yaw (rad/s) | falls after 0.6 kick | tracking 0.7 at | largest fall | iterations | env-steps/s |",
-    "|---|---:|---:|:-:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    "| variant | seed | budget | walks | targets | worst v_xy (m/s) | worst yaw (rad/s) | falls after 0.6 kick | tracking 0.7 at | largest fall | iterations | env-steps/s |"
+    + (" paper's kinds | final level |" if terrain else ""),
+    "|---|---:|---:|:-:|---:|---:|---:|---:|---:|---:|---:|---:|" + (":-:|---:|" if terrain else ""),
   ]
   for r in rows:
+    yes = {True: "yes", False: "no", None: "-"}
     lines.append(
       f"| {r['variant']} | {r['seed']} | {r['budget_s']:g} s | {'yes' if r['walks'] else 'no'} | {r['targets_met']} | "
       f"{f(r['worst_v_xy_error'], '.3f')} | {f(r['worst_yaw_rate_error'], '.3f')} | {f(r['falls_after_push_0.6'], '.1%')} | "
       f"{f(r['first_reached_s'], '.0f', ' s')} | {f(r['max_drop_after_reached'], '.3f')} | {r['iterations']} | {r['env_steps_per_s'] / 1e3:.0f}k |"
+      + (f" {yes[r.get('paper_kinds_walks')]} | {f(r.get('final_level'), '.2f')} |" if terrain else "")
     )
   return "\n".join(lines) + "\n"
 
@@ -107,8 +127,9 @@ def main(argv: list[str] | None = None) -> int:
   out.mkdir(parents=True, exist_ok=True)
 
   def argv_of(name: str) -> list[str]:
-    return ["--seeds", *map(str, args.seeds), "--budgets", *(f"{b:g}" for b in args.budgets), "--all-budgets",
-            "--nworld", str(args.nworld), "--out", str(out / name)] + (["--device", args.device] if args.device else [])  # fmt: skip
+    return ["--task", args.task, "--seeds", *map(str, args.seeds), "--budgets", *(f"{b:g}" for b in args.budgets),
+            "--all-budgets", "--nworld", str(args.nworld), "--out", str(out / name)] + (
+            ["--device", args.device] if args.device else []) + (["--keep-checkpoints"] if args.keep_checkpoints else [])  # fmt: skip
 
   gpus = gpu_slots(args.gpus)
   if len(gpus) > 1:

@@ -1,6 +1,7 @@
 """`catwarp bench throughput` end to end on the CPU with tiny worlds: valid JSON and a PNG (no timing checks)."""
 
 import json
+import math
 import os
 import pathlib
 import subprocess
@@ -767,6 +768,52 @@ def test_the_ttwrough_phase_trains_the_seeds_with_the_options_given(tmp_path):
   assert train == ["--style.free-kinds", "stairs_up", "stairs_down", "slope"]
 
 
+def argv_listing_python(tmp_path: pathlib.Path) -> dict:
+  """argv_logging_python's, but one argument a line (a call's arguments keep their spaces)."""
+  env = argv_logging_python(tmp_path)
+  (tmp_path / "bin" / "python3").write_text('#!/bin/sh\nprintf "%s\\n" "$@" >> "$ARGV_LOG"\n')
+  return env
+
+
+def test_the_roughlevers_phase_screens_each_variant_over_the_common_settings(tmp_path):
+  """bench/gpu_evidence.sh roughlevers: bench/levers.py on g1-rough with the policies kept, one
+  --variant per RLEVERS entry (";" between them, blanks around them dropped), RLEVER_COMMON added to
+  each, RLEVER_SEEDS x RLEVER_BUDGETS."""
+  root = pathlib.Path(__file__).parents[1]
+  env = {**argv_listing_python(tmp_path), "RLEVERS": "base=; sym01=--ppo.symmetry-coef 0.1 ;",
+         "RLEVER_COMMON": "--velocity.actor-lin-vel --curriculum.kind-shares 1 1 1 1 2 2 1", "RLEVER_SEEDS": "0 1"}  # fmt: skip
+  run = subprocess.run(["bash", "bench/gpu_evidence.sh", str(tmp_path / "out"), "roughlevers"], cwd=root,
+                       capture_output=True, text=True, env=env)  # fmt: skip
+  assert run.returncode == 0, run.stderr
+  argv = (tmp_path / "argv").read_text().splitlines()
+  assert argv[0] == "bench/levers.py"
+  args, variants = bench_module("levers").parse(argv[1:])
+  assert (args.task, args.keep_checkpoints, args.seeds, args.budgets) == ("g1-rough", True, [0, 1], [600.0])
+  common = ["--velocity.actor-lin-vel", "--curriculum.kind-shares", "1", "1", "1", "1", "2", "2", "1"]
+  assert variants == {"base": common, "sym01": ["--ppo.symmetry-coef", "0.1", *common]}
+  assert args.out == str(tmp_path / "out" / "rough_levers")
+
+
+def test_the_suite_phase_names_a_levers_screens_policies_by_variant(tmp_path):
+  """bench/gpu_evidence.sh suite: a levers screen's OUT/VARIANT/runs/RUN/model.pt is VARIANT_RUN.json,
+  so that two variants' seed0_budget600 do not write one file."""
+  root = pathlib.Path(__file__).parents[1]
+  screen = tmp_path / "rough_levers"
+  for variant in ("base", "sym01"):
+    (screen / variant / "runs" / "seed0_budget600").mkdir(parents=True)
+    (screen / variant / "runs" / "seed0_budget600" / "model.pt").write_text("x")
+  (screen / "levers.json").write_text("{}")
+  out = tmp_path / "out"
+  env = {**argv_listing_python(tmp_path), "SUITE_CKPTS": f"{screen}/*/runs/*/model.pt"}
+  run = subprocess.run(
+    ["bash", "bench/gpu_evidence.sh", str(out), "suite"], cwd=root, capture_output=True, text=True, env=env
+  )
+  assert run.returncode == 0, run.stderr
+  argv = (tmp_path / "argv").read_text().splitlines()
+  outputs = [argv[i + 1] for i, a in enumerate(argv) if a == "--output"]
+  assert outputs == [f"{out}/suite/base_seed0_budget600.json", f"{out}/suite/sym01_seed0_budget600.json"]
+
+
 def test_the_suite_phase_evaluates_each_checkpoint_with_the_options_given(tmp_path):
   """bench/gpu_evidence.sh suite: one `catwarp eval --suite` per checkpoint of SUITE_CKPTS, globs
   expanded when the phase runs, SUITE_ARGS added, each into OUT/suite/NAME.json (a model.pt's
@@ -934,6 +981,40 @@ def test_levers_compares_variants_at_each_seed_and_budget(tmp_path, monkeypatch)
   assert levers.main(argv) == 0 and seen == []
   with pytest.raises(SystemExit):
     levers.parse(["--variant", "noequals"])
+
+
+def test_levers_on_rough_terrain_add_the_paper_kinds_verdict_and_the_final_level(tmp_path, monkeypatch):
+  """levers.py --task g1-rough --keep-checkpoints: every run trains that task with its policy kept,
+  and the table adds the verdict on the paper's four kinds and the curriculum's last mean level."""
+  levers = bench_module("levers")
+  seen = []
+
+  def fake_measure(args, train_args, seed, budget, runs):
+    seen.append((args.task, args.keep_checkpoints))
+    beta = 0.1 if train_args else 0.0
+    kinds = {
+      k: {"v_xy_error": [0.03] * 10, "yaw_rate_error": [0.2 if beta else 0.05] * 10} for k in ("flat", "stairs_up")
+    }
+    return {"seed": seed, "budget_s": budget, "walks": False, "targets_met": 3, "iterations": 2000,
+            "env_steps_per_s_mean": 3.4e5, "training_wall_s": budget, "warmup_s": 6.0, "startup_s": 12.0,
+            "stability": {"first_reached_s": None, "max_drop_after_reached": None, "approx_kl_median": 0.01},
+            "cases": [{"name": "push 0.6 rough", "push": 0.6, "falls_after_push": math.nan if beta else 0.03}],
+            "terrain": {"medium_level": 5, "by_kind": kinds, "paper_kinds": {"passed": {"walks": not beta}}},
+            "curriculum": {"per_minute": [{"minute": 0, "terrain_level": 0.6}, {"minute": 9, "terrain_level": 5.3 - beta}]},
+            "curve": {k: [0.0, 1.0] for k in levers.time_to_walk.CURVE_KEYS}}  # fmt: skip
+
+  monkeypatch.setattr(levers.time_to_walk, "measure", fake_measure)
+  argv = ["--task", "g1-rough", "--keep-checkpoints", "--variant", "base=", "--variant", "sym01=--ppo.symmetry-coef 0.1",
+          "--budgets", "600", "--device", "cpu", "--out", str(tmp_path)]  # fmt: skip
+  assert levers.main(argv) == 0
+  assert seen == [("g1-rough", True)] * 2
+  rows = json.loads((tmp_path / "levers.json").read_text())["rows"]
+  assert [(r["paper_kinds_walks"], r["final_level"], r["worst_yaw_rate_error"]) for r in rows] == [
+    (True, 5.3, 0.05), (False, 5.2, 0.2)
+  ]  # fmt: skip
+  md = (tmp_path / "levers.md").read_text().splitlines()
+  assert md[0].endswith("| paper's kinds | final level |") and md[3].endswith("| no | 5.20 |")
+  assert "| 3.0% |" in md[2] and "| 0.200 | - | - | - | 2000 |" in md[3]  # no trial kicked: not measured
 
 
 @pytest.mark.slow
@@ -1265,6 +1346,26 @@ def test_lease_stop_stops_the_job_by_its_process_group_and_spares_its_caller(tmp
   # a job not started under setsid leads no group of its own: it writes no id to be stopped by
   subprocess.run(["bash", "-c", line], env=env, check=False, timeout=30)
   assert not pidfile.exists()
+
+
+def test_a_poll_brings_back_the_policies_of_a_rough_levers_screen(tmp_path):
+  """lease_poll.sh: the roughlevers phase's policies, one per variant and run, as rough_levers.tgz."""
+  script = pathlib.Path(__file__).parents[1] / "bench/lease_poll.sh"
+  gout, kc, out = tmp_path / "gout", tmp_path / "kc", tmp_path / "out"
+  for d in (kc, out):
+    d.mkdir()
+  names = [f"rough_levers/{v}/runs/seed0_budget600/model.pt" for v in ("base", "sym01")]
+  for name in names:
+    (gout / name).parent.mkdir(parents=True)
+    (gout / name).write_text("x")
+  (gout / "steps.txt").write_text("== 06:00:00 job: roughlevers\n== 06:00:01 roughlevers\n")
+  env = {**os.environ, "GOUT": str(gout), "KC": str(kc), "OUT": str(out)}
+  proc = subprocess.run(["bash", str(script), "0"], env=env, capture_output=True, text=True, timeout=60)
+  assert proc.returncode == 0, proc.stderr
+  with tarfile.open(out / "rough_levers.tgz") as tar:
+    assert sorted(tar.getnames()) == names
+  with tarfile.open(out / "gout.tgz") as tar:  # the output folder without its checkpoints
+    assert not [n for n in tar.getnames() if n.endswith(".pt")]
 
 
 def test_a_poll_after_a_second_job_start_reads_only_that_jobs_steps(tmp_path):
