@@ -190,7 +190,8 @@ class PPOConfig:
   """Clip rewards from below (the CaT code keeps r >= 0); None disables it."""
   symmetry_coef: float = 0.0
   """beta of the symmetry loss (paper Eq. 5-6): L = L_PPO + beta E||mu(s) - M_a(mu(M_s(s)))||, s and
-  a mirrored about the robot's sagittal plane (catwarp/symmetry.py); 0 leaves it out."""
+  a mirrored about the robot's sagittal plane (catwarp/symmetry.py); 0 leaves it out. Keep it small
+  (0.1): at 1.0 g1-rough collapsed from scratch (docs/training.md, "The symmetry loss")."""
   critic_warmup_iterations: int = 0
   """The run's first N iterations update only the critic: the actor and its std keep their weights
   (their gradients are zeroed) and the adaptive lr holds. For --run.init-actor: a fresh critic first
