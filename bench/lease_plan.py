@@ -79,6 +79,9 @@ def plan(root: pathlib.Path, whl: pathlib.Path, extras: list[tuple[str, str]], j
       raise ValueError(
         f"--whl: {c['carry'][0]} with the tree is {c['bytes']} bytes, over {limit}: restage (bench/restage.sh)"
       )
+  # a fresh machine has no /tmp/stage: the first call makes it (where .whl/pc did not fit beside the
+  # first chunk, that call's `cp` alone found no folder to copy into)
+  calls[0]["steps"].insert(0, "mkdir -p /tmp/stage")
   calls[-1]["steps"] += [
     "bash bench/gpu_unpack.sh > /tmp/unpack.log 2>&1; tail -2 /tmp/unpack.log; "
     f"cd /tmp/repo && {job} setsid nohup bash bench/lease_job.sh > /tmp/job.log 2>&1 & sleep 5; tail -3 /tmp/job.log"

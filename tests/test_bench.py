@@ -1876,7 +1876,9 @@ def test_lease_plan_puts_each_chunk_in_a_call_and_extras_where_they_fit(tmp_path
   calls = lease_plan.plan(root, root / ".whl", [(".whl/kcache", "kc"), (".whl/ck", "ck")], 'PHASES="box"', limit=6000)
   assert [c["carry"] for c in calls] == [[".whl/g1", ".whl/pc"], [".whl/g2"], [".whl/kcache", ".whl/ck"], [".whl/g10"]]
   assert [c["bytes"] for c in calls] == [tree + 4300, tree + 4000, tree + 2900, tree + 3000]
-  assert calls[0]["command"] == "cp .whl/g1/* /tmp/stage/ && mkdir -p /tmp/stage/pc && cp .whl/pc/* /tmp/stage/pc/"
+  assert calls[0]["command"] == (
+    "mkdir -p /tmp/stage && cp .whl/g1/* /tmp/stage/ && mkdir -p /tmp/stage/pc && cp .whl/pc/* /tmp/stage/pc/"
+  )
   assert calls[2]["command"] == (
     "mkdir -p /tmp/stage/kc && cp .whl/kcache/* /tmp/stage/kc/ && mkdir -p /tmp/stage/ck && cp .whl/ck/* /tmp/stage/ck/"
   )
@@ -1890,6 +1892,7 @@ def test_lease_plan_puts_each_chunk_in_a_call_and_extras_where_they_fit(tmp_path
   (root / ".whl" / "g1" / "part-00").write_bytes(b"z" * 4400)
   calls = lease_plan.plan(root, root / ".whl", [], "", limit=tree + 4500)
   assert [c["carry"] for c in calls] == [[".whl/g1"], [".whl/g2", ".whl/pc"], [".whl/g10"]]
+  assert calls[0]["command"] == "mkdir -p /tmp/stage && cp .whl/g1/* /tmp/stage/"  # a fresh machine has none
   assert calls[1]["command"] == "cp .whl/g2/* /tmp/stage/ && mkdir -p /tmp/stage/pc && cp .whl/pc/* /tmp/stage/pc/"
   with pytest.raises(ValueError, match="--whl: .whl/pc: 300 bytes"):
     lease_plan.plan(root, root / ".whl", [], "", limit=tree + 299)
