@@ -103,6 +103,8 @@ def compare(suites: dict[str, dict]) -> str:
 
   row("protocol falls", lambda s: _pct(case(s, lambda c: c["name"] == "paper protocol").get("falls")))
   row("falls after the kick", lambda s: _pct(case(s, lambda c: "falls_after_push" in c).get("falls_after_push")))
+  # the kick's verdict reads both (suite.kick_falls): a kick the robot fell before does not pass
+  row("falls before the kick", lambda s: _pct(case(s, lambda c: "falls_after_push" in c).get("falls_before_push")))
   row("trials a tile", lambda s: str((s.get("config") or {}).get("tile_trials") or "-"))
   row(
     "targets met", lambda s: f"{sum(bool(v) for k, v in s['passed'].items() if k != 'walks')} of {len(s['passed']) - 1}"

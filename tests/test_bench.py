@@ -1925,7 +1925,7 @@ def test_suite_compare_puts_terrain_suites_side_by_side(tmp_path, capsys):
         "yaw_rate_error": 0.08,
         **({"asymmetry": 0.25} if bias is not None else {}),
       },
-      {"name": "push 0.6 rough", "falls_after_push": 0.125},
+      {"name": "push 0.6 rough", "falls_after_push": 0.125, **({"falls_before_push": 0.0} if bias is not None else {})},
       {"name": "paper protocol", "falls": 0.04},
     ]
     passed = {"medium_v_xy_error": True, "medium_falls": walks, "walks": walks}
@@ -1946,6 +1946,7 @@ def test_suite_compare_puts_terrain_suites_side_by_side(tmp_path, capsys):
   assert "| flat: L1 yaw-rate error | 0.080 | 0.120 |" in table  # the case's, the table's
   assert "| flat: L1 policy asymmetry | - | 0.250 |" in table  # a suite from before it has none
   assert "| protocol falls | 4.0 % | 4.0 % |" in table and "| falls after the kick | 12.5 % | 12.5 % |" in table
+  assert "| falls before the kick | - | 0.0 % |" in table  # a suite from before it has none
   assert "| trials a tile | 8 | 32 |" in table and "| walks | no | yes |" in table
   assert "| targets met | 1 of 2 | 2 of 2 |" in table
   # judged by today's five targets from their figures (the base's yaw from its case, the lever's from
