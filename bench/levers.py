@@ -52,6 +52,7 @@ def parse(argv: list[str] | None):
     variants[name] = shlex.split(opts)
   if not variants:
     p.error("--variant: give at least one (base= for the defaults)")
+  time_to_walk.check_task(p, args.task)
   return args, variants
 
 

@@ -66,8 +66,17 @@ def parse(argv: list[str] | None):
   args, train_args = p.parse_known_args(argv)
   if not args.seeds or not args.budgets or min(args.budgets) <= 0 or args.nworld < 1:
     p.error("--seeds and --budgets need values, budgets > 0, --nworld >= 1")
+  check_task(p, args.task)
   check_grid_options(p, suite_config(args), args.task)
   return args, train_args
+
+
+def check_task(p: argparse.ArgumentParser, task: str) -> None:
+  """--task names a registered task: a one-line error before any training process starts."""
+  from catwarp.tasks import TASKS
+
+  if task not in TASKS:
+    p.error(f"--task {task!r} is no task; known tasks: {', '.join(TASKS)}")
 
 
 def key(seed: int, budget: float) -> str:

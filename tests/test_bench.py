@@ -981,6 +981,10 @@ def test_levers_compares_variants_at_each_seed_and_budget(tmp_path, monkeypatch)
   assert levers.main(argv) == 0 and seen == []
   with pytest.raises(SystemExit):
     levers.parse(["--variant", "noequals"])
+  with pytest.raises(SystemExit):  # an unknown task: before any run starts
+    levers.parse(["--task", "nope", "--variant", "base="])
+  with pytest.raises(SystemExit):
+    levers.time_to_walk.parse(["--task", "nope"])
 
 
 def test_levers_on_rough_terrain_add_the_paper_kinds_verdict_and_the_final_level(tmp_path, monkeypatch):
