@@ -598,8 +598,8 @@ def kind_bounds(grid, cols: np.ndarray, allowed: set[int]) -> np.ndarray:
 
 def terrain_passed(table: dict, medium: int, protocol_falls: float, push_falls: float, cfg: SuiteConfig) -> dict:
   """The terrain suite's verdict from its table (by_kind: each kind's falls, v_xy_error and
-  yaw_rate_error per level), the protocol's falls and the falls after the kick: each target's
-  bool and `walks`, all of them."""
+  yaw_rate_error per level), the protocol's falls and the kick's (kick_falls of its case): each
+  target's bool and `walks`, all of them."""
   kinds, lim = list(table), cfg.max_terrain_falls
   ok = lambda x, bound: x == x and x <= bound  # noqa: E731  (NaN: no trial measured)
   passed = {

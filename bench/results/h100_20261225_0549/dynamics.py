@@ -4,6 +4,7 @@ for the runs of this folder (sym1 seed 0 and 1, sym01, sym0; all seed 0 but the 
 
   python3 bench/results/h100_20261225_0549/dynamics.py
 
+All four ran on one H100 from one tree (their JSONs' device and source, copied into dynamics.json).
 Reads the curves of each time_to_walk.json and sym1/seed1_history.json (seed 1's last checkpoint's
 history, 85 s); writes dynamics.png and dynamics.json (each figure at 10, 30, 60, 85, 120 and 180 s of
 training, the nearest sample at or before it).
@@ -46,7 +47,9 @@ def at(curve: dict[str, list[float]], t: float) -> dict[str, float] | None:
 def main() -> None:
   data = runs()
   summary = {name: {f"{t}s": at(c, t) for t in AT_S} for name, c in data.items()}
-  (HERE / "dynamics.json").write_text(json.dumps(summary, indent=1) + "\n")
+  table = json.loads((HERE / "sym1" / "time_to_walk.json").read_text())  # every run's machine and tree
+  record = {"device": table["device"], "source": table["source"], "versions": table["versions"], "runs": summary}
+  (HERE / "dynamics.json").write_text(json.dumps(record, indent=1) + "\n")
   fig, axes = plt.subplots(2, 3, figsize=(15, 8), constrained_layout=True)
   for ax, key in zip(axes.flat, KEYS):
     for name, c in data.items():
